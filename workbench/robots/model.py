@@ -1,0 +1,182 @@
+"""The :class:`Robot`: CasADi Functions of a chain, with numpy calls that batch.
+
+Every quantity exists twice: as a CasADi ``Function`` in ``robot.fn`` (for use inside
+optimization problems) and as a numpy method. A method takes ``(n,)`` inputs for one
+state or ``(N, n)`` inputs for N states; batches go through ``Function.map`` so no
+Python loop runs over the samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ..errors import WorkbenchError
+from .chain import Chain, ee_pose, geometric_jacobian, lagrangian_dynamics, newton_euler
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Joint limits, (n,) each: position [rad or m], velocity, acceleration, torque/force."""
+
+    q_min: np.ndarray
+    q_max: np.ndarray
+    dq_max: np.ndarray
+    ddq_max: np.ndarray
+    tau_max: np.ndarray
+
+
+@dataclass(frozen=True)
+class Functions:
+    """CasADi Functions of the robot (inputs and outputs are column vectors/matrices)."""
+
+    fk: ca.Function  # q -> T (4x4)
+    jacobian: ca.Function  # q -> J (6xn)
+    jdot_dq: ca.Function  # q, dq -> dJ dq (6x1)
+    mass_matrix: ca.Function  # q -> B (nxn)
+    coriolis: ca.Function  # q, dq -> C (nxn)
+    gravity: ca.Function  # q -> g (n)
+    inverse_dynamics: ca.Function  # q, dq, ddq -> tau (n)
+    forward_dynamics: ca.Function  # q, dq, tau -> ddq (n)
+    regressor: ca.Function  # q, dq, ddq -> Y (nxp), independent of pi
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A manipulator: kinematics, dynamics with motors, regressor and parameters ``pi``.
+
+    ``kr``: (n,) gear ratios (1 where a joint has no motor model); ``info``: model data
+    worth showing a user (link lengths, where parameters come from).
+    """
+
+    name: str
+    chain: Chain
+    pi: np.ndarray
+    pi_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    limits: Limits
+    kr: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.chain.n
+
+    @property
+    def joint_kinds(self) -> tuple[str, ...]:
+        return tuple(j.kind for j in self.chain.joints)
+
+    def with_pi(self, pi: np.ndarray) -> Robot:
+        """The same robot with other dynamic parameters (payload, estimates, no motors)."""
+        pi = np.array(pi, dtype=float)
+        if pi.shape != self.pi.shape:
+            raise WorkbenchError(f"{self.name}: pi must have shape {self.pi.shape}, got {pi.shape}")
+        return replace(self, pi=pi)
+
+    @cached_property
+    def fn(self) -> Functions:
+        """Build the CasADi Functions once (SX), with ``pi`` as numbers so zeros fold away."""
+        n, p = self.n, self.pi.size
+        q, dq, ddq, tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
+        pi_sym = ca.SX.sym("pi", p)
+        J = geometric_jacobian(self.chain, q)
+        dyn = lagrangian_dynamics(self.chain, q, dq, self.pi)
+        tau_id = newton_euler(self.chain, q, dq, ddq, self.pi)
+        h = ca.substitute(tau_id, ddq, ca.DM.zeros(n))  # C dq + g
+        B = ca.jacobian(tau_id, ddq)  # fewer operations than the Hessian of T; tests compare both
+        Y = ca.jacobian(newton_euler(self.chain, q, dq, ddq, pi_sym), pi_sym)  # exact: tau is linear in pi
+        Y = ca.substitute(Y, pi_sym, ca.DM.zeros(p))
+
+        def fun(name: str, inputs: list, output: ca.SX, names: list[str], out: str) -> ca.Function:
+            # dense outputs (numpy buffers are dense) and shared subexpressions eliminated
+            return ca.Function(name, inputs, [ca.densify(ca.cse(output))], names, [out])
+
+        return Functions(
+            fk=fun("fk", [q], ee_pose(self.chain, q), ["q"], "T"),
+            jacobian=fun("jacobian", [q], J, ["q"], "J"),
+            jdot_dq=fun("jdot_dq", [q, dq], ca.jtimes(J @ dq, q, dq), ["q", "dq"], "Jdot_dq"),
+            mass_matrix=fun("mass_matrix", [q], B, ["q"], "B"),
+            coriolis=fun("coriolis", [q, dq], dyn.C, ["q", "dq"], "C"),
+            gravity=fun("gravity", [q], dyn.g, ["q"], "g"),
+            inverse_dynamics=fun("inverse_dynamics", [q, dq, ddq], tau_id, ["q", "dq", "ddq"], "tau"),
+            forward_dynamics=fun(
+                "forward_dynamics", [q, dq, tau], ca.solve(B, tau - h), ["q", "dq", "tau"], "ddq"
+            ),
+            regressor=fun("regressor", [q, dq, ddq], Y, ["q", "dq", "ddq"], "Y"),
+        )
+
+    # numpy interface ---------------------------------------------------------------
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """End-effector pose in the base frame: (4, 4), or (N, 4, 4) for q of shape (N, n)."""
+        return self._call("fk", q)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian (6, n), linear rows first, base frame; (N, 6, n) in batch."""
+        return self._call("jacobian", q)
+
+    def jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """dJ/dt dq (6,), the velocity-product term of the end-effector acceleration."""
+        return self._call("jdot_dq", q, dq)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Inertia matrix B(q), (n, n), motors included."""
+        return self._call("mass_matrix", q)
+
+    def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Christoffel-symbol matrix C(q, dq), (n, n): dB/dt - 2C is skew-symmetric."""
+        return self._call("coriolis", q, dq)
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """Gravity torques g(q), (n,)."""
+        return self._call("gravity", q)
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """tau = B ddq + C dq + g, (n,)."""
+        return self._call("inverse_dynamics", q, dq, ddq)
+
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ddq = B^-1 (tau - C dq - g), (n,)."""
+        return self._call("forward_dynamics", q, dq, tau)
+
+    def regressor(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """Y with Y pi = B ddq + C dq + g, (n, p)."""
+        return self._call("regressor", q, dq, ddq)
+
+    def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
+        """Evaluate ``fn.<name>`` through CasADi's zero-copy buffer interface.
+
+        Inputs (N, n) in C order are the column-major (n, N) matrices the map expects,
+        and the (rows, N*cols) output is written straight into an (N, cols, rows) array,
+        so no DM conversion runs (it costs more than the evaluation itself).
+        """
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in args]
+        shapes = {a.shape for a in arrays}
+        if len(shapes) != 1 or arrays[0].ndim not in (1, 2) or arrays[0].shape[-1] != self.n:
+            got = ", ".join(str(a.shape) for a in arrays)
+            raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
+        single = arrays[0].ndim == 1
+        N = 1 if single else arrays[0].shape[0]
+        f: ca.Function = getattr(self.fn, name)
+        rows, cols = f.size_out(0)
+        out = np.empty((N, cols, rows))
+        if N > 0:
+            buf, evaluate = self._buffer(name, N)
+            for i, a in enumerate(arrays):
+                buf.set_arg(i, memoryview(a))
+            buf.set_res(0, memoryview(out))
+            evaluate()
+        out = out.transpose(0, 2, 1)
+        if cols == 1:
+            out = out[:, :, 0]
+        return out[0] if single else out
+
+    def _buffer(self, name: str, N: int):
+        cache = self.__dict__.setdefault("_buffers", {})
+        if (name, N) not in cache:
+            f = getattr(self.fn, name)
+            cache[(name, N)] = (f if N == 1 else f.map(N)).buffer()
+        return cache[(name, N)]
