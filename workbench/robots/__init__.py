@@ -20,7 +20,9 @@ def load(name_or_path: str | Path, ee_frame: str | None = None) -> Robot:
         return scara()
     path = Path(name_or_path)
     if path.suffix.lower() != ".urdf":
-        raise WorkbenchError(f"unknown robot {str(name_or_path)!r}: expected one of {', '.join(BUILTIN)} or a .urdf path")
+        raise WorkbenchError(
+            f"unknown robot {str(name_or_path)!r}: expected one of {', '.join(BUILTIN)} or a .urdf path"
+        )
     from .urdf import load_urdf
 
     return load_urdf(path, ee_frame)

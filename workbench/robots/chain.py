@@ -74,9 +74,7 @@ class Chain:
 
 
 def _skew(v: ca.SX) -> ca.SX:
-    return ca.vertcat(
-        ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
-    )
+    return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0))
 
 
 def _axis_motion(joint: Joint, qj: ca.SX) -> ca.SX:
@@ -170,9 +168,7 @@ def lagrangian_dynamics(chain: Chain, q: ca.SX, dq: ca.SX, pi: ca.SX | np.ndarra
     for i in range(n):
         for k in range(n):
             # c_ik = sum_l 1/2 (db_ik/dq_l + db_il/dq_k - db_kl/dq_i) dq_l
-            C[i, k] = 0.5 * sum(
-                (dB[k][i, l] + dB[l][i, k] - dB[l][k, i]) * dq[l] for l in range(n)
-            )
+            C[i, k] = 0.5 * sum((dB[k][i, l] + dB[l][i, k] - dB[l][k, i]) * dq[l] for l in range(n))
     g = ca.gradient(U, q)
     return Dynamics(B=B, C=C, g=g)
 

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import WorkbenchError
-from .chain import Chain, ee_pose, geometric_jacobian, lagrangian_dynamics, newton_euler
+from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class Functions:
     inverse_dynamics: ca.Function  # q, dq, ddq -> tau (n)
     forward_dynamics: ca.Function  # q, dq, tau -> ddq (n)
     regressor: ca.Function  # q, dq, ddq -> Y (nxp), independent of pi
+    skeleton: ca.Function  # q -> 3x(2n+2) points base, joint origins before/after motion, ee
 
 
 @dataclass(frozen=True)
@@ -102,11 +103,19 @@ class Robot:
             coriolis=fun("coriolis", [q, dq], dyn.C, ["q", "dq"], "C"),
             gravity=fun("gravity", [q], dyn.g, ["q"], "g"),
             inverse_dynamics=fun("inverse_dynamics", [q, dq, ddq], tau_id, ["q", "dq", "ddq"], "tau"),
-            forward_dynamics=fun(
-                "forward_dynamics", [q, dq, tau], ca.solve(B, tau - h), ["q", "dq", "tau"], "ddq"
-            ),
+            forward_dynamics=fun("forward_dynamics", [q, dq, tau], ca.solve(B, tau - h), ["q", "dq", "tau"], "ddq"),
             regressor=fun("regressor", [q, dq, ddq], Y, ["q", "dq", "ddq"], "Y"),
+            skeleton=fun("skeleton", [q], self._skeleton(q), ["q"], "points"),
         )
+
+    def _skeleton(self, q: ca.SX) -> ca.SX:
+        frames = joint_frames(self.chain, q)
+        points = [ca.SX.zeros(3)]
+        for j, joint in enumerate(self.chain.joints):
+            parent = ca.SX.eye(4) if joint.parent < 0 else frames[joint.parent]
+            points += [(parent @ ca.SX(joint.placement))[:3, 3], frames[j][:3, 3]]
+        points.append(ee_pose(self.chain, q)[:3, 3])
+        return ca.horzcat(*points)
 
     # numpy interface ---------------------------------------------------------------
 
@@ -145,6 +154,11 @@ class Robot:
     def regressor(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Y with Y pi = B ddq + C dq + g, (n, p)."""
         return self._call("regressor", q, dq, ddq)
+
+    def skeleton(self, q: np.ndarray) -> np.ndarray:
+        """Points to draw the arm as a polyline, (2n+2, 3): base, each joint's origin
+        before and after its own motion, end effector (a tree is drawn as one path)."""
+        return self._call("skeleton", q).T if np.ndim(q) == 1 else self._call("skeleton", q).transpose(0, 2, 1)
 
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         """Evaluate ``fn.<name>`` through CasADi's zero-copy buffer interface.

@@ -180,7 +180,9 @@ def motorless_pi(pi: np.ndarray) -> np.ndarray:
     return out
 
 
-def inverse_kinematics(robot: Robot, p: np.ndarray, phi: float = 0.0, elbow: int = 1, what: str = "point") -> np.ndarray:
+def inverse_kinematics(
+    robot: Robot, p: np.ndarray, phi: float = 0.0, elbow: int = 1, what: str = "point"
+) -> np.ndarray:
     """Closed-form q for an end-effector position ``p`` (3,) and yaw ``phi`` [rad].
 
     ``elbow``: +1 for theta2 >= 0, -1 for theta2 <= 0. Raises UnreachableError outside
@@ -198,7 +200,9 @@ def inverse_kinematics(robot: Robot, p: np.ndarray, phi: float = 0.0, elbow: int
         )
     lo, hi = robot.limits.q_min[2], robot.limits.q_max[2]
     if not lo - tol <= z <= hi + tol:
-        raise UnreachableError(f"{what} [{x:.4g}, {y:.4g}, {z:.4g}]", f"height z must lie in [{lo:.4g}, {hi:.4g}] m (d3 range)")
+        raise UnreachableError(
+            f"{what} [{x:.4g}, {y:.4g}, {z:.4g}]", f"height z must lie in [{lo:.4g}, {hi:.4g}] m (d3 range)"
+        )
     s2 = elbow * math.sqrt(max(0.0, 1 - c2 * c2))
     th2 = math.atan2(s2, max(-1.0, min(1.0, c2)))
     th1 = math.atan2(y, x) - math.atan2(a2 * s2, a1 + a2 * c2)

@@ -69,7 +69,9 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
     for jid in range(1, model.njoints):
         name = model.names[jid]
         kind, axis = _joint_kind_axis(model.joints[jid], name, path)
-        joints.append(Joint(name, kind, int(model.parents[jid]) - 1, model.jointPlacements[jid].homogeneous.copy(), axis))
+        joints.append(
+            Joint(name, kind, int(model.parents[jid]) - 1, model.jointPlacements[jid].homogeneous.copy(), axis)
+        )
         params.append(model.inertias[jid].toDynamicParameters())
     n = len(joints)
     if ee_frame is None:

@@ -1,0 +1,65 @@
+"""The ``workbench`` command: solve shipped or own problem files, list the shipped ones.
+
+User errors (bad files, bad values, unreachable points, solver failures) print one line
+on stderr and exit with status 2; a traceback means a bug in the workbench.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import WorkbenchError
+
+PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
+
+
+def shipped_problems() -> list[tuple[str, str]]:
+    """(path, one-line description) of each problem file shipped in problems/."""
+    import tomllib
+
+    out = []
+    for path in sorted(PROBLEMS.glob("*.toml")):
+        try:
+            with path.open("rb") as fh:
+                meta = tomllib.load(fh).get("problem", {})
+            text = str(meta.get("description", "")).strip().splitlines()
+            out.append((str(path), text[0] if text else ""))
+        except (OSError, tomllib.TOMLDecodeError):
+            out.append((str(path), "(unreadable)"))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="workbench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"workbench {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_solve = sub.add_parser("solve", help="solve a problem file and write its results")
+    p_solve.add_argument("problem", help="problem file (TOML)")
+    p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
+    p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
+    sub.add_parser("list", help="list the shipped problem files")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "list":
+            for path, text in shipped_problems():
+                rel = Path(path).relative_to(Path.cwd()) if Path(path).is_relative_to(Path.cwd()) else Path(path)
+                print(f"{str(rel):40s} {text}")
+            return 0
+        from .solve import solve
+
+        out = Path(args.out) if args.out else Path("results") / Path(args.problem).stem
+        solve(args.problem, out, force=args.force)
+        return 0
+    except WorkbenchError as exc:
+        print(f"workbench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("workbench: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

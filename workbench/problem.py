@@ -1,0 +1,256 @@
+"""Problem files: TOML loading, table inclusion and validation with precise errors.
+
+A problem file has a ``[problem]`` table (name, description), a ``[robot]`` table and
+one table per stage (``[manipulability]``, ``[plan]``, ...). Any table may say
+``from = "other.toml"`` to take that table from another file (relative paths are
+relative to the including file); its own keys then override the included ones.
+
+Values are read through :class:`Table`, whose accessors check types and shapes,
+evaluate arithmetic strings with :mod:`workbench.expr`, and raise
+:class:`~workbench.errors.ProblemError` naming the file, the dotted key and what was
+expected. ``Table.finish()`` rejects keys that no accessor asked for.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ProblemError
+from .expr import ExpressionError, evaluate
+
+_MISSING = object()
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class Table:
+    """A validated view of one TOML table: typed accessors plus an unknown-key check."""
+
+    def __init__(self, data: dict, file: Path | str, prefix: str, sources: dict[str, Path] | None = None) -> None:
+        self.data, self.file, self.prefix = data, str(file), prefix
+        self.sources = sources or {}  # key -> file it came from (inclusion)
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def error(self, name: str, expected: str, got: Any = _MISSING) -> ProblemError:
+        file = str(self.sources.get(name.split("[")[0], self.file))
+        return ProblemError(file, self.key(name), expected, None if got is _MISSING else _describe(got))
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def _get(self, name: str, default: Any) -> Any:
+        self.used.add(name)
+        if name in self.data:
+            return self.data[name]
+        if default is _MISSING:
+            raise self.error(name, "a value (this key is required)")
+        return default
+
+    def _number(self, value: Any, name: str, expected: str) -> float:
+        if isinstance(value, bool):
+            raise self.error(name, expected, value)
+        if isinstance(value, (int, float)):
+            if not math.isfinite(value):
+                raise self.error(name, expected, value)
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return evaluate(value)
+            except ExpressionError as exc:
+                raise self.error(name, str(exc), value) from None
+        raise self.error(name, expected, value)
+
+    def number(
+        self,
+        name: str,
+        default: Any = _MISSING,
+        *,
+        min: float | None = None,
+        max: float | None = None,
+        strict_min: bool = False,
+    ) -> float:
+        """A real number (or arithmetic string) within [min, max] (or (min, max] when strict)."""
+        value = self._get(name, default)
+        if value is None:
+            return None  # type: ignore[return-value]
+        x = self._number(value, name, "a number or an arithmetic string")
+        self._check_range(x, name, min, max, strict_min, value)
+        return x
+
+    def _check_range(self, x: float, name: str, lo: float | None, hi: float | None, strict: bool, got: Any) -> None:
+        if lo is not None and (x < lo or (strict and x <= lo)):
+            bound = f"> {lo:g}" if strict else f">= {lo:g}"
+            raise self.error(name, f"a number {bound}", got)
+        if hi is not None and x > hi:
+            raise self.error(name, f"a number <= {hi:g}", got)
+
+    def integer(self, name: str, default: Any = _MISSING, *, min: int | None = None) -> int:
+        value = self._get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(name, "an integer", value)
+        if min is not None and value < min:
+            raise self.error(name, f"an integer >= {min}", value)
+        return value
+
+    def string(self, name: str, default: Any = _MISSING, *, choices: tuple[str, ...] | None = None) -> str:
+        value = self._get(name, default)
+        if not isinstance(value, str):
+            raise self.error(name, "a string", value)
+        if choices is not None and value not in choices:
+            raise self.error(name, "one of " + ", ".join(repr(c) for c in choices), value)
+        return value
+
+    def strings(self, name: str, default: Any = _MISSING, *, choices: tuple[str, ...] | None = None) -> tuple[str, ...]:
+        """A non-empty list of strings, each one of ``choices`` when given."""
+        value = self._get(name, default)
+        what = "a non-empty list of strings" + (" from " + ", ".join(repr(c) for c in choices) if choices else "")
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+            raise self.error(name, what, value)
+        for i, v in enumerate(value):
+            if choices is not None and v not in choices:
+                raise self.error(f"{name}[{i}]", "one of " + ", ".join(repr(c) for c in choices), v)
+        return tuple(value)
+
+    def boolean(self, name: str, default: Any = _MISSING) -> bool:
+        value = self._get(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, "true or false", value)
+        return value
+
+    def vector(
+        self,
+        name: str,
+        size: int | None = None,
+        default: Any = _MISSING,
+        *,
+        min: float | None = None,
+        strict_min: bool = False,
+    ) -> np.ndarray:
+        """A list of numbers (of length ``size`` when given); a scalar is not accepted."""
+        value = self._get(name, default)
+        return self._vector(value, name, size, min, strict_min)
+
+    def _vector(
+        self, value: Any, name: str, size: int | None, lo: float | None = None, strict: bool = False
+    ) -> np.ndarray:
+        what = f"a list of {size} numbers" if size else "a list of numbers"
+        if isinstance(value, np.ndarray):
+            return value
+        if not isinstance(value, list) or (size is not None and len(value) != size) or not value:
+            raise self.error(name, what, value)
+        out = np.array(
+            [self._number(v, f"{name}[{i}]", "a number or an arithmetic string") for i, v in enumerate(value)]
+        )
+        for i, x in enumerate(out):
+            self._check_range(x, f"{name}[{i}]", lo, None, strict, value[i])
+        return out
+
+    def vector_or_scalar(
+        self, name: str, size: int, default: Any = _MISSING, *, min: float | None = None, strict_min: bool = False
+    ) -> np.ndarray:
+        """A list of ``size`` numbers, or one number used for all."""
+        value = self._get(name, default)
+        if isinstance(value, (list, np.ndarray)):
+            return self._vector(value, name, size, min, strict_min)
+        x = self._number(value, name, f"a number or a list of {size} numbers")
+        self._check_range(x, name, min, None, strict_min, value)
+        return np.full(size, x)
+
+    def matrix(self, name: str, cols: int | None = None, default: Any = _MISSING) -> np.ndarray:
+        """A non-empty list of rows of numbers, each of length ``cols``: shape (rows, cols)."""
+        value = self._get(name, default)
+        what = f"a list of lists of {cols} numbers" if cols else "a list of lists of numbers"
+        if not isinstance(value, list) or not value:
+            raise self.error(name, what, value)
+        rows = [self._vector(row, f"{name}[{i}]", cols) for i, row in enumerate(value)]
+        if len({len(r) for r in rows}) != 1:
+            raise self.error(name, what + " (rows of equal length)", value)
+        return np.array(rows)
+
+    def tables(self, name: str, default: Any = _MISSING) -> list[Table]:
+        """An array of tables ([[name]] in TOML)."""
+        value = self._get(name, default)
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.error(name, "an array of tables ([[...]])", value)
+        return [Table(v, self.sources.get(name, self.file), self.key(f"{name}[{i}]")) for i, v in enumerate(value)]
+
+    def table(self, name: str, default: Any = _MISSING) -> Table:
+        value = self._get(name, {} if default is _MISSING else default)
+        if not isinstance(value, dict):
+            raise self.error(name, "a table", value)
+        return Table(value, self.sources.get(name, self.file), self.key(name))
+
+    def finish(self) -> None:
+        """Raise on the first key that nothing read (a typo or an unsupported option)."""
+        for name in self.data:
+            if name not in self.used:
+                raise self.error(name, "no such key here; known keys: " + (", ".join(sorted(self.used)) or "none"))
+
+
+@dataclass(frozen=True)
+class ProblemFile:
+    """A parsed problem file: its path and its top-level tables (inclusions resolved)."""
+
+    path: Path
+    tables: dict[str, Table]
+
+    def table(self, name: str) -> Table | None:
+        return self.tables.get(name)
+
+
+def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
+    if not path.is_file():
+        where = str(referrer) if referrer else str(path)
+        raise ProblemError(where, key, "an existing problem file", str(path))
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(str(path), "", f"valid TOML ({exc})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProblemError(str(path), "", f"a readable UTF-8 file ({exc})") from None
+
+
+def _resolve_table(name: str, data: Any, path: Path, stack: tuple[Path, ...]) -> tuple[dict, dict[str, Path]]:
+    """Follow ``from = "file"`` of one table; returns merged data and each key's file."""
+    if not isinstance(data, dict):
+        raise ProblemError(str(path), name, "a table", _describe(data))
+    data = dict(data)
+    source = data.pop("from", None)
+    if source is None:
+        return data, {k: path for k in data}
+    if not isinstance(source, str):
+        raise ProblemError(str(path), f"{name}.from", "the path of another problem file", _describe(source))
+    other = (path.parent / source).resolve()
+    if other in stack:
+        raise ProblemError(str(path), f"{name}.from", "no circular inclusion", source)
+    other_doc = _read_toml(other, f"{name}.from", path)
+    if name not in other_doc:
+        raise ProblemError(str(path), f"{name}.from", f"a file with a [{name}] table", source)
+    base, sources = _resolve_table(name, other_doc[name], other, stack + (other,))
+    base.update(data)
+    sources.update({k: path for k in data})
+    return base, sources
+
+
+def read_problem_file(path: str | Path) -> ProblemFile:
+    """Parse a problem file and resolve every table's ``from`` inclusion."""
+    path = Path(path)
+    doc = _read_toml(path, "", None)
+    tables = {}
+    for name, data in doc.items():
+        merged, sources = _resolve_table(name, data, path, (path.resolve(),))
+        tables[name] = Table(merged, path, name, sources)
+    return ProblemFile(path=path, tables=tables)

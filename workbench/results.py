@@ -1,0 +1,98 @@
+"""Writing results: summary.json, CSV series and PNG plots, into a folder that appears whole.
+
+Everything is written into a temporary sibling folder which is renamed into place only
+when all files exist, so an interrupted or failed run leaves no partial result, and an
+existing result is replaced only when the caller allows it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from .errors import WorkbenchError
+from .stages import Series, StageResult
+
+PACKAGES = ("workbench", "casadi", "numpy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the packages the results depend on."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def check_destination(out: Path, force: bool) -> None:
+    """Refuse to overwrite an existing result unless ``force``; fail before solving."""
+    if out.exists() and not force:
+        raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError(f"{out}: exists and is not a folder")
+
+
+def write_series(path: Path, series: Series) -> None:
+    np.savetxt(path, series.data, delimiter=",", header=",".join(series.columns), comments="", fmt="%.10g")
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def _finite(value):
+    """Replace non-finite floats by None so the file stays valid JSON."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def write_results(out: Path, summary: dict, results: dict[str, StageResult], force: bool) -> list[str]:
+    """Write every stage's series and plots and summary.json; returns the file names."""
+    check_destination(out, force)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        files = []
+        for result in results.values():
+            for name, series in result.series.items():
+                write_series(tmp / name, series)
+                files.append(name)
+            for name, draw in result.plots.items():
+                draw(tmp / name)
+                files.append(name)
+        files.append("summary.json")
+        summary = dict(summary, files=sorted(files))
+        text = json.dumps(_finite(json.loads(json.dumps(summary, default=_json_default))), indent=2)
+        (tmp / "summary.json").write_text(text + "\n")
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return sorted(files)

@@ -1,0 +1,101 @@
+"""Solving a problem file: read and validate every table, run the stages, write results."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from . import __version__
+from .errors import ProblemError
+from .problem import ProblemFile, Table, read_problem_file
+from .results import check_destination, versions, write_results
+from .robots import Robot, load
+from .stages import Context, StageResult, registry
+
+TOP_LEVEL = ("problem", "robot")
+
+
+def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
+    """The ``[robot]`` table: ``model = "scara"`` (default) or the path of a URDF file."""
+    if t is None:
+        return load("scara")
+    model = t.string("model", "scara")
+    ee_frame = t.string("ee_frame", None) if t.has("ee_frame") else None
+    t.finish()
+    if model == "scara":
+        return load("scara")
+    path = Path(t.sources.get("model", t.file)).parent / model
+    if path.suffix.lower() != ".urdf":
+        raise t.error("model", "'scara' or the path of a .urdf file", model)
+    if not path.is_file():
+        raise t.error("model", "an existing URDF file", str(path))
+    return load(path, ee_frame)
+
+
+def stderr_progress(message: str) -> None:
+    print(f"workbench: {message}", file=sys.stderr, flush=True)
+
+
+def solve(
+    path: str | Path,
+    out: str | Path,
+    force: bool = False,
+    progress: Callable[[str], None] = stderr_progress,
+) -> dict:
+    """Solve the problem file ``path`` and write its results into the folder ``out``.
+
+    All tables are validated before any stage runs, so bad input fails fast and
+    nothing is written. Returns the summary (also written as summary.json).
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    check_destination(out, force)
+    problem = read_problem_file(path)
+    stages = registry()
+    for name, table in problem.tables.items():
+        if name not in TOP_LEVEL and name not in stages:
+            known = ", ".join(TOP_LEVEL + tuple(stages))
+            raise ProblemError(str(problem.path), name, f"a known table ({known})")
+    meta = problem.tables.get("problem") or Table({}, problem.path, "problem")
+    name = meta.string("name", problem.path.stem)
+    description = meta.string("description", "")
+    meta.finish()
+    robot = read_robot(problem.tables.get("robot"), problem)
+    specs = {}
+    for stage_name, stage in stages.items():
+        table = problem.tables.get(stage_name)
+        if table is None:
+            continue
+        for need in stage.needs:
+            if need not in problem.tables:
+                raise ProblemError(
+                    str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
+                )
+        specs[stage_name] = stage.read(table, robot, problem)
+    if not specs:
+        raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
+    results: dict[str, StageResult] = {}
+    timings = {}
+    ctx = Context(problem=problem, robot=robot, results=results, progress=progress)
+    for stage_name, spec in specs.items():
+        progress(f"{stage_name}: running")
+        t0 = time.perf_counter()
+        results[stage_name] = stages[stage_name].run(spec, ctx)
+        timings[stage_name] = time.perf_counter() - t0
+        progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+    summary = {
+        "problem": {"name": name, "file": str(problem.path), "description": description},
+        "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
+        **{k: r.metrics for k, r in results.items()},
+        "timings_s": timings,
+        "versions": versions() | {"workbench": __version__},
+    }
+    progress("writing results")
+    t0 = time.perf_counter()
+    write_results(out, summary, results, force)
+    timings["write"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - start
+    progress(f"wrote {out} in {timings['total']:.2f} s")
+    return summary

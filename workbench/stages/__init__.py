@@ -1,0 +1,65 @@
+"""Stages of a solve: each reads its table of the problem file and turns inputs into results.
+
+A stage is picked by the name of its table (``[manipulability]``, ``[plan]``, ...).
+``read`` validates the table (all errors before any computation), ``run`` computes,
+returning metrics for summary.json, CSV series, plots and a typed ``value`` that later
+stages use (the planner's TaskTrajectory feeds the IK, and so on).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..problem import ProblemFile, Table
+from ..robots import Robot
+
+
+@dataclass(frozen=True)
+class Series:
+    """A table of samples written as CSV: ``columns`` names, ``data`` (N, len(columns))."""
+
+    columns: tuple[str, ...]
+    data: np.ndarray
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """What a stage hands back: ``metrics`` (JSON-able), ``series`` and ``plots`` by file
+    name (a plot is a function drawing into the given PNG path), ``value`` for later stages."""
+
+    metrics: dict
+    series: dict[str, Series] = field(default_factory=dict)
+    plots: dict[str, Callable[[Path], None]] = field(default_factory=dict)
+    value: Any = None
+
+
+@dataclass
+class Context:
+    """Everything a running stage may use: the problem, the robot, earlier results, progress."""
+
+    problem: ProblemFile
+    robot: Robot
+    results: dict[str, StageResult]
+    progress: Callable[[str], None]
+
+
+class Stage(Protocol):
+    name: str
+    needs: tuple[str, ...]
+
+    def read(self, table: Table, robot: Robot, problem: ProblemFile) -> Any: ...
+
+    def run(self, spec: Any, ctx: Context) -> StageResult: ...
+
+
+def registry() -> dict[str, Stage]:
+    """The stages in the order they run; imported lazily (no work at import time)."""
+    from .manipulability import ManipulabilityStage
+
+    stages: list[Stage] = [ManipulabilityStage()]
+    return {s.name: s for s in stages}

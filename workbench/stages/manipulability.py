@@ -1,0 +1,170 @@
+"""The manipulability stage: ellipsoids at a set of end-effector positions (Fig. 2, Fig. 3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..manipulability import TASKS, Manipulability, ellipsoid_surface, manipulability
+from ..problem import ProblemFile, Table
+from ..robots import Robot
+from . import Context, Series, StageResult
+
+COLORS = {"velocity": "tab:red", "force": "tab:green", "dynamic": "tab:blue"}
+
+
+@dataclass(frozen=True)
+class ManipulabilitySpec:
+    """``configurations`` (K, n) to analyse, ``tasks`` to report, plot ``scale`` [m per unit]
+    per ellipsoid kind and ``clip`` [m] for infinite semi-axes."""
+
+    configurations: np.ndarray
+    tasks: tuple[str, ...]
+    scale: dict[str, float]
+    clip: float
+
+
+def _json_float(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _metrics(m: Manipulability) -> dict:
+    def ell(e) -> dict:
+        return {
+            "semi_axes": [_json_float(v) for v in e.semi_axes],
+            "axes": e.axes.T.round(12).tolist(),
+            "center": e.center.round(12).tolist(),
+        }
+
+    return {
+        "w": m.w,
+        "sigma_ratio": m.ratio,
+        "singular": m.singular,
+        "velocity": ell(m.velocity),
+        "force": ell(m.force),
+        "dynamic": ell(m.dynamic),
+    }
+
+
+class ManipulabilityStage:
+    name = "manipulability"
+    needs: tuple[str, ...] = ()
+
+    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> ManipulabilitySpec:
+        if t.has("positions") == t.has("configurations"):
+            raise t.error(
+                "positions", "exactly one of 'positions' (end-effector points) or 'configurations' (joint vectors)"
+            )
+        if t.has("configurations"):
+            Q = t.matrix("configurations", robot.n)
+        else:
+            P = t.matrix("positions", 3)
+            yaw = t.number("yaw", 0.0)
+            elbow = t.string("elbow", "up", choices=("up", "down"))
+            if robot.name != "scara":
+                raise t.error("positions", "joint 'configurations' (closed-form IK exists for the SCARA only)")
+            from ..robots.scara import inverse_kinematics
+
+            up = 1 if elbow == "up" else -1
+            Q = np.array(
+                [
+                    inverse_kinematics(robot, p, yaw, up, f"{t.file}: {t.key(f'positions[{i}]')}")
+                    for i, p in enumerate(P)
+                ]
+            )
+        tasks = t.strings("tasks", list(TASKS), choices=tuple(TASKS))
+        scale = t.table("scale")
+        spec = ManipulabilitySpec(
+            configurations=Q,
+            tasks=tasks,
+            scale={
+                k: scale.number(k, d, min=0.0, strict_min=True)
+                for k, d in (("velocity", 0.1), ("force", 0.1), ("dynamic", 0.02))
+            },
+            clip=t.number("clip", 0.4, min=0.0, strict_min=True),
+        )
+        scale.finish()
+        t.finish()
+        return spec
+
+    def run(self, spec: ManipulabilitySpec, ctx: Context) -> StageResult:
+        robot = ctx.robot
+        results = {task: [manipulability(robot, q, task) for q in spec.configurations] for task in spec.tasks}
+        P = robot.fk(spec.configurations)[:, :3, 3]
+        points = []
+        for k, q in enumerate(spec.configurations):
+            entry = {"q": q.tolist(), "ee_position": P[k].tolist()}
+            entry.update({task: _metrics(results[task][k]) for task in spec.tasks})
+            points.append(entry)
+        rows = []
+        for task in spec.tasks:
+            for k, m in enumerate(results[task]):
+                rows.append(
+                    [spec.tasks.index(task), k, *P[k], m.w, m.ratio, m.velocity.semi_axes[0], m.velocity.semi_axes[-1]]
+                )
+        series = Series(
+            ("task_index", "point", "x", "y", "z", "w", "sigma_ratio", "sigma_max", "sigma_min"), np.array(rows)
+        )
+        plots = {}
+        if "position" in spec.tasks:
+            plots["ellipsoids_3d.png"] = lambda path: _plot_3d(robot, spec, results["position"], P, path)
+        if "planar" in spec.tasks:
+            plots["ellipsoids_top.png"] = lambda path: _plot_top(robot, spec, results["planar"], P, path)
+        metrics = {
+            "tasks": list(spec.tasks),
+            "task_rows": {t: list(TASKS[t]) for t in spec.tasks},
+            "points": points,
+        }
+        return StageResult(metrics=metrics, series={"manipulability.csv": series}, plots=plots)
+
+
+def _plot_3d(robot: Robot, spec: ManipulabilitySpec, ms: list[Manipulability], P: np.ndarray, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(9, 7))
+    ax = fig.add_subplot(projection="3d")
+    for k, m in enumerate(ms):
+        sk = robot.skeleton(m.q)
+        ax.plot(sk[:, 0], sk[:, 1], sk[:, 2], color="0.35", lw=1.5, marker="o", ms=2)
+        for kind in ("velocity", "force", "dynamic"):
+            surf = ellipsoid_surface(getattr(m, kind), spec.scale[kind], spec.clip) + P[k]
+            ax.plot_wireframe(
+                surf[..., 0],
+                surf[..., 1],
+                surf[..., 2],
+                color=COLORS[kind],
+                lw=0.4,
+                alpha=0.6,
+                label=kind if k == 0 else None,
+            )
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("Velocity (red), force (green) and dynamic (blue) manipulability ellipsoids")
+    ax.legend(loc="upper left")
+    ax.set_box_aspect((1, 1, 0.6))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_top(robot: Robot, spec: ManipulabilitySpec, ms: list[Manipulability], P: np.ndarray, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    for k, m in enumerate(ms):
+        sk = robot.skeleton(m.q)
+        ax.plot(sk[:, 0], sk[:, 1], color="0.35", lw=1.5, marker="o", ms=3)
+        for kind in ("velocity", "force", "dynamic"):
+            curve = ellipsoid_surface(getattr(m, kind), spec.scale[kind], spec.clip, n=100) + P[k, :2]
+            ax.plot(curve[:, 0], curve[:, 1], color=COLORS[kind], lw=1.0, label=kind if k == 0 else None)
+        ax.annotate(f"w={m.w:.3f}", P[k, :2], textcoords="offset points", xytext=(4, -12), fontsize=7)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Manipulability ellipsoids, top view (planar task x, y)")
+    ax.legend()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
