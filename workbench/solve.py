@@ -54,7 +54,7 @@ def solve(
     check_destination(out, force)
     problem = read_problem_file(path)
     stages = registry()
-    for name, table in problem.tables.items():
+    for name in problem.tables:
         if name not in TOP_LEVEL and name not in stages:
             known = ", ".join(TOP_LEVEL + tuple(stages))
             raise ProblemError(str(problem.path), name, f"a known table ({known})")
