@@ -196,7 +196,8 @@ class Table:
         """Raise on the first key that nothing read (a typo or an unsupported option)."""
         for name in self.data:
             if name not in self.used:
-                raise self.error(name, "no such key here; known keys: " + (", ".join(sorted(self.used)) or "none"))
+                known = ", ".join(sorted(self.used)) or "none"
+                raise self.error(name, f"a known key ({known})", name)
 
 
 @dataclass(frozen=True)

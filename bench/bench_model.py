@@ -1,0 +1,247 @@
+"""Benchmark: workbench batch model evaluation vs a pinocchio Python loop vs roboticstoolbox-python.
+
+Evaluates, on the motorless SCARA and N random joint states (q uniform within the joint
+limits, dq and ddq standard normal, seeded), the end-effector pose and geometric Jacobian,
+the mass matrix and the inverse dynamics with
+
+1. workbench: one mapped CasADi call per quantity on the (N, 4) batch;
+2. pinocchio: a Python loop over the states on the same robot's URDF;
+3. roboticstoolbox-python (rtb): the same SCARA as a standard-DH ``DHRobot`` (ETS
+   ``fkine`` in batch, ``jacob0`` per state, ``inertia`` and ``rne`` in batch).
+
+The three models are cross-checked on a few states before anything is timed.
+
+Run from the repository root (needs the ``bench`` extra: roboticstoolbox-python, pin-pink)::
+
+    pip install -e .[bench]
+    python bench/bench_model.py [--states 30000] [--rtb-states 30000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from importlib.metadata import version
+
+import numpy as np
+import pinocchio as pin
+import roboticstoolbox as rtb
+
+from workbench import robots
+from workbench.robots import Robot
+from workbench.robots.scara import URDF_PATH, ScaraData, motorless_pi
+
+TOL_PIN = 1e-9
+TOL_RTB = 1e-6
+QUANTITIES = ("fk + J", "mass matrix", "inverse dynamics")
+
+
+def best_of(repeats: int, fn: Callable[..., object], *args: np.ndarray) -> float:
+    """Best wall time [s] of ``repeats`` calls of ``fn(*args)``."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(*args)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+# models -----------------------------------------------------------------------------
+
+
+def workbench_robot() -> Robot:
+    """The built-in SCARA without motors (links only, like the URDF)."""
+    r = robots.load("scara")
+    return r.with_pi(motorless_pi(r.pi))
+
+
+def rtb_robot(robot: Robot, d: ScaraData) -> rtb.DHRobot:
+    """The SCARA as a standard-DH rtb robot with the link data of ``d`` and no motor terms.
+
+    DH link frames sit at the distal end of each link (workbench: at the joint axis), so
+    the centres of mass of links 1 and 2 are at x = l - a; inertias are about the COM.
+    """
+    lo, hi = robot.limits.q_min, robot.limits.q_max
+    motorless = {"Jm": 0.0, "G": 1.0, "B": 0.0, "Tc": [0.0, 0.0]}
+    links = [
+        rtb.RevoluteDH(a=d.a1, m=d.m_l1, r=[d.l1 - d.a1, 0, 0], I=[d.I_l1_xy, d.I_l1, d.I_l1], qlim=[lo[0], hi[0]], **motorless),
+        rtb.RevoluteDH(a=d.a2, m=d.m_l2, r=[d.l2 - d.a2, 0, 0], I=[d.I_l2_xy, d.I_l2, d.I_l2], qlim=[lo[1], hi[1]], **motorless),
+        rtb.PrismaticDH(theta=0.0, m=d.m_l3, r=[0, 0, d.l3], I=[d.I_l3_xy, d.I_l3_xy, d.I_l3], qlim=[lo[2], hi[2]], **motorless),
+        rtb.RevoluteDH(m=d.m_l4, r=[0, 0, d.l4], I=[d.I_l4_xy, d.I_l4_xy, d.I_l4], qlim=[lo[3], hi[3]], **motorless),
+    ]  # fmt: skip
+    # rtb's gravity is the gravitational acceleration in the base frame (default [0, 0, -9.81])
+    return rtb.DHRobot(links, name="scara-dh", gravity=[0.0, 0.0, -9.81])
+
+
+# evaluators: each returns (T, J), M, tau as (N, 4, 4), (N, 6, 4), (N, 4, 4), (N, 4) ---------------
+
+
+def wb_kin(r: Robot, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """workbench pose and Jacobian of a batch."""
+    return r.fk(Q), r.jacobian(Q)
+
+
+def pin_kin(model: pin.Model, data: pin.Data, fid: int, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """pinocchio pose and Jacobian (LOCAL_WORLD_ALIGNED), one state at a time."""
+    N = Q.shape[0]
+    T, J = np.empty((N, 4, 4)), np.empty((N, 6, model.nv))
+    for k in range(N):
+        q = Q[k]
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        T[k] = data.oMf[fid].homogeneous
+        J[k] = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+    return T, J
+
+
+def pin_mass(model: pin.Model, data: pin.Data, Q: np.ndarray) -> np.ndarray:
+    """pinocchio CRBA, one state at a time (upper triangle is what crba guarantees)."""
+    M = np.empty((Q.shape[0], model.nv, model.nv))
+    for k in range(Q.shape[0]):
+        M[k] = pin.crba(model, data, Q[k])
+    return M
+
+
+def pin_rnea(model: pin.Model, data: pin.Data, Q: np.ndarray, DQ: np.ndarray, DDQ: np.ndarray) -> np.ndarray:
+    """pinocchio RNEA, one state at a time."""
+    tau = np.empty_like(Q)
+    for k in range(Q.shape[0]):
+        tau[k] = pin.rnea(model, data, Q[k], DQ[k], DDQ[k])
+    return tau
+
+
+def rtb_kin(ets: rtb.ETS, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """rtb pose (ETS.fkine takes a batch) and Jacobian (ETS.jacob0 only one state: a
+    (N, n) argument silently returns the Jacobian of the first row)."""
+    T = np.asarray(ets.fkine(Q).A).reshape(-1, 4, 4)
+    J = np.empty((Q.shape[0], 6, Q.shape[1]))
+    for k in range(Q.shape[0]):
+        J[k] = ets.jacob0(Q[k])
+    return T, J
+
+
+def rtb_mass(robot: rtb.DHRobot, Q: np.ndarray) -> np.ndarray:
+    """rtb inertia matrix (batch argument; loops over the states in Python internally)."""
+    return np.asarray(robot.inertia(Q)).reshape(-1, robot.n, robot.n)
+
+
+def rtb_rne(robot: rtb.DHRobot, Q: np.ndarray, DQ: np.ndarray, DDQ: np.ndarray) -> np.ndarray:
+    """rtb inverse dynamics (batch argument: one call of the C frne)."""
+    return np.asarray(robot.rne(Q, DQ, DDQ)).reshape(-1, robot.n)
+
+
+# cross-check -------------------------------------------------------------------------
+
+
+def upper_to_full(M: np.ndarray) -> np.ndarray:
+    """Symmetric matrices from their upper triangles (pinocchio's crba contract)."""
+    U = np.triu(M)
+    return U + np.swapaxes(np.triu(M, 1), -1, -2)
+
+
+def cross_check(results: dict[str, tuple], ref: str = "workbench") -> bool:
+    """Print max |difference| to ``ref`` of every quantity; True if all are within tolerance."""
+    (T0, J0), M0, tau0 = results[ref]
+    ok = True
+    print("cross-check on", T0.shape[0], "states, max |difference| to workbench:")
+    for name, ((T, J), M, tau) in results.items():
+        if name == ref:
+            continue
+        tol = TOL_PIN if name == "pinocchio" else TOL_RTB
+        diffs = {
+            "fk position": np.abs(T[:, :3, 3] - T0[:, :3, 3]).max(),
+            "fk rotation": np.abs(T[:, :3, :3] - T0[:, :3, :3]).max(),
+            "jacobian": np.abs(J - J0).max(),
+            "mass matrix": np.abs(M - M0).max(),
+            "inverse dynamics": np.abs(tau - tau0).max(),
+        }
+        cells = "  ".join(f"{k} {v:.1e}" for k, v in diffs.items())
+        good = all(v <= tol for v in diffs.values())
+        ok &= good
+        print(f"  {name:<10} {cells}  (tol {tol:.0e}: {'ok' if good else 'FAIL'})")
+    return ok
+
+
+# main ----------------------------------------------------------------------------------
+
+
+def main() -> None:
+    """Cross-check the three models, time them and print the table."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--states", type=int, default=30_000, help="number of random joint states")
+    ap.add_argument(
+        "--rtb-states", type=int, default=None, help="time rtb on this many states and scale (default: all)"
+    )
+    ap.add_argument("--repeats", type=int, default=3, help="best of this many repeats")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    N, R = args.states, args.repeats
+    N_rtb = min(args.rtb_states or N, N)
+
+    r = workbench_robot()
+    rng = np.random.default_rng(args.seed)
+    Q = rng.uniform(r.limits.q_min, r.limits.q_max, size=(N, r.n))
+    DQ, DDQ = rng.standard_normal((N, r.n)), rng.standard_normal((N, r.n))
+
+    model = pin.buildModelFromUrdf(str(URDF_PATH))
+    data = model.createData()
+    fid = model.nframes - 1
+    dh = rtb_robot(r, ScaraData())
+    ets = dh.ets()
+
+    evaluators: dict[str, tuple[Callable, Callable, Callable]] = {
+        "workbench": (lambda Q: wb_kin(r, Q), r.mass_matrix, r.inverse_dynamics),
+        "pinocchio": (
+            lambda Q: pin_kin(model, data, fid, Q),
+            lambda Q: pin_mass(model, data, Q),
+            lambda Q, DQ, DDQ: pin_rnea(model, data, Q, DQ, DDQ),
+        ),
+        "rtb": (lambda Q: rtb_kin(ets, Q), lambda Q: rtb_mass(dh, Q), lambda Q, DQ, DDQ: rtb_rne(dh, Q, DQ, DDQ)),
+    }
+
+    print(
+        f"SCARA without motors, {N:,} random states (seed {args.seed}); versions: workbench {version('workbench')}, "
+        f"casadi {version('casadi')}, pinocchio {pin.__version__}, roboticstoolbox {version('roboticstoolbox-python')}"
+    )
+    print(f"pinocchio end-effector frame: {model.frames[fid].name!r}; rtb ETS: {ets}")
+
+    # cross-check (the workbench call on 20 states also builds those functions)
+    n_chk = 20
+    qc, dqc, ddqc = Q[:n_chk], DQ[:n_chk], DDQ[:n_chk]
+    results = {name: (kin(qc), mass(qc), rnea(qc, dqc, ddqc)) for name, (kin, mass, rnea) in evaluators.items()}
+    kin_p, M_p, tau_p = results["pinocchio"]
+    results["pinocchio"] = (kin_p, upper_to_full(M_p), tau_p)
+    if not cross_check(results):
+        raise SystemExit("models disagree: not timing")
+
+    # warm-up of the batch size used below (builds and caches the mapped CasADi functions)
+    t0 = time.perf_counter()
+    wb_kin(r, Q), r.mass_matrix(Q), r.inverse_dynamics(Q, DQ, DDQ)
+    print(f"workbench warm-up (build Function.map({N}) of fk, J, B, tau): {time.perf_counter() - t0:.3f} s")
+
+    # timing
+    times: dict[str, list[float]] = {}
+    for name, (kin, mass, rnea) in evaluators.items():
+        n_states = N_rtb if name == "rtb" else N
+        q, dq, ddq = Q[:n_states], DQ[:n_states], DDQ[:n_states]
+        scale = N / n_states
+        t = [best_of(R, kin, q), best_of(R, mass, q), best_of(R, rnea, q, dq, ddq)]
+        times[name] = [x * scale for x in t]
+
+    # table
+    rtb_note = "all states" if N_rtb == N else f"timed on {N_rtb:,} states, scaled x{N / N_rtb:g}"
+    print(f"\nseconds for {N:,} states, best of {R} (rtb: {rtb_note})")
+    head = f"{'quantity':<18}{'workbench':>11}{'pinocchio loop':>16}{'rtb':>10}{'pin/wb':>9}{'rtb/wb':>9}"
+    print(head)
+    print("-" * len(head))
+    rows = [*QUANTITIES, "total"]
+    for i, q_name in enumerate(rows):
+        wb, pn, rt = (sum(times[k]) if q_name == "total" else times[k][i] for k in ("workbench", "pinocchio", "rtb"))
+        print(f"{q_name:<18}{wb:>11.4f}{pn:>16.4f}{rt:>10.4f}{pn / wb:>9.1f}{rt / wb:>9.1f}")
+    us = {k: sum(v) / N * 1e6 for k, v in times.items()}
+    print("per state, total [us]: " + ", ".join(f"{k} {v:.2f}" for k, v in us.items()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""Manipulability ellipsoids against their definitions (report Section 2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fixtures import planar3r, random_states, scara
+from workbench.manipulability import TASKS, manipulability, task_jacobian
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_velocity_and_force_semi_axes_are_reciprocal(task):
+    """Theorem 1: M_f = M_v^-1, so the force semi-axes are 1 / the velocity ones, same axes."""
+    robot = scara()
+    for q in random_states(robot, 10, seed=1)[0]:
+        m = manipulability(robot, q, task)
+        assert np.allclose(m.force.semi_axes * m.velocity.semi_axes, 1.0, rtol=1e-12)
+        assert np.allclose(m.force.axes, m.velocity.axes)
+        # the quadratic forms: v^T (J J^T)^-1 v = 1 on the velocity surface, f^T J J^T f = 1 on the force one
+        J = task_jacobian(robot.jacobian(q), task)
+        for i in range(J.shape[0]):
+            v = m.velocity.semi_axes[i] * m.velocity.axes[:, i]
+            f = m.force.semi_axes[i] * m.force.axes[:, i]
+            assert math.isclose(v @ np.linalg.solve(J @ J.T, v), 1.0, rel_tol=1e-9)
+            assert math.isclose(f @ (J @ J.T) @ f, 1.0, rel_tol=1e-9)
+
+
+def test_measure_w_is_sqrt_det_and_a1_a2_sin_theta2_for_the_scara():
+    robot = scara()
+    for q in random_states(robot, 10, seed=2)[0]:
+        for task in TASKS:
+            J = task_jacobian(robot.jacobian(q), task)
+            m = manipulability(robot, q, task)
+            assert math.isclose(m.w, math.sqrt(np.linalg.det(J @ J.T)), rel_tol=1e-9)
+            assert math.isclose(
+                m.ratio,
+                np.linalg.svd(J, compute_uv=False).min() / np.linalg.svd(J, compute_uv=False).max(),
+                rel_tol=1e-9,
+            )
+        assert math.isclose(manipulability(robot, q, "planar").w, 0.25 * abs(math.sin(q[1])), rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("theta2", [0.0, math.pi], ids=["outstretched", "retracted"])
+def test_ellipsoids_degenerate_at_the_outstretched_and_retracted_arm(theta2):
+    """The velocity ellipse collapses to a segment (no radial velocity), and the force
+    ellipse grows without bound along the arm."""
+    robot = scara()
+    q = np.array([0.4, theta2, 0.5, 0.0])
+    m = manipulability(robot, q, "planar")
+    assert m.singular and m.w <= 1e-12
+    assert m.velocity.semi_axes[-1] <= 1e-12 and m.velocity.semi_axes[0] > 0.1
+    assert math.isinf(m.force.semi_axes[-1]) and math.isfinite(m.force.semi_axes[0])
+    radial = np.array([math.cos(0.4), math.sin(0.4)])
+    assert math.isclose(abs(m.velocity.axes[:, -1] @ radial), 1.0, rel_tol=1e-9)
+    # in 3D (position task) the velocity ellipsoid becomes a flat ellipse, normal to the arm
+    m3 = manipulability(robot, q, "position")
+    assert m3.velocity.semi_axes[-1] <= 1e-12 and m3.velocity.semi_axes[1] > 0.1
+    if theta2 == math.pi:  # retracted: tangential speed a1 - a2 = 0 from theta1, so only theta2 moves the tip
+        assert math.isclose(m.velocity.semi_axes[0], 0.5, rel_tol=1e-12)
+
+
+def test_dynamic_ellipsoid_agrees_with_its_definition():
+    """Semi-axes from the SVD of J B^-1 against (a) the eigenvalues of the quadratic form
+    J^-T B^T B J^-1 for the square 4x4 task, and (b) the support function of the image of
+    the unit torque sphere, sampled."""
+    robot = scara()
+    rng = np.random.default_rng(3)
+    for q in random_states(robot, 5, seed=3)[0]:
+        m = manipulability(robot, q, "position_yaw")
+        J, B = task_jacobian(robot.jacobian(q), "position_yaw"), robot.mass_matrix(q)
+        Jinv = np.linalg.inv(J)
+        form = Jinv.T @ B.T @ B @ Jinv
+        assert np.allclose(np.sort(1 / np.sqrt(np.linalg.eigvalsh(form))), np.sort(m.dynamic.semi_axes), rtol=1e-9)
+        tau = rng.normal(size=(20000, 4))
+        tau /= np.linalg.norm(tau, axis=1, keepdims=True)
+        acc = np.linalg.solve(B, tau.T).T @ J.T
+        for i in range(4):
+            reach = np.max(acc @ m.dynamic.axes[:, i])
+            assert reach <= m.dynamic.semi_axes[i] * (1 + 1e-12)
+            assert reach >= 0.98 * m.dynamic.semi_axes[i]
+        assert np.allclose(m.dynamic.center, -J @ np.linalg.solve(B, robot.gravity(q)))
+
+
+def test_redundant_arm_planar_task():
+    robot = planar3r()
+    q = np.array([0.3, 0.9, -0.6])
+    m = manipulability(robot, q, "planar")
+    assert m.velocity.semi_axes.shape == (2,) and not m.singular
+    J = task_jacobian(robot.jacobian(q), "planar")
+    assert np.allclose(np.sort(m.velocity.semi_axes**2), np.sort(np.linalg.eigvalsh(J @ J.T)))

@@ -1,0 +1,341 @@
+"""The robot model against identities, finite differences, hand derivations and pinocchio."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from fixtures import ROOT, planar3r, random_states, scara, scara_motorless, scara_urdf
+from workbench import robots
+from workbench.errors import UnreachableError, WorkbenchError
+from workbench.robots.chain import lagrangian_dynamics
+from workbench.robots.scara import URDF_PATH, ScaraData, inverse_kinematics, urdf
+
+SPATIAL = ROOT / "tests" / "data" / "spatial3.urdf"
+ALL = [scara, scara_motorless, planar3r, lambda: robots.load(SPATIAL)]
+IDS = ["scara", "scara-motorless", "planar3r", "spatial3"]
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_regressor_times_pi_equals_lagrangian_torque(make):
+    robot = make()
+    q, dq, ddq = random_states(robot, 50, seed=1)
+    Y = robot.regressor(q, dq, ddq)
+    B, C, g = robot.mass_matrix(q), robot.coriolis(q, dq), robot.gravity(q)
+    lagrange = np.einsum("kij,kj->ki", B, ddq) + np.einsum("kij,kj->ki", C, dq) + g
+    assert rel(Y @ robot.pi, lagrange) <= 1e-9
+    # and the Newton-Euler inverse dynamics is the same torque
+    assert rel(robot.inverse_dynamics(q, dq, ddq), lagrange) <= 1e-9
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_mass_matrix_symmetric_positive_definite_and_equal_to_kinetic_energy_hessian(make):
+    import casadi as ca
+
+    robot = make()
+    q, _, _ = random_states(robot, 30, seed=2)
+    B = robot.mass_matrix(q)
+    assert np.max(np.abs(B - B.transpose(0, 2, 1))) <= 1e-12
+    assert np.min(np.linalg.eigvalsh(B)) > 0
+    qs, dqs = ca.SX.sym("q", robot.n), ca.SX.sym("dq", robot.n)
+    hessian = ca.Function("B", [qs], [lagrangian_dynamics(robot.chain, qs, dqs, robot.pi).B])
+    for k in range(5):
+        assert rel(B[k], np.array(hessian(q[k]))) <= 1e-12
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_bdot_minus_2c_is_skew_symmetric(make):
+    robot = make()
+    q, dq, _ = random_states(robot, 20, seed=3)
+    h = 1e-6
+    for k in range(len(q)):
+        Bdot = (robot.mass_matrix(q[k] + h * dq[k]) - robot.mass_matrix(q[k] - h * dq[k])) / (2 * h)
+        N = Bdot - 2 * robot.coriolis(q[k], dq[k])
+        assert np.max(np.abs(N + N.T)) <= 1e-7 * max(1.0, np.max(np.abs(Bdot)))
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_geometric_jacobian_equals_finite_differences_of_fk(make):
+    robot = make()
+    q, _, _ = random_states(robot, 10, seed=4)
+    h = 1e-6
+    for qk in q:
+        J = robot.jacobian(qk)
+        R = robot.fk(qk)[:3, :3]
+        for i in range(robot.n):
+            e = np.zeros(robot.n)
+            e[i] = h
+            Tp, Tm = robot.fk(qk + e), robot.fk(qk - e)
+            assert np.allclose((Tp[:3, 3] - Tm[:3, 3]) / (2 * h), J[:3, i], atol=1e-8)
+            W = (Tp[:3, :3] - Tm[:3, :3]) / (2 * h) @ R.T  # skew(omega)
+            assert np.allclose([W[2, 1], W[0, 2], W[1, 0]], J[3:, i], atol=1e-8)
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_jdot_dq_equals_finite_differences(make):
+    robot = make()
+    q, dq, _ = random_states(robot, 5, seed=5)
+    h = 1e-6
+    for qk, dqk in zip(q, dq, strict=True):
+        Jdot = (robot.jacobian(qk + h * dqk) - robot.jacobian(qk - h * dqk)) / (2 * h)
+        assert np.allclose(robot.jdot_dq(qk, dqk), Jdot @ dqk, atol=1e-7)
+
+
+@pytest.mark.parametrize("make", ALL, ids=IDS)
+def test_forward_dynamics_inverts_inverse_dynamics(make):
+    robot = make()
+    q, dq, ddq = random_states(robot, 20, seed=6)
+    tau = robot.inverse_dynamics(q, dq, ddq)
+    assert rel(robot.forward_dynamics(q, dq, tau), ddq) <= 1e-9
+
+
+def test_energy_balance_under_free_motion():
+    """With tau = 0, d/dt (T + U) = 0: integrate one short RK4 step and compare."""
+    robot = scara()
+    q = np.array([0.3, 1.1, 0.5, -0.4])
+    dq = np.array([1.0, -0.7, 0.3, 2.0])
+
+    def energy(q, dq):
+        B = robot.mass_matrix(q)
+        m3 = robot.pi[2] + robot.pi[3] + robot.pi[15]  # masses lifted by d3
+        return 0.5 * dq @ B @ dq + m3 * 9.81 * q[2]
+
+    def f(x):
+        return np.concatenate([x[4:], robot.forward_dynamics(x[:4], x[4:], np.zeros(4))])
+
+    x, dt = np.concatenate([q, dq]), 1e-3
+    e0 = energy(q, dq)
+    for _ in range(20):
+        k1 = f(x)
+        k2 = f(x + dt / 2 * k1)
+        k3 = f(x + dt / 2 * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert abs(energy(x[:4], x[4:]) - e0) <= 1e-9 * abs(e0)
+
+
+def test_batch_equals_single_calls():
+    robot = scara()
+    q, dq, ddq = random_states(robot, 7, seed=7)
+    for name, args in (("fk", (q,)), ("jacobian", (q,)), ("mass_matrix", (q,)), ("regressor", (q, dq, ddq))):
+        batch = getattr(robot, name)(*args)
+        for k in range(len(q)):
+            assert np.array_equal(batch[k], getattr(robot, name)(*(a[k] for a in args)))
+
+
+def test_bad_shapes_raise_a_clear_error():
+    with pytest.raises(WorkbenchError, match=r"inputs must all be \(4,\) or \(N, 4\)"):
+        scara().fk(np.zeros(3))
+
+
+# --- the SCARA against the report ------------------------------------------------------
+
+
+def test_fk_at_hand_computed_configurations():
+    robot = scara()
+    # outstretched along x, d3 = 0.5
+    T = robot.fk(np.array([0.0, 0.0, 0.5, 0.0]))
+    assert np.allclose(T, [[1, 0, 0, 1.0], [0, 1, 0, 0], [0, 0, 1, 0.5], [0, 0, 0, 1]], atol=1e-15)
+    # elbow at 90 deg: tip at (a1, a2), yaw = theta1 + theta2 + theta4
+    T = robot.fk(np.array([0.0, math.pi / 2, 0.3, 0.25]))
+    yaw = math.pi / 2 + 0.25
+    assert np.allclose(T[:3, 3], [0.5, 0.5, 0.3], atol=1e-15)
+    assert np.allclose(T[:2, :2], [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]], atol=1e-15)
+    # first point of Table 1 through the closed-form IK and back
+    p = np.array([0.8 / math.sqrt(2) + 0.2, 0.8 / math.sqrt(2), 13 / 25])
+    for elbow in (1, -1):
+        q = inverse_kinematics(robot, p, 0.3, elbow)
+        T = robot.fk(q)
+        assert np.allclose(T[:3, 3], p, atol=1e-14)
+        assert math.isclose(math.atan2(T[1, 0], T[0, 0]), 0.3, abs_tol=1e-14)
+
+
+def test_jacobian_is_appendix_a2():
+    robot = scara()
+    a1 = a2 = 0.5
+    for t1, t2, d3, t4 in random_states(robot, 5, seed=8)[0]:
+        s1, c1, s12, c12 = math.sin(t1), math.cos(t1), math.sin(t1 + t2), math.cos(t1 + t2)
+        J = [
+            [-a1 * s1 - a2 * s12, -a2 * s12, 0, 0],
+            [a1 * c1 + a2 * c12, a2 * c12, 0, 0],
+            [0, 0, 1, 0],
+            [0, 0, 0, 0],
+            [0, 0, 0, 0],
+            [1, 1, 0, 1],
+        ]
+        assert np.allclose(robot.jacobian(np.array([t1, t2, d3, t4])), J, atol=1e-15)
+
+
+def test_ik_rejects_unreachable_points():
+    with pytest.raises(UnreachableError, match="outside"):
+        inverse_kinematics(scara(), np.array([1.2, 0.0, 0.5]))
+    with pytest.raises(UnreachableError, match="d3 range"):
+        inverse_kinematics(scara(), np.array([0.7, 0.0, 2.0]))
+
+
+def hand_regressor(q, dq, ddq, d: ScaraData, g0: float = 9.81) -> np.ndarray:
+    """Appendix A, Eq. (24), derived again by hand, with its misprints corrected and motor 3
+    on link 2 (it turns with theta1 + theta2 and does not move with d3)."""
+    a1, a2 = d.a1, d.a2
+    _, t2, _, _ = q
+    d1, d2, _, _ = dq
+    dd1, dd2, dd3, dd4 = ddq
+    s2, c2 = math.sin(t2), math.cos(t2)
+    kr1, kr2, kr3, kr4 = d.kr
+    Y = np.zeros((4, 20))
+    tip = [  # a point mass at the end of link 2 (link 3, link 4, motor 4 and motor 3)
+        (a1**2 + a2**2) * dd1 + a2**2 * dd2 + a1 * a2 * (2 * dd1 + dd2) * c2 - a1 * a2 * d2 * (2 * d1 + d2) * s2,
+        a2**2 * (dd1 + dd2) + a1 * a2 * dd1 * c2 + a1 * a2 * d1**2 * s2,
+    ]
+    Y[0, 1] = Y[0, 13] = a1**2 * dd1  # link 2 and motor 2 at the elbow
+    for col in (2, 3, 14, 15):
+        Y[0, col], Y[1, col] = tip
+    Y[2, 2] = Y[2, 3] = Y[2, 15] = g0 + dd3  # motor 3 (col 14) does not move with d3
+    Y[0, 5] = a1 * (2 * dd1 + dd2) * c2 - a1 * d2 * (2 * d1 + d2) * s2
+    Y[1, 5] = a1 * dd1 * c2 + a1 * d1**2 * s2
+    Y[0, 8] = dd1
+    Y[0, 9] = Y[1, 9] = Y[0, 10] = Y[1, 10] = dd1 + dd2
+    Y[0, 11] = Y[1, 11] = Y[3, 11] = dd1 + dd2 + dd4
+    Y[0, 16] = kr1**2 * dd1
+    Y[0, 17], Y[1, 17] = dd1 + kr2 * dd2, kr2 * dd1 + kr2**2 * dd2
+    s3, s4 = dd1 + dd2 + kr3 * dd3, dd1 + dd2 + kr4 * dd4
+    Y[0, 18] = Y[1, 18] = s3
+    Y[2, 18] = kr3 * s3
+    Y[0, 19] = Y[1, 19] = s4
+    Y[3, 19] = kr4 * s4
+    return Y
+
+
+def test_regressor_equals_corrected_appendix_a():
+    robot, d = scara(), ScaraData()
+    q, dq, ddq = random_states(robot, 20, seed=9)
+    for k in range(len(q)):
+        assert np.allclose(robot.regressor(q[k], dq[k], ddq[k]), hand_regressor(q[k], dq[k], ddq[k], d), atol=1e-12)
+
+
+def test_printed_appendix_a_entries_that_hold():
+    """Entries of Eqs. (19) and (22) that the report prints right, with our default data."""
+    robot, d = scara(), ScaraData()
+    q = np.array([0.4, -1.2, 0.5, 0.3])
+    B, g = robot.mass_matrix(q), robot.gravity(q)
+    assert math.isclose(B[0, 2], d.I_m3 * d.k_r3, rel_tol=1e-12)  # b13
+    assert math.isclose(B[1, 2], d.I_m3 * d.k_r3, rel_tol=1e-12)  # b23
+    assert math.isclose(B[0, 3], d.I_l4 + d.I_m4 * d.k_r4, rel_tol=1e-12)  # b14
+    assert math.isclose(B[3, 3], d.I_l4 + d.I_m4 * d.k_r4**2, rel_tol=1e-12)  # b44
+    # b33 and g3 without m_m3: motor 3 rides on link 2 (the report adds m_m3 to both)
+    assert math.isclose(B[2, 2], d.I_m3 * d.k_r3**2 + d.m_l3 + d.m_l4 + d.m_m4, rel_tol=1e-12)
+    assert np.allclose(g, [0, 0, (d.m_l3 + d.m_l4 + d.m_m4) * 9.81, 0], atol=1e-12)
+
+
+# --- pinocchio ---------------------------------------------------------------------------
+
+
+def pin_model(path):
+    model = pin.buildModelFromUrdf(str(path))
+    return model, model.createData()
+
+
+def test_motorless_scara_equals_pinocchio_crba_and_rnea():
+    model, data = pin_model(URDF_PATH)
+    robot = scara_motorless()
+    q, dq, ddq = random_states(robot, 30, seed=10)
+    for k in range(len(q)):
+        B = pin.crba(model, data, q[k])
+        B = np.triu(B) + np.triu(B, 1).T
+        assert np.max(np.abs(robot.mass_matrix(q[k]) - B)) <= 1e-9
+        assert (
+            np.max(np.abs(robot.inverse_dynamics(q[k], dq[k], ddq[k]) - pin.rnea(model, data, q[k], dq[k], ddq[k])))
+            <= 1e-9
+        )
+
+
+def test_motor_terms_differ_from_pinocchio_armature_by_the_rotor_coupling_only():
+    """Pinocchio with motor masses on the carrying links and armature k_r^2 I_m misses
+    exactly sum_i I_mi (s_i s_i^T - k_ri^2 e_i e_i^T), s_i the rotor's spin map."""
+    d = ScaraData()
+    model, data = pin_model(URDF_PATH)
+    for jid, (mass, x) in ((1, (d.m_m2, d.a1)), (2, (d.m_m3, d.a2)), (3, (d.m_m4, 0.0))):
+        placement = pin.SE3(np.eye(3), np.array([x, 0.0, 0.0]))
+        model.appendBodyToJoint(jid, pin.Inertia(mass, np.zeros(3), np.zeros((3, 3))), placement)
+    model.armature = d.kr**2 * np.array([d.I_m1, d.I_m2, d.I_m3, d.I_m4])
+    data = model.createData()
+    spin = np.array([[d.k_r1, 0, 0, 0], [1, d.k_r2, 0, 0], [1, 1, d.k_r3, 0], [1, 1, 0, d.k_r4]])
+    Im = np.array([d.I_m1, d.I_m2, d.I_m3, d.I_m4])
+    coupling = sum(
+        Im[i] * (np.outer(spin[i], spin[i]) - d.kr[i] ** 2 * np.outer(np.eye(4)[i], np.eye(4)[i])) for i in range(4)
+    )
+    assert np.max(np.abs(coupling)) > 1e-3  # the coupling is not negligible
+    robot = scara()
+    q, dq, ddq = random_states(robot, 10, seed=11)
+    for k in range(len(q)):
+        B = pin.crba(model, data, q[k])
+        B = np.triu(B) + np.triu(B, 1).T
+        assert np.max(np.abs(robot.mass_matrix(q[k]) - B - coupling)) <= 1e-9
+        tau = pin.rnea(model, data, q[k], dq[k], ddq[k]) + coupling @ ddq[k]  # constant coupling: no C term
+        assert np.max(np.abs(robot.inverse_dynamics(q[k], dq[k], ddq[k]) - tau)) <= 1e-9
+
+
+def test_scara_urdf_through_pinocchio_equals_casadi_scara_without_motors():
+    assert URDF_PATH.read_text() == urdf(), "scara.urdf is stale: regenerate it with workbench.robots.scara.urdf()"
+    a, b = scara_urdf(), scara_motorless()
+    q, dq, ddq = random_states(a, 20, seed=12)
+    for name, args in (("fk", (q,)), ("jacobian", (q,)), ("mass_matrix", (q,)), ("inverse_dynamics", (q, dq, ddq))):
+        assert np.max(np.abs(getattr(a, name)(*args) - getattr(b, name)(*args))) <= 1e-9
+
+
+@pytest.mark.parametrize(
+    "path", [SPATIAL, ROOT / "workbench" / "robots" / "planar3r.urdf"], ids=["spatial3", "planar3r"]
+)
+def test_urdf_robot_equals_pinocchio(path):
+    robot = robots.load(path)
+    model, data = pin_model(path)
+    fid = model.nframes - 1
+    q, dq, ddq = random_states(robot, 20, seed=13)
+    for k in range(len(q)):
+        pin.forwardKinematics(model, data, q[k], dq[k], ddq[k])
+        pin.updateFramePlacements(model, data)
+        assert np.max(np.abs(robot.fk(q[k]) - data.oMf[fid].homogeneous)) <= 1e-12
+        J = pin.computeFrameJacobian(model, data, q[k], fid, pin.LOCAL_WORLD_ALIGNED)
+        assert np.max(np.abs(robot.jacobian(q[k]) - J)) <= 1e-12
+        B = pin.crba(model, data, q[k])
+        assert np.max(np.abs(robot.mass_matrix(q[k]) - (np.triu(B) + np.triu(B, 1).T))) <= 1e-9
+        assert (
+            np.max(np.abs(robot.inverse_dynamics(q[k], dq[k], ddq[k]) - pin.rnea(model, data, q[k], dq[k], ddq[k])))
+            <= 1e-9
+        )
+        assert np.max(np.abs(robot.gravity(q[k]) - pin.computeGeneralizedGravity(model, data, q[k]))) <= 1e-9
+        C = pin.computeCoriolisMatrix(model, data, q[k], dq[k])
+        assert np.max(np.abs(robot.coriolis(q[k], dq[k]) @ dq[k] - C @ dq[k])) <= 1e-9
+        Y = pin.computeJointTorqueRegressor(model, data, q[k], dq[k], ddq[k])
+        assert np.max(np.abs(robot.regressor(q[k], dq[k], ddq[k]) - Y)) <= 1e-9
+        # classical acceleration of the end effector: J ddq + dJ dq
+        pin.forwardKinematics(model, data, q[k], dq[k], np.zeros(robot.n))
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        assert np.max(np.abs(robot.jdot_dq(q[k], dq[k]) - np.concatenate([acc.linear, acc.angular]))) <= 1e-9
+
+
+def test_casadi_functions_are_exposed_for_optimization():
+    import casadi as ca
+
+    robot = scara()
+    q = ca.SX.sym("q", 4)
+    w = ca.sqrt(ca.det(robot.fn.jacobian(q)[:3, :] @ robot.fn.jacobian(q)[:3, :].T))
+    dw = ca.Function("dw", [q], [ca.gradient(w, q)])
+    # w = a1 a2 |sin theta2|, so dw/dtheta2 = a1 a2 cos theta2 for theta2 in (0, pi)
+    assert np.allclose(np.array(dw([0.1, 0.7, 0.5, 0.0])).ravel(), [0, 0.25 * math.cos(0.7), 0, 0], atol=1e-12)
+
+
+def test_missing_and_invalid_urdf_give_workbench_errors(tmp_path):
+    with pytest.raises(WorkbenchError, match="URDF file not found"):
+        robots.load(tmp_path / "none.urdf")
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot><link name='a'>")
+    with pytest.raises(WorkbenchError, match="not a valid URDF"):
+        robots.load(bad)
