@@ -78,8 +78,8 @@ def rtb_robot(robot: Robot, d: ScaraData) -> rtb.DHRobot:
 
 
 def wb_kin(r: Robot, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """workbench pose and Jacobian of a batch."""
-    return r.fk(Q), r.jacobian(Q)
+    """workbench pose and Jacobian of a batch, from one evaluation that shares subexpressions."""
+    return r.kinematics(Q)
 
 
 def pin_kin(model: pin.Model, data: pin.Data, fid: int, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -128,6 +128,8 @@ def test_batch_equals_single_calls():
         batch = getattr(robot, name)(*args)
         for k in range(len(q)):
             assert np.array_equal(batch[k], getattr(robot, name)(*(a[k] for a in args)))
+    T, J = robot.kinematics(q)
+    assert np.array_equal(T, robot.fk(q)) and np.array_equal(J, robot.jacobian(q))
 
 
 def test_bad_shapes_raise_a_clear_error():

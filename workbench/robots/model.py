@@ -2,8 +2,8 @@
 
 Every quantity exists twice: as a CasADi ``Function`` in ``robot.fn`` (for use inside
 optimization problems) and as a numpy method. A method takes ``(n,)`` inputs for one
-state or ``(N, n)`` inputs for N states; batches go through ``Function.map`` so no
-Python loop runs over the samples.
+state or ``(N, n)`` inputs for N states; batches go through ``Function.map`` and the
+zero-copy buffers of :mod:`workbench.batch`, so no Python loop runs over the samples.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from ..batch import BatchFunction
 from ..errors import WorkbenchError
 from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
 
@@ -34,6 +35,7 @@ class Functions:
     """CasADi Functions of the robot (inputs and outputs are column vectors/matrices)."""
 
     fk: ca.Function  # q -> T (4x4)
+    kinematics: ca.Function  # q -> T (4x4), J (6xn), sharing their subexpressions
     jacobian: ca.Function  # q -> J (6xn)
     jdot_dq: ca.Function  # q, dq -> dJ dq (6x1)
     mass_matrix: ca.Function  # q -> B (nxn)
@@ -84,6 +86,7 @@ class Robot:
         q, dq, ddq, tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
         pi_sym = ca.SX.sym("pi", p)
         J = geometric_jacobian(self.chain, q)
+        T = ee_pose(self.chain, q)
         dyn = lagrangian_dynamics(self.chain, q, dq, self.pi)
         tau_id = newton_euler(self.chain, q, dq, ddq, self.pi)
         h = ca.substitute(tau_id, ddq, ca.DM.zeros(n))  # C dq + g
@@ -96,7 +99,8 @@ class Robot:
             return ca.Function(name, inputs, [ca.densify(ca.cse(output))], names, [out])
 
         return Functions(
-            fk=fun("fk", [q], ee_pose(self.chain, q), ["q"], "T"),
+            fk=fun("fk", [q], T, ["q"], "T"),
+            kinematics=ca.Function("kinematics", [q], [ca.densify(e) for e in ca.cse([T, J])], ["q"], ["T", "J"]),
             jacobian=fun("jacobian", [q], J, ["q"], "J"),
             jdot_dq=fun("jdot_dq", [q, dq], ca.jtimes(J @ dq, q, dq), ["q", "dq"], "Jdot_dq"),
             mass_matrix=fun("mass_matrix", [q], B, ["q"], "B"),
@@ -126,6 +130,10 @@ class Robot:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Geometric Jacobian (6, n), linear rows first, base frame; (N, 6, n) in batch."""
         return self._call("jacobian", q)
+
+    def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(fk(q), jacobian(q))`` from one evaluation (they share their trigonometry)."""
+        return self._call("kinematics", q)
 
     def jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """dJ/dt dq (6,), the velocity-product term of the end-effector acceleration."""
@@ -161,36 +169,12 @@ class Robot:
         return self._call("skeleton", q).T if np.ndim(q) == 1 else self._call("skeleton", q).transpose(0, 2, 1)
 
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
-        """Evaluate ``fn.<name>`` through CasADi's zero-copy buffer interface.
-
-        Inputs (N, n) in C order are the column-major (n, N) matrices the map expects,
-        and the (rows, N*cols) output is written straight into an (N, cols, rows) array,
-        so no DM conversion runs (it costs more than the evaluation itself).
-        """
-        arrays = [np.ascontiguousarray(a, dtype=float) for a in args]
+        arrays = [np.asarray(a, dtype=float) for a in args]
         shapes = {a.shape for a in arrays}
         if len(shapes) != 1 or arrays[0].ndim not in (1, 2) or arrays[0].shape[-1] != self.n:
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
-        single = arrays[0].ndim == 1
-        N = 1 if single else arrays[0].shape[0]
-        f: ca.Function = getattr(self.fn, name)
-        rows, cols = f.size_out(0)
-        out = np.empty((N, cols, rows))
-        if N > 0:
-            buf, evaluate = self._buffer(name, N)
-            for i, a in enumerate(arrays):
-                buf.set_arg(i, memoryview(a))
-            buf.set_res(0, memoryview(out))
-            evaluate()
-        out = out.transpose(0, 2, 1)
-        if cols == 1:
-            out = out[:, :, 0]
-        return out[0] if single else out
-
-    def _buffer(self, name: str, N: int):
-        cache = self.__dict__.setdefault("_buffers", {})
-        if (name, N) not in cache:
-            f = getattr(self.fn, name)
-            cache[(name, N)] = (f if N == 1 else f.map(N)).buffer()
-        return cache[(name, N)]
+        cache = self.__dict__.setdefault("_batch", {})
+        if name not in cache:
+            cache[name] = BatchFunction(getattr(self.fn, name))
+        return cache[name](*arrays, batch=arrays[0].ndim == 2)

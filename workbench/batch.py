@@ -1,0 +1,63 @@
+"""Batch evaluation of CasADi Functions over N samples, without a Python loop or DM copies.
+
+``Function.map(N)`` evaluates a Function on N columns in C++; CasADi's buffer interface
+(``Function.buffer()``) then lets numpy memory be its input and output directly. An
+``(N, k)`` C-ordered array is the column-major ``(k, N)`` matrix the map expects, and
+the ``(rows, N*cols)`` output is written into an ``(N, cols, rows)`` array. Converting
+through ``DM`` instead costs more than the evaluation itself for small expressions.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class BatchFunction:
+    """A CasADi Function evaluated on one sample or on N samples at once.
+
+    Inputs: one array per Function input, each ``(k_i,)`` for one sample or ``(N, k_i)``
+    for N samples (scalar inputs may be ``()`` / ``(N,)``). Each output comes back as
+    ``(rows, cols)``, ``(rows,)`` for a column, or with a leading N; a Function with
+    several outputs returns a tuple.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        self.f = f
+        self._buffers: dict[int, tuple] = {}
+        self.in_sizes = [f.numel_in(i) for i in range(f.n_in())]
+
+    def _buffer(self, N: int):
+        if N not in self._buffers:
+            self._buffers[N] = (self.f if N == 1 else self.f.map(N)).buffer()
+        return self._buffers[N]
+
+    def __call__(self, *args: np.ndarray, batch: bool | None = None) -> np.ndarray:
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in args]
+        if len(arrays) != len(self.in_sizes):
+            raise ValueError(f"{self.f.name()}: expected {len(self.in_sizes)} inputs, got {len(arrays)}")
+        first = arrays[0]
+        if batch is None:
+            batch = first.ndim == 2 or (self.in_sizes[0] == 1 and first.ndim == 1 and first.size != 1)
+        N = first.shape[0] if batch else 1
+        for a, k in zip(arrays, self.in_sizes, strict=True):
+            if a.size != N * k:
+                raise ValueError(
+                    f"{self.f.name()}: inputs must hold {k} values per sample for {N} samples, got shape {a.shape}"
+                )
+        shapes = [self.f.size_out(i) for i in range(self.f.n_out())]
+        outs = [np.empty((N, cols, rows)) for rows, cols in shapes]
+        if N:
+            buf, evaluate = self._buffer(N)
+            for i, a in enumerate(arrays):
+                buf.set_arg(i, memoryview(a))
+            for i, out in enumerate(outs):
+                buf.set_res(i, memoryview(out))
+            evaluate()
+        results = []
+        for out, (_, cols) in zip(outs, shapes, strict=True):
+            out = out.transpose(0, 2, 1)
+            if cols == 1:
+                out = out[:, :, 0]
+            results.append(out if batch else out[0])
+        return results[0] if len(results) == 1 else tuple(results)
