@@ -19,12 +19,15 @@ class ProblemError(WorkbenchError):
     ``expected``: what the key should hold; ``got``: what was found (optional).
     """
 
-    def __init__(self, file: str, key: str, expected: str, got: str | None = None) -> None:
+    def __init__(self, file: str, key: str, expected: str, got: str | None = None, message: str | None = None) -> None:
         self.file, self.key, self.expected, self.got = file, key, expected, got
         where = f"{file}: {key}" if key else file
-        msg = f"{where}: expected {expected}"
-        if got is not None:
-            msg += f", got {got}"
+        if message is not None:  # a finding that is not a type error ("radius cannot join ...")
+            msg = f"{where}: {message}"
+        else:
+            msg = f"{where}: expected {expected}"
+            if got is not None:
+                msg += f", got {got}"
         super().__init__(msg)
 
 

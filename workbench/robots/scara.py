@@ -209,6 +209,36 @@ def inverse_kinematics(
     return np.array([th1, th2, z, phi - th1 - th2])
 
 
+def inverse_kinematics_sx(robot: Robot, p, phi, elbow: int = 1):
+    """The closed-form IK as a CasADi expression (for NLPs): q (4,) from p (3,) and phi."""
+    import casadi as ca
+
+    a1, a2 = robot.info["a1"], robot.info["a2"]
+    c2 = (p[0] ** 2 + p[1] ** 2 - a1**2 - a2**2) / (2 * a1 * a2)
+    s2 = elbow * ca.sqrt(1 - c2**2)
+    th2 = ca.atan2(s2, c2)
+    th1 = ca.atan2(p[1], p[0]) - ca.atan2(a2 * s2, a1 + a2 * c2)
+    return ca.vertcat(th1, th2, p[2], phi - th1 - th2)
+
+
+def inverse_kinematics_batch(
+    robot: Robot, P: np.ndarray, phi: np.ndarray, elbow: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form IK of N samples: q (N, 4) and a mask (N,) of the reachable ones.
+
+    theta1 is unwrapped along the samples so that a continuous path gives continuous joints.
+    """
+    a1, a2 = robot.info["a1"], robot.info["a2"]
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    c2 = (x**2 + y**2 - a1**2 - a2**2) / (2 * a1 * a2)
+    ok = (np.abs(c2) <= 1 + 1e-12) & (z >= robot.limits.q_min[2] - 1e-12) & (z <= robot.limits.q_max[2] + 1e-12)
+    c2 = np.clip(c2, -1.0, 1.0)
+    s2 = elbow * np.sqrt(1 - c2**2)
+    th2 = np.arctan2(s2, c2)
+    th1 = np.unwrap(np.arctan2(y, x) - np.arctan2(a2 * s2, a1 + a2 * c2))
+    return np.column_stack([th1, th2, z, phi - th1 - th2]), ok
+
+
 def urdf(data: ScaraData | None = None) -> str:
     """URDF text of the SCARA's links (no motors: URDF has no rotor model)."""
     d = data or ScaraData()

@@ -60,6 +60,7 @@ class Stage(Protocol):
 def registry() -> dict[str, Stage]:
     """The stages in the order they run; imported lazily (no work at import time)."""
     from .manipulability import ManipulabilityStage
+    from .plan import PlanStage
 
-    stages: list[Stage] = [ManipulabilityStage()]
+    stages: list[Stage] = [ManipulabilityStage(), PlanStage()]
     return {s.name: s for s in stages}

@@ -1,0 +1,363 @@
+r"""Timing the planned path against the robot's limits: trapezoid NLP, TOPP-RA, Ruckig.
+
+* :func:`time_optimal_trapezoids`: a CasADi NLP (IPOPT) choosing each segment's
+  duration and phase fractions to minimize the total time, with the joint velocity,
+  acceleration and torque limits imposed at samples inside every phase of every
+  segment, through the robot's inverse kinematics and inverse dynamics.
+* :func:`toppra_retime`: TOPP-RA on the joint path of the planned trajectory, piece by
+  piece between path points (where the motion stops), with the constant-acceleration
+  parametrizer (toppra's default output exceeds the acceleration limits between grid
+  points).
+* :func:`ruckig_retime`: jerk-limited point-to-point motions through the joint
+  configurations of the points (Ruckig's intermediate waypoints need its cloud API,
+  so each segment is one call); via points are passed with the planned joint velocity.
+
+:func:`check_limits` resamples any joint trajectory densely and reports the largest
+ratio of each quantity to its limit, so that every timing is judged the same way.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverError
+from ..robots import Limits, Robot
+from ..trajectory import JointTrajectory
+from .planner import Path, Z
+from .timing import trapezoid
+
+IK = Callable[[ca.SX, ca.SX], ca.SX]  # (p (3,), phi) -> q (n,), symbolic
+
+
+@dataclass(frozen=True)
+class LimitCheck:
+    """Largest |value| / limit over the samples, per quantity and joint (n,) each."""
+
+    dq: np.ndarray
+    ddq: np.ndarray
+    tau: np.ndarray
+    peak_jerk: np.ndarray  # (n,) largest |d ddq / dt| by finite differences [unit/s^3]
+
+    @property
+    def worst(self) -> float:
+        return float(max(self.dq.max(), self.ddq.max(), self.tau.max()))
+
+    def as_dict(self) -> dict:
+        return {
+            "max_dq_ratio": self.dq.tolist(),
+            "max_ddq_ratio": self.ddq.tolist(),
+            "max_tau_ratio": self.tau.tolist(),
+            "worst_ratio": self.worst,
+            "peak_jerk": self.peak_jerk.tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class Retiming:
+    """A timing of the path: ``duration`` [s], the sampled joint trajectory, its limit
+    check, solver status and wall time [s]."""
+
+    method: str
+    duration: float
+    trajectory: JointTrajectory
+    check: LimitCheck
+    status: str
+    solve_s: float
+    detail: dict
+
+
+def check_limits(robot: Robot, traj: JointTrajectory, limits: Limits) -> LimitCheck:
+    """Ratios of |dq|, |ddq| and |tau| (inverse dynamics of the samples) to the limits."""
+    tau = robot.inverse_dynamics(traj.q, traj.dq, traj.ddq)
+    dt = np.diff(traj.t)
+    jerk = np.abs(np.diff(traj.ddq, axis=0) / dt[:, None]).max(axis=0) if len(dt) else np.zeros(robot.n)
+    return LimitCheck(
+        dq=np.abs(traj.dq).max(axis=0) / limits.dq_max,
+        ddq=np.abs(traj.ddq).max(axis=0) / limits.ddq_max,
+        tau=np.abs(tau).max(axis=0) / limits.tau_max,
+        peak_jerk=jerk,
+    )
+
+
+def joint_state_function(robot: Robot, ik: IK) -> ca.Function:
+    """(x, dx, ddx) of the task [p, phi] -> (q, dq, ddq, tau), through the symbolic IK and the
+    analytic Jacobian (rows x, y, z, yaw of the geometric one; exact for rotations about z0)."""
+    x, dx, ddx = ca.SX.sym("x", 4), ca.SX.sym("dx", 4), ca.SX.sym("ddx", 4)
+    q = ik(x[:3], x[3])
+    J = robot.fn.jacobian(q)[[0, 1, 2, 5], :]
+    dq = ca.solve(J, dx)
+    ddq = ca.solve(J, ddx - robot.fn.jdot_dq(q, dq)[[0, 1, 2, 5]])
+    tau = robot.fn.inverse_dynamics(q, dq, ddq)
+    return ca.Function("joint_state", [x, dx, ddx], [q, dq, ddq, tau])
+
+
+def time_optimal_trapezoids(
+    robot: Robot,
+    path: Path,
+    ik: IK,
+    limits: Limits,
+    samples_per_phase: int = 12,
+    optimize_phases: bool = True,
+    margin: float = 0.0,
+    rate: float = 1000.0,
+    sample: Callable[[Path, np.ndarray, np.ndarray, np.ndarray], JointTrajectory] | None = None,
+    ipopt: dict | None = None,
+    expand: bool = False,
+) -> Retiming:
+    """Minimize sum T_k over segment durations (and phase fractions) subject to the limits.
+
+    The geometry stays that of ``path``; the advances stay fractions of the durations.
+    ``margin``: the limits are tightened by this fraction inside the NLP, so that the
+    dense resampling stays within the true limits between samples. ``sample`` turns the
+    optimal timing into a sampled joint trajectory (the stage passes the planner's).
+    """
+    if not path.planar:
+        raise SolverError("plan.time_optimal", "unsupported", "the trapezoid NLP needs orientations about z0")
+    K = len(path.segments)
+    T0 = np.array([path.points[k + 1].t - path.points[k].t for k in range(K)])
+    adv = np.array([path.points[k].advance for k in range(K)])
+    pa0 = np.array([s.profile.pa for s in path.segments])
+    pd0 = np.array([s.profile.pd for s in path.segments])
+    opti = ca.Opti()
+    T = opti.variable(K)
+    pa = opti.variable(K) if optimize_phases else ca.DM(pa0)
+    pd = opti.variable(K) if optimize_phases else ca.DM(pd0)
+    starts, D, t_k = [], [], ca.MX(path.points[0].t)
+    for k in range(K):
+        starts.append(t_k - adv[k] * T[k])
+        D.append(T[k] * (1 + adv[k]))
+        t_k = t_k + T[k]
+    joint = joint_state_function(robot, ik)
+    fr = np.linspace(0.002, 0.998, samples_per_phase)
+    columns = []
+    for k in range(K):
+        # a sample in segment k's window sees only segments k-1, k, k+1 move (the others
+        # are done or not started: build_path and the constraints below keep it so)
+        task, near = _local_task(path, k)
+        ta, td = pa[k] * D[k], pd[k] * D[k]
+        ts = [
+            starts[k] + lo + f * length for lo, length in ((0, ta), (ta, D[k] - ta - td), (D[k] - td, td)) for f in fr
+        ]
+        w = ca.vertcat(*[ca.vertcat(starts[j], D[j], pa[j], pd[j]) for j in near])
+        M = len(ts)
+        X, dX, ddX = task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M))
+        columns.append(joint.map(M)(X, dX, ddX)[1:])
+    dq, ddq, tau = (ca.horzcat(*[c[i] for c in columns]) for i in range(3))
+    M = dq.shape[1]
+    scale = 1.0 - margin
+    for value, lim in ((dq, limits.dq_max), (ddq, limits.ddq_max), (tau, limits.tau_max)):
+        bound = ca.repmat(ca.DM(lim * scale), 1, M)
+        opti.subject_to(opti.bounded(-bound, value, bound))
+    opti.subject_to(opti.bounded(0.05 * T0, T, 20 * T0))
+    if optimize_phases:
+        opti.subject_to(opti.bounded(0.05, pa, 0.5))
+        opti.subject_to(opti.bounded(0.05, pd, 0.5))
+    times = [ca.MX(path.points[0].t)]
+    for k in range(K):
+        times.append(times[-1] + T[k])
+    for k in range(1, K):
+        opti.subject_to(starts[k] >= times[k - 1] + 1e-3)  # only neighbours overlap
+    opti.minimize(ca.sum1(T))
+    opti.set_initial(T, T0)
+    if optimize_phases:
+        opti.set_initial(pa, pa0)
+        opti.set_initial(pd, pd0)
+    opti.solver(
+        "ipopt",
+        {"expand": expand, "print_time": False},
+        {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"} | (ipopt or {}),
+    )
+    t0 = time.perf_counter()
+    try:
+        sol = opti.solve()
+        status = sol.stats()["return_status"]
+        value = sol.value
+    except RuntimeError:
+        status = opti.stats()["return_status"]
+        raise SolverError(
+            "plan.time_optimal", status, "no timing of these trapezoids meets the joint limits (check [plan.limits])"
+        ) from None
+    solve_s = time.perf_counter() - t0
+    Tv = np.atleast_1d(value(T))
+    pav = np.atleast_1d(value(pa)) if optimize_phases else pa0
+    pdv = np.atleast_1d(value(pd)) if optimize_phases else pd0
+    traj = sample(path, Tv, pav, pdv) if sample else None
+    check = check_limits(robot, traj, limits) if traj is not None else None
+    return Retiming(
+        method="trapezoid-nlp",
+        duration=float(Tv.sum()),
+        trajectory=traj,
+        check=check,
+        status=status,
+        solve_s=solve_s,
+        detail={
+            "durations_s": Tv.tolist(),
+            "accel_percent": (100 * pav).tolist(),
+            "decel_percent": (100 * pdv).tolist(),
+            "samples": M,
+            "iterations": int(opti.stats()["iter_count"]),
+        },
+    )
+
+
+def _local_task(path: Path, k: int) -> tuple[ca.Function, list[int]]:
+    """(t, windows of segments k-1..k+1) -> (x, dx, ddx) of the task [p, phi] in segment k's window."""
+    K = len(path.segments)
+    near = [j for j in (k - 1, k, k + 1) if 0 <= j < K]
+    t, w = ca.SX.sym("t"), ca.SX.sym("w", 4 * len(near))
+    base = near[0]
+    p = ca.DM(path.points[base].p)
+    first = path.points[0]
+    phi = first.angle * float(first.axis @ Z) / float(np.linalg.norm(first.axis))
+    phi += sum(seg.rot_angle * float(seg.rot_axis @ Z) for seg in path.segments[:base])
+    for i, j in enumerate(near):
+        start, D, pa, pd = (w[4 * i + c] for c in range(4))
+        sigma = trapezoid(t - start, D, pa, pd)
+        seg = path.segments[j]
+        p = p + seg.geometry.position(sigma) - ca.DM(path.points[j].p)
+        phi = phi + sigma * seg.rot_angle * float(seg.rot_axis @ Z)
+    x = ca.vertcat(p, phi)
+    dx = ca.jacobian(x, t)
+    return ca.Function(f"task{k}", [t, w], [x, dx, ca.jacobian(dx, t)]), near
+
+
+def toppra_retime(
+    robot: Robot,
+    traj: JointTrajectory,
+    stops: list[float],
+    limits: Limits,
+    rate: float = 1000.0,
+    gridpoints_per_piece: int = 1001,
+) -> Retiming:
+    """TOPP-RA over the joint path of ``traj``, one piece between consecutive ``stops`` [s].
+
+    Each piece is a cubic spline of the joint path against its joint-space arc length
+    (scaled by the velocity limits), knots every 20 ms of the planned motion.
+    """
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    toppra.setup_logging("ERROR")
+    n = robot.n
+    vel = constraint.JointVelocityConstraint(np.column_stack([-limits.dq_max, limits.dq_max]))
+    acc = constraint.JointAccelerationConstraint(np.column_stack([-limits.ddq_max, limits.ddq_max]))
+    tau = constraint.JointTorqueConstraint(
+        lambda q, dq, ddq: robot.inverse_dynamics(q, dq, ddq),
+        np.column_stack([-limits.tau_max, limits.tau_max]),
+        np.zeros(n),
+    )
+    pieces, total, t_offset = [], 0.0, 0.0
+    t0 = time.perf_counter()
+    grid = 0
+    for a, b in zip(stops[:-1], stops[1:], strict=True):
+        mask = (traj.t >= a - 1e-9) & (traj.t <= b + 1e-9)
+        Q = traj.q[mask][:: max(1, int(round(0.02 * rate)))]  # a knot every 20 ms
+        if not np.array_equal(Q[-1], traj.q[mask][-1]):
+            Q = np.vstack([Q, traj.q[mask][-1]])
+        ds = np.linalg.norm(np.diff(Q, axis=0) / limits.dq_max, axis=1)
+        keep = np.concatenate([[True], ds > 1e-9])
+        Q, s = Q[keep], np.concatenate([[0.0], np.cumsum(ds[keep[1:]])])
+        s = s / s[-1]
+        geo = toppra.SplineInterpolator(s, Q, bc_type="not-a-knot")
+        gridpoints = np.linspace(0, 1, gridpoints_per_piece)
+        instance = algo.TOPPRA([vel, acc, tau], geo, gridpoints=gridpoints, parametrizer="ParametrizeConstAccel")
+        jt = instance.compute_trajectory(0, 0)
+        if jt is None:
+            raise SolverError(
+                "plan.time_optimal (toppra)",
+                "infeasible",
+                f"no parametrization of the piece from {a:g} s to {b:g} s meets the limits",
+            )
+        grid += len(gridpoints)
+        pieces.append((t_offset, jt))
+        t_offset += jt.duration
+        total += jt.duration
+    solve_s = time.perf_counter() - t0
+    t = np.arange(int(np.floor(total * rate)) + 1) / rate
+    if t[-1] < total:
+        t = np.append(t, total)
+    q, dq, ddq = (np.empty((len(t), n)) for _ in range(3))
+    for k, (off, jt) in enumerate(pieces):
+        end = off + jt.duration
+        m = (t >= off) & ((t < end) if k < len(pieces) - 1 else (t <= end + 1e-12))
+        tl = np.clip(t[m] - off, 0, jt.duration)
+        q[m], dq[m], ddq[m] = jt.eval(tl), jt.evald(tl), jt.evaldd(tl)
+    out = JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
+    return Retiming(
+        "toppra",
+        total,
+        out,
+        check_limits(robot, out, limits),
+        "ok",
+        solve_s,
+        {"pieces": len(pieces), "gridpoints": grid},
+    )
+
+
+def ruckig_retime(
+    robot: Robot,
+    waypoints: np.ndarray,
+    velocities: np.ndarray,
+    limits: Limits,
+    jerk_max: np.ndarray,
+    rate: float = 1000.0,
+) -> Retiming:
+    """Jerk-limited motions through ``waypoints`` (K, n), passing each with ``velocities`` (K, n)."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+
+    n = robot.n
+    otg = Ruckig(n)
+    pieces, total = [], 0.0
+    t0 = time.perf_counter()
+    for k in range(len(waypoints) - 1):
+        inp = InputParameter(n)
+        inp.current_position, inp.target_position = waypoints[k].tolist(), waypoints[k + 1].tolist()
+        inp.current_velocity, inp.target_velocity = velocities[k].tolist(), velocities[k + 1].tolist()
+        inp.current_acceleration = inp.target_acceleration = [0.0] * n
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = (
+            limits.dq_max.tolist(),
+            limits.ddq_max.tolist(),
+            jerk_max.tolist(),
+        )
+        tr = Trajectory(n)
+        result = otg.calculate(inp, tr)
+        if result not in (Result.Working, Result.Finished):
+            raise SolverError("plan.time_optimal (ruckig)", str(result), f"segment {k + 1}")
+        pieces.append((total, tr))
+        total += tr.duration
+    solve_s = time.perf_counter() - t0
+    t = np.arange(int(np.floor(total * rate)) + 1) / rate
+    if t[-1] < total:
+        t = np.append(t, total)
+    q, dq, ddq = (np.empty((len(t), n)) for _ in range(3))
+    starts = np.array([off for off, _ in pieces])
+    idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(pieces) - 1)
+    for i, ti in enumerate(t):
+        off, tr = pieces[idx[i]]
+        q[i], dq[i], ddq[i] = tr.at_time(min(ti - off, tr.duration))
+    out = JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
+    return Retiming(
+        "ruckig",
+        total,
+        out,
+        check_limits(robot, out, limits),
+        "ok",
+        solve_s,
+        {"segments": len(pieces), "jerk_max": jerk_max.tolist()},
+    )
+
+
+def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:
+    """d sigma_k / dt of every segment at times ``t`` (N,): (N, K), for speed-profile plots."""
+    ts = ca.SX.sym("t")
+    rates = [ca.jacobian(trapezoid(ts - s.start, s.profile.D, s.profile.pa, s.profile.pd), ts) for s in path.segments]
+    f = ca.Function("rates", [ts], [ca.vertcat(*rates)])
+    from ..batch import BatchFunction
+
+    return BatchFunction(f)(t, batch=True)
