@@ -42,3 +42,17 @@ def random_states(robot: robots.Robot, count: int, seed: int = 0) -> tuple[np.nd
     lo, hi = robot.limits.q_min, robot.limits.q_max
     q = lo + (hi - lo) * rng.random((count, robot.n))
     return q, rng.normal(size=(count, robot.n)), rng.normal(size=(count, robot.n))
+
+
+@lru_cache
+def stairway_spec():
+    """The plan stage's spec of problems/stairway.toml (path, limits, options)."""
+    from workbench.problem import read_problem_file
+    from workbench.stages.plan import PlanStage
+
+    problem = read_problem_file(PROBLEMS / "stairway.toml")
+    return PlanStage().read(problem.tables["plan"], scara(), problem)
+
+
+def stairway_path():
+    return stairway_spec().path

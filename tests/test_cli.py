@@ -146,3 +146,75 @@ def test_console_script_prints_no_traceback(tmp_path):
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and proc.stderr.strip().count("\n") == 0
+
+
+STAIRWAY = (PROBLEMS / "stairway.toml").read_text()
+
+PLAN_BAD = {
+    "non-increasing-time": (
+        ("t = 5\n", "t = 0\n"),
+        "plan.points[1] (point 2): time 0 s must be later than the previous point's 0 s",
+    ),
+    "radius-too-small": (
+        ("radius = 0.08", "radius = 0.05"),
+        "plan.segments[3] (segment 4): radius 0.05 m cannot join points 4 and 5",
+    ),
+    "plane-off-points": (
+        ("plane = [0, 1, 0]", "plane = [0, 0, 1]"),
+        "plan.segments[3] (segment 4): the plane with normal [0.0, 0.0, 1.0] through point 4 does not contain point 5",
+    ),
+    "advance-out-of-range": (
+        ("advance = 20", "advance = 120"),
+        "plan.points[8] (point 9): advance must lie in [0, 100] %",
+    ),
+    "point-out-of-reach": (
+        ('position = ["7/10", 0, "1/2"]', 'position = ["17/10", 0, "1/2"]'),
+        "plan.points[2] (point 3) [1.7, 0, 0.5] is out of reach",
+    ),
+    # (m_l3 + m_l4 + m_m4) g = 4 kg * 9.81 m/s^2 = 39.24 N
+    "no-timing-meets-limits": (
+        ("[plan.time_optimal]", "[plan.limits]\ntau_max = [120, 60, 10, 10]\n\n[plan.time_optimal]"),
+        "joint d3 needs 39.24 to hold point 1 against gravity, more than its limit 10",
+    ),
+    "unknown-point-key": (
+        ('type = "via"\nadvance = 30\nangle = "pi/6"', 'type = "via"\nadvanse = 30\nangle = "pi/6"'),
+        "plan.points[3].advanse: expected a known key",
+    ),
+    "bad-radius-type": (
+        ("radius = 0.18", 'radius = "r"'),
+        "plan.segments[7].radius: expected only the constants pi and e",
+    ),
+    "unknown-segment-kind": (
+        ('kind = "line"', 'kind = "bezier"'),
+        "plan.segments[2].kind: expected one of 'line', 'circle', 'spline'",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(PLAN_BAD))
+def test_bad_plan_input_names_the_point_or_segment(case, tmp_path, capsys):
+    (old, new), message = PLAN_BAD[case]
+    assert old in STAIRWAY
+    path = tmp_path / "stairway.toml"
+    path.write_text(STAIRWAY.replace(old, new, 1).replace("enabled = true", "enabled = false"))
+    out = tmp_path / "out"
+    rc, _, err = run(["solve", path, "--out", out], capsys)
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1 and message in lines[0], err
+    assert str(path) in lines[0]
+    assert not out.exists()
+
+
+def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
+    """Accelerations so small that the gravity-free motion still needs more time than the
+    bounds on the durations allow (20 x the nominal ones): the NLP is infeasible."""
+    path = tmp_path / "stairway.toml"
+    path.write_text(
+        STAIRWAY.replace(
+            "[plan.time_optimal]", "[plan.limits]\nddq_max = [1e-6, 1e-6, 1e-6, 1e-6]\n\n[plan.time_optimal]"
+        )
+    )
+    rc, _, err = run(["solve", path, "--out", tmp_path / "out"], capsys)
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1 and "plan.time_optimal: solver failed" in lines[0], err
+    assert not (tmp_path / "out").exists()

@@ -1,0 +1,260 @@
+"""The planner against its definitions: times, profiles, circles, splines, blends, AD, limits."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fixtures import PROBLEMS, scara, stairway_path, stairway_spec
+from workbench.cli import main
+from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
+from workbench.ocp.retime import sigma_rates
+from workbench.ocp.segments import PlanError
+
+
+@pytest.fixture(scope="module")
+def path():
+    return stairway_path()
+
+
+@pytest.fixture(scope="module")
+def task(path):
+    return path.sample(1000.0)
+
+
+def index(task, t):
+    return int(round((t - task.t[0]) * 1000.0))
+
+
+def test_path_points_reached_at_their_times_with_zero_velocity(path, task):
+    for pt in path.points:
+        if pt.kind == "path":
+            k = index(task, pt.t)
+            assert task.t[k] == pytest.approx(pt.t, abs=1e-12)
+            assert np.max(np.abs(task.p[k] - pt.p)) <= 1e-9
+            assert np.max(np.abs(task.dp[k])) <= 1e-9 and abs(task.dphi[k]) <= 1e-9
+            assert task.phi[k] == pytest.approx(pt.angle, abs=1e-9)
+
+
+def test_table_1_point_10_is_on_the_circle_it_names(path):
+    """Point 10 of Table 1 is written as 3/4 (cos, -sin)(0.4 pi) + (1/2, 1/5)."""
+    p = path.points[-1].p
+    assert np.hypot(p[0] - 0.5, p[1] - 0.2) == pytest.approx(0.75, abs=1e-15)
+
+
+def test_cruise_speed_and_phase_durations_follow_the_percentages(path, task):
+    rates = sigma_rates(path, task.t)
+    for k, seg in enumerate(path.segments):
+        D, pa, pd = seg.end - seg.start, seg.spec.accel, seg.spec.decel
+        v = 1.0 / (D * (1 - (pa + pd) / 2))  # area of the trapezoid is 1
+        t_cruise = (task.t > seg.start + pa * D + 1e-3) & (task.t < seg.end - pd * D - 1e-3)
+        assert np.allclose(rates[t_cruise, k], v, rtol=1e-12)
+        rising = (task.t > seg.start + 1e-3) & (task.t < seg.start + pa * D - 1e-3)
+        assert np.all(rates[rising, k] < v) and np.all(np.diff(rates[rising, k]) > 0)
+        assert np.allclose(np.diff(rates[rising, k]) * 1000.0, v / (pa * D), rtol=1e-6)
+        assert seg.profile.cruise_rate == pytest.approx(v, rel=1e-14)
+        assert seg.profile.t_accel == pytest.approx(pa * D) and seg.profile.t_decel == pytest.approx(pd * D)
+    # on a line alone (segment 3 before segment 4 starts) the path speed is L * sigma rate
+    seg = path.segments[2]
+    m = (task.t > seg.start + seg.profile.t_accel + 0.01) & (task.t < path.segments[3].start - 0.01)
+    assert np.allclose(np.linalg.norm(task.dp[m], axis=1), seg.geometry.length * seg.profile.cruise_rate, rtol=1e-9)
+
+
+def test_circles_keep_their_radius_and_plane(path, task):
+    for seg in path.segments:
+        if seg.geometry.kind != "circle":
+            continue
+        g = seg.geometry
+        # the part of the segment that no neighbour's profile overlaps
+        lo = path.segments[seg.index - 1].end if path.points[seg.index].advance > 0 else seg.start
+        nxt = path.segments[seg.index + 1].start if seg.index + 1 < len(path.segments) else seg.end
+        m = (task.t >= lo) & (task.t <= min(seg.end, nxt))
+        assert m.sum() > 100
+        assert np.allclose(np.linalg.norm(task.p[m] - g.center, axis=1), g.radius, atol=1e-12)
+        assert np.allclose((task.p[m] - g.center) @ g.normal, 0.0, atol=1e-12)
+        assert np.allclose(np.linalg.norm(path.points[seg.index].p - g.center), g.radius, atol=1e-12)
+        assert np.allclose(np.linalg.norm(path.points[seg.index + 1].p - g.center), g.radius, atol=1e-12)
+    assert path.segments[7].geometry.normal @ [0, 0, 1] == pytest.approx(1.0, abs=1e-12)  # segment 8 as printed
+
+
+def test_global_spline_is_c2_at_interior_knots_and_interpolates(path):
+    sp = path.spline
+    for k in range(len(sp.times) - 2):
+        T = sp.times[k + 1] - sp.times[k]
+        c0, c1 = sp.coeffs[k], sp.coeffs[k + 1]
+        value = c0[0] + c0[1] * T + c0[2] * T**2 + c0[3] * T**3
+        d1 = c0[1] + 2 * c0[2] * T + 3 * c0[3] * T**2
+        d2 = 2 * c0[2] + 6 * c0[3] * T
+        assert np.allclose(value, c1[0], atol=1e-12) and np.allclose(value, path.points[k + 1].p, atol=1e-12)
+        assert np.allclose(d1, c1[1], atol=1e-9)
+        assert np.allclose(d2, 2 * c1[2], atol=1e-9)
+    assert np.allclose(sp.coeffs[0][1], 0.0) and np.allclose(
+        sp.coeffs[-1][1] + 2 * sp.coeffs[-1][2] * 3 + 3 * sp.coeffs[-1][3] * 9, 0.0, atol=1e-9
+    )
+
+
+def test_via_points_blend_continuously_within_the_advance(path, task):
+    f = path.function()
+    for i, pt in enumerate(path.points):
+        if pt.kind != "via":
+            continue
+        seg = path.segments[i]
+        for t in (seg.start, path.segments[i - 1].end):  # the switches of the blend
+            a, b = np.array(f(t - 1e-7)).ravel(), np.array(f(t + 1e-7)).ravel()
+            assert np.max(np.abs(a[0:6] - b[0:6])) <= 1e-5  # position and velocity continuous
+        # at the via time the previous segment is done: the offset is what segment i moved in its advance
+        T, a_ = path.points[i + 1].t - pt.t, pt.advance
+        D, pa = T * (1 + a_), seg.spec.accel
+        tau = a_ * T
+        v = 1 / (D * (1 - (pa + seg.spec.decel) / 2))
+        sigma = 0.5 * v / (pa * D) * tau**2 if tau <= pa * D else v * (tau - 0.5 * pa * D)
+        dev = np.linalg.norm(task.p[index(task, pt.t)] - pt.p)
+        assert 0 < dev <= sigma * seg.geometry.length * (1 + 1e-9)
+        assert np.linalg.norm(task.dp[index(task, pt.t)]) > 0.01  # it does not stop
+
+
+def test_ad_velocity_and_acceleration_equal_finite_differences(path):
+    from workbench.batch import BatchFunction
+
+    f = BatchFunction(path.function())
+    switches = np.array(
+        [
+            s.start + x
+            for s in path.segments
+            for x in (0, s.profile.t_accel, s.profile.D - s.profile.t_decel, s.profile.D)
+        ]
+    )
+    t = np.random.default_rng(0).uniform(0, 30, 400)
+    t = t[np.min(np.abs(t[:, None] - switches[None, :]), axis=1) > 1e-4]  # not across an acceleration step
+    h = 1e-6
+    X, Xp, Xm = f(t, batch=True), f(t + h, batch=True), f(t - h, batch=True)
+    fd = (Xp - Xm) / (2 * h)
+    for value, deriv in ((slice(0, 3), slice(3, 6)), (slice(3, 6), slice(6, 9)), (24, 25), (25, 26)):
+        assert np.max(np.abs(fd[:, value] - X[:, deriv])) <= 1e-6 * max(1.0, np.max(np.abs(X[:, deriv])))
+
+
+def test_orientation_is_angle_axis_interpolation_about_z0(path, task):
+    assert path.planar
+    R = task.R
+    assert np.allclose(R[:, 0, 0], np.cos(task.phi), atol=1e-12) and np.allclose(
+        R[:, 1, 0], np.sin(task.phi), atol=1e-12
+    )
+    # within segment 1 (no blend) phi follows the segment's own sigma times the angle change
+    seg = path.segments[0]
+    m = task.t <= path.segments[1].start
+    rate = sigma_rates(path, task.t[m])[:, 0]
+    assert np.allclose(task.dphi[m], rate * seg.rot_angle, atol=1e-12)
+    assert seg.rot_angle == pytest.approx(math.pi / 4)
+
+
+def test_general_axis_orientation_gives_consistent_angular_velocity():
+    pts = [
+        PathPoint(0.0, np.array([0.6, 0.0, 0.5]), angle=0.0, axis=np.array([1.0, 0, 0])),
+        PathPoint(2.0, np.array([0.6, 0.2, 0.5]), angle=0.8, axis=np.array([0.0, 1.0, 1.0])),
+    ]
+    path = build_path(pts, [SegmentSpec("line")])
+    assert not path.planar
+    task = path.sample(500.0)
+    dR = (task.R[2:] - task.R[:-2]) / (2 / 500.0)
+    W = dR @ task.R[1:-1].transpose(0, 2, 1)
+    # central differences over 4 ms: O(h) error only where the acceleration steps
+    assert np.allclose(np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], axis=1), task.omega[1:-1], atol=5e-4)
+    from scipy.spatial.transform import Rotation
+
+    end = Rotation.from_rotvec(0.8 * np.array([0, 1, 1]) / math.sqrt(2)).as_matrix()
+    assert np.allclose(task.R[-1], end, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "points, segments, message",
+    [
+        ([(0, "path"), (0, "path")], ["line"], "must be later"),
+        ([(0, "via"), (1, "path")], ["line"], "first and the last point must be path points"),
+        ([(0, "path"), (1, "path")], ["zigzag"], "kind must be one of"),
+        ([(0, "path"), (1, "path")], [], "need 1 segments"),
+    ],
+)
+def test_build_path_rejects(points, segments, message):
+    pts = [PathPoint(t, np.array([0.6 + 0.1 * t, 0.0, 0.5]), kind) for t, kind in points]
+    with pytest.raises(PlanError, match=message):
+        build_path(pts, [SegmentSpec(k) for k in segments])
+
+
+# --- retiming (one solve of the shipped problem, shared) -----------------------------------
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stairway") / "out"
+    assert main(["solve", str(PROBLEMS / "stairway.toml"), "--out", str(out)]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def test_outputs_of_the_stairway_problem(solved, path):
+    out, summary = solved
+    plan = summary["plan"]
+    assert plan["duration"] == 30.0 and plan["n_samples"] == 30001 and len(plan["segments"]) == 9
+    assert set(plan["time_optimal"]) >= {"trapezoid_s", "toppra_s", "ruckig_s", "ratio"}
+    header = (out / "plan.csv").read_text().splitlines()[0]
+    assert header == "t,x,y,z,phi,dx,dy,dz,dphi,ddx,ddy,ddz,ddphi"
+    data = np.loadtxt(out / "plan.csv", delimiter=",", skiprows=1)
+    assert data.shape == (30001, 13)
+    assert np.allclose(data[8000, 1:4], path.points[2].p, atol=1e-9)  # point 3 at t = 8 s (CSV keeps 10 digits)
+    for png in (
+        "path_3d.png",
+        "plan_timeseries.png",
+        "speed_profiles.png",
+        "circle_substitution.png",
+        "time_optimal.png",
+    ):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_trapezoid_nlp_respects_every_limit_and_is_no_shorter_than_toppra(solved):
+    to = solved[1]["plan"]["time_optimal"]
+    nlp = to["methods"]["trapezoid"]
+    assert nlp["status"] == "Solve_Succeeded"
+    assert nlp["worst_ratio"] <= 1.0 + 1e-9  # 1 kHz resampling of the optimal timing
+    assert to["trapezoid_s"] >= to["toppra_s"]
+    assert to["ratio"] == pytest.approx(to["trapezoid_s"] / to["toppra_s"])
+    assert to["trapezoid_s"] < 30.0  # much faster than the report's timing, within the limits
+    # durations add up, and the phases stay in their bounds
+    assert sum(nlp["durations_s"]) == pytest.approx(to["trapezoid_s"])
+    assert all(5 - 1e-6 <= p <= 50 + 1e-6 for p in nlp["accel_percent"] + nlp["decel_percent"])
+
+
+def test_toppra_and_ruckig_respect_their_limits(solved):
+    methods = solved[1]["plan"]["time_optimal"]["methods"]
+    rk = methods["ruckig"]
+    assert max(rk["max_dq_ratio"]) <= 1 + 1e-9 and max(rk["max_ddq_ratio"]) <= 1 + 1e-9
+    assert np.all(np.array(rk["peak_jerk"]) <= np.array(rk["jerk_max"]) * (1 + 1e-6))
+    tp = methods["toppra"]
+    assert max(tp["max_dq_ratio"]) <= 1 + 1e-6
+    assert max(tp["max_ddq_ratio"]) <= 1.15  # constant-acceleration parametrizer, between grid points
+    # the trapezoid and TOPP-RA have acceleration steps: their finite-difference jerk is far above Ruckig's
+    assert max(methods["trapezoid"]["peak_jerk"]) > 10 * max(rk["jerk_max"])
+
+
+def test_nominal_timing_uses_a_fraction_of_the_limits(solved):
+    assert solved[1]["plan"]["nominal_limit_check"]["worst_ratio"] < 1.0
+
+
+def test_spec_reads_percentages(path):
+    spec = stairway_spec()
+    assert spec.path.points[3].advance == pytest.approx(0.3) and spec.path.points[6].advance == pytest.approx(0.5)
+    assert [s.spec.kind for s in spec.path.segments] == [
+        "spline",
+        "spline",
+        "line",
+        "circle",
+        "line",
+        "spline",
+        "spline",
+        "circle",
+        "circle",
+    ]
+    assert [s.geometry.radius for s in spec.path.segments if s.geometry.kind == "circle"] == [0.08, 0.18, 0.12]
+    assert scara().name == "scara"
