@@ -129,39 +129,40 @@ class Path:
     def duration(self) -> float:
         return self.points[-1].t - self.points[0].t
 
-    def position(self, t, windows=None):
-        """p(t) (3,) as SX; ``windows`` = per segment (start, D, pa, pd), default the plan's."""
-        windows = windows or [(s.start, s.profile.D, s.profile.pa, s.profile.pd) for s in self.segments]
-        p = ca.DM(self.points[0].p)
-        sigmas = []
-        for seg, (start, D, pa, pd) in zip(self.segments, windows, strict=True):
+    def state(self, t, near: list[int] | None = None, windows=None):
+        """p (3,), phi and R (3x3) at time ``t`` (SX) from the consecutive segments ``near``.
+
+        Segments before ``near`` are complete and those after it not started, so the sum
+        starts from the first near segment's point. ``windows``: (start, D, pa, pd) per near
+        segment, symbolic allowed (the timing NLP), default the plan's own.
+        """
+        near = list(range(len(self.segments))) if near is None else near
+        if windows is None:
+            windows = [(s.start, s.profile.D, s.profile.pa, s.profile.pd) for s in (self.segments[j] for j in near)]
+        base = self.points[near[0]]
+        p = ca.DM(base.p)
+        phi = base.angle * float(base.axis @ Z) / float(np.linalg.norm(base.axis))
+        R = ca.DM(_rotation(base.axis, base.angle))
+        for j, (start, D, pa, pd) in zip(near, windows, strict=True):
+            seg = self.segments[j]
             sigma = trapezoid(t - start, D, pa, pd)
-            sigmas.append(sigma)
-            p = p + seg.geometry.position(sigma) - ca.DM(self.points[seg.index].p)
-        return p, sigmas
-
-    def yaw(self, sigmas):
-        """phi as SX for a planar path: phi_1 + sum_k sigma_k theta_k (r_k . z0)."""
-        first = self.points[0]
-        phi = first.angle * float(first.axis @ Z) / float(np.linalg.norm(first.axis))
-        for seg, sigma in zip(self.segments, sigmas, strict=True):
+            p = p + seg.geometry.position(sigma) - ca.DM(self.points[j].p)
             phi = phi + sigma * seg.rot_angle * float(seg.rot_axis @ Z)
-        return phi
-
-    def rotation(self, sigmas):
-        R = ca.DM(_rotation(self.points[0].axis, self.points[0].angle))
-        for seg, sigma in zip(self.segments, sigmas, strict=True):
             R = R @ _rotation(seg.rot_axis, sigma * seg.rot_angle)
-        return R
+        return p, phi, R
 
-    def function(self) -> ca.Function:
+    def active(self, k: int) -> list[int]:
+        """Segments that move between points k and k+1: k, and k+1 when its advance starts it early."""
+        nxt = k + 1 < len(self.segments) and self.segments[k + 1].start < self.points[k + 1].t
+        return [k, k + 1] if nxt else [k]
+
+    def function(self, near: list[int] | None = None) -> ca.Function:
         """t -> [p, dp, ddp, R (column-major), omega, domega, phi, dphi, ddphi] (27,)."""
         t = ca.SX.sym("t")
-        p, sigmas = self.position(t)
+        p, phi, R = self.state(t, near)
         dp = ca.jacobian(p, t)
         ddp = ca.jacobian(dp, t)
         if self.planar:
-            phi = self.yaw(sigmas)
             dphi = ca.jacobian(phi, t)
             ddphi = ca.jacobian(dphi, t)
             R = ca.vertcat(
@@ -169,7 +170,6 @@ class Path:
             )
             omega = ca.vertcat(0, 0, dphi)
         else:
-            R = self.rotation(sigmas)
             W = ca.jacobian(ca.vec(R), t)
             W = ca.reshape(W, 3, 3) @ R.T
             omega = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
@@ -180,15 +180,25 @@ class Path:
         return ca.Function("trajectory", [t], [ca.densify(ca.cse(out))], ["t"], ["x"])
 
     def sample(self, rate: float = 1000.0, t: np.ndarray | None = None) -> TaskTrajectory:
-        """The trajectory at ``rate`` [Hz] from the first to the last point (or at times ``t``)."""
+        """The trajectory at ``rate`` [Hz] from the first to the last point (or at times ``t``).
+
+        Each interval between two points is evaluated with the one or two segments that move
+        in it (one mapped call each), not with the whole sum.
+        """
         if t is None:
             t0, t1 = self.points[0].t, self.points[-1].t
             t = t0 + np.arange(int(round((t1 - t0) * rate)) + 1) / rate
-        X = BatchFunction(self.function())(np.asarray(t, dtype=float), batch=True)
+        t = np.asarray(t, dtype=float)
+        X = np.empty((t.size, 27))
+        interval = self._intervals(t)
+        for k in range(len(self.segments)):
+            m = interval == k
+            if m.any():
+                X[m] = BatchFunction(self.function(self.active(k)))(t[m], batch=True)
         R = X[:, 9:18].reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major vec
         phi = X[:, 24] if self.planar else np.unwrap(X[:, 24])
         return TaskTrajectory(
-            t=np.asarray(t, dtype=float),
+            t=t,
             p=X[:, 0:3],
             dp=X[:, 3:6],
             ddp=X[:, 6:9],
@@ -199,6 +209,10 @@ class Path:
             dphi=X[:, 25],
             ddphi=X[:, 26],
         )
+
+    def _intervals(self, t: np.ndarray) -> np.ndarray:
+        times = np.array([p.t for p in self.points])
+        return np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(self.segments) - 1)
 
     def retimed(self, T: np.ndarray, pa: np.ndarray, pd: np.ndarray) -> Path:
         """The same geometry with segment durations ``T`` (K,) and phase fractions ``pa, pd``."""
@@ -213,8 +227,7 @@ class Path:
 
     def segment_at(self, t: float) -> int:
         """0-based index of the segment whose nominal interval [t_k, t_k+1] holds ``t``."""
-        times = [p.t for p in self.points]
-        return int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(self.segments) - 1))
+        return int(self._intervals(np.array([t]))[0])
 
 
 def build_path(points: list[PathPoint], specs: list[SegmentSpec]) -> Path:

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import SolverError
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory
-from .planner import Path, Z
+from .planner import Path
 from .timing import trapezoid
 
 IK = Callable[[ca.SX, ca.SX], ca.SX]  # (p (3,), phi) -> q (n,), symbolic
@@ -207,20 +207,9 @@ def time_optimal_trapezoids(
 
 def _local_task(path: Path, k: int) -> tuple[ca.Function, list[int]]:
     """(t, windows of segments k-1..k+1) -> (x, dx, ddx) of the task [p, phi] in segment k's window."""
-    K = len(path.segments)
-    near = [j for j in (k - 1, k, k + 1) if 0 <= j < K]
+    near = [j for j in (k - 1, k, k + 1) if 0 <= j < len(path.segments)]
     t, w = ca.SX.sym("t"), ca.SX.sym("w", 4 * len(near))
-    base = near[0]
-    p = ca.DM(path.points[base].p)
-    first = path.points[0]
-    phi = first.angle * float(first.axis @ Z) / float(np.linalg.norm(first.axis))
-    phi += sum(seg.rot_angle * float(seg.rot_axis @ Z) for seg in path.segments[:base])
-    for i, j in enumerate(near):
-        start, D, pa, pd = (w[4 * i + c] for c in range(4))
-        sigma = trapezoid(t - start, D, pa, pd)
-        seg = path.segments[j]
-        p = p + seg.geometry.position(sigma) - ca.DM(path.points[j].p)
-        phi = phi + sigma * seg.rot_angle * float(seg.rot_axis @ Z)
+    p, phi, _ = path.state(t, near, [tuple(w[4 * i + c] for c in range(4)) for i in range(len(near))])
     x = ca.vertcat(p, phi)
     dx = ca.jacobian(x, t)
     return ca.Function(f"task{k}", [t, w], [x, dx, ca.jacobian(dx, t)]), near
