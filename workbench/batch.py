@@ -61,3 +61,30 @@ class BatchFunction:
                 out = out[:, :, 0]
             results.append(out if batch else out[0])
         return results[0] if len(results) == 1 else tuple(results)
+
+
+class PinnedFunction:
+    """A CasADi Function with numpy input and output arrays bound once, for tight loops.
+
+    ``inputs[i]`` and ``outputs[i]`` are numpy arrays (column-major data of each argument)
+    that stay bound to the Function's buffers: write the inputs, call, read the outputs.
+    One call costs about a microsecond, against tens for a call with conversions.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        self.f = f
+        self.buf, self._eval = f.buffer()
+        self.inputs = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+        self.outputs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.inputs):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outputs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> None:
+        self._eval()
+
+    def output_matrix(self, i: int) -> np.ndarray:
+        """Output ``i`` as a (rows, cols) view (CasADi stores column-major)."""
+        rows, cols = self.f.size_out(i)
+        return self.outputs[i].reshape(cols, rows).T

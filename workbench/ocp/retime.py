@@ -75,11 +75,11 @@ def check_limits(robot: Robot, traj: JointTrajectory, limits: Limits) -> LimitCh
     """Ratios of |dq|, |ddq| and |tau| (inverse dynamics of the samples) to the limits."""
     tau = robot.inverse_dynamics(traj.q, traj.dq, traj.ddq)
     dt = np.diff(traj.t)
-    jerk = np.abs(np.diff(traj.ddq, axis=0) / dt[:, None]).max(axis=0) if len(dt) else np.zeros(robot.n)
-    return LimitCheck(
-        dq=np.abs(traj.dq).max(axis=0) / limits.dq_max,
-        ddq=np.abs(traj.ddq).max(axis=0) / limits.ddq_max,
-        tau=np.abs(tau).max(axis=0) / limits.tau_max,
+    jerk = np.nanmax(np.abs(np.diff(traj.ddq, axis=0) / dt[:, None]), axis=0) if len(dt) else np.zeros(robot.n)
+    return LimitCheck(  # NaN rates (singular samples of a plan) are left out
+        dq=np.nanmax(np.abs(traj.dq), axis=0) / limits.dq_max,
+        ddq=np.nanmax(np.abs(traj.ddq), axis=0) / limits.ddq_max,
+        tau=np.nanmax(np.abs(tau), axis=0) / limits.tau_max,
         peak_jerk=jerk,
     )
 

@@ -107,8 +107,6 @@ class PlanStage:
     needs: tuple[str, ...] = ()
 
     def read(self, t: Table, robot: Robot, problem: ProblemFile) -> PlanSpec:
-        if robot.name != "scara":
-            raise t.error("", "the SCARA robot (the planner maps the task to the joints by its closed-form IK)")
         rate = t.number("rate", 1000.0, min=1.0)
         elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
         points, specs = read_points(t), read_segments(t)
@@ -123,23 +121,35 @@ class PlanStage:
         )
         to.finish()
         t.finish()
+        if robot.name != "scara" and time_optimal.enabled:
+            raise to.error(
+                "enabled",
+                "false for a robot other than the SCARA (the retimings map the path to the joints by its closed-form IK)",
+                True,
+            )
         try:
             path = build_path(points, specs)
         except PlanError as exc:
             raise _plan_error(t, exc) from None
-        from ..robots.scara import inverse_kinematics
+        if robot.name == "scara":
+            from ..robots.scara import inverse_kinematics
 
-        for i, pt in enumerate(points):
-            inverse_kinematics(robot, pt.p, pt.angle, elbow, f"{t.file}: {t.key(f'points[{i}]')} (point {i + 1})")
+            for i, pt in enumerate(points):
+                inverse_kinematics(robot, pt.p, pt.angle, elbow, f"{t.file}: {t.key(f'points[{i}]')} (point {i + 1})")
         return PlanSpec(path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, file=t.file)
 
     def run(self, spec: PlanSpec, ctx: Context) -> StageResult:
         robot, path = ctx.robot, spec.path
         task = path.sample(spec.rate)
-        joints = task_to_joints(robot, path, task, spec.elbow, spec.limits, spec.file)
-        static_check(robot, path, joints, spec.limits, spec.file)
-        nominal = check_limits(robot, joints, spec.limits)
-        metrics = {
+        joints = None
+        metrics = {}
+        if robot.name == "scara":  # the joint motion of the plan, by the closed-form IK
+            joints = task_to_joints(
+                robot, path, task, spec.elbow, spec.limits, spec.file, singular_ok=not spec.time_optimal.enabled
+            )
+            static_check(robot, path, joints, spec.limits, spec.file)
+            metrics["nominal_limit_check"] = check_limits(robot, joints, spec.limits).as_dict()
+        metrics |= {
             "duration": path.duration,
             "n_samples": int(task.t.size),
             "rate_hz": spec.rate,
@@ -161,7 +171,6 @@ class PlanStage:
                 "ddq_max": spec.limits.ddq_max.tolist(),
                 "tau_max": spec.limits.tau_max.tolist(),
             },
-            "nominal_limit_check": nominal.as_dict(),
         }
         retimings: dict[str, Retiming] = {}
         if spec.time_optimal.enabled:
@@ -191,10 +200,9 @@ class PlanStage:
             *(f"dq{i + 1}" for i in range(n)),
             *(f"ddq{i + 1}" for i in range(n)),
         )
-        series = {
-            "plan.csv": Series(PLAN_COLUMNS, data),
-            "plan_joints.csv": Series(joint_cols, np.column_stack([joints.t, joints.q, joints.dq, joints.ddq])),
-        }
+        series = {"plan.csv": Series(PLAN_COLUMNS, data)}
+        if joints is not None:
+            series["plan_joints.csv"] = Series(joint_cols, np.column_stack([joints.t, joints.q, joints.dq, joints.ddq]))
         from . import plan_plots as pp
 
         plots = {
@@ -211,10 +219,11 @@ class PlanStage:
 
 
 def task_to_joints(
-    robot: Robot, path: Path, task: TaskTrajectory, elbow: int, limits: Limits, file: str
+    robot: Robot, path: Path, task: TaskTrajectory, elbow: int, limits: Limits, file: str, singular_ok: bool = False
 ) -> JointTrajectory:
     """Closed-form IK of every sample, joint rates through the analytic Jacobian; raises
-    naming the time and segment where the trajectory leaves the workspace or a joint range."""
+    naming the time and segment where the trajectory leaves the workspace or a joint range
+    (or passes a singularity, unless ``singular_ok``: rates there are then NaN)."""
     from ..robots.scara import inverse_kinematics_batch
 
     q, ok = inverse_kinematics_batch(robot, task.p, task.phi, elbow)
@@ -234,11 +243,15 @@ def task_to_joints(
             )
     J = robot.jacobian(q)[:, [0, 1, 2, 5], :]
     det = np.linalg.det(J)
-    if np.min(np.abs(det)) < 1e-9:
+    if not singular_ok and np.min(np.abs(det)) < 1e-9:
         i = int(np.argmin(np.abs(det)))
         raise WorkbenchError(f"{file}: plan: the trajectory passes a kinematic singularity at {where(i)}")
+    singular = np.abs(det) < 1e-12
+    J[singular] = np.eye(robot.n)  # a stand-in: the rates of singular samples are set to NaN
     dq = np.linalg.solve(J, task.dx[:, :, None])[:, :, 0]
-    ddq = np.linalg.solve(J, (task.ddx - robot.jdot_dq(q, dq)[:, [0, 1, 2, 5]])[:, :, None])[:, :, 0]
+    dq[singular] = np.nan
+    ddq = np.linalg.solve(J, (task.ddx - robot.jdot_dq(q, np.nan_to_num(dq))[:, [0, 1, 2, 5]])[:, :, None])[:, :, 0]
+    ddq[singular] = np.nan
     return JointTrajectory(t=task.t, q=q, dq=dq, ddq=ddq)
 
 

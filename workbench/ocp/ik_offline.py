@@ -1,0 +1,73 @@
+r"""Offline inverse kinematics: one CasADi NLP over the whole sampled trajectory (Section 4).
+
+.. math::
+    \min_{q_1..q_N} \sum_k |e_k(q_k)|^2 + \mu \sum_k |q_{k+1} - q_k|^2
+    \quad \text{s.t.} \quad q_{min} \le q_k \le q_{max},
+
+with ``e_k`` the task error at sample k (the components of the task, orientation wrapped)
+and ``mu`` a smoothness weight. IPOPT solves it with exact second derivatives; joint
+rates and accelerations follow from central differences of the solution.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverError
+from ..robots import Limits, Robot
+from ..trajectory import JointTrajectory, TaskTrajectory
+from .ik import IKConfig, IKResult, _inputs, _sigma_ratio, check_config, task_terms
+
+
+def solve_offline_ik(
+    robot: Robot,
+    task: TaskTrajectory,
+    cfg: IKConfig,
+    q0: np.ndarray,
+    limits: Limits | None = None,
+    smoothness: float = 1e-10,
+    max_iter: int = 200,
+) -> IKResult:
+    """Solve the NLP from the initial guess q0 at every sample; ``cfg`` gives the task components."""
+    check_config(replace(cfg, resolver="pinv"), robot)
+    limits = limits or robot.limits
+    n, N = robot.n, task.t.size
+    q, u = ca.SX.sym("q", n), ca.SX.sym("u", 12)
+    terms = task_terms(robot, cfg, q, ca.SX.zeros(n), u)
+    err = ca.Function("err", [q, u], [terms["e"], ca.vertcat(terms["e_full"], terms["w"])])
+    Q = ca.MX.sym("Q", n, N)
+    U = ca.DM(_inputs(task).T)
+    E, _ = err.map(N)(Q, U)
+    dQ = Q[:, 1:] - Q[:, :-1]
+    f = ca.sumsqr(E) + smoothness * ca.sumsqr(dQ)
+    nlp = {"x": ca.vec(Q), "f": f}
+    opts = {
+        "expand": True,
+        "print_time": False,
+        "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-14, "acceptable_tol": 1e-12},
+    }
+    solver = ca.nlpsol("offline_ik", "ipopt", nlp, opts)
+    lbx = np.tile(limits.q_min, N)
+    ubx = np.tile(limits.q_max, N)
+    x0 = np.tile(np.clip(q0, limits.q_min, limits.q_max), N)
+    t0 = time.perf_counter()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx)
+    solve_s = time.perf_counter() - t0
+    status = solver.stats()["return_status"]
+    if not solver.stats()["success"] and status not in ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded"):
+        raise SolverError("ik (offline NLP)", status, "the whole-trajectory IK did not converge")
+    Qv = np.array(sol["x"]).reshape(N, n)
+    dt = np.gradient(task.t)
+    dq = np.gradient(Qv, task.t, axis=0)
+    ddq = np.gradient(dq, task.t, axis=0)
+    del dt
+    _, extra = err.map(N)(Qv.T, U)
+    extra = np.array(extra).T
+    joints = JointTrajectory(t=task.t, q=Qv, dq=dq, ddq=ddq)
+    return IKResult(
+        cfg, joints, extra[:, :4], extra[:, 4], _sigma_ratio(robot, cfg, Qv), solve_s / N * 1e6, {status: 1}
+    )
