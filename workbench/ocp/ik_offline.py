@@ -31,8 +31,11 @@ def solve_offline_ik(
     limits: Limits | None = None,
     smoothness: float = 1e-10,
     max_iter: int = 200,
+    q_init: np.ndarray | None = None,
 ) -> IKResult:
-    """Solve the NLP from the initial guess q0 at every sample; ``cfg`` gives the task components."""
+    """Solve the NLP; ``cfg`` gives the task components. The initial guess is ``q_init``
+    (N, n) when given (a continuous joint path keeps IPOPT on one IK branch), else q0 at
+    every sample."""
     check_config(replace(cfg, resolver="pinv"), robot)
     limits = limits or robot.limits
     n, N = robot.n, task.t.size
@@ -53,7 +56,8 @@ def solve_offline_ik(
     solver = ca.nlpsol("offline_ik", "ipopt", nlp, opts)
     lbx = np.tile(limits.q_min, N)
     ubx = np.tile(limits.q_max, N)
-    x0 = np.tile(np.clip(q0, limits.q_min, limits.q_max), N)
+    guess = np.tile(q0, (N, 1)) if q_init is None else np.asarray(q_init, dtype=float)
+    x0 = np.clip(guess, limits.q_min, limits.q_max).ravel()
     t0 = time.perf_counter()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx)
     solve_s = time.perf_counter() - t0
@@ -61,10 +65,8 @@ def solve_offline_ik(
     if not solver.stats()["success"] and status not in ("Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded"):
         raise SolverError("ik (offline NLP)", status, "the whole-trajectory IK did not converge")
     Qv = np.array(sol["x"]).reshape(N, n)
-    dt = np.gradient(task.t)
     dq = np.gradient(Qv, task.t, axis=0)
     ddq = np.gradient(dq, task.t, axis=0)
-    del dt
     _, extra = err.map(N)(Qv.T, U)
     extra = np.array(extra).T
     joints = JointTrajectory(t=task.t, q=Qv, dq=dq, ddq=ddq)

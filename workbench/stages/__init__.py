@@ -59,8 +59,9 @@ class Stage(Protocol):
 
 def registry() -> dict[str, Stage]:
     """The stages in the order they run; imported lazily (no work at import time)."""
+    from .ik import IKStage
     from .manipulability import ManipulabilityStage
     from .plan import PlanStage
 
-    stages: list[Stage] = [ManipulabilityStage(), PlanStage()]
+    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage()]
     return {s.name: s for s in stages}
