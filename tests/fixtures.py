@@ -56,3 +56,46 @@ def stairway_spec():
 
 def stairway_path():
     return stairway_spec().path
+
+
+@lru_cache
+def stairway_task():
+    """The stairway trajectory sampled at 1 kHz."""
+    return stairway_path().sample(1000.0)
+
+
+def scara_q0(offset=(0.05, -0.05, 0.02, 0.1)) -> np.ndarray:
+    """Closed-form IK of the stairway's start, plus an initial joint error."""
+    from workbench.robots.scara import inverse_kinematics
+
+    task = stairway_task()
+    return inverse_kinematics(scara(), task.p[0], task.phi[0], 1) + np.array(offset)
+
+
+def truncated(task, t_end: float):
+    """The first ``t_end`` seconds of a task trajectory."""
+    from workbench.trajectory import TaskTrajectory
+
+    m = task.t <= t_end + 1e-12
+    return TaskTrajectory(**{f: getattr(task, f)[m] for f in task.__dataclass_fields__})
+
+
+def held(task, k: int, duration: float):
+    """A task trajectory that holds sample ``k`` of ``task`` still for ``duration`` seconds."""
+    from workbench.trajectory import TaskTrajectory
+
+    t = np.arange(int(round(duration * 1000)) + 1) / 1000.0
+    rep = lambda a: np.repeat(a[k : k + 1], t.size, axis=0)  # noqa: E731
+    zero = lambda a: np.zeros((t.size,) + a.shape[1:])  # noqa: E731
+    return TaskTrajectory(
+        t=t,
+        p=rep(task.p),
+        dp=zero(task.dp),
+        ddp=zero(task.ddp),
+        R=rep(task.R),
+        omega=zero(task.omega),
+        domega=zero(task.domega),
+        phi=rep(task.phi),
+        dphi=zero(task.dphi),
+        ddphi=zero(task.ddphi),
+    )

@@ -218,3 +218,21 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
     assert rc == 2 and len(lines) == 1 and "plan.time_optimal: solver failed" in lines[0], err
     assert not (tmp_path / "out").exists()
+
+
+SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_problem_solves(name, tmp_path, capsys):
+    """Each problem file solves and writes its stage outputs (the plan and IK ones in detail elsewhere)."""
+    if name in ("stairway.toml", "manipulability.toml"):
+        pytest.skip("solved by its own tests")
+    out = tmp_path / "out"
+    rc, _, err = run(["solve", PROBLEMS / name, "--out", out], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / "plan.csv").exists()
+    if "ik" in summary:
+        assert (out / "ik.csv").exists() and (out / "ik_errors.png").exists()
+        assert summary["ik"]["max_position_error_after_1s_m"] < 0.05  # tracks (the transpose schemes loosely)

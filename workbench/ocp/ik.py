@@ -250,10 +250,13 @@ def solve_clik(
     _, log = run(x0, U, batch=False)
     step_us = (time.perf_counter() - t0) / N * 1e6
     log = np.asarray(log).T
-    if not np.all(np.isfinite(log)):
-        k = int(np.argmax(~np.all(np.isfinite(log), axis=1)))
+    runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, : robot.n]).max(axis=1) > 1e6)
+    if runaway.any():
+        k = int(np.argmax(runaway))
         raise SolverError(
-            "ik", "diverged", f"the {cfg.resolver} scheme produced non-finite joints at t = {task.t[k]:.3f} s"
+            "ik",
+            "diverged",
+            f"the {cfg.resolver} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); is the gain beyond the stability bound?",
         )
     return _result(robot, cfg, task, log, step_us, {})
 
@@ -373,7 +376,10 @@ def _solve_qp_loop(
             solver = solver or _ProxQP(P, g, A, b, lb, ub, cfg.qp)
             z, ok, status = solver.solve(P, g, A, b, lb, ub)
         else:
-            sol = qpsolvers.solve_problem(qpsolvers.Problem(P, g, None, None, A, b, lb, ub), solver=cfg.qp.solver)
+            tol = {"eps_abs": cfg.qp.eps_abs, "eps_rel": 0.0} if cfg.qp.solver == "proxqp" else {}
+            sol = qpsolvers.solve_problem(
+                qpsolvers.Problem(P, g, None, None, A, b, lb, ub), solver=cfg.qp.solver, **tol
+            )
             ok, status, z = bool(sol.found), ("found" if sol.found else "not found"), sol.x
         counts[status] = counts.get(status, 0) + 1
         if not ok:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import WorkbenchError
+from ..errors import ProblemError, WorkbenchError
 from ..ocp.ik import LAWS, RESOLVERS, TASK_COMPONENTS, Damping, IKConfig, IKResult, QPOptions, check_config, solve_clik
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
@@ -88,7 +88,7 @@ def read_scheme(t: Table, robot: Robot, base: IKConfig | None = None, label: str
         check_config(cfg, robot)
     except WorkbenchError as exc:
         key, _, message = str(exc).partition(": ")
-        raise t.error(key, message) from None
+        raise ProblemError(t.file, t.key(key), "", message=message) from None
     if resolver == "qp" and not (qp.solver == "proxsuite" or qp.solver.startswith("casadi:")):
         import qpsolvers
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..ocp.ik import IKResult
 from ..robots import Limits, Robot
+from .plan_plots import thin
 
 
 def _save(fig, path: Path) -> None:
@@ -21,19 +22,24 @@ def _save(fig, path: Path) -> None:
 def errors(runs: dict[str, IKResult], out: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(11, 11))
     for label, r in runs.items():
         t, e = r.joints.t, r.errors
-        line = axes[0].plot(t, np.linalg.norm(e[:, :3], axis=1), lw=1, label=label)[0]
-        axes[1].semilogy(t, np.maximum(np.linalg.norm(e[:, :3], axis=1), 1e-16), lw=1, color=line.get_color())
-        axes[2].plot(t, e[:, 3], lw=1, color=line.get_color())
+        k = thin(t.size)
+        norm = np.linalg.norm(e[:, :3], axis=1)
+        line = axes[0].plot(t[k], norm[k], lw=1, label=label)[0]
+        axes[1].semilogy(t[k], np.maximum(norm[k], 1e-16), lw=1, color=line.get_color())
+        axes[2].plot(t[k], e[k, 3], lw=1, color=line.get_color())
+        first = t <= t[0] + 0.5  # the transient, where gains show (Fig. 5, 8, 9)
+        axes[3].plot(t[first], e[first, 0], lw=1, color=line.get_color())
     axes[0].set_ylabel("|position error| [m]")
     axes[1].set_ylabel("|position error| [m] (log)")
     axes[2].set_ylabel("orientation error [rad]")
-    axes[2].set_xlabel("t [s]")
+    axes[3].set_ylabel("x error, first 0.5 s [m]")
     axes[0].legend(fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.set_xlabel("t [s]")
     fig.suptitle("Task errors (desired minus actual)")
     _save(fig, out)
 
@@ -44,13 +50,14 @@ def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
     n = robot.n
     fig, axes = plt.subplots(n, 2, figsize=(11, 2.2 * n + 1), sharex=True)
     axes = np.atleast_2d(axes)
+    k = thin(r.joints.t.size)
     for i in range(n):
-        axes[i, 0].plot(r.joints.t, r.joints.q[:, i], lw=1)
+        axes[i, 0].plot(r.joints.t[k], r.joints.q[k, i], lw=1)
         for b in (limits.q_min[i], limits.q_max[i]):
             if np.isfinite(b) and abs(b) < 10 * max(1.0, np.abs(r.joints.q[:, i]).max()):
                 axes[i, 0].axhline(b, color="tab:red", lw=0.6, ls="--")
         axes[i, 0].set_ylabel(robot.joint_names[i])
-        axes[i, 1].plot(r.joints.t, r.joints.dq[:, i], lw=1, color="tab:orange")
+        axes[i, 1].plot(r.joints.t[k], r.joints.dq[k, i], lw=1, color="tab:orange")
         axes[i, 1].set_ylabel(f"d {robot.joint_names[i]}")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
@@ -65,8 +72,9 @@ def manipulability(runs: dict[str, IKResult], out: Path) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for label, r in runs.items():
-        axes[0].plot(r.joints.t, r.sigma_ratio, lw=1, label=label)
-        axes[1].plot(r.joints.t, r.w, lw=1, label=label)
+        k = thin(r.joints.t.size)
+        axes[0].plot(r.joints.t[k], r.sigma_ratio[k], lw=1, label=label)
+        axes[1].plot(r.joints.t[k], r.w[k], lw=1, label=label)
     axes[0].set_ylabel("sigma_min / sigma_max")
     axes[1].set_ylabel("w = sqrt(det(J J^T))")
     axes[1].set_xlabel("t [s]")

@@ -14,6 +14,11 @@ from ..trajectory import TaskTrajectory
 KIND_COLORS = {"spline": "tab:blue", "line": "tab:green", "circle": "tab:orange"}
 
 
+def thin(n: int, points: int = 4000) -> slice:
+    """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow)."""
+    return slice(None, None, max(1, n // points))
+
+
 def _save(fig, path: FilePath) -> None:
     import matplotlib.pyplot as plt
 
@@ -28,7 +33,7 @@ def path_3d(path: Path, task: TaskTrajectory, out: FilePath) -> None:
     ax = fig.add_subplot(projection="3d")
     for seg in path.segments:
         m = (task.t >= path.points[seg.index].t) & (task.t <= path.points[seg.index + 1].t)
-        ax.plot(*task.p[m].T, color=KIND_COLORS[seg.geometry.kind], lw=2)
+        ax.plot(*task.p[m][thin(m.sum(), 500)].T, color=KIND_COLORS[seg.geometry.kind], lw=2)
     for kind, color in KIND_COLORS.items():
         ax.plot([], [], color=color, label=kind)
     for i, pt in enumerate(path.points):
@@ -49,6 +54,7 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+    k = thin(task.t.size)
     for row, (lin, ang, name, unit) in enumerate(
         (
             (task.p, task.phi, "position", "m"),
@@ -57,10 +63,10 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
         )
     ):
         for c, label in enumerate("xyz"):
-            axes[row, 0].plot(task.t, lin[:, c], label=label)
+            axes[row, 0].plot(task.t[k], lin[k, c], label=label)
         axes[row, 0].set_ylabel(f"{name} [{unit}]")
         axes[row, 0].legend(loc="upper right", fontsize=8)
-        axes[row, 1].plot(task.t, ang, color="tab:purple")
+        axes[row, 1].plot(task.t[k], ang[k], color="tab:purple")
         axes[row, 1].set_ylabel(f"phi {name} [rad{unit[1:]}]")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
@@ -131,12 +137,13 @@ def retimings(results: dict[str, Retiming], limits: Limits, robot: Robot, out: F
     for c, (name, r) in enumerate(results.items()):
         tr = r.trajectory
         tau = robot.inverse_dynamics(tr.q, tr.dq, tr.ddq)
+        k = thin(tr.t.size)
         for row, (val, lim, label) in enumerate(
             ((tr.dq, limits.dq_max, "dq"), (tr.ddq, limits.ddq_max, "ddq"), (tau, limits.tau_max, "tau"))
         ):
             ax = axes[row, c]
             for j in range(robot.n):
-                ax.plot(tr.t, val[:, j] / lim[j], lw=0.8, label=robot.joint_names[j])
+                ax.plot(tr.t[k], val[k, j] / lim[j], lw=0.8, label=robot.joint_names[j])
             ax.axhline(1, color="k", lw=0.6)
             ax.axhline(-1, color="k", lw=0.6)
             ax.set_ylabel(f"{label} / limit")
