@@ -268,16 +268,7 @@ def toppra_retime(
         t_offset += jt.duration
         total += jt.duration
     solve_s = time.perf_counter() - t0
-    t = np.arange(int(np.floor(total * rate)) + 1) / rate
-    if t[-1] < total:
-        t = np.append(t, total)
-    q, dq, ddq = (np.empty((len(t), n)) for _ in range(3))
-    for k, (off, jt) in enumerate(pieces):
-        end = off + jt.duration
-        m = (t >= off) & ((t < end) if k < len(pieces) - 1 else (t <= end + 1e-12))
-        tl = np.clip(t[m] - off, 0, jt.duration)
-        q[m], dq[m], ddq[m] = jt.eval(tl), jt.evald(tl), jt.evaldd(tl)
-    out = JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
+    out = _sample_pieces(pieces, total, rate, n, lambda jt, tl: (jt.eval(tl), jt.evald(tl), jt.evaldd(tl)))
     return Retiming(
         "toppra",
         total,
@@ -321,16 +312,12 @@ def ruckig_retime(
         pieces.append((total, tr))
         total += tr.duration
     solve_s = time.perf_counter() - t0
-    t = np.arange(int(np.floor(total * rate)) + 1) / rate
-    if t[-1] < total:
-        t = np.append(t, total)
-    q, dq, ddq = (np.empty((len(t), n)) for _ in range(3))
-    starts = np.array([off for off, _ in pieces])
-    idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(pieces) - 1)
-    for i, ti in enumerate(t):
-        off, tr = pieces[idx[i]]
-        q[i], dq[i], ddq[i] = tr.at_time(min(ti - off, tr.duration))
-    out = JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
+
+    def at(tr, tl: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, dq, ddq = zip(*(tr.at_time(x) for x in tl), strict=True) if len(tl) else ([], [], [])
+        return np.array(q).reshape(-1, n), np.array(dq).reshape(-1, n), np.array(ddq).reshape(-1, n)
+
+    out = _sample_pieces(pieces, total, rate, n, at)
     return Retiming(
         "ruckig",
         total,
@@ -340,6 +327,20 @@ def ruckig_retime(
         solve_s,
         {"segments": len(pieces), "jerk_max": jerk_max.tolist()},
     )
+
+
+def _sample_pieces(pieces: list, total: float, rate: float, n: int, evaluate: Callable) -> JointTrajectory:
+    """Sample consecutive pieces ``(offset [s], piece)`` at ``rate`` up to ``total`` [s];
+    ``evaluate(piece, local_times)`` gives (q, dq, ddq) of a piece."""
+    t = np.arange(int(np.floor(total * rate)) + 1) / rate
+    if t[-1] < total:
+        t = np.append(t, total)
+    q, dq, ddq = (np.empty((len(t), n)) for _ in range(3))
+    for k, (off, piece) in enumerate(pieces):
+        end = pieces[k + 1][0] if k + 1 < len(pieces) else np.inf
+        m = (t >= off) & (t < end)
+        q[m], dq[m], ddq[m] = evaluate(piece, np.clip(t[m] - off, 0.0, piece.duration))
+    return JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
 
 
 def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:

@@ -8,15 +8,7 @@ import numpy as np
 
 from ..ocp.ik import IKResult
 from ..robots import Limits, Robot
-from .plan_plots import thin
-
-
-def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+from .plan_plots import save, thin
 
 
 def errors(runs: dict[str, IKResult], out: Path) -> None:
@@ -41,7 +33,7 @@ def errors(runs: dict[str, IKResult], out: Path) -> None:
         ax.grid(alpha=0.3)
         ax.set_xlabel("t [s]")
     fig.suptitle("Task errors (desired minus actual)")
-    _save(fig, out)
+    save(fig, out, tight=True)
 
 
 def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
@@ -64,7 +56,7 @@ def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle("Joint positions (limits dashed) and rates")
-    _save(fig, out)
+    save(fig, out, tight=True)
 
 
 def manipulability(runs: dict[str, IKResult], out: Path) -> None:
@@ -82,4 +74,4 @@ def manipulability(runs: dict[str, IKResult], out: Path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle("Manipulability along the trajectory (Fig. 10)")
-    _save(fig, out)
+    save(fig, out, tight=True)

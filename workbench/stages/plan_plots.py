@@ -19,9 +19,12 @@ def thin(n: int, points: int = 4000) -> slice:
     return slice(None, None, max(1, n // points))
 
 
-def _save(fig, path: FilePath) -> None:
+def save(fig, path: FilePath, tight: bool = False) -> None:
+    """Write a figure as PNG and free it."""
     import matplotlib.pyplot as plt
 
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -47,7 +50,7 @@ def path_3d(path: Path, task: TaskTrajectory, out: FilePath) -> None:
     ax.set_zlabel("z [m]")
     ax.set_title("Planned path (Fig. 4)")
     ax.legend(loc="upper left", fontsize=8)
-    _save(fig, out)
+    save(fig, out)
 
 
 def timeseries(task: TaskTrajectory, out: FilePath) -> None:
@@ -74,7 +77,7 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle("Operational-space trajectory")
     fig.tight_layout()
-    _save(fig, out)
+    save(fig, out)
 
 
 def speed_profiles(path: Path, t: np.ndarray, rates: np.ndarray, out: FilePath) -> None:
@@ -98,7 +101,7 @@ def speed_profiles(path: Path, t: np.ndarray, rates: np.ndarray, out: FilePath) 
     ax.set_ylabel("d sigma / dt [1/s]")
     ax.set_title("Trapezoidal speed profiles per segment (dashed red: started early by the via point's advance)")
     ax.grid(alpha=0.3)
-    _save(fig, out)
+    save(fig, out)
 
 
 def circle_substitution(path: Path, out: FilePath) -> None:
@@ -126,7 +129,7 @@ def circle_substitution(path: Path, out: FilePath) -> None:
         ax.set_ylabel("y")
         ax.set_zlabel("z")
     fig.suptitle("Circular paths in place of the spline (Fig. 20)")
-    _save(fig, out)
+    save(fig, out)
 
 
 def retimings(results: dict[str, Retiming], limits: Limits, robot: Robot, out: FilePath) -> None:
@@ -152,4 +155,4 @@ def retimings(results: dict[str, Retiming], limits: Limits, robot: Robot, out: F
         axes[-1, c].set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, out)
+    save(fig, out)
