@@ -220,14 +220,13 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
+SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml") if p.name not in ("stairway.toml", "manipulability.toml"))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_solves(name, tmp_path, capsys):
-    """Each problem file solves and writes its stage outputs (the plan and IK ones in detail elsewhere)."""
-    if name in ("stairway.toml", "manipulability.toml"):
-        pytest.skip("solved by its own tests")
+    """Each problem file solves and writes its stage outputs (stairway and manipulability,
+    and the plan and IK outputs in detail, are tested elsewhere)."""
     out = tmp_path / "out"
     rc, _, err = run(["solve", PROBLEMS / name, "--out", out], capsys)
     assert rc == 0, err

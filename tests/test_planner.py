@@ -168,6 +168,14 @@ def test_general_axis_orientation_gives_consistent_angular_velocity():
     assert np.allclose(task.R[-1], end, atol=1e-12)
 
 
+def test_plan_samples_at_the_default_rate():
+    from workbench.ocp.planner import plan
+
+    pts = [PathPoint(0.0, np.array([0.6, 0.0, 0.5])), PathPoint(2.0, np.array([0.7, 0.1, 0.5]))]
+    task = plan(pts, [SegmentSpec("line")])
+    assert task.t.size == 2001 and np.allclose(task.p[-1], [0.7, 0.1, 0.5], atol=1e-12)
+
+
 @pytest.mark.parametrize(
     "points, segments, message",
     [

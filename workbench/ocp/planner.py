@@ -301,3 +301,8 @@ def build_path(points: list[PathPoint], specs: list[SegmentSpec]) -> Path:
             )
         )
     return Path(points=tuple(points), segments=tuple(segments), spline=spline, planar=planar)
+
+
+def plan(points: list[PathPoint], specs: list[SegmentSpec], rate: float = 1000.0) -> TaskTrajectory:
+    """Plan the path and sample its trajectory at ``rate`` [Hz] (no Python loop over samples)."""
+    return build_path(points, specs).sample(rate)

@@ -72,6 +72,11 @@ class Robot:
     def joint_kinds(self) -> tuple[str, ...]:
         return tuple(j.kind for j in self.chain.joints)
 
+    @property
+    def link_lengths(self) -> tuple[float, ...] | None:
+        """Link lengths [m] where the model has them (the SCARA's a1, a2)."""
+        return self.info.get("link_lengths")
+
     def with_pi(self, pi: np.ndarray) -> Robot:
         """The same robot with other dynamic parameters (payload, estimates, no motors)."""
         pi = np.array(pi, dtype=float)

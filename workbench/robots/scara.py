@@ -169,7 +169,13 @@ def scara(data: ScaraData | None = None) -> Robot:
         joint_names=("theta1", "theta2", "d3", "theta4"),
         limits=LIMITS,
         kr=d.kr,
-        info={"a1": d.a1, "a2": d.a2, "data": asdict(d), "source": __doc__.split("\n\n")[-1].strip()},
+        info={
+            "a1": d.a1,
+            "a2": d.a2,
+            "link_lengths": (d.a1, d.a2),
+            "data": asdict(d),
+            "source": __doc__.split("\n\n")[-1].strip(),
+        },
     )
 
 
