@@ -12,7 +12,7 @@ the same start ``q0`` (closed-form IK of the first sample plus [0.05, -0.05, 0.0
    loop over pink's ``solve_ik`` (proxqp) with a ``FrameTask`` on the desired pose, task gain
    K dt = 0.05 (pink's error dynamics per step) and pink's default URDF configuration and velocity
    limits; pink has no feed-forward, so its tracking error is larger;
-3. one QP IK step: workbench ``IKResult.step_us`` vs pink ``solve_ik`` at a fixed configuration;
+3. one QP IK step: workbench ``IKResult.step_us`` vs pink ``solve_ik`` at two fixed configurations;
 4. for reference, roboticstoolbox-python's ``ETS.ik_LM`` (C++ Levenberg-Marquardt, position + yaw
    mask) per sample, warm-started from the previous solution (a pose solve per sample, not CLIK).
 
@@ -181,7 +181,7 @@ def pink_step_us(model: pin.Model, task: TaskTrajectory, q: np.ndarray, k: int, 
 
 def rtb_scara(robot: Robot) -> rtb.ETS:
     """The SCARA as an ETS (joint 3 prismatic along z) with the workbench joint limits."""
-    a1, a2 = robot.info["a1"], robot.info["a2"]
+    a1, a2 = robot.link_lengths
     ets = rtb.ETS(rtb.ET.Rz() * rtb.ET.tx(a1) * rtb.ET.Rz() * rtb.ET.tx(a2) * rtb.ET.tz() * rtb.ET.Rz())
     ets.qlim = np.vstack([robot.limits.q_min, robot.limits.q_max])
     return ets
@@ -263,7 +263,7 @@ def main() -> None:
         print(f"   {name:<29}{s:>9.4f}{s / N * 1e6:>10.2f}{pin_s / s:>10.1f}")
     print(
         f"   of the call: CasADi mapaccum({N}) construction {build_s:.4f} s, loop {inv_loop_s:.4f} s, "
-        f"rest (inputs, result, sigma-ratio SVD) {wb_inv_s - build_s - inv_loop_s:.4f} s"
+        f"rest ~ (inputs, result, sigma-ratio SVD) {wb_inv_s - build_s - inv_loop_s:.4f} s"
     )
     print(f"   tracking error from {SETTLE:g} s: position {e_inv[0]:.2e} m, yaw {e_inv[1]:.2e} rad")
 
@@ -317,7 +317,11 @@ def main() -> None:
     )
     wb_q = wb_qp["workbench QP proxsuite"][2].joints.q
     print(
-        f"   max |q_QP - q_J^-1| (no bound active means the QP is the J^-1 law): "
+        "   (the one step on a bound is the first: K e_z = 50 x 0.02 m = 1 m/s = dq_max of d3, so the bound is met,\n"
+        "   not cut; along the path no limit binds and the equality QP is the J^-1 law)"
+    )
+    print(
+        f"   max |q_QP - q_J^-1|: "
         f"proxsuite {np.abs(wb_q - r_inv.joints.q).max():.1e}, "
         f"daqp {np.abs(wb_qp['workbench QP casadi:daqp'][2].joints.q - r_inv.joints.q).max():.1e}"
     )
@@ -334,13 +338,13 @@ def main() -> None:
     print(
         f"\n3. one QP IK step [us]; workbench: step_us of the loop (best of {R} runs); pink: mean of "
         f"{args.calls:,} solve_ik calls (best of {R})\n   at pink's configuration of t = {task.t[k_mid]:g} s with "
-        f"that sample's target, and at q0 with the first target (velocity bound of d3 active)"
+        f"that sample's target, and at q0 with the first target (d3 on its velocity bound)"
     )
     print(f"   {'':<46}{'us':>8}{'pink/this':>11}")
     for name, (_, step_us, _) in wb_qp.items():
         print(f"   {name + ' step_us':<46}{step_us:>8.2f}{pk_mid / step_us:>11.1f}")
     print(f"   {f'pink solve_ik at t = {task.t[k_mid]:g} s':<46}{pk_mid:>8.2f}{1.0:>11.1f}")
-    print(f"   {'pink solve_ik at q0':<46}{pk_0:>8.2f}{pk_mid / pk_0:>11.1f}")
+    print(f"   {'pink solve_ik at q0':<46}{pk_0:>8.2f}")
 
     # 4. rtb ik_LM per sample -------------------------------------------------------------------
     ets = rtb_scara(robot)

@@ -92,14 +92,13 @@ class IKConfig:
 @dataclass(frozen=True)
 class IKResult:
     """Joint trajectory, task errors (N, 4) as [ex, ey, ez, ephi] (desired minus actual, every
-    component, controlled or not), w (N,) of the task Jacobian, sigma_min/sigma_max (N,),
-    the time per step [us] and the QP status counts."""
+    component, controlled or not), w (N,) of the task Jacobian, the time per step [us] and
+    the QP status counts."""
 
     config: IKConfig
     joints: JointTrajectory
     errors: np.ndarray
     w: np.ndarray
-    sigma_ratio: np.ndarray
     step_us: float
     qp_status: dict[str, int]
 
@@ -213,9 +212,11 @@ def _inputs(task: TaskTrajectory) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([task.x, task.dx, task.ddx]))
 
 
-def _sigma_ratio(robot: Robot, cfg: IKConfig, q: np.ndarray) -> np.ndarray:
-    s = np.linalg.svd(robot.jacobian(q)[:, cfg.rows, :], compute_uv=False)
-    return s[:, -1] / s[:, 0]
+def sigma_ratio(robot: Robot, cfg: IKConfig, q: np.ndarray) -> np.ndarray:
+    """sigma_min / sigma_max (N,) of the task Jacobian along ``q`` (N, n) (Fig. 10)."""
+    J = robot.jacobian(q)[:, cfg.rows, :]
+    lam = np.linalg.eigvalsh(J @ J.transpose(0, 2, 1))  # sigma^2, ascending
+    return np.sqrt(np.maximum(lam[:, 0], 0.0) / lam[:, -1])
 
 
 def _result(robot, cfg, task, log, step_us, status) -> IKResult:
@@ -224,9 +225,7 @@ def _result(robot, cfg, task, log, step_us, status) -> IKResult:
     if cfg.order == 1:  # the velocity applied from step k: acceleration by differences
         ddq = np.vstack([np.zeros((1, n)), np.diff(dq, axis=0) / np.diff(task.t)[:, None]])
     joints = JointTrajectory(t=task.t, q=q, dq=dq, ddq=ddq)
-    return IKResult(
-        cfg, joints, log[:, 3 * n : 3 * n + 4], log[:, 3 * n + 4], _sigma_ratio(robot, cfg, q), step_us, status
-    )
+    return IKResult(cfg, joints, log[:, 3 * n : 3 * n + 4], log[:, 3 * n + 4], step_us, status)
 
 
 def solve_clik(
@@ -243,13 +242,9 @@ def solve_clik(
         return _solve_qp_loop(robot, task, cfg, q0, dt, limits or robot.limits)
     N = task.t.size
     step = closed_form_step(robot, cfg, dt)
-    run = BatchFunction(step.mapaccum(N))
-    x0 = np.concatenate([q0, np.zeros(robot.n)])
-    U = _inputs(task)
     t0 = time.perf_counter()
-    _, log = run(x0, U, batch=False)
+    log = run_chunked(step, np.concatenate([q0, np.zeros(robot.n)]), _inputs(task))
     step_us = (time.perf_counter() - t0) / N * 1e6
-    log = np.asarray(log).T
     runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, : robot.n]).max(axis=1) > 1e6)
     if runaway.any():
         k = int(np.argmax(runaway))
@@ -259,6 +254,30 @@ def solve_clik(
             f"the {cfg.resolver} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); is the gain beyond the stability bound?",
         )
     return _result(robot, cfg, task, log, step_us, {})
+
+
+CHUNK = 2048
+
+
+def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
+    """Run ``step(x, u) -> (x_next, log)`` over the rows of ``U`` (N, nu) from ``x0``: (N, nlog).
+
+    One ``mapaccum`` of ``chunk`` steps is built and chained (building one over all N
+    steps costs more than running it: its construction grows faster than linearly);
+    the last chunk is padded with the last input and its extra steps dropped.
+    """
+    run = BatchFunction(step.mapaccum(min(chunk, len(U))))
+    size = min(chunk, len(U))
+    logs, x = [], np.asarray(x0, dtype=float)
+    for start in range(0, len(U), size):
+        part = U[start : start + size]
+        if len(part) < size:
+            part = np.vstack([part, np.repeat(part[-1:], size - len(part), axis=0)])
+        X, log = run(x, np.ascontiguousarray(part), batch=False)
+        keep = min(size, len(U) - start)
+        logs.append(np.asarray(log)[:, :keep].T)
+        x = np.asarray(X)[:, keep - 1]
+    return np.vstack(logs)
 
 
 @functools.lru_cache
@@ -444,11 +463,9 @@ def _solve_qp_in_graph(
         dq_new, log = dq + dt * z, ca.vertcat(q, dq, z, extra)
     slack = ca.vertcat(ca.mmax(ca.fabs(J @ z - cmd)) if eq else 0, ca.mmax(ca.fmax(lb - z, z - ub)))
     step = ca.Function("qp_step", [x, u], [ca.vertcat(q + dt * dq_new, dq_new), ca.vertcat(log, slack)])
-    run = BatchFunction(step.mapaccum(N))
     t0 = time.perf_counter()
-    _, out = run(np.concatenate([q0, np.zeros(n)]), _inputs(task), batch=False)
+    out = run_chunked(step, np.concatenate([q0, np.zeros(n)]), _inputs(task))
     step_us = (time.perf_counter() - t0) / N * 1e6
-    out = np.asarray(out).T
     bad = (
         ~np.isfinite(out).all(axis=1)
         | (out[:, -2] > 1e-6 * np.maximum(1.0, np.abs(out[:, 3 * n : 3 * n + m]).max(axis=1)))

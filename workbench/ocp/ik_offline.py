@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import SolverError
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory, TaskTrajectory
-from .ik import IKConfig, IKResult, _inputs, _sigma_ratio, check_config, task_terms
+from .ik import IKConfig, IKResult, _inputs, check_config, task_terms
 
 
 def solve_offline_ik(
@@ -70,6 +70,4 @@ def solve_offline_ik(
     _, extra = err.map(N)(Qv.T, U)
     extra = np.array(extra).T
     joints = JointTrajectory(t=task.t, q=Qv, dq=dq, ddq=ddq)
-    return IKResult(
-        cfg, joints, extra[:, :4], extra[:, 4], _sigma_ratio(robot, cfg, Qv), solve_s / N * 1e6, {status: 1}
-    )
+    return IKResult(cfg, joints, extra[:, :4], extra[:, 4], solve_s / N * 1e6, {status: 1})

@@ -7,7 +7,18 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import ProblemError, WorkbenchError
-from ..ocp.ik import LAWS, RESOLVERS, TASK_COMPONENTS, Damping, IKConfig, IKResult, QPOptions, check_config, solve_clik
+from ..ocp.ik import (
+    LAWS,
+    RESOLVERS,
+    TASK_COMPONENTS,
+    Damping,
+    IKConfig,
+    IKResult,
+    QPOptions,
+    check_config,
+    sigma_ratio,
+    solve_clik,
+)
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
 from . import Context, Series, StageResult
@@ -177,7 +188,7 @@ class IKStage:
         plots = {
             "ik_errors.png": lambda f: ik_plots.errors(runs, f),
             "ik_joints.png": lambda f: ik_plots.joints(robot, main, spec.limits, f),
-            "ik_manipulability.png": lambda f: ik_plots.manipulability(runs, f),
+            "ik_manipulability.png": lambda f: ik_plots.manipulability(robot, runs, f),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=main)
 
@@ -220,7 +231,7 @@ def ik_metrics(robot: Robot, scheme: Scheme, r: IKResult, limits: Limits, task) 
         "max_orientation_error_rad": float(np.abs(e_phi).max()),
         "orientation_controlled": "phi" in scheme.config.task,
         "min_w": float(r.w.min()),
-        "min_sigma_ratio": float(r.sigma_ratio.min()),
+        "min_sigma_ratio": float(sigma_ratio(robot, scheme.config, r.joints.q).min()),
         "max_joint_rate": np.abs(r.joints.dq).max(axis=0).tolist(),
         "joint_limit_excess": np.maximum(over, 0.0).tolist(),
         "qp_status": r.qp_status,

@@ -59,13 +59,15 @@ def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
     save(fig, out, tight=True)
 
 
-def manipulability(runs: dict[str, IKResult], out: Path) -> None:
+def manipulability(robot: Robot, runs: dict[str, IKResult], out: Path) -> None:
     import matplotlib.pyplot as plt
+
+    from ..ocp.ik import sigma_ratio
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for label, r in runs.items():
         k = thin(r.joints.t.size)
-        axes[0].plot(r.joints.t[k], r.sigma_ratio[k], lw=1, label=label)
+        axes[0].plot(r.joints.t[k], sigma_ratio(robot, r.config, r.joints.q[k]), lw=1, label=label)
         axes[1].plot(r.joints.t[k], r.w[k], lw=1, label=label)
     axes[0].set_ylabel("sigma_min / sigma_max")
     axes[1].set_ylabel("w = sqrt(det(J J^T))")
