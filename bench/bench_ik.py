@@ -42,7 +42,7 @@ import roboticstoolbox as rtb
 from pink import Configuration, solve_ik
 from pink.tasks import FrameTask
 
-from workbench.ocp.ik import IKConfig, IKResult, QPOptions, closed_form_step, solve_clik
+from workbench.ocp.ik import IKConfig, IKResult, QPOptions, solve_clik
 from workbench.problem import read_problem_file
 from workbench.robots import Robot, load
 from workbench.robots.scara import URDF_PATH, inverse_kinematics
@@ -244,7 +244,6 @@ def main() -> None:
     inv = IKConfig(resolver="inverse", K=np.full(4, K))
     wb_inv_s, inv_step_us, r_inv = time_clik(robot, task, inv, q0, R)
     inv_loop_s = inv_step_us * N * 1e-6
-    build_s, _, _ = best_of(R, lambda: closed_form_step(robot, inv, DT).mapaccum(N))
     pin_s, _, Q_pin = best_of(R, lambda: pin_clik(model, data, fid, task, q0))
     dq_max = float(np.abs(r_inv.joints.q - Q_pin).max())
     print(
@@ -257,14 +256,11 @@ def main() -> None:
     print(f"   seconds, best of {R}          {'total':>9}{'us/step':>10}{'pin/this':>10}")
     for name, s in [
         ("workbench solve_clik (call)", wb_inv_s),
-        ("workbench mapaccum loop only", inv_loop_s),
+        ("workbench loop only (step_us)", inv_loop_s),
         ("pinocchio Python loop", pin_s),
     ]:
         print(f"   {name:<29}{s:>9.4f}{s / N * 1e6:>10.2f}{pin_s / s:>10.1f}")
-    print(
-        f"   of the call: CasADi mapaccum({N}) construction {build_s:.4f} s, loop {inv_loop_s:.4f} s, "
-        f"rest ~ (inputs, result, sigma-ratio SVD) {wb_inv_s - build_s - inv_loop_s:.4f} s"
-    )
+    print("   the call builds the step Function and chained mapaccum chunks, runs them and packs the result")
     print(f"   tracking error from {SETTLE:g} s: position {e_inv[0]:.2e} m, yaw {e_inv[1]:.2e} rad")
 
     # 2. QP loop -----------------------------------------------------------------------------

@@ -330,33 +330,50 @@ def _bounds(q, dq, dt, limits, order, gain):
 _BOUND_NAMES = {1: ("velocity", "position"), 2: ("acceleration", "velocity", "position")}
 
 
-class _ProxQP:
-    """A persistent dense proxsuite QP, updated and warm-started every step."""
+def _step_solver(cfg: IKConfig, J: np.ndarray, cmd: np.ndarray, pref: np.ndarray, lb: np.ndarray, ub: np.ndarray):
+    """A closure that solves the current step's QP from the pinned arrays: -> (z, status).
 
-    def __init__(self, P, q, A, b, lb, ub, opts: QPOptions) -> None:
-        import proxsuite
+    ``z`` is None when the solver fails. With proxsuite the problem is created once and
+    then updated (only what changes) and warm-started from the previous solution; bounds
+    are rows of C (PITFALLS: proxsuite's box constraints misbehave on re-solves).
+    """
+    opts = cfg.qp
+    if opts.solver != "proxsuite":
+        import qpsolvers
 
-        px = proxsuite.proxqp
-        n = P.shape[0]
-        self.qp = px.dense.QP(n, 0 if A is None else A.shape[0], n)  # bounds as rows of C (PITFALLS: box re-solves)
-        self.qp.settings.eps_abs = opts.eps_abs
-        self.qp.settings.eps_rel = 0.0
-        self.qp.settings.initial_guess = px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self.qp.init(P, q, A, b, np.eye(n), lb, ub)
-        self.solved = px.PROXQP_SOLVED
-        self.constant_P = opts.mode == "equality"
-        self.first = True
+        tol = {"eps_abs": opts.eps_abs, "eps_rel": 0.0} if opts.solver == "proxqp" else {}
 
-    def solve(self, P, q, A, b, lb, ub) -> tuple[np.ndarray, bool, str]:
-        if not self.first:
-            if self.constant_P:
-                self.qp.update(g=q, A=A, b=b, l=lb, u=ub)
-            else:
-                self.qp.update(H=P, g=q, l=lb, u=ub)
-        self.first = False
-        self.qp.solve()
-        status = self.qp.results.info.status
-        return self.qp.results.x, status == self.solved, status.name
+        def solve_qpsolvers():
+            P, g, A, b = qp_matrices(J, cmd, pref, opts)
+            sol = qpsolvers.solve_problem(qpsolvers.Problem(P, g, None, None, A, b, lb, ub), solver=opts.solver, **tol)
+            return (sol.x, "found") if sol.found else (None, "not found")
+
+        return solve_qpsolvers
+    import proxsuite
+
+    px = proxsuite.proxqp
+    n = J.shape[1]
+    P, g, A, b = qp_matrices(J, cmd, pref, opts)
+    qp = px.dense.QP(n, 0 if A is None else A.shape[0], n)
+    qp.settings.eps_abs, qp.settings.eps_rel = opts.eps_abs, 0.0
+    qp.settings.initial_guess = px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+    qp.init(P, g, A, b, np.eye(n), lb, ub)
+    update, solve, results, solved = qp.update, qp.solve, qp.results, px.PROXQP_SOLVED
+    first = [True]
+
+    def solve_proxsuite():
+        if first[0]:
+            first[0] = False
+        elif opts.mode == "equality":
+            update(g=-pref, A=J, b=cmd, l=lb, u=ub)
+        else:
+            P, g, _, _ = qp_matrices(J, cmd, pref, opts)
+            update(H=P, g=g, l=lb, u=ub)
+        solve()
+        status = results.info.status
+        return (results.x, "PROXQP_SOLVED") if status == solved else (None, status.name)
+
+    return solve_proxsuite
 
 
 def _symbolic_bounds(q, dq, dt: float, limits: Limits, order: int, gain: float):
@@ -374,8 +391,6 @@ def _solve_qp_loop(
 ) -> IKResult:
     """One QP per step around a CasADi evaluation of the step's terms (Jacobian, command,
     preferred motion, bounds, log), with all numpy arrays bound once (no conversions)."""
-    import qpsolvers
-
     n, N = robot.n, task.t.size
     step = PinnedFunction(_qp_terms_function(robot, cfg, dt, limits))
     xin, uin = step.inputs
@@ -383,25 +398,15 @@ def _solve_qp_loop(
     U = _inputs(task)
     log = np.empty((N, 3 * n + 5))
     xin[:n] = q0
-    counts: dict[str, int] = {}
-    solver = None
+    solve_step = None
     first = cfg.order == 1
     t0 = time.perf_counter()
     for k in range(N):
         uin[:] = U[k]
         step()
-        P, g, A, b = qp_matrices(J, cmd, pref, cfg.qp)
-        if cfg.qp.solver == "proxsuite":
-            solver = solver or _ProxQP(P, g, A, b, lb, ub, cfg.qp)
-            z, ok, status = solver.solve(P, g, A, b, lb, ub)
-        else:
-            tol = {"eps_abs": cfg.qp.eps_abs, "eps_rel": 0.0} if cfg.qp.solver == "proxqp" else {}
-            sol = qpsolvers.solve_problem(
-                qpsolvers.Problem(P, g, None, None, A, b, lb, ub), solver=cfg.qp.solver, **tol
-            )
-            ok, status, z = bool(sol.found), ("found" if sol.found else "not found"), sol.x
-        counts[status] = counts.get(status, 0) + 1
-        if not ok:
+        solve_step = solve_step or _step_solver(cfg, J, cmd, pref, lb, ub)
+        z, status = solve_step()
+        if z is None:
             q, dq = xin[:n].copy(), xin[n:].copy()
             why = _blocking_limit(robot, cfg.order, J, cmd, pref, q, dq, dt, limits, cfg.qp.position_gain)
             raise SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
@@ -416,7 +421,7 @@ def _solve_qp_loop(
             xin[n:] += dt * z
         xin[:n] += dt * xin[n:]
     step_us = (time.perf_counter() - t0) / N * 1e6
-    return _result(robot, cfg, task, log, step_us, counts)
+    return _result(robot, cfg, task, log, step_us, {status: N})
 
 
 def _qp_terms_function(robot: Robot, cfg: IKConfig, dt: float, limits: Limits) -> ca.Function:
