@@ -44,6 +44,7 @@ def test_report_expressions(text, value):
         ("sqrt(-1)", "domains"),
         ("10 ** 10 ** 10", "exponent"),
         ("exp(1000)", "domains"),
+        ("10**400", "domains"),
         ("sqrt(1, 2)", "1 positional"),
         ("sin(x=1)", "1 positional"),
         ("1 +", "arithmetic expression"),

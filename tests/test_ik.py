@@ -318,3 +318,53 @@ def test_infeasible_qp_problem_file_names_time_and_limit(tmp_path, capsys):
         and err.count("workbench: error:") == 1
     )
     assert not (tmp_path / "out").exists()
+
+
+def ik_file(tmp_path, base: str, replacements: dict[str, str]) -> str:
+    text = (PROBLEMS / base).read_text()
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    for ref in ("stairway.toml", "planar3r-path.toml"):
+        text = text.replace(f'from = "{ref}"', f'from = "{PROBLEMS / ref}"')
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "base, replacements, message",
+    [
+        (
+            "clik-inverse.toml",
+            {'resolver = "transpose"': 'resolver = "transpose"\nlabel = "first_order/inverse"'},
+            "ik.compare[0].label: expected a label that no other run has",
+        ),
+        (
+            "qp-limits.toml",
+            {'solver = "proxsuite"': 'solver = "casadi:nosuch"'},
+            "ik.qp.solver: expected a CasADi conic plugin",
+        ),
+        (
+            "qp-limits.toml",
+            {
+                "q_min = [-3.0, -2.8, -2.8]": "q_min = [-3.0, -0.1, -2.8]",
+                "q_max = [3.0, 2.8, 1.1]": "q_max = [3.0, 0.1, 1.1]",
+            },
+            "ik.q0: joint q2 starts at 0.78, outside ik.limits [-0.1, 0.1]",
+        ),
+        (
+            "redundancy-planar3r.toml",
+            {'task = ["x", "y"]': 'task = ["x", "y", "z"]'},
+            "ik.task: planar3r cannot move its end effector along 'z'",
+        ),
+        ("ik-offline.toml", {"stride = 10": "stride = 100000"}, "ik.offline.stride: 100000 leaves fewer than 3"),
+    ],
+)
+def test_ik_setups_that_cannot_run_are_refused_before_any_output(base, replacements, message, tmp_path, capsys):
+    path = ik_file(tmp_path, base, replacements)
+    rc = main(["solve", path, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1 and message in lines[0] and path in lines[0], err
+    assert not (tmp_path / "out").exists()

@@ -266,3 +266,21 @@ def test_spec_reads_percentages(path):
     ]
     assert [s.geometry.radius for s in spec.path.segments if s.geometry.kind == "circle"] == [0.08, 0.18, 0.12]
     assert scara().name == "scara"
+
+
+def test_rotations_about_minus_z0_have_the_opposite_yaw():
+    pts = [
+        PathPoint(0.0, np.array([0.6, 0.0, 0.5]), angle=0.2, axis=np.array([0.0, 0.0, -1.0])),
+        PathPoint(2.0, np.array([0.7, 0.1, 0.5]), angle=0.7, axis=np.array([0.0, 0.0, -2.0])),
+    ]
+    assert pts[1].yaw == pytest.approx(-0.7)
+    task = build_path(pts, [SegmentSpec("line")]).sample(100.0)
+    assert task.phi[0] == pytest.approx(-0.2) and task.phi[-1] == pytest.approx(-0.7)
+
+
+def test_too_many_samples_are_refused(tmp_path, capsys):
+    text = (PROBLEMS / "stairway.toml").read_text().replace("rate = 1000.0", "rate = 1e9")
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    assert main(["solve", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "plan.rate: expected a number <= 100000" in capsys.readouterr().err

@@ -341,3 +341,14 @@ def test_missing_and_invalid_urdf_give_workbench_errors(tmp_path):
     bad.write_text("<robot><link name='a'>")
     with pytest.raises(WorkbenchError, match="not a valid URDF"):
         robots.load(bad)
+
+
+def test_a_urdf_called_scara_is_not_the_builtin_scara(tmp_path):
+    from workbench.robots.scara import is_scara
+
+    assert is_scara(scara()) and not is_scara(scara_urdf()) and scara_urdf().name == "scara"
+
+
+def test_an_end_effector_frame_fixed_to_the_base_is_refused():
+    with pytest.raises(WorkbenchError, match="fixed to the base"):
+        robots.load(ROOT / "workbench" / "robots" / "planar3r.urdf", "base")

@@ -53,6 +53,8 @@ def evaluate(text: str) -> float:
         raise ExpressionError("an arithmetic expression") from None
     try:
         value = _eval(tree.body)
+        if not isinstance(value, complex):
+            value = float(value)  # an int too large for a float overflows here
     except ZeroDivisionError:
         raise ExpressionError("an expression without division by zero") from None
     except (OverflowError, ValueError, TypeError) as exc:

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from . import __version__
-from .errors import ProblemError
+from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
 from .results import check_destination, versions, write_results
 from .robots import Robot, load
@@ -25,6 +25,8 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
     ee_frame = t.string("ee_frame", None) if t.has("ee_frame") else None
     t.finish()
     if model == "scara":
+        if ee_frame is not None:
+            raise t.error("ee_frame", "no ee_frame for the built-in SCARA (its end effector is the flange)", ee_frame)
         return load("scara")
     path = Path(t.sources.get("model", t.file)).parent / model
     if path.suffix.lower() != ".urdf":
@@ -82,7 +84,12 @@ def solve(
     for stage_name, spec in specs.items():
         progress(f"{stage_name}: running")
         t0 = time.perf_counter()
-        results[stage_name] = stages[stage_name].run(spec, ctx)
+        try:
+            results[stage_name] = stages[stage_name].run(spec, ctx)
+        except WorkbenchError as exc:
+            if str(problem.path) in str(exc):
+                raise
+            raise WorkbenchError(f"{problem.path}: {exc}") from None
         timings[stage_name] = time.perf_counter() - t0
         progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
     summary = {

@@ -46,6 +46,11 @@ class PathPoint:
     angle: float = 0.0
     axis: np.ndarray = field(default_factory=lambda: Z.copy())
 
+    @property
+    def yaw(self) -> float:
+        """The rotation about +z0 [rad] (exact when the axis is +-z0, the SCARA's case)."""
+        return self.angle * float(self.axis @ Z) / float(np.linalg.norm(self.axis))
+
 
 @dataclass(frozen=True)
 class SegmentSpec:
@@ -141,7 +146,7 @@ class Path:
             windows = [(s.start, s.profile.D, s.profile.pa, s.profile.pd) for s in (self.segments[j] for j in near)]
         base = self.points[near[0]]
         p = ca.DM(base.p)
-        phi = base.angle * float(base.axis @ Z) / float(np.linalg.norm(base.axis))
+        phi = base.yaw
         R = ca.DM(_rotation(base.axis, base.angle))
         for j, (start, D, pa, pd) in zip(near, windows, strict=True):
             seg = self.segments[j]
@@ -282,8 +287,7 @@ def build_path(points: list[PathPoint], specs: list[SegmentSpec]) -> Path:
                 f"advance {100 * points[k].advance:g} % starts segment {k + 1} before segment {k} starts (at most two segments may overlap)",
             )
         if planar:
-            sign = lambda p: float(p.axis @ Z) / np.linalg.norm(p.axis)  # noqa: E731
-            axis, angle = Z.copy(), points[k + 1].angle * sign(points[k + 1]) - points[k].angle * sign(points[k])
+            axis, angle = Z.copy(), points[k + 1].yaw - points[k].yaw
         else:
             R0 = _rotation(points[k].axis, points[k].angle)
             R1 = _rotation(points[k + 1].axis, points[k + 1].angle)

@@ -170,6 +170,7 @@ def scara(data: ScaraData | None = None) -> Robot:
         limits=LIMITS,
         kr=d.kr,
         info={
+            "builtin": "scara",
             "a1": d.a1,
             "a2": d.a2,
             "link_lengths": (d.a1, d.a2),
@@ -177,6 +178,11 @@ def scara(data: ScaraData | None = None) -> Robot:
             "source": __doc__.split("\n\n")[-1].strip(),
         },
     )
+
+
+def is_scara(robot: Robot) -> bool:
+    """True for the built-in SCARA (whose closed-form IK applies), whatever a URDF calls itself."""
+    return robot.info.get("builtin") == "scara"
 
 
 def motorless_pi(pi: np.ndarray) -> np.ndarray:

@@ -80,6 +80,8 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
         frame = model.frames[model.getFrameId(ee_frame)]
     else:
         raise WorkbenchError(f"{path}: no frame named {ee_frame!r}")
+    if frame.parentJoint == 0:
+        raise WorkbenchError(f"{path}: frame {frame.name!r} is fixed to the base: it cannot be the end effector")
     A = np.zeros((n, 10, 10 * n))
     for j in range(n):
         A[j, :, 10 * j : 10 * j + 10] = np.eye(10)

@@ -21,6 +21,7 @@ from ..ocp.ik import (
 )
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
+from ..robots.scara import is_scara
 from . import Context, Series, StageResult
 
 OFFLINE = "offline"
@@ -100,6 +101,13 @@ def read_scheme(t: Table, robot: Robot, base: IKConfig | None = None, label: str
     except WorkbenchError as exc:
         key, _, message = str(exc).partition(": ")
         raise ProblemError(t.file, t.key(key), "", message=message) from None
+    if resolver == "qp" and qp.solver.startswith("casadi:"):
+        import casadi
+
+        if not casadi.has_conic(qp.solver.split(":", 1)[1]):
+            raise qt.error(
+                "solver", "a CasADi conic plugin after 'casadi:' (daqp, qpoases, proxqp, qrqp, osqp, ...)", qp.solver
+            )
     if resolver == "qp" and not (qp.solver == "proxsuite" or qp.solver.startswith("casadi:")):
         import qpsolvers
 
@@ -129,9 +137,11 @@ class IKStage:
                 changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "law", "resolver")]
                 scheme = replace(scheme, label=" ".join([scheme.label, *changed]))
             c.finish()
+            if scheme.label in {main.label, *(s.label for s in compare)}:
+                raise c.error("label", f"a label that no other run has (two runs called {scheme.label!r})")
             compare.append(scheme)
         q0 = t.vector("q0", robot.n) if t.has("q0") else None
-        if q0 is None and robot.name != "scara":
+        if q0 is None and not is_scara(robot):
             raise t.error(
                 "q0", f"the initial joint vector ({robot.n} numbers): closed-form IK exists for the SCARA only"
             )
@@ -160,6 +170,7 @@ class IKStage:
             from ..robots.scara import inverse_kinematics
 
             q0 = inverse_kinematics(robot, task.p[0], task.phi[0], plan.elbow) + spec.q0_offset
+        check_start(robot, spec, q0, task)
         runs: dict[str, IKResult] = {}
         for scheme in (spec.main, *spec.compare):
             ctx.progress(f"ik: {scheme.label}")
@@ -191,6 +202,27 @@ class IKStage:
             "ik_manipulability.png": lambda f: ik_plots.manipulability(robot, runs, f),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+
+
+def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, task) -> None:
+    """The start must lie inside the IK's joint limits, every task component must be one the
+    robot can move, and the offline NLP needs a few samples."""
+    lim = spec.limits
+    out = (q0 < lim.q_min) | (q0 > lim.q_max)
+    if out.any():
+        j = int(np.argmax(out))
+        raise WorkbenchError(
+            f"ik.q0: joint {robot.joint_names[j]} starts at {q0[j]:.4g}, outside ik.limits [{lim.q_min[j]:.4g}, {lim.q_max[j]:.4g}]"
+        )
+    J = robot.jacobian(q0)
+    for scheme in (spec.main, *spec.compare):
+        for comp, row in zip(scheme.config.task, scheme.config.rows, strict=True):
+            if np.linalg.norm(J[row]) < 1e-12:
+                raise WorkbenchError(
+                    f"ik.task: {robot.name} cannot move its end effector along {comp!r} (a zero row of its Jacobian)"
+                )
+        if scheme.offline and len(range(0, task.t.size, scheme.stride)) < 3:
+            raise WorkbenchError(f"ik.offline.stride: {scheme.stride} leaves fewer than 3 of the {task.t.size} samples")
 
 
 def run_scheme(robot: Robot, task, scheme: Scheme, q0: np.ndarray, limits: Limits) -> IKResult:

@@ -10,6 +10,7 @@ import numpy as np
 from ..manipulability import TASKS, Manipulability, ellipsoid_surface, manipulability
 from ..problem import ProblemFile, Table
 from ..robots import Robot
+from ..robots.scara import is_scara
 from . import Context, Series, StageResult
 
 COLORS = {"velocity": "tab:red", "force": "tab:green", "dynamic": "tab:blue"}
@@ -63,7 +64,7 @@ class ManipulabilityStage:
             P = t.matrix("positions", 3)
             yaw = t.number("yaw", 0.0)
             elbow = t.string("elbow", "up", choices=("up", "down"))
-            if robot.name != "scara":
+            if not is_scara(robot):
                 raise t.error("positions", "joint 'configurations' (closed-form IK exists for the SCARA only)")
             from ..robots.scara import inverse_kinematics
 

@@ -12,9 +12,11 @@ from ..ocp.retime import Retiming, check_limits, ruckig_retime, sigma_rates, tim
 from ..ocp.segments import BUILDERS, PlanError
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
+from ..robots.scara import is_scara
 from ..trajectory import JointTrajectory, TaskTrajectory
 from . import Context, Series, StageResult
 
+MAX_SAMPLES = 1e7
 PLAN_COLUMNS = ("t", "x", "y", "z", "phi", "dx", "dy", "dz", "dphi", "ddx", "ddy", "ddz", "ddphi")
 
 
@@ -107,7 +109,7 @@ class PlanStage:
     needs: tuple[str, ...] = ()
 
     def read(self, t: Table, robot: Robot, problem: ProblemFile) -> PlanSpec:
-        rate = t.number("rate", 1000.0, min=1.0)
+        rate = t.number("rate", 1000.0, min=1.0, max=1e5)
         elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
         points, specs = read_points(t), read_segments(t)
         limits = read_limits(t, robot)
@@ -121,7 +123,7 @@ class PlanStage:
         )
         to.finish()
         t.finish()
-        if robot.name != "scara" and time_optimal.enabled:
+        if not is_scara(robot) and time_optimal.enabled:
             raise to.error(
                 "enabled",
                 "false for a robot other than the SCARA (the retimings map the path to the joints by its closed-form IK)",
@@ -131,11 +133,13 @@ class PlanStage:
             path = build_path(points, specs)
         except PlanError as exc:
             raise _plan_error(t, exc) from None
-        if robot.name == "scara":
+        if path.duration * rate > MAX_SAMPLES:
+            raise t.error("rate", f"at most {MAX_SAMPLES:.0e} samples over the {path.duration:g} s path", rate)
+        if is_scara(robot):
             from ..robots.scara import inverse_kinematics
 
             for i, pt in enumerate(points):
-                inverse_kinematics(robot, pt.p, pt.angle, elbow, f"{t.file}: {t.key(f'points[{i}]')} (point {i + 1})")
+                inverse_kinematics(robot, pt.p, pt.yaw, elbow, f"{t.file}: {t.key(f'points[{i}]')} (point {i + 1})")
         return PlanSpec(path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, file=t.file)
 
     def run(self, spec: PlanSpec, ctx: Context) -> StageResult:
@@ -143,7 +147,7 @@ class PlanStage:
         task = path.sample(spec.rate)
         joints = None
         metrics = {}
-        if robot.name == "scara":  # the joint motion of the plan, by the closed-form IK
+        if is_scara(robot):  # the joint motion of the plan, by the closed-form IK
             joints = task_to_joints(
                 robot, path, task, spec.elbow, spec.limits, spec.file, singular_ok=not spec.time_optimal.enabled
             )
@@ -311,9 +315,9 @@ def retime_all(robot: Robot, spec: PlanSpec, joints: JointTrajectory, ctx: Conte
     stops = [p.t for p in path.points if p.kind == "path"]
     tp = toppra_retime(robot, joints, stops, spec.limits, spec.rate)
     ctx.progress(f"plan: TOPP-RA {tp.duration:.3f} s; Ruckig through the points")
-    waypoints = np.array([inverse_kinematics(robot, p.p, p.angle, spec.elbow) for p in path.points])
+    waypoints = np.array([inverse_kinematics(robot, p.p, p.yaw, spec.elbow) for p in path.points])
     waypoints[:, 0] = np.unwrap(waypoints[:, 0])
-    waypoints[:, 3] = np.array([p.angle for p in path.points]) - waypoints[:, 0] - waypoints[:, 1]
+    waypoints[:, 3] = np.array([p.yaw for p in path.points]) - waypoints[:, 0] - waypoints[:, 1]
     vel = np.zeros_like(waypoints)
     for i, p in enumerate(path.points):
         if p.kind == "via":
