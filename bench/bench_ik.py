@@ -31,16 +31,15 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path as FsPath
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
 import roboticstoolbox as rtb
 from pink import Configuration, solve_ik
 from pink.tasks import FrameTask
+from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
 from workbench.ocp.ik import IKConfig, IKResult, QPOptions, solve_clik
 from workbench.problem import read_problem_file
@@ -60,16 +59,6 @@ ROWS = [0, 1, 2, 5]  # x, y, z, yaw rows of the geometric Jacobian
 TOL_Q = 1e-9
 PINK_BUDGET = 60.0  # [s] time pink on the whole path if it fits, otherwise on a prefix
 SETTLE = 1.0  # [s] tracking errors are reported from this time on
-
-
-def best_of(repeats: int, fn: Callable[[], Any]) -> tuple[float, list[float], Any]:
-    """Best wall time [s] of ``repeats`` calls of ``fn()``, all the times, and the last result."""
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), times, out
 
 
 def time_clik(

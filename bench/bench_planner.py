@@ -27,15 +27,14 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path as FsPath
-from typing import Any
 
 import numpy as np
 import roboticstoolbox as rtb
 from roboticstoolbox.tools.trajectory import Trajectory
 from spatialmath import SE3
+from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
 from workbench.ocp.planner import Path, PathPoint, SegmentSpec, build_path
 from workbench.problem import read_problem_file
@@ -48,16 +47,6 @@ PROBLEM = FsPath(__file__).resolve().parent.parent / "problems" / "stairway.toml
 RATE = 1000.0  # [Hz]
 DT = 1.0 / RATE
 N_SAMPLES = 30_001
-
-
-def best_of(repeats: int, fn: Callable[[], Any]) -> tuple[float, list[float], Any]:
-    """Best wall time [s] of ``repeats`` calls of ``fn()``, all the times, and the last result."""
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), times, out
 
 
 # workbench ------------------------------------------------------------------------------
