@@ -104,7 +104,6 @@ def time_optimal_trapezoids(
     samples_per_phase: int = 12,
     optimize_phases: bool = True,
     margin: float = 0.0,
-    rate: float = 1000.0,
     sample: Callable[[Path, np.ndarray, np.ndarray, np.ndarray], JointTrajectory] | None = None,
     ipopt: dict | None = None,
     expand: bool = False,

@@ -27,14 +27,10 @@ class ManipulabilitySpec:
     clip: float
 
 
-def _json_float(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
-
-
 def _metrics(m: Manipulability) -> dict:
     def ell(e) -> dict:
         return {
-            "semi_axes": [_json_float(v) for v in e.semi_axes],
+            "semi_axes": e.semi_axes.tolist(),  # inf becomes null when summary.json is written
             "axes": e.axes.T.round(12).tolist(),
             "center": e.center.round(12).tolist(),
         }

@@ -308,7 +308,6 @@ def retime_all(robot: Robot, spec: PlanSpec, joints: JointTrajectory, ctx: Conte
         samples_per_phase=to.samples_per_phase,
         optimize_phases=to.optimize_phases,
         margin=to.margin,
-        rate=spec.rate,
         sample=sample,
     )
     ctx.progress(f"plan: trapezoids {trap.duration:.3f} s; TOPP-RA on the same path")
