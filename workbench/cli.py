@@ -13,7 +13,11 @@ from pathlib import Path
 from . import __version__
 from .errors import WorkbenchError
 
-PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
+PROBLEMS = Path(__file__).resolve().parent / "problems"  # shipped as package data
+DESCRIPTION = (
+    "Solve robot planning, inverse kinematics and control problems written as TOML files. "
+    "User errors print one line and exit with status 2."
+)
 
 
 def shipped_problems() -> list[tuple[str, str]]:
@@ -33,11 +37,11 @@ def shipped_problems() -> list[tuple[str, str]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="workbench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="workbench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p_solve = sub.add_parser("solve", help="solve a problem file and write its results")
-    p_solve.add_argument("problem", help="problem file (TOML)")
+    p_solve.add_argument("problem", help="problem file (TOML), or the name of a shipped problem (see 'workbench list')")
     p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
     p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
     sub.add_parser("list", help="list the shipped problem files")
@@ -50,8 +54,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .solve import solve
 
-        out = Path(args.out) if args.out else Path("results") / Path(args.problem).stem
-        solve(args.problem, out, force=args.force)
+        problem = Path(args.problem)
+        if not problem.exists() and (PROBLEMS / f"{args.problem}.toml").is_file():
+            problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
+        out = Path(args.out) if args.out else Path("results") / problem.stem
+        solve(problem, out, force=args.force)
         return 0
     except WorkbenchError as exc:
         print(f"workbench: error: {exc}", file=sys.stderr)

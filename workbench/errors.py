@@ -1,47 +1,71 @@
 """The one exception root of the workbench and its subclasses.
 
 Every error a user can cause derives from :class:`WorkbenchError`; the CLI prints
-``str(error)`` as one line and exits with status 2. Each subclass carries the data
-that locates the problem so a message can say what to fix.
+``str(error)`` as one line, ``FILE: KEY: MESSAGE``, and exits with status 2. Library code
+raises with the ``key`` it knows (``"ik.q0"``, ``"K"``) and no file; whoever knows more
+adds it: a stage's :meth:`~workbench.problem.Table.located` prefixes the table's key and
+file, :func:`workbench.solve.solve` adds the problem file to what is still unlocated.
 """
 
 from __future__ import annotations
 
+import copy
+
 
 class WorkbenchError(Exception):
-    """Root of all errors caused by input (files, values, infeasible requests)."""
+    """Root of all errors caused by input (files, values, infeasible requests).
+
+    ``message``: what is wrong and what to do; ``key``: the dotted key of the problem file
+    it concerns (or a stage name), if any; ``file``: the problem file, once known.
+    """
+
+    def __init__(self, message: str, key: str | None = None, file: str | None = None) -> None:
+        self.message, self.key, self.file = message, key, file
+        super().__init__(message)
+
+    def __str__(self) -> str:
+        return ": ".join(part for part in (self.file, self.key, self.message) if part)
+
+    def located(self, file: str, prefix: str | None = None) -> WorkbenchError:
+        """This error with ``file`` and the key under ``prefix``, unless it already names a file."""
+        if self.file is not None:
+            return self
+        out = copy.copy(self)
+        out.file = str(file)
+        if prefix:
+            out.key = f"{prefix}.{self.key}" if self.key else prefix
+        return out
 
 
 class ProblemError(WorkbenchError):
     """A problem file is missing, malformed, or holds a bad value.
 
     ``file``: path of the file; ``key``: dotted key path (``manipulability.positions[2]``);
-    ``expected``: what the key should hold; ``got``: what was found (optional).
+    ``expected``: what the key should hold; ``got``: what was found (optional);
+    ``message``: a finding that is not a type error (replaces "expected ...").
     """
 
     def __init__(self, file: str, key: str, expected: str, got: str | None = None, message: str | None = None) -> None:
-        self.file, self.key, self.expected, self.got = file, key, expected, got
-        where = f"{file}: {key}" if key else file
-        if message is not None:  # a finding that is not a type error ("radius cannot join ...")
-            msg = f"{where}: {message}"
-        else:
-            msg = f"{where}: expected {expected}"
-            if got is not None:
-                msg += f", got {got}"
-        super().__init__(msg)
+        self.expected, self.got = expected, got
+        if message is None:
+            message = f"expected {expected}" + (f", got {got}" if got is not None else "")
+        super().__init__(message, key or None, file)
 
 
 class UnreachableError(WorkbenchError):
     """A task-space point lies outside the robot's workspace."""
 
-    def __init__(self, point: str, reach: str) -> None:
+    def __init__(self, point: str, reach: str, key: str | None = None) -> None:
         self.point, self.reach = point, reach
-        super().__init__(f"{point} is out of reach: {reach}")
+        super().__init__(f"{point} is out of reach: {reach}", key)
 
 
 class SolverError(WorkbenchError):
-    """A numerical solver failed (infeasible QP, NLP that did not converge, ...)."""
+    """A numerical solver failed (infeasible QP, NLP that did not converge, ...).
+
+    ``stage``: the key of the stage or table whose solver failed; ``status``: the solver's.
+    """
 
     def __init__(self, stage: str, status: str, hint: str = "") -> None:
         self.stage, self.status = stage, status
-        super().__init__(f"{stage}: solver failed ({status})" + (f"; {hint}" if hint else ""))
+        super().__init__(f"solver failed ({status})" + (f"; {hint}" if hint else ""), stage)

@@ -21,13 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import WorkbenchError
+from .tasks import NAMED, TaskSpace
 
-TASKS: dict[str, tuple[int, ...]] = {
-    "planar": (0, 1),  # x, y
-    "position": (0, 1, 2),  # x, y, z
-    "position_yaw": (0, 1, 2, 5),  # x, y, z, rotation about z0
-}
+TASKS = tuple(NAMED)  # planar (x, y), position (x, y, z), position_yaw (x, y, z, phi), pose
+DEFAULT_TASKS = ("planar", "position", "position_yaw")
 
 
 @dataclass(frozen=True)
@@ -55,10 +52,15 @@ class Manipulability:
 
 
 def task_jacobian(J: np.ndarray, task: str) -> np.ndarray:
-    """Rows of a (6, n) geometric Jacobian for a task subspace name (see ``TASKS``)."""
-    if task not in TASKS:
-        raise WorkbenchError(f"unknown task {task!r}: expected one of {', '.join(TASKS)}")
-    return J[list(TASKS[task]), :]
+    """Rows of a (6, n) geometric Jacobian for a named task (``workbench.tasks.NAMED``)."""
+    return TaskSpace.named(task).jacobian(J)
+
+
+def sigma_ratio(robot, space: TaskSpace, q: np.ndarray) -> np.ndarray:
+    """sigma_min / sigma_max (N,) of the task Jacobian along ``q`` (N, n) (Fig. 10)."""
+    J = space.jacobian(robot.jacobian(q))
+    lam = np.linalg.eigvalsh(J @ J.transpose(0, 2, 1))  # sigma^2, ascending
+    return np.sqrt(np.maximum(lam[:, 0], 0.0) / lam[:, -1])
 
 
 def manipulability(robot, q: np.ndarray, task: str = "position", tol: float = 1e-10) -> Manipulability:

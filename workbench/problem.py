@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ProblemError
+from .errors import ProblemError, WorkbenchError
 from .expr import ExpressionError, evaluate
 
 _MISSING = object()
@@ -191,6 +193,22 @@ class Table:
         if not isinstance(value, dict):
             raise self.error(name, "a table", value)
         return Table(value, self.sources.get(name, self.file), self.key(name))
+
+    def located(self, exc: WorkbenchError) -> WorkbenchError:
+        """``exc`` (raised by library code with a key relative to this table) with this
+        table's file and key prefix; an error that names its file already is kept."""
+        head = (exc.key or "").split(".")[0].split("[")[0]
+        return exc.located(str(self.sources.get(head, self.file)), self.prefix)
+
+    @contextmanager
+    def checking(self) -> Iterator[None]:
+        """Locate every unlocated WorkbenchError raised inside the block in this table."""
+        try:
+            yield
+        except WorkbenchError as exc:
+            if exc.file is not None:
+                raise
+            raise self.located(exc) from None
 
     def finish(self) -> None:
         """Raise on the first key that nothing read (a typo or an unsupported option)."""

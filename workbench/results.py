@@ -12,6 +12,7 @@ import os
 import platform
 import shutil
 import tempfile
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -20,12 +21,14 @@ import numpy as np
 from .errors import WorkbenchError
 from .stages import Series, StageResult
 
-PACKAGES = ("workbench", "casadi", "numpy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
+PACKAGES = ("casadi", "numpy", "scipy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
 
 
 def versions() -> dict[str, str]:
-    """Versions of Python and of the packages the results depend on."""
-    out = {"python": platform.python_version()}
+    """Versions of Python, the workbench and the packages the results depend on."""
+    from . import __version__
+
+    out = {"python": platform.python_version(), "workbench": __version__}
     for name in PACKAGES:
         try:
             out[name] = metadata.version(name)
@@ -65,8 +68,20 @@ def _finite(value):
     return value
 
 
-def write_results(out: Path, summary: dict, results: dict[str, StageResult], force: bool) -> list[str]:
-    """Write every stage's series and plots and summary.json; returns the file names."""
+def write_results(
+    out: Path,
+    summary: dict,
+    results: dict[str, StageResult],
+    force: bool,
+    plots: bool = True,
+    started: float | None = None,
+) -> dict:
+    """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
+
+    Returns the summary as written: with ``files`` and the timings of writing and in total
+    (from ``started``, a ``time.perf_counter()`` value) added.
+    """
+    t0 = time.perf_counter()
     check_destination(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
@@ -76,13 +91,15 @@ def write_results(out: Path, summary: dict, results: dict[str, StageResult], for
             for name, series in result.series.items():
                 write_series(tmp / name, series)
                 files.append(name)
-            for name, draw in result.plots.items():
+            for name, draw in result.plots.items() if plots else ():
                 draw(tmp / name)
                 files.append(name)
         files.append("summary.json")
-        summary = dict(summary, files=sorted(files))
-        text = json.dumps(_finite(json.loads(json.dumps(summary, default=_json_default))), indent=2)
-        (tmp / "summary.json").write_text(text + "\n")
+        now = time.perf_counter()
+        timings = dict(summary.get("timings_s", {}), write=now - t0)
+        timings["total"] = now - (started if started is not None else t0)
+        summary = _finite(json.loads(json.dumps(dict(summary, timings_s=timings, files=sorted(files)), default=_json_default)))
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if out.exists():
             old = out.with_name(f".{out.name}.old")
             if old.exists():
@@ -95,4 +112,4 @@ def write_results(out: Path, summary: dict, results: dict[str, StageResult], for
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
-    return sorted(files)
+    return summary

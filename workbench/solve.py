@@ -7,7 +7,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from . import __version__
 from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
 from .results import check_destination, versions, write_results
@@ -45,11 +44,14 @@ def solve(
     out: str | Path,
     force: bool = False,
     progress: Callable[[str], None] = stderr_progress,
+    plots: bool = True,
 ) -> dict:
     """Solve the problem file ``path`` and write its results into the folder ``out``.
 
-    All tables are validated before any stage runs, so bad input fails fast and
-    nothing is written. Returns the summary (also written as summary.json).
+    All tables are validated before any stage runs, so bad input fails fast and nothing is
+    written. An error a stage raises without a file is located in the problem file.
+    ``plots=False`` skips the PNG files (they take most of a solve's time). Returns the
+    summary, the same as summary.json.
     """
     start = time.perf_counter()
     out = Path(out)
@@ -64,45 +66,40 @@ def solve(
     name = meta.string("name", problem.path.stem)
     description = meta.string("description", "")
     meta.finish()
-    robot = read_robot(problem.tables.get("robot"), problem)
-    specs = {}
-    for stage_name, stage in stages.items():
-        table = problem.tables.get(stage_name)
-        if table is None:
-            continue
-        for need in stage.needs:
-            if need not in problem.tables:
-                raise ProblemError(
-                    str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
-                )
-        specs[stage_name] = stage.read(table, robot, problem)
-    if not specs:
-        raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
-    results: dict[str, StageResult] = {}
-    timings = {}
-    ctx = Context(problem=problem, robot=robot, results=results, progress=progress)
-    for stage_name, spec in specs.items():
-        progress(f"{stage_name}: running")
-        t0 = time.perf_counter()
-        try:
+    try:
+        robot = read_robot(problem.tables.get("robot"), problem)
+        specs = {}
+        for stage_name, stage in stages.items():
+            table = problem.tables.get(stage_name)
+            if table is None:
+                continue
+            for need in stage.needs:
+                if need not in problem.tables:
+                    raise ProblemError(
+                        str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
+                    )
+            specs[stage_name] = stage.read(table, robot, problem)
+        if not specs:
+            raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
+        results: dict[str, StageResult] = {}
+        timings = {}
+        ctx = Context(problem=problem, robot=robot, results=results, progress=progress)
+        for stage_name, spec in specs.items():
+            progress(f"{stage_name}: running")
+            t0 = time.perf_counter()
             results[stage_name] = stages[stage_name].run(spec, ctx)
-        except WorkbenchError as exc:
-            if str(problem.path) in str(exc):
-                raise
-            raise WorkbenchError(f"{problem.path}: {exc}") from None
-        timings[stage_name] = time.perf_counter() - t0
-        progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+            timings[stage_name] = time.perf_counter() - t0
+            progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+    except WorkbenchError as exc:
+        raise exc.located(str(problem.path)) from None
     summary = {
         "problem": {"name": name, "file": str(problem.path), "description": description},
         "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
         **{k: r.metrics for k, r in results.items()},
         "timings_s": timings,
-        "versions": versions() | {"workbench": __version__},
+        "versions": versions(),
     }
     progress("writing results")
-    t0 = time.perf_counter()
-    write_results(out, summary, results, force)
-    timings["write"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - start
-    progress(f"wrote {out} in {timings['total']:.2f} s")
+    summary = write_results(out, summary, results, force, plots=plots, started=start)
+    progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary

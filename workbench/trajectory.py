@@ -29,18 +29,41 @@ class TaskTrajectory:
     dphi: np.ndarray
     ddphi: np.ndarray
 
-    @property
-    def x(self) -> np.ndarray:
-        """(N, 4) task vector [x, y, z, phi]."""
-        return np.column_stack([self.p, self.phi])
+    def reference(self) -> np.ndarray:
+        """(N, REFERENCE.size) rows of :data:`workbench.tasks.REFERENCE` (R column-major)."""
+        from .tasks import REFERENCE
 
-    @property
-    def dx(self) -> np.ndarray:
-        return np.column_stack([self.dp, self.dphi])
+        R = self.R.transpose(0, 2, 1).reshape(-1, 9)  # column-major vec
+        fields = {k: getattr(self, k) for k in REFERENCE.sizes if k != "R"}
+        return REFERENCE.pack(R=R, **fields)
 
-    @property
-    def ddx(self) -> np.ndarray:
-        return np.column_stack([self.ddp, self.ddphi])
+    @classmethod
+    def from_reference(cls, t: np.ndarray, X: np.ndarray) -> TaskTrajectory:
+        """The inverse of :meth:`reference` for rows ``X`` (N, REFERENCE.size) at times ``t``."""
+        from .tasks import REFERENCE
+
+        parts = REFERENCE.split(X)
+        R = parts.pop("R").reshape(-1, 3, 3).transpose(0, 2, 1)
+        scalars = {k: parts.pop(k)[:, 0] for k in ("phi", "dphi", "ddphi")}
+        return cls(t=t, R=R, **parts, **scalars)
+
+    def rates(self, components: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity and acceleration references (N, m) of task components (``workbench.tasks``)."""
+        from .tasks import ERRORS
+
+        idx = [ERRORS.index(c) for c in components]
+        dx = np.column_stack([self.dp, self.dphi, self.omega])[:, idx]
+        ddx = np.column_stack([self.ddp, self.ddphi, self.domega])[:, idx]
+        return dx, ddx
+
+    def every(self, k: int) -> TaskTrajectory:
+        """Every k-th sample."""
+        return TaskTrajectory(**{f: getattr(self, f)[::k] for f in self.__dataclass_fields__})
+
+    def until(self, t_end: float) -> TaskTrajectory:
+        """The samples up to ``t_end`` [s]."""
+        m = self.t <= t_end + 1e-12
+        return TaskTrajectory(**{f: getattr(self, f)[m] for f in self.__dataclass_fields__})
 
 
 @dataclass(frozen=True)

@@ -1,33 +1,25 @@
-r"""Closed-loop inverse kinematics: task laws x resolvers (report Sections 4 and 5).
+r"""Closed-loop inverse kinematics (report Sections 4 and 5): a scheme run along a task trajectory.
 
-A *task law* makes the operational-space command from the error ``e = x_d - x(q)``:
+A :class:`Scheme` is a task (:class:`~workbench.tasks.TaskSpace`), a task law
+(:mod:`workbench.ocp.laws`), a resolver (:mod:`workbench.ocp.resolvers`) and a null-space
+preference; any law runs with any resolver that has a form of its order. An integrator
+(:class:`Euler`, the report's discrete loop at the trajectory's rate) turns the resolver's
+joint motion into the next state; it is separate so that a plant with dynamics of its own
+can take its place. With ``K dt`` beyond the stability bound the discrete scheme rings or
+diverges, as in the report's Fig. 5.
 
-* ``first_order``:  ``v = dx_d + K e``  (feed-forward ``dx_d``, feedback ``K e``);
-* ``second_order``: ``a = ddx_d + K_D de + K_P e - dJ dq``.
-
-A *resolver* turns the command into joint motion:
-
-* ``inverse``: ``J^{-1} v`` (square task Jacobian);
-* ``transpose``: ``J^T K e`` (first order; the feed-forward is not used);
-* ``pinv``: ``J^+ v + (I - J^+ J) dq_0`` with ``dq_0 = k_0 (dw/dq)^T``, ``w = sqrt(det(J J^T))``
-  (second order: ``ddq_0 = k_0 (dw/dq)^T - d_0 dq``);
-* ``dls``: ``J^T (J J^T + lambda^2 I)^{-1} v`` with a fixed damping, or a variable one
-  ``lambda^2 = lambda_max^2 (1 - (w / w_0)^2)`` that rises only where ``w < w_0``;
-* ``qp``: a QP (proxsuite) with the task as an equality (``min |dq - dq_0|^2 s.t. J dq = v``,
-  which is the ``pinv`` law when no bound is active) or as a weighted objective, and
-  joint position limits (as velocity bounds) and velocity limits as bounds.
-
-The loop is discrete at the trajectory's rate, as the report integrated it, so that the
-gain effects of the report appear (with ``K dt`` beyond the stability bound the scheme
-oscillates or diverges). Closed-form resolvers run the whole loop in one CasADi
-``mapaccum`` call; the QP runs a Python loop around a persistent, warm-started proxsuite
-problem fed by one CasADi evaluation per step.
+* Closed-form resolvers: the whole loop is one chained CasADi ``mapaccum``.
+* QP resolvers: the step's QP (resolver terms plus :mod:`workbench.ocp.limits`) is written
+  once (:func:`qp_function`); the loop evaluates it through pinned numpy buffers and
+  solves it with a warm proxsuite problem or a qpsolvers backend, or, with
+  ``solver = "casadi:<plugin>"``, solves it inside the ``mapaccum`` graph.
+  :func:`build_ik` returns the same problem at one state as a ``qpsolvers.Problem``.
 """
 
 from __future__ import annotations
 
-import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -36,66 +28,68 @@ import numpy as np
 from ..batch import BatchFunction, PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
+from ..tasks import ERRORS, REFERENCE, Layout, TaskSpace, TaskState, task_state
 from ..trajectory import JointTrajectory, TaskTrajectory
-
-TASK_COMPONENTS = {"x": 0, "y": 1, "z": 2, "phi": 5}  # rows of the geometric Jacobian
-
-
-@dataclass(frozen=True)
-class Damping:
-    """Damped least squares: fixed ``lam`` [-], or variable up to ``lam_max`` below ``w0``."""
-
-    lam: float = 0.0
-    lam_max: float = 0.0
-    w0: float = 0.0
+from . import qp as qpmod
+from .laws import FirstOrder, NullSpace, TaskLaw
+from .limits import joint_limits
+from .resolvers import RESOLVERS, Inverse, Resolver
 
 
 @dataclass(frozen=True)
-class QPOptions:
-    """``mode``: "equality" (task as a constraint) or "weighted"; ``position_gain`` scales the
-    velocity bounds that keep joints inside their ranges; ``weight`` of the task and
-    ``regularization`` of |dq - dq_0|^2 in the weighted mode; ``solver``: "proxsuite"
-    (direct, warm-started) or the name of any qpsolvers backend."""
+class Scheme:
+    """One IK scheme, checked where it is built: the law's order must be one the resolver
+    serves and every gain must have one value or one per task component."""
 
-    mode: str = "equality"
-    position_gain: float = 0.5
-    weight: float = 1e4
-    regularization: float = 1.0
-    solver: str = "proxsuite"
-    eps_abs: float = 1e-9
+    task: TaskSpace = field(default_factory=lambda: TaskSpace(("x", "y", "z", "phi")))
+    law: TaskLaw = field(default_factory=FirstOrder)
+    resolver: Resolver = field(default_factory=Inverse)
+    null_space: NullSpace = field(default_factory=NullSpace)
 
+    def __post_init__(self) -> None:
+        if self.law.order not in self.resolver.orders:
+            fits = [name for name, cls in RESOLVERS.items() if self.law.order in cls.orders]
+            raise WorkbenchError(
+                f"{self.resolver.name!r} has no {self.law.name} form; use one of {', '.join(fits)}", "resolver"
+            )
+        self.law.check(self.task.m)
 
-@dataclass(frozen=True)
-class IKConfig:
-    """One IK scheme: law, resolver, task components and gains (each (m,))."""
-
-    law: str = "first_order"
-    resolver: str = "inverse"
-    task: tuple[str, ...] = ("x", "y", "z", "phi")
-    K: np.ndarray = field(default_factory=lambda: np.full(4, 50.0))
-    K_P: np.ndarray = field(default_factory=lambda: np.full(4, 2500.0))
-    K_D: np.ndarray = field(default_factory=lambda: np.full(4, 100.0))
-    k0: float = 0.0
-    null_damping: float = 0.0
-    damping: Damping = field(default_factory=Damping)
-    qp: QPOptions = field(default_factory=QPOptions)
-
-    @property
-    def rows(self) -> list[int]:
-        return [TASK_COMPONENTS[c] for c in self.task]
+    def check(self, robot: Robot) -> None:
+        """Raise where the task does not fit the robot's joints."""
+        m, n = self.task.m, robot.n
+        if self.resolver.square and m != n:
+            others = [name for name, cls in RESOLVERS.items() if not cls.square]
+            raise WorkbenchError(
+                f"{self.resolver.name!r} needs as many task components as joints ({n}), got {m}; "
+                f"use one of {', '.join(others)}",
+                "resolver",
+            )
+        if m > n:
+            raise WorkbenchError(f"{m} components for {n} joints", "task")
 
     @property
     def order(self) -> int:
-        return LAWS[self.law]
+        return self.law.order
+
+
+@dataclass(frozen=True)
+class Euler:
+    """Semi-implicit Euler at the trajectory's rate: z is the joint rate (order 1), which is
+    applied for the step, or the joint acceleration (order 2). Works on numpy and CasADi."""
+
+    def step(self, q, dq, z, order: int, dt: float):
+        """(q_next, dq_next)."""
+        dq_next = z if order == 1 else dq + dt * z
+        return q + dt * dq_next, dq_next
 
 
 @dataclass(frozen=True)
 class IKResult:
-    """Joint trajectory, task errors (N, 4) as [ex, ey, ez, ephi] (desired minus actual, every
-    component, controlled or not), w (N,) of the task Jacobian, the time per step [us] and
-    the QP status counts."""
+    """Joint trajectory, the error of every task component (N, 7) as ``workbench.tasks.ERRORS``
+    (desired minus actual, controlled or not), w (N,) of the task Jacobian, the time per
+    step [us] and the QP status counts."""
 
-    config: IKConfig
+    scheme: Scheme
     joints: JointTrajectory
     errors: np.ndarray
     w: np.ndarray
@@ -103,157 +97,134 @@ class IKResult:
     qp_status: dict[str, int]
 
 
-LAWS = {"first_order": 1, "second_order": 2}
-RESOLVERS = {"inverse": (1, 2), "transpose": (1,), "pinv": (1, 2), "dls": (1, 2), "qp": (1, 2)}
+def log_layout(n: int) -> Layout:
+    """One row of an IK log: the state before the step, the applied motion, errors and w."""
+    return Layout(q=n, dq=n, ddq=n, e=len(ERRORS), w=1)
 
 
-def check_config(cfg: IKConfig, robot: Robot) -> None:
-    """Raise WorkbenchError for a law, resolver, task or gain that does not fit."""
-    if cfg.law not in LAWS:
-        raise WorkbenchError(f"law: expected one of {', '.join(LAWS)}, got {cfg.law!r}")
-    if cfg.resolver not in RESOLVERS:
-        raise WorkbenchError(f"resolver: expected one of {', '.join(RESOLVERS)}, got {cfg.resolver!r}")
-    if cfg.order not in RESOLVERS[cfg.resolver]:
-        raise WorkbenchError(f"resolver: {cfg.resolver!r} has no {cfg.law} form; use one of inverse, pinv, dls, qp")
-    unknown = [c for c in cfg.task if c not in TASK_COMPONENTS]
-    if unknown or not cfg.task or len(set(cfg.task)) != len(cfg.task):
-        raise WorkbenchError(
-            f"task: expected distinct components from {', '.join(TASK_COMPONENTS)}, got {list(cfg.task)}"
-        )
-    m = len(cfg.task)
-    if cfg.resolver == "inverse" and m != robot.n:
-        raise WorkbenchError(
-            f"resolver: 'inverse' needs as many task components as joints ({robot.n}), got {m}; use pinv, dls or qp"
-        )
-    if m > robot.n:
-        raise WorkbenchError(f"task: {m} components for {robot.n} joints")
-
-
-def _wrap(a):
-    return ca.atan2(ca.sin(a), ca.cos(a))
-
-
-def task_terms(robot: Robot, cfg: IKConfig, q: ca.SX, dq: ca.SX, u: ca.SX) -> dict:
-    """Symbolic quantities of one step; ``u`` = [x_d (4), dx_d (4), ddx_d (4)] with x = [p, phi]."""
-    rows = cfg.rows
-    comp = [list(TASK_COMPONENTS).index(c) for c in cfg.task]  # indices into [x, y, z, phi]
-    T = robot.fn.fk(q)
-    phi = ca.atan2(T[1, 0], T[0, 0])
-    e_full = ca.vertcat(u[0:3] - T[:3, 3], _wrap(u[3] - phi))
-    Jg = robot.fn.jacobian(q)
-    J = Jg[rows, :]
-    w = ca.sqrt(ca.det(J @ J.T))
-    return {
-        "J": J,
-        "e": e_full[comp],
-        "e_full": e_full,
-        "dxd": u[4:8][comp],
-        "ddxd": u[8:12][comp],
-        "de": u[4:8][comp] - J @ dq,
-        "Jdot_dq": robot.fn.jdot_dq(q, dq)[rows],
-        "w": w,
-        "grad_w": ca.gradient(w, q),
-    }
-
-
-def _command(cfg: IKConfig, t: dict) -> tuple[ca.SX, ca.SX]:
-    """(feed-forward, feedback) of the law."""
-    if cfg.order == 1:
-        return t["dxd"], ca.DM(cfg.K) * t["e"]
-    return t["ddxd"] - t["Jdot_dq"], ca.DM(cfg.K_D) * t["de"] + ca.DM(cfg.K_P) * t["e"]
-
-
-def _null(cfg: IKConfig, t: dict, dq: ca.SX) -> ca.SX:
-    return cfg.k0 * t["grad_w"] - (cfg.null_damping * dq if cfg.order == 2 else 0)
-
-
-def _resolve(cfg: IKConfig, t: dict, dq: ca.SX) -> ca.SX:
-    J = t["J"]
-    ff, fb = _command(cfg, t)
-    cmd = ff + fb
-    m, n = J.shape
-    if cfg.resolver == "inverse":
-        return ca.solve(J, cmd)
-    if cfg.resolver == "transpose":
-        return J.T @ fb
-    if cfg.resolver == "pinv":
-        Jp = J.T @ ca.inv(J @ J.T)
-        return Jp @ cmd + (ca.DM.eye(n) - Jp @ J) @ _null(cfg, t, dq)
-    if cfg.resolver == "dls":
-        d = cfg.damping
-        lam2 = d.lam**2
-        if d.w0 > 0:
-            lam2 = lam2 + ca.if_else(t["w"] < d.w0, d.lam_max**2 * (1 - (t["w"] / d.w0) ** 2), 0)
-        return J.T @ ca.solve(J @ J.T + lam2 * ca.DM.eye(m), cmd)
-    raise WorkbenchError(f"resolver {cfg.resolver!r} has no closed form")
-
-
-def closed_form_step(robot: Robot, cfg: IKConfig, dt: float) -> ca.Function:
-    """(state [q; dq], u) -> (next state, log [q, dq, ddq, e_full (4), w])."""
+def _terms(robot: Robot, scheme: Scheme, x: ca.SX, u: ca.SX) -> tuple[TaskState, ca.SX, ca.SX, ca.SX]:
     n = robot.n
-    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", 12)
-    q, dq = x[:n], x[n:]
-    t = task_terms(robot, cfg, q, dq, u)
-    if cfg.order == 1:
-        dq_new = _resolve(cfg, t, dq)
-        ddq = (dq_new - dq) / dt
-        nxt = ca.vertcat(q + dt * dq_new, dq_new)
-        log = ca.vertcat(q, dq_new, ddq, t["e_full"], t["w"])
-    else:
-        ddq = _resolve(cfg, t, dq)
-        dq_new = dq + dt * ddq
-        nxt = ca.vertcat(q + dt * dq_new, dq_new)
-        log = ca.vertcat(q, dq, ddq, t["e_full"], t["w"])
-    return ca.Function("clik_step", [x, u], [nxt, log])
+    s = task_state(robot, scheme.task, x[:n], x[n:], REFERENCE.split(u))
+    ff, fb = scheme.law.command(s)
+    return s, ff, fb, scheme.null_space.preferred(s, scheme.order)
 
 
-def _inputs(task: TaskTrajectory) -> np.ndarray:
-    """(N, 12) rows [x_d, dx_d, ddx_d] of the task trajectory."""
-    return np.ascontiguousarray(np.column_stack([task.x, task.dx, task.ddx]))
+def _log(q, dq, z, order: int, s_errors, s_w) -> ca.SX:
+    """The log row: for order 1 the applied rate is z (ddq follows by differences later)."""
+    if order == 1:
+        return ca.vertcat(q, z, ca.DM.zeros(q.shape[0]), s_errors, s_w)
+    return ca.vertcat(q, dq, z, s_errors, s_w)
 
 
-def sigma_ratio(robot: Robot, cfg: IKConfig, q: np.ndarray) -> np.ndarray:
-    """sigma_min / sigma_max (N,) of the task Jacobian along ``q`` (N, n) (Fig. 10)."""
-    J = robot.jacobian(q)[:, cfg.rows, :]
-    lam = np.linalg.eigvalsh(J @ J.transpose(0, 2, 1))  # sigma^2, ascending
-    return np.sqrt(np.maximum(lam[:, 0], 0.0) / lam[:, -1])
-
-
-def _result(robot, cfg, task, log, step_us, status) -> IKResult:
+def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler | None = None) -> ca.Function:
+    """(state [q; dq], reference) -> (next state, log row) of a closed-form resolver."""
+    integrator = integrator or Euler()
     n = robot.n
-    q, dq, ddq = log[:, :n], log[:, n : 2 * n], log[:, 2 * n : 3 * n]
-    if cfg.order == 1:  # the velocity applied from step k: acceleration by differences
-        ddq = np.vstack([np.zeros((1, n)), np.diff(dq, axis=0) / np.diff(task.t)[:, None]])
-    joints = JointTrajectory(t=task.t, q=q, dq=dq, ddq=ddq)
-    return IKResult(cfg, joints, log[:, 3 * n : 3 * n + 4], log[:, 3 * n + 4], step_us, status)
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
+    s, ff, fb, z0 = _terms(robot, scheme, x, u)
+    z = scheme.resolver.closed_form(s, ff, fb, z0)
+    if z is None:
+        raise WorkbenchError(f"{scheme.resolver.name!r} has no closed form", "resolver")
+    q_next, dq_next = integrator.step(s.q, s.dq, z, scheme.order, dt)
+    log = _log(s.q, s.dq, z, scheme.order, s.errors, s.w)
+    return ca.Function("clik_step", [x, u], [ca.vertcat(q_next, dq_next), log])
+
+
+def qp_problem(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> tuple[ca.SX, ca.SX, qpmod.QPTerms, ca.SX]:
+    """The symbolic QP of one step: (x, u, assembled terms, extra log [errors, w])."""
+    n = robot.n
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
+    s, ff, fb, z0 = _terms(robot, scheme, x, u)
+    terms = scheme.resolver.contributions(s, ff, fb, z0)
+    if terms is None:
+        raise WorkbenchError(f"{scheme.resolver.name!r} has no QP form", "resolver")
+    bounds = [b for b in (lim.bounds(s.q, s.dq, dt, scheme.order) for lim in limits) if b is not None]
+    return x, u, qpmod.assemble([*terms, *bounds], n), ca.vertcat(s.errors, s.w)
+
+
+def qp_function(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> ca.Function:
+    """(x, u) -> H, g, A, b, lb, ub (the QP the loop solves), then each limit's lb and ub,
+    then the log's errors and w."""
+    x, u, qp, extra = qp_problem(robot, scheme, dt, limits)
+    each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
+    return ca.Function("qp_terms", [x, u], [*qp.outputs(), *each, extra])
+
+
+def _limits(scheme: Scheme, limits: Limits | Sequence | None, robot: Robot) -> tuple:
+    if limits is None:
+        limits = robot.limits
+    if isinstance(limits, Limits):
+        return joint_limits(limits, getattr(scheme.resolver, "position_gain", 0.5))
+    return tuple(limits)
+
+
+def build_ik(
+    robot: Robot,
+    scheme: Scheme,
+    q: np.ndarray,
+    dq: np.ndarray,
+    reference: np.ndarray,
+    dt: float,
+    limits: Limits | Sequence | None = None,
+):
+    """The QP of one step at (q, dq) against a reference row (REFERENCE.size,), as a
+    ``qpsolvers.Problem``: exactly the numbers the loop hands its solver."""
+    f = qp_function(robot, scheme, dt, _limits(scheme, limits, robot))
+    out = f(np.concatenate([q, dq]), reference)
+    H, g, A, b, lb, ub = (np.array(v) for v in out[:6])
+    return qpmod.problem(H, g.ravel(), A, b.ravel(), lb.ravel(), ub.ravel())
 
 
 def solve_clik(
-    robot: Robot, task: TaskTrajectory, cfg: IKConfig, q0: np.ndarray, limits: Limits | None = None
+    robot: Robot,
+    task: TaskTrajectory,
+    scheme: Scheme,
+    q0: np.ndarray,
+    limits: Limits | Sequence | None = None,
+    integrator: Euler | None = None,
 ) -> IKResult:
-    """Run the scheme along ``task`` from ``q0`` (n,), one step per sample."""
-    check_config(cfg, robot)
+    """Run ``scheme`` along ``task`` from ``q0`` (n,) at rest, one step per sample.
+
+    ``limits``: the joint limits a QP resolver keeps (default: the robot's), as
+    :class:`~workbench.robots.Limits` or as limit objects of :mod:`workbench.ocp.limits`.
+    """
+    scheme.check(robot)
     dt = float(np.mean(np.diff(task.t)))
     if not np.allclose(np.diff(task.t), dt, rtol=1e-6, atol=1e-12):
-        raise WorkbenchError("ik: the trajectory must be sampled at a fixed rate")
-    if cfg.resolver == "qp" and cfg.qp.solver.startswith("casadi:"):
-        return _solve_qp_in_graph(robot, task, cfg, q0, dt, limits or robot.limits)
-    if cfg.resolver == "qp":
-        return _solve_qp_loop(robot, task, cfg, q0, dt, limits or robot.limits)
-    N = task.t.size
-    step = closed_form_step(robot, cfg, dt)
+        raise WorkbenchError("the trajectory must be sampled at a fixed rate", "ik")
+    integrator = integrator or Euler()
+    U = task.reference()
+    x0 = np.concatenate([np.asarray(q0, dtype=float), np.zeros(robot.n)])
+    if scheme.resolver.runs_as_qp:
+        lims = _limits(scheme, limits, robot)
+        plugin = qpmod.casadi_plugin(scheme.resolver.solver)
+        if plugin:
+            return _qp_in_graph(robot, task, scheme, x0, U, dt, lims, integrator, plugin)
+        return _qp_loop(robot, task, scheme, x0, U, dt, lims, integrator)
+    step = closed_form_step(robot, scheme, dt, integrator)
     t0 = time.perf_counter()
-    log = run_chunked(step, np.concatenate([q0, np.zeros(robot.n)]), _inputs(task))
-    step_us = (time.perf_counter() - t0) / N * 1e6
-    runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, : robot.n]).max(axis=1) > 1e6)
+    log = run_chunked(step, x0, U)
+    step_us = (time.perf_counter() - t0) / task.t.size * 1e6
+    n = robot.n
+    runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, :n]).max(axis=1) > 1e6)
     if runaway.any():
         k = int(np.argmax(runaway))
         raise SolverError(
             "ik",
             "diverged",
-            f"the {cfg.resolver} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); is the gain beyond the stability bound?",
+            f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); "
+            "is the gain beyond the stability bound?",
         )
-    return _result(robot, cfg, task, log, step_us, {})
+    return _result(robot, scheme, task, log, step_us, {})
+
+
+def _result(robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray, step_us: float, status) -> IKResult:
+    parts = log_layout(robot.n).split(log)
+    ddq = parts["ddq"]
+    if scheme.order == 1:  # the rate applied from step k: accelerations by differences
+        ddq = np.vstack([np.zeros((1, robot.n)), np.diff(parts["dq"], axis=0) / np.diff(task.t)[:, None]])
+    joints = JointTrajectory(t=task.t, q=parts["q"], dq=parts["dq"], ddq=ddq)
+    return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status)
 
 
 CHUNK = 2048
@@ -266,8 +237,8 @@ def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = C
     steps costs more than running it: its construction grows faster than linearly);
     the last chunk is padded with the last input and its extra steps dropped.
     """
-    run = BatchFunction(step.mapaccum(min(chunk, len(U))))
     size = min(chunk, len(U))
+    run = BatchFunction(step.mapaccum(size))
     logs, x = [], np.asarray(x0, dtype=float)
     for start in range(0, len(U), size):
         part = U[start : start + size]
@@ -280,223 +251,98 @@ def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = C
     return np.vstack(logs)
 
 
-@functools.lru_cache
-def _eye(n: int) -> np.ndarray:
-    eye = np.eye(n)
-    eye.flags.writeable = False
-    return eye
+def _step_solver(resolver, n: int, n_eq: int, H_constant: bool):
+    if resolver.solver == "proxsuite":
+        return qpmod.ProxsuiteSolver(n, n_eq, resolver.eps_abs, H_constant)
+    return qpmod.QpsolversSolver(resolver.solver, resolver.eps_abs)
 
 
-def qp_matrices(J: np.ndarray, cmd: np.ndarray, preferred: np.ndarray, opts: QPOptions):
-    """(P, q, A, b) of one step's QP in the joint rate (or acceleration) z:
-
-    equality: ``min 1/2 |z - z_0|^2  s.t.  J z = cmd``;
-    weighted: ``min 1/2 w |J z - cmd|^2 + 1/2 r |z - z_0|^2``; both with ``lb <= z <= ub``.
-    """
-    n = J.shape[1]
-    if opts.mode == "equality":
-        return _eye(n), -preferred, J, cmd
-    P = opts.weight * J.T @ J + opts.regularization * np.eye(n)
-    return P, -(opts.weight * J.T @ cmd + opts.regularization * preferred), None, None
-
-
-def build_ik_qp(J: np.ndarray, cmd: np.ndarray, preferred: np.ndarray, lb: np.ndarray, ub: np.ndarray, opts: QPOptions):
-    """The QP of one step as a ``qpsolvers.Problem`` (see :func:`qp_matrices`)."""
-    import qpsolvers
-
-    P, q, A, b = qp_matrices(J, cmd, preferred, opts)
-    return qpsolvers.Problem(P, q, None, None, A, b, lb, ub)
-
-
-def joint_bounds(
-    q: np.ndarray, dq: np.ndarray, dt: float, limits: Limits, order: int, gain: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds on dq (order 1) or ddq (order 2) that keep q, dq (and ddq) inside the limits."""
-    lb, ub, _, _ = _bounds(q, dq, dt, limits, order, gain)
-    return lb, ub
-
-
-def _bounds(q, dq, dt, limits, order, gain):
-    """Bounds and, per joint, which limit sets each (index into ``_BOUND_NAMES[order]``)."""
-    if order == 1:
-        lo = np.stack([-limits.dq_max, gain * (limits.q_min - q) / dt])
-        hi = np.stack([limits.dq_max, gain * (limits.q_max - q) / dt])
-    else:
-        lo = np.stack([-limits.ddq_max, (-limits.dq_max - dq) / dt, gain * (limits.q_min - q - dt * dq) / dt**2])
-        hi = np.stack([limits.ddq_max, (limits.dq_max - dq) / dt, gain * (limits.q_max - q - dt * dq) / dt**2])
-    return lo.max(axis=0), hi.min(axis=0), lo.argmax(axis=0), hi.argmin(axis=0)
-
-
-_BOUND_NAMES = {1: ("velocity", "position"), 2: ("acceleration", "velocity", "position")}
-
-
-def _step_solver(cfg: IKConfig, J: np.ndarray, cmd: np.ndarray, pref: np.ndarray, lb: np.ndarray, ub: np.ndarray):
-    """A closure that solves the current step's QP from the pinned arrays: -> (z, status).
-
-    ``z`` is None when the solver fails. With proxsuite the problem is created once and
-    then updated (only what changes) and warm-started from the previous solution; bounds
-    are rows of C (PITFALLS: proxsuite's box constraints misbehave on re-solves).
-    """
-    opts = cfg.qp
-    if opts.solver != "proxsuite":
-        import qpsolvers
-
-        tol = {"eps_abs": opts.eps_abs, "eps_rel": 0.0} if opts.solver == "proxqp" else {}
-
-        def solve_qpsolvers():
-            P, g, A, b = qp_matrices(J, cmd, pref, opts)
-            sol = qpsolvers.solve_problem(qpsolvers.Problem(P, g, None, None, A, b, lb, ub), solver=opts.solver, **tol)
-            return (sol.x, "found") if sol.found else (None, "not found")
-
-        return solve_qpsolvers
-    import proxsuite
-
-    px = proxsuite.proxqp
-    n = J.shape[1]
-    P, g, A, b = qp_matrices(J, cmd, pref, opts)
-    qp = px.dense.QP(n, 0 if A is None else A.shape[0], n)
-    qp.settings.eps_abs, qp.settings.eps_rel = opts.eps_abs, 0.0
-    qp.settings.initial_guess = px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-    qp.init(P, g, A, b, np.eye(n), lb, ub)
-    update, solve, results, solved = qp.update, qp.solve, qp.results, px.PROXQP_SOLVED
-    first = [True]
-
-    def solve_proxsuite():
-        if first[0]:
-            first[0] = False
-        elif opts.mode == "equality":
-            update(g=-pref, A=J, b=cmd, l=lb, u=ub)
-        else:
-            P, g, _, _ = qp_matrices(J, cmd, pref, opts)
-            update(H=P, g=g, l=lb, u=ub)
-        solve()
-        status = results.info.status
-        return (results.x, "PROXQP_SOLVED") if status == solved else (None, status.name)
-
-    return solve_proxsuite
-
-
-def _symbolic_bounds(q, dq, dt: float, limits: Limits, order: int, gain: float):
-    """The bounds of :func:`joint_bounds` as CasADi expressions (computed inside the step)."""
-    L = {k: ca.DM(getattr(limits, k)) for k in ("q_min", "q_max", "dq_max", "ddq_max")}
-    if order == 1:
-        return ca.fmax(-L["dq_max"], gain * (L["q_min"] - q) / dt), ca.fmin(L["dq_max"], gain * (L["q_max"] - q) / dt)
-    lb = ca.fmax(ca.fmax(-L["ddq_max"], (-L["dq_max"] - dq) / dt), gain * (L["q_min"] - q - dt * dq) / dt**2)
-    ub = ca.fmin(ca.fmin(L["ddq_max"], (L["dq_max"] - dq) / dt), gain * (L["q_max"] - q - dt * dq) / dt**2)
-    return lb, ub
-
-
-def _solve_qp_loop(
-    robot: Robot, task: TaskTrajectory, cfg: IKConfig, q0: np.ndarray, dt: float, limits: Limits
-) -> IKResult:
-    """One QP per step around a CasADi evaluation of the step's terms (Jacobian, command,
-    preferred motion, bounds, log), with all numpy arrays bound once (no conversions)."""
+def _qp_loop(robot, task, scheme, x0, U, dt, limits, integrator) -> IKResult:
+    """One QP per step around one evaluation of :func:`qp_function` into pinned buffers."""
     n, N = robot.n, task.t.size
-    step = PinnedFunction(_qp_terms_function(robot, cfg, dt, limits))
-    xin, uin = step.inputs
-    J, cmd, pref, lb, ub, extra = step.output_matrix(0), *step.outputs[1:]
-    U = _inputs(task)
-    log = np.empty((N, 3 * n + 5))
-    xin[:n] = q0
-    solve_step = None
-    first = cfg.order == 1
+    f = qp_function(robot, scheme, dt, limits)
+    fn = PinnedFunction(f)
+    xin, uin = fn.inputs
+    H, A = fn.output_matrix(0), fn.output_matrix(2)
+    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
+    extra = fn.outputs[-1]
+    n_eq = f.size_out(2)[0]
+    H_constant = not ca.depends_on(f.sx_out(0), ca.vertcat(*f.sx_in()))
+    solve = _step_solver(scheme.resolver, n, n_eq, H_constant)
+    log = np.empty((N, log_layout(n).size))
+    xin[:] = x0
+    status = ""
     t0 = time.perf_counter()
     for k in range(N):
         uin[:] = U[k]
-        step()
-        solve_step = solve_step or _step_solver(cfg, J, cmd, pref, lb, ub)
-        z, status = solve_step()
+        fn()
+        z, status = solve(H, g, A, b, lb, ub)
         if z is None:
-            q, dq = xin[:n].copy(), xin[n:].copy()
-            why = _blocking_limit(robot, cfg.order, J, cmd, pref, q, dq, dt, limits, cfg.qp.position_gain)
+            why = _blocking_limit(robot, fn, limits, scheme.order)
             raise SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
-        row = log[k]
-        row[: 2 * n] = xin
-        row[3 * n :] = extra
-        if first:  # z is the joint rate
-            row[n : 2 * n] = z
-            xin[n:] = z
-        else:  # z is the joint acceleration
-            row[2 * n : 3 * n] = z
-            xin[n:] += dt * z
-        xin[:n] += dt * xin[n:]
+        q, dq = xin[:n], xin[n:]
+        log[k] = np.concatenate(
+            [q, z, np.zeros(n), extra] if scheme.order == 1 else [q, dq, z, extra]
+        )
+        q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
+        xin[:n], xin[n:] = q_next, dq_next
     step_us = (time.perf_counter() - t0) / N * 1e6
-    return _result(robot, cfg, task, log, step_us, {status: N})
+    return _result(robot, scheme, task, log, step_us, {status: N})
 
 
-def _qp_terms_function(robot: Robot, cfg: IKConfig, dt: float, limits: Limits) -> ca.Function:
+def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: int) -> str:
+    """Name the bound that the QP's unbounded solution breaks (what makes it infeasible)."""
     n = robot.n
-    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", 12)
-    q_s, dq_s = x[:n], x[n:]
-    terms = task_terms(robot, cfg, q_s, dq_s, u)
-    ff, fb = _command(cfg, terms)
-    lb_s, ub_s = _symbolic_bounds(q_s, dq_s, dt, limits, cfg.order, cfg.qp.position_gain)
-    out = [terms["J"], ff + fb, _null(cfg, terms, dq_s), lb_s, ub_s, ca.vertcat(terms["e_full"], terms["w"])]
-    return ca.Function("qp_terms", [x, u], [ca.densify(ca.SX(o)) for o in out])
-
-
-def _solve_qp_in_graph(
-    robot: Robot, task: TaskTrajectory, cfg: IKConfig, q0: np.ndarray, dt: float, limits: Limits
-) -> IKResult:
-    """The whole loop in one CasADi ``mapaccum``, the QP solved by a CasADi conic plugin
-    (``casadi:daqp``, ``casadi:qpoases``, ``casadi:proxqp``, ...) at every step. A step whose
-    solution breaks the task equality or a bound is reported as infeasible afterwards."""
-    plugin = cfg.qp.solver.split(":", 1)[1]
-    if not ca.has_conic(plugin):
-        raise WorkbenchError(f"ik.qp.solver: CasADi has no conic plugin {plugin!r}")
-    n, m, N = robot.n, len(cfg.task), task.t.size
-    terms = _qp_terms_function(robot, cfg, dt, limits)
-    x, u = ca.MX.sym("x", 2 * n), ca.MX.sym("u", 12)
-    J, cmd, pref, lb, ub, extra = terms(x, u)
-    eq = cfg.qp.mode == "equality"
-    if eq:
-        H, g, A = ca.MX.eye(n), -pref, J
-    else:
-        H = cfg.qp.weight * J.T @ J + cfg.qp.regularization * ca.MX.eye(n)
-        g, A = -(cfg.qp.weight * J.T @ cmd + cfg.qp.regularization * pref), ca.MX(0, n)
-    opts = {"error_on_fail": False, "print_time": False}
-    opts |= {"printLevel": "none"} if plugin == "qpoases" else {}
-    opts |= {"print_iter": False, "print_header": False} if plugin == "qrqp" else {}
-    opts |= {"proxqp": {"eps_abs": cfg.qp.eps_abs, "eps_rel": 0.0}} if plugin == "proxqp" else {}
-    S = ca.conic("ik_qp", plugin, {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(A.shape[0], n)}, opts)
-    sol = S(h=H, g=g, a=A, lba=cmd if eq else ca.MX(0, 1), uba=cmd if eq else ca.MX(0, 1), lbx=lb, ubx=ub)
-    z = sol["x"]
-    q, dq = x[:n], x[n:]
-    if cfg.order == 1:
-        dq_new, log = z, ca.vertcat(q, z, ca.MX.zeros(n), extra)
-    else:
-        dq_new, log = dq + dt * z, ca.vertcat(q, dq, z, extra)
-    slack = ca.vertcat(ca.mmax(ca.fabs(J @ z - cmd)) if eq else 0, ca.mmax(ca.fmax(lb - z, z - ub)))
-    step = ca.Function("qp_step", [x, u], [ca.vertcat(q + dt * dq_new, dq_new), ca.vertcat(log, slack)])
-    t0 = time.perf_counter()
-    out = run_chunked(step, np.concatenate([q0, np.zeros(n)]), _inputs(task))
-    step_us = (time.perf_counter() - t0) / N * 1e6
-    bad = (
-        ~np.isfinite(out).all(axis=1)
-        | (out[:, -2] > 1e-6 * np.maximum(1.0, np.abs(out[:, 3 * n : 3 * n + m]).max(axis=1)))
-        | (out[:, -1] > 1e-7)
+    H, A = fn.output_matrix(0), fn.output_matrix(2)
+    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
+    k = A.shape[0]
+    kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
+    z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
+    bounds = [lim for lim in limits if lim.bounds(ca.SX.sym("q", n), ca.SX.sym("dq", n), 1.0, order) is not None]
+    each = np.array([fn.outputs[6 + 2 * i : 8 + 2 * i] for i in range(len(bounds))])  # (limits, 2, n)
+    over = np.maximum(lb - z, z - ub)
+    j = int(np.argmax(over))
+    low = lb[j] - z[j] > z[j] - ub[j]
+    which = int(np.argmax(each[:, 0, j])) if low else int(np.argmin(each[:, 1, j]))
+    unit = ("rate", "acceleration")[order - 1]
+    q = fn.inputs[0][j]
+    text = (
+        f"joint {robot.joint_names[j]} needs the {unit} {z[j]:.4g} outside [{lb[j]:.4g}, {ub[j]:.4g}], "
+        f"set by its {bounds[which].name} limit"
     )
+    position = [lim for lim in limits if hasattr(lim, "q_min")]
+    if position:
+        text += f" (q = {q:.4g} in [{position[0].q_min[j]:.4g}, {position[0].q_max[j]:.4g}])"
+    return text
+
+
+def _qp_in_graph(robot, task, scheme, x0, U, dt, limits, integrator, plugin: str) -> IKResult:
+    """The whole loop in one CasADi ``mapaccum``, the QP of :func:`qp_function` solved by a
+    CasADi conic plugin at every step. A step whose solution breaks the equality or a bound
+    is reported as infeasible afterwards."""
+    n, N = robot.n, task.t.size
+    f = qp_function(robot, scheme, dt, limits)
+    x, u = ca.MX.sym("x", 2 * n), ca.MX.sym("u", REFERENCE.size)
+    out = f(x, u)
+    H, g, A, b, lb, ub = out[:6]
+    z = qpmod.conic_solution([H, g, A, b, lb, ub], plugin, scheme.resolver.eps_abs)
+    q, dq = x[:n], x[n:]
+    q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
+    extra = out[-1]
+    log = ca.vertcat(q, z, ca.MX.zeros(n), extra) if scheme.order == 1 else ca.vertcat(q, dq, z, extra)
+    residual = ca.mmax(ca.fabs(A @ z - b)) if A.shape[0] else ca.MX(0)
+    slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))
+    step = ca.Function("qp_step", [x, u], [ca.vertcat(q_next, dq_next), ca.vertcat(log, slack)])
+    t0 = time.perf_counter()
+    logs = run_chunked(step, x0, U)
+    step_us = (time.perf_counter() - t0) / N * 1e6
+    scale = np.maximum(1.0, np.abs(logs[:, log_layout(n)["e"]]).max(axis=1))
+    bad = ~np.isfinite(logs).all(axis=1) | (logs[:, -2] > 1e-6 * scale) | (logs[:, -1] > 1e-7)
     if bad.any():
         k = int(np.argmax(bad))
         raise SolverError(
             "ik",
             f"{plugin} infeasible",
-            f"the QP is infeasible at t = {task.t[k]:.3f} s (q = {np.round(out[k, :n], 4).tolist()})",
+            f"the QP is infeasible at t = {task.t[k]:.3f} s (q = {np.round(logs[k, :n], 4).tolist()})",
         )
-    return _result(robot, cfg, task, out[:, :-2], step_us, {f"{plugin}": N})
-
-
-def _blocking_limit(robot, order, J, cmd, pref, q, dq, dt, limits, gain) -> str:
-    """Name the bound that the least-norm task solution breaks (what makes the QP infeasible)."""
-    lb, ub, which_lo, which_hi = _bounds(q, dq, dt, limits, order, gain)
-    Jp = np.linalg.pinv(J)
-    z = Jp @ cmd + (np.eye(J.shape[1]) - Jp @ J) @ pref
-    over = np.maximum(lb - z, z - ub)
-    j = int(np.argmax(over))
-    which = which_lo[j] if lb[j] - z[j] > z[j] - ub[j] else which_hi[j]
-    kind = _BOUND_NAMES[order][which]
-    unit = ("rate", "acceleration")[order - 1]
-    return (
-        f"joint {robot.joint_names[j]} needs the {unit} {z[j]:.4g} outside [{lb[j]:.4g}, {ub[j]:.4g}], "
-        f"set by its {kind} limit (q = {q[j]:.4g} in [{limits.q_min[j]:.4g}, {limits.q_max[j]:.4g}])"
-    )
+    return _result(robot, scheme, task, logs[:, :-2], step_us, {plugin: N})

@@ -12,38 +12,67 @@ rates and accelerations follow from central differences of the solution.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
-from ..errors import SolverError
+from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
+from ..tasks import REFERENCE, TaskSpace, task_state
 from ..trajectory import JointTrajectory, TaskTrajectory
-from .ik import IKConfig, IKResult, _inputs, check_config, task_terms
+from .ik import IKResult, Scheme, solve_clik
+from .resolvers import Pinv
+
+
+@dataclass(frozen=True)
+class OfflineIK:
+    """The whole-trajectory NLP as a solver of a scheme's task: ``stride`` keeps every k-th
+    sample, ``smoothness`` weighs |q_k+1 - q_k|^2. The initial guess is the scheme's own
+    online CLIK (with the J^+ resolver, which fits any task), which keeps IPOPT on its
+    IK branch."""
+
+    stride: int = 10
+    smoothness: float = 1e-10
+    max_iter: int = 200
+
+    def solve(
+        self, robot: Robot, task: TaskTrajectory, scheme: Scheme, q0: np.ndarray, limits: Limits | None = None
+    ) -> IKResult:
+        if len(range(0, task.t.size, self.stride)) < 3:
+            raise WorkbenchError(
+                f"{self.stride} leaves fewer than 3 of the {task.t.size} samples", "offline.stride"
+            )
+        warm = replace(scheme, resolver=Pinv())
+        online = solve_clik(robot, task, warm, q0, limits)
+        k = self.stride
+        return solve_offline_ik(
+            robot, task.every(k), scheme, q0, limits, self.smoothness, self.max_iter, online.joints.q[::k]
+        )
 
 
 def solve_offline_ik(
     robot: Robot,
     task: TaskTrajectory,
-    cfg: IKConfig,
+    scheme: Scheme,
     q0: np.ndarray,
     limits: Limits | None = None,
     smoothness: float = 1e-10,
     max_iter: int = 200,
     q_init: np.ndarray | None = None,
 ) -> IKResult:
-    """Solve the NLP; ``cfg`` gives the task components. The initial guess is ``q_init``
-    (N, n) when given (a continuous joint path keeps IPOPT on one IK branch), else q0 at
-    every sample."""
-    check_config(replace(cfg, resolver="pinv"), robot)
+    """Solve the NLP over the samples of ``task`` for the components of ``scheme.task``. The
+    initial guess is ``q_init`` (N, n) when given, else q0 at every sample."""
+    space: TaskSpace = scheme.task
+    if space.m > robot.n:
+        raise WorkbenchError(f"{space.m} components for {robot.n} joints", "task")
     limits = limits or robot.limits
     n, N = robot.n, task.t.size
-    q, u = ca.SX.sym("q", n), ca.SX.sym("u", 12)
-    terms = task_terms(robot, cfg, q, ca.SX.zeros(n), u)
-    err = ca.Function("err", [q, u], [terms["e"], ca.vertcat(terms["e_full"], terms["w"])])
+    q, u = ca.SX.sym("q", n), ca.SX.sym("u", REFERENCE.size)
+    s = task_state(robot, space, q, ca.SX.zeros(n), REFERENCE.split(u))
+    err = ca.Function("err", [q, u], [s.e, ca.vertcat(s.errors, s.w)])
     Q = ca.MX.sym("Q", n, N)
-    U = ca.DM(_inputs(task).T)
+    U = ca.DM(task.reference().T)
     E, _ = err.map(N)(Q, U)
     dQ = Q[:, 1:] - Q[:, :-1]
     f = ca.sumsqr(E) + smoothness * ca.sumsqr(dQ)
@@ -70,4 +99,4 @@ def solve_offline_ik(
     _, extra = err.map(N)(Qv.T, U)
     extra = np.array(extra).T
     joints = JointTrajectory(t=task.t, q=Qv, dq=dq, ddq=ddq)
-    return IKResult(cfg, joints, extra[:, :4], extra[:, 4], solve_s / N * 1e6, {status: 1})
+    return IKResult(scheme, joints, extra[:, :-1], extra[:, -1], solve_s / N * 1e6, {status: 1})

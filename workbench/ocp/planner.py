@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..batch import BatchFunction
+from ..tasks import REFERENCE
 from ..trajectory import TaskTrajectory
 from .segments import BUILDERS, Geometry, GlobalSpline, PlanError, SegmentContext
 from .timing import Trapezoid, trapezoid
@@ -162,7 +163,7 @@ class Path:
         return [k, k + 1] if nxt else [k]
 
     def function(self, near: list[int] | None = None) -> ca.Function:
-        """t -> [p, dp, ddp, R (column-major), omega, domega, phi, dphi, ddphi] (27,)."""
+        """t -> the task reference at t, laid out as :data:`workbench.tasks.REFERENCE`."""
         t = ca.SX.sym("t")
         p, phi, R = self.state(t, near)
         dp = ca.jacobian(p, t)
@@ -181,7 +182,9 @@ class Path:
             phi, dphi = ca.atan2(R[1, 0], R[0, 0]), omega[2]
             ddphi = ca.jacobian(dphi, t)
         domega = ca.jacobian(omega, t)
-        out = ca.vertcat(p, dp, ddp, ca.vec(R), omega, domega, phi, dphi, ddphi)
+        parts = {"p": p, "dp": dp, "ddp": ddp, "R": ca.vec(R), "omega": omega, "domega": domega}
+        parts |= {"phi": phi, "dphi": dphi, "ddphi": ddphi}
+        out = ca.vertcat(*(parts[k] for k in REFERENCE.sizes))
         return ca.Function("trajectory", [t], [ca.densify(ca.cse(out))], ["t"], ["x"])
 
     def sample(self, rate: float = 1000.0, t: np.ndarray | None = None) -> TaskTrajectory:
@@ -194,26 +197,15 @@ class Path:
             t0, t1 = self.points[0].t, self.points[-1].t
             t = t0 + np.arange(int(round((t1 - t0) * rate)) + 1) / rate
         t = np.asarray(t, dtype=float)
-        X = np.empty((t.size, 27))
+        X = np.empty((t.size, REFERENCE.size))
         interval = self._intervals(t)
         for k in range(len(self.segments)):
             m = interval == k
             if m.any():
                 X[m] = BatchFunction(self.function(self.active(k)))(t[m], batch=True)
-        R = X[:, 9:18].reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major vec
-        phi = X[:, 24] if self.planar else np.unwrap(X[:, 24])
-        return TaskTrajectory(
-            t=t,
-            p=X[:, 0:3],
-            dp=X[:, 3:6],
-            ddp=X[:, 6:9],
-            R=R,
-            omega=X[:, 18:21],
-            domega=X[:, 21:24],
-            phi=phi,
-            dphi=X[:, 25],
-            ddphi=X[:, 26],
-        )
+        if not self.planar:
+            X[:, REFERENCE["phi"]] = np.unwrap(X[:, REFERENCE["phi"]], axis=0)
+        return TaskTrajectory.from_reference(t, X)
 
     def _intervals(self, t: np.ndarray) -> np.ndarray:
         times = np.array([p.t for p in self.points])
@@ -229,6 +221,21 @@ class Path:
             profile = Trapezoid(float(times[k + 1] - start), float(pa[k]), float(pd[k]))
             segments.append(replace(seg, start=float(start), end=float(times[k + 1]), profile=profile))
         return replace(self, points=points, segments=tuple(segments))
+
+    def via_deviations(self, task: TaskTrajectory) -> list[dict]:
+        """How far the sampled trajectory passes from each via point: at the point's time,
+        and at its closest, over the two segments that blend there."""
+        out = []
+        for i, pt in enumerate(self.points):
+            if pt.kind == "via":
+                k = int(np.argmin(np.abs(task.t - pt.t)))
+                lo, hi = self.segments[i - 1].start, self.segments[i].end
+                m = (task.t >= lo) & (task.t <= hi)
+                dist = np.linalg.norm(task.p[m] - pt.p, axis=1)
+                out.append(
+                    {"point": i + 1, "at_time_m": float(np.linalg.norm(task.p[k] - pt.p)), "closest_m": float(dist.min())}
+                )
+        return out
 
     def segment_at(self, t: float) -> int:
         """0-based index of the segment whose nominal interval [t_k, t_k+1] holds ``t``."""

@@ -26,8 +26,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import SolverError
+from ..batch import BatchFunction
 from ..robots import Limits, Robot
+from ..tasks import TaskSpace
 from ..trajectory import JointTrajectory
+from .joints import closed_form_ik, task_to_joints
 from .planner import Path
 from .timing import trapezoid
 
@@ -84,14 +87,18 @@ def check_limits(robot: Robot, traj: JointTrajectory, limits: Limits) -> LimitCh
     )
 
 
+YAW_TASK = TaskSpace.named("position_yaw")  # the task [p, phi] of a planar path
+
+
 def joint_state_function(robot: Robot, ik: IK) -> ca.Function:
     """(x, dx, ddx) of the task [p, phi] -> (q, dq, ddq, tau), through the symbolic IK and the
     analytic Jacobian (rows x, y, z, yaw of the geometric one; exact for rotations about z0)."""
     x, dx, ddx = ca.SX.sym("x", 4), ca.SX.sym("dx", 4), ca.SX.sym("ddx", 4)
     q = ik(x[:3], x[3])
-    J = robot.fn.jacobian(q)[[0, 1, 2, 5], :]
+    rows = YAW_TASK.rows
+    J = robot.fn.jacobian(q)[rows, :]
     dq = ca.solve(J, dx)
-    ddq = ca.solve(J, ddx - robot.fn.jdot_dq(q, dq)[[0, 1, 2, 5]])
+    ddq = ca.solve(J, ddx - robot.fn.jdot_dq(q, dq)[rows])
     tau = robot.fn.inverse_dynamics(q, dq, ddq)
     return ca.Function("joint_state", [x, dx, ddx], [q, dq, ddq, tau])
 
@@ -347,6 +354,62 @@ def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:
     ts = ca.SX.sym("t")
     rates = [ca.jacobian(trapezoid(ts - s.start, s.profile.D, s.profile.pa, s.profile.pd), ts) for s in path.segments]
     f = ca.Function("rates", [ts], [ca.vertcat(*rates)])
-    from ..batch import BatchFunction
-
     return BatchFunction(f)(t, batch=True)
+
+
+@dataclass(frozen=True)
+class TimeOptimal:
+    """Options of the three timings: NLP samples per phase, whether the NLP chooses the phase
+    fractions, its limit margin, and Ruckig's jerk limits (n,)."""
+
+    enabled: bool = True
+    samples_per_phase: int = 12
+    optimize_phases: bool = True
+    margin: float = 0.01
+    jerk_max: np.ndarray | None = None
+
+
+def retime_all(
+    robot: Robot,
+    path: Path,
+    joints: JointTrajectory,
+    limits: Limits,
+    elbow: int,
+    rate: float,
+    options: TimeOptimal,
+    progress: Callable[[str], None] = lambda message: None,
+) -> dict[str, Retiming]:
+    """The trapezoid NLP, TOPP-RA and Ruckig on the same path, each resampled at ``rate``;
+    ``joints`` is the plan's joint trajectory (TOPP-RA's path, Ruckig's via velocities)."""
+    ik = closed_form_ik(robot)
+
+    def sample(p: Path, T, pa, pd) -> JointTrajectory:
+        retimed = p.retimed(T, pa, pd)
+        return task_to_joints(robot, retimed, retimed.sample(rate), elbow, limits)
+
+    progress("plan: time-optimal trapezoids (CasADi NLP, IPOPT)")
+    trap = time_optimal_trapezoids(
+        robot,
+        path,
+        lambda p, phi: ik.expression(p, phi, elbow),
+        limits,
+        samples_per_phase=options.samples_per_phase,
+        optimize_phases=options.optimize_phases,
+        margin=options.margin,
+        sample=sample,
+    )
+    progress(f"plan: trapezoids {trap.duration:.3f} s; TOPP-RA on the same path")
+    stops = [p.t for p in path.points if p.kind == "path"]
+    tp = toppra_retime(robot, joints, stops, limits, rate)
+    progress(f"plan: TOPP-RA {tp.duration:.3f} s; Ruckig through the points")
+    P = np.array([p.p for p in path.points])
+    yaws = np.array([p.yaw for p in path.points])
+    waypoints, _ = ik.solve(P, yaws, elbow)  # theta1 unwrapped along the points
+    vel = np.zeros_like(waypoints)
+    for i, p in enumerate(path.points):
+        if p.kind == "via":
+            k = int(np.argmin(np.abs(joints.t - p.t)))
+            vel[i] = np.clip(joints.dq[k], -0.99 * limits.dq_max, 0.99 * limits.dq_max)
+    jerk_max = options.jerk_max if options.jerk_max is not None else 10.0 * limits.ddq_max
+    rk = ruckig_retime(robot, waypoints, vel, limits, jerk_max, rate)
+    return {"trapezoid": trap, "toppra": tp, "ruckig": rk}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -28,6 +29,19 @@ class Limits:
     dq_max: np.ndarray
     ddq_max: np.ndarray
     tau_max: np.ndarray
+
+
+class AnalyticIK(Protocol):
+    """A closed-form inverse kinematics a robot may have (the SCARA's): q from the task
+    components ``task`` of a pose, symbolic, in batch and for one point."""
+
+    task: tuple[str, ...]
+
+    def expression(self, p, phi, elbow: int = 1): ...
+
+    def solve(self, P: np.ndarray, phi: np.ndarray, elbow: int = 1) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def point(self, p: np.ndarray, phi: float = 0.0, elbow: int = 1, key: str | None = None) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -51,8 +65,9 @@ class Functions:
 class Robot:
     """A manipulator: kinematics, dynamics with motors, regressor and parameters ``pi``.
 
-    ``kr``: (n,) gear ratios (1 where a joint has no motor model); ``info``: model data
-    worth showing a user (link lengths, where parameters come from).
+    ``kr``: (n,) gear ratios (1 where a joint has no motor model); ``analytic_ik``: a
+    closed-form inverse kinematics where the robot has one (None otherwise); ``info``:
+    model data worth showing a user (link lengths, where parameters come from).
     """
 
     name: str
@@ -62,6 +77,7 @@ class Robot:
     joint_names: tuple[str, ...]
     limits: Limits
     kr: np.ndarray
+    analytic_ik: AnalyticIK | None = None
     info: dict = field(default_factory=dict)
 
     @property

@@ -169,8 +169,8 @@ def scara(data: ScaraData | None = None) -> Robot:
         joint_names=("theta1", "theta2", "d3", "theta4"),
         limits=LIMITS,
         kr=d.kr,
+        analytic_ik=ScaraIK(d.a1, d.a2, float(LIMITS.q_min[2]), float(LIMITS.q_max[2])),
         info={
-            "builtin": "scara",
             "a1": d.a1,
             "a2": d.a2,
             "link_lengths": (d.a1, d.a2),
@@ -180,11 +180,6 @@ def scara(data: ScaraData | None = None) -> Robot:
     )
 
 
-def is_scara(robot: Robot) -> bool:
-    """True for the built-in SCARA (whose closed-form IK applies), whatever a URDF calls itself."""
-    return robot.info.get("builtin") == "scara"
-
-
 def motorless_pi(pi: np.ndarray) -> np.ndarray:
     """pi with motor masses and rotor inertias set to zero (links only)."""
     out = np.array(pi, dtype=float)
@@ -192,63 +187,81 @@ def motorless_pi(pi: np.ndarray) -> np.ndarray:
     return out
 
 
-def inverse_kinematics(
-    robot: Robot, p: np.ndarray, phi: float = 0.0, elbow: int = 1, what: str = "point"
-) -> np.ndarray:
-    """Closed-form q for an end-effector position ``p`` (3,) and yaw ``phi`` [rad].
+@dataclass(frozen=True)
+class ScaraIK:
+    """The SCARA's closed-form inverse kinematics, written once as a CasADi expression.
 
-    ``elbow``: +1 for theta2 >= 0, -1 for theta2 <= 0. Raises UnreachableError outside
-    the annulus |a1 - a2| <= r <= a1 + a2 or outside the d3 range.
+    ``q = [theta1, theta2, d3, theta4]`` from an end-effector position p (3,) and yaw phi,
+    for the elbow +1 (theta2 >= 0) or -1. The same expression serves NLPs
+    (:meth:`expression`), batches (:meth:`solve`, theta1 unwrapped along the samples) and
+    single points (:meth:`point`, which raises for a point out of reach).
     """
-    a1, a2 = robot.info["a1"], robot.info["a2"]
-    x, y, z = (float(v) for v in p)
-    r2 = x * x + y * y
-    c2 = (r2 - a1 * a1 - a2 * a2) / (2 * a1 * a2)
-    tol = 1e-12
-    if abs(c2) > 1 + tol:
-        raise UnreachableError(
-            f"{what} [{x:.4g}, {y:.4g}, {z:.4g}]",
-            f"horizontal distance {math.sqrt(r2):.4g} m is outside [{abs(a1 - a2):.4g}, {a1 + a2:.4g}] m",
-        )
-    lo, hi = robot.limits.q_min[2], robot.limits.q_max[2]
-    if not lo - tol <= z <= hi + tol:
-        raise UnreachableError(
-            f"{what} [{x:.4g}, {y:.4g}, {z:.4g}]", f"height z must lie in [{lo:.4g}, {hi:.4g}] m (d3 range)"
-        )
-    s2 = elbow * math.sqrt(max(0.0, 1 - c2 * c2))
-    th2 = math.atan2(s2, max(-1.0, min(1.0, c2)))
-    th1 = math.atan2(y, x) - math.atan2(a2 * s2, a1 + a2 * c2)
-    return np.array([th1, th2, z, phi - th1 - th2])
+
+    a1: float
+    a2: float
+    z_min: float
+    z_max: float
+    task: tuple[str, ...] = ("x", "y", "z", "phi")
+    tol: float = 1e-12
+
+    def _c2(self, p):
+        return (p[0] ** 2 + p[1] ** 2 - self.a1**2 - self.a2**2) / (2 * self.a1 * self.a2)
+
+    def expression(self, p, phi, elbow: int = 1):
+        """q (4,) as an expression of p (3,) and phi (SX or MX)."""
+        import casadi as ca
+
+        c2 = ca.fmin(ca.fmax(self._c2(p), -1.0), 1.0)
+        s2 = elbow * ca.sqrt(ca.fmax(1 - c2**2, 0.0))
+        th2 = ca.atan2(s2, c2)
+        th1 = ca.atan2(p[1], p[0]) - ca.atan2(self.a2 * s2, self.a1 + self.a2 * c2)
+        return ca.vertcat(th1, th2, p[2], phi - th1 - th2)
+
+    def _function(self, elbow: int):
+        import casadi as ca
+
+        cache = self.__dict__.setdefault("_fn", {})
+        if elbow not in cache:
+            p, phi = ca.SX.sym("p", 3), ca.SX.sym("phi")
+            f = ca.Function("scara_ik", [p, phi], [self.expression(p, phi, elbow), self._c2(p)])
+            from ..batch import BatchFunction
+
+            cache[elbow] = BatchFunction(f)
+        return cache[elbow]
+
+    def reachable(self, P: np.ndarray, c2: np.ndarray) -> np.ndarray:
+        z = P[..., 2]
+        return (np.abs(c2) <= 1 + self.tol) & (z >= self.z_min - self.tol) & (z <= self.z_max + self.tol)
+
+    def solve(self, P: np.ndarray, phi: np.ndarray, elbow: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """q (N, 4) of N samples P (N, 3), phi (N,) and a mask (N,) of the reachable ones."""
+        P = np.asarray(P, dtype=float)
+        q, c2 = self._function(elbow)(P, np.asarray(phi, dtype=float), batch=True)
+        q = np.array(q)
+        th1 = np.unwrap(q[:, 0])
+        q[:, 3] += q[:, 0] - th1  # theta4 = phi - theta1 - theta2 with the unwrapped theta1
+        q[:, 0] = th1
+        return q, self.reachable(P, c2[:, 0] if c2.ndim == 2 else c2)
+
+    def point(self, p: np.ndarray, phi: float = 0.0, elbow: int = 1, key: str | None = None) -> np.ndarray:
+        """q (4,) of one point; raises UnreachableError (with ``key``) outside the workspace."""
+        p = np.asarray(p, dtype=float)
+        q, c2 = self._function(elbow)(p, np.array([float(phi)]), batch=False)
+        c2 = float(np.ravel(c2)[0])
+        if not self.reachable(p, c2):
+            where = f"[{p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}]"
+            if abs(c2) > 1 + self.tol:
+                r, lo, hi = math.hypot(p[0], p[1]), abs(self.a1 - self.a2), self.a1 + self.a2
+                reach = f"horizontal distance {r:.4g} m is outside [{lo:.4g}, {hi:.4g}] m"
+            else:
+                reach = f"height z must lie in [{self.z_min:.4g}, {self.z_max:.4g}] m (d3 range)"
+            raise UnreachableError(where, reach, key)
+        return np.asarray(q, dtype=float)
 
 
-def inverse_kinematics_sx(robot: Robot, p, phi, elbow: int = 1):
-    """The closed-form IK as a CasADi expression (for NLPs): q (4,) from p (3,) and phi."""
-    import casadi as ca
-
-    a1, a2 = robot.info["a1"], robot.info["a2"]
-    c2 = (p[0] ** 2 + p[1] ** 2 - a1**2 - a2**2) / (2 * a1 * a2)
-    s2 = elbow * ca.sqrt(1 - c2**2)
-    th2 = ca.atan2(s2, c2)
-    th1 = ca.atan2(p[1], p[0]) - ca.atan2(a2 * s2, a1 + a2 * c2)
-    return ca.vertcat(th1, th2, p[2], phi - th1 - th2)
-
-
-def inverse_kinematics_batch(
-    robot: Robot, P: np.ndarray, phi: np.ndarray, elbow: int = 1
-) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form IK of N samples: q (N, 4) and a mask (N,) of the reachable ones.
-
-    theta1 is unwrapped along the samples so that a continuous path gives continuous joints.
-    """
-    a1, a2 = robot.info["a1"], robot.info["a2"]
-    x, y, z = P[:, 0], P[:, 1], P[:, 2]
-    c2 = (x**2 + y**2 - a1**2 - a2**2) / (2 * a1 * a2)
-    ok = (np.abs(c2) <= 1 + 1e-12) & (z >= robot.limits.q_min[2] - 1e-12) & (z <= robot.limits.q_max[2] + 1e-12)
-    c2 = np.clip(c2, -1.0, 1.0)
-    s2 = elbow * np.sqrt(1 - c2**2)
-    th2 = np.arctan2(s2, c2)
-    th1 = np.unwrap(np.arctan2(y, x) - np.arctan2(a2 * s2, a1 + a2 * c2))
-    return np.column_stack([th1, th2, z, phi - th1 - th2]), ok
+def inverse_kinematics(robot: Robot, p: np.ndarray, phi: float = 0.0, elbow: int = 1) -> np.ndarray:
+    """Closed-form q (4,) of the SCARA for a position p (3,) and yaw phi (see :class:`ScaraIK`)."""
+    return robot.analytic_ik.point(p, phi, elbow)
 
 
 def urdf(data: ScaraData | None = None) -> str:

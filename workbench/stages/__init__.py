@@ -27,6 +27,11 @@ class Series:
     data: np.ndarray
 
 
+def joint_columns(n: int, quantities: tuple[str, ...] = ("q", "dq", "ddq")) -> tuple[str, ...]:
+    """CSV column names ``q1..qn, dq1..dqn, ...`` of joint quantities."""
+    return tuple(f"{name}{i + 1}" for name in quantities for i in range(n))
+
+
 @dataclass(frozen=True)
 class StageResult:
     """What a stage hands back: ``metrics`` (JSON-able), ``series`` and ``plots`` by file

@@ -6,9 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult
+from ..plots import grid, save, thin
 from ..robots import Limits, Robot
-from .plan_plots import save, thin
+from ..tasks import ERRORS
 
 
 def errors(runs: dict[str, IKResult], out: Path) -> None:
@@ -21,17 +23,16 @@ def errors(runs: dict[str, IKResult], out: Path) -> None:
         norm = np.linalg.norm(e[:, :3], axis=1)
         line = axes[0].plot(t[k], norm[k], lw=1, label=label)[0]
         axes[1].semilogy(t[k], np.maximum(norm[k], 1e-16), lw=1, color=line.get_color())
-        axes[2].plot(t[k], e[k, 3], lw=1, color=line.get_color())
+        rot = [ERRORS.index(c) for c in ("rx", "ry", "rz")] if r.scheme.task.has_rotation else [ERRORS.index("phi")]
+        axes[2].plot(t[k], np.linalg.norm(e[k][:, rot], axis=1), lw=1, color=line.get_color())
         first = t <= t[0] + 0.5  # the transient, where gains show (Fig. 5, 8, 9)
         axes[3].plot(t[first], e[first, 0], lw=1, color=line.get_color())
     axes[0].set_ylabel("|position error| [m]")
     axes[1].set_ylabel("|position error| [m] (log)")
-    axes[2].set_ylabel("orientation error [rad]")
+    axes[2].set_ylabel("|orientation error| [rad]")
     axes[3].set_ylabel("x error, first 0.5 s [m]")
     axes[0].legend(fontsize=8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.set_xlabel("t [s]")
+    grid(axes, "t [s]")
     fig.suptitle("Task errors (desired minus actual)")
     save(fig, out, tight=True)
 
@@ -51,8 +52,7 @@ def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
         axes[i, 0].set_ylabel(robot.joint_names[i])
         axes[i, 1].plot(r.joints.t[k], r.joints.dq[k, i], lw=1, color="tab:orange")
         axes[i, 1].set_ylabel(f"d {robot.joint_names[i]}")
-    for ax in axes.flat:
-        ax.grid(alpha=0.3)
+    grid(axes)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle("Joint positions (limits dashed) and rates")
@@ -62,18 +62,15 @@ def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
 def manipulability(robot: Robot, runs: dict[str, IKResult], out: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from ..ocp.ik import sigma_ratio
-
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for label, r in runs.items():
         k = thin(r.joints.t.size)
-        axes[0].plot(r.joints.t[k], sigma_ratio(robot, r.config, r.joints.q[k]), lw=1, label=label)
+        axes[0].plot(r.joints.t[k], sigma_ratio(robot, r.scheme.task, r.joints.q[k]), lw=1, label=label)
         axes[1].plot(r.joints.t[k], r.w[k], lw=1, label=label)
     axes[0].set_ylabel("sigma_min / sigma_max")
     axes[1].set_ylabel("w = sqrt(det(J J^T))")
     axes[1].set_xlabel("t [s]")
     axes[0].legend(fontsize=8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
+    grid(axes)
     fig.suptitle("Manipulability along the trajectory (Fig. 10)")
     save(fig, out, tight=True)

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..manipulability import TASKS, Manipulability, ellipsoid_surface, manipulability
+from ..manipulability import DEFAULT_TASKS, TASKS, Manipulability, ellipsoid_surface, manipulability
+from ..plots import grid, save
 from ..problem import ProblemFile, Table
 from ..robots import Robot
-from ..robots.scara import is_scara
+from ..tasks import TaskSpace
 from . import Context, Series, StageResult
 
 COLORS = {"velocity": "tab:red", "force": "tab:green", "dynamic": "tab:blue"}
@@ -60,18 +61,12 @@ class ManipulabilityStage:
             P = t.matrix("positions", 3)
             yaw = t.number("yaw", 0.0)
             elbow = t.string("elbow", "up", choices=("up", "down"))
-            if not is_scara(robot):
-                raise t.error("positions", "joint 'configurations' (closed-form IK exists for the SCARA only)")
-            from ..robots.scara import inverse_kinematics
-
+            if robot.analytic_ik is None:
+                raise t.error("positions", f"joint 'configurations' ({robot.name} has no closed-form IK)")
             up = 1 if elbow == "up" else -1
-            Q = np.array(
-                [
-                    inverse_kinematics(robot, p, yaw, up, f"{t.file}: {t.key(f'positions[{i}]')}")
-                    for i, p in enumerate(P)
-                ]
-            )
-        tasks = t.strings("tasks", list(TASKS), choices=tuple(TASKS))
+            with t.checking():
+                Q = np.array([robot.analytic_ik.point(p, yaw, up, key=f"positions[{i}]") for i, p in enumerate(P)])
+        tasks = t.strings("tasks", list(DEFAULT_TASKS), choices=TASKS)
         scale = t.table("scale")
         spec = ManipulabilitySpec(
             configurations=Q,
@@ -111,7 +106,7 @@ class ManipulabilityStage:
             plots["ellipsoids_top.png"] = lambda path: _plot_top(robot, spec, results["planar"], P, path)
         metrics = {
             "tasks": list(spec.tasks),
-            "task_rows": {t: list(TASKS[t]) for t in spec.tasks},
+            "task_rows": {t: TaskSpace.named(t).rows for t in spec.tasks},
             "points": points,
         }
         return StageResult(metrics=metrics, series={"manipulability.csv": series}, plots=plots)
@@ -142,8 +137,7 @@ def _plot_3d(robot: Robot, spec: ManipulabilitySpec, ms: list[Manipulability], P
     ax.set_title("Velocity (red), force (green) and dynamic (blue) manipulability ellipsoids")
     ax.legend(loc="upper left")
     ax.set_box_aspect((1, 1, 0.6))
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path, dpi=120)
 
 
 def _plot_top(robot: Robot, spec: ManipulabilitySpec, ms: list[Manipulability], P: np.ndarray, path: Path) -> None:
@@ -158,10 +152,9 @@ def _plot_top(robot: Robot, spec: ManipulabilitySpec, ms: list[Manipulability], 
             ax.plot(curve[:, 0], curve[:, 1], color=COLORS[kind], lw=1.0, label=kind if k == 0 else None)
         ax.annotate(f"w={m.w:.3f}", P[k, :2], textcoords="offset points", xytext=(4, -12), fontsize=7)
     ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
+    grid([ax])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title("Manipulability ellipsoids, top view (planar task x, y)")
     ax.legend()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path, dpi=120)

@@ -9,24 +9,10 @@ import numpy as np
 from ..ocp.planner import Path
 from ..ocp.retime import Retiming
 from ..robots import Limits, Robot
+from ..plots import save, thin
 from ..trajectory import TaskTrajectory
 
 KIND_COLORS = {"spline": "tab:blue", "line": "tab:green", "circle": "tab:orange"}
-
-
-def thin(n: int, points: int = 4000) -> slice:
-    """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow)."""
-    return slice(None, None, max(1, n // points))
-
-
-def save(fig, path: FilePath, tight: bool = False) -> None:
-    """Write a figure as PNG and free it."""
-    import matplotlib.pyplot as plt
-
-    if tight:
-        fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def path_3d(path: Path, task: TaskTrajectory, out: FilePath) -> None:

@@ -1,0 +1,71 @@
+r"""Joint limits as QP contributions: bounds on the decision variable z of one step.
+
+z is the joint rate (order 1) or acceleration (order 2) applied for one step ``dt``, after
+which ``q+ = q + dt dq+``. Each limit turns its range into bounds on z:
+
+* :class:`PositionLimit`: ``gain (q_min - q) / dt <= dq <= gain (q_max - q) / dt`` (order 1),
+  ``gain (q_min - q - dt dq) / dt^2 <= ddq <= gain (q_max - q - dt dq) / dt^2`` (order 2);
+  a gain in (0, 1] approaches a limit over about 1/gain steps instead of in one;
+* :class:`VelocityLimit`: ``|dq| <= dq_max``, or ``(-dq_max - dq) / dt <= ddq <= (dq_max - dq) / dt``;
+* :class:`AccelerationLimit`: ``|ddq| <= ddq_max`` (order 2 only).
+
+Adding a limit is one class here with ``bounds``; :func:`joint_limits` makes the three of a
+:class:`~workbench.robots.Limits`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..robots import Limits
+from .qp import Bounds
+
+
+@dataclass(frozen=True)
+class PositionLimit:
+    q_min: np.ndarray
+    q_max: np.ndarray
+    gain: float = 0.5
+    name = "position"
+
+    def bounds(self, q: ca.SX, dq: ca.SX, dt: float, order: int) -> Bounds | None:
+        lo, hi = ca.DM(self.q_min), ca.DM(self.q_max)
+        if order == 1:
+            return Bounds(self.gain * (lo - q) / dt, self.gain * (hi - q) / dt, self.name)
+        return Bounds(self.gain * (lo - q - dt * dq) / dt**2, self.gain * (hi - q - dt * dq) / dt**2, self.name)
+
+
+@dataclass(frozen=True)
+class VelocityLimit:
+    dq_max: np.ndarray
+    name = "velocity"
+
+    def bounds(self, q: ca.SX, dq: ca.SX, dt: float, order: int) -> Bounds | None:
+        v = ca.DM(self.dq_max)
+        if order == 1:
+            return Bounds(-v + 0 * q, v + 0 * q, self.name)
+        return Bounds((-v - dq) / dt, (v - dq) / dt, self.name)
+
+
+@dataclass(frozen=True)
+class AccelerationLimit:
+    ddq_max: np.ndarray
+    name = "acceleration"
+
+    def bounds(self, q: ca.SX, dq: ca.SX, dt: float, order: int) -> Bounds | None:
+        if order == 1:
+            return None
+        a = ca.DM(self.ddq_max)
+        return Bounds(-a + 0 * q, a + 0 * q, self.name)
+
+
+def joint_limits(limits: Limits, position_gain: float = 0.5) -> tuple:
+    """The position, velocity and acceleration limits of ``limits`` as contributions."""
+    return (
+        AccelerationLimit(limits.ddq_max),
+        VelocityLimit(limits.dq_max),
+        PositionLimit(limits.q_min, limits.q_max, position_gain),
+    )

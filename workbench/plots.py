@@ -1,0 +1,28 @@
+"""Plot helpers shared by the stages (matplotlib is imported only when a figure is drawn)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def thin(n: int, points: int = 4000) -> slice:
+    """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow)."""
+    return slice(None, None, max(1, n // points))
+
+
+def save(fig, path: Path, tight: bool = False, dpi: int = 110) -> None:
+    """Write a figure as PNG and free it."""
+    import matplotlib.pyplot as plt
+
+    if tight:
+        fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def grid(axes, xlabel: str | None = None) -> None:
+    """A light grid on every axis (and an x label)."""
+    for ax in getattr(axes, "flat", axes):
+        ax.grid(alpha=0.3)
+        if xlabel:
+            ax.set_xlabel(xlabel)

@@ -1,0 +1,1 @@
+"""The shipped problem files (package data; `workbench list` shows them)."""
