@@ -1,4 +1,84 @@
-import sys
-from pathlib import Path
+"""Session fixtures: the shared test robots and trajectories, built once per test run."""
 
-sys.path.insert(0, str(Path(__file__).parent))
+from __future__ import annotations
+
+import pytest
+
+from tests.helpers import PLANAR3R_URDF, PROBLEMS
+from workbench import robots
+from workbench.robots.scara import URDF_PATH, motorless_pi
+
+
+@pytest.fixture(scope="session")
+def scara() -> robots.Robot:
+    return robots.load("scara")
+
+
+@pytest.fixture(scope="session")
+def scara_motorless(scara) -> robots.Robot:
+    return scara.with_pi(motorless_pi(scara.pi))
+
+
+@pytest.fixture(scope="session")
+def scara_urdf() -> robots.Robot:
+    return robots.load(URDF_PATH)
+
+
+@pytest.fixture(scope="session")
+def planar3r() -> robots.Robot:
+    return robots.load(PLANAR3R_URDF)
+
+
+@pytest.fixture(scope="session")
+def ur5() -> robots.Robot:
+    """The UR5 of example-robot-data (a 6-joint arm with a spherical wrist offset)."""
+    from tests.helpers import example_robot_urdf
+
+    return robots.load(example_robot_urdf("ur_description/urdf/ur5_robot.urdf"), "tool0")
+
+
+def _plan(name: str, robot):
+    from workbench.problem import read_problem_file
+    from workbench.stages.plan import PlanStage
+
+    problem = read_problem_file(PROBLEMS / name)
+    return PlanStage().read(problem.tables["plan"], robot, problem)
+
+
+@pytest.fixture(scope="session")
+def stairway_spec(scara):
+    """The plan stage's spec of problems/stairway.toml (path, limits, options)."""
+    return _plan("stairway.toml", scara)
+
+
+@pytest.fixture(scope="session")
+def stairway_path(stairway_spec):
+    return stairway_spec.path
+
+
+@pytest.fixture(scope="session")
+def stairway_task(stairway_path):
+    """The stairway trajectory sampled at 1 kHz."""
+    return stairway_path.sample(1000.0)
+
+
+@pytest.fixture(scope="session")
+def planar_task(planar3r):
+    """The planar 3R arm's path (problems/planar3r-path.toml) at 1 kHz."""
+    return _plan("planar3r-path.toml", planar3r).path.sample(1000.0)
+
+
+@pytest.fixture(scope="session")
+def scara_q0(scara, stairway_task):
+    """Closed-form IK of the stairway's start, plus an initial joint error."""
+    import numpy as np
+
+    return scara.analytic_ik.point(stairway_task.p[0], stairway_task.phi[0], 1) + np.array([0.05, -0.05, 0.02, 0.1])
+
+
+@pytest.fixture(scope="session")
+def spatial3() -> robots.Robot:
+    """A spatial 3-joint test URDF: unaligned axes, a prismatic joint, off-axis inertias."""
+    from tests.helpers import ROOT
+
+    return robots.load(ROOT / "tests" / "data" / "spatial3.urdf")

@@ -10,7 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from fixtures import PROBLEMS
+from tests.helpers import PROBLEMS
 from workbench import __version__
 from workbench.cli import main
 
@@ -91,7 +91,7 @@ BAD = {
         GOOD.replace("0.7,", '"1/0",'),
         "manipulability.positions[0][0]: expected an expression without division by zero",
     ),
-    "out-of-reach": (GOOD.replace("0.7,", "1.5,"), "manipulability.positions[0] [1.5, 0.1, 0.5] is out of reach"),
+    "out-of-reach": (GOOD.replace("0.7,", "1.5,"), "manipulability.positions[0]: [1.5, 0.1, 0.5] is out of reach: horizontal distance 1.503 m"),
     "missing-urdf": (GOOD.replace('"scara"', '"nowhere.urdf"'), "robot.model: expected an existing URDF file"),
     "bad-choice": (
         GOOD.replace("[manipulability]", "[manipulability]\ntasks = ['planar', 'roll']"),
@@ -115,7 +115,7 @@ def test_bad_input_gives_one_line_exit_2_and_no_output(case, tmp_path, capsys):
     lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
     assert rc == 2
     assert len(lines) == 1 and message in lines[0], err
-    assert str(path) in lines[0] or case == "out-of-reach" and "p.toml" in lines[0]
+    assert lines[0].startswith(f"workbench: error: {path}: ")
     assert not out.exists()
 
 
@@ -169,12 +169,12 @@ PLAN_BAD = {
     ),
     "point-out-of-reach": (
         ('position = ["7/10", 0, "1/2"]', 'position = ["17/10", 0, "1/2"]'),
-        "plan.points[2] (point 3) [1.7, 0, 0.5] is out of reach",
+        "plan.points[2] (point 3): [1.7, 0, 0.5] is out of reach",
     ),
     # (m_l3 + m_l4 + m_m4) g = 4 kg * 9.81 m/s^2 = 39.24 N
     "no-timing-meets-limits": (
         ("[plan.time_optimal]", "[plan.limits]\ntau_max = [120, 60, 10, 10]\n\n[plan.time_optimal]"),
-        "joint d3 needs 39.24 to hold point 1 against gravity, more than its limit 10",
+        "plan.limits.tau_max: joint d3 needs 39.24 to hold point 1 against gravity, more than its limit 10",
     ),
     "unknown-point-key": (
         ('type = "via"\nadvance = 30\nangle = "pi/6"', 'type = "via"\nadvanse = 30\nangle = "pi/6"'),
@@ -220,18 +220,56 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml") if p.name not in ("stairway.toml", "manipulability.toml"))
+SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_every_shipped_problem_solves(name, tmp_path, capsys):
-    """Each problem file solves and writes its stage outputs (stairway and manipulability,
-    and the plan and IK outputs in detail, are tested elsewhere)."""
+def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, tmp_path):
+    """Each problem file solves; the returned summary is summary.json, files and timings included."""
+    from workbench.solve import solve
+
     out = tmp_path / "out"
-    rc, _, err = run(["solve", PROBLEMS / name, "--out", out], capsys)
+    summary = solve(PROBLEMS / name, out, progress=lambda message: None, plots=False)
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert summary["files"] == sorted(p.name for p in out.iterdir())
+    assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
+    assert (out / "plan.csv").exists() or "plan" not in summary
+
+
+def test_help_is_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "``" not in out and ":class:" not in out and "TOML" in out
+
+
+def test_versions_name_each_package_once():
+    from workbench.results import versions
+
+    v = versions()
+    assert v["workbench"] == __version__ and {"scipy", "casadi", "pin", "proxsuite"} <= set(v)
+
+
+def test_a_shipped_problem_by_name(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = run(["solve", "manipulability", "--no-plots"], capsys)
     assert rc == 0, err
-    summary = json.loads((out / "summary.json").read_text())
-    assert (out / "plan.csv").exists()
-    if "ik" in summary:
-        assert (out / "ik.csv").exists() and (out / "ik_errors.png").exists()
-        assert summary["ik"]["max_position_error_after_1s_m"] < 0.05  # tracks (the transpose schemes loosely)
+    assert (tmp_path / "results" / "manipulability" / "summary.json").exists()
+    assert not (tmp_path / "results" / "manipulability" / "ellipsoids_3d.png").exists()
+
+
+def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
+    """After a non-editable install, `workbench list` and `from =` need the problems as package data."""
+    import zipfile
+
+    from tests.helpers import ROOT
+
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = tmp_path.glob("workbench-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    shipped = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.toml")}
+    assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13

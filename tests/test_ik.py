@@ -1,133 +1,116 @@
-"""CLIK laws and resolvers against closed forms, each other, and the report's observations."""
+"""CLIK laws and resolvers against closed forms, each other, a second library and the report."""
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
-from fixtures import PROBLEMS, held, planar3r, scara, scara_q0, stairway_task, truncated
-from workbench.cli import main
+from tests.helpers import held
 from workbench.errors import SolverError, WorkbenchError
-from workbench.ocp.ik import Damping, IKConfig, QPOptions, build_ik_qp, joint_bounds, solve_clik
-from workbench.ocp.ik_offline import solve_offline_ik
-from workbench.problem import read_problem_file
+from workbench.ocp.ik import Scheme, build_ik, closed_form_step, log_layout, solve_clik
+from workbench.ocp.ik_offline import OfflineIK, solve_offline_ik
+from workbench.ocp.laws import FirstOrder, NullSpace, SecondOrder
+from workbench.ocp.limits import AccelerationLimit, PositionLimit, VelocityLimit, joint_limits
+from workbench.ocp.resolvers import DLS, QP, Inverse, Pinv, Transpose
 from workbench.robots import Limits
-from workbench.stages.plan import PlanStage
-
-
-def planar_task():
-    problem = read_problem_file(PROBLEMS / "planar3r-path.toml")
-    return PlanStage().read(problem.tables["plan"], planar3r(), problem).path.sample(1000.0)
-
+from workbench.tasks import ERRORS, TaskSpace
 
 PLANAR_Q0 = np.array([-0.32, 0.78, 0.90])
+XY, POSE_YAW = TaskSpace(("x", "y")), TaskSpace(("x", "y", "z", "phi"))
+E = {c: ERRORS.index(c) for c in ERRORS}
 
 
 def pos_err(r):
     return np.linalg.norm(r.errors[:, :3], axis=1)
 
 
-def test_inverse_ends_with_a_smaller_error_than_transpose_at_the_same_gain():
+def one_step(robot, scheme, q, dq, ref, dt=1e-3):
+    """z of one closed-form step (the rate for order 1, the acceleration for order 2)."""
+    _, log = closed_form_step(robot, scheme, dt)(np.concatenate([q, dq]), ref)
+    parts = log_layout(robot.n).split(np.array(log).ravel())
+    return parts["dq"] if scheme.order == 1 else parts["ddq"]
+
+
+def task_numbers(robot, space, q, dq, ref_row):
+    """J (m, n), error (m,), dx_d (m,), ddx_d and dJ dq of a task, from numpy calls."""
+    J = space.jacobian(robot.jacobian(q))
+    T = robot.fk(q)
+    e_all = np.concatenate(
+        [
+            ref_row[0:3] - T[:3, 3],
+            [math.remainder(ref_row[24] - math.atan2(T[1, 0], T[0, 0]), 2 * math.pi)],
+            np.zeros(3),
+        ]
+    )
+    dx = np.concatenate([ref_row[3:6], ref_row[25:26], ref_row[18:21]])
+    ddx = np.concatenate([ref_row[6:9], ref_row[26:27], ref_row[21:24]])
+    return J, e_all[space.index], dx[space.index], ddx[space.index], robot.jdot_dq(q, dq)[space.rows]
+
+
+def grad_w(robot, space, q, h=1e-6):
+    """d sqrt(det(J J^T)) / dq by central differences."""
+
+    def w(x):
+        J = space.jacobian(robot.jacobian(x))
+        return math.sqrt(np.linalg.det(J @ J.T))
+
+    return np.array([(w(q + h * e) - w(q - h * e)) / (2 * h) for e in np.eye(q.size)])
+
+
+# --- the report's observations -------------------------------------------------------------
+
+
+def test_inverse_ends_with_a_smaller_error_than_transpose_at_the_same_gain(scara, stairway_task, scara_q0):
     """Fig. 6 and Fig. 7: the Jacobian inverse tracks better than the transpose."""
-    task, q0 = stairway_task(), scara_q0()
-    inv = solve_clik(scara(), task, IKConfig(resolver="inverse", K=np.full(4, 50.0)), q0)
-    tra = solve_clik(scara(), task, IKConfig(resolver="transpose", K=np.full(4, 50.0)), q0)
+    task, q0 = stairway_task, scara_q0
+    inv = solve_clik(scara, task, Scheme(law=FirstOrder(K=50.0)), q0)
+    tra = solve_clik(scara, task, Scheme(law=FirstOrder(K=50.0), resolver=Transpose()), q0)
     after = task.t > 1.0
     assert pos_err(inv)[after].max() < 1e-4 < pos_err(tra)[after].max()
     assert pos_err(inv)[-1] < 0.01 * pos_err(tra)[-1]
-    assert np.abs(inv.errors[after, 3]).max() < np.abs(tra.errors[after, 3]).max()
+    assert np.abs(inv.errors[after, E["phi"]]).max() < np.abs(tra.errors[after, E["phi"]]).max()
     # the first-order inverse scheme is e+ = (1 - K dt) e: the initial error decays geometrically
     e0 = inv.errors[0, 2]
     assert inv.errors[10, 2] == pytest.approx(e0 * (1 - 50.0 * 1e-3) ** 10, rel=1e-3)
 
 
-def test_qp_without_active_bounds_equals_the_pinv_null_space_closed_form():
-    """The equality-constrained QP min |dq - dq0|^2, J dq = v is J^+ v + (I - J^+ J) dq0."""
-    task = truncated(planar_task(), 4.0)
-    cfg = IKConfig(resolver="pinv", task=("x", "y"), K=np.full(2, 50.0), k0=5.0)
-    closed = solve_clik(planar3r(), task, cfg, PLANAR_Q0)
-    qp = solve_clik(planar3r(), task, replace(cfg, resolver="qp"), PLANAR_Q0)
-    assert closed.joints.q[:, 2].max() < planar3r().limits.q_max[2] - 0.5  # no bound near
-    assert np.max(np.abs(qp.joints.q - closed.joints.q)) <= 1e-8
-    assert np.max(np.abs(qp.joints.dq - closed.joints.dq)) <= 1e-8
-    assert qp.qp_status == {"PROXQP_SOLVED": task.t.size}
-    # the same QP through qpsolvers and through CasADi's daqp inside the loop
-    short = truncated(task, 0.5)
-    ref = solve_clik(planar3r(), short, cfg, PLANAR_Q0)
-    for solver in ("proxqp", "casadi:daqp"):
-        other = solve_clik(planar3r(), short, replace(cfg, resolver="qp", qp=QPOptions(solver=solver)), PLANAR_Q0)
-        assert np.max(np.abs(other.joints.q - ref.joints.q)) <= 1e-8
+def test_dls_stays_bounded_through_the_singularity_where_the_inverse_blows_up(scara):
+    from workbench.problem import read_problem_file
+    from workbench.stages.plan import PlanStage
+    from tests.helpers import PROBLEMS
 
-
-def test_build_ik_qp_is_the_problem_the_loop_solves():
-    import qpsolvers
-
-    J = np.array([[1.0, 0.5, 0.2], [0.0, 1.0, 0.3]])
-    cmd, pref = np.array([0.1, -0.2]), np.array([0.3, 0.0, -0.1])
-    lb, ub = -np.ones(3), np.ones(3)
-    sol = qpsolvers.solve_problem(build_ik_qp(J, cmd, pref, lb, ub, QPOptions()), solver="proxqp")
-    Jp = np.linalg.pinv(J)
-    assert np.allclose(sol.x, Jp @ cmd + (np.eye(3) - Jp @ J) @ pref, atol=1e-8)
-
-
-def test_qp_keeps_a_joint_limit_that_the_closed_form_exceeds():
-    task = planar_task()
-    robot = planar3r()
-    limits = replace(robot.limits, q_max=np.array([3.0, 2.8, 1.1]))
-    cfg = IKConfig(resolver="pinv", task=("x", "y"), K=np.full(2, 50.0), k0=5.0)
-    closed = solve_clik(robot, task, cfg, PLANAR_Q0, limits)
-    qp = solve_clik(robot, task, replace(cfg, resolver="qp"), PLANAR_Q0, limits)
-    assert closed.joints.q[:, 2].max() > 1.3
-    assert qp.joints.q[:, 2].max() <= 1.1 + 1e-9
-    assert np.isclose(qp.joints.q[:, 2], 1.1, atol=1e-6).sum() > 100  # the bound is active for a while
-    after = task.t > 1.0
-    assert pos_err(qp)[after].max() < 1e-5  # and the task is still tracked
-
-
-def test_bounds_keep_the_joints_inside_their_limits():
-    lim = scara().limits
-    q = lim.q_max - np.array([1e-3, 0.0, 0.1, 2.0])
-    lb, ub = joint_bounds(q, np.zeros(4), 1e-3, lim, 1, 0.5)
-    assert np.all(q + 1e-3 * ub <= lim.q_max + 1e-15) and np.all(lb == -lim.dq_max)
-    assert ub[1] == 0.0 and ub[0] == pytest.approx(0.5)
-
-
-def test_dls_stays_bounded_through_the_singularity_where_the_inverse_blows_up():
     problem = read_problem_file(PROBLEMS / "dls-singularity.toml")
-    task = PlanStage().read(problem.tables["plan"], scara(), problem).path.sample(1000.0)
-    q0 = scara_q0()  # any start: use the closed-form IK of this path's start
-    from workbench.robots.scara import inverse_kinematics
-
-    q0 = inverse_kinematics(scara(), task.p[0], task.phi[0], 1) + np.array([0.0, 0.05, 0.0, 0.0])
-    dls = IKConfig(resolver="dls", K=np.full(4, 20.0), damping=Damping(lam_max=0.1, w0=0.02))
-    r_dls = solve_clik(scara(), task, dls, q0)
-    r_inv = solve_clik(scara(), task, replace(dls, resolver="inverse"), q0)
+    task = PlanStage().read(problem.tables["plan"], scara, problem).path.sample(1000.0)
+    q0 = scara.analytic_ik.point(task.p[0], task.phi[0], 1) + np.array([0.0, 0.05, 0.0, 0.0])
+    dls = Scheme(law=FirstOrder(K=20.0), resolver=DLS(damping_max=0.1, w_threshold=0.02))
+    r_dls = solve_clik(scara, task, dls, q0)
+    r_inv = solve_clik(scara, task, replace(dls, resolver=Inverse()), q0)
     assert r_inv.w.min() < 1e-4  # the inverse scheme gets to the singular arm
     assert np.abs(r_inv.joints.dq).max() > 20 * np.abs(r_dls.joints.dq).max()
     assert np.abs(r_dls.joints.dq).max() < 5.0
     # away from the singularity the damping is off: DLS equals the inverse there
-    far = r_dls.w > 0.05
-    assert np.allclose(r_dls.joints.dq[far & (task.t < 1.0)], r_inv.joints.dq[far & (task.t < 1.0)], atol=1e-9)
+    far = (r_dls.w > 0.05) & (task.t < 1.0)
+    assert np.allclose(r_dls.joints.dq[far], r_inv.joints.dq[far], atol=1e-9)
 
 
-def test_manipulability_null_space_term_leaves_w_on_the_scara_and_raises_it_on_the_planar_3r():
+def test_manipulability_null_space_term_leaves_w_on_the_scara_and_raises_it_on_the_planar_3r(
+    scara, stairway_task, scara_q0, planar3r, planar_task
+):
     """Fig. 10: for the SCARA, w = a1 a2 |sin theta2| is fixed by the position; on a planar 3R
     arm the null space can change w, and the end-effector error stays the same."""
-    task, q0 = stairway_task(), scara_q0()
-    cfg = IKConfig(resolver="pinv", task=("x", "y", "z"), K=np.full(3, 50.0), k0=10.0)
-    with_term = solve_clik(scara(), task, cfg, q0)
-    without = solve_clik(scara(), task, replace(cfg, k0=0.0), q0)
+    cfg = Scheme(TaskSpace(("x", "y", "z")), FirstOrder(K=50.0), Pinv(), NullSpace(k0=10.0))
+    with_term = solve_clik(scara, stairway_task, cfg, scara_q0)
+    without = solve_clik(scara, stairway_task, replace(cfg, null_space=NullSpace()), scara_q0)
     assert np.max(np.abs(with_term.w - without.w)) <= 1e-12
     assert np.max(np.abs(with_term.joints.dq[:, 3])) == 0.0  # theta4 is not actuated
     assert np.allclose(with_term.w, 0.25 * np.abs(np.sin(with_term.joints.q[:, 1])), atol=1e-12)
-    ptask = planar_task()
-    pcfg = IKConfig(resolver="pinv", task=("x", "y"), K=np.full(2, 50.0), k0=5.0)
-    up = solve_clik(planar3r(), ptask, pcfg, PLANAR_Q0)
-    flat = solve_clik(planar3r(), ptask, replace(pcfg, k0=0.0), PLANAR_Q0)
+    pcfg = Scheme(XY, FirstOrder(K=50.0), Pinv(), NullSpace(k0=5.0))
+    up = solve_clik(planar3r, planar_task, pcfg, PLANAR_Q0)
+    flat = solve_clik(planar3r, planar_task, replace(pcfg, null_space=NullSpace()), PLANAR_Q0)
     assert up.w.mean() > 1.03 * flat.w.mean() and up.w.min() > flat.w.min()
     assert np.max(np.abs(pos_err(up) - pos_err(flat))) <= 1e-6
 
@@ -137,234 +120,300 @@ def overshoot(r, i):
     return float(np.max(-np.sign(e[0]) * e) / abs(e[0]))
 
 
-def test_second_order_critical_damping_has_no_overshoot_and_lower_damping_overshoots():
+def test_second_order_critical_damping_has_no_overshoot_and_lower_damping_overshoots(
+    scara, stairway_task, scara_q0
+):
     """Fig. 8 and Fig. 9 on a held target: e'' + K_D e' + K_P e = 0."""
-    task = held(stairway_task(), 0, 2.0)
-    q0 = scara_q0()
-    critical = IKConfig(law="second_order", resolver="inverse", K_P=np.full(4, 400.0), K_D=np.full(4, 40.0))
-    under = replace(critical, K_D=np.full(4, 8.0))  # zeta = 0.2
-    r_c, r_u = solve_clik(scara(), task, critical, q0), solve_clik(scara(), task, under, q0)
+    task = held(stairway_task, 0, 2.0)
+    critical = Scheme(law=SecondOrder(K_P=400.0, K_D=40.0))
+    under = replace(critical, law=SecondOrder(K_P=400.0, K_D=8.0))  # zeta = 0.2
+    r_c, r_u = solve_clik(scara, task, critical, scara_q0), solve_clik(scara, task, under, scara_q0)
     for i in range(4):
         assert overshoot(r_c, i) <= 1e-3
         zeta = 0.2
         assert overshoot(r_u, i) == pytest.approx(math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), abs=0.05)
-    # and on the moving trajectory the critically damped scheme still tracks
-    r = solve_clik(scara(), stairway_task(), critical, q0)
-    assert pos_err(r)[stairway_task().t > 1.0].max() < 1e-3
+    r = solve_clik(scara, stairway_task, critical, scara_q0)  # and on the moving trajectory it tracks
+    assert pos_err(r)[stairway_task.t > 1.0].max() < 1e-3
 
 
-def test_too_large_a_gain_oscillates_and_beyond_the_bound_diverges():
+def test_too_large_a_gain_oscillates_and_beyond_the_bound_diverges(scara, stairway_task, scara_q0):
     """Fig. 5: the discrete loop e+ = (1 - K dt) e rings for 1 < K dt < 2 and diverges beyond."""
-    task, q0 = held(stairway_task(), 0, 0.5), scara_q0()
-    ring = solve_clik(scara(), task, IKConfig(resolver="inverse", K=np.full(4, 1900.0)), q0)
+    task = held(stairway_task, 0, 0.5)
+    ring = solve_clik(scara, task, Scheme(law=FirstOrder(K=1900.0)), scara_q0)
     signs = np.sign(ring.errors[:20, 0])
     assert np.all(signs[1:] == -signs[:-1])  # the error alternates every step
     assert abs(ring.errors[-1, 0]) < 1e-9
-    transpose = solve_clik(scara(), task, IKConfig(resolver="transpose", K=np.full(4, 500.0)), q0)
+    transpose = solve_clik(scara, task, Scheme(law=FirstOrder(K=500.0), resolver=Transpose()), scara_q0)
     e = transpose.errors[:, 0]
     assert np.sum(np.diff(np.sign(e[:200])) != 0) >= 5  # oscillations ...
     assert np.abs(e).max() > 2 * abs(e[0])  # ... of a large amplitude ...
     assert abs(e[-1]) < 0.05 * abs(e[0])  # ... that die out
     with pytest.raises(SolverError, match="diverged"):
-        solve_clik(scara(), held(stairway_task(), 0, 2.0), IKConfig(resolver="inverse", K=np.full(4, 2100.0)), q0)
+        solve_clik(scara, held(stairway_task, 0, 2.0), Scheme(law=FirstOrder(K=2100.0)), scara_q0)
 
 
-def test_offline_nlp_has_a_tiny_error_at_every_sample():
-    task = truncated(stairway_task(), 3.0)
-    sub = type(task)(**{f: getattr(task, f)[::10] for f in task.__dataclass_fields__})
-    online = solve_clik(scara(), task, IKConfig(), scara_q0())
-    off = solve_offline_ik(scara(), sub, IKConfig(), scara_q0(), q_init=online.joints.q[::10])
+def test_the_yaw_error_is_wrapped_so_a_full_turn_of_offset_is_no_error(scara, stairway_task, scara_q0):
+    """theta4 started a full turn plus 0.1 rad away: the error is -0.1 rad, not -2 pi - 0.1."""
+    task = held(stairway_task, 0, 0.3)
+    q0 = scara_q0 + np.array([0.0, 0.0, 0.0, 2 * math.pi])
+    r = solve_clik(scara, task, Scheme(law=FirstOrder(K=50.0)), q0)
+    e0 = math.remainder(task.phi[0] - (q0[0] + q0[1] + q0[3]), 2 * math.pi)
+    assert r.errors[0, E["phi"]] == pytest.approx(e0, abs=1e-12) and abs(e0) < 0.2
+    assert r.joints.q[-1, 3] - scara_q0[3] == pytest.approx(2 * math.pi - 0.1, abs=1e-3)
+
+
+# --- each resolver against its closed form, written again here in numpy ----------------------
+
+
+def test_variable_dls_damping_rises_as_one_minus_w_over_w0_squared(scara, stairway_task):
+    q = np.array([0.3, 0.12, 0.4, 0.2])  # near the outstretched arm: w = a1 a2 |sin 0.12|
+    dq, ref = np.zeros(4), stairway_task.reference()[500]
+    dls = DLS(damping=0.01, damping_max=0.2, w_threshold=0.05)
+    scheme = Scheme(POSE_YAW, FirstOrder(K=20.0), dls)
+    J, e, dx, _, _ = task_numbers(scara, POSE_YAW, q, dq, ref)
+    w = 0.25 * abs(math.sin(0.12))
+    lam2 = 0.01**2 + 0.2**2 * (1 - (w / 0.05) ** 2)
+    v = dx + 20.0 * e
+    expected = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(4), v)
+    assert np.allclose(one_step(scara, scheme, q, dq, ref), expected, atol=1e-12)
+    far = np.array([0.3, 1.2, 0.4, 0.2])  # w above the threshold: only the fixed damping
+    J, e, dx, _, _ = task_numbers(scara, POSE_YAW, far, dq, ref)
+    expected = J.T @ np.linalg.solve(J @ J.T + 0.01**2 * np.eye(4), dx + 20.0 * e)
+    assert np.allclose(one_step(scara, scheme, far, dq, ref), expected, atol=1e-12)
+
+
+def test_second_order_pinv_follows_the_null_space_term_with_its_damping(planar3r, planar_task):
+    q, dq = np.array([0.2, 0.9, -0.7]), np.array([0.3, -0.2, 0.5])
+    ref = planar_task.reference()[800]
+    scheme = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), Pinv(), NullSpace(k0=3.0, damping=2.0))
+    J, e, dx, ddx, jdq = task_numbers(planar3r, XY, q, dq, ref)
+    a = ddx - jdq + 40.0 * (dx - J @ dq) + 400.0 * e
+    Jp = np.linalg.pinv(J)
+    z0 = 3.0 * grad_w(planar3r, XY, q) - 2.0 * dq
+    expected = Jp @ a + (np.eye(3) - Jp @ J) @ z0
+    assert np.allclose(one_step(planar3r, scheme, q, dq, ref), expected, atol=1e-7)
+
+
+@pytest.mark.parametrize("resolver", [Pinv(), DLS(damping=0.05), QP(), QP(mode="weighted", weight=50.0)])
+def test_a_resolvers_qp_equals_its_closed_form(resolver, planar3r, planar_task):
+    """build_ik solved by proxsuite (through qpsolvers) against the closed form written in numpy:
+    pinv and the equality QP are J^+ v + (I - J^+ J) z0, DLS is J^T (J J^T + lambda^2)^-1 v,
+    the weighted QP is (w J^T J + r I)^-1 (w J^T v + r z0); no bound is near."""
+    import qpsolvers
+
+    q, dq, ref = np.array([0.2, 0.9, -0.7]), np.zeros(3), planar_task.reference()[800]
+    scheme = Scheme(XY, FirstOrder(K=50.0), resolver, NullSpace(k0=3.0))
+    wide = Limits(np.full(3, -10.0), np.full(3, 10.0), np.full(3, 1e3), np.full(3, 1e4), np.full(3, 1e3))
+    problem = build_ik(planar3r, replace(scheme, resolver=resolver), q, dq, ref, 1e-3, wide)
+    z = qpsolvers.solve_problem(problem, solver="proxqp", eps_abs=1e-12, eps_rel=0).x
+    J, e, dx, _, _ = task_numbers(planar3r, XY, q, dq, ref)
+    v, z0 = dx + 50.0 * e, 3.0 * grad_w(planar3r, XY, q)
+    if isinstance(resolver, DLS):
+        expected = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(2), v)
+    elif isinstance(resolver, QP) and resolver.mode == "weighted":
+        expected = np.linalg.solve(50.0 * J.T @ J + np.eye(3), 50.0 * J.T @ v + z0)
+    else:
+        Jp = np.linalg.pinv(J)
+        expected = Jp @ v + (np.eye(3) - Jp @ J) @ z0
+    assert np.allclose(z, expected, atol=1e-7)
+    if not isinstance(resolver, QP):  # the closed form of the same resolver
+        assert np.allclose(one_step(planar3r, scheme, q, dq, ref), expected, atol=1e-7)
+
+
+def test_build_ik_is_the_problem_the_loop_solves(planar3r, planar_task):
+    """At logged states of the proxsuite loop, the QP of build_ik gives the rate the loop took."""
+    import qpsolvers
+
+    task = planar_task.until(0.3)
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(), NullSpace(k0=5.0))
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    r = solve_clik(planar3r, task, scheme, PLANAR_Q0, limits)
+    U = task.reference()
+    for k in (0, 120, 299):
+        prev_dq = r.joints.dq[k - 1] if k else np.zeros(3)  # first order: the state's rate is the last one
+        problem = build_ik(planar3r, scheme, r.joints.q[k], prev_dq, U[k], 1e-3, limits)
+        z = qpsolvers.solve_problem(problem, solver="proxqp", eps_abs=1e-10, eps_rel=0).x
+        assert np.allclose(z, r.joints.dq[k], atol=1e-7)
+
+
+def test_qp_without_active_bounds_equals_the_pinv_null_space_closed_form(planar3r, planar_task):
+    """The equality QP min |dq - dq0|^2, J dq = v is J^+ v + (I - J^+ J) dq0 at every step,
+    through proxsuite, qpsolvers' proxqp and CasADi's daqp inside the loop."""
+    task = planar_task.until(4.0)
+    cfg = Scheme(XY, FirstOrder(K=50.0), Pinv(), NullSpace(k0=5.0))
+    closed = solve_clik(planar3r, task, cfg, PLANAR_Q0)
+    qp = solve_clik(planar3r, task, replace(cfg, resolver=QP()), PLANAR_Q0)
+    assert closed.joints.q[:, 2].max() < planar3r.limits.q_max[2] - 0.5  # no bound near
+    assert np.max(np.abs(qp.joints.q - closed.joints.q)) <= 1e-8
+    assert np.max(np.abs(qp.joints.dq - closed.joints.dq)) <= 1e-8
+    assert qp.qp_status == {"PROXQP_SOLVED": task.t.size}
+    short = task.until(0.5)
+    ref = solve_clik(planar3r, short, cfg, PLANAR_Q0)
+    for solver in ("proxqp", "casadi:daqp"):
+        other = solve_clik(planar3r, short, replace(cfg, resolver=QP(solver=solver)), PLANAR_Q0)
+        assert np.max(np.abs(other.joints.q - ref.joints.q)) <= 1e-8
+
+
+def test_weighted_qp_without_active_bounds_equals_its_closed_form_along_the_path(planar3r, planar_task):
+    task = planar_task.until(1.0)
+    cfg = Scheme(XY, FirstOrder(K=50.0), QP(mode="weighted", weight=1e4, regularization=1.0), NullSpace(k0=5.0))
+    r = solve_clik(planar3r, task, cfg, PLANAR_Q0)
+    U = task.reference()
+    for k in (0, 400, 999):
+        q = r.joints.q[k]
+        J, e, dx, _, _ = task_numbers(planar3r, XY, q, np.zeros(3), U[k])
+        expected = np.linalg.solve(1e4 * J.T @ J + np.eye(3), 1e4 * J.T @ (dx + 50.0 * e) + 5.0 * grad_w(planar3r, XY, q))
+        assert np.allclose(r.joints.dq[k], expected, atol=1e-6)
+
+
+def test_qp_keeps_a_joint_limit_that_the_closed_form_exceeds(planar3r, planar_task):
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    cfg = Scheme(XY, FirstOrder(K=50.0), Pinv(), NullSpace(k0=5.0))
+    closed = solve_clik(planar3r, planar_task, cfg, PLANAR_Q0, limits)
+    qp = solve_clik(planar3r, planar_task, replace(cfg, resolver=QP()), PLANAR_Q0, limits)
+    assert closed.joints.q[:, 2].max() > 1.3
+    assert qp.joints.q[:, 2].max() <= 1.1 + 1e-9
+    assert np.isclose(qp.joints.q[:, 2], 1.1, atol=1e-6).sum() > 100  # the bound is active for a while
+    assert pos_err(qp)[planar_task.t > 1.0].max() < 1e-5  # and the task is still tracked
+
+
+def test_second_order_qp_keeps_the_joint_velocity_limit(planar3r, planar_task):
+    """The order-2 velocity bound (dq_max - dq)/dt: the applied rates stay within dq_max."""
+    task = planar_task.until(2.0)
+    limits = replace(planar3r.limits, dq_max=np.array([0.1, 0.1, 0.1]))
+    cfg = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), QP(mode="weighted"))
+    free = solve_clik(planar3r, task, replace(cfg, resolver=Pinv()), PLANAR_Q0)
+    r = solve_clik(planar3r, task, cfg, PLANAR_Q0, limits)
+    assert np.abs(free.joints.dq[:, 0]).max() > 0.12
+    assert np.abs(r.joints.dq).max() <= 0.1 + 1e-8
+    assert np.isclose(np.abs(r.joints.dq[:, 0]), 0.1, atol=1e-6).sum() > 10
+
+
+def bounds_at(limit, q, dq, dt, order):
+    qs, dqs = ca.SX.sym("q", q.size), ca.SX.sym("dq", q.size)
+    b = limit.bounds(qs, dqs, dt, order)
+    if b is None:
+        return None
+    f = ca.Function("b", [qs, dqs], [b.lb, b.ub])
+    return tuple(np.array(v).ravel() for v in f(q, dq))
+
+
+def test_limit_bounds_are_the_closed_forms():
+    q, dq, dt = np.array([0.5, -0.2]), np.array([0.3, -0.4]), 1e-3
+    q_min, q_max, dq_max, ddq_max = np.array([-1.0, -1.0]), np.array([0.6, 1.0]), np.array([2.0, 3.0]), np.array([50.0, 60.0])
+    lo, hi = bounds_at(PositionLimit(q_min, q_max, 0.5), q, dq, dt, 1)
+    assert np.allclose(lo, 0.5 * (q_min - q) / dt) and np.allclose(hi, 0.5 * (q_max - q) / dt)
+    assert np.all(q + dt * hi <= q_max) and np.all(q + dt * lo >= q_min)
+    lo, hi = bounds_at(PositionLimit(q_min, q_max, 0.5), q, dq, dt, 2)
+    assert np.allclose(hi, 0.5 * (q_max - q - dt * dq) / dt**2)
+    lo, hi = bounds_at(VelocityLimit(dq_max), q, dq, dt, 1)
+    assert np.allclose(lo, -dq_max) and np.allclose(hi, dq_max)
+    lo, hi = bounds_at(VelocityLimit(dq_max), q, dq, dt, 2)
+    assert np.allclose(dq + dt * hi, dq_max) and np.allclose(dq + dt * lo, -dq_max)
+    assert bounds_at(AccelerationLimit(ddq_max), q, dq, dt, 1) is None
+    lo, hi = bounds_at(AccelerationLimit(ddq_max), q, dq, dt, 2)
+    assert np.allclose(lo, -ddq_max) and np.allclose(hi, ddq_max)
+    names = [lim.name for lim in joint_limits(Limits(q_min, q_max, dq_max, ddq_max, dq_max), 0.5)]
+    assert sorted(names) == ["acceleration", "position", "velocity"]
+
+
+def test_offline_nlp_has_a_tiny_error_at_every_sample(scara, stairway_task, scara_q0):
+    task = stairway_task.until(3.0)
+    off = OfflineIK(stride=10).solve(scara, task, Scheme(), scara_q0)
+    online = solve_clik(scara, task, Scheme(), scara_q0)
     assert np.abs(off.errors).max() <= 1e-8
     assert np.abs(online.errors[0]).max() > 0.01
-    T = scara().fk(off.joints.q)
-    assert np.max(np.linalg.norm(T[:, :3, 3] - sub.p, axis=1)) <= 1e-8
+    T = scara.fk(off.joints.q)
+    assert np.max(np.linalg.norm(T[:, :3, 3] - task.every(10).p, axis=1)) <= 1e-8
+
+
+def test_offline_smoothness_removes_self_motion_noise_of_a_redundant_arm(planar3r, planar_task):
+    """On a redundant task every joint path with zero error is optimal but for the smoothness
+    term: with it the NLP removes null-space noise of the initial guess, without it keeps it."""
+    task = planar_task.until(1.0).every(20)
+    exact = solve_clik(planar3r, planar_task.until(1.0), Scheme(XY, FirstOrder(K=50.0), Pinv()), PLANAR_Q0)
+    rng = np.random.default_rng(3)
+    init = exact.joints.q[::20] + 0.02 * rng.normal(size=(task.t.size, 3))
+    scheme = Scheme(XY, FirstOrder(), Pinv())
+    rough = solve_offline_ik(planar3r, task, scheme, PLANAR_Q0, smoothness=0.0, q_init=init)
+    smooth = solve_offline_ik(planar3r, task, scheme, PLANAR_Q0, smoothness=1e-4, q_init=init)
+    roughness = lambda q: float(np.sum(np.diff(q, 2, axis=0) ** 2))  # noqa: E731
+    assert np.abs(smooth.errors[:, :2]).max() < 1e-4 and np.abs(rough.errors[:, :2]).max() < 1e-8
+    assert roughness(smooth.joints.q) < 0.1 * roughness(rough.joints.q)
+
+
+# --- full orientation on a 6-joint arm, checked with pinocchio ---------------------------------
+
+
+def test_a_6_joint_arm_tracks_position_and_full_orientation(ur5):
+    """UR5 (example-robot-data): a line with a rotation about a tilted axis, tracked with the
+    task x, y, z, rx, ry, rz; the tool frame's placement from pinocchio matches the plan to 1e-6."""
+    import pinocchio as pin
+    from scipy.spatial.transform import Rotation
+
+    from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
+
+    q0 = np.array([0.3, -1.2, 1.5, -1.9, -1.5, 0.4])
+    T0 = ur5.fk(q0)
+    axis0 = Rotation.from_matrix(T0[:3, :3]).as_rotvec()
+    R1 = Rotation.from_rotvec([0.2, -0.3, 0.4]) * Rotation.from_matrix(T0[:3, :3])
+    axis1 = R1.as_rotvec()
+    points = [
+        PathPoint(0.0, T0[:3, 3], angle=float(np.linalg.norm(axis0)), axis=axis0),
+        PathPoint(2.0, T0[:3, 3] + [0.1, -0.05, 0.08], angle=float(np.linalg.norm(axis1)), axis=axis1),
+    ]
+    task = build_path(points, [SegmentSpec("line")]).sample(1000.0)
+    assert np.allclose(task.R[0], T0[:3, :3], atol=1e-12)
+    pose = TaskSpace.named("pose")
+    r = solve_clik(ur5, task, Scheme(pose, FirstOrder(K=500.0), Inverse()), q0)
+    model = pin.buildModelFromUrdf(ur5.info["urdf"])
+    data = model.createData()
+    fid = model.getFrameId("tool0", pin.FrameType.BODY)
+    worst_p = worst_r = 0.0
+    for k in range(0, task.t.size, 50):
+        pin.framesForwardKinematics(model, data, r.joints.q[k])
+        M = data.oMf[fid]
+        worst_p = max(worst_p, np.linalg.norm(M.translation - task.p[k]))
+        worst_r = max(worst_r, np.linalg.norm(pin.log3(task.R[k] @ M.rotation.T)))
+    assert worst_p < 1e-6 and worst_r < 1e-6
+    # the logged orientation error is the rotation vector of R_d R^T (pinocchio's log3)
+    pin.framesForwardKinematics(model, data, r.joints.q[0] + 0.01)
+    q_off = r.joints.q[0] + 0.01
+    other = solve_clik(ur5, task.until(0.002), Scheme(pose, FirstOrder(K=500.0), Inverse()), q_off)
+    expected = pin.log3(task.R[0] @ data.oMf[fid].rotation.T)
+    assert np.allclose(other.errors[0, [E["rx"], E["ry"], E["rz"]]], expected, atol=1e-12)
+
+
+# --- schemes that do not fit are refused where they are built -------------------------------
 
 
 @pytest.mark.parametrize(
-    "cfg, message",
+    "build, key, message",
     [
-        (IKConfig(law="third_order"), "law"),
-        (IKConfig(resolver="magic"), "resolver"),
-        (IKConfig(law="second_order", resolver="transpose"), "no second_order form"),
-        (IKConfig(task=("x", "roll")), "task"),
-        (IKConfig(task=("x", "y", "z")), "'inverse' needs as many task components as joints"),
+        (lambda: Scheme(law=SecondOrder(), resolver=Transpose()), "resolver", "no second_order form"),
+        (lambda: TaskSpace(("x", "roll")), "task", "distinct components"),
+        (lambda: TaskSpace(("x", "phi", "rz")), "task", "not both"),
+        (lambda: Scheme(XY, FirstOrder(K=np.array([1.0, 2.0, 3.0, 4.0]))), "K", "a list of 2 numbers"),
+        (lambda: FirstOrder(K=-1.0), "K", "a number > 0"),
+        (lambda: QP(solver="casadi:nosuch"), "qp.solver", "conic plugin"),
+        (lambda: QP(solver="nosuch"), "qp.solver", "qpsolvers backend"),
+        (lambda: DLS(damping=-1.0), "dls.damping", ">= 0"),
     ],
 )
-def test_configurations_that_do_not_fit_are_rejected(cfg, message):
-    with pytest.raises(WorkbenchError, match=message):
-        solve_clik(scara(), truncated(stairway_task(), 0.01), cfg, scara_q0())
+def test_bad_schemes_are_refused_with_their_key(build, key, message):
+    with pytest.raises(WorkbenchError, match=message) as exc:
+        build()
+    assert exc.value.key == key
 
 
-def test_an_infeasible_qp_names_the_time_and_the_limit():
-    task = truncated(stairway_task(), 1.0)
-    limits = Limits(**{**scara().limits.__dict__, "dq_max": np.array([3.0, 4.0, 1.0, 0.5])})
+def test_a_non_square_task_for_the_inverse_is_refused(scara, stairway_task, scara_q0):
+    with pytest.raises(WorkbenchError, match="'inverse' needs as many task components as joints"):
+        solve_clik(scara, stairway_task.until(0.01), Scheme(TaskSpace(("x", "y", "z"))), scara_q0)
+
+
+def test_an_infeasible_qp_names_the_time_and_the_limit(scara, stairway_task, scara_q0):
+    limits = Limits(**{**scara.limits.__dict__, "dq_max": np.array([3.0, 4.0, 1.0, 0.5])})
     with pytest.raises(
         SolverError, match=r"infeasible at t = 0.000 s: joint theta4 needs the rate .* set by its velocity limit"
     ):
-        solve_clik(scara(), task, IKConfig(resolver="qp"), scara_q0(), limits)
-
-
-# --- problem files -------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def clik_inverse(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ik") / "clik-inverse"
-    assert main(["solve", str(PROBLEMS / "clik-inverse.toml"), "--out", str(out)]) == 0
-    return out
-
-
-def test_summary_errors_equal_the_errors_recomputed_from_ik_csv(clik_inverse):
-    summary = json.loads((clik_inverse / "summary.json").read_text())["ik"]
-    ik = np.loadtxt(clik_inverse / "ik.csv", delimiter=",", skiprows=1)
-    plan = np.loadtxt(clik_inverse / "plan.csv", delimiter=",", skiprows=1)
-    header = (clik_inverse / "ik.csv").read_text().splitlines()[0].split(",")
-    assert header == [
-        "t",
-        "q1",
-        "q2",
-        "q3",
-        "q4",
-        "dq1",
-        "dq2",
-        "dq3",
-        "dq4",
-        "ddq1",
-        "ddq2",
-        "ddq3",
-        "ddq4",
-        "ex",
-        "ey",
-        "ez",
-        "ephi",
-        "w",
-    ]
-    assert np.array_equal(ik[:, 0], plan[:, 0])
-    T = scara().fk(ik[:, 1:5])
-    e = plan[:, 1:4] - T[:, :3, 3]
-    assert np.allclose(e, ik[:, 13:16], atol=1e-9)
-    assert np.linalg.norm(e, axis=1).max() == pytest.approx(summary["max_position_error_m"], abs=1e-9)
-    assert np.sqrt(np.mean(np.sum(e**2, axis=1))) == pytest.approx(summary["rms_position_error_m"], abs=1e-9)
-    assert np.allclose(ik[:, 17], 0.25 * np.abs(np.sin(ik[:, 2])), atol=1e-9)  # w of the 4x4 task
-    assert summary["min_w"] == pytest.approx(ik[:, 17].min(), abs=1e-9)
-    assert set(summary) >= {
-        "method",
-        "max_position_error_m",
-        "rms_position_error_m",
-        "max_orientation_error_rad",
-        "min_w",
-        "qp_status",
-        "step_us",
-    }
-    tra = summary["compare"]["first_order/transpose"]
-    assert tra["max_position_error_after_1s_m"] > 100 * summary["max_position_error_after_1s_m"]
-    for png in ("ik_errors.png", "ik_joints.png", "ik_manipulability.png"):
-        assert (clik_inverse / png).stat().st_size > 10_000
-
-
-IK_BAD = {
-    "unknown-law": (
-        ('law = "first_order"', 'law = "zeroth_order"'),
-        "ik.law: expected one of 'first_order', 'second_order'",
-    ),
-    "unknown-resolver": (('resolver = "inverse"', 'resolver = "oracle"'), "ik.resolver: expected one of"),
-    "bad-gain-sign": (("K = 50.0 ", "K = -50.0 "), "ik.K: expected a number > 0"),
-    "bad-gain-shape": (("K = 50.0 ", "K = [50, 50] "), "ik.K: expected a list of 4 numbers"),
-    "unknown-task": (
-        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "y", "yaw"]'),
-        "ik.task[2]: expected one of 'x', 'y', 'z', 'phi'",
-    ),
-    "non-square-inverse": (
-        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "y", "z"]'),
-        "ik.resolver: 'inverse' needs as many task components as joints",
-    ),
-}
-
-
-@pytest.mark.parametrize("case", list(IK_BAD))
-def test_bad_ik_input_gives_one_line_and_exit_2(case, tmp_path, capsys):
-    (old, new), message = IK_BAD[case]
-    text = (PROBLEMS / "clik-inverse.toml").read_text()
-    assert old in text
-    path = tmp_path / "p.toml"
-    path.write_text(
-        text.replace(old, new, 1).replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
-    )
-    rc = main(["solve", str(path), "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
-    assert rc == 2 and len(lines) == 1 and message in lines[0], err
-    assert not (tmp_path / "out").exists()
-
-
-def test_infeasible_qp_problem_file_names_time_and_limit(tmp_path, capsys):
-    text = (
-        (PROBLEMS / "qp-limits.toml")
-        .read_text()
-        .replace('from = "planar3r-path.toml"', f'from = "{PROBLEMS / "planar3r-path.toml"}"')
-    )
-    path = tmp_path / "p.toml"
-    path.write_text(
-        text.replace(
-            "limits = { q_min = [-3.0, -2.8, -2.8], q_max = [3.0, 2.8, 1.1] }", "limits = { dq_max = [0.3, 0.3, 0.3] }"
-        )
-    )
-    rc = main(["solve", str(path), "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert (
-        rc == 2
-        and "the QP is infeasible at t = " in err
-        and "velocity limit" in err
-        and err.count("workbench: error:") == 1
-    )
-    assert not (tmp_path / "out").exists()
-
-
-def ik_file(tmp_path, base: str, replacements: dict[str, str]) -> str:
-    text = (PROBLEMS / base).read_text()
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    for ref in ("stairway.toml", "planar3r-path.toml"):
-        text = text.replace(f'from = "{ref}"', f'from = "{PROBLEMS / ref}"')
-    path = tmp_path / "p.toml"
-    path.write_text(text)
-    return str(path)
-
-
-@pytest.mark.parametrize(
-    "base, replacements, message",
-    [
-        (
-            "clik-inverse.toml",
-            {'resolver = "transpose"': 'resolver = "transpose"\nlabel = "first_order/inverse"'},
-            "ik.compare[0].label: expected a label that no other run has",
-        ),
-        (
-            "qp-limits.toml",
-            {'solver = "proxsuite"': 'solver = "casadi:nosuch"'},
-            "ik.qp.solver: expected a CasADi conic plugin",
-        ),
-        (
-            "qp-limits.toml",
-            {
-                "q_min = [-3.0, -2.8, -2.8]": "q_min = [-3.0, -0.1, -2.8]",
-                "q_max = [3.0, 2.8, 1.1]": "q_max = [3.0, 0.1, 1.1]",
-            },
-            "ik.q0: joint q2 starts at 0.78, outside ik.limits [-0.1, 0.1]",
-        ),
-        (
-            "redundancy-planar3r.toml",
-            {'task = ["x", "y"]': 'task = ["x", "y", "z"]'},
-            "ik.task: planar3r cannot move its end effector along 'z'",
-        ),
-        ("ik-offline.toml", {"stride = 10": "stride = 100000"}, "ik.offline.stride: 100000 leaves fewer than 3"),
-    ],
-)
-def test_ik_setups_that_cannot_run_are_refused_before_any_output(base, replacements, message, tmp_path, capsys):
-    path = ik_file(tmp_path, base, replacements)
-    rc = main(["solve", path, "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
-    assert rc == 2 and len(lines) == 1 and message in lines[0] and path in lines[0], err
-    assert not (tmp_path / "out").exists()
+        solve_clik(scara, stairway_task.until(1.0), Scheme(resolver=QP()), scara_q0, limits)

@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from fixtures import planar3r, random_states, scara
-from workbench.manipulability import TASKS, manipulability, task_jacobian
+from tests.helpers import random_states
+from workbench.manipulability import DEFAULT_TASKS, manipulability, task_jacobian
 
 
-@pytest.mark.parametrize("task", list(TASKS))
-def test_velocity_and_force_semi_axes_are_reciprocal(task):
+@pytest.mark.parametrize("task", list(DEFAULT_TASKS))
+def test_velocity_and_force_semi_axes_are_reciprocal(task, scara):
     """Theorem 1: M_f = M_v^-1, so the force semi-axes are 1 / the velocity ones, same axes."""
-    robot = scara()
+    robot = scara
     for q in random_states(robot, 10, seed=1)[0]:
         m = manipulability(robot, q, task)
         assert np.allclose(m.force.semi_axes * m.velocity.semi_axes, 1.0, rtol=1e-12)
@@ -28,10 +28,10 @@ def test_velocity_and_force_semi_axes_are_reciprocal(task):
             assert math.isclose(f @ (J @ J.T) @ f, 1.0, rel_tol=1e-9)
 
 
-def test_measure_w_is_sqrt_det_and_a1_a2_sin_theta2_for_the_scara():
-    robot = scara()
+def test_measure_w_is_sqrt_det_and_a1_a2_sin_theta2_for_the_scara(scara):
+    robot = scara
     for q in random_states(robot, 10, seed=2)[0]:
-        for task in TASKS:
+        for task in DEFAULT_TASKS:
             J = task_jacobian(robot.jacobian(q), task)
             m = manipulability(robot, q, task)
             assert math.isclose(m.w, math.sqrt(np.linalg.det(J @ J.T)), rel_tol=1e-9)
@@ -44,10 +44,10 @@ def test_measure_w_is_sqrt_det_and_a1_a2_sin_theta2_for_the_scara():
 
 
 @pytest.mark.parametrize("theta2", [0.0, math.pi], ids=["outstretched", "retracted"])
-def test_ellipsoids_degenerate_at_the_outstretched_and_retracted_arm(theta2):
+def test_ellipsoids_degenerate_at_the_outstretched_and_retracted_arm(theta2, scara):
     """The velocity ellipse collapses to a segment (no radial velocity), and the force
     ellipse grows without bound along the arm."""
-    robot = scara()
+    robot = scara
     q = np.array([0.4, theta2, 0.5, 0.0])
     m = manipulability(robot, q, "planar")
     assert m.singular and m.w <= 1e-12
@@ -62,11 +62,11 @@ def test_ellipsoids_degenerate_at_the_outstretched_and_retracted_arm(theta2):
         assert math.isclose(m.velocity.semi_axes[0], 0.5, rel_tol=1e-12)
 
 
-def test_dynamic_ellipsoid_agrees_with_its_definition():
+def test_dynamic_ellipsoid_agrees_with_its_definition(scara):
     """Semi-axes from the SVD of J B^-1 against (a) the eigenvalues of the quadratic form
     J^-T B^T B J^-1 for the square 4x4 task, and (b) the support function of the image of
     the unit torque sphere, sampled."""
-    robot = scara()
+    robot = scara
     rng = np.random.default_rng(3)
     for q in random_states(robot, 5, seed=3)[0]:
         m = manipulability(robot, q, "position_yaw")
@@ -84,8 +84,8 @@ def test_dynamic_ellipsoid_agrees_with_its_definition():
         assert np.allclose(m.dynamic.center, -J @ np.linalg.solve(B, robot.gravity(q)))
 
 
-def test_redundant_arm_planar_task():
-    robot = planar3r()
+def test_redundant_arm_planar_task(planar3r):
+    robot = planar3r
     q = np.array([0.3, 0.9, -0.6])
     m = manipulability(robot, q, "planar")
     assert m.velocity.semi_axes.shape == (2,) and not m.singular

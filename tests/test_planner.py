@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from fixtures import PROBLEMS, scara, stairway_path, stairway_spec
+from tests.helpers import PROBLEMS
 from workbench.cli import main
 from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
 from workbench.ocp.retime import sigma_rates
@@ -16,8 +16,8 @@ from workbench.ocp.segments import PlanError
 
 
 @pytest.fixture(scope="module")
-def path():
-    return stairway_path()
+def path(stairway_path):
+    return stairway_path
 
 
 @pytest.fixture(scope="module")
@@ -250,8 +250,8 @@ def test_nominal_timing_uses_a_fraction_of_the_limits(solved):
     assert solved[1]["plan"]["nominal_limit_check"]["worst_ratio"] < 1.0
 
 
-def test_spec_reads_percentages(path):
-    spec = stairway_spec()
+def test_spec_reads_percentages(path, scara, stairway_spec):
+    spec = stairway_spec
     assert spec.path.points[3].advance == pytest.approx(0.3) and spec.path.points[6].advance == pytest.approx(0.5)
     assert [s.spec.kind for s in spec.path.segments] == [
         "spline",
@@ -265,7 +265,7 @@ def test_spec_reads_percentages(path):
         "circle",
     ]
     assert [s.geometry.radius for s in spec.path.segments if s.geometry.kind == "circle"] == [0.08, 0.18, 0.12]
-    assert scara().name == "scara"
+    assert scara.name == "scara"
 
 
 def test_rotations_about_minus_z0_have_the_opposite_yaw():

@@ -8,14 +8,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from fixtures import ROOT, planar3r, random_states, scara, scara_motorless, scara_urdf
+from tests.helpers import ROOT, random_states
 from workbench import robots
 from workbench.errors import UnreachableError, WorkbenchError
 from workbench.robots.chain import lagrangian_dynamics
 from workbench.robots.scara import URDF_PATH, ScaraData, inverse_kinematics, urdf
 
 SPATIAL = ROOT / "tests" / "data" / "spatial3.urdf"
-ALL = [scara, scara_motorless, planar3r, lambda: robots.load(SPATIAL)]
+ALL = ["scara", "scara_motorless", "planar3r", "spatial3"]
 IDS = ["scara", "scara-motorless", "planar3r", "spatial3"]
 
 
@@ -24,8 +24,8 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_regressor_times_pi_equals_lagrangian_torque(make):
-    robot = make()
+def test_regressor_times_pi_equals_lagrangian_torque(make, request):
+    robot = request.getfixturevalue(make)
     q, dq, ddq = random_states(robot, 50, seed=1)
     Y = robot.regressor(q, dq, ddq)
     B, C, g = robot.mass_matrix(q), robot.coriolis(q, dq), robot.gravity(q)
@@ -36,10 +36,10 @@ def test_regressor_times_pi_equals_lagrangian_torque(make):
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_mass_matrix_symmetric_positive_definite_and_equal_to_kinetic_energy_hessian(make):
+def test_mass_matrix_symmetric_positive_definite_and_equal_to_kinetic_energy_hessian(make, request):
     import casadi as ca
 
-    robot = make()
+    robot = request.getfixturevalue(make)
     q, _, _ = random_states(robot, 30, seed=2)
     B = robot.mass_matrix(q)
     assert np.max(np.abs(B - B.transpose(0, 2, 1))) <= 1e-12
@@ -51,8 +51,8 @@ def test_mass_matrix_symmetric_positive_definite_and_equal_to_kinetic_energy_hes
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_bdot_minus_2c_is_skew_symmetric(make):
-    robot = make()
+def test_bdot_minus_2c_is_skew_symmetric(make, request):
+    robot = request.getfixturevalue(make)
     q, dq, _ = random_states(robot, 20, seed=3)
     h = 1e-6
     for k in range(len(q)):
@@ -62,8 +62,8 @@ def test_bdot_minus_2c_is_skew_symmetric(make):
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_geometric_jacobian_equals_finite_differences_of_fk(make):
-    robot = make()
+def test_geometric_jacobian_equals_finite_differences_of_fk(make, request):
+    robot = request.getfixturevalue(make)
     q, _, _ = random_states(robot, 10, seed=4)
     h = 1e-6
     for qk in q:
@@ -79,8 +79,8 @@ def test_geometric_jacobian_equals_finite_differences_of_fk(make):
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_jdot_dq_equals_finite_differences(make):
-    robot = make()
+def test_jdot_dq_equals_finite_differences(make, request):
+    robot = request.getfixturevalue(make)
     q, dq, _ = random_states(robot, 5, seed=5)
     h = 1e-6
     for qk, dqk in zip(q, dq, strict=True):
@@ -89,16 +89,16 @@ def test_jdot_dq_equals_finite_differences(make):
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)
-def test_forward_dynamics_inverts_inverse_dynamics(make):
-    robot = make()
+def test_forward_dynamics_inverts_inverse_dynamics(make, request):
+    robot = request.getfixturevalue(make)
     q, dq, ddq = random_states(robot, 20, seed=6)
     tau = robot.inverse_dynamics(q, dq, ddq)
     assert rel(robot.forward_dynamics(q, dq, tau), ddq) <= 1e-9
 
 
-def test_energy_balance_under_free_motion():
+def test_energy_balance_under_free_motion(scara):
     """With tau = 0, d/dt (T + U) = 0: integrate one short RK4 step and compare."""
-    robot = scara()
+    robot = scara
     q = np.array([0.3, 1.1, 0.5, -0.4])
     dq = np.array([1.0, -0.7, 0.3, 2.0])
 
@@ -121,8 +121,8 @@ def test_energy_balance_under_free_motion():
     assert abs(energy(x[:4], x[4:]) - e0) <= 1e-9 * abs(e0)
 
 
-def test_batch_equals_single_calls():
-    robot = scara()
+def test_batch_equals_single_calls(scara):
+    robot = scara
     q, dq, ddq = random_states(robot, 7, seed=7)
     for name, args in (("fk", (q,)), ("jacobian", (q,)), ("mass_matrix", (q,)), ("regressor", (q, dq, ddq))):
         batch = getattr(robot, name)(*args)
@@ -132,16 +132,16 @@ def test_batch_equals_single_calls():
     assert np.array_equal(T, robot.fk(q)) and np.array_equal(J, robot.jacobian(q))
 
 
-def test_bad_shapes_raise_a_clear_error():
+def test_bad_shapes_raise_a_clear_error(scara):
     with pytest.raises(WorkbenchError, match=r"inputs must all be \(4,\) or \(N, 4\)"):
-        scara().fk(np.zeros(3))
+        scara.fk(np.zeros(3))
 
 
 # --- the SCARA against the report ------------------------------------------------------
 
 
-def test_fk_at_hand_computed_configurations():
-    robot = scara()
+def test_fk_at_hand_computed_configurations(scara):
+    robot = scara
     # outstretched along x, d3 = 0.5
     T = robot.fk(np.array([0.0, 0.0, 0.5, 0.0]))
     assert np.allclose(T, [[1, 0, 0, 1.0], [0, 1, 0, 0], [0, 0, 1, 0.5], [0, 0, 0, 1]], atol=1e-15)
@@ -159,8 +159,8 @@ def test_fk_at_hand_computed_configurations():
         assert math.isclose(math.atan2(T[1, 0], T[0, 0]), 0.3, abs_tol=1e-14)
 
 
-def test_jacobian_is_appendix_a2():
-    robot = scara()
+def test_jacobian_is_appendix_a2(scara):
+    robot = scara
     a1 = a2 = 0.5
     for t1, t2, d3, t4 in random_states(robot, 5, seed=8)[0]:
         s1, c1, s12, c12 = math.sin(t1), math.cos(t1), math.sin(t1 + t2), math.cos(t1 + t2)
@@ -175,11 +175,37 @@ def test_jacobian_is_appendix_a2():
         assert np.allclose(robot.jacobian(np.array([t1, t2, d3, t4])), J, atol=1e-15)
 
 
-def test_ik_rejects_unreachable_points():
+def test_one_closed_form_ik_serves_points_batches_and_nlps(scara):
+    """The batch, the single point and the CasADi expression are one definition: they agree
+    with each other and fk inverts them on both elbows; theta1 is unwrapped along a circle."""
+    import casadi as ca
+
+    ik = scara.analytic_ik
+    a = np.linspace(0, 4 * np.pi, 400)  # twice around the base: theta1 must not jump
+    P = np.column_stack([0.7 * np.cos(a), 0.7 * np.sin(a), np.full_like(a, 0.4)])
+    phi = 0.3 + 0.1 * a
+    for elbow in (1, -1):
+        Q, ok = ik.solve(P, phi, elbow)
+        assert ok.all() and np.max(np.abs(np.diff(Q[:, 0]))) < 0.1
+        T = scara.fk(Q)
+        assert np.allclose(T[:, :3, 3], P, atol=1e-14)
+        assert np.allclose(np.unwrap(np.arctan2(T[:, 1, 0], T[:, 0, 0])), phi, atol=1e-12)
+        assert np.all(elbow * Q[:, 1] >= 0)
+        p, f = ca.SX.sym("p", 3), ca.SX.sym("f")
+        expr = ca.Function("ik", [p, f], [ik.expression(p, f, elbow)])
+        for k in (0, 57, 399):
+            single = ik.point(P[k], phi[k], elbow)
+            assert np.allclose(scara.fk(single)[:3, 3], P[k], atol=1e-14)
+            assert np.allclose(np.array(expr(P[k], phi[k])).ravel(), single, atol=1e-14)
+    _, ok = ik.solve(np.array([[1.2, 0.0, 0.5], [0.7, 0.0, 2.0], [0.7, 0.0, 0.5]]), np.zeros(3))
+    assert ok.tolist() == [False, False, True]
+
+
+def test_ik_rejects_unreachable_points(scara):
     with pytest.raises(UnreachableError, match="outside"):
-        inverse_kinematics(scara(), np.array([1.2, 0.0, 0.5]))
+        inverse_kinematics(scara, np.array([1.2, 0.0, 0.5]))
     with pytest.raises(UnreachableError, match="d3 range"):
-        inverse_kinematics(scara(), np.array([0.7, 0.0, 2.0]))
+        inverse_kinematics(scara, np.array([0.7, 0.0, 2.0]))
 
 
 def hand_regressor(q, dq, ddq, d: ScaraData, g0: float = 9.81) -> np.ndarray:
@@ -215,16 +241,16 @@ def hand_regressor(q, dq, ddq, d: ScaraData, g0: float = 9.81) -> np.ndarray:
     return Y
 
 
-def test_regressor_equals_corrected_appendix_a():
-    robot, d = scara(), ScaraData()
+def test_regressor_equals_corrected_appendix_a(scara):
+    robot, d = scara, ScaraData()
     q, dq, ddq = random_states(robot, 20, seed=9)
     for k in range(len(q)):
         assert np.allclose(robot.regressor(q[k], dq[k], ddq[k]), hand_regressor(q[k], dq[k], ddq[k], d), atol=1e-12)
 
 
-def test_printed_appendix_a_entries_that_hold():
+def test_printed_appendix_a_entries_that_hold(scara):
     """Entries of Eqs. (19) and (22) that the report prints right, with our default data."""
-    robot, d = scara(), ScaraData()
+    robot, d = scara, ScaraData()
     q = np.array([0.4, -1.2, 0.5, 0.3])
     B, g = robot.mass_matrix(q), robot.gravity(q)
     assert math.isclose(B[0, 2], d.I_m3 * d.k_r3, rel_tol=1e-12)  # b13
@@ -244,9 +270,9 @@ def pin_model(path):
     return model, model.createData()
 
 
-def test_motorless_scara_equals_pinocchio_crba_and_rnea():
+def test_motorless_scara_equals_pinocchio_crba_and_rnea(scara_motorless):
     model, data = pin_model(URDF_PATH)
-    robot = scara_motorless()
+    robot = scara_motorless
     q, dq, ddq = random_states(robot, 30, seed=10)
     for k in range(len(q)):
         B = pin.crba(model, data, q[k])
@@ -258,7 +284,7 @@ def test_motorless_scara_equals_pinocchio_crba_and_rnea():
         )
 
 
-def test_motor_terms_differ_from_pinocchio_armature_by_the_rotor_coupling_only():
+def test_motor_terms_differ_from_pinocchio_armature_by_the_rotor_coupling_only(scara):
     """Pinocchio with motor masses on the carrying links and armature k_r^2 I_m misses
     exactly sum_i I_mi (s_i s_i^T - k_ri^2 e_i e_i^T), s_i the rotor's spin map."""
     d = ScaraData()
@@ -274,7 +300,7 @@ def test_motor_terms_differ_from_pinocchio_armature_by_the_rotor_coupling_only()
         Im[i] * (np.outer(spin[i], spin[i]) - d.kr[i] ** 2 * np.outer(np.eye(4)[i], np.eye(4)[i])) for i in range(4)
     )
     assert np.max(np.abs(coupling)) > 1e-3  # the coupling is not negligible
-    robot = scara()
+    robot = scara
     q, dq, ddq = random_states(robot, 10, seed=11)
     for k in range(len(q)):
         B = pin.crba(model, data, q[k])
@@ -284,9 +310,9 @@ def test_motor_terms_differ_from_pinocchio_armature_by_the_rotor_coupling_only()
         assert np.max(np.abs(robot.inverse_dynamics(q[k], dq[k], ddq[k]) - tau)) <= 1e-9
 
 
-def test_scara_urdf_through_pinocchio_equals_casadi_scara_without_motors():
+def test_scara_urdf_through_pinocchio_equals_casadi_scara_without_motors(scara_motorless, scara_urdf):
     assert URDF_PATH.read_text() == urdf(), "scara.urdf is stale: regenerate it with workbench.robots.scara.urdf()"
-    a, b = scara_urdf(), scara_motorless()
+    a, b = scara_urdf, scara_motorless
     q, dq, ddq = random_states(a, 20, seed=12)
     for name, args in (("fk", (q,)), ("jacobian", (q,)), ("mass_matrix", (q,)), ("inverse_dynamics", (q, dq, ddq))):
         assert np.max(np.abs(getattr(a, name)(*args) - getattr(b, name)(*args))) <= 1e-9
@@ -323,10 +349,10 @@ def test_urdf_robot_equals_pinocchio(path):
         assert np.max(np.abs(robot.jdot_dq(q[k], dq[k]) - np.concatenate([acc.linear, acc.angular]))) <= 1e-9
 
 
-def test_casadi_functions_are_exposed_for_optimization():
+def test_casadi_functions_are_exposed_for_optimization(scara):
     import casadi as ca
 
-    robot = scara()
+    robot = scara
     q = ca.SX.sym("q", 4)
     w = ca.sqrt(ca.det(robot.fn.jacobian(q)[:3, :] @ robot.fn.jacobian(q)[:3, :].T))
     dw = ca.Function("dw", [q], [ca.gradient(w, q)])
@@ -343,10 +369,8 @@ def test_missing_and_invalid_urdf_give_workbench_errors(tmp_path):
         robots.load(bad)
 
 
-def test_a_urdf_called_scara_is_not_the_builtin_scara(tmp_path):
-    from workbench.robots.scara import is_scara
-
-    assert is_scara(scara()) and not is_scara(scara_urdf()) and scara_urdf().name == "scara"
+def test_a_urdf_called_scara_has_no_closed_form_ik(tmp_path, scara_urdf, scara):
+    assert scara.analytic_ik is not None and scara_urdf.analytic_ik is None and scara_urdf.name == "scara"
 
 
 def test_an_end_effector_frame_fixed_to_the_base_is_refused():

@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     p_solve.add_argument("problem", help="problem file (TOML), or the name of a shipped problem (see 'workbench list')")
     p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
     p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
+    p_solve.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     try:
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         if not problem.exists() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
         out = Path(args.out) if args.out else Path("results") / problem.stem
-        solve(problem, out, force=args.force)
+        solve(problem, out, force=args.force, plots=not args.no_plots)
         return 0
     except WorkbenchError as exc:
         print(f"workbench: error: {exc}", file=sys.stderr)

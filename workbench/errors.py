@@ -9,8 +9,6 @@ file, :func:`workbench.solve.solve` adds the problem file to what is still unloc
 
 from __future__ import annotations
 
-import copy
-
 
 class WorkbenchError(Exception):
     """Root of all errors caused by input (files, values, infeasible requests).
@@ -27,14 +25,12 @@ class WorkbenchError(Exception):
         return ": ".join(part for part in (self.file, self.key, self.message) if part)
 
     def located(self, file: str, prefix: str | None = None) -> WorkbenchError:
-        """This error with ``file`` and the key under ``prefix``, unless it already names a file."""
-        if self.file is not None:
-            return self
-        out = copy.copy(self)
-        out.file = str(file)
-        if prefix:
-            out.key = f"{prefix}.{self.key}" if self.key else prefix
-        return out
+        """This error, given ``file`` and its key put under ``prefix``, unless it names a file already."""
+        if self.file is None:
+            self.file = str(file)
+            if prefix:
+                self.key = f"{prefix}.{self.key}" if self.key else prefix
+        return self
 
 
 class ProblemError(WorkbenchError):

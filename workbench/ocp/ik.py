@@ -150,6 +150,11 @@ def qp_function(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> ca
     return ca.Function("qp_terms", [x, u], [*qp.outputs(), *each, extra])
 
 
+def hessian_is_constant(f: ca.Function) -> bool:
+    """True when output 0 (H) of a :func:`qp_function` depends on neither input."""
+    return not any(f.sparsity_jac(i, 0).nnz() for i in range(f.n_in()))
+
+
 def _limits(scheme: Scheme, limits: Limits | Sequence | None, robot: Robot) -> tuple:
     if limits is None:
         limits = robot.limits
@@ -189,6 +194,8 @@ def solve_clik(
     :class:`~workbench.robots.Limits` or as limit objects of :mod:`workbench.ocp.limits`.
     """
     scheme.check(robot)
+    if task.t.size < 2:
+        raise WorkbenchError(f"the trajectory needs at least two samples, got {task.t.size}", "ik")
     dt = float(np.mean(np.diff(task.t)))
     if not np.allclose(np.diff(task.t), dt, rtol=1e-6, atol=1e-12):
         raise WorkbenchError("the trajectory must be sampled at a fixed rate", "ik")
@@ -267,7 +274,7 @@ def _qp_loop(robot, task, scheme, x0, U, dt, limits, integrator) -> IKResult:
     g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
     extra = fn.outputs[-1]
     n_eq = f.size_out(2)[0]
-    H_constant = not ca.depends_on(f.sx_out(0), ca.vertcat(*f.sx_in()))
+    H_constant = hessian_is_constant(f)
     solve = _step_solver(scheme.resolver, n, n_eq, H_constant)
     log = np.empty((N, log_layout(n).size))
     xin[:] = x0

@@ -31,8 +31,9 @@ class PlanError(WorkbenchError):
     """
 
     def __init__(self, what: str, index: int, message: str) -> None:
-        self.what, self.index, self.message = what, index, message
-        super().__init__(f"{what} {index + 1}: {message}")
+        self.what, self.index = what, index
+        key = f"{'points' if what == 'point' else 'segments'}[{index}] ({what} {index + 1})"
+        super().__init__(message, key)
 
 
 @dataclass(frozen=True)

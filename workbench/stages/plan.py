@@ -6,11 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ProblemError
 from ..ocp.joints import static_check, task_to_joints
 from ..ocp.planner import Path, PathPoint, SegmentSpec, build_path
 from ..ocp.retime import Retiming, TimeOptimal, check_limits, retime_all, sigma_rates
-from ..ocp.segments import BUILDERS, PlanError
+from ..ocp.segments import BUILDERS
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory, TaskTrajectory
@@ -38,11 +37,6 @@ class Plan:
     task: TaskTrajectory
     joints: JointTrajectory | None
     elbow: int
-
-
-def _plan_error(t: Table, exc: PlanError) -> ProblemError:
-    key = t.key(f"{'points' if exc.what == 'point' else 'segments'}[{exc.index}]")
-    return ProblemError(t.file, f"{key} ({exc.what} {exc.index + 1})", "", message=exc.message)
 
 
 def read_points(t: Table) -> list[PathPoint]:
@@ -121,10 +115,8 @@ class PlanStage:
                 "which only the SCARA has)",
                 True,
             )
-        try:
+        with t.checking():
             path = build_path(points, specs)
-        except PlanError as exc:
-            raise _plan_error(t, exc) from None
         if path.duration * rate > MAX_SAMPLES:
             raise t.error("rate", f"at most {MAX_SAMPLES:.0e} samples over the {path.duration:g} s path", rate)
         if robot.analytic_ik is not None:

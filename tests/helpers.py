@@ -1,0 +1,48 @@
+"""Plain helpers of the tests (the cached robots and trajectories are fixtures in conftest.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS = ROOT / "workbench" / "problems"
+PLANAR3R_URDF = ROOT / "workbench" / "robots" / "planar3r.urdf"
+
+
+def example_robot_urdf(relative: str) -> Path:
+    """A URDF of the example-robot-data package (installed with the test extra)."""
+    import sysconfig
+
+    base = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+    return base / relative
+
+
+def random_states(robot, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(count, n) positions inside the joint limits, velocities and accelerations."""
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.limits.q_min, robot.limits.q_max
+    q = lo + (hi - lo) * rng.random((count, robot.n))
+    return q, rng.normal(size=(count, robot.n)), rng.normal(size=(count, robot.n))
+
+
+def held(task, k: int, duration: float):
+    """A task trajectory that holds sample ``k`` of ``task`` still for ``duration`` seconds."""
+    from workbench.trajectory import TaskTrajectory
+
+    t = np.arange(int(round(duration * 1000)) + 1) / 1000.0
+    rep = lambda a: np.repeat(a[k : k + 1], t.size, axis=0)  # noqa: E731
+    zero = lambda a: np.zeros((t.size,) + a.shape[1:])  # noqa: E731
+    return TaskTrajectory(
+        t=t,
+        p=rep(task.p),
+        dp=zero(task.dp),
+        ddp=zero(task.ddp),
+        R=rep(task.R),
+        omega=zero(task.omega),
+        domega=zero(task.domega),
+        phi=rep(task.phi),
+        dphi=zero(task.dphi),
+        ddphi=zero(task.ddphi),
+    )

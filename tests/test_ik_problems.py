@@ -1,0 +1,317 @@
+"""The IK problem files end to end: summaries recomputed from the CSV series, bad input refused."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tests.helpers import PROBLEMS
+from workbench.cli import main
+
+
+def solved(tmp_path_factory, name: str, plots: bool = False, text: str | None = None):
+    out = tmp_path_factory.mktemp("ik") / name
+    path = PROBLEMS / f"{name}.toml"
+    if text is not None:
+        path = out.parent / f"{name}.toml"
+        path.write_text(text)
+    argv = ["solve", str(path), "--out", str(out)] + ([] if plots else ["--no-plots"])
+    assert main(argv) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+def read_csv(path):
+    header = path.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return {name: data[:, i] for i, name in enumerate(header)}, header
+
+
+@pytest.fixture(scope="module")
+def clik_inverse(tmp_path_factory):
+    return solved(tmp_path_factory, "clik-inverse", plots=True)
+
+
+def test_summary_errors_equal_the_errors_recomputed_from_ik_csv(clik_inverse, scara):
+    out, summary = clik_inverse
+    s = summary["ik"]
+    ik, header = read_csv(out / "ik.csv")
+    plan, _ = read_csv(out / "plan.csv")
+    assert header == [
+        "t",
+        *(f"{k}{i}" for k in ("q", "dq", "ddq") for i in range(1, 5)),
+        "ex",
+        "ey",
+        "ez",
+        "ephi",
+        "erx",
+        "ery",
+        "erz",
+        "w",
+    ]
+    assert np.array_equal(ik["t"], plan["t"])
+    q = np.column_stack([ik[f"q{i}"] for i in range(1, 5)])
+    T = scara.fk(q)
+    e = np.column_stack([plan[c] for c in "xyz"]) - T[:, :3, 3]
+    assert np.allclose(e, np.column_stack([ik["ex"], ik["ey"], ik["ez"]]), atol=1e-9)
+    norm = np.linalg.norm(e, axis=1)
+    assert norm.max() == pytest.approx(s["max_position_error_m"], abs=1e-9)
+    assert np.sqrt(np.mean(norm**2)) == pytest.approx(s["rms_position_error_m"], abs=1e-9)
+    assert norm[-1] == pytest.approx(s["final_position_error_m"], abs=1e-9)
+    # the window starts 1 s after the first sample, not earlier or later
+    assert norm[ik["t"] >= 1.0].max() == pytest.approx(s["max_position_error_after_1s_m"], abs=1e-9)
+    # orientation: the yaw error from the joints, wrapped, and its largest magnitude
+    yaw = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+    e_phi = np.angle(np.exp(1j * (plan["phi"] - yaw)))
+    assert np.allclose(e_phi, ik["ephi"], atol=5e-9)  # 10 digits of q in the CSV
+    assert np.abs(e_phi).max() == pytest.approx(s["max_orientation_error_rad"], abs=1e-9)
+    assert np.allclose(np.abs(ik["erz"]), np.abs(e_phi), atol=5e-9)  # a rotation about z0
+    # w of the 4x4 task, and sigma_min/sigma_max from an SVD of the task Jacobian
+    assert np.allclose(ik["w"], 0.25 * np.abs(np.sin(ik["q2"])), atol=1e-9)
+    assert s["min_w"] == pytest.approx(ik["w"].min(), abs=1e-9)
+    J = scara.jacobian(q)[:, [0, 1, 2, 5], :]
+    sv = np.linalg.svd(J, compute_uv=False)
+    assert s["min_sigma_ratio"] == pytest.approx((sv[:, -1] / sv[:, 0]).min(), rel=1e-9)
+    dq = np.column_stack([ik[f"dq{i}"] for i in range(1, 5)])
+    assert np.allclose(s["max_joint_rate"], np.abs(dq).max(axis=0), rtol=1e-8)
+    assert s["joint_limit_excess"] == [0.0] * 4 and s["qp_status"] == {}
+    tra = s["compare"]["first_order/transpose"]
+    assert tra["max_position_error_after_1s_m"] > 100 * s["max_position_error_after_1s_m"]
+    assert set(summary["timings_s"]) >= {"plan", "ik", "write", "total"}
+    assert sorted(p.name for p in out.iterdir()) == summary["files"]
+    for png in ("ik_errors.png", "ik_joints.png", "ik_manipulability.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
+    """A joint path whose position error is exp(-t) along x and whose yaw error is 0.1 sin t:
+    the metrics are the closed forms of those, window from 1 s included."""
+    from workbench.ocp.ik import IKResult, Scheme
+    from workbench.stages.ik import Run, ik_metrics
+    from workbench.trajectory import JointTrajectory, TaskTrajectory
+
+    t = np.linspace(0.0, 3.0, 3001)
+    q = np.column_stack([0.2 + 0.1 * t, 1.0 + 0.05 * t, 0.3 + 0 * t, -0.4 + 0 * t])
+    T = scara.fk(q)
+    yaw = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+    p = T[:, :3, 3] + np.column_stack([np.exp(-t), 0 * t, 0 * t])
+    phi = yaw + 0.1 * np.sin(t)
+    z = np.zeros_like(p)
+    Rz = np.array([[[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]] for a in phi])
+    task = TaskTrajectory(t=t, p=p, dp=z, ddp=z, R=Rz, omega=z, domega=z, phi=phi, dphi=0 * t, ddphi=0 * t)
+    dq = np.gradient(q, t, axis=0)
+    joints = JointTrajectory(t=t, q=q, dq=dq, ddq=0 * q)
+    result = IKResult(Scheme(), joints, np.zeros((t.size, 7)), 0.25 * np.abs(np.sin(q[:, 1])), 1.0, {})
+    limits = replace(scara.limits, q_max=np.array([0.4, 3.0, 1.0, 3.0]))
+    m = ik_metrics(scara, Run("synthetic", Scheme()), result, limits, task)
+    assert m["max_position_error_m"] == pytest.approx(1.0, abs=1e-12)
+    assert m["max_position_error_after_1s_m"] == pytest.approx(np.exp(-1.0), abs=1e-12)
+    assert m["final_position_error_m"] == pytest.approx(np.exp(-3.0), abs=1e-12)
+    assert m["rms_position_error_m"] == pytest.approx(np.sqrt(np.mean(np.exp(-2 * t))), abs=1e-12)
+    assert m["max_orientation_error_rad"] == pytest.approx(0.1, abs=1e-6)
+    assert m["min_w"] == pytest.approx(0.25 * np.sin(1.0), abs=1e-12)
+    assert m["joint_limit_excess"] == pytest.approx([0.1, 0.0, 0.0, 0.0], abs=1e-12)
+    assert m["max_joint_rate"] == pytest.approx([0.1, 0.05, 0.0, 0.0], abs=1e-9)
+    assert m["gain_K"] == 50.0 and m["solve_s"] == pytest.approx(3001e-6)
+
+
+def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path_factory):
+    text = (PROBLEMS / "qp-limits.toml").read_text()
+    text = text.replace('resolver = "qp"', 'resolver = "pinv"', 1).replace("[[ik.compare]]\nresolver = \"pinv\"", "")
+    text = text.replace('from = "planar3r-path.toml"', f'from = "{PROBLEMS / "planar3r-path.toml"}"')
+    text = text.replace("qp = { mode = \"equality\", position_gain = 0.5, solver = \"proxsuite\" }\n", "")
+    out, summary = solved(tmp_path_factory, "pinv-over", text=text)
+    ik, _ = read_csv(out / "ik.csv")
+    excess = summary["ik"]["joint_limit_excess"]
+    assert excess[2] == pytest.approx(ik["q3"].max() - 1.1, abs=1e-9) and excess[2] > 0.2
+    assert excess[0] == excess[1] == 0.0
+
+
+def test_max_orientation_error_of_a_position_task_is_the_largest_yaw_error(tmp_path_factory, scara):
+    """A task without phi leaves the yaw free: its error is reported, the largest one."""
+    out, summary = solved(tmp_path_factory, "redundancy-manipulability")
+    ik, _ = read_csv(out / "ik.csv")
+    plan, _ = read_csv(out / "plan.csv")
+    T = scara.fk(np.column_stack([ik[f"q{i}"] for i in range(1, 5)]))
+    e = np.angle(np.exp(1j * (plan["phi"] - np.arctan2(T[:, 1, 0], T[:, 0, 0]))))
+    s = summary["ik"]
+    assert not s["orientation_controlled"] and s["task"] == ["x", "y", "z"]
+    assert s["max_orientation_error_rad"] == pytest.approx(np.abs(e).max(), abs=1e-9) and np.abs(e).max() > 0.05
+
+
+def test_the_offline_nlp_summary_of_its_own_samples(tmp_path_factory):
+    out, summary = solved(tmp_path_factory, "ik-offline")
+    s = summary["ik"]
+    assert s["resolver"] == "offline" and s["n_steps"] == 3001  # every 10th of 30,001 samples
+    assert s["max_position_error_m"] < 1e-9
+    online = s["compare"]["online CLIK (inverse, K = 50)"]
+    assert online["n_steps"] == 30001 and online["max_position_error_m"] > 0.01
+
+
+EXPECTED = {  # problem: (largest position error after 1 s [m] at most, at least)
+    "clik-inverse": (1e-5, 1e-7),
+    "clik-transpose": (0.1, 0.01),
+    "clik-gain-too-large": (0.01, 1e-4),
+    "clik2-overshoot": (1e-3, 1e-6),
+    "clik2-critical": (1e-3, 1e-7),
+    "redundancy-manipulability": (1e-5, 1e-7),
+    "redundancy-planar3r": (1e-5, 1e-8),
+    "qp-limits": (1e-5, 1e-8),
+    "dls-singularity": (5e-3, 2e-4),
+}
+
+
+@pytest.mark.parametrize("name", list(EXPECTED))
+def test_shipped_ik_problems_track_to_their_expected_magnitude(name, tmp_path_factory):
+    _, summary = solved(tmp_path_factory, name)
+    hi, lo = EXPECTED[name]
+    assert lo < summary["ik"]["max_position_error_after_1s_m"] < hi
+
+
+def test_the_pose_task_of_a_6_joint_urdf_arm_from_a_problem_file(tmp_path_factory, ur5):
+    """A problem file on the UR5: plan with a tilted rotation axis, IK with x..rz; the summary's
+    orientation error is the angle of R_d R^T recomputed with scipy from the joints."""
+    from tests.helpers import example_robot_urdf
+
+    q0 = np.array([0.3, -1.2, 1.5, -1.9, -1.5, 0.4])
+    T0 = ur5.fk(q0)
+    v0 = Rotation.from_matrix(T0[:3, :3]).as_rotvec()
+    v1 = (Rotation.from_rotvec([0.2, -0.3, 0.4]) * Rotation.from_matrix(T0[:3, :3])).as_rotvec()
+    p0, p1 = T0[:3, 3], T0[:3, 3] + [0.1, -0.05, 0.08]
+    text = f"""
+[robot]
+model = "{example_robot_urdf("ur_description/urdf/ur5_robot.urdf")}"
+ee_frame = "tool0"
+[plan]
+time_optimal = {{ enabled = false }}
+[[plan.points]]
+t = 0
+position = {p0.tolist()}
+angle = {np.linalg.norm(v0)}
+axis = {v0.tolist()}
+[[plan.points]]
+t = 2
+position = {p1.tolist()}
+angle = {np.linalg.norm(v1)}
+axis = {v1.tolist()}
+[[plan.segments]]
+kind = "line"
+[ik]
+task = ["x", "y", "z", "rx", "ry", "rz"]
+K = 500
+q0 = {q0.tolist()}
+"""
+    out, summary = solved(tmp_path_factory, "ur5-pose", text=text)
+    s = summary["ik"]
+    assert s["orientation_controlled"] and s["max_position_error_m"] < 1e-6
+    ik, _ = read_csv(out / "ik.csv")
+    q = np.column_stack([ik[f"q{i}"] for i in range(1, 7)])
+    R = ur5.fk(q)[:, :3, :3]
+    from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
+
+    task = build_path(
+        [PathPoint(0.0, p0, angle=float(np.linalg.norm(v0)), axis=v0), PathPoint(2.0, p1, angle=float(np.linalg.norm(v1)), axis=v1)],
+        [SegmentSpec("line")],
+    ).sample(1000.0)
+    angle = np.linalg.norm((Rotation.from_matrix(task.R) * Rotation.from_matrix(R).inv()).as_rotvec(), axis=1)
+    assert s["max_orientation_error_rad"] == pytest.approx(angle.max(), abs=1e-8) and angle.max() < 1e-6
+
+
+IK_BAD = {
+    "unknown-law": (
+        ('law = "first_order"', 'law = "zeroth_order"'),
+        "ik.law: expected one of 'first_order', 'second_order'",
+    ),
+    "unknown-resolver": (('resolver = "inverse"', 'resolver = "oracle"'), "ik.resolver: expected one of"),
+    "bad-gain-sign": (("K = 50.0 ", "K = -50.0 "), "ik.K: expected a number > 0"),
+    "bad-gain-shape": (("K = 50.0 ", "K = [50, 50] "), "ik.K: expected a list of 4 numbers"),
+    "unknown-task": (
+        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "y", "yaw"]'),
+        "ik.task[2]: expected one of 'x', 'y', 'z', 'phi', 'rx', 'ry', 'rz'",
+    ),
+    "mixed-orientation": (
+        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "y", "phi", "rz"]'),
+        "ik.task: expected either 'phi'",
+    ),
+    "non-square-inverse": (
+        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "y", "z"]'),
+        "ik.resolver: 'inverse' needs as many task components as joints",
+    ),
+    "options-of-another-resolver": (
+        ("K = 50.0 ", "K = 50.0\ndls = { damping = 0.1 } "),
+        "ik.dls: expected no dls options unless resolver = 'dls'",
+    ),
+}
+
+
+def write_variant(tmp_path, base: str, replacements: dict[str, str]) -> str:
+    text = (PROBLEMS / base).read_text()
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    for ref in ("stairway.toml", "planar3r-path.toml"):
+        text = text.replace(f'from = "{ref}"', f'from = "{PROBLEMS / ref}"')
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def one_error_line(argv, capsys) -> str:
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("case", list(IK_BAD))
+def test_bad_ik_input_gives_one_line_and_exit_2(case, tmp_path, capsys):
+    (old, new), message = IK_BAD[case]
+    path = write_variant(tmp_path, "clik-inverse.toml", {old: new})
+    line = one_error_line(["solve", path, "--out", str(tmp_path / "out")], capsys)
+    assert message in line and path in line, line
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "base, replacements, message",
+    [
+        (
+            "clik-inverse.toml",
+            {'resolver = "transpose"': 'resolver = "transpose"\nlabel = "first_order/inverse"'},
+            "ik.compare[0].label: expected a label that no other run has",
+        ),
+        (
+            "qp-limits.toml",
+            {'solver = "proxsuite"': 'solver = "casadi:nosuch"'},
+            "ik.qp.solver: expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend",
+        ),
+        (
+            "qp-limits.toml",
+            {
+                "q_min = [-3.0, -2.8, -2.8]": "q_min = [-3.0, -0.1, -2.8]",
+                "q_max = [3.0, 2.8, 1.1]": "q_max = [3.0, 0.1, 1.1]",
+            },
+            "ik.q0: joint q2 starts at 0.78, outside ik.limits [-0.1, 0.1]",
+        ),
+        (
+            "redundancy-planar3r.toml",
+            {'task = ["x", "y"]': 'task = ["x", "y", "z"]'},
+            "ik.task: planar3r cannot move its end effector along 'z'",
+        ),
+        ("ik-offline.toml", {"stride = 10": "stride = 100000"}, "ik.offline.stride: 100000 leaves fewer than 3"),
+        (
+            "qp-limits.toml",
+            {"limits = { q_min = [-3.0, -2.8, -2.8], q_max = [3.0, 2.8, 1.1] }": "limits = { dq_max = [0.3, 0.3, 0.3] }"},
+            "ik: solver failed (PROXQP_PRIMAL_INFEASIBLE); the QP is infeasible at t = ",
+        ),
+    ],
+)
+def test_ik_setups_that_cannot_run_are_refused_before_any_output(base, replacements, message, tmp_path, capsys):
+    path = write_variant(tmp_path, base, replacements)
+    line = one_error_line(["solve", path, "--out", str(tmp_path / "out")], capsys)
+    assert message in line and path in line, line
+    assert not (tmp_path / "out").exists()
