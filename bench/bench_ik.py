@@ -41,11 +41,14 @@ from pink import Configuration, solve_ik
 from pink.tasks import FrameTask
 from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
-from workbench.ocp.ik import IKConfig, IKResult, QPOptions, solve_clik
+from workbench.ocp.ik import IKResult, Scheme, solve_clik
+from workbench.ocp.laws import FirstOrder
+from workbench.ocp.resolvers import QP, Inverse
 from workbench.problem import read_problem_file
 from workbench.robots import Robot, load
-from workbench.robots.scara import URDF_PATH, inverse_kinematics
+from workbench.robots.scara import URDF_PATH
 from workbench.stages.plan import PlanStage
+from workbench.tasks import TaskSpace
 from workbench.trajectory import TaskTrajectory
 
 PROBLEM = FsPath(__file__).resolve().parent.parent / "problems" / "stairway.toml"
@@ -55,14 +58,14 @@ N_SAMPLES = 30_001
 K = 50.0  # task gain [1/s], every component
 PINK_GAIN = K * DT  # pink: J dq dt = -gain e per step, i.e. e_{k+1} = (1 - gain) e_k
 Q0_OFFSET = np.array([0.05, -0.05, 0.02, 0.1])
-ROWS = [0, 1, 2, 5]  # x, y, z, yaw rows of the geometric Jacobian
+ROWS = TaskSpace.named("position_yaw").rows  # x, y, z, yaw rows of the geometric Jacobian
 TOL_Q = 1e-9
 PINK_BUDGET = 60.0  # [s] time pink on the whole path if it fits, otherwise on a prefix
 SETTLE = 1.0  # [s] tracking errors are reported from this time on
 
 
 def time_clik(
-    robot: Robot, task: TaskTrajectory, cfg: IKConfig, q0: np.ndarray, repeats: int
+    robot: Robot, task: TaskTrajectory, cfg: Scheme, q0: np.ndarray, repeats: int
 ) -> tuple[float, float, IKResult]:
     """Best wall time [s] of the whole ``solve_clik`` call, best ``step_us`` (its loop alone, timed
     inside the call) and the last result, over ``repeats`` runs after an untimed warm-up."""
@@ -108,7 +111,7 @@ def tracking_error(robot: Robot, task: TaskTrajectory, Q: np.ndarray) -> tuple[f
 
 def pin_clik(model: pin.Model, data: pin.Data, fid: int, task: TaskTrajectory, q0: np.ndarray) -> np.ndarray:
     """The workbench "inverse" scheme as a Python loop over pinocchio: q (N, 4), q[k] before step k."""
-    X, DX = task.x, task.dx
+    X, DX = np.column_stack([task.p, task.phi]), task.rates(("x", "y", "z", "phi"))[0]
     N = X.shape[0]
     Q = np.empty((N, model.nq))
     q = np.array(q0, dtype=float)
@@ -217,7 +220,7 @@ def main() -> None:
     N = task.t.size
     if N != N_SAMPLES:
         raise SystemExit(f"the stairway path sampled {N} instants, expected {N_SAMPLES}")
-    q0 = inverse_kinematics(robot, task.p[0], task.phi[0], 1) + Q0_OFFSET
+    q0 = robot.analytic_ik.point(task.p[0], task.phi[0], 1) + Q0_OFFSET
     model = pin.buildModelFromUrdf(str(URDF_PATH))
     data = model.createData()
     fid = model.nframes - 1
@@ -230,7 +233,7 @@ def main() -> None:
     print(f"pinocchio end-effector frame: {model.frames[fid].name!r}")
 
     # 1. closed form -----------------------------------------------------------------------
-    inv = IKConfig(resolver="inverse", K=np.full(4, K))
+    inv = Scheme(law=FirstOrder(K=K), resolver=Inverse())
     wb_inv_s, inv_step_us, r_inv = time_clik(robot, task, inv, q0, R)
     inv_loop_s = inv_step_us * N * 1e-6
     pin_s, _, Q_pin = best_of(R, lambda: pin_clik(model, data, fid, task, q0))
@@ -254,8 +257,8 @@ def main() -> None:
 
     # 2. QP loop -----------------------------------------------------------------------------
     qp_cfgs = {
-        "workbench QP proxsuite": IKConfig(resolver="qp", K=np.full(4, K)),
-        "workbench QP casadi:daqp": IKConfig(resolver="qp", K=np.full(4, K), qp=QPOptions(solver="casadi:daqp")),
+        "workbench QP proxsuite": Scheme(law=FirstOrder(K=K), resolver=QP()),
+        "workbench QP casadi:daqp": Scheme(law=FirstOrder(K=K), resolver=QP(solver="casadi:daqp")),
     }
     wb_qp = {name: time_clik(robot, task, cfg, q0, R) for name, cfg in qp_cfgs.items()}
 

@@ -39,8 +39,9 @@ from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script ru
 from workbench.ocp.planner import Path, PathPoint, SegmentSpec, build_path
 from workbench.problem import read_problem_file
 from workbench.robots import load
-from workbench.stages import Context
-from workbench.stages.plan import PlanStage, retime_all, task_to_joints
+from workbench.ocp.joints import task_to_joints
+from workbench.ocp.retime import retime_all
+from workbench.stages.plan import PlanStage
 from workbench.trajectory import TaskTrajectory
 
 PROBLEM = FsPath(__file__).resolve().parent.parent / "problems" / "stairway.toml"
@@ -148,10 +149,9 @@ def main() -> None:
     )
 
     # 4. time-optimal retimings of the same path
-    joints = task_to_joints(robot, path, task, spec.elbow, spec.limits, "bench")
-    ctx = Context(problem=problem, robot=robot, results={}, progress=lambda m: None)
+    joints = task_to_joints(robot, path, task, spec.elbow, spec.limits)
     t0 = time.perf_counter()
-    retimings = retime_all(robot, spec, joints, ctx)
+    retimings = retime_all(robot, path, joints, spec.limits, spec.elbow, spec.rate, spec.time_optimal)
     total = time.perf_counter() - t0
     print(f"\ntime-optimal retimings of the same path (nominal {path.duration:g} s), retime_all {total:.3f} s")
     print(f"  {'method':<11}{'duration [s]':>13}{'solve_s':>11}{'worst ratio':>13}  status")

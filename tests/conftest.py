@@ -82,3 +82,20 @@ def spatial3() -> robots.Robot:
     from tests.helpers import ROOT
 
     return robots.load(ROOT / "tests" / "data" / "spatial3.urdf")
+
+
+@pytest.fixture(scope="session")
+def shipped(tmp_path_factory):
+    """``shipped(name, plots=False) -> (folder, summary)``: a shipped problem solved once per run."""
+    from workbench.solve import solve
+
+    cache: dict = {}
+
+    def get(name: str, plots: bool = False):
+        if (name, plots) not in cache:
+            out = tmp_path_factory.mktemp("shipped") / name
+            summary = solve(PROBLEMS / f"{name}.toml", out, progress=lambda message: None, plots=plots)
+            cache[name, plots] = (out, summary)
+        return cache[name, plots]
+
+    return get

@@ -91,7 +91,10 @@ BAD = {
         GOOD.replace("0.7,", '"1/0",'),
         "manipulability.positions[0][0]: expected an expression without division by zero",
     ),
-    "out-of-reach": (GOOD.replace("0.7,", "1.5,"), "manipulability.positions[0]: [1.5, 0.1, 0.5] is out of reach: horizontal distance 1.503 m"),
+    "out-of-reach": (
+        GOOD.replace("0.7,", "1.5,"),
+        "manipulability.positions[0]: [1.5, 0.1, 0.5] is out of reach: horizontal distance 1.503 m",
+    ),
     "missing-urdf": (GOOD.replace('"scara"', '"nowhere.urdf"'), "robot.model: expected an existing URDF file"),
     "bad-choice": (
         GOOD.replace("[manipulability]", "[manipulability]\ntasks = ['planar', 'roll']"),
@@ -211,7 +214,8 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     path = tmp_path / "stairway.toml"
     path.write_text(
         STAIRWAY.replace(
-            "[plan.time_optimal]", "[plan.limits]\nddq_max = [1e-6, 1e-6, 1e-6, 1e-6]\n\n[plan.time_optimal]"
+            "[plan.time_optimal]",
+            "[plan.limits]\nddq_max = [1e-6, 1e-6, 1e-6, 1e-6]\n\n[plan.time_optimal]\nmax_iter = 30",
         )
     )
     rc, _, err = run(["solve", path, "--out", tmp_path / "out"], capsys)
@@ -224,12 +228,9 @@ SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, tmp_path):
+def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
     """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    from workbench.solve import solve
-
-    out = tmp_path / "out"
-    summary = solve(PROBLEMS / name, out, progress=lambda message: None, plots=False)
+    out, summary = shipped(name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml"))
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0

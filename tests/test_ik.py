@@ -79,9 +79,9 @@ def test_inverse_ends_with_a_smaller_error_than_transpose_at_the_same_gain(scara
 
 
 def test_dls_stays_bounded_through_the_singularity_where_the_inverse_blows_up(scara):
+    from tests.helpers import PROBLEMS
     from workbench.problem import read_problem_file
     from workbench.stages.plan import PlanStage
-    from tests.helpers import PROBLEMS
 
     problem = read_problem_file(PROBLEMS / "dls-singularity.toml")
     task = PlanStage().read(problem.tables["plan"], scara, problem).path.sample(1000.0)
@@ -120,9 +120,7 @@ def overshoot(r, i):
     return float(np.max(-np.sign(e[0]) * e) / abs(e[0]))
 
 
-def test_second_order_critical_damping_has_no_overshoot_and_lower_damping_overshoots(
-    scara, stairway_task, scara_q0
-):
+def test_second_order_critical_damping_has_no_overshoot_and_lower_damping_overshoots(scara, stairway_task, scara_q0):
     """Fig. 8 and Fig. 9 on a held target: e'' + K_D e' + K_P e = 0."""
     task = held(stairway_task, 0, 2.0)
     critical = Scheme(law=SecondOrder(K_P=400.0, K_D=40.0))
@@ -262,7 +260,9 @@ def test_weighted_qp_without_active_bounds_equals_its_closed_form_along_the_path
     for k in (0, 400, 999):
         q = r.joints.q[k]
         J, e, dx, _, _ = task_numbers(planar3r, XY, q, np.zeros(3), U[k])
-        expected = np.linalg.solve(1e4 * J.T @ J + np.eye(3), 1e4 * J.T @ (dx + 50.0 * e) + 5.0 * grad_w(planar3r, XY, q))
+        expected = np.linalg.solve(
+            1e4 * J.T @ J + np.eye(3), 1e4 * J.T @ (dx + 50.0 * e) + 5.0 * grad_w(planar3r, XY, q)
+        )
         assert np.allclose(r.joints.dq[k], expected, atol=1e-6)
 
 
@@ -300,7 +300,12 @@ def bounds_at(limit, q, dq, dt, order):
 
 def test_limit_bounds_are_the_closed_forms():
     q, dq, dt = np.array([0.5, -0.2]), np.array([0.3, -0.4]), 1e-3
-    q_min, q_max, dq_max, ddq_max = np.array([-1.0, -1.0]), np.array([0.6, 1.0]), np.array([2.0, 3.0]), np.array([50.0, 60.0])
+    q_min, q_max, dq_max, ddq_max = (
+        np.array([-1.0, -1.0]),
+        np.array([0.6, 1.0]),
+        np.array([2.0, 3.0]),
+        np.array([50.0, 60.0]),
+    )
     lo, hi = bounds_at(PositionLimit(q_min, q_max, 0.5), q, dq, dt, 1)
     assert np.allclose(lo, 0.5 * (q_min - q) / dt) and np.allclose(hi, 0.5 * (q_max - q) / dt)
     assert np.all(q + dt * hi <= q_max) and np.all(q + dt * lo >= q_min)

@@ -31,8 +31,8 @@ def read_csv(path):
 
 
 @pytest.fixture(scope="module")
-def clik_inverse(tmp_path_factory):
-    return solved(tmp_path_factory, "clik-inverse", plots=True)
+def clik_inverse(shipped):
+    return shipped("clik-inverse", plots=True)
 
 
 def test_summary_errors_equal_the_errors_recomputed_from_ik_csv(clik_inverse, scara):
@@ -120,9 +120,9 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
 
 def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path_factory):
     text = (PROBLEMS / "qp-limits.toml").read_text()
-    text = text.replace('resolver = "qp"', 'resolver = "pinv"', 1).replace("[[ik.compare]]\nresolver = \"pinv\"", "")
+    text = text.replace('resolver = "qp"', 'resolver = "pinv"', 1).replace('[[ik.compare]]\nresolver = "pinv"', "")
     text = text.replace('from = "planar3r-path.toml"', f'from = "{PROBLEMS / "planar3r-path.toml"}"')
-    text = text.replace("qp = { mode = \"equality\", position_gain = 0.5, solver = \"proxsuite\" }\n", "")
+    text = text.replace('qp = { mode = "equality", position_gain = 0.5, solver = "proxsuite" }\n', "")
     out, summary = solved(tmp_path_factory, "pinv-over", text=text)
     ik, _ = read_csv(out / "ik.csv")
     excess = summary["ik"]["joint_limit_excess"]
@@ -130,9 +130,9 @@ def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path
     assert excess[0] == excess[1] == 0.0
 
 
-def test_max_orientation_error_of_a_position_task_is_the_largest_yaw_error(tmp_path_factory, scara):
+def test_max_orientation_error_of_a_position_task_is_the_largest_yaw_error(shipped, scara):
     """A task without phi leaves the yaw free: its error is reported, the largest one."""
-    out, summary = solved(tmp_path_factory, "redundancy-manipulability")
+    out, summary = shipped("redundancy-manipulability")
     ik, _ = read_csv(out / "ik.csv")
     plan, _ = read_csv(out / "plan.csv")
     T = scara.fk(np.column_stack([ik[f"q{i}"] for i in range(1, 5)]))
@@ -142,8 +142,8 @@ def test_max_orientation_error_of_a_position_task_is_the_largest_yaw_error(tmp_p
     assert s["max_orientation_error_rad"] == pytest.approx(np.abs(e).max(), abs=1e-9) and np.abs(e).max() > 0.05
 
 
-def test_the_offline_nlp_summary_of_its_own_samples(tmp_path_factory):
-    out, summary = solved(tmp_path_factory, "ik-offline")
+def test_the_offline_nlp_summary_of_its_own_samples(shipped):
+    out, summary = shipped("ik-offline")
     s = summary["ik"]
     assert s["resolver"] == "offline" and s["n_steps"] == 3001  # every 10th of 30,001 samples
     assert s["max_position_error_m"] < 1e-9
@@ -165,8 +165,8 @@ EXPECTED = {  # problem: (largest position error after 1 s [m] at most, at least
 
 
 @pytest.mark.parametrize("name", list(EXPECTED))
-def test_shipped_ik_problems_track_to_their_expected_magnitude(name, tmp_path_factory):
-    _, summary = solved(tmp_path_factory, name)
+def test_shipped_ik_problems_track_to_their_expected_magnitude(name, shipped):
+    _, summary = shipped(name)
     hi, lo = EXPECTED[name]
     assert lo < summary["ik"]["max_position_error_after_1s_m"] < hi
 
@@ -213,7 +213,10 @@ q0 = {q0.tolist()}
     from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
 
     task = build_path(
-        [PathPoint(0.0, p0, angle=float(np.linalg.norm(v0)), axis=v0), PathPoint(2.0, p1, angle=float(np.linalg.norm(v1)), axis=v1)],
+        [
+            PathPoint(0.0, p0, angle=float(np.linalg.norm(v0)), axis=v0),
+            PathPoint(2.0, p1, angle=float(np.linalg.norm(v1)), axis=v1),
+        ],
         [SegmentSpec("line")],
     ).sample(1000.0)
     angle = np.linalg.norm((Rotation.from_matrix(task.R) * Rotation.from_matrix(R).inv()).as_rotvec(), axis=1)
@@ -305,7 +308,9 @@ def test_bad_ik_input_gives_one_line_and_exit_2(case, tmp_path, capsys):
         ("ik-offline.toml", {"stride = 10": "stride = 100000"}, "ik.offline.stride: 100000 leaves fewer than 3"),
         (
             "qp-limits.toml",
-            {"limits = { q_min = [-3.0, -2.8, -2.8], q_max = [3.0, 2.8, 1.1] }": "limits = { dq_max = [0.3, 0.3, 0.3] }"},
+            {
+                "limits = { q_min = [-3.0, -2.8, -2.8], q_max = [3.0, 2.8, 1.1] }": "limits = { dq_max = [0.3, 0.3, 0.3] }"
+            },
             "ik: solver failed (PROXQP_PRIMAL_INFEASIBLE); the QP is infeasible at t = ",
         ),
     ],

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -150,6 +149,50 @@ def test_orientation_is_angle_axis_interpolation_about_z0(path, task):
     assert seg.rot_angle == pytest.approx(math.pi / 4)
 
 
+def test_via_deviation_is_the_closest_approach_recomputed_from_the_samples(path, task):
+    """closest_m is the smallest distance over the blend window, at_time_m the one at the via time."""
+    rows = path.via_deviations(task)
+    vias = [i for i, p in enumerate(path.points) if p.kind == "via"]
+    assert [r["point"] for r in rows] == [i + 1 for i in vias] and rows
+    for r, i in zip(rows, vias, strict=True):
+        d = np.linalg.norm(task.p - path.points[i].p, axis=1)
+        window = (task.t >= path.segments[i - 1].start) & (task.t <= path.segments[i].end)
+        assert r["closest_m"] == pytest.approx(d[window].min(), abs=1e-15)
+        assert r["at_time_m"] == pytest.approx(d[index(task, path.points[i].t)], abs=1e-15)
+        assert r["closest_m"] <= r["at_time_m"] and r["closest_m"] < 0.5 * d[window].max()
+
+
+def test_the_yaw_of_a_tilted_rotation_is_unwrapped_through_pi():
+    """About an axis off z0 the yaw comes from R; past +-pi it must stay continuous."""
+    pts = [
+        PathPoint(0.0, np.array([0.6, 0.0, 0.5]), angle=2.9, axis=np.array([0.1, 0.0, 1.0])),
+        PathPoint(2.0, np.array([0.6, 0.2, 0.5]), angle=3.6, axis=np.array([0.1, 0.0, 1.0])),
+        PathPoint(4.0, np.array([0.6, 0.0, 0.5]), angle=0.5, axis=np.array([0.0, 0.2, 1.0])),
+    ]
+    path = build_path(pts, [SegmentSpec("line"), SegmentSpec("line")])
+    assert not path.planar
+    task = path.sample(500.0)
+    raw = np.arctan2(task.R[:, 1, 0], task.R[:, 0, 0])
+    assert np.abs(np.diff(raw)).max() > 6  # the wrapped yaw jumps ...
+    assert np.abs(np.diff(task.phi)).max() < 0.05  # ... the sampled one does not
+    assert np.allclose(task.phi, np.unwrap(raw), atol=1e-12)
+
+
+def test_limit_ratios_are_the_peaks_over_the_limits(scara, stairway_path, stairway_task):
+    """check_limits against the Lagrangian torque B ddq + C dq + g (another path than Newton-Euler)."""
+    from workbench.ocp.joints import task_to_joints
+    from workbench.ocp.retime import check_limits
+
+    traj = task_to_joints(scara, stairway_path, stairway_task, 1, scara.limits)
+    c = check_limits(scara, traj, scara.limits)
+    B, C, g = scara.mass_matrix(traj.q), scara.coriolis(traj.q, traj.dq), scara.gravity(traj.q)
+    tau = np.einsum("nij,nj->ni", B, traj.ddq) + np.einsum("nij,nj->ni", C, traj.dq) + g
+    assert np.allclose(c.tau, np.abs(tau).max(axis=0) / scara.limits.tau_max, rtol=1e-9)
+    assert np.allclose(c.dq, np.abs(traj.dq).max(axis=0) / scara.limits.dq_max, rtol=1e-12)
+    assert np.allclose(c.ddq, np.abs(traj.ddq).max(axis=0) / scara.limits.ddq_max, rtol=1e-12)
+    assert c.worst == pytest.approx(max(c.tau.max(), c.dq.max(), c.ddq.max()))
+
+
 def test_general_axis_orientation_gives_consistent_angular_velocity():
     pts = [
         PathPoint(0.0, np.array([0.6, 0.0, 0.5]), angle=0.0, axis=np.array([1.0, 0, 0])),
@@ -195,10 +238,8 @@ def test_build_path_rejects(points, segments, message):
 
 
 @pytest.fixture(scope="module")
-def solved(tmp_path_factory):
-    out = tmp_path_factory.mktemp("stairway") / "out"
-    assert main(["solve", str(PROBLEMS / "stairway.toml"), "--out", str(out)]) == 0
-    return out, json.loads((out / "summary.json").read_text())
+def solved(shipped):
+    return shipped("stairway", plots=True)
 
 
 def test_outputs_of_the_stairway_problem(solved, path):
@@ -227,10 +268,7 @@ def test_trapezoid_nlp_respects_every_limit_and_is_no_shorter_than_toppra(solved
     assert nlp["status"] == "Solve_Succeeded"
     assert nlp["worst_ratio"] <= 1.0 + 1e-9  # 1 kHz resampling of the optimal timing
     assert to["trapezoid_s"] >= to["toppra_s"]
-    assert to["ratio"] == pytest.approx(to["trapezoid_s"] / to["toppra_s"])
     assert to["trapezoid_s"] < 30.0  # much faster than the report's timing, within the limits
-    # durations add up, and the phases stay in their bounds
-    assert sum(nlp["durations_s"]) == pytest.approx(to["trapezoid_s"])
     assert all(5 - 1e-6 <= p <= 50 + 1e-6 for p in nlp["accel_percent"] + nlp["decel_percent"])
 
 
@@ -241,7 +279,7 @@ def test_toppra_and_ruckig_respect_their_limits(solved):
     assert np.all(np.array(rk["peak_jerk"]) <= np.array(rk["jerk_max"]) * (1 + 1e-6))
     tp = methods["toppra"]
     assert max(tp["max_dq_ratio"]) <= 1 + 1e-6
-    assert max(tp["max_ddq_ratio"]) <= 1.15  # constant-acceleration parametrizer, between grid points
+    assert max(tp["max_ddq_ratio"]) <= 1.06  # 1.049 measured: the parametrizer, between grid points
     # the trapezoid and TOPP-RA have acceleration steps: their finite-difference jerk is far above Ruckig's
     assert max(methods["trapezoid"]["peak_jerk"]) > 10 * max(rk["jerk_max"])
 

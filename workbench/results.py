@@ -46,7 +46,13 @@ def check_destination(out: Path, force: bool) -> None:
 
 
 def write_series(path: Path, series: Series) -> None:
-    np.savetxt(path, series.data, delimiter=",", header=",".join(series.columns), comments="", fmt="%.10g")
+    """A CSV file: a header of column names, then one row per sample with 10 significant digits.
+
+    One %-formatting of the whole table (numpy's savetxt formats row by row, 10x slower)."""
+    data = np.asarray(series.data, dtype=float)
+    rows, cols = data.shape
+    row = ",".join(["%.10g"] * cols) + "\n"
+    path.write_text(",".join(series.columns) + "\n" + (row * rows) % tuple(data.ravel().tolist()))
 
 
 def _json_default(value):
@@ -98,7 +104,9 @@ def write_results(
         now = time.perf_counter()
         timings = dict(summary.get("timings_s", {}), write=now - t0)
         timings["total"] = now - (started if started is not None else t0)
-        summary = _finite(json.loads(json.dumps(dict(summary, timings_s=timings, files=sorted(files)), default=_json_default)))
+        summary = _finite(
+            json.loads(json.dumps(dict(summary, timings_s=timings, files=sorted(files)), default=_json_default))
+        )
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if out.exists():
             old = out.with_name(f".{out.name}.old")

@@ -288,9 +288,7 @@ def _qp_loop(robot, task, scheme, x0, U, dt, limits, integrator) -> IKResult:
             why = _blocking_limit(robot, fn, limits, scheme.order)
             raise SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
         q, dq = xin[:n], xin[n:]
-        log[k] = np.concatenate(
-            [q, z, np.zeros(n), extra] if scheme.order == 1 else [q, dq, z, extra]
-        )
+        log[k] = np.concatenate([q, z, np.zeros(n), extra] if scheme.order == 1 else [q, dq, z, extra])
         q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
         xin[:n], xin[n:] = q_next, dq_next
     step_us = (time.perf_counter() - t0) / N * 1e6

@@ -40,9 +40,7 @@ class OfflineIK:
         self, robot: Robot, task: TaskTrajectory, scheme: Scheme, q0: np.ndarray, limits: Limits | None = None
     ) -> IKResult:
         if len(range(0, task.t.size, self.stride)) < 3:
-            raise WorkbenchError(
-                f"{self.stride} leaves fewer than 3 of the {task.t.size} samples", "offline.stride"
-            )
+            raise WorkbenchError(f"{self.stride} leaves fewer than 3 of the {task.t.size} samples", "offline.stride")
         warm = replace(scheme, resolver=Pinv())
         online = solve_clik(robot, task, warm, q0, limits)
         k = self.stride

@@ -233,7 +233,11 @@ class Path:
                 m = (task.t >= lo) & (task.t <= hi)
                 dist = np.linalg.norm(task.p[m] - pt.p, axis=1)
                 out.append(
-                    {"point": i + 1, "at_time_m": float(np.linalg.norm(task.p[k] - pt.p)), "closest_m": float(dist.min())}
+                    {
+                        "point": i + 1,
+                        "at_time_m": float(np.linalg.norm(task.p[k] - pt.p)),
+                        "closest_m": float(dist.min()),
+                    }
                 )
         return out
 

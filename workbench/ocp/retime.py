@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..errors import SolverError
 from ..batch import BatchFunction
+from ..errors import SolverError
 from ..robots import Limits, Robot
 from ..tasks import TaskSpace
 from ..trajectory import JointTrajectory
@@ -360,13 +360,14 @@ def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class TimeOptimal:
     """Options of the three timings: NLP samples per phase, whether the NLP chooses the phase
-    fractions, its limit margin, and Ruckig's jerk limits (n,)."""
+    fractions, its limit margin and IPOPT iteration cap, and Ruckig's jerk limits (n,)."""
 
     enabled: bool = True
     samples_per_phase: int = 12
     optimize_phases: bool = True
     margin: float = 0.01
     jerk_max: np.ndarray | None = None
+    max_iter: int = 1000
 
 
 def retime_all(
@@ -397,6 +398,7 @@ def retime_all(
         optimize_phases=options.optimize_phases,
         margin=options.margin,
         sample=sample,
+        ipopt={"max_iter": options.max_iter},
     )
     progress(f"plan: trapezoids {trap.duration:.3f} s; TOPP-RA on the same path")
     stops = [p.t for p in path.points if p.kind == "path"]

@@ -105,6 +105,7 @@ class PlanStage:
             optimize_phases=to.boolean("optimize_phases", True),
             margin=to.number("margin", 0.01, min=0.0, max=0.5),
             jerk_max=to.vector("jerk_max", robot.n, 10.0 * limits.ddq_max, min=0.0, strict_min=True),
+            max_iter=to.integer("max_iter", 1000, min=1),
         )
         to.finish()
         t.finish()
@@ -131,7 +132,9 @@ class PlanStage:
         joints = None
         metrics = {}
         if robot.analytic_ik is not None:  # the joint motion of the plan, by the closed-form IK
-            joints = task_to_joints(robot, path, task, spec.elbow, spec.limits, singular_ok=not spec.time_optimal.enabled)
+            joints = task_to_joints(
+                robot, path, task, spec.elbow, spec.limits, singular_ok=not spec.time_optimal.enabled
+            )
             static_check(robot, path, joints, spec.limits)
             metrics["nominal_limit_check"] = check_limits(robot, joints, spec.limits).as_dict()
         metrics |= {

@@ -8,8 +8,8 @@ import numpy as np
 
 from ..ocp.planner import Path
 from ..ocp.retime import Retiming
-from ..robots import Limits, Robot
 from ..plots import save, thin
+from ..robots import Limits, Robot
 from ..trajectory import TaskTrajectory
 
 KIND_COLORS = {"spline": "tab:blue", "line": "tab:green", "circle": "tab:orange"}
