@@ -32,7 +32,7 @@ from ..tasks import ERRORS, REFERENCE, Layout, TaskSpace, TaskState, task_state
 from ..trajectory import JointTrajectory, TaskTrajectory
 from . import qp as qpmod
 from .laws import FirstOrder, NullSpace, TaskLaw
-from .limits import joint_limits
+from .limits import PositionLimit, joint_limits
 from .resolvers import RESOLVERS, Inverse, Resolver
 
 
@@ -147,7 +147,8 @@ def qp_function(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> ca
     then the log's errors and w."""
     x, u, qp, extra = qp_problem(robot, scheme, dt, limits)
     each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
-    return ca.Function("qp_terms", [x, u], [*qp.outputs(), *each, extra])
+    names = ["H", "g", "A", "b", "lb", "ub", *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub")), "log"]
+    return ca.Function("qp_terms", [x, u], [*qp.outputs(), *each, extra], ["x", "u"], names)
 
 
 def hessian_is_constant(f: ca.Function) -> bool:
@@ -303,20 +304,20 @@ def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: i
     k = A.shape[0]
     kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
     z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
-    bounds = [lim for lim in limits if lim.bounds(ca.SX.sym("q", n), ca.SX.sym("dq", n), 1.0, order) is not None]
-    each = np.array([fn.outputs[6 + 2 * i : 8 + 2 * i] for i in range(len(bounds))])  # (limits, 2, n)
+    names = [fn.f.name_out(i)[3:] for i in range(6, fn.f.n_out() - 1, 2)]  # "lb_<limit>"
+    each = np.array([fn.outputs[i : i + 2] for i in range(6, fn.f.n_out() - 1, 2)])  # (limits, 2, n)
     over = np.maximum(lb - z, z - ub)
     j = int(np.argmax(over))
     low = lb[j] - z[j] > z[j] - ub[j]
     which = int(np.argmax(each[:, 0, j])) if low else int(np.argmin(each[:, 1, j]))
     unit = ("rate", "acceleration")[order - 1]
-    q = fn.inputs[0][j]
     text = (
         f"joint {robot.joint_names[j]} needs the {unit} {z[j]:.4g} outside [{lb[j]:.4g}, {ub[j]:.4g}], "
-        f"set by its {bounds[which].name} limit"
+        f"set by its {names[which]} limit"
     )
-    position = [lim for lim in limits if hasattr(lim, "q_min")]
+    position = [lim for lim in limits if isinstance(lim, PositionLimit)]
     if position:
+        q = fn.inputs[0][j]
         text += f" (q = {q:.4g} in [{position[0].q_min[j]:.4g}, {position[0].q_max[j]:.4g}])"
     return text
 

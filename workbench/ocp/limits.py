@@ -46,7 +46,7 @@ class VelocityLimit:
     def bounds(self, q: ca.SX, dq: ca.SX, dt: float, order: int) -> Bounds | None:
         v = ca.DM(self.dq_max)
         if order == 1:
-            return Bounds(-v + 0 * q, v + 0 * q, self.name)
+            return Bounds(-v, v, self.name)
         return Bounds((-v - dq) / dt, (v - dq) / dt, self.name)
 
 
@@ -59,7 +59,7 @@ class AccelerationLimit:
         if order == 1:
             return None
         a = ca.DM(self.ddq_max)
-        return Bounds(-a + 0 * q, a + 0 * q, self.name)
+        return Bounds(-a, a, self.name)
 
 
 def joint_limits(limits: Limits, position_gain: float = 0.5) -> tuple:

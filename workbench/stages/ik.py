@@ -71,10 +71,10 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
         ot.finish()
     elif t.has("offline"):
         raise t.error("offline", "no offline options unless resolver = 'offline'")
-    for name, cls in RESOLVERS.items():  # each resolver reads its own options table
-        if cls.options and t.has(cls.options) and name != resolver:
-            raise t.error(cls.options, f"no {cls.options} options unless resolver = {name!r}")
-    cls = Pinv if offline else RESOLVERS[resolver]
+    for name, other in RESOLVERS.items():  # each resolver reads its own options table
+        if other.options and t.has(other.options) and name != resolver:
+            raise t.error(other.options, f"no {other.options} options unless resolver = {name!r}")
+    cls = Pinv if offline else RESOLVERS[resolver]  # the offline NLP starts from a J^+ CLIK
     options = t.table(cls.options) if cls.options and t.has(cls.options) else None
     with t.checking():
         chosen = cls.read(options, base.scheme.resolver if base else None)
