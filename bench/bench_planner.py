@@ -36,11 +36,11 @@ from roboticstoolbox.tools.trajectory import Trajectory
 from spatialmath import SE3
 from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
+from workbench.ocp.joints import task_to_joints
 from workbench.ocp.planner import Path, PathPoint, SegmentSpec, build_path
+from workbench.ocp.retime import retime_all
 from workbench.problem import read_problem_file
 from workbench.robots import load
-from workbench.ocp.joints import task_to_joints
-from workbench.ocp.retime import retime_all
 from workbench.stages.plan import PlanStage
 from workbench.trajectory import TaskTrajectory
 

@@ -192,7 +192,16 @@ def test_second_order_pinv_follows_the_null_space_term_with_its_damping(planar3r
     assert np.allclose(one_step(planar3r, scheme, q, dq, ref), expected, atol=1e-7)
 
 
-@pytest.mark.parametrize("resolver", [Pinv(), DLS(damping=0.05), QP(), QP(mode="weighted", weight=50.0)])
+@pytest.mark.parametrize(
+    "resolver",
+    [
+        Pinv(),
+        DLS(damping=0.05),
+        DLS(damping=0.01, damping_max=0.2, w_threshold=5.0),
+        QP(),
+        QP(mode="weighted", weight=50.0),
+    ],
+)
 def test_a_resolvers_qp_equals_its_closed_form(resolver, planar3r, planar_task):
     """build_ik solved by proxsuite (through qpsolvers) against the closed form written in numpy:
     pinv and the equality QP are J^+ v + (I - J^+ J) z0, DLS is J^T (J J^T + lambda^2)^-1 v,
@@ -207,7 +216,9 @@ def test_a_resolvers_qp_equals_its_closed_form(resolver, planar3r, planar_task):
     J, e, dx, _, _ = task_numbers(planar3r, XY, q, dq, ref)
     v, z0 = dx + 50.0 * e, 3.0 * grad_w(planar3r, XY, q)
     if isinstance(resolver, DLS):
-        expected = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(2), v)
+        w = math.sqrt(np.linalg.det(J @ J.T))
+        lam2 = resolver.damping**2 + (resolver.damping_max**2 * (1 - (w / 5.0) ** 2) if resolver.w_threshold else 0)
+        expected = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(2), v)
     elif isinstance(resolver, QP) and resolver.mode == "weighted":
         expected = np.linalg.solve(50.0 * J.T @ J + np.eye(3), 50.0 * J.T @ v + z0)
     else:
@@ -422,3 +433,91 @@ def test_an_infeasible_qp_names_the_time_and_the_limit(scara, stairway_task, sca
         SolverError, match=r"infeasible at t = 0.000 s: joint theta4 needs the rate .* set by its velocity limit"
     ):
         solve_clik(scara, stairway_task.until(1.0), Scheme(resolver=QP()), scara_q0, limits)
+
+
+# --- the QP solvers: every path solves the same problem ---------------------------------------
+
+
+@pytest.mark.parametrize("plugin", ["daqp", "qpoases", "qrqp", "proxqp", "osqp"])
+def test_every_casadi_conic_plugin_solves_the_step_qp_quietly(plugin, capfd):
+    """conic_solution with each plugin's options: the same z as a KKT solve, and nothing printed."""
+    from workbench.ocp.qp import conic_solution
+
+    H = np.array([[2.0, 0.3, 0.0], [0.3, 1.0, 0.1], [0.0, 0.1, 1.5]])
+    g, A, b = np.array([0.2, -0.4, 0.1]), np.array([[1.0, 1.0, 0.0]]), np.array([0.5])
+    lb, ub = np.full(3, -10.0), np.array([10.0, 10.0, -0.2])  # the last bound is active
+    syms = [
+        ca.MX.sym(k, *np.atleast_2d(v).shape) if v.ndim == 2 else ca.MX.sym(k, v.size)
+        for k, v in zip("HgAblu", (H, g, A, b, lb, ub))
+    ]
+    f = ca.Function("qp", syms, [conic_solution(syms, plugin, 1e-9)])
+    z = np.array(f(H, g, A, b, lb, ub)).ravel()
+    # the solution with the active bound as an equality: KKT of min 1/2 z'Hz + g'z, Az = b, z3 = -0.2
+    Ae, be = np.vstack([A, [0.0, 0.0, 1.0]]), np.array([0.5, -0.2])
+    kkt = np.block([[H, Ae.T], [Ae, np.zeros((2, 2))]])
+    expected = np.linalg.solve(kkt, np.concatenate([-g, be]))[:3]
+    assert np.allclose(z, expected, atol=1e-6 if plugin == "osqp" else 1e-8)
+    printed = capfd.readouterr().out.split("License for more details.")[-1]  # qpOASES' banner at creation
+    assert printed.strip() == "", printed[:200]
+
+
+def test_a_qpsolvers_backend_keeps_an_active_limit_like_proxsuite(planar3r, planar_task):
+    task = planar_task.until(6.0)
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    cfg = Scheme(XY, FirstOrder(K=50.0), QP(), NullSpace(k0=5.0))
+    direct = solve_clik(planar3r, task, cfg, PLANAR_Q0, limits)
+    assert np.isclose(direct.joints.q[:, 2], 1.1, atol=1e-6).sum() > 100
+    other = solve_clik(planar3r, task, replace(cfg, resolver=QP(solver="proxqp")), PLANAR_Q0, limits)
+    assert np.max(np.abs(other.joints.q - direct.joints.q)) <= 1e-7
+    assert other.qp_status == {"found": task.t.size}
+    graph = solve_clik(planar3r, task, replace(cfg, resolver=QP(solver="casadi:daqp")), PLANAR_Q0, limits)
+    assert np.max(np.abs(graph.joints.q - direct.joints.q)) <= 1e-7
+
+
+def test_a_second_order_qp_in_the_casadi_graph_equals_the_closed_form(planar3r, planar_task):
+    task = planar_task.until(1.0)
+    cfg = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), Pinv(), NullSpace(k0=2.0, damping=1.0))
+    closed = solve_clik(planar3r, task, cfg, PLANAR_Q0)
+    for solver in ("casadi:daqp", "casadi:proxqp", "proxsuite"):
+        qp = solve_clik(planar3r, task, replace(cfg, resolver=QP(solver=solver)), PLANAR_Q0)
+        assert np.max(np.abs(qp.joints.q - closed.joints.q)) <= 1e-8, solver
+        assert np.max(np.abs(qp.joints.ddq - closed.joints.ddq)) <= 1e-5, solver
+        assert np.max(np.abs(qp.joints.dq - closed.joints.dq)) <= 1e-8, solver
+
+
+def test_infeasible_qps_are_reported_by_every_solver_path(scara, stairway_task, scara_q0):
+    limits = Limits(**{**scara.limits.__dict__, "dq_max": np.array([3.0, 4.0, 1.0, 0.5])})
+    task = stairway_task.until(0.2)
+    for solver, status in (("proxqp", "not found"), ("casadi:daqp", "daqp infeasible")):
+        with pytest.raises(SolverError, match=rf"\({status}\); the QP is infeasible at t = 0.000 s") as exc:
+            solve_clik(scara, task, Scheme(resolver=QP(solver=solver)), scara_q0, limits)
+        assert exc.value.key == "ik"
+
+
+def test_an_infeasible_qp_names_a_position_limit(planar3r, planar_task):
+    """The third joint already past the bound the QP allows: its position limit blocks the task."""
+    task = planar_task.until(0.5)
+    q0 = np.array([-0.32, 0.78, 0.90])
+    limits = replace(planar3r.limits, q_min=q0 - [3.0, 1e-4, 1e-4], q_max=q0 + [3.0, 1e-4, 1e-4])
+    with pytest.raises(
+        SolverError, match=r"joint q[23] needs the rate .* set by its position limit \(q = 0.(78|9) in \["
+    ) as exc:
+        solve_clik(planar3r, task, Scheme(XY, FirstOrder(K=50.0), QP()), q0, limits)
+    lo, hi = (float(v) for v in str(exc.value).split(" in [")[-1].rstrip(")]").split(", "))
+    assert hi - lo == pytest.approx(2e-4, abs=2e-7)
+
+
+def test_build_ik_at_a_state_on_a_bound_gives_the_bounded_rate(planar3r, planar_task):
+    import qpsolvers
+
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(), NullSpace(k0=5.0))
+    r = solve_clik(planar3r, planar_task, scheme, PLANAR_Q0, limits)
+    U = planar_task.reference()
+    k = int(np.argmax(np.isclose(r.joints.q[:, 2], 1.1, atol=1e-9))) + 5  # the bound is active here
+    problem = build_ik(planar3r, scheme, r.joints.q[k], r.joints.dq[k - 1], U[k], 1e-3, limits)
+    z = qpsolvers.solve_problem(problem, solver="proxqp", eps_abs=1e-10, eps_rel=0).x
+    assert np.allclose(z, r.joints.dq[k], atol=1e-7)
+    assert z[2] == pytest.approx(0.5 * (1.1 - r.joints.q[k, 2]) / 1e-3, abs=1e-7)  # on the position bound
+    free = Pinv().closed_form  # and not what the unbounded law would do
+    assert problem.ub[2] == pytest.approx(z[2], abs=1e-9) and free is not None

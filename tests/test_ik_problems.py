@@ -320,3 +320,42 @@ def test_ik_setups_that_cannot_run_are_refused_before_any_output(base, replaceme
     line = one_error_line(["solve", path, "--out", str(tmp_path / "out")], capsys)
     assert message in line and path in line, line
     assert not (tmp_path / "out").exists()
+
+
+def test_a_comparison_inherits_the_options_of_its_resolver_and_overrides_what_it_sets(scara):
+    from workbench.ocp.resolvers import DLS, QP, Inverse
+    from workbench.problem import Table
+    from workbench.stages.ik import read_run
+
+    main_table = Table(
+        {"resolver": "dls", "K": 20.0, "dls": {"damping": 0.01, "damping_max": 0.1, "w_threshold": 0.02}},
+        "p.toml",
+        "ik",
+    )
+    main = read_run(main_table, scara)
+    assert main.scheme.resolver == DLS(damping=0.01, damping_max=0.1, w_threshold=0.02)
+    same = read_run(Table({"dls": {"damping_max": 0.3}}, "p.toml", "ik.compare[0]"), scara, main)
+    assert same.scheme.resolver == DLS(damping=0.01, damping_max=0.3, w_threshold=0.02)
+    assert np.allclose(same.scheme.law.K, 20.0)
+    other = read_run(Table({"resolver": "inverse"}, "p.toml", "ik.compare[1]"), scara, main)
+    assert other.scheme.resolver == Inverse()
+    qp = read_run(Table({"resolver": "qp", "qp": {"mode": "weighted"}}, "p.toml", "ik.compare[2]"), scara, main)
+    assert qp.scheme.resolver == QP(mode="weighted")
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"damping": -0.1}, "ik.dls.damping: expected a number >= 0"),
+        ({"damping_max": -1}, "ik.dls.damping_max: expected a number >= 0"),
+        ({"w_threshold": -1}, "ik.dls.w_threshold: expected a number >= 0"),
+        ({"lambda": 1}, "ik.dls.lambda: expected a known key"),
+    ],
+)
+def test_bad_dls_options_name_their_key(options, message, scara):
+    from workbench.errors import ProblemError
+    from workbench.problem import Table
+    from workbench.stages.ik import read_run
+
+    with pytest.raises(ProblemError, match=message.replace(".", r"\.")):
+        read_run(Table({"resolver": "dls", "dls": options}, "p.toml", "ik"), scara)

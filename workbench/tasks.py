@@ -73,11 +73,6 @@ class Layout:
             np.column_stack([np.asarray(parts[name], dtype=float).reshape(N, k) for name, k in self.sizes.items()])
         )
 
-    def symbols(self, name: str = "v") -> tuple[ca.SX, dict[str, ca.SX]]:
-        """A symbol of this layout's size and its named parts."""
-        v = ca.SX.sym(name, self.size)
-        return v, self.split(v)
-
 
 # The reference of a task at one instant: position, velocity, acceleration [m, m/s, m/s^2],
 # orientation R (column-major), angular velocity and acceleration (base frame), and the yaw.

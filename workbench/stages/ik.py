@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -214,6 +214,9 @@ def ik_metrics(robot: Robot, run: Run, r: IKResult, limits: Limits, task: TaskTr
         "solve_s": r.step_us * r.joints.t.size * 1e-6,
     }
     out |= {f"gain_{k}": v for k, v in run.scheme.law.gains().items()}
+    options = asdict(run.scheme.resolver) if not run.offline else asdict(run.offline)
+    if options:
+        out["resolver_options"] = options
     if run.scheme.null_space.k0:
         out["k0"] = run.scheme.null_space.k0
     return out
