@@ -448,7 +448,7 @@ def test_every_casadi_conic_plugin_solves_the_step_qp_quietly(plugin, capfd):
     lb, ub = np.full(3, -10.0), np.array([10.0, 10.0, -0.2])  # the last bound is active
     syms = [
         ca.MX.sym(k, *np.atleast_2d(v).shape) if v.ndim == 2 else ca.MX.sym(k, v.size)
-        for k, v in zip("HgAblu", (H, g, A, b, lb, ub))
+        for k, v in zip("HgAblu", (H, g, A, b, lb, ub), strict=True)
     ]
     f = ca.Function("qp", syms, [conic_solution(syms, plugin, 1e-9)])
     z = np.array(f(H, g, A, b, lb, ub)).ravel()
