@@ -9,9 +9,9 @@ import pytest
 
 from tests.helpers import PROBLEMS
 from workbench.cli import main
+from workbench.errors import WorkbenchError
 from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
 from workbench.ocp.retime import sigma_rates
-from workbench.ocp.segments import PlanError
 
 
 @pytest.fixture(scope="module")
@@ -226,12 +226,49 @@ def test_plan_samples_at_the_default_rate():
         ([(0, "via"), (1, "path")], ["line"], "first and the last point must be path points"),
         ([(0, "path"), (1, "path")], ["zigzag"], "kind must be one of"),
         ([(0, "path"), (1, "path")], [], "need 1 segments"),
+        ([(0, "path")], [], "at least two points, got 1"),
     ],
 )
 def test_build_path_rejects(points, segments, message):
     pts = [PathPoint(t, np.array([0.6 + 0.1 * t, 0.0, 0.5]), kind) for t, kind in points]
-    with pytest.raises(PlanError, match=message):
+    with pytest.raises(WorkbenchError, match=message):
         build_path(pts, [SegmentSpec(k) for k in segments])
+
+
+def test_a_path_too_short_for_its_rate_is_refused(tmp_path, capsys):
+    text = STAIRWAY_SHORT.replace("RATE", "50")
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    assert main(["solve", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert "plan.rate: expected at least 2 samples over the 0.005 s path" in capsys.readouterr().err
+
+
+STAIRWAY_SHORT = """
+[plan]
+rate = RATE
+time_optimal = { enabled = false }
+[[plan.points]]
+t = 0
+position = [0.5, 0.0, 0.5]
+[[plan.points]]
+t = 0.005
+position = [0.5, 0.001, 0.5]
+[[plan.segments]]
+kind = "line"
+"""
+
+
+def test_a_plan_that_leaves_the_workspace_names_the_time_and_segment(scara):
+    """A circle between two reachable points that bulges past the outstretched arm."""
+    from workbench.ocp.joints import task_to_joints
+
+    ends = [PathPoint(0.0, np.array([0.95, 0.1, 0.5])), PathPoint(2.0, np.array([0.95, -0.1, 0.5]))]
+    path = build_path(ends, [SegmentSpec("circle", radius=0.1, plane=np.array([0.0, 0.0, -1.0]))])
+    task = path.sample(100.0)
+    assert np.linalg.norm(task.p[:, :2], axis=1).max() == pytest.approx(1.05, abs=1e-9)
+    with pytest.raises(WorkbenchError, match=r"leaves the workspace at t = 0.480 s \(segment 1\)") as exc:
+        task_to_joints(scara, path, task, 1, scara.limits)
+    assert exc.value.key == "plan"
 
 
 # --- retiming (one solve of the shipped problem, shared) -----------------------------------

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..batch import BatchFunction
+from ..errors import WorkbenchError
 from ..tasks import REFERENCE
 from ..trajectory import TaskTrajectory
 from .segments import BUILDERS, Geometry, GlobalSpline, PlanError, SegmentContext
@@ -249,11 +250,9 @@ class Path:
 def build_path(points: list[PathPoint], specs: list[SegmentSpec]) -> Path:
     """Check the points and segments and build their geometry and timing."""
     if len(points) < 2:
-        raise PlanError("point", len(points), "a path needs at least two points")
+        raise WorkbenchError(f"a path needs at least two points, got {len(points)}", "points")
     if len(specs) != len(points) - 1:
-        raise PlanError(
-            "segment", len(specs), f"{len(points)} points need {len(points) - 1} segments, got {len(specs)}"
-        )
+        raise WorkbenchError(f"{len(points)} points need {len(points) - 1} segments, got {len(specs)}", "segments")
     for i, pt in enumerate(points):
         if pt.kind not in ("path", "via"):
             raise PlanError("point", i, f"type must be 'path' or 'via', got {pt.kind!r}")

@@ -120,6 +120,12 @@ class PlanStage:
             path = build_path(points, specs)
         if path.duration * rate > MAX_SAMPLES:
             raise t.error("rate", f"at most {MAX_SAMPLES:.0e} samples over the {path.duration:g} s path", rate)
+        if round(path.duration * rate) < 1:
+            raise t.error(
+                "rate",
+                f"at least 2 samples over the {path.duration:g} s path (a rate of {2 / path.duration:.4g} Hz or more)",
+                rate,
+            )
         if robot.analytic_ik is not None:
             for i, pt in enumerate(points):
                 with t.checking():

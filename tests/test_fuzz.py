@@ -1,0 +1,168 @@
+"""Fuzzing what users type: random [ik] and [plan] tables either solve or give one WorkbenchError line."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from workbench.errors import WorkbenchError
+from workbench.solve import solve
+
+PLAN = """
+[robot]
+model = "scara"
+[plan]
+rate = 200
+time_optimal = { enabled = false }
+[[plan.points]]
+t = 0
+position = [0.7, 0.1, 0.5]
+[[plan.points]]
+t = 0.5
+position = [0.65, 0.2, 0.45]
+angle = 0.3
+[[plan.segments]]
+kind = "line"
+"""
+
+scalars = st.one_of(
+    st.integers(-3, 100),
+    st.floats(allow_nan=True, allow_infinity=True, width=32),
+    st.text(st.characters(codec="utf-8"), max_size=6),
+    st.booleans(),
+    st.lists(st.floats(-3, 3), max_size=5),
+)
+pos = st.floats(0.01, 3000.0)
+four = st.lists(st.floats(-0.3, 0.3), min_size=4, max_size=4)
+COMPONENTS = ["x", "y", "z", "phi", "rx", "ry", "rz"]
+VALID = {  # values a user would plausibly write for each key, some of them wrong in combination
+    "law": st.sampled_from(["first_order", "second_order"]),
+    "resolver": st.sampled_from(["inverse", "transpose", "pinv", "dls", "qp", "offline"]),
+    "task": st.lists(st.sampled_from(COMPONENTS), min_size=1, max_size=5, unique=True),
+    "K": st.one_of(pos, st.lists(pos, min_size=1, max_size=5)),
+    "K_P": pos,
+    "K_D": pos,
+    "k0": st.floats(0.0, 20.0),
+    "null_damping": st.floats(0.0, 5.0),
+    "q0_offset": four,
+    "dls": st.fixed_dictionaries(
+        {}, optional={"damping": st.floats(0, 0.5), "damping_max": st.floats(0, 0.5), "w_threshold": st.floats(0, 0.1)}
+    ),
+    "qp": st.fixed_dictionaries(
+        {},
+        optional={
+            "mode": st.sampled_from(["equality", "weighted"]),
+            "solver": st.sampled_from(["proxsuite", "casadi:daqp", "proxqp", "casadi:qpoases", "casadi:nope"]),
+            "position_gain": st.floats(0.0, 1.2),
+        },
+    ),
+    "offline": st.fixed_dictionaries({}, optional={"stride": st.integers(0, 200), "smoothness": st.floats(0, 1e-3)}),
+    "limits": st.fixed_dictionaries({}, optional={"dq_max": st.lists(st.floats(0.0, 5.0), min_size=4, max_size=4)}),
+}
+
+
+def mostly(valid, wrong=scalars):
+    """``valid`` nine times in ten (hypothesis' one_of would pick each branch alike)."""
+    return st.integers(0, 9).flatmap(lambda k: wrong if k == 9 else valid)  # 0, the simplest, is valid
+
+
+ik_tables = st.fixed_dictionaries({}, optional={k: mostly(v) for k, v in VALID.items()}) | st.fixed_dictionaries(
+    {}, optional={k: mostly(v) for k, v in VALID.items()} | {"bogus": scalars}
+)
+
+
+def toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if not v:
+        return "{}"
+    return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+
+
+@settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ik=ik_tables)
+def test_random_ik_tables_solve_or_fail_with_one_line(ik, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / "p.toml"
+    body = "\n".join(f"{k} = {toml_value(v)}" for k, v in {"task": ["x", "y", "z", "phi"], **ik}.items())
+    path.write_text(PLAN + "[ik]\n" + body + "\n")
+    try:
+        summary = solve(path, folder / "out", progress=lambda message: None, plots=False)
+    except WorkbenchError as exc:
+        text = str(exc)
+        assert "\n" not in text and text.startswith(str(path)), text
+        assert not (folder / "out").exists()
+        event(f"refused: {exc.key}")
+        assert exc.key or "valid TOML" in text, text  # every refusal names its key
+    else:
+        event("solved")
+        assert (folder / "out" / "ik.csv").exists() and summary["ik"]["n_steps"] > 0
+
+
+coordinate = st.one_of(st.floats(-1.2, 1.2), st.sampled_from(["0.8/sqrt(2)", "1/0", "pi", "x"]))
+points = st.lists(
+    st.fixed_dictionaries(
+        {
+            "t": st.one_of(st.floats(-1.0, 3.0), st.integers(0, 3)),
+            "position": mostly(
+                st.tuples(st.floats(0.2, 0.9), st.floats(-0.5, 0.5), st.floats(0.1, 0.9)).map(list),
+                st.lists(coordinate, min_size=2, max_size=4),
+            ),
+        },
+        optional={
+            "type": st.integers(0, 9).map(lambda k: "stop" if k == 9 else ("via" if k % 2 else "path")),
+            "advance": mostly(st.floats(0, 100), st.floats(-10, 120)),
+            "angle": st.floats(-7, 7),
+            "axis": st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+        },
+    ),
+    min_size=2,
+    max_size=4,
+).map(lambda pts: [dict(p, t=float(i) + 0.5 * float(p["t"]) / 3) if i % 3 else p for i, p in enumerate(pts)])
+segment = st.fixed_dictionaries(
+    {"kind": st.sampled_from(["line", "line", "spline", "circle", "bezier"])},
+    optional={
+        "accel": mostly(st.floats(5, 50), st.floats(-5, 80)),
+        "decel": mostly(st.floats(5, 50), st.floats(-5, 80)),
+    },
+)
+circle = st.fixed_dictionaries(
+    {"kind": st.just("circle"), "radius": mostly(st.floats(0.05, 1.0), st.floats(-0.1, 1.0))},
+    optional={"plane": st.lists(st.floats(-1, 1), min_size=3, max_size=3)},
+)
+
+
+@settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pts=points, data=st.data(), rate=mostly(st.sampled_from([50, 200]), st.sampled_from(["1e9", -1, "r"])))
+def test_random_paths_plan_or_fail_with_one_line(pts, data, rate, tmp_path_factory):
+    count = data.draw(st.sampled_from([len(pts) - 1] * 4 + [len(pts)]))
+    segs = data.draw(st.lists(st.one_of(segment, segment, circle), min_size=count, max_size=count))
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / "p.toml"
+    text = f'[robot]\nmodel = "scara"\n[plan]\nrate = {toml_value(rate)}\ntime_optimal = {{ enabled = false }}\n'
+    for p in pts:
+        text += "[[plan.points]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in p.items())
+    for s in segs:
+        text += "[[plan.segments]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in s.items())
+    path.write_text(text)
+    try:
+        summary = solve(path, folder / "out", progress=lambda message: None, plots=False)
+    except WorkbenchError as exc:
+        message = str(exc)
+        assert "\n" not in message and message.startswith(str(path)), message
+        assert not (folder / "out").exists()
+        event(f"refused: {exc.key}")
+    else:
+        event("planned")
+        assert summary["plan"]["n_samples"] >= 2 and (folder / "out" / "plan_joints.csv").exists()
