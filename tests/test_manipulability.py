@@ -91,3 +91,96 @@ def test_redundant_arm_planar_task(planar3r):
     assert m.velocity.semi_axes.shape == (2,) and not m.singular
     J = task_jacobian(robot.jacobian(q), "planar")
     assert np.allclose(np.sort(m.velocity.semi_axes**2), np.sort(np.linalg.eigvalsh(J @ J.T)))
+
+
+# --- the stage: a problem file in, a summary and a CSV out ------------------------------------
+
+
+def solve_text(tmp_path, text):
+    from workbench.solve import solve
+
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return solve(path, tmp_path / "out", progress=lambda m: None, plots=False), tmp_path / "out"
+
+
+def test_configurations_of_a_urdf_arm_give_the_measures_recomputed_here(tmp_path, planar3r):
+    from tests.helpers import PLANAR3R_URDF
+
+    Q = np.array([[0.1, 0.8, -0.5], [0.4, 1.5, 0.7]])
+    summary, out = solve_text(
+        tmp_path,
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\nconfigurations = {Q.tolist()}\ntasks = ["planar"]\n',
+    )
+    m = summary["manipulability"]
+    assert m["tasks"] == ["planar"] and m["task_rows"] == {"planar": [0, 1]}
+    header = (out / "manipulability.csv").read_text().splitlines()[0].split(",")
+    assert header == ["task_index", "point", "x", "y", "z", "w", "sigma_ratio", "sigma_max", "sigma_min"]
+    csv = np.loadtxt(out / "manipulability.csv", delimiter=",", skiprows=1)
+    for k, q in enumerate(Q):
+        J = planar3r.jacobian(q)[:2]
+        s = np.linalg.svd(J, compute_uv=False)
+        point = m["points"][k]
+        assert point["q"] == pytest.approx(q.tolist()) and point["ee_position"] == pytest.approx(
+            planar3r.fk(q)[:3, 3].tolist()
+        )
+        planar = point["planar"]
+        assert planar["w"] == pytest.approx(np.sqrt(np.linalg.det(J @ J.T)), rel=1e-12)
+        assert planar["sigma_ratio"] == pytest.approx(s[1] / s[0], rel=1e-12) and not planar["singular"]
+        assert planar["velocity"]["semi_axes"] == pytest.approx(s.tolist(), rel=1e-12)
+        assert planar["force"]["semi_axes"] == pytest.approx((1 / s).tolist(), rel=1e-12)
+        axes = np.array(planar["velocity"]["axes"])  # unit directions, one per row: J J^T a = s^2 a
+        for a, sv in zip(axes, s, strict=True):
+            assert np.allclose(J @ J.T @ a, sv**2 * a, atol=1e-10) and np.linalg.norm(a) == pytest.approx(1.0)
+        B, g = planar3r.mass_matrix(q), planar3r.gravity(q)
+        assert planar["dynamic"]["center"] == pytest.approx((-J @ np.linalg.solve(B, g)).tolist(), abs=1e-12)
+        assert np.allclose(csv[k], [0, k, *planar3r.fk(q)[:3, 3], planar["w"], s[1] / s[0], s[0], s[1]], atol=1e-9)
+
+
+def test_positions_with_the_elbow_down_and_a_yaw(tmp_path, scara):
+    summary, _ = solve_text(
+        tmp_path,
+        '[manipulability]\npositions = [[0.7, 0.1, 0.5]]\nelbow = "down"\nyaw = 0.4\ntasks = ["position_yaw"]\n',
+    )
+    point = summary["manipulability"]["points"][0]
+    q = np.array(point["q"])
+    T = scara.fk(q)
+    assert q[1] < 0 and np.allclose(T[:3, 3], [0.7, 0.1, 0.5], atol=1e-12)
+    assert np.arctan2(T[1, 0], T[0, 0]) == pytest.approx(0.4, abs=1e-12)
+    assert summary["manipulability"]["task_rows"] == {"position_yaw": [0, 1, 2, 5]}
+    assert point["position_yaw"]["w"] == pytest.approx(0.25 * abs(np.sin(q[1])), rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        (
+            "positions = [[0.7, 0.1, 0.5]]\nconfigurations = [[0, 1, 0.5, 0]]",
+            "manipulability.positions: expected exactly one of",
+        ),
+        ("tasks = ['planar']", "manipulability.positions: expected exactly one of"),
+        ("positions = [[0.7, 0.1, 0.5]]\nelbow = 'sideways'", "manipulability.elbow: expected one of 'up', 'down'"),
+        ("configurations = [[0, 1, 0.5]]", "manipulability.configurations[0]: expected a list of 4 numbers"),
+        (
+            "positions = [[0.7, 0.1, 0.5]]\nscale = { velocity = 0 }",
+            "manipulability.scale.velocity: expected a number > 0",
+        ),
+        ("positions = [[0.7, 0.1, 0.5]]\nclip = -1", "manipulability.clip: expected a number > 0"),
+        ("positions = [[0.7, 0.1, 0.5]]\nscale = { speed = 1 }", "manipulability.scale.speed: expected a known key"),
+    ],
+)
+def test_bad_manipulability_tables_name_their_key(table, message, tmp_path):
+    from workbench.errors import WorkbenchError
+
+    with pytest.raises(WorkbenchError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        solve_text(tmp_path, f"[manipulability]\n{table}\n")
+
+
+def test_positions_need_a_closed_form_ik(tmp_path):
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.errors import WorkbenchError
+
+    with pytest.raises(
+        WorkbenchError, match="manipulability.positions: expected joint 'configurations' \\(planar3r has no"
+    ):
+        solve_text(tmp_path, f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\npositions = [[0.5, 0.1, 0]]\n')

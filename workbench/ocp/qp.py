@@ -159,7 +159,8 @@ def problem(H, g, A, b, lb, ub):
     return qpsolvers.Problem(H, g, None, None, A if has_eq else None, np.atleast_1d(b) if has_eq else None, lb, ub)
 
 
-NEEDS_LICENCE = ("cplex", "gurobi", "mosek", "xpress")  # their adaptors load a vendor library
+NOT_FOR_QPS = ("cplex", "gurobi", "mosek", "xpress", "cbc", "clp", "nlpsol", "fatrop", "hpipm")  # vendor
+# libraries (the first four), linear programs only, or solvers that want a structure of their own
 
 
 def casadi_plugin(solver: str) -> str | None:
@@ -173,7 +174,7 @@ def casadi_plugin(solver: str) -> str | None:
     plugin = solver.split(":", 1)[1]
     folder = pathlib.Path(ca.__file__).parent
     found = (p.name[len("libcasadi_conic_") : -3] for p in folder.glob("libcasadi_conic_*.so"))
-    shipped = sorted(name for name in found if name not in NEEDS_LICENCE)
+    shipped = sorted(name for name in found if name not in NOT_FOR_QPS)
     if plugin not in shipped or not ca.has_conic(plugin):
         raise WorkbenchError(
             f"expected a CasADi conic plugin after 'casadi:' ({', '.join(shipped)}), got {solver!r}", "solver"

@@ -1,0 +1,193 @@
+"""More of the IK axes against independent numbers: option tables, QP paths, diagnosis, offline NLP."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from workbench.errors import SolverError, WorkbenchError
+from workbench.ocp.ik import Scheme, build_ik, solve_clik
+from workbench.ocp.ik_offline import OfflineIK, solve_offline_ik
+from workbench.ocp.laws import FirstOrder, NullSpace, SecondOrder
+from workbench.ocp.resolvers import DLS, QP, Pinv
+from workbench.problem import Table
+from workbench.stages.ik import read_run
+from workbench.tasks import TaskSpace
+
+XY = TaskSpace(("x", "y"))
+PLANAR_Q0 = np.array([-0.32, 0.78, 0.90])
+
+
+def test_qp_options_are_read_inherited_and_overridden(scara):
+    main = read_run(
+        Table(
+            {"resolver": "qp", "qp": {"mode": "weighted", "position_gain": 0.3, "weight": 50, "regularization": 2}},
+            "p.toml",
+            "ik",
+        ),
+        scara,
+    )
+    assert main.scheme.resolver == QP(mode="weighted", position_gain=0.3, weight=50.0, regularization=2.0)
+    same = read_run(Table({"qp": {"solver": "casadi:daqp"}}, "p.toml", "ik.compare[0]"), scara, main)
+    assert same.scheme.resolver == replace(main.scheme.resolver, solver="casadi:daqp")
+    fresh = read_run(Table({"resolver": "qp"}, "p.toml", "ik"), scara)
+    assert fresh.scheme.resolver == QP()
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"mode": "soft"}, "ik.qp.mode: expected one of 'equality', 'weighted'"),
+        ({"position_gain": 1.5}, "ik.qp.position_gain: expected a number"),
+        ({"position_gain": 0}, "ik.qp.position_gain: expected a number"),
+        ({"weight": 0}, "ik.qp.weight: expected a number > 0"),
+        ({"regularization": -1}, "ik.qp.regularization: expected a number > 0"),
+        ({"weight": "w"}, "ik.qp.weight: expected only the constants"),
+        ({"regularization": "r"}, "ik.qp.regularization: expected only the constants"),
+        (
+            {"solver": "nosuch"},
+            "ik.qp.solver: expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend",
+        ),
+    ],
+)
+def test_bad_qp_options_name_their_key(options, message, scara):
+    with pytest.raises(WorkbenchError, match=message.replace(".", r"\.").replace("(", r"\(").replace(")", r"\)")):
+        read_run(Table({"resolver": "qp", "qp": options}, "p.toml", "ik"), scara)
+
+
+def test_unknown_names_list_the_known_ones():
+    with pytest.raises(WorkbenchError, match="expected one of planar, position, position_yaw, pose, got 'roll'") as exc:
+        TaskSpace.named("roll")
+    assert exc.value.key == "task"
+    import qpsolvers
+
+    with pytest.raises(WorkbenchError, match=", ".join(qpsolvers.available_solvers)) as exc:
+        QP(solver="nosuch")
+    assert exc.value.key == "qp.solver"
+    with pytest.raises(
+        WorkbenchError, match=r"\(daqp, highs, ipqp, osqp, piqp, proxqp, qpoases, qrqp, superscs\), got 'casadi:nosuch'"
+    ):
+        QP(solver="casadi:nosuch")
+
+
+def test_build_ik_defaults_to_the_robots_limits_and_has_no_equality_when_weighted(planar3r, planar_task):
+    q, dq, ref = np.array([0.2, 0.9, -0.7]), np.zeros(3), planar_task.reference()[10]
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(mode="weighted"))
+    p = build_ik(planar3r, scheme, q, dq, ref, 1e-3)
+    q_ = build_ik(planar3r, scheme, q, dq, ref, 1e-3, planar3r.limits)
+    assert p.A is None and p.b is None
+    assert np.array_equal(p.lb, q_.lb) and np.array_equal(p.ub, q_.ub)
+    L = planar3r.limits
+    expected_ub = np.minimum(L.dq_max, 0.5 * (L.q_max - q) / 1e-3)
+    assert np.allclose(p.ub, expected_ub) and np.allclose(p.lb, np.maximum(-L.dq_max, 0.5 * (L.q_min - q) / 1e-3))
+    eq = build_ik(planar3r, replace(scheme, resolver=QP()), q, dq, ref, 1e-3)
+    assert eq.A.shape == (2, 3) and np.allclose(eq.A, XY.jacobian(planar3r.jacobian(q)))
+
+
+def test_variable_dls_with_no_threshold_is_the_fixed_damping(scara, stairway_task):
+    task = stairway_task.until(0.5)
+    q0 = scara.analytic_ik.point(task.p[0], task.phi[0], 1) + [0.01, 0.0, 0.0, 0.0]
+    fixed = solve_clik(scara, task, Scheme(resolver=DLS(damping=0.1)), q0)
+    zero = solve_clik(scara, task, Scheme(resolver=DLS(damping=0.1, damping_max=0.5, w_threshold=0.0)), q0)
+    assert np.isfinite(zero.joints.q).all() and np.array_equal(fixed.joints.q, zero.joints.q)
+
+
+def test_weighted_qp_in_the_graph_equals_proxsuite(planar3r, planar_task):
+    task = planar_task.until(0.5)
+    cfg = Scheme(XY, FirstOrder(K=50.0), QP(mode="weighted", weight=100.0), NullSpace(k0=2.0))
+    a = solve_clik(planar3r, task, cfg, PLANAR_Q0)
+    b = solve_clik(
+        planar3r, task, replace(cfg, resolver=QP(mode="weighted", weight=100.0, solver="casadi:daqp")), PLANAR_Q0
+    )
+    assert np.max(np.abs(a.joints.q - b.joints.q)) <= 1e-8
+    assert b.qp_status == {"daqp": task.t.size} and 0 < b.step_us < 1e4
+
+
+def test_an_infeasible_qp_in_the_graph_names_the_state(planar3r, planar_task):
+    limits = replace(planar3r.limits, dq_max=np.array([0.3, 0.3, 0.3]))
+    with pytest.raises(SolverError, match=r"infeasible at t = 0.000 s \(q = \[-0.32, 0.78, 0.9\]\)"):
+        solve_clik(
+            planar3r,
+            planar_task.until(0.1),
+            Scheme(XY, FirstOrder(K=50.0), QP(solver="casadi:daqp")),
+            PLANAR_Q0,
+            limits,
+        )
+
+
+def test_the_diagnosis_is_the_least_norm_rate_against_its_bounds(planar3r, planar_task):
+    """The rate the equality QP wants, J^+ v + (I - J^+ J) z0 written here in numpy, printed with
+    the bounds it breaks, on the lower side."""
+    ref = planar_task.reference()[0]
+    limits = replace(planar3r.limits, dq_max=np.array([0.3, 0.3, 0.3]))
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(), NullSpace(k0=4.0))
+    with pytest.raises(SolverError) as exc:
+        solve_clik(planar3r, planar_task.until(0.1), scheme, PLANAR_Q0, limits)
+    from tests.test_ik import grad_w, task_numbers
+
+    J, e, dx, _, _ = task_numbers(planar3r, XY, PLANAR_Q0, np.zeros(3), ref)
+    Jp = np.linalg.pinv(J)
+    z = Jp @ (dx + 50.0 * e) + (np.eye(3) - Jp @ J) @ (4.0 * grad_w(planar3r, XY, PLANAR_Q0))
+    j = int(np.argmax(np.abs(z) - 0.3))
+    assert z[j] < -0.3  # the lower bound is the broken one
+    assert f"joint q{j + 1} needs the rate {z[j]:.4g} outside [-0.3, 0.3], set by its velocity limit" in str(exc.value)
+
+
+def test_a_second_order_diagnosis_speaks_of_accelerations(planar3r, planar_task):
+    limits = replace(planar3r.limits, ddq_max=np.array([0.01, 0.01, 0.01]))
+    scheme = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), QP())
+    with pytest.raises(SolverError, match=r"needs the acceleration .* set by its acceleration limit"):
+        solve_clik(planar3r, planar_task.until(0.1), scheme, PLANAR_Q0, limits)
+
+
+def test_a_conic_plugin_keeps_an_active_lower_bound():
+    import casadi as ca
+
+    from workbench.ocp.qp import conic_solution
+
+    H, g = np.eye(2), np.array([1.0, -1.0])  # unconstrained minimum (-1, 1)
+    syms = [
+        ca.MX.sym("H", 2, 2),
+        ca.MX.sym("g", 2),
+        ca.MX.sym("A", 0, 2),
+        ca.MX.sym("b", 0),
+        ca.MX.sym("l", 2),
+        ca.MX.sym("u", 2),
+    ]
+    for plugin in ("daqp", "proxqp"):
+        f = ca.Function("qp", syms, [conic_solution(syms, plugin, 1e-10)])
+        z = np.array(f(H, g, np.zeros((0, 2)), np.zeros(0), [-0.5, -5.0], [5.0, 0.5])).ravel()
+        assert np.allclose(z, [-0.5, 0.5], atol=1e-8), plugin
+
+
+def test_the_offline_nlp_starts_from_q0_without_a_guess_and_keeps_its_limits(scara, stairway_task, capfd):
+    task = stairway_task.until(2.0).every(50)
+    q0 = scara.analytic_ik.point(task.p[0], task.phi[0], 1)
+    r = solve_offline_ik(scara, task, Scheme(), q0)
+    assert np.abs(r.errors[:, :4]).max() < 1e-8
+    assert capfd.readouterr().out == ""  # IPOPT stays quiet
+    lim = 0.5 * (q0[1] + r.joints.q[:, 1].max())  # halfway along the elbow's travel
+    assert r.joints.q[:, 1].max() > q0[1] + 0.02, r.joints.q[:, 1].max() - q0[1]
+    tight = replace(scara.limits, q_max=np.array([10.0, lim, 1.0, 10.0]))
+    held = solve_offline_ik(scara, task, Scheme(), q0, tight)
+    assert held.joints.q[:, 1].max() <= lim + 1e-8
+    assert np.abs(held.errors[:, :3]).max() > 1e-3  # the limit costs tracking
+
+
+def test_offline_ik_refuses_too_few_samples_and_too_many_components(scara, planar3r, stairway_task, planar_task):
+    with pytest.raises(WorkbenchError, match="100 leaves fewer than 3 of the 101 samples") as exc:
+        OfflineIK(stride=100).solve(scara, stairway_task.until(0.1), Scheme(), np.zeros(4))
+    assert exc.value.key == "offline.stride"
+    with pytest.raises(WorkbenchError, match="4 components for 3 joints") as exc:
+        solve_offline_ik(planar3r, planar_task.until(0.1), Scheme(TaskSpace(("x", "y", "z", "phi"))), PLANAR_Q0)
+    assert exc.value.key == "task"
+
+
+def test_offline_ik_uses_its_limits_in_the_warm_start_and_the_nlp(planar3r, planar_task):
+    """OfflineIK.solve hands its limits on: the joint stays under q_max in the result."""
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    r = OfflineIK(stride=20).solve(planar3r, planar_task, Scheme(XY, FirstOrder(K=50.0), Pinv()), PLANAR_Q0, limits)
+    assert r.joints.q[:, 2].max() <= 1.1 + 1e-8 and r.joints.t.size == len(range(0, planar_task.t.size, 20))
+    assert np.abs(r.errors[:, :2]).max() < 1e-5
