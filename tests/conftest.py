@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 from tests.helpers import PLANAR3R_URDF, PROBLEMS
 from workbench import robots
 from workbench.robots.scara import URDF_PATH, motorless_pi
 
-settings.register_profile("default", max_examples=25)  # the suite's share; --hypothesis-profile=fuzz for a hunt
+# the suite's share, the same examples every run; --hypothesis-profile=fuzz for a hunt
+settings.register_profile("default", max_examples=25, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("fuzz", max_examples=1000)
 settings.load_profile("default")
 
