@@ -214,7 +214,8 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     path = tmp_path / "stairway.toml"
     path.write_text(
         STAIRWAY.replace(
-            "[plan.time_optimal]", "[plan.limits]\nddq_max = [1e-6, 1e-6, 1e-6, 1e-6]\n\n[plan.time_optimal]\nmax_iter = 30"
+            "[plan.time_optimal]",
+            "[plan.limits]\nddq_max = [1e-6, 1e-6, 1e-6, 1e-6]\n\n[plan.time_optimal]\nmax_iter = 30",
         ).replace("samples_per_phase = 12", "samples_per_phase = 2")
     )
     rc, _, err = run(["solve", path, "--out", tmp_path / "out"], capsys)
