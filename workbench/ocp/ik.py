@@ -102,11 +102,14 @@ def log_layout(n: int) -> Layout:
     return Layout(q=n, dq=n, ddq=n, e=len(ERRORS), w=1)
 
 
-def _terms(robot: Robot, scheme: Scheme, x: ca.SX, u: ca.SX) -> tuple[TaskState, ca.SX, ca.SX, ca.SX]:
+def _step_terms(robot: Robot, scheme: Scheme) -> tuple[ca.SX, ca.SX, TaskState, ca.SX, ca.SX, ca.SX]:
+    """Symbols of one step, the state [q; dq] and the reference, and what the law makes of
+    them: (x, u, task state, feed-forward, feedback, preferred motion)."""
     n = robot.n
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
     s = task_state(robot, scheme.task, x[:n], x[n:], REFERENCE.split(u))
     ff, fb = scheme.law.command(s)
-    return s, ff, fb, scheme.null_space.preferred(s, scheme.order)
+    return x, u, s, ff, fb, scheme.null_space.preferred(s, scheme.order)
 
 
 def _log(q, dq, z, order: int, s_errors, s_w) -> ca.SX:
@@ -119,9 +122,7 @@ def _log(q, dq, z, order: int, s_errors, s_w) -> ca.SX:
 def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler | None = None) -> ca.Function:
     """(state [q; dq], reference) -> (next state, log row) of a closed-form resolver."""
     integrator = integrator or Euler()
-    n = robot.n
-    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
-    s, ff, fb, z0 = _terms(robot, scheme, x, u)
+    x, u, s, ff, fb, z0 = _step_terms(robot, scheme)
     z = scheme.resolver.closed_form(s, ff, fb, z0)
     if z is None:
         raise WorkbenchError(f"{scheme.resolver.name!r} has no closed form", "resolver")
@@ -132,14 +133,12 @@ def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler 
 
 def qp_problem(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> tuple[ca.SX, ca.SX, qpmod.QPTerms, ca.SX]:
     """The symbolic QP of one step: (x, u, assembled terms, extra log [errors, w])."""
-    n = robot.n
-    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
-    s, ff, fb, z0 = _terms(robot, scheme, x, u)
+    x, u, s, ff, fb, z0 = _step_terms(robot, scheme)
     terms = scheme.resolver.contributions(s, ff, fb, z0)
     if terms is None:
         raise WorkbenchError(f"{scheme.resolver.name!r} has no QP form", "resolver")
     bounds = [b for b in (lim.bounds(s.q, s.dq, dt, scheme.order) for lim in limits) if b is not None]
-    return x, u, qpmod.assemble([*terms, *bounds], n), ca.vertcat(s.errors, s.w)
+    return x, u, qpmod.assemble([*terms, *bounds], robot.n), ca.vertcat(s.errors, s.w)
 
 
 def qp_function(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> ca.Function:

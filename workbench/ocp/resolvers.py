@@ -61,7 +61,13 @@ class Resolver:
     def read(cls, t, base: Resolver | None) -> Resolver:
         """This resolver from its options table ``t`` (None without one); ``base`` is the
         main run's resolver, whose options a comparison inherits when it is of this class."""
-        return cls()
+        b = base if isinstance(base, cls) else cls()
+        return b if t is None else cls(**cls.read_options(t, b))
+
+    @classmethod
+    def read_options(cls, t, base: Resolver) -> dict:
+        """The options in table ``t``, with ``base``'s values as defaults."""
+        return {}
 
 
 @RESOLVERS.register
@@ -130,15 +136,12 @@ class DLS(Resolver):
         return [least_squares(s.J, ff + fb), Objective(self.lambda2(s) * ca.SX.eye(n), ca.SX.zeros(n))]
 
     @classmethod
-    def read(cls, t, base):
-        b = base if isinstance(base, cls) else cls()
-        if t is None:
-            return b
-        return cls(
-            damping=t.number("damping", b.damping, min=0.0),
-            damping_max=t.number("damping_max", b.damping_max, min=0.0),
-            w_threshold=t.number("w_threshold", b.w_threshold, min=0.0),
-        )
+    def read_options(cls, t, b):
+        return {
+            "damping": t.number("damping", b.damping, min=0.0),
+            "damping_max": t.number("damping_max", b.damping_max, min=0.0),
+            "w_threshold": t.number("w_threshold", b.w_threshold, min=0.0),
+        }
 
 
 @RESOLVERS.register
@@ -186,14 +189,11 @@ class QP(Resolver):
         return [least_squares(s.J, ff + fb, self.weight), regularization(z0, n, self.regularization)]
 
     @classmethod
-    def read(cls, t, base):
-        b = base if isinstance(base, cls) else cls()
-        if t is None:
-            return b
-        return cls(
-            mode=t.string("mode", b.mode, choices=("equality", "weighted")),
-            position_gain=t.number("position_gain", b.position_gain, min=0.0, max=1.0, strict_min=True),
-            weight=t.number("weight", b.weight, min=0.0, strict_min=True),
-            regularization=t.number("regularization", b.regularization, min=0.0, strict_min=True),
-            solver=t.string("solver", b.solver),
-        )
+    def read_options(cls, t, b):
+        return {
+            "mode": t.string("mode", b.mode, choices=("equality", "weighted")),
+            "position_gain": t.number("position_gain", b.position_gain, min=0.0, max=1.0, strict_min=True),
+            "weight": t.number("weight", b.weight, min=0.0, strict_min=True),
+            "regularization": t.number("regularization", b.regularization, min=0.0, strict_min=True),
+            "solver": t.string("solver", b.solver),
+        }
