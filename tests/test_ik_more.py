@@ -13,6 +13,7 @@ from workbench.ocp.ik_offline import OfflineIK, solve_offline_ik
 from workbench.ocp.laws import FirstOrder, NullSpace, SecondOrder
 from workbench.ocp.resolvers import DLS, QP, Pinv
 from workbench.problem import Table
+from workbench.robots import Limits
 from workbench.stages.ik import read_run
 from workbench.tasks import TaskSpace
 
@@ -40,10 +41,11 @@ def test_qp_options_are_read_inherited_and_overridden(scara):
     "options, message",
     [
         ({"mode": "soft"}, "ik.qp.mode: expected one of 'equality', 'weighted'"),
-        ({"position_gain": 1.5}, "ik.qp.position_gain: expected a number"),
-        ({"position_gain": 0}, "ik.qp.position_gain: expected a number"),
-        ({"weight": 0}, "ik.qp.weight: expected a number > 0"),
-        ({"regularization": -1}, "ik.qp.regularization: expected a number > 0"),
+        ({"position_gain": 1.5}, "ik.qp.position_gain: expected a number in (0, 1], got 1.5"),
+        ({"position_gain": 0}, "ik.qp.position_gain: expected a number in (0, 1], got 0"),
+        ({"weight": 0}, "ik.qp.weight: expected a number > 0, got 0"),
+        ({"regularization": -1}, "ik.qp.regularization: expected a number > 0, got -1"),
+        ({"mode": 3}, "ik.qp.mode: expected a string, got 3"),
         ({"weight": "w"}, "ik.qp.weight: expected only the constants"),
         ({"regularization": "r"}, "ik.qp.regularization: expected only the constants"),
         (
@@ -191,3 +193,92 @@ def test_offline_ik_uses_its_limits_in_the_warm_start_and_the_nlp(planar3r, plan
     r = OfflineIK(stride=20).solve(planar3r, planar_task, Scheme(XY, FirstOrder(K=50.0), Pinv()), PLANAR_Q0, limits)
     assert r.joints.q[:, 2].max() <= 1.1 + 1e-8 and r.joints.t.size == len(range(0, planar_task.t.size, 20))
     assert np.abs(r.errors[:, :2]).max() < 1e-5
+
+
+def test_the_qp_assembles_every_contribution():
+    """Objectives add up, equalities stack, bounds intersect (two of each here)."""
+    import casadi as ca
+
+    from workbench.ocp.qp import Bounds, Equality, Objective, assemble
+
+    I2 = ca.SX.eye(2)
+    terms = [
+        Objective(2 * I2, ca.SX([1.0, 0.0])),
+        Equality(ca.SX([[1.0, 0.0]]), ca.SX([0.5])),
+        Objective(I2, ca.SX([0.0, -3.0])),
+        Equality(ca.SX([[0.0, 2.0]]), ca.SX([1.0])),
+        Bounds(ca.SX([-1.0, -2.0]), ca.SX([1.0, 4.0]), "a"),
+        Bounds(ca.SX([-3.0, 0.0]), ca.SX([0.5, 5.0]), "b"),
+    ]
+    qp = assemble(terms, 2)
+    H, g, A, b, lb, ub = (np.array(ca.DM(ca.evalf(v))) for v in (qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub))
+    assert np.array_equal(H, 3 * np.eye(2)) and np.array_equal(g.ravel(), [1.0, -3.0])
+    assert np.array_equal(A, [[1.0, 0.0], [0.0, 2.0]]) and np.array_equal(b.ravel(), [0.5, 1.0])
+    assert np.array_equal(lb.ravel(), [-1.0, 0.0]) and np.array_equal(ub.ravel(), [0.5, 4.0])
+    assert [c.name for c in qp.bounds] == ["a", "b"] and qp.n_eq == 2
+    with pytest.raises(TypeError, match="not a QP contribution: str"):
+        assemble(["H"], 2)
+
+
+def test_the_weighted_regularization_weight_counts(planar3r, planar_task):
+    from tests.test_ik import grad_w, task_numbers
+
+    q, ref = np.array([0.2, 0.9, -0.7]), planar_task.reference()[200]
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(mode="weighted", weight=30.0, regularization=2.5), NullSpace(k0=3.0))
+    import qpsolvers
+
+    wide = Limits(np.full(3, -10.0), np.full(3, 10.0), np.full(3, 1e3), np.full(3, 1e4), np.full(3, 1e3))
+    problem = build_ik(planar3r, scheme, q, np.zeros(3), ref, 1e-3, wide)
+    z = qpsolvers.solve_problem(problem, solver="proxqp", eps_abs=1e-12, eps_rel=0).x
+    J, e, dx, _, _ = task_numbers(planar3r, XY, q, np.zeros(3), ref)
+    z0 = 3.0 * grad_w(planar3r, XY, q)
+    expected = np.linalg.solve(30.0 * J.T @ J + 2.5 * np.eye(3), 30.0 * J.T @ (dx + 50.0 * e) + 2.5 * z0)
+    assert np.allclose(z, expected, atol=1e-7)
+
+
+def test_the_position_gain_sets_how_a_joint_approaches_its_limit(planar3r, planar_task):
+    """On the position bound the remaining distance shrinks by (1 - gain) per step."""
+    limits = replace(planar3r.limits, q_max=np.array([3.0, 2.8, 1.1]))
+    for gain in (0.5, 0.2):
+        cfg = Scheme(XY, FirstOrder(K=50.0), QP(position_gain=gain), NullSpace(k0=5.0))
+        r = solve_clik(planar3r, planar_task, cfg, PLANAR_Q0, limits)
+        d = 1.1 - r.joints.q[:, 2]
+        on = (np.abs(r.joints.dq[:, 2] - gain * d / 1e-3) < 1e-7) & (d > 1e-5)
+        k = int(np.argmax(on))
+        assert on.sum() >= 3 and d[k + 1] == pytest.approx((1 - gain) * d[k], rel=1e-4)
+
+
+def test_the_proxsuite_loop_keeps_an_active_lower_bound(planar3r, planar_task):
+    """The warm proxsuite problem updates its lower bounds too: a q_min that binds holds."""
+    cfg = Scheme(XY, FirstOrder(K=50.0), Pinv(), NullSpace(k0=5.0))
+    free = solve_clik(planar3r, planar_task, cfg, PLANAR_Q0)
+    j = int(np.argmin(free.joints.q.min(axis=0) - planar3r.limits.q_min))
+    lo = 0.5 * (free.joints.q[:, j].min() + free.joints.q[0, j])
+    limits = replace(planar3r.limits, q_min=np.where(np.arange(3) == j, lo, planar3r.limits.q_min))
+    r = solve_clik(planar3r, planar_task, replace(cfg, resolver=QP()), PLANAR_Q0, limits)
+    ref = solve_clik(planar3r, planar_task, replace(cfg, resolver=QP(solver="proxqp")), PLANAR_Q0, limits)
+    assert free.joints.q[:, j].min() < lo - 0.05 and r.joints.q[:, j].min() >= lo - 1e-9
+    assert np.max(np.abs(r.joints.q - ref.joints.q)) <= 1e-7
+
+
+def test_step_times_are_microseconds_per_step(planar3r, planar_task):
+    task = planar_task.until(1.0)
+    for resolver in (Pinv(), QP(), QP(solver="casadi:daqp")):
+        r = solve_clik(planar3r, task, Scheme(XY, FirstOrder(K=50.0), resolver), PLANAR_Q0)
+        assert 0.05 < r.step_us < 5000, (resolver, r.step_us)
+
+
+def test_a_constant_hessian_is_found_and_a_changing_one_too(planar3r):
+    from workbench.ocp.ik import hessian_is_constant, qp_function
+    from workbench.ocp.limits import joint_limits
+
+    lims = joint_limits(planar3r.limits)
+    assert hessian_is_constant(qp_function(planar3r, Scheme(XY, FirstOrder(), QP()), 1e-3, lims))
+    assert not hessian_is_constant(qp_function(planar3r, Scheme(XY, FirstOrder(), QP(mode="weighted")), 1e-3, lims))
+
+
+def test_plugins_that_solve_no_qps_are_refused():
+    for name in ("casadi:clp", "casadi:cbc", "casadi:nlpsol", "casadi:cplex", "casadi:../x"):
+        with pytest.raises(WorkbenchError, match="expected a CasADi conic plugin") as exc:
+            QP(solver=name)
+        assert exc.value.key == "qp.solver"

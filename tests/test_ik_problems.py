@@ -353,9 +353,10 @@ def test_a_comparison_inherits_the_options_of_its_resolver_and_overrides_what_it
     ],
 )
 def test_bad_dls_options_name_their_key(options, message, scara):
-    from workbench.errors import ProblemError
+    from workbench.errors import WorkbenchError
     from workbench.problem import Table
     from workbench.stages.ik import read_run
 
-    with pytest.raises(ProblemError, match=message.replace(".", r"\.")):
+    with pytest.raises(WorkbenchError, match=message.replace(".", r"\.")) as exc:
         read_run(Table({"resolver": "dls", "dls": options}, "p.toml", "ik"), scara)
+    assert exc.value.file == "p.toml"

@@ -66,7 +66,8 @@ class Resolver:
 
     @classmethod
     def read_options(cls, t, base: Resolver) -> dict:
-        """The options in table ``t``, with ``base``'s values as defaults."""
+        """The options in table ``t``, with ``base``'s values as defaults (their values are
+        checked where the resolver is built, in ``__post_init__``)."""
         return {}
 
 
@@ -137,11 +138,7 @@ class DLS(Resolver):
 
     @classmethod
     def read_options(cls, t, b):
-        return {
-            "damping": t.number("damping", b.damping, min=0.0),
-            "damping_max": t.number("damping_max", b.damping_max, min=0.0),
-            "w_threshold": t.number("w_threshold", b.w_threshold, min=0.0),
-        }
+        return {key: t.number(key, getattr(b, key)) for key in ("damping", "damping_max", "w_threshold")}
 
 
 @RESOLVERS.register
@@ -190,10 +187,5 @@ class QP(Resolver):
 
     @classmethod
     def read_options(cls, t, b):
-        return {
-            "mode": t.string("mode", b.mode, choices=("equality", "weighted")),
-            "position_gain": t.number("position_gain", b.position_gain, min=0.0, max=1.0, strict_min=True),
-            "weight": t.number("weight", b.weight, min=0.0, strict_min=True),
-            "regularization": t.number("regularization", b.regularization, min=0.0, strict_min=True),
-            "solver": t.string("solver", b.solver),
-        }
+        numbers = {key: t.number(key, getattr(b, key)) for key in ("position_gain", "weight", "regularization")}
+        return {"mode": t.string("mode", b.mode), "solver": t.string("solver", b.solver), **numbers}
