@@ -109,14 +109,10 @@ def test_weighted_qp_in_the_graph_equals_proxsuite(planar3r, planar_task):
 
 def test_an_infeasible_qp_in_the_graph_names_the_state(planar3r, planar_task):
     limits = replace(planar3r.limits, dq_max=np.array([0.3, 0.3, 0.3]))
+    q0 = PLANAR_Q0 + [1.23456e-5, 0.0, 0.0]  # printed to 4 decimals
+    scheme = Scheme(XY, FirstOrder(K=50.0), QP(solver="casadi:daqp"))
     with pytest.raises(SolverError, match=r"infeasible at t = 0.000 s \(q = \[-0.32, 0.78, 0.9\]\)"):
-        solve_clik(
-            planar3r,
-            planar_task.until(0.1),
-            Scheme(XY, FirstOrder(K=50.0), QP(solver="casadi:daqp")),
-            PLANAR_Q0,
-            limits,
-        )
+        solve_clik(planar3r, planar_task.until(0.1), scheme, q0, limits)
 
 
 def test_the_diagnosis_is_the_least_norm_rate_against_its_bounds(planar3r, planar_task):
@@ -135,6 +131,10 @@ def test_the_diagnosis_is_the_least_norm_rate_against_its_bounds(planar3r, plana
     j = int(np.argmax(np.abs(z) - 0.3))
     assert z[j] < -0.3  # the lower bound is the broken one
     assert f"joint q{j + 1} needs the rate {z[j]:.4g} outside [-0.3, 0.3], set by its velocity limit" in str(exc.value)
+    # with the upper bound of that joint set by its position limit, the lower one still names the velocity
+    q_max = np.where(np.arange(3) == j, PLANAR_Q0 + 1e-5, planar3r.limits.q_max)
+    with pytest.raises(SolverError, match=f"joint q{j + 1} needs the rate .* set by its velocity limit"):
+        solve_clik(planar3r, planar_task.until(0.1), scheme, PLANAR_Q0, replace(limits, q_max=q_max))
 
 
 def test_a_second_order_diagnosis_speaks_of_accelerations(planar3r, planar_task):

@@ -110,10 +110,11 @@ def test_configurations_of_a_urdf_arm_give_the_measures_recomputed_here(tmp_path
     Q = np.array([[0.1, 0.8, -0.5], [0.4, 1.5, 0.7]])
     summary, out = solve_text(
         tmp_path,
-        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\nconfigurations = {Q.tolist()}\ntasks = ["planar"]\n',
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\nconfigurations = {Q.tolist()}\n'
+        'tasks = ["planar", "position"]\n',
     )
     m = summary["manipulability"]
-    assert m["tasks"] == ["planar"] and m["task_rows"] == {"planar": [0, 1]}
+    assert m["tasks"] == ["planar", "position"] and m["task_rows"] == {"planar": [0, 1], "position": [0, 1, 2]}
     header = (out / "manipulability.csv").read_text().splitlines()[0].split(",")
     assert header == ["task_index", "point", "x", "y", "z", "w", "sigma_ratio", "sigma_max", "sigma_min"]
     csv = np.loadtxt(out / "manipulability.csv", delimiter=",", skiprows=1)
@@ -135,6 +136,17 @@ def test_configurations_of_a_urdf_arm_give_the_measures_recomputed_here(tmp_path
         B, g = planar3r.mass_matrix(q), planar3r.gravity(q)
         assert planar["dynamic"]["center"] == pytest.approx((-J @ np.linalg.solve(B, g)).tolist(), abs=1e-12)
         assert np.allclose(csv[k], [0, k, *planar3r.fk(q)[:3, 3], planar["w"], s[1] / s[0], s[0], s[1]], atol=1e-9)
+        s3 = np.linalg.svd(planar3r.jacobian(q)[:3], compute_uv=False)  # z cannot move: singular
+        assert np.allclose(csv[len(Q) + k], [1, k, *planar3r.fk(q)[:3, 3], 0.0, 0.0, s3[0], 0.0], atol=1e-9)
+        assert point["position"]["singular"] and point["position"]["force"]["semi_axes"][-1] is None
+
+
+def test_positions_take_the_elbow_up_and_no_yaw_by_default(tmp_path, scara):
+    summary, _ = solve_text(tmp_path, "[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n")
+    q = np.array(summary["manipulability"]["points"][0]["q"])
+    T = scara.fk(q)
+    assert q[1] > 0 and np.arctan2(T[1, 0], T[0, 0]) == pytest.approx(0.0, abs=1e-12)
+    assert summary["manipulability"]["tasks"] == ["planar", "position", "position_yaw"]
 
 
 def test_positions_with_the_elbow_down_and_a_yaw(tmp_path, scara):
