@@ -55,7 +55,9 @@ def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
 
 def test_list_and_version(capsys):
     rc, out, _ = run(["list"], capsys)
-    assert rc == 0 and "manipulability.toml" in out and "Fig. 2" in out
+    lines = out.splitlines()
+    assert rc == 0 and str(PROBLEMS) in lines[0] and len(lines) == 1 + len(list(PROBLEMS.glob("*.toml")))
+    assert any(line.split()[0] == "manipulability" and "Fig. 2" in line for line in lines[1:])
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and __version__ in capsys.readouterr().out
@@ -235,6 +237,13 @@ def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped)
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
     assert (out / "plan.csv").exists() or "plan" not in summary
+
+
+def test_a_closed_pipe_is_no_traceback():
+    proc = subprocess.run(
+        f"{sys.executable} -m workbench.cli list | head -1", shell=True, capture_output=True, text=True, check=False
+    )
+    assert proc.stdout.startswith("shipped problems") and "Traceback" not in proc.stderr
 
 
 def test_help_is_plain_text(capsys):

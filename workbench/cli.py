@@ -7,6 +7,7 @@ on stderr and exit with status 2; a traceback means a bug in the workbench.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -49,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "list":
+            print(f"shipped problems in {PROBLEMS} (workbench solve NAME):")
             for path, text in shipped_problems():
-                rel = Path(path).relative_to(Path.cwd()) if Path(path).is_relative_to(Path.cwd()) else Path(path)
-                print(f"{str(rel):40s} {text}")
+                print(f"  {Path(path).stem:28s} {text}")
             return 0
         from .solve import solve
 
@@ -67,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("workbench: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (workbench list | head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":
