@@ -321,7 +321,7 @@ def test_limit_bounds_are_the_closed_forms():
     assert np.allclose(lo, 0.5 * (q_min - q) / dt) and np.allclose(hi, 0.5 * (q_max - q) / dt)
     assert np.all(q + dt * hi <= q_max) and np.all(q + dt * lo >= q_min)
     lo, hi = bounds_at(PositionLimit(q_min, q_max, 0.5), q, dq, dt, 2)
-    assert np.allclose(hi, 0.5 * (q_max - q - dt * dq) / dt**2)
+    assert np.allclose(hi, 0.5 * (q_max - q - dt * dq) / dt**2) and np.allclose(lo, 0.5 * (q_min - q - dt * dq) / dt**2)
     lo, hi = bounds_at(VelocityLimit(dq_max), q, dq, dt, 1)
     assert np.allclose(lo, -dq_max) and np.allclose(hi, dq_max)
     lo, hi = bounds_at(VelocityLimit(dq_max), q, dq, dt, 2)

@@ -137,6 +137,20 @@ def test_the_diagnosis_is_the_least_norm_rate_against_its_bounds(planar3r, plana
         solve_clik(planar3r, planar_task.until(0.1), scheme, PLANAR_Q0, replace(limits, q_max=q_max))
 
 
+def test_a_second_order_velocity_limit_is_named_in_the_diagnosis(planar3r, planar_task):
+    limits = replace(planar3r.limits, dq_max=np.array([1e-4, 1e-4, 1e-4]))
+    scheme = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), QP())
+    with pytest.raises(SolverError, match=r"needs the acceleration .* set by its velocity limit"):
+        solve_clik(planar3r, planar_task.until(0.1), scheme, PLANAR_Q0, limits)
+
+
+def test_a_stride_that_leaves_three_samples_is_enough(scara, stairway_task):
+    task = stairway_task.until(0.02)  # 21 samples, stride 10: samples 0, 10, 20
+    q0 = scara.analytic_ik.point(task.p[0], task.phi[0], 1)
+    r = OfflineIK(stride=10).solve(scara, task, Scheme(), q0)
+    assert r.joints.t.tolist() == pytest.approx([0.0, 0.01, 0.02])
+
+
 def test_a_second_order_diagnosis_speaks_of_accelerations(planar3r, planar_task):
     limits = replace(planar3r.limits, ddq_max=np.array([0.01, 0.01, 0.01]))
     scheme = Scheme(XY, SecondOrder(K_P=400.0, K_D=40.0), QP())

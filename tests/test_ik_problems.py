@@ -90,7 +90,9 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
     """A joint path whose position error is exp(-t) along x and whose yaw error is 0.1 sin t:
     the metrics are the closed forms of those, window from 1 s included."""
     from workbench.ocp.ik import IKResult, Scheme
+    from workbench.ocp.resolvers import Pinv
     from workbench.stages.ik import Run, ik_metrics
+    from workbench.tasks import TaskSpace
     from workbench.trajectory import JointTrajectory, TaskTrajectory
 
     t = np.linspace(0.0, 3.0, 3001)
@@ -105,17 +107,42 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
     dq = np.gradient(q, t, axis=0)
     joints = JointTrajectory(t=t, q=q, dq=dq, ddq=0 * q)
     result = IKResult(Scheme(), joints, np.zeros((t.size, 7)), 0.25 * np.abs(np.sin(q[:, 1])), 1.0, {})
-    limits = replace(scara.limits, q_max=np.array([0.4, 3.0, 1.0, 3.0]))
+    limits = replace(scara.limits, q_max=np.array([0.4, 3.0, 1.0, 3.0]), q_min=np.array([-3.0, 1.02, 0.0, -3.0]))
     m = ik_metrics(scara, Run("synthetic", Scheme()), result, limits, task)
+    assert set(m) == {
+        "method", "law", "resolver", "task", "n_steps", "max_position_error_m", "rms_position_error_m",
+        "max_position_error_after_1s_m", "final_position_error_m", "max_orientation_error_rad",
+        "orientation_controlled", "min_w", "min_sigma_ratio", "max_joint_rate", "joint_limit_excess", "qp_status",
+        "step_us", "solve_s", "gain_K",
+    }  # fmt: skip
+    assert (m["method"], m["law"], m["resolver"], m["task"]) == (
+        "synthetic",
+        "first_order",
+        "inverse",
+        ["x", "y", "z", "phi"],
+    )
+    assert m["orientation_controlled"] and m["n_steps"] == 3001
     assert m["max_position_error_m"] == pytest.approx(1.0, abs=1e-12)
     assert m["max_position_error_after_1s_m"] == pytest.approx(np.exp(-1.0), abs=1e-12)
     assert m["final_position_error_m"] == pytest.approx(np.exp(-3.0), abs=1e-12)
     assert m["rms_position_error_m"] == pytest.approx(np.sqrt(np.mean(np.exp(-2 * t))), abs=1e-12)
     assert m["max_orientation_error_rad"] == pytest.approx(0.1, abs=1e-6)
     assert m["min_w"] == pytest.approx(0.25 * np.sin(1.0), abs=1e-12)
-    assert m["joint_limit_excess"] == pytest.approx([0.1, 0.0, 0.0, 0.0], abs=1e-12)
+    assert m["joint_limit_excess"] == pytest.approx([0.1, 0.02, 0.0, 0.0], abs=1e-12)
     assert m["max_joint_rate"] == pytest.approx([0.1, 0.05, 0.0, 0.0], abs=1e-9)
     assert m["gain_K"] == 50.0 and m["solve_s"] == pytest.approx(3001e-6)
+    J = scara.jacobian(q)[:, [0, 1, 2, 5], :]
+    sv = np.linalg.svd(J, compute_uv=False)
+    assert m["min_sigma_ratio"] == pytest.approx((sv[:, -1] / sv[:, 0]).min(), rel=1e-12)
+    # a planar task leaves z out of the position error, and the yaw out of the controlled ones
+    p[:, 2] += 0.5
+    task = replace(task, p=p)
+    xy = ik_metrics(scara, Run("xy", Scheme(TaskSpace(("x", "y")), resolver=Pinv())), result, limits, task)
+    assert xy["max_position_error_m"] == pytest.approx(1.0, abs=1e-12) and not xy["orientation_controlled"]
+    assert xy["resolver"] == "pinv" and xy["task"] == ["x", "y"]
+    rz = ik_metrics(scara, Run("rz", Scheme(TaskSpace(("x", "y", "z", "rz")), resolver=Pinv())), result, limits, task)
+    assert rz["orientation_controlled"] and rz["max_position_error_m"] == pytest.approx(np.hypot(1.0, 0.5))
+    assert rz["max_orientation_error_rad"] == pytest.approx(0.1, abs=1e-6)
 
 
 def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path_factory):
