@@ -150,14 +150,15 @@ def test_too_large_a_gain_oscillates_and_beyond_the_bound_diverges(scara, stairw
         solve_clik(scara, held(stairway_task, 0, 2.0), Scheme(law=FirstOrder(K=2100.0)), scara_q0)
 
 
-def test_the_yaw_error_is_wrapped_so_a_full_turn_of_offset_is_no_error(scara, stairway_task, scara_q0):
-    """theta4 started a full turn plus 0.1 rad away: the error is -0.1 rad, not -2 pi - 0.1."""
+def test_the_yaw_error_is_wrapped_so_a_full_turn_of_the_target_is_no_error(scara, stairway_task, scara_q0):
+    """A target yaw a full turn further (phi_d + 2 pi, the same orientation) moves nothing more."""
     task = held(stairway_task, 0, 0.3)
-    q0 = scara_q0 + np.array([0.0, 0.0, 0.0, 2 * math.pi])
-    r = solve_clik(scara, task, Scheme(law=FirstOrder(K=50.0)), q0)
-    e0 = math.remainder(task.phi[0] - (q0[0] + q0[1] + q0[3]), 2 * math.pi)
-    assert r.errors[0, E["phi"]] == pytest.approx(e0, abs=1e-12) and abs(e0) < 0.2
-    assert r.joints.q[-1, 3] - scara_q0[3] == pytest.approx(2 * math.pi - 0.1, abs=1e-3)
+    turned = replace(task, phi=task.phi + 2 * math.pi)
+    r = solve_clik(scara, task, Scheme(law=FirstOrder(K=50.0)), scara_q0)
+    t = solve_clik(scara, turned, Scheme(law=FirstOrder(K=50.0)), scara_q0)
+    assert abs(r.errors[0, E["phi"]]) == pytest.approx(0.1, abs=1e-9)
+    assert np.allclose(t.errors[:, E["phi"]], r.errors[:, E["phi"]], atol=1e-12)
+    assert np.allclose(t.joints.q, r.joints.q, atol=1e-12)
 
 
 # --- each resolver against its closed form, written again here in numpy ----------------------
