@@ -359,3 +359,78 @@ def test_too_many_samples_are_refused(tmp_path, capsys):
     path.write_text(text)
     assert main(["solve", str(path), "--out", str(tmp_path / "o")]) == 2
     assert "plan.rate: expected a number <= 100000" in capsys.readouterr().err
+
+
+def test_the_plan_summary_echoes_the_file_and_checks_the_nominal_timing(solved, path, scara, stairway_spec):
+    """Keys and values of summary.plan against the problem file and a recomputation here."""
+    out, summary = solved
+    plan = summary["plan"]
+    assert set(plan) == {
+        "nominal_limit_check", "duration", "n_samples", "rate_hz", "elbow", "segments", "points",
+        "via_deviation_m", "limits", "time_optimal",
+    }  # fmt: skip
+    assert plan["rate_hz"] == 1000.0 and plan["elbow"] == "up"
+    assert [p["type"] for p in plan["points"]] == [p.kind for p in path.points]
+    assert [p["advance_percent"] for p in plan["points"]] == pytest.approx([100 * p.advance for p in path.points])
+    assert [p["t"] for p in plan["points"]] == [p.t for p in path.points]
+    assert [p["angle"] for p in plan["points"]] == pytest.approx([p.angle for p in path.points])
+    assert plan["points"][2]["position"] == pytest.approx(path.points[2].p.tolist())
+    L = stairway_spec.limits
+    assert plan["limits"] == {"dq_max": L.dq_max.tolist(), "ddq_max": L.ddq_max.tolist(), "tau_max": L.tau_max.tolist()}
+    assert [s["index"] for s in plan["segments"]] == list(range(1, 10))
+    ruckig = plan["time_optimal"]["methods"]["ruckig"]
+    assert ruckig["jerk_max"] == [100, 150, 50, 300] and ruckig["segments"] == 9
+    joints = np.loadtxt(out / "plan_joints.csv", delimiter=",", skiprows=1)
+    assert (out / "plan_joints.csv").read_text().splitlines()[0] == "t," + ",".join(
+        f"{k}{i}" for k in ("q", "dq", "ddq") for i in range(1, 5)
+    )
+    q, dq, ddq = joints[:, 1:5], joints[:, 5:9], joints[:, 9:13]
+    assert np.allclose(
+        scara.fk(q)[:, :3, 3], np.loadtxt(out / "plan.csv", delimiter=",", skiprows=1)[:, 1:4], atol=1e-8
+    )
+    tau = scara.inverse_dynamics(q, dq, ddq)
+    check = plan["nominal_limit_check"]
+    assert check["max_tau_ratio"] == pytest.approx((np.abs(tau).max(axis=0) / L.tau_max).tolist(), rel=1e-6)
+    assert check["max_dq_ratio"] == pytest.approx((np.abs(dq).max(axis=0) / L.dq_max).tolist(), rel=1e-6)
+
+
+def test_a_urdf_plan_skips_the_joint_motion_and_refuses_retiming(tmp_path, planar3r):
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    text = (PROBLEMS / "planar3r-path.toml").read_text().replace("../robots/planar3r.urdf", str(PLANAR3R_URDF))
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    assert "nominal_limit_check" not in summary["plan"] and "time_optimal" not in summary["plan"]
+    assert not (tmp_path / "out" / "plan_joints.csv").exists()
+    path.write_text(text.replace("time_optimal = { enabled = false }", "time_optimal = { enabled = true }"))
+    with pytest.raises(WorkbenchError, match="plan.time_optimal.enabled: expected false for planar3r"):
+        solve(path, tmp_path / "out2", progress=lambda m: None, plots=False)
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ("rate = 0.5", "plan.rate: expected a number >= 1"),
+        ("rate = 2e5", "plan.rate: expected a number <= 100000"),
+        ("elbow = 'left'", "plan.elbow: expected one of 'up', 'down'"),
+        ("limits = { dq_max = [1, 1, 0, 1] }", "plan.limits.dq_max[2]: expected a number > 0"),
+        ("time_optimal = { enabled = false, margin = 0.6 }", "plan.time_optimal.margin: expected a number <= 0.5"),
+        ("time_optimal = { enabled = false, max_iter = 0 }", "plan.time_optimal.max_iter: expected an integer >= 1"),
+        ("time_optimal = { enabled = false, samples_per_phase = 0 }", "plan.time_optimal.samples_per_phase"),
+    ],
+)
+def test_bad_plan_options_name_their_key(table, message, tmp_path):
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    text = STAIRWAY_SHORT.replace("RATE", "1000").replace("time_optimal = { enabled = false }\n", "")
+    if not table.startswith("time_optimal"):
+        text = text.replace("[plan]\n", "[plan]\ntime_optimal = { enabled = false }\n")
+    text = text.replace("rate = 1000\n", "" if table.startswith("rate") else "rate = 1000\n")
+    path = tmp_path / "p.toml"
+    path.write_text(text.replace("[plan]\n", f"[plan]\n{table}\n"))
+    with pytest.raises(WorkbenchError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
