@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -434,3 +435,27 @@ def test_bad_plan_options_name_their_key(table, message, tmp_path):
     path.write_text(text.replace("[plan]\n", f"[plan]\n{table}\n"))
     with pytest.raises(WorkbenchError, match=message.replace("[", r"\[").replace("]", r"\]")):
         solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+
+
+def test_the_plans_joint_motion_names_ranges_and_singularities(scara):
+    """A joint range left along the path names the joint, the time and the other elbow; a path
+    through the outstretched arm is singular (rates NaN where allowed, an error where not)."""
+    from workbench.ocp.joints import task_to_joints
+
+    ends = [PathPoint(0.0, np.array([0.6, 0.0, 0.5])), PathPoint(2.0, np.array([1.0, 0.0, 0.5]))]
+    path = build_path(ends, [SegmentSpec("line")])
+    task = path.sample(100.0)
+    with pytest.raises(WorkbenchError, match=r"passes a kinematic singularity at t = 2.000 s \(segment 1\)"):
+        task_to_joints(scara, path, task, 1, scara.limits)
+    joints = task_to_joints(scara, path, task, 1, scara.limits, singular_ok=True)
+    assert np.isnan(joints.dq[-1]).all() and np.isfinite(joints.dq[:-1]).all()
+    J = scara.jacobian(joints.q[50])[[0, 1, 2, 5]]
+    assert np.allclose(J @ joints.dq[50], np.concatenate([task.dp[50], [task.dphi[50]]]), atol=1e-12)
+    narrow = replace(scara.limits, q_max=np.array([3.0, 1.0, 1.0, 6.0]))
+    with pytest.raises(
+        WorkbenchError, match=r"joint theta2 = 1.\d+ leaves its range \[.*, 1\] at t = 0.000 s .*try elbow = 'down'"
+    ):
+        task_to_joints(scara, path, task, 1, narrow)
+    low = replace(scara.limits, q_min=np.array([-3.0, -1.0, 0.0, -6.0]))
+    with pytest.raises(WorkbenchError, match="try elbow = 'up'"):
+        task_to_joints(scara, path, task, -1, low)
