@@ -387,3 +387,47 @@ def test_bad_dls_options_name_their_key(options, message, scara):
     with pytest.raises(WorkbenchError, match=message.replace(".", r"\.")) as exc:
         read_run(Table({"resolver": "dls", "dls": options}, "p.toml", "ik"), scara)
     assert exc.value.file == "p.toml"
+
+
+def test_the_start_is_the_closed_form_ik_of_the_first_sample_plus_the_offset(shipped, scara):
+    out, summary = shipped("clik-inverse")
+    q0 = np.array(summary["ik"]["q0"])
+    offset = np.array([0.05, -0.05, 0.02, 0.1])  # q0_offset of clik-inverse.toml
+    plan, _ = read_csv(out / "plan.csv")
+    T = scara.fk(q0 - offset)
+    assert np.allclose(T[:3, 3], [plan["x"][0], plan["y"][0], plan["z"][0]], atol=1e-9)
+    assert np.arctan2(T[1, 0], T[0, 0]) == pytest.approx(plan["phi"][0], abs=1e-9) and q0[1] - offset[1] > 0
+    ik, _ = read_csv(out / "ik.csv")
+    assert np.allclose([ik[f"q{i}"][0] for i in range(1, 5)], q0, atol=1e-9)
+
+
+def test_a_given_start_plus_its_offset_and_the_options_in_the_summary(shipped):
+    _, summary = shipped("qp-limits")
+    s = summary["ik"]
+    assert s["q0"] == pytest.approx([-0.32, 0.78, 0.90])  # q0 of qp-limits.toml, no offset
+    assert (
+        s["k0"] == 5.0 and s["resolver_options"]["position_gain"] == 0.5 and s["resolver_options"]["mode"] == "equality"
+    )
+    assert set(s["compare"]) == {"first_order/pinv"} and "k0" in s["compare"]["first_order/pinv"]
+    assert "resolver_options" not in s["compare"]["first_order/pinv"]
+    _, dls = shipped("dls-singularity")
+    assert dls["ik"]["resolver_options"] == {"damping": 0.0, "damping_max": 0.1, "w_threshold": 0.02}
+    _, off = shipped("ik-offline")
+    assert off["ik"]["resolver_options"] == {"stride": 10, "smoothness": 1e-10, "max_iter": 200}
+
+
+def test_an_offset_adds_to_a_given_start(tmp_path_factory):
+    text = (PROBLEMS / "qp-limits.toml").read_text()
+    text = text.replace('from = "planar3r-path.toml"', f'from = "{PROBLEMS / "planar3r-path.toml"}"')
+    text = text.replace("q0 = [-0.32, 0.78, 0.90]", "q0 = [-0.32, 0.78, 0.90]\nq0_offset = [0.01, 0.0, -0.02]")
+    _, summary = solved(tmp_path_factory, "offset", text=text)
+    assert summary["ik"]["q0"] == pytest.approx([-0.31, 0.78, 0.88])
+
+
+def test_each_run_reports_its_progress(tmp_path):
+    from workbench.solve import solve
+
+    lines = []
+    solve(PROBLEMS / "clik-inverse.toml", tmp_path / "o", progress=lines.append, plots=False)
+    assert "ik: first_order/inverse" in lines and "ik: first_order/transpose" in lines
+    assert lines[-1].startswith("wrote ") and any(line.startswith("ik: done in ") for line in lines)
