@@ -1,0 +1,18 @@
+"""The README's Python examples run as written (one namespace, in order)."""
+
+from __future__ import annotations
+
+import re
+
+from tests.helpers import ROOT
+
+
+def test_the_readme_python_blocks_run():
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    assert len(blocks) >= 2
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 (our own README)
+    result, task = namespace["result"], namespace["task"]
+    assert result.joints.q.shape == (task.t.size, 4) and abs(result.errors[-1, :3]).max() < 1e-3
+    assert namespace["problem"].A.shape == (4, 4)
