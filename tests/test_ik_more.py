@@ -296,3 +296,21 @@ def test_plugins_that_solve_no_qps_are_refused():
         with pytest.raises(WorkbenchError, match="expected a CasADi conic plugin") as exc:
             QP(solver=name)
         assert exc.value.key == "qp.solver"
+
+
+def test_the_offline_result_holds_every_error_w_and_rates_by_central_differences(scara, stairway_task):
+    task = stairway_task.until(1.0).every(20)
+    q0 = scara.analytic_ik.point(task.p[0], task.phi[0], 1)
+    r = solve_offline_ik(scara, task, Scheme(), q0)
+    assert r.errors.shape == (task.t.size, 7) and r.w.shape == (task.t.size,)
+    assert np.allclose(r.w, 0.25 * np.abs(np.sin(r.joints.q[:, 1])), atol=1e-12)
+    dq = np.gradient(r.joints.q, task.t, axis=0)
+    assert np.allclose(r.joints.dq, dq, atol=1e-12) and np.allclose(r.joints.ddq, np.gradient(dq, task.t, axis=0))
+    assert list(r.qp_status.values()) == [1] and list(r.qp_status)[0].startswith("Solve")
+    assert 0.1 < r.step_us < 1e6  # IPOPT's time over the samples [us]
+    j = int(np.argmax(q0 - r.joints.q.min(axis=0)))  # the joint that moves down the most
+    assert r.joints.q[:, j].min() < q0[j] - 0.01
+    bound = 0.5 * (q0[j] + r.joints.q[:, j].min())
+    low = replace(scara.limits, q_min=np.where(np.arange(4) == j, bound, scara.limits.q_min))
+    held = solve_offline_ik(scara, task, Scheme(), q0, low)
+    assert held.joints.q[:, j].min() >= bound - 1e-8 and held.joints.q[:, j].min() < bound + 1e-4
