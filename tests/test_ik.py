@@ -262,6 +262,7 @@ def test_qp_without_active_bounds_equals_the_pinv_null_space_closed_form(planar3
     for solver in ("proxqp", "casadi:daqp"):
         other = solve_clik(planar3r, short, replace(cfg, resolver=QP(solver=solver)), PLANAR_Q0)
         assert np.max(np.abs(other.joints.q - ref.joints.q)) <= 1e-8
+        assert np.max(np.abs(other.joints.dq - ref.joints.dq)) <= 1e-8  # the rate applied at each step
 
 
 def test_weighted_qp_without_active_bounds_equals_its_closed_form_along_the_path(planar3r, planar_task):

@@ -314,3 +314,23 @@ def test_the_offline_result_holds_every_error_w_and_rates_by_central_differences
     low = replace(scara.limits, q_min=np.where(np.arange(4) == j, bound, scara.limits.q_min))
     held = solve_offline_ik(scara, task, Scheme(), q0, low)
     assert held.joints.q[:, j].min() >= bound - 1e-8 and held.joints.q[:, j].min() < bound + 1e-4
+
+
+def test_an_infeasibility_later_on_the_path_is_reported_at_its_time(planar3r, planar_task):
+    """Started on the path (no transient), the QP meets a velocity limit only where the path is fast:
+    proxsuite's loop and the in-graph daqp name the same instant."""
+    from workbench.trajectory import TaskTrajectory
+
+    cfg = Scheme(XY, FirstOrder(K=50.0), Pinv())
+    free = solve_clik(planar3r, planar_task, cfg, PLANAR_Q0)
+    k0 = 1000
+    task = TaskTrajectory(**{f: getattr(planar_task, f)[k0:] for f in planar_task.__dataclass_fields__})
+    task = replace(task, t=task.t - task.t[0])
+    limits = replace(planar3r.limits, dq_max=np.full(3, 0.4))
+    assert np.abs(free.joints.dq[k0 + 5 :]).max() > 0.4 > np.abs(free.joints.dq[k0 + 5 : k0 + 500]).max()
+    times = []
+    for solver in ("proxsuite", "casadi:daqp"):
+        with pytest.raises(SolverError, match=r"infeasible at t = (\d+\.\d+) s") as exc:
+            solve_clik(planar3r, task, replace(cfg, resolver=QP(solver=solver)), free.joints.q[k0], limits)
+        times.append(float(str(exc.value).split("t = ")[1].split(" s")[0]))
+    assert times[0] == times[1] and times[0] > 1.0
