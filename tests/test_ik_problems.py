@@ -431,3 +431,96 @@ def test_each_run_reports_its_progress(tmp_path):
     solve(PROBLEMS / "clik-inverse.toml", tmp_path / "o", progress=lines.append, plots=False)
     assert "ik: first_order/inverse" in lines and "ik: first_order/transpose" in lines
     assert lines[-1].startswith("wrote ") and any(line.startswith("ik: done in ") for line in lines)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("limits = { dq_max = [1, 1, 0, 1] }", "ik.limits.dq_max[2]: expected a number > 0, got 0"),
+        ("limits = { ddq_max = [1, 1, -1, 1] }", "ik.limits.ddq_max[2]: expected a number > 0, got -1"),
+        ("limits = { q_min = [0, 0, 0, 0], q_max = [0, 1, 1, 1] }", "ik.limits.q_min: expected values below q_max"),
+        ("limits = { q_min = [0, 0, 0] }", "ik.limits.q_min: expected a list of 4 numbers"),
+        ("limits = { tau_max = [1, 1, 1, 1] }", "ik.limits.tau_max: expected a known key"),
+        ("k0 = -1", "ik.k0: expected a number >= 0, got -1"),
+        ("null_damping = -1", "ik.null_damping: expected a number >= 0, got -1"),
+        ("q0 = [0, 0]", "ik.q0: expected a list of 4 numbers"),
+        ("q0_offset = [0]", "ik.q0_offset: expected a list of 4 numbers"),
+    ],
+)
+def test_bad_ik_tables_name_their_key(extra, message, scara):
+    import tomllib
+
+    from workbench.errors import WorkbenchError
+    from workbench.problem import Table
+    from workbench.stages.ik import IKStage
+
+    data = tomllib.loads(f'task = ["x", "y", "z", "phi"]\n{extra}\n')
+    with pytest.raises(WorkbenchError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        IKStage().read(Table(data, "p.toml", "ik"), scara, None)
+
+
+@pytest.mark.parametrize(
+    "offline, message",
+    [
+        ({"stride": 0}, "ik.offline.stride: expected an integer >= 1, got 0"),
+        ({"smoothness": -1}, "ik.offline.smoothness: expected a number >= 0, got -1"),
+        ({"stride": 2.5}, "ik.offline.stride: expected an integer, got 2.5"),
+    ],
+)
+def test_bad_offline_options_name_their_key(offline, message, scara):
+    from workbench.errors import WorkbenchError
+    from workbench.problem import Table
+    from workbench.stages.ik import read_run
+
+    with pytest.raises(WorkbenchError, match=message.replace("[", r"\[")):
+        read_run(Table({"resolver": "offline", "offline": offline}, "p.toml", "ik"), scara)
+
+
+def test_runs_read_from_tables_inherit_and_label_themselves(scara, planar3r):
+    from workbench.errors import WorkbenchError
+    from workbench.problem import Table
+    from workbench.stages.ik import IKStage, read_run
+
+    main = read_run(Table({"resolver": "offline", "offline": {"stride": 7, "smoothness": 1e-6}}, "p.toml", "ik"), scara)
+    assert main.offline.stride == 7 and main.label == "offline NLP" and main.resolver == "offline"
+    again = read_run(Table({}, "p.toml", "ik.compare[0]"), scara, main)
+    assert again.offline == main.offline  # an offline comparison keeps the main run's options
+    spec = IKStage().read(
+        Table(
+            {
+                "resolver": "inverse",
+                "K": 20.0,
+                "compare": [{"resolver": "dls", "K": 10.0}, {"label": "mine", "k0": 1.0, "resolver": "pinv"}],
+            },
+            "p.toml",
+            "ik",
+        ),
+        scara,
+        None,
+    )
+    assert [r.label for r in spec.compare] == ["first_order/dls K=10.0", "mine"]
+    assert np.allclose(spec.compare[0].scheme.law.K, 10.0) and spec.compare[1].scheme.null_space.k0 == 1.0
+    assert spec.q0 is None and np.array_equal(spec.q0_offset, np.zeros(4))
+    with pytest.raises(
+        WorkbenchError, match=r"ik.q0: expected the initial joint vector \(3 numbers\): planar3r has no"
+    ):
+        IKStage().read(Table({"task": ["x", "y"], "resolver": "pinv"}, "p.toml", "ik"), planar3r, None)
+
+
+def test_a_start_on_a_limit_is_inside_it_and_one_past_it_is_not(scara, stairway_task):
+    from workbench.errors import WorkbenchError
+    from workbench.problem import Table
+    from workbench.stages.ik import IKStage, check_start
+
+    q0 = np.array([0.3, 1.0, 0.5, 0.2])
+    spec = IKStage().read(
+        Table({"q0": q0.tolist(), "limits": {"q_min": [0.3, -2.0, 0.0, -3.0]}}, "p.toml", "ik"), scara, None
+    )
+    check_start(scara, spec, q0, stairway_task)
+    with pytest.raises(WorkbenchError, match=r"joint theta1 starts at 0.3, outside ik.limits \[0.3001, "):
+        check_start(
+            scara,
+            replace(spec, limits=replace(spec.limits, q_min=np.array([0.3001, -2.0, 0.0, -3.0]))),
+            q0,
+            stairway_task,
+        )
