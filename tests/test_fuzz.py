@@ -90,6 +90,19 @@ def toml_value(v) -> str:
     return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
 
 
+def solve_or_refuse(path, folder):
+    """(summary, None) for a solved file, or (None, error) for a refusal: one line that starts
+    with the file, and no output folder."""
+    try:
+        return solve(path, folder / "out", progress=lambda message: None, plots=False), None
+    except WorkbenchError as exc:
+        text = str(exc)
+        assert "\n" not in text and text.startswith(str(path)), text
+        assert not (folder / "out").exists()
+        event(f"refused: {exc.key}")
+        return None, exc
+
+
 @settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ik=ik_tables)
 def test_random_ik_tables_solve_or_fail_with_one_line(ik, tmp_path_factory):
@@ -97,14 +110,9 @@ def test_random_ik_tables_solve_or_fail_with_one_line(ik, tmp_path_factory):
     path = folder / "p.toml"
     body = "\n".join(f"{k} = {toml_value(v)}" for k, v in {"task": ["x", "y", "z", "phi"], **ik}.items())
     path.write_text(PLAN + "[ik]\n" + body + "\n")
-    try:
-        summary = solve(path, folder / "out", progress=lambda message: None, plots=False)
-    except WorkbenchError as exc:
-        text = str(exc)
-        assert "\n" not in text and text.startswith(str(path)), text
-        assert not (folder / "out").exists()
-        event(f"refused: {exc.key}")
-        assert exc.key or "valid TOML" in text, text  # every refusal names its key
+    summary, refusal = solve_or_refuse(path, folder)
+    if refusal is not None:
+        assert refusal.key or "valid TOML" in str(refusal), str(refusal)  # every refusal names its key
     else:
         event("solved")
         assert (folder / "out" / "ik.csv").exists() and summary["ik"]["n_steps"] > 0
@@ -156,13 +164,7 @@ def test_random_paths_plan_or_fail_with_one_line(pts, data, rate, tmp_path_facto
     for s in segs:
         text += "[[plan.segments]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in s.items())
     path.write_text(text)
-    try:
-        summary = solve(path, folder / "out", progress=lambda message: None, plots=False)
-    except WorkbenchError as exc:
-        message = str(exc)
-        assert "\n" not in message and message.startswith(str(path)), message
-        assert not (folder / "out").exists()
-        event(f"refused: {exc.key}")
-    else:
+    summary, refusal = solve_or_refuse(path, folder)
+    if refusal is None:
         event("planned")
         assert summary["plan"]["n_samples"] >= 2 and (folder / "out" / "plan_joints.csv").exists()

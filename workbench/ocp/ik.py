@@ -112,11 +112,14 @@ def _step_terms(robot: Robot, scheme: Scheme) -> tuple[ca.SX, ca.SX, TaskState, 
     return x, u, s, ff, fb, scheme.null_space.preferred(s, scheme.order)
 
 
-def _log(q, dq, z, order: int, s_errors, s_w) -> ca.SX:
-    """The log row: for order 1 the applied rate is z (ddq follows by differences later)."""
-    if order == 1:
-        return ca.vertcat(q, z, ca.DM.zeros(q.shape[0]), s_errors, s_w)
-    return ca.vertcat(q, dq, z, s_errors, s_w)
+def _log(q, dq, z, order: int, extra, join=ca.vertcat):
+    """The log row [q, dq, ddq, extra] (SX or MX; numpy with ``join=_concat``): for order 1 the
+    applied rate is z and ddq follows by differences later."""
+    return join(q, z, 0 * z, extra) if order == 1 else join(q, dq, z, extra)
+
+
+def _concat(*parts):
+    return np.concatenate(parts)
 
 
 def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler | None = None) -> ca.Function:
@@ -127,7 +130,7 @@ def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler 
     if z is None:
         raise WorkbenchError(f"{scheme.resolver.name!r} has no closed form", "resolver")
     q_next, dq_next = integrator.step(s.q, s.dq, z, scheme.order, dt)
-    log = _log(s.q, s.dq, z, scheme.order, s.errors, s.w)
+    log = _log(s.q, s.dq, z, scheme.order, ca.vertcat(s.errors, s.w))
     return ca.Function("clik_step", [x, u], [ca.vertcat(q_next, dq_next), log])
 
 
@@ -288,7 +291,7 @@ def _qp_loop(robot, task, scheme, x0, U, dt, limits, integrator) -> IKResult:
             why = _blocking_limit(robot, fn, limits, scheme.order)
             raise SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
         q, dq = xin[:n], xin[n:]
-        log[k] = np.concatenate([q, z, np.zeros(n), extra] if scheme.order == 1 else [q, dq, z, extra])
+        log[k] = _log(q, dq, z, scheme.order, extra, _concat)
         q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
         xin[:n], xin[n:] = q_next, dq_next
     step_us = (time.perf_counter() - t0) / N * 1e6
@@ -334,7 +337,7 @@ def _qp_in_graph(robot, task, scheme, x0, U, dt, limits, integrator, plugin: str
     q, dq = x[:n], x[n:]
     q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
     extra = out[-1]
-    log = ca.vertcat(q, z, ca.MX.zeros(n), extra) if scheme.order == 1 else ca.vertcat(q, dq, z, extra)
+    log = _log(q, dq, z, scheme.order, extra)
     residual = ca.mmax(ca.fabs(A @ z - b)) if A.shape[0] else ca.MX(0)
     slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))
     step = ca.Function("qp_step", [x, u], [ca.vertcat(q_next, dq_next), ca.vertcat(log, slack)])
