@@ -283,12 +283,12 @@ def test_step_times_are_microseconds_per_step(planar3r, planar_task):
 
 
 def test_a_constant_hessian_is_found_and_a_changing_one_too(planar3r):
-    from workbench.ocp.ik import hessian_is_constant, qp_function
+    from workbench.ocp.ik import qp_step
     from workbench.ocp.limits import joint_limits
 
     lims = joint_limits(planar3r.limits)
-    assert hessian_is_constant(qp_function(planar3r, Scheme(XY, FirstOrder(), QP()), 1e-3, lims))
-    assert not hessian_is_constant(qp_function(planar3r, Scheme(XY, FirstOrder(), QP(mode="weighted")), 1e-3, lims))
+    assert qp_step(planar3r, Scheme(XY, FirstOrder(), QP()), 1e-3, lims).hessian_is_constant()
+    assert not qp_step(planar3r, Scheme(XY, FirstOrder(), QP(mode="weighted")), 1e-3, lims).hessian_is_constant()
 
 
 def test_plugins_that_solve_no_qps_are_refused():

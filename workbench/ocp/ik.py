@@ -10,22 +10,21 @@ diverges, as in the report's Fig. 5.
 
 * Closed-form resolvers: the whole loop is one chained CasADi ``mapaccum``.
 * QP resolvers: the step's QP (resolver terms plus :mod:`workbench.ocp.limits`) is written
-  once (:func:`qp_function`); the loop evaluates it through pinned numpy buffers and
-  solves it with a warm proxsuite problem or a qpsolvers backend, or, with
+  once (:func:`qp_step`, a :class:`~workbench.ocp.stepping.QPStep`); the loop evaluates it
+  through pinned numpy buffers and solves it with a warm proxsuite problem or a qpsolvers backend, or, with
   ``solver = "casadi:<plugin>"``, solves it inside the ``mapaccum`` graph.
   :func:`build_ik` returns the same problem at one state as a ``qpsolvers.Problem``.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from ..batch import BatchFunction, PinnedFunction
+from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, REFERENCE, Layout, TaskSpace, TaskState, task_state
@@ -34,6 +33,7 @@ from . import qp as qpmod
 from .laws import FirstOrder, NullSpace, TaskLaw
 from .limits import PositionLimit, joint_limits
 from .resolvers import RESOLVERS, Inverse, Resolver
+from .stepping import QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
 
 
 @dataclass(frozen=True)
@@ -112,14 +112,10 @@ def _step_terms(robot: Robot, scheme: Scheme) -> tuple[ca.SX, ca.SX, TaskState, 
     return x, u, s, ff, fb, scheme.null_space.preferred(s, scheme.order)
 
 
-def _log(q, dq, z, order: int, extra, join=ca.vertcat):
-    """The log row [q, dq, ddq, extra] (SX or MX; numpy with ``join=_concat``): for order 1 the
-    applied rate is z and ddq follows by differences later."""
-    return join(q, z, 0 * z, extra) if order == 1 else join(q, dq, z, extra)
-
-
-def _concat(*parts):
-    return np.concatenate(parts)
+def _log(q, dq, z, order: int, extra):
+    """The log row [q, dq, ddq, extra]: for order 1 the applied rate is z and ddq follows by
+    differences later."""
+    return ca.vertcat(q, z, 0 * z, extra) if order == 1 else ca.vertcat(q, dq, z, extra)
 
 
 def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler | None = None) -> ca.Function:
@@ -144,18 +140,16 @@ def qp_problem(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> tup
     return x, u, qpmod.assemble([*terms, *bounds], robot.n), ca.vertcat(s.errors, s.w)
 
 
-def qp_function(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> ca.Function:
-    """(x, u) -> H, g, A, b, lb, ub (the QP the loop solves), then each limit's lb and ub,
-    then the log's errors and w."""
+def qp_step(robot: Robot, scheme: Scheme, dt: float, limits: Sequence, integrator: Euler | None = None) -> QPStep:
+    """The step of a QP resolver: its QP (resolver terms and limits) and, from the QP's
+    solution z, the next state and the log row."""
+    integrator = integrator or Euler()
     x, u, qp, extra = qp_problem(robot, scheme, dt, limits)
-    each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
-    names = ["H", "g", "A", "b", "lb", "ub", *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub")), "log"]
-    return ca.Function("qp_terms", [x, u], [*qp.outputs(), *each, extra], ["x", "u"], names)
-
-
-def hessian_is_constant(f: ca.Function) -> bool:
-    """True when output 0 (H) of a :func:`qp_function` depends on neither input."""
-    return not any(f.sparsity_jac(i, 0).nnz() for i in range(f.n_in()))
+    n = robot.n
+    z = ca.SX.sym("z", n)
+    q, dq = x[:n], x[n:]
+    q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
+    return QPStep.build(x, u, qp, z, ca.vertcat(q_next, dq_next), _log(q, dq, z, scheme.order, extra))
 
 
 def _limits(scheme: Scheme, limits: Limits | Sequence | None, robot: Robot) -> tuple:
@@ -177,7 +171,7 @@ def build_ik(
 ):
     """The QP of one step at (q, dq) against a reference row (REFERENCE.size,), as a
     ``qpsolvers.Problem``: exactly the numbers the loop hands its solver."""
-    f = qp_function(robot, scheme, dt, _limits(scheme, limits, robot))
+    f = qp_step(robot, scheme, dt, _limits(scheme, limits, robot)).terms
     out = f(np.concatenate([q, dq]), reference)
     H, g, A, b, lb, ub = (np.array(v) for v in out[:6])
     return qpmod.problem(H, g.ravel(), A, b.ravel(), lb.ravel(), ub.ravel())
@@ -205,16 +199,23 @@ def solve_clik(
     integrator = integrator or Euler()
     U = task.reference()
     x0 = np.concatenate([np.asarray(q0, dtype=float), np.zeros(robot.n)])
+    N = task.t.size
     if scheme.resolver.runs_as_qp:
         lims = _limits(scheme, limits, robot)
+        step = qp_step(robot, scheme, dt, lims, integrator)
         plugin = qpmod.casadi_plugin(scheme.resolver.solver)
         if plugin:
-            return _qp_in_graph(robot, task, scheme, x0, U, dt, lims, integrator, plugin)
-        return _qp_loop(robot, task, scheme, x0, U, dt, lims, integrator)
+            return _qp_in_graph(robot, task, scheme, step, x0, U, plugin)
+
+        def infeasible(k: int, status: str, terms) -> SolverError:
+            why = _blocking_limit(robot, terms, step.limit_names(), lims, scheme.order)
+            return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
+
+        resolver = scheme.resolver
+        log, counts, step_us = run_qp_loop(step, x0, U, resolver.solver, resolver.eps_abs, infeasible)
+        return _result(robot, scheme, task, log, step_us, counts)
     step = closed_form_step(robot, scheme, dt, integrator)
-    t0 = time.perf_counter()
-    log = run_chunked(step, x0, U)
-    step_us = (time.perf_counter() - t0) / task.t.size * 1e6
+    log, step_us = timed(lambda: run_chunked(step, x0, U), N)
     n = robot.n
     runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, :n]).max(axis=1) > 1e6)
     if runaway.any():
@@ -237,68 +238,7 @@ def _result(robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray,
     return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status)
 
 
-CHUNK = 2048
-
-
-def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
-    """Run ``step(x, u) -> (x_next, log)`` over the rows of ``U`` (N, nu) from ``x0``: (N, nlog).
-
-    One ``mapaccum`` of ``chunk`` steps is built and chained (building one over all N
-    steps costs more than running it: its construction grows faster than linearly);
-    the last chunk is padded with the last input and its extra steps dropped.
-    """
-    size = min(chunk, len(U))
-    run = BatchFunction(step.mapaccum(size))
-    logs, x = [], np.asarray(x0, dtype=float)
-    for start in range(0, len(U), size):
-        part = U[start : start + size]
-        if len(part) < size:
-            part = np.vstack([part, np.repeat(part[-1:], size - len(part), axis=0)])
-        X, log = run(x, np.ascontiguousarray(part), batch=False)
-        keep = min(size, len(U) - start)
-        logs.append(np.asarray(log)[:, :keep].T)
-        x = np.asarray(X)[:, keep - 1]
-    return np.vstack(logs)
-
-
-def _step_solver(resolver, n: int, n_eq: int, H_constant: bool):
-    if resolver.solver == "proxsuite":
-        return qpmod.ProxsuiteSolver(n, n_eq, resolver.eps_abs, H_constant)
-    return qpmod.QpsolversSolver(resolver.solver, resolver.eps_abs)
-
-
-def _qp_loop(robot, task, scheme, x0, U, dt, limits, integrator) -> IKResult:
-    """One QP per step around one evaluation of :func:`qp_function` into pinned buffers."""
-    n, N = robot.n, task.t.size
-    f = qp_function(robot, scheme, dt, limits)
-    fn = PinnedFunction(f)
-    xin, uin = fn.inputs
-    H, A = fn.output_matrix(0), fn.output_matrix(2)
-    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
-    extra = fn.outputs[-1]
-    n_eq = f.size_out(2)[0]
-    H_constant = hessian_is_constant(f)
-    solve = _step_solver(scheme.resolver, n, n_eq, H_constant)
-    log = np.empty((N, log_layout(n).size))
-    xin[:] = x0
-    status = ""
-    t0 = time.perf_counter()
-    for k in range(N):
-        uin[:] = U[k]
-        fn()
-        z, status = solve(H, g, A, b, lb, ub)
-        if z is None:
-            why = _blocking_limit(robot, fn, limits, scheme.order)
-            raise SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
-        q, dq = xin[:n], xin[n:]
-        log[k] = _log(q, dq, z, scheme.order, extra, _concat)
-        q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
-        xin[:n], xin[n:] = q_next, dq_next
-    step_us = (time.perf_counter() - t0) / N * 1e6
-    return _result(robot, scheme, task, log, step_us, {status: N})
-
-
-def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: int) -> str:
+def _blocking_limit(robot: Robot, fn: PinnedFunction, names: list[str], limits: Sequence, order: int) -> str:
     """Name the bound that the QP's unbounded solution breaks (what makes it infeasible)."""
     n = robot.n
     H, A = fn.output_matrix(0), fn.output_matrix(2)
@@ -306,8 +246,7 @@ def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: i
     k = A.shape[0]
     kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
     z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
-    names = [fn.f.name_out(i)[3:] for i in range(6, fn.f.n_out() - 1, 2)]  # "lb_<limit>"
-    each = np.array([fn.outputs[i : i + 2] for i in range(6, fn.f.n_out() - 1, 2)])  # (limits, 2, n)
+    each = np.array([fn.outputs[i : i + 2] for i in range(6, fn.f.n_out(), 2)])  # (limits, 2, n)
     over = np.maximum(lb - z, z - ub)
     j = int(np.argmax(over))
     low = lb[j] - z[j] > z[j] - ub[j]
@@ -324,28 +263,15 @@ def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: i
     return text
 
 
-def _qp_in_graph(robot, task, scheme, x0, U, dt, limits, integrator, plugin: str) -> IKResult:
-    """The whole loop in one CasADi ``mapaccum``, the QP of :func:`qp_function` solved by a
-    CasADi conic plugin at every step. A step whose solution breaks the equality or a bound
-    is reported as infeasible afterwards."""
+def _qp_in_graph(robot, task, scheme, step: QPStep, x0, U, plugin: str) -> IKResult:
+    """The whole loop in one CasADi ``mapaccum``, the step's QP solved by a CasADi conic
+    plugin at every step. A step whose solution breaks the equality or a bound is reported
+    as infeasible afterwards."""
     n, N = robot.n, task.t.size
-    f = qp_function(robot, scheme, dt, limits)
-    x, u = ca.MX.sym("x", 2 * n), ca.MX.sym("u", REFERENCE.size)
-    out = f(x, u)
-    H, g, A, b, lb, ub = out[:6]
-    z = qpmod.conic_solution([H, g, A, b, lb, ub], plugin, scheme.resolver.eps_abs)
-    q, dq = x[:n], x[n:]
-    q_next, dq_next = integrator.step(q, dq, z, scheme.order, dt)
-    extra = out[-1]
-    log = _log(q, dq, z, scheme.order, extra)
-    residual = ca.mmax(ca.fabs(A @ z - b)) if A.shape[0] else ca.MX(0)
-    slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))
-    step = ca.Function("qp_step", [x, u], [ca.vertcat(q_next, dq_next), ca.vertcat(log, slack)])
-    t0 = time.perf_counter()
-    logs = run_chunked(step, x0, U)
-    step_us = (time.perf_counter() - t0) / N * 1e6
+    graph = step.in_graph(plugin, scheme.resolver.eps_abs)
+    logs, step_us = timed(lambda: run_chunked(graph, x0, U), N)
     scale = np.maximum(1.0, np.abs(logs[:, log_layout(n)["e"]]).max(axis=1))
-    bad = ~np.isfinite(logs).all(axis=1) | (logs[:, -2] > 1e-6 * scale) | (logs[:, -1] > 1e-7)
+    bad = in_graph_failures(logs, scale)
     if bad.any():
         k = int(np.argmax(bad))
         raise SolverError(

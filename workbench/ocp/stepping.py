@@ -1,0 +1,150 @@
+r"""Loops of steps, shared by the IK and the closed-loop simulation.
+
+A loop runs ``step(x, u) -> (x_next, log)`` over the rows ``u`` of an input table from a
+state ``x0``. Where the step is one expression (a closed-form resolver or control law) the
+loop is a chain of CasADi ``mapaccum`` (:func:`run_chunked`). Where each step solves a QP,
+the step is split into a :class:`QPStep`: ``terms(x, u)`` gives the assembled QP (H, g, A,
+b, lb, ub and each limit's lb, ub) and ``advance(x, u, z)`` the next state and the log row
+from its solution z. :func:`run_qp_loop` evaluates both through pinned buffers around a
+solver kept across steps (proxsuite warm-started, or a qpsolvers backend);
+:meth:`QPStep.in_graph` puts a CasADi conic plugin between them and gives back one step
+for :func:`run_chunked`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..batch import BatchFunction, PinnedFunction
+from . import qp as qpmod
+
+CHUNK = 2048
+
+
+def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
+    """Run ``step(x, u) -> (x_next, log)`` over the rows of ``U`` (N, nu) from ``x0``: (N, nlog).
+
+    One ``mapaccum`` of ``chunk`` steps is built and chained (building one over all N
+    steps costs more than running it: its construction grows faster than linearly);
+    the last chunk is padded with the last input and its extra steps dropped.
+    """
+    size = min(chunk, len(U))
+    run = BatchFunction(step.mapaccum(size))
+    logs, x = [], np.asarray(x0, dtype=float)
+    for start in range(0, len(U), size):
+        part = U[start : start + size]
+        if len(part) < size:
+            part = np.vstack([part, np.repeat(part[-1:], size - len(part), axis=0)])
+        X, log = run(x, np.ascontiguousarray(part), batch=False)
+        keep = min(size, len(U) - start)
+        logs.append(np.asarray(log)[:, :keep].T)
+        x = np.asarray(X)[:, keep - 1]
+    return np.vstack(logs)
+
+
+def timed(run: Callable[[], np.ndarray], N: int) -> tuple[np.ndarray, float]:
+    """``run()`` and its time per step [us] over N steps."""
+    t0 = time.perf_counter()
+    out = run()
+    return out, (time.perf_counter() - t0) / N * 1e6
+
+
+@dataclass(frozen=True)
+class QPStep:
+    """A step that solves a QP: ``terms(x, u)`` -> H, g, A, b, lb, ub, then lb and ub of each
+    limit; ``advance(x, u, z)`` -> (x_next, log)."""
+
+    terms: ca.Function
+    advance: ca.Function
+
+    @classmethod
+    def build(cls, x: ca.SX, u: ca.SX, qp: qpmod.QPTerms, z: ca.SX, x_next: ca.SX, log: ca.SX) -> QPStep:
+        """From the symbols x, u, the assembled QP and, as expressions of x, u and the
+        solution symbol z, the next state and the log row."""
+        each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
+        names = ["H", "g", "A", "b", "lb", "ub", *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
+        terms = ca.Function("qp_terms", [x, u], [*qp.outputs(), *each], ["x", "u"], names)
+        advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
+        return cls(terms, advance)
+
+    @property
+    def n(self) -> int:
+        return self.terms.size_out(0)[0]
+
+    @property
+    def n_eq(self) -> int:
+        return self.terms.size_out(2)[0]
+
+    def hessian_is_constant(self) -> bool:
+        """True when H depends on neither input (then it is handed to proxsuite once)."""
+        return not any(self.terms.sparsity_jac(i, 0).nnz() for i in range(self.terms.n_in()))
+
+    def limit_names(self) -> list[str]:
+        return [self.terms.name_out(i)[3:] for i in range(6, self.terms.n_out(), 2)]
+
+    def in_graph(self, plugin: str, eps_abs: float) -> ca.Function:
+        """(x, u) -> (x_next, [log, |A z - b|_inf, max bound excess]) with the QP solved by the
+        CasADi conic ``plugin`` inside the graph (check the last two columns afterwards)."""
+        x, u = ca.MX.sym("x", self.terms.size_in(0)), ca.MX.sym("u", self.terms.size_in(1))
+        H, g, A, b, lb, ub = self.terms(x, u)[:6]
+        z = qpmod.conic_solution([H, g, A, b, lb, ub], plugin, eps_abs)
+        x_next, log = self.advance(x, u, z)
+        residual = ca.mmax(ca.fabs(A @ z - b)) if self.n_eq else ca.MX(0)
+        slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))
+        return ca.Function("qp_step", [x, u], [x_next, ca.vertcat(log, slack)])
+
+
+def step_solver(solver: str, n: int, n_eq: int, eps_abs: float, H_constant: bool):
+    """A solver kept across the steps of a loop: proxsuite (warm) or a qpsolvers backend."""
+    if solver == "proxsuite":
+        return qpmod.ProxsuiteSolver(n, n_eq, eps_abs, H_constant)
+    return qpmod.QpsolversSolver(solver, eps_abs)
+
+
+def run_qp_loop(
+    step: QPStep,
+    x0: np.ndarray,
+    U: np.ndarray,
+    solver: str,
+    eps_abs: float,
+    on_fail: Callable[[int, str, PinnedFunction], Exception],
+) -> tuple[np.ndarray, dict[str, int], float]:
+    """Run ``step`` over the rows of U from x0, one QP per row: (log (N, nlog), status
+    counts, time per step [us]). ``on_fail(k, status, terms)`` makes the error raised when
+    the QP of row k has no solution (``terms`` holds that QP's numbers)."""
+    terms, advance = PinnedFunction(step.terms), PinnedFunction(step.advance)
+    xin, uin = terms.inputs
+    ax, au, az = advance.inputs
+    H, A = terms.output_matrix(0), terms.output_matrix(2)
+    g, b, lb, ub = (terms.outputs[i] for i in (1, 3, 4, 5))
+    x_next, row = advance.outputs
+    solve = step_solver(solver, step.n, step.n_eq, eps_abs, step.hessian_is_constant())
+    N = len(U)
+    log = np.empty((N, row.size))
+    counts: dict[str, int] = {}
+    xin[:] = x0
+    t0 = time.perf_counter()
+    for k in range(N):
+        uin[:] = U[k]
+        terms()
+        z, status = solve(H, g, A, b, lb, ub)
+        if z is None:
+            raise on_fail(k, status, terms)
+        counts[status] = counts.get(status, 0) + 1
+        ax[:], au[:], az[:] = xin, uin, z
+        advance()
+        log[k] = row
+        xin[:] = x_next
+    return log, counts, (time.perf_counter() - t0) / N * 1e6
+
+
+def in_graph_failures(logs: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Rows of an :meth:`QPStep.in_graph` log whose solution breaks the equality (relative
+    to ``scale``) or a bound, or is not finite."""
+    return ~np.isfinite(logs).all(axis=1) | (logs[:, -2] > 1e-6 * scale) | (logs[:, -1] > 1e-7 * scale)
+
