@@ -133,6 +133,24 @@ class Robot:
             skeleton=fun("skeleton", [q], self._skeleton(q), ["q"], "points"),
         )
 
+    @cached_property
+    def reference_regressor(self) -> ca.Function:
+        r"""(q, dq, dq_r, ddq_r) -> Y_r (n, p) with ``Y_r pi = B(q) ddq_r + C(q, dq) dq_r + g(q)``.
+
+        The regressor of Slotine and Li's adaptive law (report Eq. 8): C is the Christoffel
+        matrix (so that dB - 2C stays skew-symmetric, which the law's Lyapunov proof needs),
+        and C, B and g are linear in ``pi``, so Y_r is their exact Jacobian. With
+        ``dq_r = dq`` and ``ddq_r = ddq`` it is the regressor of ``fn.regressor``. Built on
+        first use: adaptive control is its only user.
+        """
+        n, p = self.n, self.pi.size
+        q, dq, dq_r, ddq_r = (ca.SX.sym(s, n) for s in ("q", "dq", "dq_r", "ddq_r"))
+        pi_sym = ca.SX.sym("pi", p)
+        dyn = lagrangian_dynamics(self.chain, q, dq, pi_sym)
+        Y = ca.jacobian(dyn.B @ ddq_r + dyn.C @ dq_r + dyn.g, pi_sym)
+        Y = ca.densify(ca.cse(ca.substitute(Y, pi_sym, ca.DM.zeros(p))))
+        return ca.Function("reference_regressor", [q, dq, dq_r, ddq_r], [Y], ["q", "dq", "dq_r", "ddq_r"], ["Y_r"])
+
     def _skeleton(self, q: ca.SX) -> ca.SX:
         frames = joint_frames(self.chain, q)
         points = [ca.SX.zeros(3)]

@@ -1,0 +1,322 @@
+r"""Control laws: each makes a desired joint acceleration y and the model it compensates with.
+
+A law's :class:`Command` is ``(y, B, n, tau)``: the closed-form torque resolver applies
+``u = B y + n + tau``, the QP resolver tracks y under the dynamics ``B ddq + n + tau = u``
+and the plant's limits. Errors are desired minus actual, ``e = q_d - q``.
+
+* ``inverse_dynamics``: ``y = ddq_d + K_D de + K_P e`` with ``B, n`` of a model
+  (:class:`Model`: the true robot, the nominal one without the payload, its diagonal part);
+* ``operational_inverse_dynamics``: ``y = J^{-1} (ddx_d + K_D dx~ + K_P x~ - dJ dq)``
+  (task x, y, z, phi);
+* ``robust``: inverse dynamics plus the unit-vector term ``w`` (Siciliano et al. 2009,
+  Sec. 8.5.3): ``z = D^T Q xi`` with ``xi = [e; de]``, ``Q`` solving the Lyapunov equation
+  of the error dynamics, ``w = rho z / |z|`` outside a boundary layer of width epsilon and
+  ``rho z / epsilon`` inside;
+* ``adaptive`` (Slotine-Li, report Eq. 8-9): ``u = Y_r(q, dq, dq_r, ddq_r) pi_hat + K_D sigma``,
+  ``dq_r = dq_d + Lambda e``, ``sigma = dq_r - dq``, ``dpi_hat/dt = K_pi^{-1} Y_r^T sigma``;
+  pi_hat is the law's state, started from the model without the payload.
+
+Adding a law is one class here with a ``name``, its gains as fields and ``command``,
+registered with ``@CONTROL_LAWS.register``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import casadi as ca
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..registry import Registry
+from ..robots import Robot
+from ..tasks import TaskSpace, task_state
+
+CONTROL_LAWS = Registry("control law")
+MODELS = ("nominal", "true", "diagonal")
+
+
+@dataclass(frozen=True)
+class ControlState:
+    """Symbolic inputs of a law at one control instant: measured ``q, dq`` (n,), the joint
+    reference ``q_d, dq_d, ddq_d`` (n,), the task reference ``ref`` (a
+    :data:`~workbench.tasks.REFERENCE` split), the measured contact force ``f`` (3,) and the
+    law's own state ``xc``."""
+
+    q: ca.SX
+    dq: ca.SX
+    q_d: ca.SX
+    dq_d: ca.SX
+    ddq_d: ca.SX
+    ref: dict
+    f: ca.SX
+    xc: ca.SX
+
+    @property
+    def e(self) -> ca.SX:
+        return self.q_d - self.q
+
+    @property
+    def de(self) -> ca.SX:
+        return self.dq_d - self.dq
+
+
+@dataclass(frozen=True)
+class Command:
+    """``u = B y + n + tau``: desired acceleration y (n,), model B (n, n), n (n,), extra torque tau (n,)."""
+
+    y: ca.SX
+    B: ca.SX
+    n: ca.SX
+    tau: ca.SX
+
+    def torque(self) -> ca.SX:
+        return self.B @ self.y + self.n + self.tau
+
+
+@dataclass(frozen=True)
+class Model:
+    """The model a law compensates with: ``kind`` "true" (the plant's parameters), "nominal"
+    (the robot without the payload) or "diagonal" (the nominal B and C with their
+    off-diagonal entries dropped, as the report's Section 6 does); ``scale`` multiplies
+    the parameters."""
+
+    kind: str = "nominal"
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in MODELS:
+            raise WorkbenchError(f"expected one of {', '.join(map(repr, MODELS))}, got {self.kind!r}", "model")
+        if not self.scale > 0:
+            raise WorkbenchError(f"expected a number > 0, got {self.scale}", "model_scale")
+
+    def pi(self, robot: Robot, plant_pi: np.ndarray) -> np.ndarray:
+        return self.scale * (plant_pi if self.kind == "true" else robot.pi)
+
+    def terms(self, model: Robot, q: ca.SX, dq: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """(B, n = C dq + g) of ``model`` (the robot with this model's parameters)."""
+        if self.kind == "diagonal":
+            B = ca.diag(ca.diag(model.fn.mass_matrix(q)))
+            C = ca.diag(ca.diag(model.fn.coriolis(q, dq)))
+            return B, C @ dq + model.fn.gravity(q)
+        return model.fn.mass_matrix(q), model.fn.inverse_dynamics(q, dq, ca.DM.zeros(model.n))
+
+
+def _vector(value, n: int, key: str, positive: bool = True) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    v = np.full(n, float(v)) if v.ndim == 0 else v
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise WorkbenchError(f"expected a number or a list of {n} numbers, got {np.asarray(value).tolist()}", key)
+    if positive and np.any(v <= 0):
+        raise WorkbenchError(f"expected numbers > 0, got {v.tolist()}", key)
+    return v
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """Base of the control laws: ``model`` the compensation, gains as fields (checked against
+    the robot by :meth:`bind`)."""
+
+    name: ClassVar[str]
+    model: Model = field(default_factory=Model)
+
+    def bind(self, robot: Robot) -> ControlLaw:
+        """This law with its gains as arrays of the robot's sizes (raises on a wrong shape)."""
+        return self
+
+    def state_size(self, robot: Robot) -> int:
+        return 0
+
+    def initial_state(self, robot: Robot, model_pi: np.ndarray) -> np.ndarray:
+        return np.zeros(self.state_size(robot))
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        raise NotImplementedError
+
+    def state_rate(self, s: ControlState, model: Robot) -> ca.SX:
+        """d xc / dt (integrated at the control rate)."""
+        return ca.SX.zeros(0)
+
+    def state_names(self, robot: Robot) -> tuple[str, ...]:
+        """Names of the state's entries."""
+        return ()
+
+    def logged(self, robot: Robot) -> tuple[str, ...]:
+        """Names of the state entries written to sim.csv (adaptive: pi_hat of each adapted one)."""
+        return ()
+
+    def gains(self) -> dict:
+        out = {}
+        for key, value in self.__dict__.items():
+            if key == "model":
+                out |= {"model": value.kind, "model_scale": value.scale}
+            else:
+                out[key] = np.asarray(value).tolist() if not isinstance(value, str) else value
+        return out
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class InverseDynamics(ControlLaw):
+    """Computed torque in joint space: the error obeys ``e'' + K_D e' + K_P e = 0`` when the
+    model is the plant."""
+
+    name: ClassVar[str] = "inverse_dynamics"
+    K_P: float | np.ndarray = 400.0
+    K_D: float | np.ndarray = 40.0
+
+    def bind(self, robot: Robot) -> InverseDynamics:
+        n = robot.n
+        return type(self)(**{**self.__dict__, "K_P": _vector(self.K_P, n, "K_P"), "K_D": _vector(self.K_D, n, "K_D")})
+
+    def acceleration(self, s: ControlState) -> ca.SX:
+        return s.ddq_d + ca.DM(self.K_D) * s.de + ca.DM(self.K_P) * s.e
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        B, n = self.model.terms(model, s.q, s.dq)
+        return Command(self.acceleration(s), B, n, ca.SX.zeros(model.n))
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class OperationalInverseDynamics(ControlLaw):
+    """Computed torque in operational space, task ``task`` (as many components as joints)."""
+
+    name: ClassVar[str] = "operational_inverse_dynamics"
+    K_P: float | np.ndarray = 400.0
+    K_D: float | np.ndarray = 40.0
+    task: tuple[str, ...] = ("x", "y", "z", "phi")
+
+    def bind(self, robot: Robot) -> OperationalInverseDynamics:
+        space = TaskSpace(self.task)
+        if space.m != robot.n:
+            raise WorkbenchError(
+                f"expected as many task components as joints ({robot.n}), got {list(self.task)}", "task"
+            )
+        m = space.m
+        return type(self)(**{**self.__dict__, "K_P": _vector(self.K_P, m, "K_P"), "K_D": _vector(self.K_D, m, "K_D")})
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        ts = task_state(model, TaskSpace(self.task), s.q, s.dq, s.ref)
+        a = ts.ddx_d + ca.DM(self.K_D) * ts.de + ca.DM(self.K_P) * ts.e - ts.Jdot_dq
+        B, n = self.model.terms(model, s.q, s.dq)
+        return Command(ca.solve(ts.J, a), B, n, ca.SX.zeros(model.n))
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class Robust(InverseDynamics):
+    """Inverse dynamics with an imperfect model plus the unit-vector term of gain ``rho``
+    [rad/s^2] and boundary layer ``epsilon`` (>= 0; 0 is the discontinuous law)."""
+
+    name: ClassVar[str] = "robust"
+    model: Model = field(default_factory=lambda: Model("diagonal"))
+    rho: float = 50.0
+    epsilon: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.rho) and self.rho > 0):
+            raise WorkbenchError(f"expected a number > 0, got {self.rho}", "rho")
+        if not (np.isfinite(self.epsilon) and self.epsilon >= 0):
+            raise WorkbenchError(f"expected a number >= 0, got {self.epsilon}", "epsilon")
+
+    def lyapunov(self) -> tuple[np.ndarray, np.ndarray]:
+        r"""(Q_21, Q_22): the lower blocks of Q solving ``H^T Q + Q H = -I`` for the error
+        dynamics ``H = [[0, I], [-K_P, -K_D]]``, so that ``z = D^T Q xi = Q_21 e + Q_22 de``."""
+        from scipy.linalg import solve_continuous_lyapunov
+
+        n = np.size(self.K_P)
+        H = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(self.K_P), -np.diag(self.K_D)]])
+        Q = solve_continuous_lyapunov(H.T, -np.eye(2 * n))
+        return Q[n:, :n], Q[n:, n:]
+
+    def unit_vector(self, s: ControlState) -> tuple[ca.SX, ca.SX]:
+        """(w, z) of the unit-vector term."""
+        Q21, Q22 = self.lyapunov()
+        z = ca.DM(Q21) @ s.e + ca.DM(Q22) @ s.de
+        norm = ca.norm_2(z)
+        if self.epsilon > 0:
+            w = ca.if_else(norm >= self.epsilon, self.rho * z / ca.fmax(norm, 1e-300), self.rho * z / self.epsilon)
+        else:
+            w = ca.if_else(norm > 0, self.rho * z / ca.fmax(norm, 1e-300), 0 * z)
+        return w, z
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        B, n = self.model.terms(model, s.q, s.dq)
+        w, _ = self.unit_vector(s)
+        return Command(self.acceleration(s) + w, B, n, ca.SX.zeros(model.n))
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class Adaptive(ControlLaw):
+    """Slotine-Li adaptive control. ``adapt``: names of the parameters that adapt (empty:
+    all), each with gain ``K_pi`` (a number or one per adapted parameter, > 0); the
+    others keep their model value (an infinite gain)."""
+
+    name: ClassVar[str] = "adaptive"
+    Lambda: float | np.ndarray = 20.0
+    K_D: float | np.ndarray = 200.0
+    K_pi: float | np.ndarray = 1.0
+    adapt: tuple[str, ...] = ()
+
+    def bind(self, robot: Robot) -> Adaptive:
+        n = robot.n
+        names = self.adapt or robot.pi_names
+        for i, name in enumerate(names):
+            if name not in robot.pi_names:
+                raise WorkbenchError(
+                    f"expected names of {robot.name}'s parameters ({', '.join(robot.pi_names)}), got {name!r}",
+                    f"adapt[{i}]",
+                )
+        if len(set(names)) != len(names):
+            raise WorkbenchError("each parameter once", "adapt")
+        K_pi = np.asarray(self.K_pi, dtype=float)
+        if K_pi.ndim == 0:
+            K_pi = np.full(len(names), float(K_pi))
+        if K_pi.shape != (len(names),) or not np.all(np.isfinite(K_pi)) or np.any(K_pi <= 0):
+            raise WorkbenchError(
+                f"K_pi must be positive definite: a number > 0 or {len(names)} numbers > 0 (one per adapted "
+                f"parameter), got {np.asarray(self.K_pi).tolist()}",
+                "K_pi",
+            )
+        return type(self)(
+            model=self.model,
+            Lambda=_vector(self.Lambda, n, "Lambda"),
+            K_D=_vector(self.K_D, n, "K_D"),
+            K_pi=K_pi,
+            adapt=tuple(names),
+        )
+
+    def state_size(self, robot: Robot) -> int:
+        return robot.pi.size
+
+    def initial_state(self, robot: Robot, model_pi: np.ndarray) -> np.ndarray:
+        return np.array(model_pi, dtype=float)
+
+    def state_names(self, robot: Robot) -> tuple[str, ...]:
+        return robot.pi_names
+
+    def logged(self, robot: Robot) -> tuple[str, ...]:
+        return self.adapt
+
+    def _reference(self, s: ControlState) -> tuple[ca.SX, ca.SX, ca.SX]:
+        Lam = ca.DM(self.Lambda)
+        dq_r = s.dq_d + Lam * s.e
+        ddq_r = s.ddq_d + Lam * s.de
+        return dq_r, ddq_r, dq_r - s.dq
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        dq_r, ddq_r, sigma = self._reference(s)
+        a = ca.SX.sym("a", model.n)
+        B = ca.jacobian(model.reference_regressor(s.q, s.dq, dq_r, a) @ s.xc, a)  # linear in a: B(q) of pi_hat
+        n = model.reference_regressor(s.q, s.dq, dq_r, ca.DM.zeros(model.n)) @ s.xc  # C(q, dq) dq_r + g
+        return Command(ddq_r, B, n, ca.DM(self.K_D) * sigma)
+
+    def state_rate(self, s: ControlState, model: Robot) -> ca.SX:
+        dq_r, ddq_r, sigma = self._reference(s)
+        Y = model.reference_regressor(s.q, s.dq, dq_r, ddq_r)
+        gain = np.zeros(model.pi.size)
+        gain[[model.pi_names.index(k) for k in self.adapt]] = 1.0 / np.asarray(self.K_pi)
+        return ca.DM(gain) * (Y.T @ sigma)

@@ -1,0 +1,246 @@
+r"""The plant: the true robot the controller drives, and its fixed-step integration.
+
+The true robot is the model with a payload rigidly fixed to the end effector, unknown to
+the controller. The payload is lumped into the robot's own parameters ``pi`` (for the
+SCARA: link 4's entries of Eq. 23), so the plant is ``robot.with_pi(plant_pi)``; a payload
+that ``pi`` cannot hold (the SCARA's pi has no first moment off the flange axis) is
+refused. On top of the rigid-body model the plant may have viscous and Coulomb friction,
+torque saturation at ``tau_max`` and an environment force ``f`` on the end effector:
+
+.. math::
+    B(q) \ddot q + C(q, \dot q) \dot q + g(q) = \mathrm{sat}(u) - F_v \dot q
+        - F_c \tanh(\dot q / v_c) + J_p^T(q) f.
+
+Coulomb friction is smoothed over ``v_c`` (1e-3 by default) so that the fixed-step
+integrator meets no discontinuity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..robots import Robot
+from ..robots.chain import Chain, newton_euler
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A rigid body fixed to the end effector: ``mass`` [kg], centre of mass ``offset`` (3,)
+    [m] in the end-effector frame, ``inertia`` (3,) [kg m^2] principal moments about its
+    centre of mass along the end-effector axes."""
+
+    mass: float = 0.0
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    inertia: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.mass) and self.mass >= 0):
+            raise WorkbenchError(f"expected a mass >= 0 [kg], got {self.mass}", "payload.mass")
+        for key in ("offset", "inertia"):
+            v = np.asarray(getattr(self, key), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise WorkbenchError(f"expected 3 numbers, got {v.tolist()}", f"payload.{key}")
+            object.__setattr__(self, key, v)
+        if np.any(self.inertia < 0):
+            raise WorkbenchError(f"expected moments >= 0, got {self.inertia.tolist()}", "payload.inertia")
+
+    def standard_parameters(self, ee_offset: np.ndarray) -> np.ndarray:
+        """The ten standard parameters (pinocchio's order) of the payload about the frame of
+        the joint that carries the end effector, ``ee_offset`` (4, 4) being the end
+        effector's pose in that frame."""
+        R, p = ee_offset[:3, :3], ee_offset[:3, 3]
+        c = R @ self.offset + p
+        m = self.mass
+        I_o = R @ np.diag(self.inertia) @ R.T + m * (c @ c * np.eye(3) - np.outer(c, c))  # parallel axes
+        return np.array([m, *(m * c), I_o[0, 0], I_o[0, 1], I_o[1, 1], I_o[0, 2], I_o[1, 2], I_o[2, 2]])
+
+
+def payload_pi(robot: Robot, payload: Payload, seed: int = 0) -> np.ndarray:
+    """``robot.pi`` with ``payload`` lumped into the parameters of the end-effector body.
+
+    Only parameters that belong to that body alone may change. The result is checked
+    against the robot with the payload as a body of its own (inverse dynamics at random
+    states): a payload the parameters cannot represent raises.
+    """
+    chain = robot.chain
+    A, ee = chain.body_params, chain.ee_joint
+    rotor_columns = {r.inertia for r in chain.rotors if r.inertia >= 0}
+    own = [
+        c
+        for c in range(A.shape[2])
+        if np.any(A[ee, :, c]) and not np.any(np.delete(A, ee, axis=0)[:, :, c]) and c not in rotor_columns
+    ]
+    phi = payload.standard_parameters(chain.ee_offset)
+    delta = np.zeros(robot.pi.size)
+    if own:
+        delta[own] = np.linalg.lstsq(A[ee][:, own], phi, rcond=None)[0]
+    pi = robot.pi + delta
+    # the same robot with the payload as ten extra parameters of the end-effector body
+    extra = np.zeros((chain.n, 10, 10))
+    extra[ee] = np.eye(10)
+    full = Chain(
+        joints=chain.joints,
+        body_params=np.concatenate([A, extra], axis=2),
+        rotors=chain.rotors,
+        ee_joint=chain.ee_joint,
+        ee_offset=chain.ee_offset,
+        gravity=chain.gravity,
+    )
+    n = robot.n
+    q, dq, ddq = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq"))
+    f = ca.Function("tau", [q, dq, ddq], [newton_euler(full, q, dq, ddq, np.concatenate([robot.pi, phi]))])
+    rng = np.random.default_rng(seed)
+    lumped = robot.with_pi(pi)
+    for _ in range(5):
+        x = rng.uniform(-1.5, 1.5, (3, n))
+        want = np.array(f(*x)).ravel()
+        got = lumped.inverse_dynamics(*x)
+        if not np.allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(want).max())):
+            raise WorkbenchError(
+                f"{robot.name}'s parameters pi cannot hold this payload (its offset or inertia): "
+                f"torques differ by {np.abs(got - want).max():.3g}; for the SCARA put the centre of mass "
+                "on the flange axis (offset [0, 0, z])",
+                "payload",
+            )
+    return pi
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Viscous ``viscous`` (n,) [N m s/rad] and Coulomb ``coulomb`` (n,) [N m] joint friction,
+    the Coulomb term smoothed as ``tanh(dq / smoothing)``."""
+
+    viscous: np.ndarray
+    coulomb: np.ndarray
+    smoothing: float = 1e-3
+
+    @property
+    def on(self) -> bool:
+        return bool(np.any(self.viscous) or np.any(self.coulomb))
+
+    def torque(self, dq):
+        return ca.DM(self.viscous) * dq + ca.DM(self.coulomb) * ca.tanh(dq / self.smoothing)
+
+
+class NoContact:
+    """The free-space environment: no force on the end effector."""
+
+    name = "none"
+
+    def force(self, p, v):
+        return ca.DM.zeros(3)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The true robot and what acts on it.
+
+    ``robot``: the true robot (payload lumped in); ``friction`` (None: none);
+    ``tau_max`` (n,) saturation of the motor torques (None: none); ``noise_q``,
+    ``noise_dq``: standard deviations of the measured q and dq [rad, m, /s] with ``seed``;
+    ``environment``: the end effector's surroundings (a ``force(p, v)`` in the base
+    frame); ``substeps``: RK4 steps per control period.
+    """
+
+    robot: Robot
+    payload: Payload = field(default_factory=Payload)
+    friction: Friction | None = None
+    tau_max: np.ndarray | None = None
+    noise_q: float = 0.0
+    noise_dq: float = 0.0
+    seed: int = 0
+    environment: object = field(default_factory=NoContact)
+    substeps: int = 4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.substeps, int) or self.substeps < 1:
+            raise WorkbenchError(f"expected an integer >= 1, got {self.substeps}", "substeps")
+        for key in ("noise_q", "noise_dq"):
+            if not getattr(self, key) >= 0:
+                raise WorkbenchError(f"expected a standard deviation >= 0, got {getattr(self, key)}", key)
+        if self.tau_max is not None and not np.all(np.asarray(self.tau_max) > 0):
+            raise WorkbenchError(f"expected torques > 0, got {np.asarray(self.tau_max).tolist()}", "tau_max")
+
+    @classmethod
+    def with_payload(cls, robot: Robot, payload: Payload, **kwargs) -> Plant:
+        """The plant of ``robot`` carrying ``payload`` (lumped into its parameters)."""
+        pi = payload_pi(robot, payload) if payload.mass > 0 else robot.pi
+        return cls(robot=robot.with_pi(pi), payload=payload, **kwargs)
+
+    @property
+    def effects(self) -> list[str]:
+        """What is on besides the rigid body (for the summary)."""
+        on = []
+        if self.payload.mass > 0:
+            on.append("payload")
+        if self.friction is not None and self.friction.on:
+            on.append("friction")
+        if self.tau_max is not None:
+            on.append("saturation")
+        if self.noise_q or self.noise_dq:
+            on.append("noise")
+        if not isinstance(self.environment, NoContact):
+            on.append("contact")
+        return on
+
+    def applied(self, u):
+        """The torque the motors apply for a command u (saturated where the plant saturates)."""
+        if self.tau_max is None:
+            return u
+        t = ca.DM(self.tau_max)
+        return ca.fmin(ca.fmax(u, -t), t)
+
+    def contact(self, q, dq):
+        """(f (3,) on the end effector in the base frame, J_p^T f (n,))."""
+        T, J = self.robot.fn.kinematics(q)
+        Jp = J[:3, :]
+        f = self.environment.force(T[:3, 3], Jp @ dq)
+        return f, Jp.T @ f
+
+    def acceleration(self, q, dq, tau):
+        """ddq of the plant under the applied torque ``tau``, and the contact force f."""
+        f, tau_f = self.contact(q, dq)
+        rhs = tau + tau_f
+        if self.friction is not None and self.friction.on:
+            rhs = rhs - self.friction.torque(dq)
+        return self.robot.fn.forward_dynamics(q, dq, rhs), f
+
+    def rk4(self, x, tau, dt: float):
+        """The state [q; dq] after ``dt`` under the constant applied torque ``tau``
+        (``substeps`` classical Runge-Kutta steps)."""
+        n = self.robot.n
+
+        def rate(x):
+            return ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau)[0])
+
+        h = dt / self.substeps
+        for _ in range(self.substeps):
+            k1 = rate(x)
+            k2 = rate(x + h / 2 * k1)
+            k3 = rate(x + h / 2 * k2)
+            k4 = rate(x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+    def cvodes(self, dt: float, tol: float = 1e-10) -> ca.Function:
+        """(x0, tau) -> x after ``dt``: the same plant integrated by CVODES (variable step,
+        tolerance ``tol``), the reference the fixed-step result is checked against."""
+        n = self.robot.n
+        x, tau = ca.SX.sym("x", 2 * n), ca.SX.sym("tau", n)
+        ode = ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau)[0])
+        opts = {"abstol": tol, "reltol": tol, "max_num_steps": 100000}
+        return ca.integrator("plant", "cvodes", {"x": x, "p": tau, "ode": ode}, 0.0, dt, opts)
+
+    def noise(self, N: int) -> np.ndarray:
+        """(N, 2n) measurement noise on [q, dq], seeded (zeros without noise)."""
+        n = self.robot.n
+        out = np.zeros((N, 2 * n))
+        if self.noise_q or self.noise_dq:
+            rng = np.random.default_rng(self.seed)
+            out[:, :n] = rng.normal(0.0, self.noise_q, (N, n)) if self.noise_q else 0.0
+            out[:, n:] = rng.normal(0.0, self.noise_dq, (N, n)) if self.noise_dq else 0.0
+        return out

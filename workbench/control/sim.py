@@ -1,0 +1,313 @@
+r"""The closed loop: a controller drives the plant along a reference, in one CasADi graph.
+
+At each control instant (the reference's rate, zero-order hold) the controller reads the
+measured state (the true one plus seeded noise), its law makes a
+:class:`~workbench.control.laws.Command` and its torque resolver a torque; the plant
+applies it (saturated where it saturates) for one period, integrated by RK4 with
+``plant.substeps`` steps (or by CVODES for a reference run). A closed-form resolver makes
+the whole loop one expression, run as chained ``mapaccum`` chunks; a QP resolver runs
+through :mod:`workbench.ocp.stepping` (proxsuite kept warm, a qpsolvers backend, or a
+CasADi conic plugin inside the graph).
+
+Each log row holds the state at the start of the period and what acts during it: the
+plant's acceleration ``ddq`` under the applied torque ``tau`` and the contact force ``f``,
+so that ``B ddq + C dq + g = tau + J_p^T f`` holds on every row for the plant's
+parameters (friction off).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverError, WorkbenchError
+from ..ocp import qp as qpmod
+from ..ocp.stepping import QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
+from ..robots import Limits, Robot
+from ..tasks import REFERENCE, Layout, wrap, yaw
+from ..trajectory import JointTrajectory, TaskTrajectory
+from .laws import Adaptive, ControlLaw, ControlState
+from .plant import Plant
+from .torque import ClosedForm, TorqueResolver
+
+INTEGRATORS = ("rk4", "cvodes")
+
+
+@dataclass(frozen=True)
+class Controller:
+    """What the controller knows and does: ``robot`` (the model without the payload), the
+    ``law``, the torque ``resolver`` and the ``limits`` a QP resolver keeps (default: the
+    robot's)."""
+
+    robot: Robot
+    law: ControlLaw
+    resolver: TorqueResolver = field(default_factory=ClosedForm)
+    limits: Limits | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "law", self.law.bind(self.robot))
+
+    def model(self, plant: Plant) -> Robot:
+        """The robot with the parameters the law compensates with (adaptive: the nominal
+        robot; its estimate is the law's state)."""
+        if isinstance(self.law, Adaptive):
+            return self.robot
+        return self.robot.with_pi(self.law.model.pi(self.robot, plant.robot.pi))
+
+    def model_pi(self, plant: Plant) -> np.ndarray:
+        return self.model(plant).pi
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The motion to track, sampled at the control rate: the joint trajectory and the task
+    trajectory it comes from (same times)."""
+
+    joints: JointTrajectory
+    task: TaskTrajectory
+
+    def __post_init__(self) -> None:
+        t = self.joints.t
+        if t.size < 2 or self.task.t.shape != t.shape or not np.allclose(self.task.t, t):
+            raise WorkbenchError("the joint and task references need the same times (at least two)", "control")
+        dt = np.diff(t)
+        if not np.allclose(dt, dt[0], rtol=1e-6, atol=1e-12):
+            raise WorkbenchError("the reference must be sampled at a fixed rate", "control")
+
+    @property
+    def dt(self) -> float:
+        return float(np.mean(np.diff(self.joints.t)))
+
+    def rows(self) -> np.ndarray:
+        j = self.joints
+        return np.column_stack([j.q, j.dq, j.ddq, self.task.reference()])
+
+
+def input_layout(n: int) -> Layout:
+    """One input row: joint reference, task reference, measurement noise on [q, dq]."""
+    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size, noise=2 * n)
+
+
+def log_layout(n: int, k: int) -> Layout:
+    """One log row (a law state of k entries)."""
+    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, xc=k)
+
+
+@dataclass(frozen=True)
+class SimLog:
+    """A closed-loop run, sampled at the control instants t (N,) [s]: the state ``q, dq``,
+    the plant's ``ddq`` under the applied torque ``tau`` (N, n), the commanded torque ``u``
+    before saturation, the reference ``q_d``, the end-effector ``x`` and ``x_d`` (N, 4: x,
+    y, z [m], phi [rad]), the contact force ``f`` (N, 3) [N] in the base frame, the logged
+    law's state ``xc`` (N, k) named ``xc_names`` (adaptive: pi_hat), the time per step [us]
+    and the QP status counts."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    tau: np.ndarray
+    u: np.ndarray
+    q_d: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    f: np.ndarray
+    xc: np.ndarray
+    xc_names: tuple[str, ...]
+    step_us: float
+    qp_status: dict[str, int]
+
+
+def _state(controller: Controller, plant: Plant, x: ca.SX, u: ca.SX, nc: int):
+    """The symbols of one step: (q, dq, xc, parts of u, ControlState, model robot, measure).
+
+    The law sees the measured state as symbols of their own (laws may differentiate with
+    respect to them); ``measure(exprs)`` puts the true state plus the noise in their place.
+    """
+    n = plant.robot.n
+    q, dq, xc = x[:n], x[n : 2 * n], x[2 * n : 2 * n + nc]
+    parts = input_layout(n).split(u)
+    noise = parts["noise"]
+    qm, dqm = ca.SX.sym("q_measured", n), ca.SX.sym("dq_measured", n)
+    f, _ = plant.contact(q, dq)
+    s = ControlState(
+        q=qm,
+        dq=dqm,
+        q_d=parts["q_d"],
+        dq_d=parts["dq_d"],
+        ddq_d=parts["ddq_d"],
+        ref=REFERENCE.split(parts["ref"]),
+        f=f,
+        xc=xc,
+    )
+
+    def measure(exprs: list) -> list:
+        return ca.substitute(exprs, [qm, dqm], [q + noise[:n], dq + noise[n:]])
+
+    return q, dq, xc, parts, s, controller.model(plant), measure
+
+
+def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau) -> ca.SX:
+    ddq, f = plant.acceleration(q, dq, tau)
+    T = controller.robot.fn.fk(q)
+    ref = REFERENCE.split(parts["ref"])
+    phi_d = ref["phi"]
+    phi = phi_d - wrap(phi_d - yaw(T[:3, :3]))  # the actual yaw, unwrapped like the reference
+    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, xc)
+
+
+def _closed_form_step(plant: Plant, controller: Controller, dt: float, integrator: str) -> ca.Function:
+    n, law = plant.robot.n, controller.law
+    nc = law.state_size(controller.robot)
+    x, u = ca.SX.sym("x", 2 * n + nc), ca.SX.sym("u", input_layout(n).size)
+    q, dq, xc, parts, s, model, measure = _state(controller, plant, x, u, nc)
+    u_cmd = controller.resolver.closed_form(law.command(s, model))
+    xc_next = xc + dt * law.state_rate(s, model) if nc else xc
+    u_cmd, xc_next = measure([u_cmd, xc_next])
+    tau = plant.applied(u_cmd)
+    log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
+    if integrator == "rk4":
+        x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
+        return ca.Function("control_step", [x, u], [x_next, log])
+    ctrl = ca.Function("controller", [x, u], [tau, xc_next, log])
+    F = plant.cvodes(dt)
+    X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
+    tau_m, xc_m, log_m = ctrl(X, U)
+    xf = F(x0=X[: 2 * n], p=tau_m)["xf"]
+    return ca.Function("control_step_cvodes", [X, U], [ca.vertcat(xf, xc_m), log_m])
+
+
+def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
+    n, law, robot = plant.robot.n, controller.law, controller.robot
+    nc = law.state_size(robot)
+    x, u = ca.SX.sym("x", 2 * n + nc), ca.SX.sym("u", input_layout(n).size)
+    q, dq, xc, parts, s, model, measure = _state(controller, plant, x, u, nc)
+    limits = controller.limits or robot.limits
+    terms = controller.resolver.contributions(law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max)
+    qp = qpmod.assemble(terms, 2 * n)
+    H, g, A, b, lb, ub = measure([qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub])
+    each = measure([v for bd in qp.bounds for v in (bd.lb, bd.ub)])
+    bounds = tuple(qpmod.Bounds(each[2 * i], each[2 * i + 1], bd.name) for i, bd in enumerate(qp.bounds))
+    qp = qpmod.QPTerms(H, g, A, b, lb, ub, bounds)
+    z = ca.SX.sym("z", 2 * n)
+    u_cmd = z[n:]
+    tau = plant.applied(u_cmd)
+    xc_next = xc + dt * measure([law.state_rate(s, model)])[0] if nc else xc
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
+    return QPStep.build(x, u, qp, z, x_next, _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau))
+
+
+def control_step(plant: Plant, controller: Controller, dt: float, integrator: str = "rk4") -> ca.Function | QPStep:
+    """One control period: a Function (x, u) -> (x_next, log) for a closed-form resolver, a
+    :class:`~workbench.ocp.stepping.QPStep` for a QP resolver."""
+    if integrator not in INTEGRATORS:
+        raise WorkbenchError(f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}", "integrator")
+    if controller.resolver.runs_as_qp:
+        if integrator != "rk4":
+            raise WorkbenchError("the QP resolver runs with the rk4 plant only", "integrator")
+        return _qp_step(plant, controller, dt)
+    return _closed_form_step(plant, controller, dt, integrator)
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    reference: Reference,
+    q0: np.ndarray | None = None,
+    integrator: str = "rk4",
+) -> SimLog:
+    """Run the closed loop along ``reference`` from ``q0`` (n,) at rest (default: the
+    reference's start). Raises :class:`~workbench.errors.SolverError` naming the time and
+    the joint where the simulation diverges or the time where the QP is infeasible."""
+    n, robot = plant.robot.n, controller.robot
+    if robot.n != n:
+        raise WorkbenchError(f"the controller's robot has {robot.n} joints, the plant {n}", "control")
+    dt = reference.dt
+    t = reference.joints.t
+    N = t.size
+    law = controller.law
+    model_pi = controller.model_pi(plant)
+    xc0 = law.initial_state(robot, model_pi)
+    q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
+    x0 = np.concatenate([q0, np.zeros(n), xc0])
+    U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
+    step = control_step(plant, controller, dt, integrator)
+    status: dict[str, int] = {}
+    if isinstance(step, QPStep):
+        solver = controller.resolver.solver
+        plugin = qpmod.casadi_plugin(solver)
+        if plugin:
+            logs, step_us = timed(lambda: run_chunked(step.in_graph(plugin, controller.resolver.eps_abs), x0, U), N)
+            scale = np.maximum(1.0, np.abs(logs[:, log_layout(n, 0)["u"]]).max(axis=1))
+            bad = in_graph_failures(logs, scale)
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise SolverError("control", f"{plugin} infeasible", f"the torque QP is infeasible at t = {t[k]:.3f} s")
+            logs, status = logs[:, :-2], {plugin: N}
+        else:
+
+            def infeasible(k: int, status: str, terms) -> SolverError:
+                return SolverError(
+                    "control", status, f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}"
+                )
+
+            logs, status, step_us = run_qp_loop(step, x0, U, solver, controller.resolver.eps_abs, infeasible)
+    else:
+        logs, step_us = timed(lambda: run_chunked(step, x0, U), N)
+    _check_diverged(robot, t, logs)
+    parts = log_layout(n, xc0.size).split(logs)
+    return SimLog(
+        t=t,
+        q=parts["q"],
+        dq=parts["dq"],
+        ddq=parts["ddq"],
+        tau=parts["tau"],
+        u=parts["u"],
+        q_d=parts["q_d"],
+        x=parts["x"],
+        x_d=parts["x_d"],
+        f=parts["f"],
+        xc=parts["xc"],
+        xc_names=law.state_names(robot),
+        step_us=step_us,
+        qp_status=status,
+    )
+
+
+def _check_diverged(robot: Robot, t: np.ndarray, logs: np.ndarray) -> None:
+    n = robot.n
+    state = logs[:, : 2 * n]
+    bad = ~np.isfinite(logs).all(axis=1) | (np.abs(state).max(axis=1) > 1e6)
+    if bad.any():
+        k = int(np.argmax(bad))
+        row = np.nan_to_num(state[k], nan=np.inf)
+        j = int(np.argmax(np.abs(row[:n]) + np.abs(row[n:])))
+        raise SolverError(
+            "control",
+            "diverged",
+            f"the simulation diverged at t = {t[k]:.3f} s (joint {robot.joint_names[j]}); lower the gains or the "
+            "time step",
+        )
+
+
+def _blocking(robot: Robot, fn) -> str:
+    """Which bound the torque QP cannot meet: the closed-form solution's largest excess."""
+    n = robot.n
+    H, A = fn.output_matrix(0), fn.output_matrix(2)
+    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
+    k = A.shape[0]
+    kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
+    z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][: 2 * n]
+    over = np.maximum(lb - z, z - ub)
+    i = int(np.argmax(over))
+    what = "acceleration" if i < n else "torque"
+    names = [fn.f.name_out(j)[3:] for j in range(6, fn.f.n_out(), 2)]
+    each = np.array([fn.outputs[j : j + 2] for j in range(6, fn.f.n_out(), 2)])
+    low = lb[i] - z[i] > z[i] - ub[i]
+    which = names[int(np.argmax(each[:, 0, i])) if low else int(np.argmin(each[:, 1, i]))]
+    return (
+        f"joint {robot.joint_names[i % n]} needs the {what} {z[i]:.4g} outside [{lb[i]:.4g}, {ub[i]:.4g}] "
+        f"({which} limit)"
+    )

@@ -1,0 +1,113 @@
+r"""Torque resolvers: from a law's :class:`~workbench.control.laws.Command` to motor torques u.
+
+* ``closed_form``: ``u = B y + n + tau``;
+* ``qp``: decision ``z = [ddq; u]``,
+
+  .. math::
+      \min_z \tfrac{W}{2} |\ddot q - y|^2 + \tfrac{r}{2} |u - u_{cf}|^2 \quad
+      \text{s.t.} \quad B \ddot q + n + \tau = u, \quad |u| \le \tau_{max},
+
+  with the joint position and velocity limits as bounds on ddq (over one control period,
+  :mod:`workbench.ocp.limits`). The regularization pulls u towards the closed form
+  ``u_cf = B y + n + tau``, so with no bound active both terms vanish at ``ddq = y`` and
+  the QP equals the closed form exactly (to solver tolerance), while H stays positive
+  definite for solvers that need it.
+
+Adding a resolver is one class with a ``name`` and ``closed_form`` or ``contributions``,
+registered with ``@TORQUE_RESOLVERS.register``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import casadi as ca
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..ocp.limits import PositionLimit, VelocityLimit
+from ..ocp.qp import Bounds, Equality, Objective, QpsolversSolver, casadi_plugin
+from ..registry import Registry
+from .laws import Command
+
+TORQUE_RESOLVERS = Registry("torque resolver")
+
+
+@dataclass(frozen=True)
+class TorqueResolver:
+    name: ClassVar[str]
+    options: ClassVar[str | None] = None
+
+    @property
+    def runs_as_qp(self) -> bool:
+        return False
+
+    def closed_form(self, c: Command) -> ca.SX | None:
+        return None
+
+
+@TORQUE_RESOLVERS.register
+@dataclass(frozen=True)
+class ClosedForm(TorqueResolver):
+    name: ClassVar[str] = "closed_form"
+
+    def closed_form(self, c: Command) -> ca.SX:
+        return c.torque()
+
+
+def _lift(b: Bounds, n: int, part: int) -> Bounds:
+    """Bounds on one half (0: ddq, 1: u) of z = [ddq; u]."""
+    free = ca.DM.inf(n)
+    lb = ca.vertcat(b.lb, -free) if part == 0 else ca.vertcat(-free, b.lb)
+    ub = ca.vertcat(b.ub, free) if part == 0 else ca.vertcat(free, b.ub)
+    return Bounds(lb, ub, b.name)
+
+
+@TORQUE_RESOLVERS.register
+@dataclass(frozen=True)
+class TorqueQP(TorqueResolver):
+    """``weight`` W on the acceleration error, ``regularization`` r towards the closed-form
+    torque, ``position_gain`` (0, 1] of the position limits, ``solver``: "proxsuite" (kept
+    warm), "casadi:<conic plugin>" (inside the graph) or a qpsolvers backend."""
+
+    name: ClassVar[str] = "qp"
+    options: ClassVar[str | None] = "qp"
+    weight: float = 1.0
+    regularization: float = 1e-4
+    position_gain: float = 0.5
+    solver: str = "proxsuite"
+    eps_abs: float = 1e-10
+
+    def __post_init__(self) -> None:
+        for key in ("weight", "regularization", "eps_abs"):
+            if not getattr(self, key) > 0:
+                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
+        if not 0 < self.position_gain <= 1:
+            raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "qp.position_gain")
+        try:
+            if self.solver != "proxsuite" and casadi_plugin(self.solver) is None:
+                QpsolversSolver(self.solver)
+        except WorkbenchError as exc:
+            raise WorkbenchError(
+                "expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend; " + exc.message,
+                "qp.solver",
+            ) from None
+
+    @property
+    def runs_as_qp(self) -> bool:
+        return True
+
+    def contributions(self, c: Command, q, dq, dt: float, limits, tau_max: np.ndarray) -> list:
+        n = c.y.numel()
+        W, r = self.weight, self.regularization
+        H = ca.diagcat(W * ca.SX.eye(n), r * ca.SX.eye(n))
+        g = ca.vertcat(-W * c.y, -r * c.torque())
+        out = [Objective(H, g), Equality(ca.horzcat(c.B, -ca.SX.eye(n)), -(c.n + c.tau))]
+        out.append(_lift(Bounds(-ca.DM(tau_max), ca.DM(tau_max), "torque"), n, 1))
+        for lim in (
+            PositionLimit(limits.q_min, limits.q_max, self.position_gain),
+            VelocityLimit(limits.dq_max),
+        ):
+            out.append(_lift(lim.bounds(q, dq, dt, 2), n, 0))
+        return out
