@@ -37,6 +37,33 @@ def shipped_problems() -> list[tuple[str, str]]:
     return out
 
 
+def compare_table(control: dict) -> str:
+    """The terminal table of ``workbench compare``: one row per run."""
+    rows = [("run", "max |e_q|", "max |e_p| [m]", "last 1 s [m]", "max |tau|", "sat", "chatter", "step [us]")]
+    for label, m in control["compare"].items():
+        rows.append(
+            (
+                label,
+                f"{m['max_joint_error']:.3g}",
+                f"{m['max_position_error_m']:.3g}",
+                f"{m['max_position_error_last_s_m']:.3g}",
+                " ".join(f"{v:.3g}" for v in m["max_abs_tau"]),
+                str(m["saturation_count"]),
+                f"{m['chattering']:.4g}",
+                f"{m['step_us']:.1f}",
+            )
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+        for r in rows
+    ]
+    lines.insert(1, "-" * len(lines[0]))
+    if "qp_vs_closed_form_max_torque_difference" in control:
+        lines.append(f"QP vs closed form: max |u_qp - u_cf| = {control['qp_vs_closed_form_max_torque_difference']:.3g}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="workbench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
@@ -46,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
     p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_solve.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
+    p_cmp = sub.add_parser(
+        "compare", help="run a control problem with each torque resolver and every [[control.compare]] variant"
+    )
+    p_cmp.add_argument("problem", help="problem file (TOML) with a [control] table, or the name of a shipped one")
+    p_cmp.add_argument("--out", help="result folder (default: results/<problem file name>-compare)")
+    p_cmp.add_argument("--force", action="store_true", help="replace an existing result folder")
+    p_cmp.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     try:
@@ -59,8 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         problem = Path(args.problem)
         if not problem.exists() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
-        out = Path(args.out) if args.out else Path("results") / problem.stem
-        solve(problem, out, force=args.force, plots=not args.no_plots)
+        compare = args.command == "compare"
+        out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))
+        summary = solve(problem, out, force=args.force, plots=not args.no_plots, compare=compare)
+        if compare:
+            print(compare_table(summary["control"]))
         return 0
     except WorkbenchError as exc:
         print(f"workbench: error: {exc}", file=sys.stderr)

@@ -45,6 +45,7 @@ def solve(
     force: bool = False,
     progress: Callable[[str], None] = stderr_progress,
     plots: bool = True,
+    compare: bool = False,
 ) -> dict:
     """Solve the problem file ``path`` and write its results into the folder ``out``.
 
@@ -83,7 +84,9 @@ def solve(
             raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
         results: dict[str, StageResult] = {}
         timings = {}
-        ctx = Context(problem=problem, robot=robot, results=results, progress=progress)
+        if compare and "control" not in specs:
+            raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
+        ctx = Context(problem=problem, robot=robot, results=results, progress=progress, compare=compare)
         for stage_name, spec in specs.items():
             progress(f"{stage_name}: running")
             t0 = time.perf_counter()

@@ -10,8 +10,9 @@ and the plant's limits. Errors are desired minus actual, ``e = q_d - q``.
   (task x, y, z, phi);
 * ``robust``: inverse dynamics plus the unit-vector term ``w`` (Siciliano et al. 2009,
   Sec. 8.5.3): ``z = D^T Q xi`` with ``xi = [e; de]``, ``Q`` solving the Lyapunov equation
-  of the error dynamics, ``w = rho z / |z|`` outside a boundary layer of width epsilon and
-  ``rho z / epsilon`` inside;
+  of the error dynamics (here ``z = (K_P e + K_D de) / 2``, see :meth:`Robust.lyapunov`),
+  ``w = rho z / |z|`` outside a boundary layer of width epsilon and ``rho z / epsilon``
+  inside;
 * ``adaptive`` (Slotine-Li, report Eq. 8-9): ``u = Y_r(q, dq, dq_r, ddq_r) pi_hat + K_D sigma``,
   ``dq_r = dq_d + Lambda e``, ``sigma = dq_r - dq``, ``dpi_hat/dt = K_pi^{-1} Y_r^T sigma``;
   pi_hat is the law's state, started from the model without the payload.
@@ -208,7 +209,8 @@ class OperationalInverseDynamics(ControlLaw):
 @dataclass(frozen=True)
 class Robust(InverseDynamics):
     """Inverse dynamics with an imperfect model plus the unit-vector term of gain ``rho``
-    [rad/s^2] and boundary layer ``epsilon`` (>= 0; 0 is the discontinuous law)."""
+    [rad/s^2] and boundary layer ``epsilon`` [rad/s^2, the units of z] (>= 0; 0 is the
+    discontinuous law)."""
 
     name: ClassVar[str] = "robust"
     model: Model = field(default_factory=lambda: Model("diagonal"))
@@ -221,14 +223,31 @@ class Robust(InverseDynamics):
         if not (np.isfinite(self.epsilon) and self.epsilon >= 0):
             raise WorkbenchError(f"expected a number >= 0, got {self.epsilon}", "epsilon")
 
+    def bind(self, robot: Robot) -> Robust:
+        law = super().bind(robot)
+        if np.any(law.K_D**2 <= law.K_P):
+            raise WorkbenchError(
+                "the robust law needs K_D^2 > K_P on every joint (an error dynamics that is not underdamped)", "K_D"
+            )
+        return law
+
     def lyapunov(self) -> tuple[np.ndarray, np.ndarray]:
-        r"""(Q_21, Q_22): the lower blocks of Q solving ``H^T Q + Q H = -I`` for the error
-        dynamics ``H = [[0, I], [-K_P, -K_D]]``, so that ``z = D^T Q xi = Q_21 e + Q_22 de``."""
+        r"""(Q_21, Q_22): the lower blocks of Q solving ``H^T Q + Q H = -P`` for the error
+        dynamics ``H = [[0, I], [-K_P, -K_D]]``, so that ``z = D^T Q xi = Q_21 e + Q_22 de``.
+
+        ``P = diag(K_P^2, K_D^2 - K_P)`` (positive definite when ``K_D^2 > K_P``). The textbook
+        leaves P free; with ``P = I`` z is nearly ``de`` alone, a sliding surface that pulls e
+        to zero at a rate of about ``1 / K_D`` per second. This P gives
+        ``z = (K_P e + K_D de) / 2`` (half the PD term, an acceleration), so that epsilon and
+        rho share units and the surface converges at ``K_P / K_D``.
+        """
         from scipy.linalg import solve_continuous_lyapunov
 
-        n = np.size(self.K_P)
-        H = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(self.K_P), -np.diag(self.K_D)]])
-        Q = solve_continuous_lyapunov(H.T, -np.eye(2 * n))
+        KP, KD = np.diag(self.K_P), np.diag(self.K_D)
+        n = KP.shape[0]
+        H = np.block([[np.zeros((n, n)), np.eye(n)], [-KP, -KD]])
+        P = np.block([[KP @ KP, np.zeros((n, n))], [np.zeros((n, n)), KD @ KD - KP]])
+        Q = solve_continuous_lyapunov(H.T, -P)
         return Q[n:, :n], Q[n:, n:]
 
     def unit_vector(self, s: ControlState) -> tuple[ca.SX, ca.SX]:

@@ -147,4 +147,3 @@ def in_graph_failures(logs: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Rows of an :meth:`QPStep.in_graph` log whose solution breaks the equality (relative
     to ``scale``) or a bound, or is not finite."""
     return ~np.isfinite(logs).all(axis=1) | (logs[:, -2] > 1e-6 * scale) | (logs[:, -1] > 1e-7 * scale)
-

@@ -51,6 +51,7 @@ class Context:
     robot: Robot
     results: dict[str, StageResult]
     progress: Callable[[str], None]
+    compare: bool = False  # ``workbench compare``: stages run their comparison variants too
 
 
 class Stage(Protocol):
@@ -64,9 +65,10 @@ class Stage(Protocol):
 
 def registry() -> dict[str, Stage]:
     """The stages in the order they run; imported lazily (no work at import time)."""
+    from .control import ControlStage
     from .ik import IKStage
     from .manipulability import ManipulabilityStage
     from .plan import PlanStage
 
-    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage()]
+    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage(), ControlStage()]
     return {s.name: s for s in stages}

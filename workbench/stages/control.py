@@ -1,0 +1,309 @@
+"""The control stage: the plant tracks the planned joint trajectory under a control law.
+
+``workbench solve`` runs the main controller; ``workbench compare`` runs it with each
+torque resolver (closed form and QP) and every ``[[control.compare]]`` variant, and writes
+the side-by-side table (compare.json, compare.csv) and overlay plots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from ..control.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
+from ..control.plant import Friction, Payload, Plant
+from ..control.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
+from ..control.torque import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
+from ..errors import WorkbenchError
+from ..problem import ProblemFile, Table
+from ..robots import Robot
+from ..trajectory import JointTrajectory
+from . import Context, Series, StageResult, joint_columns
+
+
+@dataclass(frozen=True)
+class Run:
+    """One closed-loop run: a label, the controller and the integrator of the plant."""
+
+    label: str
+    controller: Controller
+    integrator: str = "rk4"
+
+    def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
+        return simulate(plant, self.controller, reference, q0, self.integrator)
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    main: Run
+    compare: tuple[Run, ...]
+    plant: Plant
+    q0_offset: np.ndarray
+
+
+def _read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
+    """A law from the table: its class by ``law``, each field by its name; fields it does not
+    set come from ``base`` when that is a law of the same class, else the defaults."""
+    cls = CONTROL_LAWS[t.string("law", base.name if base else "inverse_dynamics", choices=tuple(CONTROL_LAWS))]
+    start = base if isinstance(base, cls) else cls()
+    values = {}
+    for f in fields(cls):
+        old = getattr(start, f.name)
+        if f.name == "model":
+            values["model"] = Model(t.string("model", old.kind, choices=MODELS), t.number("model_scale", old.scale))
+        elif f.name in ("task", "adapt"):
+            values[f.name] = t.strings(f.name, list(old)) if t.has(f.name) else old
+        elif f.name in ("rho", "epsilon"):
+            values[f.name] = t.number(f.name, old)
+        elif t.has(f.name):  # a gain: a number or a list
+            values[f.name] = t.vector(f.name) if isinstance(t.data[f.name], list) else t.number(f.name)
+        else:
+            values[f.name] = old
+    with t.checking():
+        law = cls(**values)
+        return law.bind(robot)
+
+
+def _read_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
+    name = t.string("resolver", base.name if base else "closed_form", choices=tuple(TORQUE_RESOLVERS))
+    if name != "qp":
+        if t.has("qp"):
+            raise t.error("qp", "no qp options unless resolver = 'qp'")
+        return ClosedForm()
+    b = base if isinstance(base, TorqueQP) else TorqueQP()
+    qt = t.table("qp")
+    with t.checking():
+        resolver = TorqueQP(
+            weight=qt.number("weight", b.weight),
+            regularization=qt.number("regularization", b.regularization),
+            position_gain=qt.number("position_gain", b.position_gain),
+            solver=qt.string("solver", b.solver),
+            eps_abs=qt.number("eps_abs", b.eps_abs),
+        )
+    qt.finish()
+    return resolver
+
+
+def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:
+    law = _read_law(t, robot, base.controller.law if base else None)
+    resolver = _read_resolver(t, base.controller.resolver if base else None)
+    integrator = t.string("integrator", base.integrator if base else "rk4", choices=INTEGRATORS)
+    if integrator != "rk4" and resolver.runs_as_qp:
+        raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
+    return Run(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator)
+
+
+def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
+    """The ``[control.plant]`` table: the plant and the torque limits [N m, N] of the motors."""
+    n = robot.n
+    pt = t.table("plant")
+    pay = pt.table("payload")
+    with pt.checking():
+        payload = Payload(
+            mass=pay.number("mass", 0.0, min=0.0),
+            offset=pay.vector("offset", 3, [0.0, 0.0, 0.0]),
+            inertia=pay.vector("inertia", 3, [0.0, 0.0, 0.0], min=0.0),
+        )
+    pay.finish()
+    fr = pt.table("friction")
+    friction = Friction(
+        viscous=fr.vector_or_scalar("viscous", n, 0.0, min=0.0), coulomb=fr.vector_or_scalar("coulomb", n, 0.0, min=0.0)
+    )
+    fr.finish()
+    tau_max = pt.vector("tau_max", n, robot.limits.tau_max, min=0.0, strict_min=True)
+    saturation = pt.boolean("saturation", False)
+    noise = pt.table("noise")
+    noise_q, noise_dq = noise.number("q", 0.0, min=0.0), noise.number("dq", 0.0, min=0.0)
+    seed = noise.integer("seed", 0, min=0)
+    noise.finish()
+    substeps = pt.integer("substeps", 4, min=1)
+    pt.finish()
+    with pt.checking():
+        return Plant.with_payload(
+            robot,
+            payload,
+            friction=friction if friction.on else None,
+            tau_max=tau_max if saturation else None,
+            noise_q=noise_q,
+            noise_dq=noise_dq,
+            seed=seed,
+            substeps=substeps,
+        ), tau_max
+
+
+class ControlStage:
+    name = "control"
+    needs = ("plan",)
+
+    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> ControlSpec:
+        plant, tau_max = read_plant(t, robot)
+        limits = replace(robot.limits, tau_max=tau_max)
+        main = read_run(t, robot)
+        main = replace(main, controller=replace(main.controller, limits=limits))
+        compare = []
+        for c in t.tables("compare", []):
+            label = c.string("label", None) if c.has("label") else None
+            run = read_run(c, robot, main, label)
+            if label is None:
+                changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "law", "resolver")]
+                run = replace(run, label=" ".join([run.label, *changed]))
+            c.finish()
+            compare.append(replace(run, controller=replace(run.controller, limits=limits)))
+        q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
+        t.finish()
+        return ControlSpec(main=main, compare=tuple(compare), plant=plant, q0_offset=q0_offset)
+
+    def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
+        robot = ctx.robot
+        plan = ctx.results["plan"].value
+        joints = _joint_reference(ctx, plan)
+        reference = Reference(joints, plan.task)
+        q0 = joints.q[0] + spec.q0_offset
+        runs = {spec.main.label: spec.main}
+        if ctx.compare:
+            other = TorqueQP() if not spec.main.controller.resolver.runs_as_qp else ClosedForm()
+            alt = replace(spec.main, controller=replace(spec.main.controller, resolver=other))
+            alt = replace(alt, label=f"{alt.controller.law.name}/{other.name}")
+            runs = {r.label: r for r in (spec.main, alt, *spec.compare)}
+            if len(runs) != 2 + len(spec.compare):
+                raise WorkbenchError("each [[control.compare]] run needs a label of its own", "control.compare")
+        logs: dict[str, SimLog] = {}
+        for label, run in runs.items():
+            ctx.progress(f"control: {label}")
+            logs[label] = run.solve(spec.plant, reference, q0)
+        main = logs[spec.main.label]
+        metrics = control_metrics(robot, spec.plant, spec.main, main)
+        from . import control_plots as cp
+
+        series = {"sim.csv": sim_series(robot, spec.main, main)}
+        plots = {
+            "control_path.png": lambda f: cp.path(logs, f),
+            "control_torques.png": lambda f: cp.torques(robot, main, spec.main.controller.limits.tau_max, f),
+            "control_errors.png": lambda f: cp.errors(logs, f),
+        }
+        if isinstance(spec.main.controller.law, Adaptive):
+            plots["control_adaptation.png"] = lambda f: cp.adaptation(robot, spec.main.controller.law, main, f)
+        if ctx.compare:
+            table = {label: control_metrics(robot, spec.plant, runs[label], log) for label, log in logs.items()}
+            cf = [lab for lab, r in runs.items() if not r.controller.resolver.runs_as_qp]
+            qp = [lab for lab, r in runs.items() if r.controller.resolver.runs_as_qp]
+            if cf and qp:
+                a, b = logs[spec.main.label], logs[alt.label]
+                metrics["qp_vs_closed_form_max_torque_difference"] = float(np.abs(a.u - b.u).max())
+            metrics["compare"] = table
+            series["compare.csv"] = compare_series(table)
+            plots["compare_torques.png"] = lambda f: cp.compare_torques(robot, logs, f)
+        return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+
+
+def _joint_reference(ctx: Context, plan) -> JointTrajectory:
+    """The plan's joint trajectory (closed-form IK), else the IK stage's."""
+    if plan.joints is not None:
+        return plan.joints
+    if "ik" in ctx.results:
+        return ctx.results["ik"].value.joints
+    raise WorkbenchError(
+        f"{ctx.robot.name} has no closed-form IK: add an [ik] table, whose joint trajectory the controller tracks",
+        "control",
+    )
+
+
+COMPARE_COLUMNS = (
+    "max_joint_error",
+    "rms_joint_error",
+    "max_position_error_m",
+    "rms_position_error_m",
+    "max_position_error_last_s_m",
+    "saturation_count",
+    "chattering",
+    "step_us",
+)
+
+
+def compare_series(table: dict[str, dict]) -> Series:
+    """compare.csv: one row per run (index, then the numbers of COMPARE_COLUMNS and max |tau|)."""
+    n = len(next(iter(table.values()))["max_abs_tau"])
+    columns = ("run", *COMPARE_COLUMNS, *(f"max_abs_tau{i + 1}" for i in range(n)))
+    rows = [[i, *(float(m[c]) for c in COMPARE_COLUMNS), *m["max_abs_tau"]] for i, m in enumerate(table.values())]
+    return Series(columns, np.array(rows, dtype=float))
+
+
+def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
+    n = robot.n
+    return (
+        "t",
+        *joint_columns(n, ("q", "dq", "ddq", "tau", "qd")),
+        "x",
+        "y",
+        "z",
+        "phi",
+        "xd",
+        "yd",
+        "zd",
+        "phid",
+        "fx",
+        "fy",
+        "fz",
+        *(f"pi_hat_{name}" for name in law.logged(robot)),
+    )
+
+
+def sim_series(robot: Robot, run: Run, log: SimLog) -> Series:
+    law = run.controller.law
+    idx = [log.xc_names.index(k) for k in law.logged(robot)]
+    data = np.column_stack([log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.xc[:, idx]])
+    return Series(sim_columns(robot, law), data)
+
+
+def control_metrics(robot: Robot, plant: Plant, run: Run, log: SimLog) -> dict:
+    """Tracking errors, torques, saturation, chattering, solver statuses and timing of a run."""
+    c = run.controller
+    e = log.q_d - log.q
+    e_norm = np.linalg.norm(e, axis=1)
+    p_err = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
+    last = log.t >= log.t[-1] - 1.0
+    duration = float(log.t[-1] - log.t[0])
+    tau_max = c.limits.tau_max if c.limits is not None else robot.limits.tau_max
+    out = {
+        "label": run.label,
+        "law": c.law.name,
+        "resolver": c.resolver.name,
+        "solver": getattr(c.resolver, "solver", None),
+        "integrator": run.integrator,
+        "gains": c.law.gains(),
+        "plant": plant.effects,
+        "payload_kg": plant.payload.mass,
+        "substeps": plant.substeps,
+        "plant_pi": plant.robot.pi.tolist(),
+        "model_pi": c.model_pi(plant).tolist(),
+        "pi_names": list(robot.pi_names),
+        "n_steps": int(log.t.size),
+        "max_joint_error": float(e_norm.max()),
+        "rms_joint_error": float(np.sqrt(np.mean(e_norm**2))),
+        "max_joint_error_per_joint": np.abs(e).max(axis=0).tolist(),
+        "max_position_error_m": float(p_err.max()),
+        "rms_position_error_m": float(np.sqrt(np.mean(p_err**2))),
+        "max_joint_error_last_s": float(e_norm[last].max()),
+        "rms_joint_error_last_s": float(np.sqrt(np.mean(e_norm[last] ** 2))),
+        "max_position_error_last_s_m": float(p_err[last].max()),
+        "rms_position_error_last_s_m": float(np.sqrt(np.mean(p_err[last] ** 2))),
+        "max_abs_tau": np.abs(log.tau).max(axis=0).tolist(),
+        "tau_max": np.asarray(tau_max).tolist(),
+        "saturation_count": int(np.any(np.abs(log.u) > np.asarray(tau_max) * (1 + 1e-9), axis=1).sum()),
+        "chattering": float(np.abs(np.diff(log.tau, axis=0)).sum() / max(duration, 1e-12)),
+        "qp_status": log.qp_status,
+        "step_us": log.step_us,
+        "solve_s": log.step_us * log.t.size * 1e-6,
+    }
+    if isinstance(c.law, Adaptive):
+        final = log.xc[-1]
+        out["pi_hat_final"] = {name: float(final[i]) for i, name in enumerate(log.xc_names)}
+        out["payload_estimate_kg"] = payload_estimate(robot, final)
+    return out
+
+
+def payload_estimate(robot: Robot, pi_hat: np.ndarray) -> float:
+    """The end-effector body's mass in ``pi_hat`` minus its nominal mass [kg]."""
+    mass_row = robot.chain.body_params[robot.chain.ee_joint, 0]
+    return float(mass_row @ (np.asarray(pi_hat) - robot.pi))
