@@ -105,3 +105,23 @@ def shipped(tmp_path_factory):
         return cache[name, plots]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def stairway_reference(scara, stairway_spec, stairway_task):
+    """The first 3 s of the stairway plan as a control reference (joints by the closed-form IK)."""
+    from workbench.control.sim import Reference
+    from workbench.ocp.joints import task_to_joints
+
+    task = stairway_task.until(3.0)
+    spec = stairway_spec
+    joints = task_to_joints(scara, spec.path, task, spec.elbow, spec.limits, singular_ok=True)
+    return Reference(joints, task)
+
+
+@pytest.fixture(scope="session")
+def payload_plant(scara):
+    """The SCARA carrying the report's unknown 4 kg at the flange."""
+    from workbench.control.plant import Payload, Plant
+
+    return Plant.with_payload(scara, Payload(4.0))

@@ -46,3 +46,14 @@ def held(task, k: int, duration: float):
         dphi=zero(task.dphi),
         ddphi=zero(task.ddphi),
     )
+
+
+def sine_joints(q0, amplitude, frequency: float, duration: float, rate: float = 1000.0):
+    """A smooth joint trajectory ``q0 + amplitude sin(2 pi f t)`` (bounded jerk), sampled at ``rate``."""
+    from workbench.trajectory import JointTrajectory
+
+    t = np.arange(int(round(duration * rate)) + 1) / rate
+    w = 2 * np.pi * frequency
+    a = np.asarray(amplitude, dtype=float)
+    s, c = np.sin(w * t)[:, None], np.cos(w * t)[:, None]
+    return JointTrajectory(t=t, q=np.asarray(q0) + a * s, dq=a * w * c, ddq=-a * w**2 * s)

@@ -226,7 +226,7 @@ class Plant:
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 
-    def cvodes(self, dt: float, tol: float = 1e-10) -> ca.Function:
+    def cvodes(self, dt: float, tol: float = 1e-12) -> ca.Function:
         """(x0, tau) -> x after ``dt``: the same plant integrated by CVODES (variable step,
         tolerance ``tol``), the reference the fixed-step result is checked against."""
         n = self.robot.n

@@ -76,13 +76,42 @@ class Reference:
         if not np.allclose(dt, dt[0], rtol=1e-6, atol=1e-12):
             raise WorkbenchError("the reference must be sampled at a fixed rate", "control")
 
+    @classmethod
+    def from_joints(cls, robot: Robot, joints: JointTrajectory) -> Reference:
+        """A joint trajectory with the task trajectory it makes (forward kinematics: velocity
+        ``J dq``, acceleration ``J ddq + dJ dq``), for tracking joint motion without a plan."""
+        T, J = robot.kinematics(joints.q)
+        v = np.einsum("nij,nj->ni", J, joints.dq)
+        a = np.einsum("nij,nj->ni", J, joints.ddq) + robot.jdot_dq(joints.q, joints.dq)
+        task = TaskTrajectory(
+            t=joints.t,
+            p=T[:, :3, 3],
+            dp=v[:, :3],
+            ddp=a[:, :3],
+            R=T[:, :3, :3],
+            omega=v[:, 3:],
+            domega=a[:, 3:],
+            phi=np.unwrap(yaw(T[:, :3, :3])),
+            dphi=v[:, 5],
+            ddphi=a[:, 5],
+        )
+        return cls(joints, task)
+
     @property
     def dt(self) -> float:
         return float(np.mean(np.diff(self.joints.t)))
 
     def rows(self) -> np.ndarray:
+        """(N, 3n + REFERENCE.size) input rows. The accelerations are the mean over the hold
+        period that starts at each sample (the average of this sample and the next): the
+        torque computed at t_k acts until t_k+1, and feeding ddq_d(t_k) alone would lag the
+        reference by half a period (an error of jerk dt / (2 K_P))."""
         j = self.joints
-        return np.column_stack([j.q, j.dq, j.ddq, self.task.reference()])
+        task = self.task.reference()
+        mean = lambda a: np.vstack([(a[:-1] + a[1:]) / 2, a[-1:]])  # noqa: E731
+        for name in ("ddp", "domega", "ddphi"):
+            task[:, REFERENCE[name]] = mean(task[:, REFERENCE[name]])
+        return np.column_stack([j.q, j.dq, mean(j.ddq), task])
 
 
 def input_layout(n: int) -> Layout:
