@@ -63,6 +63,11 @@ def _json_default(value):
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
+def _plain(value):
+    """``value`` with numpy arrays and scalars turned into JSON types."""
+    return json.loads(json.dumps(value, default=_json_default))
+
+
 def _finite(value):
     """Replace non-finite floats by None so the file stays valid JSON."""
     if isinstance(value, float):
@@ -97,6 +102,9 @@ def write_results(
             for name, series in result.series.items():
                 write_series(tmp / name, series)
                 files.append(name)
+            for name, document in result.documents.items():
+                (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
+                files.append(name)
             for name, draw in result.plots.items() if plots else ():
                 draw(tmp / name)
                 files.append(name)
@@ -104,9 +112,7 @@ def write_results(
         now = time.perf_counter()
         timings = dict(summary.get("timings_s", {}), write=now - t0)
         timings["total"] = now - (started if started is not None else t0)
-        summary = _finite(
-            json.loads(json.dumps(dict(summary, timings_s=timings, files=sorted(files)), default=_json_default))
-        )
+        summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if out.exists():
             old = out.with_name(f".{out.name}.old")

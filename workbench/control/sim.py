@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..ocp import qp as qpmod
 from ..ocp.stepping import QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
@@ -246,9 +247,11 @@ def simulate(
     reference: Reference,
     q0: np.ndarray | None = None,
     integrator: str = "rk4",
+    compiled: bool = False,
 ) -> SimLog:
     """Run the closed loop along ``reference`` from ``q0`` (n,) at rest (default: the
-    reference's start). Raises :class:`~workbench.errors.SolverError` naming the time and
+    reference's start). ``compiled``: run the step as compiled C (:mod:`workbench.compiled`;
+    the rk4 plant only). Raises :class:`~workbench.errors.SolverError` naming the time and
     the joint where the simulation diverges or the time where the QP is infeasible."""
     n, robot = plant.robot.n, controller.robot
     if robot.n != n:
@@ -263,6 +266,10 @@ def simulate(
     x0 = np.concatenate([q0, np.zeros(n), xc0])
     U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
     step = control_step(plant, controller, dt, integrator)
+    if compiled and integrator == "rk4":
+        from ..compiled import compiled as compile_function
+
+        step = step.compiled() if isinstance(step, QPStep) else compile_function(step)
     status: dict[str, int] = {}
     if isinstance(step, QPStep):
         solver = controller.resolver.solver
@@ -273,7 +280,16 @@ def simulate(
             bad = in_graph_failures(logs, scale)
             if bad.any():
                 k = int(np.argmax(bad))
-                raise SolverError("control", f"{plugin} infeasible", f"the torque QP is infeasible at t = {t[k]:.3f} s")
+                terms = PinnedFunction(step.terms)  # that step's QP again, to name the bound
+                row = log_layout(n, xc0.size).split(logs[k, :-2])
+                terms.inputs[0][:] = np.concatenate([row["q"], row["dq"], row["xc"]])
+                terms.inputs[1][:] = U[k]
+                terms()
+                raise SolverError(
+                    "control",
+                    f"{plugin} infeasible",
+                    f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}",
+                )
             logs, status = logs[:, :-2], {plugin: N}
         else:
 

@@ -61,6 +61,7 @@ class QPStep:
 
     terms: ca.Function
     advance: ca.Function
+    H_constant: bool = False  # H depends on neither input: proxsuite gets it once
 
     @classmethod
     def build(cls, x: ca.SX, u: ca.SX, qp: qpmod.QPTerms, z: ca.SX, x_next: ca.SX, log: ca.SX) -> QPStep:
@@ -70,7 +71,14 @@ class QPStep:
         names = ["H", "g", "A", "b", "lb", "ub", *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
         terms = ca.Function("qp_terms", [x, u], [*qp.outputs(), *each], ["x", "u"], names)
         advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
-        return cls(terms, advance)
+        H_constant = not any(terms.sparsity_jac(i, 0).nnz() for i in range(terms.n_in()))
+        return cls(terms, advance, H_constant)
+
+    def compiled(self) -> QPStep:
+        """The same step with both Functions compiled (:mod:`workbench.compiled`)."""
+        from ..compiled import compiled
+
+        return QPStep(compiled(self.terms), compiled(self.advance), self.H_constant)
 
     @property
     def n(self) -> int:
@@ -82,7 +90,7 @@ class QPStep:
 
     def hessian_is_constant(self) -> bool:
         """True when H depends on neither input (then it is handed to proxsuite once)."""
-        return not any(self.terms.sparsity_jac(i, 0).nnz() for i in range(self.terms.n_in()))
+        return self.H_constant
 
     def limit_names(self) -> list[str]:
         return [self.terms.name_out(i)[3:] for i in range(6, self.terms.n_out(), 2)]
@@ -92,7 +100,9 @@ class QPStep:
         CasADi conic ``plugin`` inside the graph (check the last two columns afterwards)."""
         x, u = ca.MX.sym("x", self.terms.size_in(0)), ca.MX.sym("u", self.terms.size_in(1))
         H, g, A, b, lb, ub = self.terms(x, u)[:6]
-        z = qpmod.conic_solution([H, g, A, b, lb, ub], plugin, eps_abs)
+        # crossed bounds (limits that cannot all hold) would stop the plugin with an error:
+        # it gets ub >= lb, and the excess of its solution over the true bounds reports them
+        z = qpmod.conic_solution([H, g, A, b, lb, ca.fmax(ub, lb)], plugin, eps_abs)
         x_next, log = self.advance(x, u, z)
         residual = ca.mmax(ca.fabs(A @ z - b)) if self.n_eq else ca.MX(0)
         slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))

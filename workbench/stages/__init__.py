@@ -34,13 +34,15 @@ def joint_columns(n: int, quantities: tuple[str, ...] = ("q", "dq", "ddq")) -> t
 
 @dataclass(frozen=True)
 class StageResult:
-    """What a stage hands back: ``metrics`` (JSON-able), ``series`` and ``plots`` by file
-    name (a plot is a function drawing into the given PNG path), ``value`` for later stages."""
+    """What a stage hands back: ``metrics`` (JSON-able), ``series``, ``documents`` (JSON files)
+    and ``plots`` by file name (a plot is a function drawing into the given PNG path),
+    ``value`` for later stages."""
 
     metrics: dict
     series: dict[str, Series] = field(default_factory=dict)
     plots: dict[str, Callable[[Path], None]] = field(default_factory=dict)
     value: Any = None
+    documents: dict[str, dict] = field(default_factory=dict)
 
 
 @dataclass

@@ -29,9 +29,10 @@ class Run:
     label: str
     controller: Controller
     integrator: str = "rk4"
+    compiled: bool = False
 
     def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
-        return simulate(plant, self.controller, reference, q0, self.integrator)
+        return simulate(plant, self.controller, reference, q0, self.integrator, self.compiled)
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,8 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
     integrator = t.string("integrator", base.integrator if base else "rk4", choices=INTEGRATORS)
     if integrator != "rk4" and resolver.runs_as_qp:
         raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
-    return Run(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator)
+    compiled = t.boolean("compiled", base.compiled if base else False)
+    return Run(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator, compiled)
 
 
 def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
@@ -194,7 +196,8 @@ class ControlStage:
             metrics["compare"] = table
             series["compare.csv"] = compare_series(table)
             plots["compare_torques.png"] = lambda f: cp.compare_torques(robot, logs, f)
-        return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+        documents = {"compare.json": metrics["compare"]} if ctx.compare else {}
+        return StageResult(metrics=metrics, series=series, plots=plots, value=main, documents=documents)
 
 
 def _joint_reference(ctx: Context, plan) -> JointTrajectory:
