@@ -12,7 +12,8 @@ per control period, the torque held over the period. It times
    ``aba`` for the plant, the payload a body of the plant's model) vs roboticstoolbox-python
    (``rne`` and ``accel`` of a DH model; on a prefix, scaled); the trajectories are compared;
 2. the same law through the torque QP: inside the graph (CasADi's proxqp plugin) against the
-   closed-form run, and proxsuite kept warm in a Python loop (``step_us``);
+   closed-form run (the daqp and proxqp plugins), and proxsuite kept warm in a Python loop
+   (``step_us``);
 3. adaptive control (Slotine-Li, only m_l4 adapts, K_pi = 0.01): workbench vs a numpy +
    pinocchio loop of the same law (B, C and g of the estimate from ``crba``,
    ``computeCoriolisMatrix`` and ``computeGeneralizedGravity``, the regressor column of m_l4
@@ -207,7 +208,7 @@ def main() -> None:
 
     print("\n2. the torque QP")
     cf_loop = results[True][1]
-    for solver in ("casadi:proxqp", "proxsuite"):
+    for solver in ("casadi:daqp", "casadi:proxqp", "proxsuite"):
         qp = Controller(robot, InverseDynamics(K_P=K_P, K_D=K_D), TorqueQP(solver=solver))
         simulate(plant, qp, ref, compiled=True)
         total, _, qlog = best_of(args.repeats, lambda qp=qp: simulate(plant, qp, ref, compiled=True))
@@ -219,7 +220,9 @@ def main() -> None:
         )
 
     print("\n3. adaptive control (m_l4 adapts)")
-    law = Adaptive(Lambda=20.0, K_D=[200, 60, 200, 2], adapt=("m_l4",), K_pi=0.01)
+    # K_D about 17-20 times each joint's inertia, as in problems/adaptive-payload.toml, for the
+    # motorless arm (B_11 = 6.4, B_22 = 1.4, B_33 = 3 + 4, B_44 = 0.001)
+    law = Adaptive(Lambda=20.0, K_D=[120, 25, 120, 0.02], adapt=("m_l4",), K_pi=0.1)
     ad = Controller(robot, law)
     simulate(plant, ad, ref, compiled=True)
     wb = {c: best_of(args.repeats, lambda c=c: simulate(plant, ad, ref, compiled=c)) for c in (False, True)}

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from tests.helpers import ROOT
 
 
@@ -16,3 +18,6 @@ def test_the_readme_python_blocks_run():
     result, task = namespace["result"], namespace["task"]
     assert result.joints.q.shape == (task.t.size, 4) and abs(result.errors[-1, :3]).max() < 1e-3
     assert namespace["problem"].A.shape == (4, 4)
+    log, qp, scara = namespace["log"], namespace["qp"], namespace["scara"]
+    assert log.xc[-1, 3] == pytest.approx(5.0, rel=0.02)  # m_l4 found: 1 kg + the 4 kg payload
+    assert (abs(qp.u) <= scara.limits.tau_max).all()

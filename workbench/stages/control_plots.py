@@ -15,27 +15,33 @@ from ..robots import Robot
 
 def path(logs: dict[str, SimLog], out: Path) -> None:
     """Desired and actual end-effector paths: the whole path from above, z over time, and a
-    close-up around the point of largest error of the first run."""
+    close-up of the error components (desired minus actual) around the largest error of
+    the first run."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
     first = next(iter(logs.values()))
     k = thin(first.t.size)
     axes[0].plot(first.x_d[k, 0], first.x_d[k, 1], "k--", lw=1.5, label="desired")
     axes[1].plot(first.t[k], first.x_d[k, 2], "k--", lw=1.5, label="desired")
     err = np.linalg.norm(first.x_d[:, :3] - first.x[:, :3], axis=1)
     i = int(np.argmax(err))
-    window = slice(max(0, i - 300), i + 300)
-    axes[2].plot(first.x_d[window, 0], first.x_d[window, 2], "k--", lw=1.5, label="desired")
+    t0 = max(first.t[0], first.t[i] - 0.5)
+    window = (first.t >= t0) & (first.t <= t0 + 1.0)
+    styles = ("-", "--", ":")
     for label, log in logs.items():
-        axes[0].plot(log.x[k, 0], log.x[k, 1], lw=1, label=label)
-        axes[1].plot(log.t[k], log.x[k, 2], lw=1, label=label)
-        axes[2].plot(log.x[window, 0], log.x[window, 2], lw=1, label=label)
+        line = axes[0].plot(log.x[k, 0], log.x[k, 1], lw=1, label=label)[0]
+        axes[1].plot(log.t[k], log.x[k, 2], lw=1, color=line.get_color())
+        e = (log.x_d - log.x)[window] * 1e3
+        for c, style in zip(range(3), styles, strict=True):
+            axes[2].plot(log.t[window], e[:, c], style, lw=1, color=line.get_color())
     axes[0].set(xlabel="x [m]", ylabel="y [m]", title="path from above")
     axes[0].set_aspect("equal", adjustable="datalim")
     axes[1].set(xlabel="t [s]", ylabel="z [m]", title="height")
     axes[2].set(
-        xlabel="x [m]", ylabel="z [m]", title=f"close-up at t = {first.t[i]:.2f} s (largest error {err[i]:.2g} m)"
+        xlabel="t [s]",
+        ylabel="error [mm]: x solid, y dashed, z dotted",
+        title=f"close-up: largest error {err[i] * 1e3:.3g} mm at t = {first.t[i]:.2f} s",
     )
     axes[0].legend(fontsize=8)
     grid(axes)
@@ -83,19 +89,24 @@ def errors(logs: dict[str, SimLog], out: Path) -> None:
 
 
 def adaptation(robot: Robot, law: Adaptive, log: SimLog, out: Path) -> None:
-    """Each adapted parameter's estimate over time, against its nominal value (Fig. 13)."""
+    """Each adapted parameter's estimate minus its nominal value over time (Fig. 13): a
+    payload shows as the mass it adds, shared among the parameters that carry it."""
     import matplotlib.pyplot as plt
 
     names = law.logged(robot)
-    fig, ax = plt.subplots(figsize=(11, 5))
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [3, 1]})
     k = thin(log.t.size)
+    first = log.t <= log.t[0] + 2.0
     for name in names:
         i = log.xc_names.index(name)
-        ax.plot(log.t[k], log.xc[k, i], lw=1, label=f"{name} (nominal {robot.pi[i]:.4g})")
-    ax.set(xlabel="t [s]", ylabel="estimate", title="Adapted dynamic parameters pi_hat")
-    if len(names) <= 12:
-        ax.legend(fontsize=8)
-    grid([ax])
+        change = log.xc[:, i] - robot.pi[i]
+        line = axes[0].plot(log.t[k], change[k], lw=1, label=f"{name} ({change[-1]:+.4g})")[0]
+        axes[1].plot(log.t[first], change[first], lw=1, color=line.get_color())
+    axes[0].set(xlabel="t [s]", ylabel="pi_hat - nominal", title="Adapted dynamic parameters (final change)")
+    axes[1].set(xlabel="t [s]", title="the first 2 s")
+    if len(names) <= 16:
+        axes[0].legend(fontsize=7, ncol=2)
+    grid(axes)
     save(fig, out, tight=True)
 
 
