@@ -293,3 +293,34 @@ def test_simulation_errors_name_the_time_and_the_joint(scara, payload_plant, sta
         Controller(scara, InverseDynamics(K_D=-1.0))
     with pytest.raises(WorkbenchError, match="integer >= 1"):
         Plant(scara, substeps=0)
+
+
+def test_friction_enters_the_plant_as_viscous_and_smoothed_coulomb_torques(scara, stairway_reference):
+    """With friction on, the logged rows satisfy B ddq + C dq + g = tau - F_v dq - F_c tanh(dq / v_c)."""
+    from workbench.control.plant import Friction
+
+    friction = Friction(viscous=np.array([2.0, 1.0, 5.0, 0.01]), coulomb=np.array([0.5, 0.3, 2.0, 0.005]))
+    plant = Plant.with_payload(scara, Payload(4.0), friction=friction)
+    log = simulate(plant, Controller(scara, InverseDynamics()), stairway_reference)
+    robot = plant.robot
+    for k in range(100, log.t.size, 331):
+        q, dq = log.q[k], log.dq[k]
+        lhs = robot.mass_matrix(q) @ log.ddq[k] + robot.coriolis(q, dq) @ dq + robot.gravity(q)
+        rhs = log.tau[k] - friction.viscous * dq - friction.coulomb * np.tanh(dq / friction.smoothing)
+        assert lhs == pytest.approx(rhs, abs=1e-9 * max(1.0, np.abs(rhs).max()))
+    assert plant.effects == ["payload", "friction"]
+
+
+def test_sensor_noise_is_seeded_and_reaches_the_controller_only(scara, payload_plant, stairway_reference):
+    noisy = replace(payload_plant, noise_q=1e-4, noise_dq=1e-3, seed=7)
+    law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
+    a = simulate(noisy, Controller(scara, law), stairway_reference)
+    b = simulate(noisy, Controller(scara, law), stairway_reference)
+    c = simulate(replace(noisy, seed=8), Controller(scara, law), stairway_reference)
+    clean = simulate(payload_plant, Controller(scara, law), stairway_reference)
+    assert np.array_equal(a.tau, b.tau) and not np.array_equal(a.tau, c.tau)
+    # the noise enters the torque through the gains: u - u_clean ~ B (K_P n_q + K_D n_dq)
+    assert 1e-3 < np.std(a.u[:, 2] - clean.u[:, 2]) < 10.0
+    e = np.linalg.norm(a.q_d - a.q, axis=1)
+    assert e.max() < 1e-3  # the plant's own state carries no noise: the error stays small
+    assert noisy.effects == ["payload", "noise"]

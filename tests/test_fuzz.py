@@ -168,3 +168,54 @@ def test_random_paths_plan_or_fail_with_one_line(pts, data, rate, tmp_path_facto
     if refusal is None:
         event("planned")
         assert summary["plan"]["n_samples"] >= 2 and (folder / "out" / "plan_joints.csv").exists()
+
+
+PI_NAMES = ["m_l1", "m_l3", "m_l4", "I_l4", "m_m4", "m_x"]
+CONTROL = {
+    "law": st.sampled_from(["inverse_dynamics", "operational_inverse_dynamics", "robust", "adaptive"]),
+    "resolver": st.sampled_from(["closed_form", "qp"]),
+    "model": st.sampled_from(["nominal", "true", "diagonal"]),
+    "K_P": st.one_of(pos, st.lists(pos, min_size=1, max_size=5)),
+    "K_D": st.one_of(pos, st.lists(pos, min_size=1, max_size=5)),
+    "rho": st.floats(0.0, 50.0),
+    "epsilon": st.floats(0.0, 10.0),
+    "Lambda": pos,
+    "K_pi": st.one_of(st.floats(-1.0, 10.0), st.lists(st.floats(-1.0, 10.0), min_size=1, max_size=3)),
+    "adapt": st.lists(st.sampled_from(PI_NAMES), min_size=1, max_size=3),
+    "integrator": st.sampled_from(["rk4", "cvodes", "euler"]),
+    "q0_offset": four,
+    "qp": st.fixed_dictionaries(
+        {}, optional={"solver": st.sampled_from(["proxsuite", "casadi:daqp", "osqp"]), "weight": st.floats(-1, 10)}
+    ),
+    "plant": st.fixed_dictionaries(
+        {},
+        optional={
+            "payload": st.fixed_dictionaries(
+                {"mass": st.floats(-1.0, 10.0)}, optional={"offset": st.lists(st.floats(-0.1, 0.1), max_size=4)}
+            ),
+            "substeps": st.integers(-1, 6),
+            "saturation": st.booleans(),
+            "tau_max": st.lists(st.floats(-1.0, 200.0), min_size=4, max_size=4),
+            "noise": st.fixed_dictionaries({}, optional={"q": st.floats(-1e-3, 1e-3), "seed": st.integers(-1, 5)}),
+        },
+    ),
+}
+control_tables = st.fixed_dictionaries({}, optional={k: mostly(v) for k, v in CONTROL.items()})
+
+
+@settings(deadline=None, max_examples=15, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(control=control_tables)
+def test_random_control_tables_simulate_or_fail_with_one_line(control, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / "p.toml"
+    tables = {k: control.pop(k) for k in ("qp", "plant") if isinstance(control.get(k), dict)}
+    text = PLAN + "[control]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in control.items())
+    for name, table in tables.items():
+        text += f"[control.{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+    path.write_text(text)
+    summary, refusal = solve_or_refuse(path, folder)
+    if refusal is not None:
+        assert refusal.key or "valid TOML" in str(refusal), str(refusal)
+    else:
+        event("simulated")
+        assert (folder / "out" / "sim.csv").exists() and summary["control"]["n_steps"] == 101
