@@ -324,3 +324,14 @@ def test_sensor_noise_is_seeded_and_reaches_the_controller_only(scara, payload_p
     e = np.linalg.norm(a.q_d - a.q, axis=1)
     assert e.max() < 1e-3  # the plant's own state carries no noise: the error stays small
     assert noisy.effects == ["payload", "noise"]
+
+
+def test_a_reference_through_a_singularity_is_refused(scara):
+    joints = sine_joints([0.2, 1.0, 0.4, 0.0], [0.3, 0.4, 0.1, 0.5], 0.5, 0.1)
+    bad = replace(joints, dq=joints.dq.copy())
+    bad.dq[40, 1] = np.nan  # what the closed-form IK gives at a singular sample
+    ok = Reference.from_joints(scara, joints)
+    with pytest.raises(WorkbenchError, match=r"not finite at t = 0\.040 s \(the path passes a kinematic singularity"):
+        Reference(bad, ok.task)
+    with pytest.raises(WorkbenchError, match="same times"):
+        Reference(joints, _until(ok.task, 0.05))

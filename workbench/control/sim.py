@@ -76,6 +76,14 @@ class Reference:
         dt = np.diff(t)
         if not np.allclose(dt, dt[0], rtol=1e-6, atol=1e-12):
             raise WorkbenchError("the reference must be sampled at a fixed rate", "control")
+        j = self.joints
+        bad = ~np.isfinite(np.column_stack([j.q, j.dq, j.ddq])).all(axis=1)
+        if bad.any():
+            raise WorkbenchError(
+                f"the joint reference is not finite at t = {t[int(np.argmax(bad))]:.3f} s "
+                "(the path passes a kinematic singularity there)",
+                "control",
+            )
 
     @classmethod
     def from_joints(cls, robot: Robot, joints: JointTrajectory) -> Reference:
