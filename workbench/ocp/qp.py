@@ -189,7 +189,7 @@ def conic_solution(terms: list[ca.MX], plugin: str, eps_abs: float = 1e-9) -> ca
     opts = {"error_on_fail": False, "print_time": False}
     opts |= {"printLevel": "none"} if plugin == "qpoases" else {}
     opts |= {"print_iter": False, "print_header": False} if plugin == "qrqp" else {}
-    opts |= {"proxqp": {"eps_abs": eps_abs, "eps_rel": 0.0}} if plugin == "proxqp" else {}
+    opts |= {"proxqp": {"eps_abs": eps_abs, "eps_rel": 0.0, "max_iter": 1000}} if plugin == "proxqp" else {}
     opts |= {"osqp": {"eps_abs": eps_abs, "eps_rel": eps_abs, "verbose": False}} if plugin == "osqp" else {}
     S = ca.conic("qp", plugin, {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(A.shape[0], n)}, opts)
     return S(h=H, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub)["x"]
