@@ -89,7 +89,7 @@ def rk4(accel, q, dq, tau, h: float, steps: int):
 def rows(ref: Reference):
     """(q_d, dq_d, ddq_d) with the hold-centred feed-forward workbench uses."""
     j = ref.joints
-    ddq = np.vstack([(j.ddq[:-1] + j.ddq[1:]) / 2, j.ddq[-1:]])
+    ddq = np.vstack([np.diff(j.dq, axis=0) / DT, j.ddq[-1:]])  # the mean over each hold period
     return j.q, j.dq, ddq
 
 

@@ -112,15 +112,19 @@ class Reference:
 
     def rows(self) -> np.ndarray:
         """(N, 3n + REFERENCE.size) input rows. The accelerations are the mean over the hold
-        period that starts at each sample (the average of this sample and the next): the
-        torque computed at t_k acts until t_k+1, and feeding ddq_d(t_k) alone would lag the
-        reference by half a period (an error of jerk dt / (2 K_P))."""
-        j = self.joints
+        period that starts at each sample, the change of velocity over it divided by dt
+        (exact through the jumps of trapezoidal profiles): the torque computed at t_k acts
+        until t_k+1, and feeding ddq_d(t_k) alone lags the reference by half a period (an
+        error of jerk dt / (2 K_P))."""
+        j, dt = self.joints, self.dt
         task = self.task.reference()
-        mean = lambda a: np.vstack([(a[:-1] + a[1:]) / 2, a[-1:]])  # noqa: E731
-        for name in ("ddp", "domega", "ddphi"):
-            task[:, REFERENCE[name]] = mean(task[:, REFERENCE[name]])
-        return np.column_stack([j.q, j.dq, mean(j.ddq), task])
+
+        def mean(rate: np.ndarray, accel: np.ndarray) -> np.ndarray:
+            return np.vstack([np.diff(rate, axis=0) / dt, accel[-1:]])
+
+        for acc, vel in (("ddp", "dp"), ("domega", "omega"), ("ddphi", "dphi")):
+            task[:, REFERENCE[acc]] = mean(task[:, REFERENCE[vel]], task[:, REFERENCE[acc]])
+        return np.column_stack([j.q, j.dq, mean(j.dq, j.ddq), task])
 
 
 def input_layout(n: int) -> Layout:
