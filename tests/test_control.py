@@ -335,3 +335,26 @@ def test_a_reference_through_a_singularity_is_refused(scara):
         Reference(bad, ok.task)
     with pytest.raises(WorkbenchError, match="same times"):
         Reference(joints, _until(ok.task, 0.05))
+
+
+def test_compiled_loop_gives_the_interpreted_numbers_and_is_cached(scara, payload_plant, monkeypatch, tmp_path, capsys):
+    import workbench.compiled as comp
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    ref = Reference.from_joints(scara, sine_joints([0.2, 1.0, 0.4, 0.0], [0.3, 0.4, 0.1, 0.5], 0.5, 0.3))
+    controller = Controller(scara, Adaptive(K_D=[200, 60, 200, 2], adapt=("m_l4",), K_pi=0.1))
+    interpreted = simulate(payload_plant, controller, ref)
+    compiled = simulate(payload_plant, controller, ref, compiled=True)
+    for name in ("q", "dq", "ddq", "tau", "xc"):
+        assert np.abs(getattr(compiled, name) - getattr(interpreted, name)).max() < 1e-12
+    libraries = sorted(tmp_path.glob("*.so"))
+    assert len(libraries) == 1
+    stamp = libraries[0].stat().st_mtime_ns
+    simulate(payload_plant, controller, ref, compiled=True)  # loaded from the cache, not rebuilt
+    assert sorted(tmp_path.glob("*.so")) == libraries and libraries[0].stat().st_mtime_ns == stamp
+    # without a C compiler: interpreted, and one line says so
+    monkeypatch.setattr(comp, "compiler", lambda: None)
+    monkeypatch.setattr(comp, "_warned", [])
+    again = simulate(payload_plant, controller, ref, compiled=True)
+    assert np.array_equal(again.q, interpreted.q)
+    assert capsys.readouterr().err.count("no C compiler found") == 1
