@@ -25,7 +25,7 @@ import numpy as np
 from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..ocp import qp as qpmod
-from ..ocp.stepping import QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
+from ..ocp.stepping import FIRST_LIMIT, QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
 from ..robots import Limits, Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
@@ -229,10 +229,10 @@ def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
     limits = controller.limits or robot.limits
     terms = controller.resolver.contributions(law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max)
     qp = qpmod.assemble(terms, 2 * n)
-    H, g, A, b, lb, ub = measure([qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub])
+    H, g, A, b, lb, ub, C, low, up = measure([qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub, qp.C, qp.l, qp.u])
     each = measure([v for bd in qp.bounds for v in (bd.lb, bd.ub)])
     bounds = tuple(qpmod.Bounds(each[2 * i], each[2 * i + 1], bd.name) for i, bd in enumerate(qp.bounds))
-    qp = qpmod.QPTerms(H, g, A, b, lb, ub, bounds)
+    qp = qpmod.QPTerms(H, g, A, b, lb, ub, bounds, C, low, up, qp.inequalities)
     z = ca.SX.sym("z", 2 * n)
     u_cmd = z[n:]
     tau = plant.applied(u_cmd)
@@ -360,8 +360,8 @@ def _blocking(robot: Robot, fn) -> str:
     over = np.maximum(lb - z, z - ub)
     i = int(np.argmax(over))
     what = "acceleration" if i < n else "torque"
-    names = [fn.f.name_out(j)[3:] for j in range(6, fn.f.n_out(), 2)]
-    each = np.array([fn.outputs[j : j + 2] for j in range(6, fn.f.n_out(), 2)])
+    names = [fn.f.name_out(j)[3:] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)]
+    each = np.array([fn.outputs[j : j + 2] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)])
     low = lb[i] - z[i] > z[i] - ub[i]
     which = names[int(np.argmax(each[:, 0, i])) if low else int(np.argmin(each[:, 1, i]))]
     return (

@@ -33,7 +33,7 @@ from . import qp as qpmod
 from .laws import FirstOrder, NullSpace, TaskLaw
 from .limits import PositionLimit, joint_limits
 from .resolvers import RESOLVERS, Inverse, Resolver
-from .stepping import QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
+from .stepping import FIRST_LIMIT, QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
 
 
 @dataclass(frozen=True)
@@ -246,7 +246,7 @@ def _blocking_limit(robot: Robot, fn: PinnedFunction, names: list[str], limits: 
     k = A.shape[0]
     kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
     z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
-    each = np.array([fn.outputs[i : i + 2] for i in range(6, fn.f.n_out(), 2)])  # (limits, 2, n)
+    each = np.array([fn.outputs[i : i + 2] for i in range(FIRST_LIMIT, fn.f.n_out(), 2)])  # (limits, 2, n)
     over = np.maximum(lb - z, z - ub)
     j = int(np.argmax(over))
     low = lb[j] - z[j] > z[j] - ub[j]

@@ -4,11 +4,13 @@ Tasks, resolvers and limits do not build QPs: each contributes terms to one prob
 decision variable z (a joint rate, acceleration or torque),
 
 .. math::
-    \min_z \tfrac12 z^T H z + g^T z \quad \text{s.t.} \quad A z = b, \quad lb \le z \le ub,
+    \min_z \tfrac12 z^T H z + g^T z \quad \text{s.t.} \quad A z = b, \quad l \le C z \le u,
+    \quad lb \le z \le ub,
 
 written once as CasADi expressions: an :class:`Objective` ``(H, g)``, an :class:`Equality`
-``(A, b)``, :class:`Bounds` ``(lb, ub)`` (pink's tasks and limits have this shape).
-:func:`assemble` sums objectives, stacks equalities and intersects bounds. The assembled
+``(A, b)``, an :class:`Inequality` ``(C, l, u)``, :class:`Bounds` ``(lb, ub)`` (pink's tasks
+and limits have this shape). :func:`assemble` sums objectives, stacks equalities and
+inequalities and intersects bounds. The assembled
 expressions are compiled into one Function; the loops evaluate it and hand the numbers to
 proxsuite (:class:`ProxsuiteSolver`, kept warm), to any qpsolvers backend
 (:class:`QpsolversSolver`), or solve it inside a CasADi graph (:func:`conic_solution`).
@@ -41,6 +43,16 @@ class Equality:
 
 
 @dataclass(frozen=True)
+class Inequality:
+    """``l <= C z <= u``: C (k, n), l and u (k,), set by the limit called ``name``."""
+
+    C: ca.SX
+    l: ca.SX
+    u: ca.SX
+    name: str
+
+
+@dataclass(frozen=True)
 class Bounds:
     """``lb <= z <= ub`` (n,) each, set by the limit called ``name``."""
 
@@ -60,34 +72,54 @@ class QPTerms:
     lb: ca.SX
     ub: ca.SX
     bounds: tuple[Bounds, ...]
+    C: ca.SX = None
+    l: ca.SX = None
+    u: ca.SX = None
+    inequalities: tuple[Inequality, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.C is None:
+            n = self.H.shape[0]
+            object.__setattr__(self, "C", ca.SX.zeros(0, n))
+            object.__setattr__(self, "l", ca.SX.zeros(0))
+            object.__setattr__(self, "u", ca.SX.zeros(0))
 
     @property
     def n_eq(self) -> int:
         return self.A.shape[0]
 
+    @property
+    def n_in(self) -> int:
+        return self.C.shape[0]
+
     def outputs(self) -> list[ca.SX]:
-        """[H, g, A, b, lb, ub], dense (numpy buffers are dense)."""
-        return [ca.densify(ca.SX(v)) for v in (self.H, self.g, self.A, self.b, self.lb, self.ub)]
+        """[H, g, A, b, lb, ub, C, l, u], dense (numpy buffers are dense)."""
+        parts = (self.H, self.g, self.A, self.b, self.lb, self.ub, self.C, self.l, self.u)
+        return [ca.densify(ca.SX(v)) for v in parts]
 
 
 def assemble(contributions: list, n: int) -> QPTerms:
     """Sum the objectives, stack the equalities, intersect the bounds of ``contributions``."""
     H, g = ca.SX.zeros(n, n), ca.SX.zeros(n)
     A, b = ca.SX.zeros(0, n), ca.SX.zeros(0)
+    C, low, up = ca.SX.zeros(0, n), ca.SX.zeros(0), ca.SX.zeros(0)
     lb, ub = ca.SX(n, 1), ca.SX(n, 1)
     lb[:], ub[:] = -ca.inf, ca.inf
-    bounds = []
+    bounds, inequalities = [], []
     for c in contributions:
         if isinstance(c, Objective):
             H, g = H + c.H, g + c.g
         elif isinstance(c, Equality):
             A, b = ca.vertcat(A, c.A), ca.vertcat(b, c.b)
+        elif isinstance(c, Inequality):
+            C, low, up = ca.vertcat(C, c.C), ca.vertcat(low, c.l), ca.vertcat(up, c.u)
+            inequalities.append(c)
         elif isinstance(c, Bounds):
             lb, ub = ca.fmax(lb, c.lb), ca.fmin(ub, c.ub)
             bounds.append(c)
         else:
             raise TypeError(f"not a QP contribution: {type(c).__name__}")
-    return QPTerms(H, g, A, b, lb, ub, tuple(bounds))
+    return QPTerms(H, g, A, b, lb, ub, tuple(bounds), C, low, up, tuple(inequalities))
 
 
 def least_squares(J, v, weight: float = 1.0) -> Objective:
@@ -102,28 +134,33 @@ def regularization(z0, n: int, weight: float = 1.0) -> Objective:
 
 class ProxsuiteSolver:
     """A dense proxsuite QP created once, then updated and warm-started from the previous
-    solution. Bounds are rows of C = I (PITFALLS: re-solves with box constraints misbehave);
-    a Hessian that does not change (``H_constant``) is passed only once."""
+    solution. Bounds are rows of C = I (PITFALLS: re-solves with box constraints misbehave),
+    under them the rows of the inequalities; a Hessian that does not change
+    (``H_constant``) is passed only once."""
 
-    def __init__(self, n: int, n_eq: int, eps_abs: float = 1e-9, H_constant: bool = False) -> None:
+    def __init__(self, n: int, n_eq: int, eps_abs: float = 1e-9, H_constant: bool = False, n_in: int = 0) -> None:
         import proxsuite
 
         px = proxsuite.proxqp
-        self.qp = px.dense.QP(n, n_eq, n)
+        self.qp = px.dense.QP(n, n_eq, n + n_in)
         self.qp.settings.eps_abs, self.qp.settings.eps_rel = eps_abs, 0.0
         self.qp.settings.initial_guess = px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self.eye, self.n_eq, self.H_constant = np.eye(n), n_eq, H_constant
+        self.eye, self.n_eq, self.n_in, self.H_constant = np.eye(n), n_eq, n_in, H_constant
         self.solved, self.first = px.PROXQP_SOLVED, True
 
-    def __call__(self, H, g, A, b, lb, ub) -> tuple[np.ndarray | None, str]:
+    def __call__(self, H, g, A, b, lb, ub, C=None, l=None, u=None) -> tuple[np.ndarray | None, str]:
         A, b = (A, b) if self.n_eq else (None, None)
+        if self.n_in:
+            Cs, lo, up = np.vstack([self.eye, C]), np.concatenate([lb, l]), np.concatenate([ub, u])
+        else:
+            Cs, lo, up = self.eye, lb, ub
         if self.first:
-            self.qp.init(H, g, A, b, self.eye, lb, ub)
+            self.qp.init(H, g, A, b, Cs, lo, up)
             self.first = False
         elif self.H_constant:
-            self.qp.update(g=g, A=A, b=b, l=lb, u=ub)
+            self.qp.update(g=g, A=A, b=b, C=Cs if self.n_in else None, l=lo, u=up)
         else:
-            self.qp.update(H=H, g=g, A=A, b=b, l=lb, u=ub)
+            self.qp.update(H=H, g=g, A=A, b=b, C=Cs if self.n_in else None, l=lo, u=up)
         self.qp.solve()
         status = self.qp.results.info.status
         return (self.qp.results.x, "PROXQP_SOLVED") if status == self.solved else (None, status.name)
@@ -143,20 +180,27 @@ class QpsolversSolver:
         self.name = name
         self.tol = {"eps_abs": eps_abs, "eps_rel": 0.0} if name == "proxqp" else {}
 
-    def __call__(self, H, g, A, b, lb, ub) -> tuple[np.ndarray | None, str]:
+    def __call__(self, H, g, A, b, lb, ub, C=None, l=None, u=None) -> tuple[np.ndarray | None, str]:
         import qpsolvers
 
-        sol = qpsolvers.solve_problem(problem(H, g, A, b, lb, ub), solver=self.name, **self.tol)
+        sol = qpsolvers.solve_problem(problem(H, g, A, b, lb, ub, C, l, u), solver=self.name, **self.tol)
         return (sol.x, "found") if sol.found else (None, "not found")
 
 
-def problem(H, g, A, b, lb, ub):
-    """Numbers of an assembled QP as a ``qpsolvers.Problem`` (no equality when A has no rows)."""
+def problem(H, g, A, b, lb, ub, C=None, l=None, u=None):
+    """Numbers of an assembled QP as a ``qpsolvers.Problem`` (no equality when A has no rows;
+    ``l <= C z <= u`` as ``G z <= h`` rows)."""
     import qpsolvers
 
     A = np.atleast_2d(A)
     has_eq = A.size > 0
-    return qpsolvers.Problem(H, g, None, None, A if has_eq else None, np.atleast_1d(b) if has_eq else None, lb, ub)
+    G = h = None
+    if C is not None and np.size(C):
+        C = np.atleast_2d(C)
+        rows = [(C, np.asarray(u)), (-C, -np.asarray(l))]
+        rows = [(M[np.isfinite(v)], v[np.isfinite(v)]) for M, v in rows]
+        G, h = np.vstack([M for M, _ in rows]), np.concatenate([v for _, v in rows])
+    return qpsolvers.Problem(H, g, G, h, A if has_eq else None, np.atleast_1d(b) if has_eq else None, lb, ub)
 
 
 NOT_FOR_QPS = ("cplex", "gurobi", "mosek", "xpress", "cbc", "clp", "nlpsol", "fatrop", "hpipm")  # vendor
@@ -183,8 +227,12 @@ def casadi_plugin(solver: str) -> str | None:
 
 
 def conic_solution(terms: list[ca.MX], plugin: str, eps_abs: float = 1e-9) -> ca.MX:
-    """z of the assembled QP ``terms`` = [H, g, A, b, lb, ub] (MX) by a CasADi conic plugin."""
-    H, g, A, b, lb, ub = terms
+    """z of the assembled QP ``terms`` = [H, g, A, b, lb, ub, C, l, u] (MX) by a CasADi conic
+    plugin (its linear rows are the equalities, then the inequalities; [H, g, A, b, lb, ub]
+    without inequalities)."""
+    H, g, A0, b, lb, ub = terms[:6]
+    C, low, up = terms[6:] if len(terms) == 9 else (ca.MX(0, H.shape[0]), ca.MX(0, 1), ca.MX(0, 1))
+    A = ca.vertcat(A0, C)
     n = H.shape[0]
     opts = {"error_on_fail": False, "print_time": False}
     opts |= {"printLevel": "none"} if plugin == "qpoases" else {}
@@ -192,4 +240,4 @@ def conic_solution(terms: list[ca.MX], plugin: str, eps_abs: float = 1e-9) -> ca
     opts |= {"proxqp": {"eps_abs": eps_abs, "eps_rel": 0.0, "max_iter": 1000}} if plugin == "proxqp" else {}
     opts |= {"osqp": {"eps_abs": eps_abs, "eps_rel": eps_abs, "verbose": False}} if plugin == "osqp" else {}
     S = ca.conic("qp", plugin, {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(A.shape[0], n)}, opts)
-    return S(h=H, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub)["x"]
+    return S(h=H, g=g, a=A, lba=ca.vertcat(b, low), uba=ca.vertcat(b, up), lbx=lb, ubx=ub)["x"]

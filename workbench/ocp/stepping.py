@@ -24,6 +24,8 @@ from ..batch import BatchFunction, PinnedFunction
 from . import qp as qpmod
 
 CHUNK = 2048
+QP_OUTPUTS = ("H", "g", "A", "b", "lb", "ub", "C", "lC", "uC")  # then lb_<limit>, ub_<limit> of each bound
+FIRST_LIMIT = len(QP_OUTPUTS)
 
 
 def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
@@ -56,8 +58,8 @@ def timed(run: Callable[[], np.ndarray], N: int) -> tuple[np.ndarray, float]:
 
 @dataclass(frozen=True)
 class QPStep:
-    """A step that solves a QP: ``terms(x, u)`` -> H, g, A, b, lb, ub, then lb and ub of each
-    limit; ``advance(x, u, z)`` -> (x_next, log)."""
+    """A step that solves a QP: ``terms(x, u)`` -> H, g, A, b, lb, ub, C, l, u, then lb and ub of
+    each limit; ``advance(x, u, z)`` -> (x_next, log)."""
 
     terms: ca.Function
     advance: ca.Function
@@ -68,7 +70,7 @@ class QPStep:
         """From the symbols x, u, the assembled QP and, as expressions of x, u and the
         solution symbol z, the next state and the log row."""
         each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
-        names = ["H", "g", "A", "b", "lb", "ub", *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
+        names = [*QP_OUTPUTS, *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
         terms = ca.Function("qp_terms", [x, u], [*qp.outputs(), *each], ["x", "u"], names)
         advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
         H_constant = not any(terms.sparsity_jac(i, 0).nnz() for i in range(terms.n_in()))
@@ -88,31 +90,39 @@ class QPStep:
     def n_eq(self) -> int:
         return self.terms.size_out(2)[0]
 
+    @property
+    def n_in(self) -> int:
+        return self.terms.size_out(6)[0]
+
     def hessian_is_constant(self) -> bool:
         """True when H depends on neither input (then it is handed to proxsuite once)."""
         return self.H_constant
 
     def limit_names(self) -> list[str]:
-        return [self.terms.name_out(i)[3:] for i in range(6, self.terms.n_out(), 2)]
+        return [self.terms.name_out(i)[3:] for i in range(FIRST_LIMIT, self.terms.n_out(), 2)]
 
     def in_graph(self, plugin: str, eps_abs: float) -> ca.Function:
         """(x, u) -> (x_next, [log, |A z - b|_inf, max bound excess]) with the QP solved by the
         CasADi conic ``plugin`` inside the graph (check the last two columns afterwards)."""
         x, u = ca.MX.sym("x", self.terms.size_in(0)), ca.MX.sym("u", self.terms.size_in(1))
-        H, g, A, b, lb, ub = self.terms(x, u)[:6]
+        H, g, A, b, lb, ub, C, low, up = self.terms(x, u)[:FIRST_LIMIT]
         # crossed bounds (limits that cannot all hold) would stop the plugin with an error:
         # it gets ub >= lb, and the excess of its solution over the true bounds reports them
-        z = qpmod.conic_solution([H, g, A, b, lb, ca.fmax(ub, lb)], plugin, eps_abs)
+        z = qpmod.conic_solution([H, g, A, b, lb, ca.fmax(ub, lb), C, low, ca.fmax(up, low)], plugin, eps_abs)
         x_next, log = self.advance(x, u, z)
         residual = ca.mmax(ca.fabs(A @ z - b)) if self.n_eq else ca.MX(0)
-        slack = ca.vertcat(residual, ca.mmax(ca.fmax(lb - z, z - ub)))
+        excess = ca.mmax(ca.fmax(lb - z, z - ub))
+        if self.n_in:
+            Cz = C @ z
+            excess = ca.fmax(excess, ca.mmax(ca.fmax(low - Cz, Cz - up)))
+        slack = ca.vertcat(residual, excess)
         return ca.Function("qp_step", [x, u], [x_next, ca.vertcat(log, slack)])
 
 
-def step_solver(solver: str, n: int, n_eq: int, eps_abs: float, H_constant: bool):
+def step_solver(solver: str, n: int, n_eq: int, eps_abs: float, H_constant: bool, n_in: int = 0):
     """A solver kept across the steps of a loop: proxsuite (warm) or a qpsolvers backend."""
     if solver == "proxsuite":
-        return qpmod.ProxsuiteSolver(n, n_eq, eps_abs, H_constant)
+        return qpmod.ProxsuiteSolver(n, n_eq, eps_abs, H_constant, n_in)
     return qpmod.QpsolversSolver(solver, eps_abs)
 
 
@@ -130,10 +140,10 @@ def run_qp_loop(
     terms, advance = PinnedFunction(step.terms), PinnedFunction(step.advance)
     xin, uin = terms.inputs
     ax, au, az = advance.inputs
-    H, A = terms.output_matrix(0), terms.output_matrix(2)
-    g, b, lb, ub = (terms.outputs[i] for i in (1, 3, 4, 5))
+    H, A, C = terms.output_matrix(0), terms.output_matrix(2), terms.output_matrix(6)
+    g, b, lb, ub, low, up = (terms.outputs[i] for i in (1, 3, 4, 5, 7, 8))
     x_next, row = advance.outputs
-    solve = step_solver(solver, step.n, step.n_eq, eps_abs, step.hessian_is_constant())
+    solve = step_solver(solver, step.n, step.n_eq, eps_abs, step.hessian_is_constant(), step.n_in)
     N = len(U)
     log = np.empty((N, row.size))
     counts: dict[str, int] = {}
@@ -142,7 +152,7 @@ def run_qp_loop(
     for k in range(N):
         uin[:] = U[k]
         terms()
-        z, status = solve(H, g, A, b, lb, ub)
+        z, status = solve(H, g, A, b, lb, ub, C, low, up) if step.n_in else solve(H, g, A, b, lb, ub)
         if z is None:
             raise on_fail(k, status, terms)
         counts[status] = counts.get(status, 0) + 1
