@@ -129,8 +129,13 @@ class ControlLaw:
     def state_size(self, robot: Robot) -> int:
         return 0
 
-    def initial_state(self, robot: Robot, model_pi: np.ndarray) -> np.ndarray:
+    def initial_state(self, robot: Robot, model_pi: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        """The law's state at the start, at rest at q0 (n,)."""
         return np.zeros(self.state_size(robot))
+
+    def desired_force(self) -> np.ndarray:
+        """The force f_d (3,) [N] the environment should exert on the end effector (base frame)."""
+        return np.zeros(3)
 
     def command(self, s: ControlState, model: Robot) -> Command:
         raise NotImplementedError
@@ -311,7 +316,7 @@ class Adaptive(ControlLaw):
     def state_size(self, robot: Robot) -> int:
         return robot.pi.size
 
-    def initial_state(self, robot: Robot, model_pi: np.ndarray) -> np.ndarray:
+    def initial_state(self, robot: Robot, model_pi: np.ndarray, q0: np.ndarray) -> np.ndarray:
         return np.array(model_pi, dtype=float)
 
     def state_names(self, robot: Robot) -> tuple[str, ...]:

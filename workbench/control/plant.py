@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..robots import Robot
 from ..robots.chain import Chain, newton_euler
+from .environment import NoContact
 
 
 @dataclass(frozen=True)
@@ -124,15 +125,6 @@ class Friction:
 
     def torque(self, dq):
         return ca.DM(self.viscous) * dq + ca.DM(self.coulomb) * ca.tanh(dq / self.smoothing)
-
-
-class NoContact:
-    """The free-space environment: no force on the end effector."""
-
-    name = "none"
-
-    def force(self, p, v):
-        return ca.DM.zeros(3)
 
 
 @dataclass(frozen=True)

@@ -134,7 +134,7 @@ def input_layout(n: int) -> Layout:
 
 def log_layout(n: int, k: int) -> Layout:
     """One log row (a law state of k entries)."""
-    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, xc=k)
+    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k)
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,9 @@ class SimLog:
     """A closed-loop run, sampled at the control instants t (N,) [s]: the state ``q, dq``,
     the plant's ``ddq`` under the applied torque ``tau`` (N, n), the commanded torque ``u``
     before saturation, the reference ``q_d``, the end-effector ``x`` and ``x_d`` (N, 4: x,
-    y, z [m], phi [rad]), the contact force ``f`` (N, 3) [N] in the base frame, the logged
+    y, z [m], phi [rad]), the contact force ``f`` (N, 3) [N] in the base frame, the desired
+    force ``f_d`` (N, 3, zeros for laws without one), the penetration ``depth`` (N,) [m] into
+    the first plane (0 in free space), the
     law's state ``xc`` (N, k) named ``xc_names`` (adaptive: pi_hat), the time per step [us]
     and the QP status counts."""
 
@@ -156,6 +158,8 @@ class SimLog:
     x: np.ndarray
     x_d: np.ndarray
     f: np.ndarray
+    f_d: np.ndarray
+    depth: np.ndarray
     xc: np.ndarray
     xc_names: tuple[str, ...]
     step_us: float
@@ -197,7 +201,9 @@ def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau)
     ref = REFERENCE.split(parts["ref"])
     phi_d = ref["phi"]
     phi = phi_d - wrap(phi_d - yaw(T[:3, :3]))  # the actual yaw, unwrapped like the reference
-    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, xc)
+    f_d = ca.DM(controller.law.desired_force())
+    depth = plant.environment.penetration(T[:3, 3])
+    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc)
 
 
 def _closed_form_step(plant: Plant, controller: Controller, dt: float, integrator: str) -> ca.Function:
@@ -227,7 +233,9 @@ def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
     x, u = ca.SX.sym("x", 2 * n + nc), ca.SX.sym("u", input_layout(n).size)
     q, dq, xc, parts, s, model, measure = _state(controller, plant, x, u, nc)
     limits = controller.limits or robot.limits
-    terms = controller.resolver.contributions(law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max)
+    terms = controller.resolver.contributions(
+        law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max, plant.environment, model
+    )
     qp = qpmod.assemble(terms, 2 * n)
     H, g, A, b, lb, ub, C, low, up = measure([qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub, qp.C, qp.l, qp.u])
     each = measure([v for bd in qp.bounds for v in (bd.lb, bd.ub)])
@@ -273,8 +281,8 @@ def simulate(
     N = t.size
     law = controller.law
     model_pi = controller.model_pi(plant)
-    xc0 = law.initial_state(robot, model_pi)
     q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
+    xc0 = law.initial_state(robot, model_pi, q0)
     x0 = np.concatenate([q0, np.zeros(n), xc0])
     U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
     step = control_step(plant, controller, dt, integrator)
@@ -326,6 +334,8 @@ def simulate(
         x=parts["x"],
         x_d=parts["x_d"],
         f=parts["f"],
+        f_d=parts["f_d"],
+        depth=parts["depth"][:, 0],
         xc=parts["xc"],
         xc_names=law.state_names(robot),
         step_us=step_us,

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import WorkbenchError
 from ..ocp.limits import PositionLimit, VelocityLimit
-from ..ocp.qp import Bounds, Equality, Objective, QpsolversSolver, casadi_plugin
+from ..ocp.qp import Bounds, Equality, Inequality, Objective, QpsolversSolver, casadi_plugin
 from ..registry import Registry
 from .laws import Command
 
@@ -69,7 +69,9 @@ def _lift(b: Bounds, n: int, part: int) -> Bounds:
 class TorqueQP(TorqueResolver):
     """``weight`` W on the acceleration error, ``regularization`` r towards the closed-form
     torque, ``position_gain`` (0, 1] of the position limits, ``solver``: "proxsuite" (kept
-    warm), "casadi:<conic plugin>" (inside the graph) or a qpsolvers backend."""
+    warm), "casadi:<conic plugin>" (inside the graph) or a qpsolvers backend; ``f_max`` [N]:
+    a bound on the normal force of each compliant plane, predicted one period ahead through
+    the plane's stiffness and damping (inf: none)."""
 
     name: ClassVar[str] = "qp"
     options: ClassVar[str | None] = "qp"
@@ -78,8 +80,11 @@ class TorqueQP(TorqueResolver):
     position_gain: float = 0.5
     solver: str = "proxsuite"
     eps_abs: float = 1e-10
+    f_max: float = float("inf")
 
     def __post_init__(self) -> None:
+        if not self.f_max > 0:
+            raise WorkbenchError(f"expected a force > 0 [N], got {self.f_max}", "qp.f_max")
         for key in ("weight", "regularization", "eps_abs"):
             if not getattr(self, key) > 0:
                 raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
@@ -98,7 +103,9 @@ class TorqueQP(TorqueResolver):
     def runs_as_qp(self) -> bool:
         return True
 
-    def contributions(self, c: Command, q, dq, dt: float, limits, tau_max: np.ndarray) -> list:
+    def contributions(
+        self, c: Command, q, dq, dt: float, limits, tau_max: np.ndarray, environment=None, model=None
+    ) -> list:
         n = c.y.numel()
         W, r = self.weight, self.regularization
         H = ca.diagcat(W * ca.SX.eye(n), r * ca.SX.eye(n))
@@ -110,4 +117,21 @@ class TorqueQP(TorqueResolver):
             VelocityLimit(limits.dq_max),
         ):
             out.append(_lift(lim.bounds(q, dq, dt, 2), n, 0))
+        if np.isfinite(self.f_max):
+            out += [self.force_bound(plane, model, q, dq, dt) for plane in getattr(environment, "planes", ())]
         return out
+
+    def force_bound(self, plane, model, q, dq, dt: float) -> Inequality:
+        r"""``f_n(t + dt) <= f_max`` with the plane's model ``f_n = K_e delta + D_e d delta`` and the
+        penetration advanced by the acceleration of one period, linear in ddq:
+        ``delta+ = delta + dt d delta + dt^2/2 dd delta``, ``dd delta = -n^T (J_p ddq + dJ_p dq)``."""
+        n_q = model.n
+        T, J = model.fn.kinematics(q)
+        Jp, normal = J[:3, :], ca.DM(plane.normal)
+        delta = plane.penetration(T[:3, 3])
+        rate = -ca.dot(normal, Jp @ dq)
+        gain = plane.stiffness * dt**2 / 2 + plane.damping * dt
+        f0 = plane.stiffness * (delta + dt * rate) + plane.damping * rate
+        f0 = f0 - gain * ca.dot(normal, model.fn.jdot_dq(q, dq)[:3])
+        row = ca.horzcat(-gain * normal.T @ Jp, ca.SX.zeros(1, n_q))
+        return Inequality(row, ca.SX(-ca.inf), ca.SX(self.f_max) - f0, "contact force")

@@ -11,6 +11,8 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from ..control import interaction  # noqa: F401 (registers the interaction laws)
+from ..control.environment import CompliantPlane, NoContact, Planes
 from ..control.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
 from ..control.plant import Friction, Payload, Plant
 from ..control.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
@@ -57,8 +59,14 @@ def _read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
             values[f.name] = t.strings(f.name, list(old)) if t.has(f.name) else old
         elif f.name in ("rho", "epsilon"):
             values[f.name] = t.number(f.name, old)
-        elif t.has(f.name):  # a gain: a number or a list
-            values[f.name] = t.vector(f.name) if isinstance(t.data[f.name], list) else t.number(f.name)
+        elif f.name == "report_sign":
+            values[f.name] = t.boolean(f.name, old)
+        elif t.has(f.name):  # a gain: a number, a list, or rows of a matrix
+            raw = t.data[f.name]
+            if isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
+                values[f.name] = t.matrix(f.name)
+            else:
+                values[f.name] = t.vector(f.name) if isinstance(raw, list) else t.number(f.name)
         else:
             values[f.name] = old
     with t.checking():
@@ -76,6 +84,7 @@ def _read_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
     qt = t.table("qp")
     with t.checking():
         resolver = TorqueQP(
+            f_max=qt.number("f_max", b.f_max),
             weight=qt.number("weight", b.weight),
             regularization=qt.number("regularization", b.regularization),
             position_gain=qt.number("position_gain", b.position_gain),
@@ -121,6 +130,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     noise.finish()
     substeps = pt.integer("substeps", 4, min=1)
     pt.finish()
+    environment = read_environment(t)
     with pt.checking():
         return Plant.with_payload(
             robot,
@@ -131,7 +141,26 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
             noise_dq=noise_dq,
             seed=seed,
             substeps=substeps,
+            environment=environment,
         ), tau_max
+
+
+def read_environment(t: Table):
+    """``[[control.planes]]``: compliant planes (point, normal, stiffness, damping, friction); none: free space."""
+    planes = []
+    for pt in t.tables("planes", []):
+        with pt.checking():
+            planes.append(
+                CompliantPlane(
+                    point=pt.vector("point", 3),
+                    normal=pt.vector("normal", 3),
+                    stiffness=pt.number("stiffness"),
+                    damping=pt.number("damping", 0.0),
+                    friction=pt.number("friction", 0.0),
+                )
+            )
+        pt.finish()
+    return Planes(tuple(planes)) if planes else NoContact()
 
 
 class ControlStage:
@@ -154,6 +183,8 @@ class ControlStage:
             compare.append(replace(run, controller=replace(run.controller, limits=limits)))
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         t.finish()
+        for i, run in enumerate((main, *compare)):
+            check_force(run.controller.law, plant, "" if i == 0 else f"compare[{i - 1}].")
         return ControlSpec(main=main, compare=tuple(compare), plant=plant, q0_offset=q0_offset)
 
     def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
@@ -161,6 +192,8 @@ class ControlStage:
         plan = ctx.results["plan"].value
         joints = _joint_reference(ctx, plan)
         reference = Reference(joints, plan.task)
+        for run in (spec.main, *spec.compare):
+            check_contact(run.controller.law, spec.plant, reference)
         q0 = joints.q[0] + spec.q0_offset
         runs = {spec.main.label: spec.main}
         if ctx.compare:
@@ -184,6 +217,8 @@ class ControlStage:
             "control_torques.png": lambda f: cp.torques(robot, main, spec.main.controller.limits.tau_max, f),
             "control_errors.png": lambda f: cp.errors(logs, f),
         }
+        if getattr(spec.plant.environment, "planes", ()):
+            plots["control_force.png"] = lambda f: cp.force(logs, spec.plant.environment.planes[0], f)
         if isinstance(spec.main.controller.law, Adaptive):
             plots["control_adaptation.png"] = lambda f: cp.adaptation(robot, spec.main.controller.law, main, f)
         if ctx.compare:
@@ -198,6 +233,41 @@ class ControlStage:
             plots["compare_torques.png"] = lambda f: cp.compare_torques(robot, logs, f)
         documents = {"compare.json": metrics["compare"]} if ctx.compare else {}
         return StageResult(metrics=metrics, series=series, plots=plots, value=main, documents=documents)
+
+
+def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
+    """A force law needs a plane, and a desired force that the planes can exert (they push
+    along their normals, never pull)."""
+    f_d = law.desired_force()
+    if not np.any(f_d):
+        return
+    planes = getattr(plant.environment, "planes", ())
+    if not planes:
+        raise WorkbenchError(f"the {law.name} law needs a [[control.planes]] to press on", f"{prefix}f_d")
+    normals = np.array([p.normal for p in planes])
+    coef, *_ = np.linalg.lstsq(normals.T, f_d, rcond=None)
+    if np.any(coef < -1e-12) or np.linalg.norm(normals.T @ coef - f_d) > 1e-9 * np.linalg.norm(f_d):
+        raise WorkbenchError(
+            f"the planes can only push along their normals ({normals.round(4).tolist()}): {f_d.tolist()} N "
+            "would need a pull or a force along a plane",
+            f"{prefix}f_d",
+        )
+
+
+def check_contact(law: ControlLaw, plant: Plant, reference: Reference) -> None:
+    """Impedance and parallel control follow the reference into the plane: it must get there."""
+    planes = getattr(plant.environment, "planes", ())
+    if not planes or law.name not in ("impedance", "parallel_force_position"):
+        return
+    plane = planes[0]
+    depth = (plane.point - reference.task.p) @ plane.normal
+    if depth.max() <= 0:
+        k = int(np.argmax(depth))
+        raise WorkbenchError(
+            f"the reference never reaches the plane: the closest it gets is {-depth[k]:.4g} m away "
+            f"(t = {reference.task.t[k]:.3f} s); the {law.name} law presses only where the path enters it",
+            "control",
+        )
 
 
 def _joint_reference(ctx: Context, plan) -> JointTrajectory:
@@ -248,6 +318,10 @@ def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
         "fx",
         "fy",
         "fz",
+        "fdx",
+        "fdy",
+        "fdz",
+        "depth",
         *(f"pi_hat_{name}" for name in law.logged(robot)),
     )
 
@@ -255,7 +329,9 @@ def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
 def sim_series(robot: Robot, run: Run, log: SimLog) -> Series:
     law = run.controller.law
     idx = [log.xc_names.index(k) for k in law.logged(robot)]
-    data = np.column_stack([log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.xc[:, idx]])
+    data = np.column_stack(
+        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx]]
+    )
     return Series(sim_columns(robot, law), data)
 
 
@@ -299,10 +375,59 @@ def control_metrics(robot: Robot, plant: Plant, run: Run, log: SimLog) -> dict:
         "step_us": log.step_us,
         "solve_s": log.step_us * log.t.size * 1e-6,
     }
+    planes = getattr(plant.environment, "planes", ())
+    if planes:
+        out |= contact_metrics(planes[0], log, plant)
     if isinstance(c.law, Adaptive):
         final = log.xc[-1]
         out["pi_hat_final"] = {name: float(final[i]) for i, name in enumerate(log.xc_names)}
         out["payload_estimate_kg"] = payload_estimate(robot, final)
+    return out
+
+
+def contact_metrics(plane: CompliantPlane, log: SimLog, plant: Plant) -> dict:
+    """The normal force against its desired value: first contact, final value (mean of the
+    last second), error after the transient (1 s after contact), overshoot and 2 % settling
+    time; the position error along the plane."""
+    n = plane.normal
+    f_n = log.f @ n
+    f_dn = log.f_d @ n
+    touching = f_n > 0
+    out = {"environment": plant.environment.describe(), "contact": bool(touching.any())}
+    tangent = np.eye(3) - np.outer(n, n)
+    e_t = np.linalg.norm((log.x_d[:, :3] - log.x[:, :3]) @ tangent, axis=1)
+    last = log.t >= log.t[-1] - 1.0
+    out |= {
+        "max_tangential_error_m": float(e_t.max()),
+        "rms_tangential_error_m": float(np.sqrt(np.mean(e_t**2))),
+        "final_tangential_error_m": float(e_t[-1]),
+        "max_normal_force_N": float(f_n.max()),
+        "max_penetration_m": float(log.depth.max()),
+    }
+    if not touching.any():
+        return out
+    k0 = int(np.argmax(touching))
+    final = float(np.mean(f_n[last]))
+    settle_ref = final if not np.any(f_dn) else float(f_dn[-1])
+    outside = np.abs(f_n - settle_ref) > 0.02 * abs(settle_ref) if settle_ref else np.zeros_like(f_n, dtype=bool)
+    outside[:k0] = True
+    settled = np.flatnonzero(outside)
+    after = log.t >= log.t[k0] + 1.0
+    out |= {
+        "contact_time_s": float(log.t[k0]),
+        "force_final_N": final,
+        "overshoot_percent": float(100 * (f_n.max() - settle_ref) / abs(settle_ref)) if settle_ref else None,
+        "settling_time_s": (
+            float(log.t[settled[-1] + 1] - log.t[k0]) if settled.size and settled[-1] + 1 < log.t.size else None
+        ),
+    }
+    if np.any(f_dn):
+        err = np.abs(f_n - f_dn)[after]
+        out |= {
+            "desired_force_N": float(f_dn[-1]),
+            "max_force_error_after_transient_N": float(err.max()) if err.size else None,
+            "rms_force_error_after_transient_N": float(np.sqrt(np.mean(err**2))) if err.size else None,
+        }
     return out
 
 

@@ -126,3 +126,29 @@ def compare_torques(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
     fig.suptitle("Joint torques of each run")
     save(fig, out, tight=True)
+
+
+def force(logs: dict[str, SimLog], plane, out: Path) -> None:
+    """The normal contact force over the run and over the first seconds after contact, with
+    the desired force dashed (Fig. 15-18)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(15, 5))
+    first = next(iter(logs.values()))
+    touching = first.f @ plane.normal > 0
+    t0 = first.t[int(np.argmax(touching))] if touching.any() else first.t[0]
+    window = (first.t >= t0 - 0.2) & (first.t <= t0 + 3.0)
+    for label, log in logs.items():
+        f_n = log.f @ plane.normal
+        k = thin(log.t.size)
+        line = axes[0].plot(log.t[k], f_n[k], lw=1, label=label)[0]
+        axes[1].plot(log.t[window], f_n[window], lw=1, color=line.get_color())
+        f_d = log.f_d @ plane.normal
+        if np.any(f_d):
+            axes[0].plot(log.t[k], f_d[k], "--", lw=1, color=line.get_color())
+            axes[1].plot(log.t[window], f_d[window], "--", lw=1, color=line.get_color())
+    axes[0].set(xlabel="t [s]", ylabel="normal force on the end effector [N]", title="contact force (dashed: desired)")
+    axes[1].set(xlabel="t [s]", title=f"from first contact (t = {t0:.2f} s), 3 s")
+    axes[0].legend(fontsize=8)
+    grid(axes)
+    save(fig, out, tight=True)
