@@ -360,20 +360,26 @@ def _check_diverged(robot: Robot, t: np.ndarray, logs: np.ndarray) -> None:
 
 
 def _blocking(robot: Robot, fn) -> str:
-    """Which bound the torque QP cannot meet: the closed-form solution's largest excess."""
+    """Which bound the torque QP cannot meet: the largest excess of the solution without
+    bounds (a contact-force row, or a joint's acceleration or torque bound)."""
     n = robot.n
-    H, A = fn.output_matrix(0), fn.output_matrix(2)
-    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
+    H, A, C = fn.output_matrix(0), fn.output_matrix(2), fn.output_matrix(6)
+    g, b, lb, ub, low, up = (fn.outputs[i] for i in (1, 3, 4, 5, 7, 8))
     k = A.shape[0]
     kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
     z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][: 2 * n]
     over = np.maximum(lb - z, z - ub)
     i = int(np.argmax(over))
+    rows = np.maximum(low - C @ z, C @ z - up) if C.shape[0] else np.zeros(1)
+    if max(over[i], rows.max()) <= 1e-9 * max(1.0, np.abs(z).max()):
+        return "the solution without bounds breaks none of them: the solver's status says why (try eps_abs or another solver)"
+    if rows.max() > over[i]:
+        return f"the contact force bound (f_max) would be exceeded: its row by {rows.max():.4g}"
     what = "acceleration" if i < n else "torque"
     names = [fn.f.name_out(j)[3:] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)]
     each = np.array([fn.outputs[j : j + 2] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)])
-    low = lb[i] - z[i] > z[i] - ub[i]
-    which = names[int(np.argmax(each[:, 0, i])) if low else int(np.argmin(each[:, 1, i]))]
+    lowest = lb[i] - z[i] > z[i] - ub[i]
+    which = names[int(np.argmax(each[:, 0, i])) if lowest else int(np.argmin(each[:, 1, i]))]
     return (
         f"joint {robot.joint_names[i % n]} needs the {what} {z[i]:.4g} outside [{lb[i]:.4g}, {ub[i]:.4g}] "
         f"({which} limit)"

@@ -70,8 +70,11 @@ class TorqueQP(TorqueResolver):
     """``weight`` W on the acceleration error, ``regularization`` r towards the closed-form
     torque, ``position_gain`` (0, 1] of the position limits, ``solver``: "proxsuite" (kept
     warm), "casadi:<conic plugin>" (inside the graph) or a qpsolvers backend; ``f_max`` [N]:
-    a bound on the normal force of each compliant plane, predicted one period ahead through
-    the plane's stiffness and damping (inf: none)."""
+    a bound on the normal force of each compliant plane, through the plane's stiffness and
+    damping, as a barrier of time constant ``f_horizon`` [s] (see :meth:`force_bound`; inf:
+    none). A bound on the force one period ahead alone turns infeasible as soon as the end
+    effector moves into the plane fast: over one period the torque can barely change the
+    penetration; the barrier brakes in time."""
 
     name: ClassVar[str] = "qp"
     options: ClassVar[str | None] = "qp"
@@ -81,10 +84,13 @@ class TorqueQP(TorqueResolver):
     solver: str = "proxsuite"
     eps_abs: float = 1e-10
     f_max: float = float("inf")
+    f_horizon: float = 0.005
 
     def __post_init__(self) -> None:
         if not self.f_max > 0:
             raise WorkbenchError(f"expected a force > 0 [N], got {self.f_max}", "qp.f_max")
+        if not (np.isfinite(self.f_horizon) and self.f_horizon > 0):
+            raise WorkbenchError(f"expected a time > 0 [s], got {self.f_horizon}", "qp.f_horizon")
         for key in ("weight", "regularization", "eps_abs"):
             if not getattr(self, key) > 0:
                 raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
@@ -118,20 +124,28 @@ class TorqueQP(TorqueResolver):
         ):
             out.append(_lift(lim.bounds(q, dq, dt, 2), n, 0))
         if np.isfinite(self.f_max):
-            out += [self.force_bound(plane, model, q, dq, dt) for plane in getattr(environment, "planes", ())]
+            h = max(self.f_horizon, dt)  # time constant of the barrier
+            out += [self.force_bound(plane, model, q, dq, h) for plane in getattr(environment, "planes", ())]
         return out
 
-    def force_bound(self, plane, model, q, dq, dt: float) -> Inequality:
-        r"""``f_n(t + dt) <= f_max`` with the plane's model ``f_n = K_e delta + D_e d delta`` and the
-        penetration advanced by the acceleration of one period, linear in ddq:
-        ``delta+ = delta + dt d delta + dt^2/2 dd delta``, ``dd delta = -n^T (J_p ddq + dJ_p dq)``."""
+    def force_bound(self, plane, model, q, dq, h: float) -> Inequality:
+        r"""The plane's force model ``P = K_e delta + D_e d delta`` (the force while in contact)
+        kept below ``f_max`` by a barrier of time constant h, linear in ddq through
+        ``dd delta = -n^T (J_p ddq + dJ_p dq)``: with damping, ``dP/dt <= (f_max - P) / h``;
+        without, ``K_e (dd delta + 2 d delta / h) <= (f_max - K_e delta) / h^2``. P never
+        crosses f_max in continuous time, and with h at least a control period the held
+        torque keeps it below f_max at the control instants."""
         n_q = model.n
         T, J = model.fn.kinematics(q)
         Jp, normal = J[:3, :], ca.DM(plane.normal)
         delta = plane.penetration(T[:3, 3])
         rate = -ca.dot(normal, Jp @ dq)
-        gain = plane.stiffness * dt**2 / 2 + plane.damping * dt
-        f0 = plane.stiffness * (delta + dt * rate) + plane.damping * rate
-        f0 = f0 - gain * ca.dot(normal, model.fn.jdot_dq(q, dq)[:3])
-        row = ca.horzcat(-gain * normal.T @ Jp, ca.SX.zeros(1, n_q))
-        return Inequality(row, ca.SX(-ca.inf), ca.SX(self.f_max) - f0, "contact force")
+        drift = -ca.dot(normal, model.fn.jdot_dq(q, dq)[:3])  # dd delta = -n^T J_p ddq + drift
+        K, D = plane.stiffness, plane.damping
+        if D > 0:  # D (-n^T J_p ddq + drift) + K rate <= (f_max - K delta - D rate) / h
+            row = -D * normal.T @ Jp
+            bound = (self.f_max - K * delta - D * rate) / h - K * rate - D * drift
+        else:  # K (-n^T J_p ddq + drift) + 2 K rate / h <= (f_max - K delta) / h^2
+            row = -K * normal.T @ Jp
+            bound = (self.f_max - K * delta) / h**2 - 2 * K * rate / h - K * drift
+        return Inequality(ca.horzcat(row, ca.SX.zeros(1, n_q)), ca.SX(-ca.inf), bound, "contact force")

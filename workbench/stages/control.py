@@ -85,6 +85,7 @@ def _read_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
     with t.checking():
         resolver = TorqueQP(
             f_max=qt.number("f_max", b.f_max),
+            f_horizon=qt.number("f_horizon", b.f_horizon),
             weight=qt.number("weight", b.weight),
             regularization=qt.number("regularization", b.regularization),
             position_gain=qt.number("position_gain", b.position_gain),
