@@ -256,17 +256,21 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
 
 
 def check_contact(law: ControlLaw, plant: Plant, reference: Reference) -> None:
-    """Impedance and parallel control follow the reference into the plane: it must get there."""
+    """Impedance control presses only where the reference enters the plane, parallel control
+    needs the reference to reach its surface: say so, with the gap, where it does not."""
     planes = getattr(plant.environment, "planes", ())
     if not planes or law.name not in ("impedance", "parallel_force_position"):
         return
     plane = planes[0]
     depth = (plane.point - reference.task.p) @ plane.normal
-    if depth.max() <= 0:
+    enough = depth.max() > 0 if law.name == "impedance" else depth.max() > -1e-9
+    if not enough:
         k = int(np.argmax(depth))
+        what = "enter" if law.name == "impedance" else "reach"
         raise WorkbenchError(
-            f"the reference never reaches the plane: the closest it gets is {-depth[k]:.4g} m away "
-            f"(t = {reference.task.t[k]:.3f} s); the {law.name} law presses only where the path enters it",
+            f"the reference does not {what} the plane: the closest it gets is {abs(depth[k]):.4g} m "
+            f"{'from' if depth[k] < 0 else 'on'} it (t = {reference.task.t[k]:.3f} s), and the {law.name} law "
+            "presses only where the path does",
             "control",
         )
 
