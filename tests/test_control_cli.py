@@ -78,7 +78,15 @@ def test_compare_prints_one_row_per_run_and_writes_the_table(tmp_path, capsys):
     assert csv[:, 1] == pytest.approx([m["max_joint_error"] for m in table.values()], rel=1e-9)
     # sim.csv: the columns, and the plant identity's tau column is the applied torque
     header = (out / "sim.csv").read_text().splitlines()[0].split(",")
-    assert header[:5] == ["t", "q1", "q2", "q3", "q4"] and header[-7:] == ["fx", "fy", "fz", "fdx", "fdy", "fdz", "depth"]
+    assert header[:5] == ["t", "q1", "q2", "q3", "q4"] and header[-7:] == [
+        "fx",
+        "fy",
+        "fz",
+        "fdx",
+        "fdy",
+        "fdz",
+        "depth",
+    ]
     assert len(header) == 1 + 5 * 4 + 8 + 7
 
 

@@ -184,8 +184,9 @@ class ControlStage:
             compare.append(replace(run, controller=replace(run.controller, limits=limits)))
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         t.finish()
-        for i, run in enumerate((main, *compare)):
-            check_force(run.controller.law, plant, "" if i == 0 else f"compare[{i - 1}].")
+        with t.checking():
+            for i, run in enumerate((main, *compare)):
+                check_force(run.controller.law, plant, "" if i == 0 else f"compare[{i - 1}].")
         return ControlSpec(main=main, compare=tuple(compare), plant=plant, q0_offset=q0_offset)
 
     def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
