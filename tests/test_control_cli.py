@@ -159,3 +159,56 @@ def test_bad_control_input_gives_one_line_and_no_output(case, tmp_path, capsys):
 def test_compare_needs_a_control_table(tmp_path, capsys):
     rc, _, err = run(["compare", PROBLEMS / "manipulability.toml", "--out", tmp_path / "o"], capsys)
     assert rc == 2 and "control: expected a [control] table" in err and not (tmp_path / "o").exists()
+
+
+def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
+    """Each metric recomputed from the written series (not from the solver's log)."""
+    path = problem(tmp_path, plant="tau_max = [0.2, 0.2, 150, 10]\nsaturation = true")
+    out = tmp_path / "s"
+    rc, _, err = run(["solve", path, "--out", out, "--no-plots"], capsys)
+    assert rc == 0, err
+    header = (out / "sim.csv").read_text().splitlines()[0].split(",")
+    joints = [f"{name}{i}" for name in ("q", "dq", "ddq", "tau", "qd") for i in range(1, 5)]
+    assert header == [
+        "t",
+        *joints,
+        "x",
+        "y",
+        "z",
+        "phi",
+        "xd",
+        "yd",
+        "zd",
+        "phid",
+        "fx",
+        "fy",
+        "fz",
+        "fdx",
+        "fdy",
+        "fdz",
+        "depth",
+    ]
+    data = np.loadtxt(out / "sim.csv", delimiter=",", skiprows=1)
+    col = {name: data[:, i] for i, name in enumerate(header)}
+    t = col["t"]
+    stack = lambda names: np.column_stack([col[n] for n in names])  # noqa: E731
+    e = np.linalg.norm(stack([f"qd{i}" for i in range(1, 5)]) - stack([f"q{i}" for i in range(1, 5)]), axis=1)
+    p = np.linalg.norm(stack(["xd", "yd", "zd"]) - stack(["x", "y", "z"]), axis=1)
+    tau = stack([f"tau{i}" for i in range(1, 5)])
+    last = t >= t[-1] - 1.0
+    m = json.loads((out / "summary.json").read_text())["control"]
+    rel = dict(rel=1e-6, abs=1e-9)
+    assert m["max_joint_error"] == pytest.approx(e.max(), **rel)
+    assert m["rms_joint_error"] == pytest.approx(np.sqrt(np.mean(e**2)), **rel)
+    assert m["max_position_error_m"] == pytest.approx(p.max(), **rel)
+    assert m["rms_position_error_m"] == pytest.approx(np.sqrt(np.mean(p**2)), **rel)
+    assert m["max_joint_error_last_s"] == pytest.approx(e[last].max(), **rel)
+    assert m["max_position_error_last_s_m"] == pytest.approx(p[last].max(), **rel)
+    assert m["rms_position_error_last_s_m"] == pytest.approx(np.sqrt(np.mean(p[last] ** 2)), **rel)
+    assert m["max_abs_tau"] == pytest.approx(np.abs(tau).max(axis=0).tolist(), **rel)
+    assert m["max_abs_tau"][:2] == pytest.approx([0.2, 0.2])  # saturated
+    assert m["chattering"] == pytest.approx(np.abs(np.diff(tau, axis=0)).sum() / (t[-1] - t[0]), rel=1e-6)
+    assert 0 < m["saturation_count"] <= t.size and m["plant"] == ["payload", "saturation"]
+    assert m["n_steps"] == t.size == 501 and m["payload_kg"] == 4.0 and m["substeps"] == 4
+    assert m["tau_max"] == [0.2, 0.2, 150.0, 10.0] and m["law"] == "inverse_dynamics" and m["resolver"] == "closed_form"
+    assert m["gains"]["K_P"] == [2500.0] * 4 and m["gains"]["model"] == "nominal"
