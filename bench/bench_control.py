@@ -14,7 +14,12 @@ per control period, the torque held over the period. It times
 2. the same law through the torque QP: inside the graph (CasADi's proxqp plugin) against the
    closed-form run (the daqp and proxqp plugins), and proxsuite kept warm in a Python loop
    (``step_us``);
-3. adaptive control (Slotine-Li, only m_l4 adapts, K_pi = 0.01): workbench vs a numpy +
+3. impedance control (report Eq. 10-11) against a compliant plane at z = 0.5 m, which the
+   stairway enters where it runs low: workbench (closed form, and the torque QP with the
+   daqp plugin in the graph) vs the same loop in numpy over pinocchio (frame Jacobian and
+   classical acceleration for the task, ``crba`` and ``nle`` for the law, the contact force
+   through J_p^T into ``aba`` in every RK4 stage);
+4. adaptive control (Slotine-Li, only m_l4 adapts, K_pi = 0.1): workbench vs a numpy +
    pinocchio loop of the same law (B, C and g of the estimate from ``crba``,
    ``computeCoriolisMatrix`` and ``computeGeneralizedGravity``, the regressor column of m_l4
    from a model with a unit mass at the flange).
@@ -161,6 +166,60 @@ def pin_adaptive(ref: Reference, law: Adaptive, m_l4: float) -> tuple[np.ndarray
     return out, mass
 
 
+PLANE_Z, K_E, D_E = 0.5, 1e4, 20.0
+M_D, KD_X, KP_X = 1.0, 100.0, 2500.0
+
+
+def pin_impedance(ref: Reference) -> np.ndarray:
+    model = pin.buildModelFromUrdf(str(URDF_PATH))
+    data = model.createData()
+    last = model.njoints - 1
+    local = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    rows = [0, 1, 2, 5]
+    task = ref.task
+    dt = DT
+    ddp = np.vstack([np.diff(task.dp, axis=0) / dt, task.ddp[-1:]])
+    ddphi = np.concatenate([np.diff(task.dphi) / dt, task.ddphi[-1:]])
+
+    def contact(q, dq):
+        pin.forwardKinematics(model, data, q, dq)
+        pin.computeJointJacobians(model, data, q)
+        Jp = pin.getJointJacobian(model, data, last, local)[:3]
+        p, v = data.oMi[last].translation, Jp @ dq
+        depth = PLANE_Z - p[2]
+        fz = max(0.0, K_E * depth - D_E * v[2]) if depth > 0 else 0.0
+        return Jp, np.array([0.0, 0.0, fz])
+
+    def accel(q, dq, tau):
+        Jp, f = contact(q, dq)
+        return pin.aba(model, data, q, dq, tau + Jp.T @ f)
+
+    q, dq = ref.joints.q[0].copy(), np.zeros(model.nv)
+    out = np.empty((len(task.t), model.nq))
+    for k in range(len(task.t)):
+        out[k] = q
+        pin.forwardKinematics(model, data, q, dq, np.zeros(model.nv))
+        pin.computeJointJacobians(model, data, q)
+        J6 = pin.getJointJacobian(model, data, last, local)
+        J = J6[rows]
+        a = pin.getClassicalAcceleration(model, data, last, local)
+        Jdot_dq = np.concatenate([a.linear, a.angular])[rows]
+        R, p = data.oMi[last].rotation, data.oMi[last].translation
+        phi = np.arctan2(R[1, 0], R[0, 0])
+        e = np.concatenate([task.p[k] - p, [np.angle(np.exp(1j * (task.phi[k] - phi)))]])
+        de = np.concatenate([task.dp[k], [task.dphi[k]]]) - J @ dq
+        ddx = np.concatenate([ddp[k], [ddphi[k]]])
+        Jp, f = contact(q, dq)
+        h = np.concatenate([-f, [0.0]])
+        acc = M_D * ddx + KD_X * de + KP_X * e - M_D * Jdot_dq - h
+        y = np.linalg.solve(J, acc / M_D)
+        B = pin.crba(model, data, q)
+        B = np.triu(B) + np.triu(B, 1).T
+        tau = B @ y + pin.nonLinearEffects(model, data, q, dq) + J.T @ h
+        q, dq = rk4(accel, q, dq, tau, DT / SUBSTEPS, SUBSTEPS)
+    return out
+
+
 def time_workbench(plant, controller, ref, repeats: int, compiled: bool):
     best, _, log = best_of(repeats, lambda: simulate(plant, controller, ref, compiled=compiled))
     return best, log
@@ -219,7 +278,36 @@ def main() -> None:
             f"loop / closed-form loop {loop / cf_loop:5.2f}  max |u - u_cf| {same:.1e}"
         )
 
-    print("\n3. adaptive control (m_l4 adapts)")
+    print("\n3. impedance control against a compliant plane")
+    from workbench.control.environment import CompliantPlane, Planes
+    from workbench.control.interaction import Impedance
+
+    plane = CompliantPlane([0.0, 0.0, PLANE_Z], [0.0, 0.0, 1.0], K_E, D_E)
+    contact_plant = Plant(robot, environment=Planes((plane,)), substeps=SUBSTEPS)
+    imp = Controller(robot, Impedance(M_d=M_D, K_D=KD_X, K_P=KP_X))
+    imp_qp = Controller(robot, Impedance(M_d=M_D, K_D=KD_X, K_P=KP_X), TorqueQP(solver="casadi:daqp"))
+    for c in (imp, imp_qp):
+        simulate(contact_plant, c, ref, compiled=True)
+    wb_imp = {
+        (name, comp): best_of(args.repeats, lambda c=c, comp=comp: simulate(contact_plant, c, ref, compiled=comp))
+        for name, c in (("cf", imp), ("qp", imp_qp))
+        for comp in (False, True)
+    }
+    pin_imp, _, q_imp = best_of(args.repeats, lambda: pin_impedance(ref))
+    ilog = wb_imp["cf", True][2]
+    touching = float(np.mean(ilog.f[:, 2] > 0))
+    for comp in (False, True):
+        name = "compiled" if comp else "interpreted"
+        cf, qp = wb_imp["cf", comp], wb_imp["qp", comp]
+        print(
+            f"  workbench {name:12s} {cf[0]:7.3f} s (QP daqp {qp[0]:7.3f} s, loop ratio "
+            f"{qp[2].step_us / cf[2].step_us:4.2f})   numpy+pinocchio {pin_imp:7.3f} s   ratio {pin_imp / cf[0]:5.1f}x"
+        )
+    print(
+        f"  in contact {100 * touching:.0f} % of the run; |q_workbench - q_pinocchio| max {np.abs(ilog.q - q_imp).max():.2e}"
+    )
+
+    print("\n4. adaptive control (m_l4 adapts)")
     # K_D about 17-20 times each joint's inertia, as in problems/adaptive-payload.toml, for the
     # motorless arm (B_11 = 6.4, B_22 = 1.4, B_33 = 3 + 4, B_44 = 0.001)
     law = Adaptive(Lambda=20.0, K_D=[120, 25, 120, 0.02], adapt=("m_l4",), K_pi=0.1)

@@ -137,7 +137,7 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
     first = next(iter(logs.values()))
     touching = first.f @ plane.normal > 0
     t0 = first.t[int(np.argmax(touching))] if touching.any() else first.t[0]
-    window = (first.t >= t0 - 0.2) & (first.t <= t0 + 3.0)
+    window = (first.t >= t0 - 0.1) & (first.t <= t0 + 1.0)
     for label, log in logs.items():
         f_n = log.f @ plane.normal
         k = thin(log.t.size)
@@ -148,7 +148,7 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
             axes[0].plot(log.t[k], f_d[k], "--", lw=1, color=line.get_color())
             axes[1].plot(log.t[window], f_d[window], "--", lw=1, color=line.get_color())
     axes[0].set(xlabel="t [s]", ylabel="normal force on the end effector [N]", title="contact force (dashed: desired)")
-    axes[1].set(xlabel="t [s]", title=f"from first contact (t = {t0:.2f} s), 3 s")
+    axes[1].set(xlabel="t [s]", title=f"the first second of contact (from t = {t0:.2f} s)")
     axes[0].legend(fontsize=8)
     grid(axes)
     save(fig, out, tight=True)
