@@ -187,10 +187,10 @@ def test_torque_qp_equals_the_closed_form_when_no_bound_is_active(name, scara, p
     step_qp = control_step(payload_plant, qp, 1e-3)
     ref = Reference(*(_until(x, 1.0) for x in (stairway_reference.joints, stairway_reference.task)))
     cf = simulate(payload_plant, closed, ref)
-    U = np.column_stack([ref.rows(), np.zeros((ref.joints.t.size, 8))])
+    U = np.column_stack([ref.rows(), np.zeros((ref.joints.t.size, 11))])  # no noise on q, dq, f
     n = scara.n
     for k in range(0, ref.joints.t.size, 211):  # states the closed-form run went through
-        x = np.concatenate([cf.q[k], cf.dq[k], cf.xc[k]])
+        x = np.concatenate([cf.q[k], cf.dq[k], cf.xc[k], np.zeros(3)])  # no force filter
         log_cf = np.array(step_cf(x, U[k])[1]).ravel()
         H, g, A, b, lb, ub = (np.array(v) for v in step_qp.terms(x, U[k])[:6])
         sol = proxsuite.proxqp.dense.solve(

@@ -173,10 +173,10 @@ def test_torque_qp_is_the_closed_form_in_contact_and_holds_f_max():
     robot, plant, ref, controller, _ = problem("force-inner-position")
     cf = simulate(plant, controller, ref)
     step = control_step(plant, replace(controller, resolver=TorqueQP()), 1e-3)
-    U = np.column_stack([ref.rows(), np.zeros((ref.joints.t.size, 8))])
+    U = np.column_stack([ref.rows(), np.zeros((ref.joints.t.size, 11))])  # no noise on q, dq, f
     n = robot.n
     for k in np.flatnonzero(normal_force(cf) > 1.0)[::500]:
-        x = np.concatenate([cf.q[k], cf.dq[k], cf.xc[k]])
+        x = np.concatenate([cf.q[k], cf.dq[k], cf.xc[k], np.zeros(3)])  # no force filter
         H, g, A, b, lb, ub = (np.array(v) for v in step.terms(x, U[k])[:6])
         sol = proxsuite.proxqp.dense.solve(
             H, g.ravel(), A, b.ravel(), np.eye(2 * n), lb.ravel(), ub.ravel(), eps_abs=1e-12, eps_rel=0
@@ -282,3 +282,30 @@ def test_bad_interaction_input_gives_one_line_and_no_output(case, tmp_path, caps
     lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
     assert rc == 2 and len(lines) == 1 and message in lines[0], err
     assert not out.exists()
+
+
+def test_force_sensor_filter_and_noise_reach_the_law_and_friction_opposes_sliding(scara):
+    q_d = scara.analytic_ik.point(np.array([0.65, 0.2, 0.48]), 0.1)
+    ref = held_reference(scara, q_d, 1.5)
+    law = Controller(scara, Impedance(M_d=1.0, K_D=60.0, K_P=2500.0))
+    start = q_d + [0.0, 0.0, 0.02, 0.0]
+    ideal = simulate(Plant(scara, environment=Planes((PLANE,))), law, ref, q0=start)
+    filtered = simulate(Plant(scara, environment=Planes((PLANE,)), force_filter=0.01), law, ref, q0=start)
+    noisy = simulate(Plant(scara, environment=Planes((PLANE,)), noise_f=0.5, seed=3), law, ref, q0=start)
+    static = K_E * 2500.0 / (K_E + 2500.0) * 0.02
+    assert normal_force(filtered)[-1] == pytest.approx(static, rel=1e-4)  # the filter passes the steady state
+    assert np.abs(normal_force(filtered) - normal_force(ideal)).max() > 1.0  # and lags the transient
+    assert 1e-3 < np.std(noisy.u[-200:, 2] - ideal.u[-200:, 2]) < 5.0  # J^T h_e carries the noise
+    # Coulomb friction on the plane: the tangential force opposes the sliding and is mu f_n
+    plane = replace(PLANE, friction=0.3)
+    robot, _, path_ref, controller, _ = problem("impedance-plane")
+    log = simulate(Plant(robot, environment=Planes((plane,))), controller, path_ref)
+    J = robot.jacobian(log.q)[:, :3]
+    v = np.einsum("kij,kj->ki", J, log.dq)
+    sliding = (normal_force(log) > 5.0) & (np.linalg.norm(v[:, :2], axis=1) > 0.01)
+    f_t = log.f[sliding, :2]
+    assert sliding.sum() > 500
+    assert np.all(np.einsum("ki,ki->k", f_t, v[sliding, :2]) < 0)
+    speed = np.linalg.norm(v[sliding, :2], axis=1)
+    smoothed = speed / np.sqrt(speed**2 + plane.smoothing**2)  # Coulomb, smoothed at low speed
+    assert np.linalg.norm(f_t, axis=1) == pytest.approx(0.3 * normal_force(log)[sliding] * smoothed, rel=1e-9)

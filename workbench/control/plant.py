@@ -133,7 +133,9 @@ class Plant:
 
     ``robot``: the true robot (payload lumped in); ``friction`` (None: none);
     ``tau_max`` (n,) saturation of the motor torques (None: none); ``noise_q``,
-    ``noise_dq``: standard deviations of the measured q and dq [rad, m, /s] with ``seed``;
+    ``noise_dq``, ``noise_f``: standard deviations of the measured q, dq [rad, m, /s] and
+    contact force [N], with ``seed``; ``force_filter``: the time constant [s] of a
+    first-order low-pass filter on the force sensor (0: none);
     ``environment``: the end effector's surroundings (a ``force(p, v)`` in the base
     frame); ``substeps``: RK4 steps per control period.
     """
@@ -144,6 +146,8 @@ class Plant:
     tau_max: np.ndarray | None = None
     noise_q: float = 0.0
     noise_dq: float = 0.0
+    noise_f: float = 0.0
+    force_filter: float = 0.0
     seed: int = 0
     environment: object = field(default_factory=NoContact)
     substeps: int = 4
@@ -151,7 +155,7 @@ class Plant:
     def __post_init__(self) -> None:
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise WorkbenchError(f"expected an integer >= 1, got {self.substeps}", "substeps")
-        for key in ("noise_q", "noise_dq"):
+        for key in ("noise_q", "noise_dq", "noise_f", "force_filter"):
             if not getattr(self, key) >= 0:
                 raise WorkbenchError(f"expected a standard deviation >= 0, got {getattr(self, key)}", key)
         if self.tau_max is not None and not np.all(np.asarray(self.tau_max) > 0):
@@ -173,8 +177,10 @@ class Plant:
             on.append("friction")
         if self.tau_max is not None:
             on.append("saturation")
-        if self.noise_q or self.noise_dq:
+        if self.noise_q or self.noise_dq or self.noise_f:
             on.append("noise")
+        if self.force_filter:
+            on.append("force filter")
         if not isinstance(self.environment, NoContact):
             on.append("contact")
         return on
@@ -228,11 +234,19 @@ class Plant:
         return ca.integrator("plant", "cvodes", {"x": x, "p": tau, "ode": ode}, 0.0, dt, opts)
 
     def noise(self, N: int) -> np.ndarray:
-        """(N, 2n) measurement noise on [q, dq], seeded (zeros without noise)."""
+        """(N, 2n + 3) measurement noise on [q, dq, f], seeded (zeros without noise)."""
         n = self.robot.n
-        out = np.zeros((N, 2 * n))
-        if self.noise_q or self.noise_dq:
+        out = np.zeros((N, 2 * n + 3))
+        if self.noise_q or self.noise_dq or self.noise_f:
             rng = np.random.default_rng(self.seed)
             out[:, :n] = rng.normal(0.0, self.noise_q, (N, n)) if self.noise_q else 0.0
-            out[:, n:] = rng.normal(0.0, self.noise_dq, (N, n)) if self.noise_dq else 0.0
+            out[:, n : 2 * n] = rng.normal(0.0, self.noise_dq, (N, n)) if self.noise_dq else 0.0
+            out[:, 2 * n :] = rng.normal(0.0, self.noise_f, (N, 3)) if self.noise_f else 0.0
         return out
+
+    def force_sensor(self, f_raw, f_filtered, dt: float):
+        """(reading the controller sees, next filter state) of the force sensor."""
+        if not self.force_filter:
+            return f_raw, f_filtered
+        alpha = 1.0 - np.exp(-dt / self.force_filter)  # exact for a held input
+        return f_filtered, f_filtered + alpha * (f_raw - f_filtered)

@@ -128,8 +128,8 @@ class Reference:
 
 
 def input_layout(n: int) -> Layout:
-    """One input row: joint reference, task reference, measurement noise on [q, dq]."""
-    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size, noise=2 * n)
+    """One input row: joint reference, task reference, measurement noise on [q, dq, f]."""
+    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size, noise=2 * n + 3)
 
 
 def log_layout(n: int, k: int) -> Layout:
@@ -166,18 +166,26 @@ class SimLog:
     qp_status: dict[str, int]
 
 
-def _state(controller: Controller, plant: Plant, x: ca.SX, u: ca.SX, nc: int):
-    """The symbols of one step: (q, dq, xc, parts of u, ControlState, model robot, measure).
+def state_layout(n: int, nc: int) -> Layout:
+    """The loop's state: the plant's [q, dq], the law's state, the force sensor's filter."""
+    return Layout(q=n, dq=n, xc=nc, f_s=3)
+
+
+def _state(controller: Controller, plant: Plant, x: ca.SX, u: ca.SX, nc: int, dt: float):
+    """The symbols of one step: (q, dq, xc, parts of u, ControlState, model robot, measure,
+    next force-filter state).
 
     The law sees the measured state as symbols of their own (laws may differentiate with
     respect to them); ``measure(exprs)`` puts the true state plus the noise in their place.
     """
     n = plant.robot.n
-    q, dq, xc = x[:n], x[n : 2 * n], x[2 * n : 2 * n + nc]
+    xs = state_layout(n, nc).split(x)
+    q, dq, xc = xs["q"], xs["dq"], xs["xc"]
     parts = input_layout(n).split(u)
     noise = parts["noise"]
     qm, dqm = ca.SX.sym("q_measured", n), ca.SX.sym("dq_measured", n)
     f, _ = plant.contact(q, dq)
+    reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
     s = ControlState(
         q=qm,
         dq=dqm,
@@ -185,14 +193,14 @@ def _state(controller: Controller, plant: Plant, x: ca.SX, u: ca.SX, nc: int):
         dq_d=parts["dq_d"],
         ddq_d=parts["ddq_d"],
         ref=REFERENCE.split(parts["ref"]),
-        f=f,
+        f=reading,
         xc=xc,
     )
 
     def measure(exprs: list) -> list:
-        return ca.substitute(exprs, [qm, dqm], [q + noise[:n], dq + noise[n:]])
+        return ca.substitute(exprs, [qm, dqm], [q + noise[:n], dq + noise[n : 2 * n]])
 
-    return q, dq, xc, parts, s, controller.model(plant), measure
+    return q, dq, xc, parts, s, controller.model(plant), measure, f_s_next
 
 
 def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau) -> ca.SX:
@@ -209,11 +217,12 @@ def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau)
 def _closed_form_step(plant: Plant, controller: Controller, dt: float, integrator: str) -> ca.Function:
     n, law = plant.robot.n, controller.law
     nc = law.state_size(controller.robot)
-    x, u = ca.SX.sym("x", 2 * n + nc), ca.SX.sym("u", input_layout(n).size)
-    q, dq, xc, parts, s, model, measure = _state(controller, plant, x, u, nc)
+    x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
+    q, dq, xc, parts, s, model, measure, f_s_next = _state(controller, plant, x, u, nc, dt)
     u_cmd = controller.resolver.closed_form(law.command(s, model))
     xc_next = xc + dt * law.state_rate(s, model) if nc else xc
     u_cmd, xc_next = measure([u_cmd, xc_next])
+    xc_next = ca.vertcat(xc_next, f_s_next)
     tau = plant.applied(u_cmd)
     log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
     if integrator == "rk4":
@@ -230,8 +239,8 @@ def _closed_form_step(plant: Plant, controller: Controller, dt: float, integrato
 def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
     n, law, robot = plant.robot.n, controller.law, controller.robot
     nc = law.state_size(robot)
-    x, u = ca.SX.sym("x", 2 * n + nc), ca.SX.sym("u", input_layout(n).size)
-    q, dq, xc, parts, s, model, measure = _state(controller, plant, x, u, nc)
+    x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
+    q, dq, xc, parts, s, model, measure, f_s_next = _state(controller, plant, x, u, nc, dt)
     limits = controller.limits or robot.limits
     terms = controller.resolver.contributions(
         law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max, plant.environment, model
@@ -245,7 +254,7 @@ def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
     u_cmd = z[n:]
     tau = plant.applied(u_cmd)
     xc_next = xc + dt * measure([law.state_rate(s, model)])[0] if nc else xc
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
     return QPStep.build(x, u, qp, z, x_next, _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau))
 
 
@@ -283,7 +292,7 @@ def simulate(
     model_pi = controller.model_pi(plant)
     q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
     xc0 = law.initial_state(robot, model_pi, q0)
-    x0 = np.concatenate([q0, np.zeros(n), xc0])
+    x0 = np.concatenate([q0, np.zeros(n), xc0, np.zeros(3)])
     U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
     step = control_step(plant, controller, dt, integrator)
     if compiled and integrator == "rk4":
@@ -302,7 +311,7 @@ def simulate(
                 k = int(np.argmax(bad))
                 terms = PinnedFunction(step.terms)  # that step's QP again, to name the bound
                 row = log_layout(n, xc0.size).split(logs[k, :-2])
-                terms.inputs[0][:] = np.concatenate([row["q"], row["dq"], row["xc"]])
+                terms.inputs[0][:] = np.concatenate([row["q"], row["dq"], row["xc"], row["f"]])
                 terms.inputs[1][:] = U[k]
                 terms()
                 raise SolverError(

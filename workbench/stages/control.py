@@ -127,6 +127,8 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     saturation = pt.boolean("saturation", False)
     noise = pt.table("noise")
     noise_q, noise_dq = noise.number("q", 0.0, min=0.0), noise.number("dq", 0.0, min=0.0)
+    noise_f = noise.number("f", 0.0, min=0.0)
+    force_filter = pt.number("force_filter", 0.0, min=0.0)
     seed = noise.integer("seed", 0, min=0)
     noise.finish()
     substeps = pt.integer("substeps", 4, min=1)
@@ -140,6 +142,8 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
             tau_max=tau_max if saturation else None,
             noise_q=noise_q,
             noise_dq=noise_dq,
+            noise_f=noise_f,
+            force_filter=force_filter,
             seed=seed,
             substeps=substeps,
             environment=environment,
