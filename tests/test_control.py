@@ -358,3 +358,21 @@ def test_compiled_loop_gives_the_interpreted_numbers_and_is_cached(scara, payloa
     again = simulate(payload_plant, controller, ref, compiled=True)
     assert np.array_equal(again.q, interpreted.q)
     assert capsys.readouterr().err.count("no C compiler found") == 1
+
+
+def test_robust_and_operational_laws_check_their_values(scara):
+    with pytest.raises(WorkbenchError, match="a number > 0") as exc:
+        Robust(rho=0.0)
+    assert exc.value.key == "rho"
+    with pytest.raises(WorkbenchError, match="a number >= 0") as exc:
+        Robust(epsilon=-0.1)
+    assert exc.value.key == "epsilon"
+    Robust(epsilon=0.0)  # the discontinuous law is allowed
+    with pytest.raises(WorkbenchError, match=r"K_D\^2 > K_P") as exc:
+        Controller(scara, Robust(K_P=2500.0, K_D=40.0))
+    assert exc.value.key == "K_D"
+    with pytest.raises(WorkbenchError, match="as many task components as joints") as exc:
+        Controller(scara, OperationalInverseDynamics(task=("x", "y", "z")))
+    assert exc.value.key == "task"
+    law = Controller(scara, OperationalInverseDynamics(K_P=[1.0, 2.0, 3.0, 4.0])).law
+    assert law.gains()["K_P"] == [1.0, 2.0, 3.0, 4.0] and law.gains()["task"] == ["x", "y", "z", "phi"]
