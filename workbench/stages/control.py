@@ -84,7 +84,7 @@ def _read_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
     qt = t.table("qp")
     with t.checking():
         resolver = TorqueQP(
-            f_max=qt.number("f_max", b.f_max),
+            f_max=qt.number("f_max") if qt.has("f_max") else b.f_max,  # default: no bound (inf)
             f_horizon=qt.number("f_horizon", b.f_horizon),
             weight=qt.number("weight", b.weight),
             regularization=qt.number("regularization", b.regularization),
