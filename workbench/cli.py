@@ -72,6 +72,22 @@ def compare_table(control: dict) -> str:
     return "\n".join(lines)
 
 
+def identification_table(ident: dict) -> str:
+    """The terminal table of ``workbench identify``: each base parameter, true and estimated."""
+    methods = list(ident["methods"])
+    rows = [("base parameter", "true", *(f"{m} (rel std %)" for m in methods))]
+    for i, name in enumerate(ident["base_parameters"]):
+        cells = [
+            f"{ident['methods'][m]['beta'][i]:.6g} ({ident['methods'][m]['rel_std_percent'][i]:.2g})" for m in methods
+        ]
+        rows.append((name, f"{ident['true_base'][i]:.6g}", *cells))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    lines.append(f"rank {ident['rank']}, condition number {ident['cond']:.4g}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="workbench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
@@ -88,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     p_cmp.add_argument("--out", help="result folder (default: results/<problem file name>-compare)")
     p_cmp.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_cmp.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
+    p_id = sub.add_parser("identify", help="identify the dynamic parameters pi of a problem's [identify] table")
+    p_id.add_argument("problem", help="problem file (TOML) with an [identify] table, or the name of a shipped one")
+    p_id.add_argument("--out", help="result folder (default: results/<problem file name>)")
+    p_id.add_argument("--force", action="store_true", help="replace an existing result folder")
+    p_id.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     try:
@@ -103,9 +124,12 @@ def main(argv: list[str] | None = None) -> int:
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
         compare = args.command == "compare"
         out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))
-        summary = solve(problem, out, force=args.force, plots=not args.no_plots, compare=compare)
+        needs = "identify" if args.command == "identify" else None
+        summary = solve(problem, out, force=args.force, plots=not args.no_plots, compare=compare, needs=needs)
         if compare:
             print(compare_table(summary["control"]))
+        if needs:
+            print(identification_table(summary["identify"]))
         return 0
     except WorkbenchError as exc:
         print(f"workbench: error: {exc}", file=sys.stderr)

@@ -46,6 +46,7 @@ def solve(
     progress: Callable[[str], None] = stderr_progress,
     plots: bool = True,
     compare: bool = False,
+    needs: str | None = None,
 ) -> dict:
     """Solve the problem file ``path`` and write its results into the folder ``out``.
 
@@ -84,6 +85,8 @@ def solve(
             raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
         results: dict[str, StageResult] = {}
         timings = {}
+        if needs and needs not in specs:
+            raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
         if compare and "control" not in specs:
             raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
         ctx = Context(problem=problem, robot=robot, results=results, progress=progress, compare=compare)

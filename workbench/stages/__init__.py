@@ -68,9 +68,10 @@ class Stage(Protocol):
 def registry() -> dict[str, Stage]:
     """The stages in the order they run; imported lazily (no work at import time)."""
     from .control import ControlStage
+    from .identify import IdentifyStage
     from .ik import IKStage
     from .manipulability import ManipulabilityStage
     from .plan import PlanStage
 
-    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage(), ControlStage()]
+    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage(), ControlStage(), IdentifyStage()]
     return {s.name: s for s in stages}

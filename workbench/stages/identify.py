@@ -1,0 +1,197 @@
+"""The identification stage: excite the robot, make the data, estimate pi, validate.
+
+``[identify]`` reads the excitation (``[identify.excitation]``: a finite Fourier series),
+the data (``[identify.data]``: simulated from the true robot, with payload and noise) and
+the estimators; the estimate is validated on a second trajectory, the stairway of
+``[identify.validation]`` tracked under computed torque by the same true robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..control.plant import Payload, Plant
+from ..errors import WorkbenchError
+from ..identification.base import base_parameters
+from ..identification.data import Excitation, IdentificationData, random_excitation, simulate_data
+from ..identification.estimate import METHODS, Identification, identify
+from ..problem import ProblemFile, Table, read_problem_file
+from ..robots import Robot
+from . import Context, Series, StageResult, joint_columns
+
+STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
+
+
+@dataclass(frozen=True)
+class IdentifySpec:
+    methods: tuple[str, ...]
+    excitation: Excitation
+    rate: float
+    periods: int
+    plant: Plant
+    noise_q: float
+    noise_tau: np.ndarray
+    quantization: float
+    cutoff: float
+    seed: int
+    validation: Path
+
+
+class IdentifyStage:
+    name = "identify"
+    needs: tuple[str, ...] = ()
+
+    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> IdentifySpec:
+        n = robot.n
+        methods = t.strings("methods", list(METHODS), choices=METHODS)
+        ex = t.table("excitation")
+        kind = ex.string("kind", "random", choices=("random",))
+        q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
+        amplitude = ex.vector_or_scalar("amplitude", n, 0.5, min=0.0, strict_min=True)
+        frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
+        harmonics = ex.integer("harmonics", 5, min=1)
+        periods = ex.integer("periods", 1, min=1)
+        rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
+        seed = ex.integer("seed", 0, min=0)
+        ex.finish()
+        del kind  # "random" is the only kind so far (the choices above)
+        excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
+        q = excitation.sample(rate).q
+        outside = (q < robot.limits.q_min - 1e-9) | (q > robot.limits.q_max + 1e-9)
+        if outside.any():
+            k, j = np.argwhere(outside)[0]
+            raise ex.error(
+                "amplitude",
+                f"an excitation inside the joint limits: joint {robot.joint_names[j]} leaves "
+                f"[{robot.limits.q_min[j]:.4g}, {robot.limits.q_max[j]:.4g}] at t = {k / rate:.3f} s",
+            )
+        dt = t.table("data")
+        pay = dt.table("payload")
+        with dt.checking():
+            payload = Payload(mass=pay.number("mass", 0.0, min=0.0), offset=pay.vector("offset", 3, [0.0, 0.0, 0.0]))
+        pay.finish()
+        noise_q = dt.number("noise_q", 0.0, min=0.0)
+        noise_tau = dt.vector_or_scalar("noise_tau", n, 0.0, min=0.0)
+        quantization = dt.number("quantization", 0.0, min=0.0)
+        cutoff = dt.number("cutoff", 20.0, min=0.0, strict_min=True)
+        data_seed = dt.integer("seed", 0, min=0)
+        dt.finish()
+        if cutoff >= rate / 2:
+            raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
+        vt = t.table("validation")
+        validation = Path(vt.sources.get("plan", vt.file)).parent / vt.string("plan", str(STAIRWAY))
+        vt.finish()
+        if not validation.is_file():
+            raise vt.error("plan", "an existing problem file with a [plan] table", str(validation))
+        t.finish()
+        with t.checking():
+            plant = Plant.with_payload(robot, payload)
+        return IdentifySpec(
+            methods, excitation, rate, periods, plant, noise_q, noise_tau, quantization, cutoff, data_seed, validation
+        )
+
+    def run(self, spec: IdentifySpec, ctx: Context) -> StageResult:
+        robot = ctx.robot
+        joints = spec.excitation.sample(spec.rate, spec.periods)
+        ctx.progress("identify: simulating the excitation")
+        data = simulate_data(
+            spec.plant, robot, joints, spec.noise_q, spec.noise_tau, spec.quantization, spec.cutoff, spec.seed
+        )
+        base = base_parameters(robot)
+        ctx.progress("identify: estimating")
+        result = identify(robot, data, spec.methods, base)
+        ctx.progress("identify: validating on the stairway")
+        validation = validation_data(robot, spec.plant, spec.validation)
+        metrics = identification_metrics(robot, spec.plant, result, validation)
+        n = robot.n
+        series = {
+            "excitation.csv": Series(
+                ("t", *joint_columns(n, ("q", "dq", "ddq", "tau"))),
+                np.column_stack([data.t, data.q, data.dq, data.ddq, data.tau]),
+            ),
+            "parameters.csv": parameter_series(result, spec.plant),
+            "validation.csv": validation_series(robot, result, validation),
+        }
+        from . import identify_plots as ip
+
+        plots = {
+            "identify_excitation.png": lambda f: ip.excitation(robot, data, f),
+            "identify_validation.png": lambda f: ip.validation(robot, result, validation, f),
+            "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f),
+        }
+        return StageResult(metrics=metrics, series=series, plots=plots, value=result)
+
+
+def validation_data(robot: Robot, plant: Plant, problem: Path) -> IdentificationData:
+    """The plan of ``problem`` tracked by the true robot under computed torque (exact data)."""
+    from ..control.laws import InverseDynamics, Model
+    from ..control.sim import Controller, Reference, simulate
+    from ..ocp.joints import task_to_joints
+    from .plan import PlanStage
+
+    pf = read_problem_file(problem)
+    if "plan" not in pf.tables:
+        raise WorkbenchError(f"{problem} has no [plan] table to validate on", "identify.validation.plan")
+    spec = PlanStage().read(pf.tables["plan"], robot, pf)
+    task = spec.path.sample(spec.rate)
+    joints = task_to_joints(robot, spec.path, task, spec.elbow, spec.limits, singular_ok=True)
+    law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
+    log = simulate(plant, Controller(robot, law), Reference(joints, task))
+    return IdentificationData(t=log.t, q=log.q, dq=log.dq, ddq=log.ddq, tau=log.tau)
+
+
+def predicted(robot: Robot, pi: np.ndarray, data: IdentificationData) -> np.ndarray:
+    return robot.with_pi(pi).inverse_dynamics(data.q, data.dq, data.ddq)
+
+
+def identification_metrics(robot: Robot, plant: Plant, result: Identification, validation) -> dict:
+    base = result.base
+    truth = base.of(plant.robot.pi)
+    out = {
+        "rank": base.rank,
+        "base_parameters": list(base.names),
+        "unidentifiable": list(base.unidentifiable),
+        "cond": result.cond,
+        "true_base": truth.tolist(),
+        "payload_kg": plant.payload.mass,
+        "methods": {},
+    }
+    for name, e in result.estimates.items():
+        err = predicted(robot, e.pi_hat, validation) - validation.tau
+        out["methods"][name] = {
+            "beta": e.beta.tolist(),
+            "std": e.std.tolist(),
+            "rel_std_percent": e.rel_std_percent.tolist(),
+            "error_in_std": ((e.beta - truth) / np.maximum(e.std, 1e-300)).tolist(),
+            "pi_hat": e.pi_hat.tolist(),
+            "residual_rms": e.residual_rms.tolist(),
+            "validation_rms": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+            "validation_max": np.abs(err).max(axis=0).tolist(),
+            "solve_s": e.solve_s,
+        }
+    return out
+
+
+def parameter_series(result: Identification, plant: Plant) -> Series:
+    """parameters.csv: one row per base parameter (its index; names are in summary.json),
+    the true value, then estimate, std, rel_std_percent per method."""
+    truth = result.base.of(plant.robot.pi)
+    cols = ["index", "true"]
+    data = [np.arange(result.base.rank), truth]
+    for name, e in result.estimates.items():
+        cols += [f"{name}", f"{name}_std", f"{name}_rel_std_percent"]
+        data += [e.beta, e.std, e.rel_std_percent]
+    return Series(tuple(cols), np.column_stack(data))
+
+
+def validation_series(robot: Robot, result: Identification, validation: IdentificationData) -> Series:
+    n = robot.n
+    cols = ["t", *(f"tau{i + 1}" for i in range(n))]
+    data = [validation.t, validation.tau]
+    for name, e in result.estimates.items():
+        cols += [f"tau{i + 1}_{name}" for i in range(n)]
+        data.append(predicted(robot, e.pi_hat, validation))
+    return Series(tuple(cols), np.column_stack(data))

@@ -1,0 +1,68 @@
+"""Plots of the identification stage: the excitation, measured against predicted torques on
+the validation trajectory, and the estimates with error bars against the true values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..plots import grid, save, thin
+
+
+def excitation(robot, data, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    k = thin(data.t.size)
+    for j, name in enumerate(robot.joint_names):
+        for ax, values in zip(axes, (data.q, data.dq, data.tau), strict=True):
+            ax.plot(data.t[k], values[k, j], lw=1, label=name)
+    for ax, label in zip(axes, ("q", "dq", "tau (measured)"), strict=True):
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=8, ncol=robot.n)
+    grid(axes)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("Excitation (finite Fourier series) and the torques it takes")
+    save(fig, out, tight=True)
+
+
+def validation(robot, result, data, out: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from .identify import predicted
+
+    n = robot.n
+    fig, axes = plt.subplots(n, 1, figsize=(11, 2.4 * n), sharex=True)
+    k = thin(data.t.size)
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        ax.plot(data.t[k], data.tau[k, j], "k", lw=1.5, label="measured")
+        for name, e in result.estimates.items():
+            ax.plot(data.t[k], predicted(robot, e.pi_hat, data)[k, j], "--", lw=1, label=name)
+        ax.set_ylabel(f"tau {robot.joint_names[j]}")
+    np.atleast_1d(axes)[0].legend(fontsize=8, ncol=4)
+    grid(np.atleast_1d(axes))
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.suptitle("Validation on the stairway: measured and predicted torques")
+    save(fig, out, tight=True)
+
+
+def parameters(result, plant, out: Path) -> None:
+    """Each base parameter's estimate +- 3 std, divided by its true value."""
+    import matplotlib.pyplot as plt
+
+    truth = result.base.of(plant.robot.pi)
+    r = result.base.rank
+    fig, ax = plt.subplots(figsize=(12, 5))
+    width = 0.8 / max(len(result.estimates), 1)
+    for i, (name, e) in enumerate(result.estimates.items()):
+        x = np.arange(r) + (i - (len(result.estimates) - 1) / 2) * width
+        scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
+        ax.errorbar(x, e.beta / scale, yerr=3 * e.std / scale, fmt="o", ms=4, capsize=3, label=name)
+    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+    ax.set_xticks(np.arange(r))
+    ax.set_xticklabels([f"beta{i + 1}" for i in range(r)])
+    ax.set(ylabel="estimate / true value (bars: 3 std)", title="Base parameters (names in summary.json)")
+    ax.legend(fontsize=8)
+    grid([ax])
+    save(fig, out, tight=True)
