@@ -1,0 +1,160 @@
+"""Batch identification: base parameters against the SCARA's structure and pinocchio's
+regressor, estimators against exact and noisy data, the payload, bad input."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from tests.helpers import random_states
+from workbench.control.plant import Payload, Plant
+from workbench.errors import WorkbenchError
+from workbench.identification.base import base_parameters
+from workbench.identification.data import random_excitation, simulate_data
+from workbench.identification.estimate import identify
+
+Q0 = np.array([0.0, 1.2, 0.45, 0.0])
+AMPLITUDE = np.array([1.0, 1.0, 0.2, 2.0])
+NOISE_TAU = np.array([0.05, 0.05, 0.5, 0.005])
+
+
+@functools.cache
+def excitation():
+    return random_excitation(Q0, AMPLITUDE, 2 * np.pi / 5, 5, seed=1).sample(500.0)
+
+
+def test_base_parameters_follow_from_the_scara_structure(scara):
+    """Every joint axis is vertical, so: first moments along z (m_l3*l3, m_l4*l4) and what
+    sits on the base or on joint 1's axis (m_m1, m_l1, m_l1*l1 beyond its inertia) move no
+    torque; m_l3, m_l4 and m_m4 all translate with d3 on one vertical axis at the end of
+    link 2, so their columns are equal and they form one base parameter, with weight 1
+    each; the rotors of joints 2-4 are the only terms with their k_r patterns. 20 - 5 zero
+    columns - 7 dependencies = 8."""
+    base = base_parameters(scara)
+    assert base.rank == 8
+    assert set(base.unidentifiable) == {"m_l1", "m_l1*l1", "m_l3*l3", "m_l4*l4", "m_m1"}
+    assert "m_l3 + m_l4 + m_m4" in base.names
+    for rotor in ("I_m2", "I_m3", "I_m4", "I_l4"):
+        assert rotor in base.names  # alone
+    q, dq, ddq = random_states(scara, 20, seed=9)
+    Y = scara.regressor(q, dq, ddq)
+    pi = np.random.default_rng(3).uniform(0.1, 2.0, scara.pi.size)
+    assert base.regressor(Y) @ base.of(pi) == pytest.approx(Y @ pi, abs=1e-10)
+
+
+def test_urdf_regressor_is_pinocchios_joint_torque_regressor(scara_urdf, planar3r):
+    import pinocchio as pin
+
+    for robot in (scara_urdf, planar3r):
+        model = pin.buildModelFromUrdf(robot.info["urdf"])
+        data = model.createData()
+        q, dq, ddq = random_states(robot, 5, seed=4)
+        for k in range(5):
+            want = pin.computeJointTorqueRegressor(model, data, q[k], dq[k], ddq[k])
+            assert robot.regressor(q[k], dq[k], ddq[k]) == pytest.approx(want, abs=1e-10)
+        base = base_parameters(robot)
+        assert base.rank < robot.pi.size and base.rank == np.linalg.matrix_rank(
+            robot.regressor(*random_states(robot, 100, seed=5)).reshape(-1, robot.pi.size)
+        )
+
+
+def test_exact_data_recover_the_base_parameters_with_every_estimator(scara):
+    for payload in (0.0, 4.0):
+        plant = Plant.with_payload(scara, Payload(payload))
+        data = simulate_data(plant, scara, excitation())
+        result = identify(scara, data)
+        truth = result.base.of(plant.robot.pi)
+        for e in result.estimates.values():
+            assert e.beta == pytest.approx(truth, rel=1e-8)
+            Y = scara.regressor(data.q, data.dq, data.ddq)
+            assert result.base.regressor(Y) @ e.beta == pytest.approx(Y @ e.pi_hat, abs=1e-9)
+            assert scara.with_pi(e.pi_hat).inverse_dynamics(data.q, data.dq, data.ddq) == pytest.approx(
+                data.tau, abs=1e-7
+            )
+    # the payload moves only the combination that holds m_l4, by its mass
+    nominal = result.base.of(scara.pi)
+    moved = result.base.of(plant.robot.pi) - nominal
+    k = result.base.names.index("m_l3 + m_l4 + m_m4")
+    assert moved[k] == pytest.approx(4.0) and np.count_nonzero(np.abs(moved) > 1e-12) == 1
+
+
+def test_noisy_data_std_covers_the_error_and_wls_beats_ols(scara):
+    """Over four seeds, the WLS truth lies within 3 std for at least 90 % of the base
+    parameters; joints whose torque noise differs by two decades favour WLS over OLS."""
+    plant = Plant.with_payload(scara, Payload(0.0))
+    truth = base_parameters(scara).of(scara.pi)
+    covered, wins = [], 0
+    for seed in range(4):
+        data = simulate_data(plant, scara, excitation(), noise_q=1e-6, noise_tau=NOISE_TAU, cutoff=20.0, seed=seed)
+        result = identify(scara, data, ("ols", "wls"))
+        wls, ols = result.estimates["wls"], result.estimates["ols"]
+        covered += list(np.abs(wls.beta - truth) <= 3 * wls.std)
+        err = lambda e: np.linalg.norm((e.beta - truth) / truth)  # noqa: E731
+        wins += err(wls) < err(ols)
+    assert np.mean(covered) >= 0.9
+    assert wins >= 3
+
+
+def test_bounded_estimate_holds_its_bounds_and_bad_input_is_named(scara):
+    plant = Plant.with_payload(scara, Payload(0.0))
+    data = simulate_data(plant, scara, excitation(), noise_tau=NOISE_TAU, seed=5)
+    result = identify(scara, data, ("consistent",))
+    pi_hat = result.estimates["consistent"].pi_hat
+    from workbench.identification.estimate import physical
+
+    assert np.all(pi_hat[physical(scara)] >= -1e-9)
+    lb, ub = np.full(20, -np.inf), np.full(20, np.inf)
+    lb[3], ub[3] = 2.0, 1.0
+    with pytest.raises(WorkbenchError, match="bounds exclude every value of m_l4"):
+        identify(scara, data, ("consistent",), bounds=(lb, ub))
+    with pytest.raises(WorkbenchError, match="expected one of"):
+        identify(scara, data, ("ridge",))
+    still = random_excitation(Q0, [1e-9, 1e-9, 0.2, 1e-9], 2 * np.pi / 5, 5, seed=1).sample(500.0)  # d3 alone moves
+    with pytest.raises(WorkbenchError, match="do not excite the base parameters"):
+        identify(scara, simulate_data(plant, scara, still))
+
+
+def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, capsys):
+    import json
+
+    from tests.helpers import PROBLEMS
+    from workbench.cli import main
+
+    out = tmp_path / "id"
+    assert main(["identify", str(PROBLEMS / "identify-payload.toml"), "--out", str(out), "--no-plots"]) == 0
+    table = capsys.readouterr().out
+    assert "m_l3 + m_l4 + m_m4" in table and "rank 8" in table
+    summary = json.loads((out / "summary.json").read_text())["identify"]
+    assert summary["rank"] == 8 and summary["payload_kg"] == 4.0
+    k = summary["base_parameters"].index("m_l3 + m_l4 + m_m4")
+    assert summary["methods"]["wls"]["beta"][k] == pytest.approx(8.0, rel=1e-8)
+    assert max(summary["methods"]["ols"]["validation_rms"]) < 1e-6  # exact data: the stairway is predicted
+    assert {p.name for p in out.iterdir()} >= {"excitation.csv", "parameters.csv", "validation.csv"}
+    text = (PROBLEMS / "identify-noise-free.toml").read_text()
+    for old, new, message in (
+        (
+            "amplitude = [1.0, 1.0, 0.2, 2.0]",
+            "amplitude = [1.0, 1.0, 0.5, 2.0]",
+            "identify.excitation.amplitude: expected an excitation inside the joint limits: joint d3",
+        ),
+        (
+            'methods = ["ols", "wls", "consistent"]',
+            'methods = ["ols", "lasso"]',
+            "identify.methods[1]: expected one of",
+        ),
+        (
+            "seed = 1",
+            "seed = 1\n[identify.data]\ncutoff = 600",
+            "identify.data.cutoff: expected a cut-off below the Nyquist frequency",
+        ),
+    ):
+        path = tmp_path / "p.toml"
+        path.write_text(text.replace(old, new))
+        assert main(["identify", str(path), "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+        assert not (tmp_path / "bad").exists()
+    assert main(["identify", str(PROBLEMS / "manipulability.toml"), "--out", str(tmp_path / "m")]) == 2
+    assert "identify: expected an [identify] table" in capsys.readouterr().err
