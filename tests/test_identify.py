@@ -12,8 +12,9 @@ from tests.helpers import random_states
 from workbench.control.plant import Payload, Plant
 from workbench.errors import WorkbenchError
 from workbench.identification.base import base_parameters
-from workbench.identification.data import random_excitation, simulate_data
+from workbench.identification.data import simulate_data
 from workbench.identification.estimate import identify
+from workbench.identification.excitation import random_excitation
 
 Q0 = np.array([0.0, 1.2, 0.45, 0.0])
 AMPLITUDE = np.array([1.0, 1.0, 0.2, 2.0])
@@ -158,3 +159,31 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
         assert not (tmp_path / "bad").exists()
     assert main(["identify", str(PROBLEMS / "manipulability.toml"), "--out", str(tmp_path / "m")]) == 2
     assert "identify: expected an [identify] table" in capsys.readouterr().err
+
+
+def test_optimized_excitation_is_better_conditioned_than_its_random_start(scara):
+    from workbench.identification.excitation import check_limits, optimal_excitation, regressor_cond
+
+    base = base_parameters(scara)
+    start = random_excitation(Q0, AMPLITUDE, 2 * np.pi / 5, 5, seed=1)
+    design = optimal_excitation(
+        scara, base, start, scara.limits, "cond", samples=40, margin=0.15, max_iter=40, rate=200.0
+    )
+    dense = design.excitation.sample(200.0)
+    assert design.cond == pytest.approx(regressor_cond(scara, base, dense))
+    assert (
+        design.cond < 0.7 * design.cond_random == pytest.approx(0.7 * regressor_cond(scara, base, start.sample(200.0)))
+    )
+    check_limits(scara, dense, scara.limits, "x")  # within every limit at the data's rate
+    assert np.abs(dense.dq[0]).max() < 1e-9 and np.abs(dense.ddq[0]).max() < 1e-9  # at rest at the start
+    with pytest.raises(WorkbenchError, match="breaks joint d3's torque limit at t = 0.000 s") as exc:
+        check_limits(scara, dense, replace_tau(scara.limits, 3, 1.0), "identify.excitation")
+    assert exc.value.key == "identify.excitation"
+
+
+def replace_tau(limits, j: int, value: float):
+    from dataclasses import replace
+
+    tau = limits.tau_max.copy()
+    tau[j - 1] = value
+    return replace(limits, tau_max=tau)

@@ -6,14 +6,7 @@ an excitation under computed torque with its own model, every log row satisfying
 are added afterwards, and a noisy q is then differentiated as a user's measured q would be
 (:func:`derivatives`: zero-phase Butterworth filtering and central differences).
 
-An excitation is a finite Fourier series per joint (Swevers et al.),
-
-.. math::
-    q_j(t) = q_{0,j} + \sum_{l=1}^{L} \frac{a_{jl}}{\omega_f l} \sin(\omega_f l t)
-             - \frac{b_{jl}}{\omega_f l} (\cos(\omega_f l t) - 1),
-
-periodic in ``2 pi / omega_f``, starting at q_0; it starts (and ends) at rest when
-``sum_l a_jl = 0`` and ``sum_l b_jl l = 0``.
+The excitations are in :mod:`.excitation`.
 """
 
 from __future__ import annotations
@@ -47,47 +40,6 @@ class IdentificationData:
             if not np.all(np.isfinite(a)):
                 k = int(np.argmax(~np.isfinite(a).all(axis=1)))
                 raise WorkbenchError(f"{name} is not finite at t = {t[k]:.4g} s (row {k + 1})", f"data.{name}")
-
-
-@dataclass(frozen=True)
-class Excitation:
-    """Fourier coefficients a, b (n, L), offsets q0 (n,), base frequency omega_f [rad/s]."""
-
-    a: np.ndarray
-    b: np.ndarray
-    q0: np.ndarray
-    omega_f: float
-
-    @property
-    def period(self) -> float:
-        return 2 * np.pi / self.omega_f
-
-    def sample(self, rate: float, periods: int = 1) -> JointTrajectory:
-        """q, dq, ddq over ``periods`` periods at ``rate`` [Hz]."""
-        t = np.arange(int(round(periods * self.period * rate)) + 1) / rate
-        L = self.a.shape[1]
-        w = self.omega_f * np.arange(1, L + 1)  # (L,)
-        s, c = np.sin(np.outer(t, w)), np.cos(np.outer(t, w))  # (N, L)
-        q = self.q0 + s @ (self.a / w).T - (c - 1) @ (self.b / w).T
-        dq = c @ self.a.T + s @ self.b.T
-        ddq = -s @ (self.a * w).T + c @ (self.b * w).T
-        return JointTrajectory(t=t, q=q, dq=dq, ddq=ddq)
-
-
-def random_excitation(q0, amplitude, omega_f: float, harmonics: int, seed: int = 0) -> Excitation:
-    """Random coefficients at rest at the start, scaled so that each joint moves at most
-    ``amplitude`` (n,) from q0 (n,)."""
-    q0, amplitude = np.asarray(q0, dtype=float), np.asarray(amplitude, dtype=float)
-    n, L = q0.size, harmonics
-    rng = np.random.default_rng(seed)
-    a, b = rng.normal(size=(n, L)), rng.normal(size=(n, L))
-    a -= a.mean(axis=1, keepdims=True)  # sum_l a_jl = 0
-    ell = np.arange(1, L + 1)
-    b -= np.outer(b @ ell, ell) / (ell @ ell)  # sum_l b_jl l = 0
-    traj = Excitation(a, b, q0, omega_f).sample(200.0 * L / (2 * np.pi) * omega_f + 50.0)
-    reach = np.abs(traj.q - q0).max(axis=0)
-    scale = amplitude / np.maximum(reach, 1e-12)
-    return Excitation(a * scale[:, None], b * scale[:, None], q0, omega_f)
 
 
 def derivatives(t: np.ndarray, q: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

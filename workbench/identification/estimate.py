@@ -50,7 +50,8 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Identification:
-    """The base parameters, the condition number of the base regressor and each estimate."""
+    """The base parameters, the condition number of the base regressor (its columns scaled by
+    the prior's base parameters, as :mod:`.excitation` designs it) and each estimate."""
 
     base: BaseParameters
     cond: float
@@ -93,11 +94,12 @@ def identify(
     y = tau.reshape(-1)
     if N * n <= base.rank:
         raise WorkbenchError(f"{N} samples give {N * n} equations for {base.rank} base parameters", "data")
-    sv = np.linalg.svd(W, compute_uv=False)
+    scaled = W * np.maximum(np.abs(base.of(prior)), 1e-12)  # columns in units of the prior's torques
+    sv = np.linalg.svd(scaled, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     weak = sv[-1] <= 1e-10 * sv[0]
     if weak:
-        _, _, Vt = np.linalg.svd(W, full_matrices=False)
+        _, _, Vt = np.linalg.svd(scaled, full_matrices=False)
         worst = [base.names[i] for i in np.argsort(-np.abs(Vt[-1]))[:2]]
         raise WorkbenchError(
             f"the data do not excite the base parameters {' and '.join(repr(w) for w in worst)} "

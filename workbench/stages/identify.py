@@ -16,8 +16,16 @@ import numpy as np
 from ..control.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
-from ..identification.data import Excitation, IdentificationData, random_excitation, simulate_data
+from ..identification.data import IdentificationData, simulate_data
 from ..identification.estimate import METHODS, Identification, identify
+from ..identification.excitation import (
+    CRITERIA,
+    Excitation,
+    check_limits,
+    optimal_excitation,
+    random_excitation,
+    regressor_cond,
+)
 from ..problem import ProblemFile, Table, read_problem_file
 from ..robots import Robot
 from . import Context, Series, StageResult, joint_columns
@@ -38,6 +46,18 @@ class IdentifySpec:
     cutoff: float
     seed: int
     validation: Path
+    design: ExcitationDesign
+
+
+@dataclass(frozen=True)
+class ExcitationDesign:
+    """Whether to optimize the random start, and the NLP's options."""
+
+    optimize: bool
+    criterion: str
+    samples: int
+    margin: float
+    max_iter: int
 
 
 class IdentifyStage:
@@ -48,7 +68,11 @@ class IdentifyStage:
         n = robot.n
         methods = t.strings("methods", list(METHODS), choices=METHODS)
         ex = t.table("excitation")
-        kind = ex.string("kind", "random", choices=("random",))
+        kind = ex.string("kind", "random", choices=("random", "optimized"))
+        criterion = ex.string("criterion", "cond", choices=CRITERIA)
+        samples = ex.integer("samples", 60, min=10)
+        margin = ex.number("margin", 0.05, min=0.0, max=0.5)
+        max_iter = ex.integer("max_iter", 150, min=1)
         q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
         amplitude = ex.vector_or_scalar("amplitude", n, 0.5, min=0.0, strict_min=True)
         frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
@@ -57,8 +81,8 @@ class IdentifyStage:
         rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
         seed = ex.integer("seed", 0, min=0)
         ex.finish()
-        del kind  # "random" is the only kind so far (the choices above)
         excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
+        design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter)
         q = excitation.sample(rate).q
         outside = (q < robot.limits.q_min - 1e-9) | (q > robot.limits.q_max + 1e-9)
         if outside.any():
@@ -90,22 +114,54 @@ class IdentifyStage:
         with t.checking():
             plant = Plant.with_payload(robot, payload)
         return IdentifySpec(
-            methods, excitation, rate, periods, plant, noise_q, noise_tau, quantization, cutoff, data_seed, validation
+            methods,
+            excitation,
+            rate,
+            periods,
+            plant,
+            noise_q,
+            noise_tau,
+            quantization,
+            cutoff,
+            data_seed,
+            validation,
+            design,
         )
 
     def run(self, spec: IdentifySpec, ctx: Context) -> StageResult:
         robot = ctx.robot
-        joints = spec.excitation.sample(spec.rate, spec.periods)
+        base = base_parameters(robot)
+        excitation, design_metrics = spec.excitation, {"kind": "random"}
+        if spec.design.optimize:
+            ctx.progress("identify: optimizing the excitation (IPOPT)")
+            d = spec.design
+            design = optimal_excitation(
+                robot, base, spec.excitation, robot.limits, d.criterion, d.samples, d.margin, d.max_iter, spec.rate
+            )
+            excitation = design.excitation
+            design_metrics = {
+                "kind": "optimized",
+                "criterion": design.criterion,
+                "status": design.status,
+                "solve_s": design.solve_s,
+                "cond_random": design.cond_random,
+            }
+        else:
+            check_limits(robot, excitation.sample(spec.rate), robot.limits, "identify.excitation")
+        joints = excitation.sample(spec.rate, spec.periods)
         ctx.progress("identify: simulating the excitation")
         data = simulate_data(
             spec.plant, robot, joints, spec.noise_q, spec.noise_tau, spec.quantization, spec.cutoff, spec.seed
         )
-        base = base_parameters(robot)
         ctx.progress("identify: estimating")
         result = identify(robot, data, spec.methods, base)
         ctx.progress("identify: validating on the stairway")
         validation = validation_data(robot, spec.plant, spec.validation)
         metrics = identification_metrics(robot, spec.plant, result, validation)
+        metrics["excitation"] = design_metrics | {
+            "cond": regressor_cond(robot, base, excitation.sample(spec.rate)),
+            "cond_data": result.cond,
+        }
         n = robot.n
         series = {
             "excitation.csv": Series(
