@@ -187,3 +187,34 @@ def replace_tau(limits, j: int, value: float):
     tau = limits.tau_max.copy()
     tau[j - 1] = value
     return replace(limits, tau_max=tau)
+
+
+def test_the_csv_path_gives_the_in_memory_estimate_and_refuses_bad_files(scara, tmp_path):
+    from workbench.identification.data import IdentificationData, read_csv
+    from workbench.results import write_series
+    from workbench.stages import Series
+
+    plant = Plant.with_payload(scara, Payload(0.0))
+    data = simulate_data(plant, scara, excitation(), noise_tau=NOISE_TAU, seed=7)
+    cols = ("t", *(f"{p}{i}" for p in ("q", "dq", "ddq", "tau") for i in range(1, 5)))
+    path = tmp_path / "d.csv"
+    write_series(path, Series(cols, np.column_stack([data.t, data.q, data.dq, data.ddq, data.tau])))
+    back = read_csv(path, 4, 20.0)
+    a, b = identify(scara, data, ("wls",)), identify(scara, back, ("wls",))
+    assert b.estimates["wls"].beta == pytest.approx(a.estimates["wls"].beta, rel=1e-6)  # 10 digits in the file
+    assert isinstance(back, IdentificationData)
+    text = path.read_text().splitlines()
+    cases = {
+        "missing": ("\n".join([text[0].replace("tau2", "torque2"), *text[1:]]), "lacks the columns tau2"),
+        "nan": (
+            "\n".join([text[0], text[1], text[2].replace(text[2].split(",")[3], "nan", 1), *text[3:]]),
+            "row 3 holds a value that is not a number",
+        ),
+        "time": ("\n".join([text[0], text[2], text[1], *text[3:]]), "time does not increase at row 3"),
+        "short": ("\n".join(text[:5]).replace(",dq1", ",xdq1"), "too few to differentiate"),
+    }
+    for name, (body, message) in cases.items():
+        bad = tmp_path / f"{name}.csv"
+        bad.write_text(body + "\n")
+        with pytest.raises(WorkbenchError, match=message):
+            read_csv(bad, 4, 20.0)

@@ -16,7 +16,7 @@ import numpy as np
 from ..control.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
-from ..identification.data import IdentificationData, simulate_data
+from ..identification.data import IdentificationData, read_csv, simulate_data
 from ..identification.estimate import METHODS, Identification, identify
 from ..identification.excitation import (
     CRITERIA,
@@ -47,6 +47,7 @@ class IdentifySpec:
     seed: int
     validation: Path
     design: ExcitationDesign
+    csv: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -67,32 +68,17 @@ class IdentifyStage:
     def read(self, t: Table, robot: Robot, problem: ProblemFile) -> IdentifySpec:
         n = robot.n
         methods = t.strings("methods", list(METHODS), choices=METHODS)
-        ex = t.table("excitation")
-        kind = ex.string("kind", "random", choices=("random", "optimized"))
-        criterion = ex.string("criterion", "cond", choices=CRITERIA)
-        samples = ex.integer("samples", 60, min=10)
-        margin = ex.number("margin", 0.05, min=0.0, max=0.5)
-        max_iter = ex.integer("max_iter", 150, min=1)
-        q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
-        amplitude = ex.vector_or_scalar("amplitude", n, 0.5, min=0.0, strict_min=True)
-        frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
-        harmonics = ex.integer("harmonics", 5, min=1)
-        periods = ex.integer("periods", 1, min=1)
-        rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
-        seed = ex.integer("seed", 0, min=0)
-        ex.finish()
-        excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
-        design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter)
-        q = excitation.sample(rate).q
-        outside = (q < robot.limits.q_min - 1e-9) | (q > robot.limits.q_max + 1e-9)
-        if outside.any():
-            k, j = np.argwhere(outside)[0]
-            raise ex.error(
-                "amplitude",
-                f"an excitation inside the joint limits: joint {robot.joint_names[j]} leaves "
-                f"[{robot.limits.q_min[j]:.4g}, {robot.limits.q_max[j]:.4g}] at t = {k / rate:.3f} s",
-            )
         dt = t.table("data")
+        csv = None
+        if dt.has("csv"):
+            csv = Path(dt.sources.get("csv", dt.file)).parent / dt.string("csv")
+            if t.has("excitation"):
+                raise t.error("excitation", "no excitation table with data.csv (the data are the excitation)")
+            if not csv.is_file():
+                raise dt.error("csv", "an existing CSV file", str(csv))
+        excitation, design, rate, periods = None, ExcitationDesign(False, "cond", 60, 0.05, 150), 1000.0, 1
+        if csv is None:
+            excitation, design, rate, periods = self._excitation(t, robot)
         pay = dt.table("payload")
         with dt.checking():
             payload = Payload(mass=pay.number("mass", 0.0, min=0.0), offset=pay.vector("offset", 3, [0.0, 0.0, 0.0]))
@@ -126,12 +112,51 @@ class IdentifyStage:
             data_seed,
             validation,
             design,
+            csv,
         )
+
+    def _excitation(self, t: Table, robot: Robot):
+        """The ``[identify.excitation]`` table: (random start, design options, rate, periods)."""
+        n = robot.n
+        ex = t.table("excitation")
+        kind = ex.string("kind", "random", choices=("random", "optimized"))
+        criterion = ex.string("criterion", "cond", choices=CRITERIA)
+        samples = ex.integer("samples", 60, min=10)
+        margin = ex.number("margin", 0.05, min=0.0, max=0.5)
+        max_iter = ex.integer("max_iter", 150, min=1)
+        q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
+        amplitude = ex.vector_or_scalar("amplitude", n, 0.5, min=0.0, strict_min=True)
+        frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
+        harmonics = ex.integer("harmonics", 5, min=1)
+        periods = ex.integer("periods", 1, min=1)
+        rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
+        seed = ex.integer("seed", 0, min=0)
+        ex.finish()
+        excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
+        design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter)
+        q = excitation.sample(rate).q
+        outside = (q < robot.limits.q_min - 1e-9) | (q > robot.limits.q_max + 1e-9)
+        if outside.any():
+            k, j = np.argwhere(outside)[0]
+            raise ex.error(
+                "amplitude",
+                f"an excitation inside the joint limits: joint {robot.joint_names[j]} leaves "
+                f"[{robot.limits.q_min[j]:.4g}, {robot.limits.q_max[j]:.4g}] at t = {k / rate:.3f} s",
+            )
+        return excitation, design, rate, periods
 
     def run(self, spec: IdentifySpec, ctx: Context) -> StageResult:
         robot = ctx.robot
         base = base_parameters(robot)
         excitation, design_metrics = spec.excitation, {"kind": "random"}
+        if spec.csv is not None:
+            ctx.progress(f"identify: reading {spec.csv}")
+            with_key = "identify.data"
+            try:
+                data = read_csv(spec.csv, robot.n, spec.cutoff)
+            except WorkbenchError as exc:
+                raise exc.located(str(ctx.problem.path), with_key) from None
+            return self._identify(ctx, spec, base, data, {"kind": "csv", "file": str(spec.csv)}, None)
         if spec.design.optimize:
             ctx.progress("identify: optimizing the excitation (IPOPT)")
             d = spec.design
@@ -153,15 +178,18 @@ class IdentifyStage:
         data = simulate_data(
             spec.plant, robot, joints, spec.noise_q, spec.noise_tau, spec.quantization, spec.cutoff, spec.seed
         )
+        return self._identify(ctx, spec, base, data, design_metrics, excitation)
+
+    def _identify(self, ctx: Context, spec, base, data, design_metrics: dict, excitation) -> StageResult:
+        robot = ctx.robot
         ctx.progress("identify: estimating")
         result = identify(robot, data, spec.methods, base)
         ctx.progress("identify: validating on the stairway")
         validation = validation_data(robot, spec.plant, spec.validation)
         metrics = identification_metrics(robot, spec.plant, result, validation)
-        metrics["excitation"] = design_metrics | {
-            "cond": regressor_cond(robot, base, excitation.sample(spec.rate)),
-            "cond_data": result.cond,
-        }
+        metrics["excitation"] = design_metrics | {"cond_data": result.cond}
+        if excitation is not None:
+            metrics["excitation"]["cond"] = regressor_cond(robot, base, excitation.sample(spec.rate))
         n = robot.n
         series = {
             "excitation.csv": Series(
