@@ -48,6 +48,7 @@ class IdentifySpec:
     validation: Path
     design: ExcitationDesign
     csv: Path | None = None
+    adaptive: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,11 @@ class IdentifyStage:
             raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
         vt = t.table("validation")
         validation = Path(vt.sources.get("plan", vt.file)).parent / vt.string("plan", str(STAIRWAY))
+        adaptive = None
+        if vt.has("adaptive"):
+            adaptive = Path(vt.sources.get("adaptive", vt.file)).parent / vt.string("adaptive")
+            if not adaptive.is_file():
+                raise vt.error("adaptive", "an existing problem file with an adaptive [control] table", str(adaptive))
         vt.finish()
         if not validation.is_file():
             raise vt.error("plan", "an existing problem file with a [plan] table", str(validation))
@@ -113,6 +119,7 @@ class IdentifyStage:
             validation,
             design,
             csv,
+            adaptive,
         )
 
     def _excitation(self, t: Table, robot: Robot):
@@ -188,6 +195,17 @@ class IdentifyStage:
         validation = validation_data(robot, spec.plant, spec.validation)
         metrics = identification_metrics(robot, spec.plant, result, validation)
         metrics["excitation"] = design_metrics | {"cond_data": result.cond}
+        online = None
+        if spec.adaptive is not None:
+            ctx.progress(f"identify: the adaptive run of {spec.adaptive.name}")
+            online = adaptive_estimate(robot, spec.adaptive)
+            truth = base.of(spec.plant.robot.pi)
+            metrics["adaptive"] = {
+                "problem": str(spec.adaptive),
+                "adapted": list(online[1]),
+                "beta": base.of(online[0]).tolist(),
+                "relative_error": ((base.of(online[0]) - truth) / truth).tolist(),
+            }
         if excitation is not None:
             metrics["excitation"]["cond"] = regressor_cond(robot, base, excitation.sample(spec.rate))
         n = robot.n
@@ -204,9 +222,31 @@ class IdentifyStage:
         plots = {
             "identify_excitation.png": lambda f: ip.excitation(robot, data, f),
             "identify_validation.png": lambda f: ip.validation(robot, result, validation, f),
-            "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f),
+            "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f, online),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=result)
+
+
+def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(final pi_hat, adapted parameter names) of the adaptive control problem ``problem``."""
+    from ..control.laws import Adaptive
+    from ..ocp.joints import task_to_joints
+    from .control import ControlStage
+    from .plan import PlanStage
+
+    pf = read_problem_file(problem)
+    if "control" not in pf.tables or "plan" not in pf.tables:
+        raise WorkbenchError(f"{problem} has no [plan] and [control] tables", "identify.validation.adaptive")
+    spec = ControlStage().read(pf.tables["control"], robot, pf)
+    if not isinstance(spec.main.controller.law, Adaptive):
+        raise WorkbenchError(f"{problem}'s control law is not adaptive", "identify.validation.adaptive")
+    plan = PlanStage().read(pf.tables["plan"], robot, pf)
+    task = plan.path.sample(plan.rate)
+    joints = task_to_joints(robot, plan.path, task, plan.elbow, plan.limits, singular_ok=True)
+    from ..control.sim import Reference
+
+    log = spec.main.solve(spec.plant, Reference(joints, task), joints.q[0])
+    return log.xc[-1], spec.main.controller.law.adapt
 
 
 def validation_data(robot: Robot, plant: Plant, problem: Path) -> IdentificationData:

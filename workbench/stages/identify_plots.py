@@ -47,8 +47,9 @@ def validation(robot, result, data, out: Path) -> None:
     save(fig, out, tight=True)
 
 
-def parameters(result, plant, out: Path) -> None:
-    """Each base parameter's estimate +- 3 std, divided by its true value."""
+def parameters(result, plant, out: Path, online=None) -> None:
+    """Each base parameter's estimate +- 3 std, divided by its true value; with ``online``
+    (pi_hat, adapted names) the adaptive controller's final estimate beside them."""
     import matplotlib.pyplot as plt
 
     truth = result.base.of(plant.robot.pi)
@@ -59,6 +60,9 @@ def parameters(result, plant, out: Path) -> None:
         x = np.arange(r) + (i - (len(result.estimates) - 1) / 2) * width
         scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
         ax.errorbar(x, e.beta / scale, yerr=3 * e.std / scale, fmt="o", ms=4, capsize=3, label=name)
+    if online is not None:
+        scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
+        ax.plot(np.arange(r), result.base.of(online[0]) / scale, "kx", ms=8, label="adaptive control, final")
     ax.axhline(1.0, color="k", lw=0.8, ls=":")
     ax.set_xticks(np.arange(r))
     ax.set_xticklabels([f"beta{i + 1}" for i in range(r)])
