@@ -132,12 +132,14 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
     k = summary["base_parameters"].index("m_l3 + m_l4 + m_m4")
     assert summary["methods"]["wls"]["beta"][k] == pytest.approx(8.0, rel=1e-8)
     assert max(summary["methods"]["ols"]["validation_rms"]) < 1e-6  # exact data: the stairway is predicted
+    # the adaptive controller (adaptive-diagonal) found the same 4 kg in the same combination online
+    assert abs(summary["adaptive"]["relative_error"][k]) < 1e-6 and summary["adaptive"]["beta"][k] == pytest.approx(8.0)
     assert {p.name for p in out.iterdir()} >= {"excitation.csv", "parameters.csv", "validation.csv"}
     text = (PROBLEMS / "identify-noise-free.toml").read_text()
     for old, new, message in (
         (
-            "amplitude = [1.0, 1.0, 0.2, 2.0]",
-            "amplitude = [1.0, 1.0, 0.5, 2.0]",
+            "amplitude = [0.5, 1.0, 0.2, 2.0]",
+            "amplitude = [0.5, 1.0, 0.5, 2.0]",
             "identify.excitation.amplitude: expected an excitation inside the joint limits: joint d3",
         ),
         (
@@ -151,6 +153,7 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
             "identify.data.cutoff: expected a cut-off below the Nyquist frequency",
         ),
     ):
+        assert old in text, old
         path = tmp_path / "p.toml"
         path.write_text(text.replace(old, new))
         assert main(["identify", str(path), "--out", str(tmp_path / "bad")]) == 2
