@@ -45,6 +45,31 @@ class BaseParameters:
         """The base regressor W_1 (..., r): the columns of Y that name the base parameters."""
         return Y[..., list(self.columns)]
 
+    def stacked(
+        self, robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, compiled: bool = False
+    ) -> np.ndarray:
+        """The base regressor stacked over samples (N n, r), from one mapped CasADi Function
+        of the base columns alone (half the operations of the full regressor, and no copy
+        of its other columns); ``compiled``: that Function as compiled C
+        (:mod:`workbench.compiled`)."""
+        cache = self.__dict__.setdefault("_function", {})
+        key = (robot.name, compiled)
+        if key not in cache:
+            import casadi as ca
+
+            from ..batch import BatchFunction
+
+            x = [ca.SX.sym(name, robot.n) for name in ("q", "dq", "ddq")]
+            Y = robot.fn.regressor(*x)[:, list(self.columns)]
+            f = ca.Function("base_regressor", x, [ca.densify(ca.cse(Y))])
+            if compiled:
+                from ..compiled import compiled as compile_function
+
+                f = compile_function(f)
+            cache[key] = BatchFunction(f)
+        W = cache[key](np.atleast_2d(q), np.atleast_2d(dq), np.atleast_2d(ddq), batch=True)
+        return W.reshape(-1, self.rank)
+
     def pi_from(self, beta: np.ndarray, prior: np.ndarray) -> np.ndarray:
         """The pi closest to ``prior`` whose base parameters are ``beta``: the entries torques
         cannot tell apart keep the prior's split."""

@@ -88,9 +88,9 @@ def identify(
             raise WorkbenchError(f"expected one of {', '.join(METHODS)}, got {m!r}", "methods")
     base = base or base_parameters(robot)
     prior = robot.pi if prior is None else np.asarray(prior, dtype=float)
-    Y, tau = stacked(robot, data)
+    tau = np.asarray(data.tau)
     N, n = tau.shape
-    W = base.regressor(Y).reshape(N * n, base.rank)
+    W = base.stacked(robot, data.q, data.dq, data.ddq)
     y = tau.reshape(-1)
     if N * n <= base.rank:
         raise WorkbenchError(f"{N} samples give {N * n} equations for {base.rank} base parameters", "data")
@@ -140,7 +140,20 @@ def identify(
 
 
 def _least_squares(W: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    return np.linalg.lstsq(W * w[:, None], y * w, rcond=None)[0]
+    """argmin |diag(w) (W beta - y)|: the normal equations of the column-equilibrated matrix
+    (a Cholesky solve of an r x r system, much faster than a QR of the N n x r one) where
+    their condition number leaves 1e-10 of precision, otherwise LAPACK's least squares."""
+    from scipy.linalg import cho_factor, cho_solve
+
+    unit = bool(np.all(w == 1.0))
+    A, b = (W, y) if unit else (W * w[:, None], y * w)
+    G0 = A.T @ A
+    d = np.sqrt(np.diag(G0))
+    d = np.where(d > 0, d, 1.0)
+    G = G0 / np.outer(d, d)
+    if np.linalg.cond(G) < 1e6:
+        return cho_solve(cho_factor(G), (A.T @ b) / d) / d
+    return np.linalg.lstsq(A, b, rcond=None)[0]
 
 
 def _consistent(robot, base: BaseParameters, W, y, w, prior, bounds) -> np.ndarray:
