@@ -135,6 +135,13 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
     # the adaptive controller (adaptive-diagonal) found the same 4 kg in the same combination online
     assert abs(summary["adaptive"]["relative_error"][k]) < 1e-6 and summary["adaptive"]["beta"][k] == pytest.approx(8.0)
     assert {p.name for p in out.iterdir()} >= {"excitation.csv", "parameters.csv", "validation.csv"}
+    import csv
+
+    rows = list(csv.DictReader((out / "parameters.csv").open()))
+    assert [r["kind"] for r in rows] == ["base"] * 8 + ["pi"] * 20
+    assert rows[k]["combination"] == "m_l3 + m_l4 + m_m4" and float(rows[k]["wls"]) == pytest.approx(8.0, rel=1e-8)
+    pi_rows = {r["name"]: r for r in rows[8:]}
+    assert float(pi_rows["m_l4"]["true"]) == pytest.approx(5.0)  # 1 kg + the payload, in the plant's pi
     text = (PROBLEMS / "identify-noise-free.toml").read_text()
     for old, new, message in (
         (

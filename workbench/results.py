@@ -102,6 +102,9 @@ def write_results(
             for name, series in result.series.items():
                 write_series(tmp / name, series)
                 files.append(name)
+            for name, text in result.texts.items():
+                (tmp / name).write_text(text)
+                files.append(name)
             for name, document in result.documents.items():
                 (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
                 files.append(name)

@@ -43,6 +43,7 @@ class StageResult:
     plots: dict[str, Callable[[Path], None]] = field(default_factory=dict)
     value: Any = None
     documents: dict[str, dict] = field(default_factory=dict)
+    texts: dict[str, str] = field(default_factory=dict)  # files written as they are (CSV with names)
 
 
 @dataclass

@@ -214,7 +214,6 @@ class IdentifyStage:
                 ("t", *joint_columns(n, ("q", "dq", "ddq", "tau"))),
                 np.column_stack([data.t, data.q, data.dq, data.ddq, data.tau]),
             ),
-            "parameters.csv": parameter_series(result, spec.plant),
             "validation.csv": validation_series(robot, result, validation),
         }
         from . import identify_plots as ip
@@ -224,7 +223,8 @@ class IdentifyStage:
             "identify_validation.png": lambda f: ip.validation(robot, result, validation, f),
             "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f, online),
         }
-        return StageResult(metrics=metrics, series=series, plots=plots, value=result)
+        texts = {"parameters.csv": parameter_table(robot, result, spec.plant)}
+        return StageResult(metrics=metrics, series=series, plots=plots, value=result, texts=texts)
 
 
 def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -299,16 +299,30 @@ def identification_metrics(robot: Robot, plant: Plant, result: Identification, v
     return out
 
 
-def parameter_series(result: Identification, plant: Plant) -> Series:
-    """parameters.csv: one row per base parameter (its index; names are in summary.json),
-    the true value, then estimate, std, rel_std_percent per method."""
-    truth = result.base.of(plant.robot.pi)
-    cols = ["index", "true"]
-    data = [np.arange(result.base.rank), truth]
-    for name, e in result.estimates.items():
-        cols += [f"{name}", f"{name}_std", f"{name}_rel_std_percent"]
-        data += [e.beta, e.std, e.rel_std_percent]
-    return Series(tuple(cols), np.column_stack(data))
+def parameter_table(robot: Robot, result: Identification, plant: Plant) -> str:
+    """parameters.csv: one row per base parameter (kind "base", its combination of pi) and
+    per entry of pi (kind "pi": pi_hat, without std), with the true value and each method's
+    estimate, std and relative std [%]."""
+    truth_pi = plant.robot.pi
+    truth = result.base.of(truth_pi)
+    methods = list(result.estimates)
+    head = ["name", "kind", "combination", "true"]
+    for m in methods:
+        head += [m, f"{m}_std", f"{m}_rel_std_percent"]
+    lines = [",".join(head)]
+    quote = lambda text: '"' + text.replace('"', "'") + '"'  # noqa: E731
+    for i, name in enumerate(result.base.names):
+        cells = [f"beta{i + 1}", "base", quote(name), f"{truth[i]:.10g}"]
+        for m in methods:
+            e = result.estimates[m]
+            cells += [f"{e.beta[i]:.10g}", f"{e.std[i]:.10g}", f"{e.rel_std_percent[i]:.6g}"]
+        lines.append(",".join(cells))
+    for j, name in enumerate(robot.pi_names):
+        cells = [quote(name), "pi", quote(name), f"{truth_pi[j]:.10g}"]
+        for m in methods:
+            cells += [f"{result.estimates[m].pi_hat[j]:.10g}", "", ""]
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
 
 
 def validation_series(robot: Robot, result: Identification, validation: IdentificationData) -> Series:
