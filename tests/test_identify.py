@@ -228,3 +228,29 @@ def test_the_csv_path_gives_the_in_memory_estimate_and_refuses_bad_files(scara, 
         bad.write_text(body + "\n")
         with pytest.raises(WorkbenchError, match=message):
             read_csv(bad, 4, 20.0)
+
+
+def test_pseudo_inertia_estimate_makes_every_body_physical(tmp_path, capsys):
+    """identify-urdf: the same base parameters from every method, but only the log-Cholesky
+    estimate has positive definite pseudo-inertias (the planar arm's prior split does not)."""
+    import json
+
+    from tests.helpers import PROBLEMS
+    from workbench.cli import main
+
+    out = tmp_path / "u"
+    assert main(["identify", str(PROBLEMS / "identify-urdf.toml"), "--out", str(out), "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())["identify"]
+    truth = np.array(s["true_base"])
+    for m in ("ols", "wls", "pseudo_inertia"):
+        assert np.abs(np.array(s["methods"][m]["beta"]) - truth).max() < 1e-8 * np.abs(truth).max()
+    assert min(s["methods"]["pseudo_inertia"]["min_pseudo_inertia_eigenvalue"]) > 0
+    assert min(s["methods"]["ols"]["min_pseudo_inertia_eigenvalue"]) < 0
+    assert s["rank"] == 7 and len(s["methods"]["ols"]["pi_hat"]) == 30
+
+
+def test_pseudo_inertia_needs_ten_parameters_a_body(scara):
+    plant = Plant.with_payload(scara, Payload(0.0))
+    data = simulate_data(plant, scara, excitation())
+    with pytest.raises(WorkbenchError, match="ten standard parameters of each body"):
+        identify(scara, data, ("pseudo_inertia",))

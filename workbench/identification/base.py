@@ -119,3 +119,17 @@ def base_parameters(robot: Robot, samples: int = 200, seed: int = 0, tol: float 
     names = tuple(combination(row, robot.pi_names) for row in K)
     unidentifiable = tuple(robot.pi_names[j] for j in range(W.shape[1]) if not np.any(K[:, j]))
     return BaseParameters(T=K, columns=tuple(chosen), names=names, unidentifiable=unidentifiable)
+
+
+def column_scale(W: np.ndarray, beta_prior: np.ndarray) -> np.ndarray:
+    """(r,) scales that put each base regressor column in units of the torque its parameter
+    makes: the prior's |beta|, and for parameters the prior sets to zero (a first moment of
+    a symmetric link) the scale that gives their column the median torque of the others."""
+    norms = np.linalg.norm(W, axis=0)
+    s = np.abs(np.asarray(beta_prior, dtype=float))
+    known = s > 1e-9 * max(s.max(), 1e-300)
+    if known.all():
+        return s
+    typical = np.median(norms[known] * s[known]) if known.any() else 1.0
+    s[~known] = typical / np.where(norms[~known] > 0, norms[~known], 1.0)
+    return s

@@ -9,7 +9,12 @@ With the stacked base regressor ``W`` (N n x r) and torques ``tau`` (N n):
 * ``consistent``: the WLS objective over the full pi with masses and inertias >= 0 (and
   the file's bounds), a QP solved by proxsuite through qpsolvers; pi moves from the prior
   only as the data require (a small regularization towards it picks one pi among those of
-  equal fit).
+  equal fit);
+* ``pseudo_inertia`` (robots whose pi holds the ten standard parameters of each body, URDF
+  robots): every body physically consistent, its pseudo-inertia
+  ``J = [[tr(I)/2 1 - I, h], [h^T, m]]`` positive definite, through the log-Cholesky
+  parametrization ``J = U U^T`` (Rucker and Wensing 2022) in a CasADi/IPOPT NLP of the
+  same weighted fit.
 
 Each estimate carries ``pi_hat``: the prior with the base parameters set to the estimate
 (the split of a combination among its members is the prior's), so
@@ -25,10 +30,10 @@ import numpy as np
 
 from ..errors import SolverError, WorkbenchError
 from ..robots import Robot
-from .base import BaseParameters, base_parameters
+from .base import BaseParameters, base_parameters, column_scale
 from .data import IdentificationData
 
-METHODS = ("ols", "wls", "consistent")
+METHODS = ("ols", "wls", "consistent", "pseudo_inertia")
 
 
 @dataclass(frozen=True)
@@ -94,7 +99,7 @@ def identify(
     y = tau.reshape(-1)
     if N * n <= base.rank:
         raise WorkbenchError(f"{N} samples give {N * n} equations for {base.rank} base parameters", "data")
-    scaled = W * np.maximum(np.abs(base.of(prior)), 1e-12)  # columns in units of the prior's torques
+    scaled = W * column_scale(W, base.of(prior))  # columns in units of the prior's torques
     sv = np.linalg.svd(scaled, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     weak = sv[-1] <= 1e-10 * sv[0]
@@ -124,7 +129,10 @@ def identify(
         else:
             w = np.tile(1 / sigma, N)
             relative = w / np.exp(np.mean(np.log(w)))  # the fit's scale stays that of tau
-            pi_hat = _consistent(robot, base, W, y, relative, prior, bounds)
+            if method == "consistent":
+                pi_hat = _consistent(robot, base, W, y, relative, prior, bounds)
+            else:
+                pi_hat = _pseudo_inertia(robot, base, W, y, relative, prior)
             beta = base.of(pi_hat)
             cov = np.linalg.inv((W * w[:, None] ** 2).T @ W)
         residual = (y - W @ beta).reshape(N, n)
@@ -196,3 +204,86 @@ def _consistent(robot, base: BaseParameters, W, y, w, prior, bounds) -> np.ndarr
             "identification", "not found", "no parameters within the bounds fit the data (are the bounds consistent?)"
         )
     return M @ sol.x + c
+
+
+def _log_cholesky_pi(theta):
+    """The ten standard parameters (pinocchio's order) of a body from its log-Cholesky
+    parameters (10,): J = U U^T, U = e^alpha [[e^d1, s12, s13, t1], [0, e^d2, s23, t2],
+    [0, 0, e^d3, t3], [0, 0, 0, 1]]."""
+    import casadi as ca
+
+    alpha, d1, d2, d3, s12, s23, s13, t1, t2, t3 = (theta[i] for i in range(10))
+    U = ca.exp(alpha) * ca.vertcat(
+        ca.horzcat(ca.exp(d1), s12, s13, t1),
+        ca.horzcat(0, ca.exp(d2), s23, t2),
+        ca.horzcat(0, 0, ca.exp(d3), t3),
+        ca.horzcat(0, 0, 0, 1),
+    )
+    J = U @ U.T
+    S, h, m = J[:3, :3], J[:3, 3], J[3, 3]
+    I = ca.trace(S) * ca.DM.eye(3) - S
+    return ca.vertcat(m, h, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
+
+
+def pseudo_inertia(phi: np.ndarray) -> np.ndarray:
+    """The 4x4 pseudo-inertia of a body's ten standard parameters (positive definite for a
+    physical body)."""
+    m, h = phi[0], phi[1:4]
+    I = np.array([[phi[4], phi[5], phi[7]], [phi[5], phi[6], phi[8]], [phi[7], phi[8], phi[9]]])
+    S = 0.5 * np.trace(I) * np.eye(3) - I
+    return np.block([[S, h[:, None]], [h[None, :], np.array([[m]])]])
+
+
+def _log_cholesky_start(phi: np.ndarray) -> np.ndarray:
+    """Log-Cholesky parameters of a body (its pseudo-inertia made definite where it is not)."""
+    J = pseudo_inertia(phi)
+    J = (J + J.T) / 2
+    w, V = np.linalg.eigh(J)
+    J = V @ np.diag(np.maximum(w, 1e-6 * max(w.max(), 1e-9))) @ V.T
+    P = np.eye(4)[::-1]
+    L = np.linalg.cholesky(P @ J @ P)  # J = U U^T with U upper triangular: reverse the order
+    U = P @ L @ P
+    alpha = np.log(U[3, 3])
+    U = U / U[3, 3]
+    return np.array(
+        [alpha, np.log(U[0, 0]), np.log(U[1, 1]), np.log(U[2, 2]), U[0, 1], U[1, 2], U[0, 2], U[0, 3], U[1, 3], U[2, 3]]
+    )
+
+
+def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior) -> np.ndarray:
+    """min 1/2 |diag(w) (W T pi(theta) - y)|^2 + eps/2 |theta - theta_prior|^2 over the
+    log-Cholesky parameters theta of every body (IPOPT); every body is physical by
+    construction."""
+    import casadi as ca
+
+    p = robot.pi.size
+    if p % 10 or p // 10 != robot.n or robot.name == "scara":
+        raise WorkbenchError(
+            f"the pseudo-inertia estimate needs the ten standard parameters of each body (URDF robots); "
+            f"{robot.name}'s pi is not that",
+            "methods",
+        )
+    A = W * w[:, None]
+    b = y * w
+    d = np.linalg.norm(A, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    G = (A.T @ A) / np.outer(d, d)
+    c = (A.T @ b) / d
+    theta = ca.MX.sym("theta", p)
+    pi = ca.vertcat(*[_log_cholesky_pi(theta[10 * j : 10 * j + 10]) for j in range(robot.n)])
+    beta = ca.mtimes(ca.DM(base.T * d[:, None]), pi)
+    start = np.concatenate([_log_cholesky_start(prior[10 * j : 10 * j + 10]) for j in range(robot.n)])
+    fit = 0.5 * ca.mtimes([beta.T, ca.DM(G), beta]) - ca.dot(ca.DM(c), beta)
+    scale = max(float(np.trace(G)), 1e-300)
+    objective = fit / scale + 1e-8 * 0.5 * ca.sumsqr(theta - start)
+    solver = ca.nlpsol(
+        "pseudo_inertia",
+        "ipopt",
+        {"x": theta, "f": objective},
+        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-14, "max_iter": 500}},
+    )
+    sol = solver(x0=start)
+    status = solver.stats()["return_status"]
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        raise SolverError("identification", status, "the pseudo-inertia NLP did not converge")
+    return np.array(ca.Function("pi", [theta], [pi])(sol["x"])).ravel()

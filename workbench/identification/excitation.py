@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory
-from .base import BaseParameters
+from .base import BaseParameters, column_scale
 
 CRITERIA = ("cond", "logdet")
 
@@ -105,7 +105,7 @@ def regressor_cond(
     parameters of ``prior`` (default: the robot's pi)."""
     prior = robot.pi if prior is None else prior
     W = base.regressor(robot.regressor(joints.q, joints.dq, joints.ddq)).reshape(-1, base.rank)
-    W = W * np.maximum(np.abs(base.of(prior)), 1e-12)
+    W = W * column_scale(W, base.of(prior))
     s = np.linalg.svd(W, compute_uv=False)
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
 
@@ -157,11 +157,12 @@ def optimal_excitation(
     Y = robot.fn.regressor.map(samples)(q, dq, ddq)  # (n, p * samples)
     cols = list(base.columns)
     p = robot.pi.size
-    D = ca.DM(np.diag(np.maximum(np.abs(base.of(prior)), 1e-12)))  # columns in units of the prior's torques
-    W = ca.vertcat(*[Y[:, k * p : (k + 1) * p][:, cols] for k in range(samples)]) @ D
-    M = W.T @ W
     W0 = base.regressor(robot.regressor(*(v.T for v in _series(start.a, start.b, start.q0, start.omega_f, t))))
-    W0 = W0.reshape(-1, base.rank) * np.maximum(np.abs(base.of(prior)), 1e-12)
+    W0 = W0.reshape(-1, base.rank)
+    columns = column_scale(W0, base.of(prior))  # columns in units of the prior's torques
+    W0 = W0 * columns
+    W = ca.vertcat(*[Y[:, k * p : (k + 1) * p][:, cols] for k in range(samples)]) @ ca.DM(np.diag(columns))
+    M = W.T @ W
     scale = float(np.linalg.norm(W0.T @ W0))  # of the start: the criterion's numbers stay near 1
     if criterion == "cond":
         opti.minimize(ca.log(ca.norm_fro(M) * ca.norm_fro(ca.inv(M / scale)) / scale))

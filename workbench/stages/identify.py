@@ -1,9 +1,10 @@
 """The identification stage: excite the robot, make the data, estimate pi, validate.
 
 ``[identify]`` reads the excitation (``[identify.excitation]``: a finite Fourier series),
-the data (``[identify.data]``: simulated from the true robot, with payload and noise) and
-the estimators; the estimate is validated on a second trajectory, the stairway of
-``[identify.validation]`` tracked under computed torque by the same true robot.
+the data (``[identify.data]``: simulated from the true robot, with payload and noise, or a
+CSV) and the estimators; the estimate is validated on a second trajectory: the plan of
+``[identify.validation]`` (the stairway) tracked under computed torque by the same true
+robot, or, for a robot without a closed-form IK, a second random excitation.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from ..control.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
 from ..identification.data import IdentificationData, read_csv, simulate_data
-from ..identification.estimate import METHODS, Identification, identify
+from ..identification.estimate import METHODS, Identification, identify, pseudo_inertia
 from ..identification.excitation import (
     CRITERIA,
     Excitation,
@@ -191,8 +192,14 @@ class IdentifyStage:
         robot = ctx.robot
         ctx.progress("identify: estimating")
         result = identify(robot, data, spec.methods, base)
-        ctx.progress("identify: validating on the stairway")
-        validation = validation_data(robot, spec.plant, spec.validation)
+        if robot.analytic_ik is not None:
+            ctx.progress(f"identify: validating on the plan of {spec.validation.name}")
+            validation = validation_data(robot, spec.plant, spec.validation)
+        else:  # no closed-form IK to turn a plan into joint motion: a second excitation
+            ctx.progress("identify: validating on a second excitation")
+            e = spec.excitation
+            other = random_excitation(e.q0, np.abs(data.q - e.q0).max(axis=0), e.omega_f, e.a.shape[1], 1000)
+            validation = simulate_data(spec.plant, robot, other.sample(spec.rate))
         metrics = identification_metrics(robot, spec.plant, result, validation)
         metrics["excitation"] = design_metrics | {"cond_data": result.cond}
         online = None
@@ -296,6 +303,10 @@ def identification_metrics(robot: Robot, plant: Plant, result: Identification, v
             "validation_max": np.abs(err).max(axis=0).tolist(),
             "solve_s": e.solve_s,
         }
+        if robot.pi.size == 10 * robot.n and robot.name != "scara":  # ten standard parameters a body
+            out["methods"][name]["min_pseudo_inertia_eigenvalue"] = [
+                float(np.linalg.eigvalsh(pseudo_inertia(e.pi_hat[10 * j : 10 * j + 10])).min()) for j in range(robot.n)
+            ]
     return out
 
 
