@@ -112,6 +112,11 @@ def test_bounded_estimate_holds_its_bounds_and_bad_input_is_named(scara):
         identify(scara, data, ("consistent",), bounds=(lb, ub))
     with pytest.raises(WorkbenchError, match="expected one of"):
         identify(scara, data, ("ridge",))
+    from dataclasses import replace as dc_replace
+
+    few = dc_replace(data, t=data.t[:2], q=data.q[:2], dq=data.dq[:2], ddq=data.ddq[:2], tau=data.tau[:2])
+    with pytest.raises(WorkbenchError, match="2 samples give 8 equations for 8 base parameters"):
+        identify(scara, few)
     still = random_excitation(Q0, [1e-9, 1e-9, 0.2, 1e-9], 2 * np.pi / 5, 5, seed=1).sample(500.0)  # d3 alone moves
     with pytest.raises(WorkbenchError, match="do not excite the base parameters"):
         identify(scara, simulate_data(plant, scara, still))
