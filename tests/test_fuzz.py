@@ -219,3 +219,59 @@ def test_random_control_tables_simulate_or_fail_with_one_line(control, tmp_path_
     else:
         event("simulated")
         assert (folder / "out" / "sim.csv").exists() and summary["control"]["n_steps"] == 101
+
+
+IDENTIFY = {
+    "methods": st.lists(
+        st.sampled_from(["ols", "wls", "consistent", "pseudo_inertia", "lasso"]), min_size=1, max_size=3
+    ),
+    "excitation": st.fixed_dictionaries(
+        {},
+        optional={
+            "kind": st.sampled_from(["random", "optimized", "chirp"]),
+            "amplitude": st.one_of(st.floats(0.01, 0.2), st.lists(st.floats(-0.1, 1.5), min_size=1, max_size=5)),
+            "base_frequency": st.floats(-0.1, 2.0),
+            "harmonics": st.integers(-1, 8),
+            "q0": st.just([0.0, 1.2, 0.45, 0.0]) | four,
+            "rate": st.floats(1.0, 2000.0),
+        },
+    ),
+    "data": st.fixed_dictionaries(
+        {},
+        optional={
+            "noise_q": st.floats(-1e-3, 1e-3),
+            "noise_tau": st.one_of(st.floats(-0.1, 1.0), st.lists(st.floats(0.0, 1.0), min_size=1, max_size=5)),
+            "cutoff": st.floats(-1.0, 1000.0),
+            "csv": st.sampled_from(["nowhere.csv", "identify-data.csv"]),
+            "payload": st.fixed_dictionaries({"mass": st.floats(-1.0, 5.0)}),
+        },
+    ),
+}
+identify_tables = st.fixed_dictionaries({}, optional={k: mostly(v) for k, v in IDENTIFY.items()})
+
+
+@settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(table=identify_tables)
+def test_random_identify_tables_are_read_or_refused_with_a_key(table, tmp_path_factory):
+    """The [identify] table's validation (no simulation): a spec, or one keyed error line."""
+    from tests.helpers import PROBLEMS
+    from workbench.problem import read_problem_file
+    from workbench.robots import load
+    from workbench.stages.identify import IdentifyStage
+
+    folder = tmp_path_factory.mktemp("fuzz")
+    (folder / "identify-data.csv").write_text((PROBLEMS / "identify-data.csv").read_text())
+    subtables = {k: table.pop(k) for k in ("excitation", "data") if isinstance(table.get(k), dict)}
+    text = '[robot]\nmodel = "scara"\n[identify]\n' + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+    for name, sub in subtables.items():
+        text += f"[identify.{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in sub.items())
+    path = folder / "p.toml"
+    path.write_text(text)
+    try:
+        problem = read_problem_file(path)
+        spec = IdentifyStage().read(problem.tables["identify"], load("scara"), problem)
+        event("read")
+        assert spec.methods and (spec.csv is not None or spec.excitation is not None)
+    except WorkbenchError as exc:
+        assert "\n" not in str(exc) and (exc.key or "valid TOML" in str(exc)), str(exc)
+        event(f"refused: {exc.key}")

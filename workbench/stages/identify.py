@@ -69,7 +69,13 @@ class IdentifyStage:
 
     def read(self, t: Table, robot: Robot, problem: ProblemFile) -> IdentifySpec:
         n = robot.n
-        methods = t.strings("methods", list(METHODS), choices=METHODS)
+        methods = t.strings("methods", [m for m in METHODS if m != "pseudo_inertia"], choices=METHODS)
+        if "pseudo_inertia" in methods and (robot.pi.size != 10 * robot.n or robot.name == "scara"):
+            raise t.error(
+                "methods",
+                f"methods that fit {robot.name}: pseudo_inertia needs the ten standard parameters of each body (URDF robots)",
+                list(methods),
+            )
         dt = t.table("data")
         csv = None
         if dt.has("csv"):
@@ -133,7 +139,13 @@ class IdentifyStage:
         margin = ex.number("margin", 0.05, min=0.0, max=0.5)
         max_iter = ex.integer("max_iter", 150, min=1)
         q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
-        amplitude = ex.vector_or_scalar("amplitude", n, 0.5, min=0.0, strict_min=True)
+        half = (
+            np.where(
+                np.isfinite(robot.limits.q_max - robot.limits.q_min), robot.limits.q_max - robot.limits.q_min, 2 * np.pi
+            )
+            / 2
+        )
+        amplitude = ex.vector_or_scalar("amplitude", n, (0.15 * half).tolist(), min=0.0, strict_min=True)
         frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
         harmonics = ex.integer("harmonics", 5, min=1)
         periods = ex.integer("periods", 1, min=1)
