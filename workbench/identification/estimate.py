@@ -79,15 +79,19 @@ def stacked(robot: Robot, data: IdentificationData) -> tuple[np.ndarray, np.ndar
 def identify(
     robot: Robot,
     data: IdentificationData,
-    methods: tuple[str, ...] = METHODS,
+    methods: tuple[str, ...] | None = None,
     base: BaseParameters | None = None,
     prior: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Identification:
-    """Estimate the base parameters of ``robot`` from ``data`` with each method of ``methods``.
+    """Estimate the base parameters of ``robot`` from ``data`` with each method of ``methods``
+    (default: ols, wls, consistent, and pseudo_inertia for robots with ten parameters a body).
     ``prior`` (p,): the pi whose split of each combination pi_hat keeps (default: the
     robot's); ``bounds`` (lb, ub) (p,) for the consistent estimate (default: masses and
     inertias >= 0)."""
+    if methods is None:
+        ten = robot.pi.size == 10 * robot.n and robot.name != "scara"
+        methods = tuple(m for m in METHODS if ten or m != "pseudo_inertia")
     for m in methods:
         if m not in METHODS:
             raise WorkbenchError(f"expected one of {', '.join(METHODS)}, got {m!r}", "methods")
