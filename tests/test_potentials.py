@@ -1,0 +1,76 @@
+"""The potential field of report Section 9: its force against finite differences, the
+energy of an undamped point mass, damped convergence, a local minimum, bad terms."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from workbench.errors import WorkbenchError
+from workbench.ocp.potentials import Field, GaussianTerm, simulate_point
+
+GOAL = np.array([0.6, 0.3, 0.5])
+START = np.array([0.3, 0.0, 0.5])
+TOWARDS = (GOAL - START) / np.linalg.norm(GOAL - START)
+
+
+def field(damping: float = 0.0, hill: bool = False) -> Field:
+    """A goal well (width 0.3 m) and, with ``hill``, a narrow repulsive term 10 cm in front
+    of it on the way from START: the goal hidden behind it."""
+    terms = [GaussianTerm(GOAL, -2.0, 0.3)]
+    if hill:
+        terms.append(GaussianTerm(GOAL - 0.1 * TOWARDS, 3.0, 0.05))
+    return Field(tuple(terms), goal=0, damping=damping)
+
+
+def test_force_is_minus_the_finite_difference_gradient():
+    U, f = field(damping=1.5).functions()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x, dx = rng.uniform(0.2, 0.8, 3), rng.normal(size=3)
+        h = 1e-6
+        grad = np.array([(float(U(x + h * e, GOAL)) - float(U(x - h * e, GOAL))) / (2 * h) for e in np.eye(3)])
+        assert np.array(f(x, dx, GOAL)).ravel() == pytest.approx(-grad - 1.5 * dx, abs=1e-7)
+
+
+def test_an_undamped_point_mass_keeps_its_energy_to_the_integrators_order():
+    """Semi-implicit Euler is symplectic: the energy error stays bounded and O(dt); halving
+    the step halves it (measured: 7e-3 J at dt = 1 ms over 5 s, with the 3 J hill of 5 cm
+    width crossed at speed; tolerance 0.5 % of the well's depth)."""
+    undamped = field(hill=True)
+    U, _ = undamped.functions()
+    drift = []
+    for dt in (1e-3, 5e-4):
+        t, x, v = simulate_point(undamped, START, dt, int(round(5.0 / dt)))
+        energy = 0.5 * np.sum(v**2, axis=1) + np.array([float(U(xi, GOAL)) for xi in x])
+        drift.append(np.abs(energy - energy[0]).max())
+        assert np.linalg.norm(x - GOAL, axis=1).min() < 0.2  # it swings past the hill and the goal
+    assert drift[0] < 5e-3 * abs(float(U(GOAL, GOAL)))
+    assert drift[1] == pytest.approx(drift[0] / 2, rel=0.3)
+
+
+def test_damping_brings_the_mass_to_the_goal():
+    t, x, v = simulate_point(field(damping=4.0), START, 1e-3, 8000)
+    assert np.linalg.norm(x[-1] - GOAL) < 1e-4 and np.linalg.norm(v[-1]) < 1e-4
+
+
+def test_a_goal_hidden_behind_a_hill_is_a_local_minimum():
+    hidden = field(damping=4.0, hill=True)
+    t, x, v = simulate_point(hidden, START, 1e-3, 8000)
+    stop = x[-1]
+    assert np.linalg.norm(v[-1]) < 1e-6 and np.linalg.norm(stop - GOAL) > 0.1  # stopped, not at the goal
+    U, _ = hidden.functions()
+    h = 1e-6
+    grad = np.array([(float(U(stop + h * e, GOAL)) - float(U(stop - h * e, GOAL))) / (2 * h) for e in np.eye(3)])
+    assert np.linalg.norm(grad) < 1e-5  # a zero of the gradient, by finite differences
+    assert hidden.equilibrium(stop, tol=1e-5)
+
+
+def test_bad_terms_are_refused_with_their_key():
+    with pytest.raises(WorkbenchError, match="widths > 0") as exc:
+        GaussianTerm([0.0, 0.0, 0.0], -1.0, 0.0)
+    assert exc.value.key == "width"
+    with pytest.raises(WorkbenchError, match="goal must be one of the attractive terms"):
+        Field((GaussianTerm([0.0, 0.0, 0.0], 1.0, 0.1),), goal=0)
+    with pytest.raises(WorkbenchError, match="centres of one size"):
+        Field((GaussianTerm([0.0, 0.0, 0.0], -1.0, 0.1), GaussianTerm([0.0, 0.0], 1.0, 0.1)))
