@@ -74,3 +74,26 @@ def test_bad_terms_are_refused_with_their_key():
         Field((GaussianTerm([0.0, 0.0, 0.0], 1.0, 0.1),), goal=0)
     with pytest.raises(WorkbenchError, match="centres of one size"):
         Field((GaussianTerm([0.0, 0.0, 0.0], -1.0, 0.1), GaussianTerm([0.0, 0.0], 1.0, 0.1)))
+
+
+def test_the_scara_end_effector_moves_as_the_fields_point_mass(scara, stairway_task):
+    """The field as an IK task law (x, y, z; J^+ resolver): the end effector follows the
+    free point mass of the same field to within the integrators' O(dt) difference."""
+    from dataclasses import replace
+
+    from tests.helpers import held
+    from workbench.ocp.ik import Scheme, solve_clik
+    from workbench.ocp.potentials import potential_law
+    from workbench.ocp.resolvers import Pinv
+    from workbench.tasks import TaskSpace
+
+    damped = field(damping=4.0)
+    goal = held(stairway_task, 0, 3.0)
+    goal = replace(goal, p=np.tile(GOAL, (goal.t.size, 1)))
+    scheme = Scheme(TaskSpace(("x", "y", "z")), potential_law(damped, ("x", "y", "z")), Pinv())
+    q0 = scara.analytic_ik.point(START, 0.0)
+    result = solve_clik(scara, goal, scheme, q0)
+    x = scara.fk(result.joints.q)[:, :3, 3]
+    _, xs, _ = simulate_point(damped, START, 1e-3, goal.t.size - 1)
+    assert np.abs(x - xs).max() < 2e-3
+    assert np.linalg.norm(x[-1] - GOAL) < 2e-3 and np.abs(x[:, 2] - 0.5).max() < 1e-9  # z stays: no force along it

@@ -202,6 +202,7 @@ class TaskState:
     w: ca.SX
     grad_w: ca.SX
     errors: ca.SX
+    x_d: ca.SX = None  # the reference of each component: position, yaw (zero for rx, ry, rz)
 
 
 def task_state(robot, space: TaskSpace, q: ca.SX, dq: ca.SX, ref: dict[str, ca.SX]) -> TaskState:
@@ -224,4 +225,5 @@ def task_state(robot, space: TaskSpace, q: ca.SX, dq: ca.SX, ref: dict[str, ca.S
         w=w,
         grad_w=ca.gradient(w, q),
         errors=errors,
+        x_d=ca.vertcat(ref["p"], ref["phi"], ca.SX.zeros(3))[idx],
     )

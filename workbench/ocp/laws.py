@@ -118,3 +118,32 @@ class NullSpace:
     def preferred(self, s: TaskState, order: int) -> ca.SX:
         z0 = self.k0 * s.grad_w
         return z0 - self.damping * s.dq if order == 2 else z0
+
+
+@dataclass(frozen=True)
+class PotentialLaw(TaskLaw):
+    """An artificial potential field (:mod:`workbench.ocp.potentials`) as a second-order
+    law: ``ddx = f(x, dx, goal) / M`` with the goal at the reference, ``x = x_d - e`` and
+    ``dx = dx_d - de``; the command is ``ddx - dJ dq``. Not registered for problem files
+    yet (its stage is the next step of issue 10)."""
+
+    name: ClassVar[str] = "potential"
+    order: ClassVar[int] = 2
+    field: object = None
+    components: tuple[str, ...] = ("x", "y", "z")
+
+    def __post_init__(self) -> None:
+        if self.field is None or self.field.m != len(self.components):
+            raise WorkbenchError("expected a field over the task's components", "field")
+
+    def check(self, m: int) -> None:
+        if m != len(self.components):
+            raise WorkbenchError(f"the field has {len(self.components)} coordinates, the task {m}", "task")
+
+    def gains(self) -> dict:
+        return {"terms": len(self.field.terms), "damping": self.field.damping, "mass": self.field.mass}
+
+    def command(self, s: TaskState) -> tuple[ca.SX, ca.SX]:
+        goal = s.x_d
+        x, dx = goal - s.e, s.dx_d - s.de  # the end effector's task position and rate
+        return -s.Jdot_dq, self.field.acceleration(x, dx, goal)

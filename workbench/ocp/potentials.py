@@ -127,3 +127,13 @@ def simulate_point(field: Field, x0: np.ndarray, dt: float, steps: int, goal: np
     xs = np.vstack([x0, X[: field.m].T])
     vs = np.vstack([np.zeros(field.m), X[field.m :].T])
     return np.arange(steps + 1) * dt, xs, vs
+
+
+def potential_law(field: Field, components: tuple[str, ...]):
+    """The field as a second-order IK task law over ``components`` (the field's coordinates,
+    a subset of x, y, z, phi): the goal term sits at the reference (the task trajectory is
+    the goal's motion), ``M ddx = f(x, dx, goal)``, and the resolver makes ``J ddq =
+    ddx - dJ dq``. Returned as a :class:`~workbench.ocp.laws.TaskLaw` instance."""
+    from .laws import PotentialLaw
+
+    return PotentialLaw(field=field, components=tuple(components))
