@@ -227,12 +227,22 @@ def test_the_csv_path_gives_the_in_memory_estimate_and_refuses_bad_files(scara, 
         ),
         "time": ("\n".join([text[0], text[2], text[1], *text[3:]]), "time does not increase at row 3"),
         "short": ("\n".join(text[:5]).replace(",dq1", ",xdq1"), "too few to differentiate"),
+        "one-row": ("\n".join(text[:2]).replace(",dq1", ",xdq1"), "1 samples are too few to differentiate"),
+        "text": (
+            "\n".join([text[0], text[1].replace(text[1].split(",")[2], "abc", 1), *text[2:]]),
+            "not a CSV of numbers with a header line",
+        ),
+        "header": ("\n".join([text[0] + ",extra", *text[1:]]), "18 names in the header, 17 values a row"),
     }
     for name, (body, message) in cases.items():
         bad = tmp_path / f"{name}.csv"
         bad.write_text(body + "\n")
-        with pytest.raises(WorkbenchError, match=message):
+        with pytest.raises(WorkbenchError, match=message) as exc:
             read_csv(bad, 4, 20.0)
+        assert exc.value.key == "csv" and str(bad) in str(exc.value)
+    with pytest.raises(WorkbenchError, match="expected an existing CSV file") as exc:
+        read_csv(tmp_path / "none.csv", 4, 20.0)
+    assert exc.value.key == "csv"
 
 
 def test_pseudo_inertia_estimate_makes_every_body_physical(tmp_path, capsys):
