@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import WorkbenchError
 from ..ocp.limits import PositionLimit, VelocityLimit
-from ..ocp.qp import Bounds, Equality, Inequality, Objective, QpsolversSolver, casadi_plugin
+from ..ocp.qp import Bounds, Equality, Inequality, Objective, check_solver
 from ..registry import Registry
 from .laws import Command
 
@@ -96,14 +96,7 @@ class TorqueQP(TorqueResolver):
                 raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
         if not 0 < self.position_gain <= 1:
             raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "qp.position_gain")
-        try:
-            if self.solver != "proxsuite" and casadi_plugin(self.solver) is None:
-                QpsolversSolver(self.solver)
-        except WorkbenchError as exc:
-            raise WorkbenchError(
-                "expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend; " + exc.message,
-                "qp.solver",
-            ) from None
+        check_solver(self.solver)
 
     @property
     def runs_as_qp(self) -> bool:

@@ -187,6 +187,18 @@ class QpsolversSolver:
         return (sol.x, "found") if sol.found else (None, "not found")
 
 
+def check_solver(solver: str, key: str = "qp.solver") -> None:
+    """Raise (under ``key``) unless ``solver`` is "proxsuite", a shipped CasADi conic plugin
+    ("casadi:<plugin>") or an installed qpsolvers backend; the message lists them."""
+    try:
+        if solver != "proxsuite" and casadi_plugin(solver) is None:
+            QpsolversSolver(solver)  # an installed backend, or an error listing them
+    except WorkbenchError as exc:
+        raise WorkbenchError(
+            "expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend; " + exc.message, key
+        ) from None
+
+
 def problem(H, g, A, b, lb, ub, C=None, l=None, u=None):
     """Numbers of an assembled QP as a ``qpsolvers.Problem`` (no equality when A has no rows;
     ``l <= C z <= u`` as ``G z <= h`` rows)."""

@@ -30,7 +30,7 @@ import casadi as ca
 from ..errors import WorkbenchError
 from ..registry import Registry
 from ..tasks import TaskState
-from .qp import Equality, Objective, QpsolversSolver, casadi_plugin, least_squares, regularization
+from .qp import Equality, Objective, check_solver, least_squares, regularization
 
 RESOLVERS = Registry("resolver")
 
@@ -166,14 +166,7 @@ class QP(Resolver):
         for key in ("weight", "regularization"):
             if not getattr(self, key) > 0:
                 raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
-        try:
-            if self.solver != "proxsuite" and casadi_plugin(self.solver) is None:
-                QpsolversSolver(self.solver)  # an installed backend, or an error listing them
-        except WorkbenchError as exc:
-            raise WorkbenchError(
-                "expected 'proxsuite', 'casadi:<conic plugin>' or an installed qpsolvers backend; " + exc.message,
-                "qp.solver",
-            ) from None
+        check_solver(self.solver)
 
     @property
     def runs_as_qp(self) -> bool:
