@@ -25,7 +25,7 @@ import numpy as np
 from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..ocp import qp as qpmod
-from ..ocp.stepping import FIRST_LIMIT, QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
+from ..ocp.stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, timed
 from ..robots import Limits, Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
@@ -372,24 +372,14 @@ def _blocking(robot: Robot, fn) -> str:
     """Which bound the torque QP cannot meet: the largest excess of the solution without
     bounds (a contact-force row, or a joint's acceleration or torque bound)."""
     n = robot.n
-    H, A, C = fn.output_matrix(0), fn.output_matrix(2), fn.output_matrix(6)
-    g, b, lb, ub, low, up = (fn.outputs[i] for i in (1, 3, 4, 5, 7, 8))
-    k = A.shape[0]
-    kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
-    z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][: 2 * n]
-    over = np.maximum(lb - z, z - ub)
-    i = int(np.argmax(over))
-    rows = np.maximum(low - C @ z, C @ z - up) if C.shape[0] else np.zeros(1)
-    if max(over[i], rows.max()) <= 1e-9 * max(1.0, np.abs(z).max()):
+    blk = blocking_bound(fn)
+    i = blk.index
+    if max(blk.excess, blk.row_excess) <= 1e-9 * max(1.0, np.abs(blk.z).max()):
         return "the solution without bounds breaks none of them: the solver's status says why (try eps_abs or another solver)"
-    if rows.max() > over[i]:
-        return f"the contact force bound (f_max) would be exceeded: its row by {rows.max():.4g}"
+    if blk.row_excess > blk.excess:
+        return f"the contact force bound (f_max) would be exceeded: its row by {blk.row_excess:.4g}"
     what = "acceleration" if i < n else "torque"
-    names = [fn.f.name_out(j)[3:] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)]
-    each = np.array([fn.outputs[j : j + 2] for j in range(FIRST_LIMIT, fn.f.n_out(), 2)])
-    lowest = lb[i] - z[i] > z[i] - ub[i]
-    which = names[int(np.argmax(each[:, 0, i])) if lowest else int(np.argmin(each[:, 1, i]))]
     return (
-        f"joint {robot.joint_names[i % n]} needs the {what} {z[i]:.4g} outside [{lb[i]:.4g}, {ub[i]:.4g}] "
-        f"({which} limit)"
+        f"joint {robot.joint_names[i % n]} needs the {what} {blk.z[i]:.4g} outside [{blk.lb:.4g}, {blk.ub:.4g}] "
+        f"({blk.limit} limit)"
     )

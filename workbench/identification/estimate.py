@@ -71,11 +71,6 @@ def physical(robot: Robot) -> np.ndarray:
     return np.array([n.endswith((".m", ".I_xx", ".I_yy", ".I_zz")) for n in names])
 
 
-def stacked(robot: Robot, data: IdentificationData) -> tuple[np.ndarray, np.ndarray]:
-    """(Y (N, n, p), tau (N, n)) over the data."""
-    return robot.regressor(data.q, data.dq, data.ddq), np.asarray(data.tau)
-
-
 def identify(
     robot: Robot,
     data: IdentificationData,

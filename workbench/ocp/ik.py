@@ -33,7 +33,7 @@ from . import qp as qpmod
 from .laws import FirstOrder, NullSpace, TaskLaw
 from .limits import PositionLimit, joint_limits
 from .resolvers import RESOLVERS, Inverse, Resolver
-from .stepping import FIRST_LIMIT, QPStep, in_graph_failures, run_chunked, run_qp_loop, timed
+from .stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, timed
 
 
 @dataclass(frozen=True)
@@ -208,7 +208,7 @@ def solve_clik(
             return _qp_in_graph(robot, task, scheme, step, x0, U, plugin)
 
         def infeasible(k: int, status: str, terms) -> SolverError:
-            why = _blocking_limit(robot, terms, step.limit_names(), lims, scheme.order)
+            why = _blocking_limit(robot, terms, lims, scheme.order)
             return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
 
         resolver = scheme.resolver
@@ -238,23 +238,14 @@ def _result(robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray,
     return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status)
 
 
-def _blocking_limit(robot: Robot, fn: PinnedFunction, names: list[str], limits: Sequence, order: int) -> str:
+def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: int) -> str:
     """Name the bound that the QP's unbounded solution breaks (what makes it infeasible)."""
-    n = robot.n
-    H, A = fn.output_matrix(0), fn.output_matrix(2)
-    g, b, lb, ub = (fn.outputs[i] for i in (1, 3, 4, 5))
-    k = A.shape[0]
-    kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
-    z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
-    each = np.array([fn.outputs[i : i + 2] for i in range(FIRST_LIMIT, fn.f.n_out(), 2)])  # (limits, 2, n)
-    over = np.maximum(lb - z, z - ub)
-    j = int(np.argmax(over))
-    low = lb[j] - z[j] > z[j] - ub[j]
-    which = int(np.argmax(each[:, 0, j])) if low else int(np.argmin(each[:, 1, j]))
+    blk = blocking_bound(fn)
+    j = blk.index
     unit = ("rate", "acceleration")[order - 1]
     text = (
-        f"joint {robot.joint_names[j]} needs the {unit} {z[j]:.4g} outside [{lb[j]:.4g}, {ub[j]:.4g}], "
-        f"set by its {names[which]} limit"
+        f"joint {robot.joint_names[j]} needs the {unit} {blk.z[j]:.4g} outside [{blk.lb:.4g}, {blk.ub:.4g}], "
+        f"set by its {blk.limit} limit"
     )
     position = [lim for lim in limits if isinstance(lim, PositionLimit)]
     if position:

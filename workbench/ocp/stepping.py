@@ -98,9 +98,6 @@ class QPStep:
         """True when H depends on neither input (then it is handed to proxsuite once)."""
         return self.H_constant
 
-    def limit_names(self) -> list[str]:
-        return [self.terms.name_out(i)[3:] for i in range(FIRST_LIMIT, self.terms.n_out(), 2)]
-
     def in_graph(self, plugin: str, eps_abs: float) -> ca.Function:
         """(x, u) -> (x_next, [log, |A z - b|_inf, max bound excess]) with the QP solved by the
         CasADi conic ``plugin`` inside the graph (check the last two columns afterwards)."""
@@ -117,6 +114,40 @@ class QPStep:
             excess = ca.fmax(excess, ca.mmax(ca.fmax(low - Cz, Cz - up)))
         slack = ca.vertcat(residual, excess)
         return ca.Function("qp_step", [x, u], [x_next, ca.vertcat(log, slack)])
+
+
+@dataclass(frozen=True)
+class BlockingBound:
+    """What makes a step's QP infeasible: ``z`` the solution of its equality-constrained
+    problem without bounds, ``index`` the entry of z furthest outside its bounds [lb, ub],
+    ``limit`` the name of the limit that sets the broken side, and ``row_excess`` the
+    largest excess of an inequality row (0 without rows)."""
+
+    z: np.ndarray
+    index: int
+    excess: float
+    lb: float
+    ub: float
+    limit: str
+    row_excess: float
+
+
+def blocking_bound(terms: PinnedFunction) -> BlockingBound:
+    """The :class:`BlockingBound` of the QP whose numbers ``terms`` (a pinned
+    :attr:`QPStep.terms`) hold."""
+    H, A, C = terms.output_matrix(0), terms.output_matrix(2), terms.output_matrix(6)
+    g, b, lb, ub, low, up = (terms.outputs[i] for i in (1, 3, 4, 5, 7, 8))
+    n, k = H.shape[0], A.shape[0]
+    kkt = np.block([[H, A.T], [A, np.zeros((k, k))]])
+    z = np.linalg.lstsq(kkt, np.concatenate([-g, b]), rcond=None)[0][:n]
+    over = np.maximum(lb - z, z - ub)
+    i = int(np.argmax(over))
+    names = [terms.f.name_out(j)[3:] for j in range(FIRST_LIMIT, terms.f.n_out(), 2)]
+    each = np.array([terms.outputs[j : j + 2] for j in range(FIRST_LIMIT, terms.f.n_out(), 2)])  # (limits, 2, n)
+    lowest = lb[i] - z[i] > z[i] - ub[i]
+    which = int(np.argmax(each[:, 0, i])) if lowest else int(np.argmin(each[:, 1, i]))
+    rows = np.maximum(low - C @ z, C @ z - up) if C.shape[0] else np.zeros(1)
+    return BlockingBound(z, i, float(over[i]), float(lb[i]), float(ub[i]), names[which], float(rows.max()))
 
 
 def step_solver(solver: str, n: int, n_eq: int, eps_abs: float, H_constant: bool, n_in: int = 0):
