@@ -97,3 +97,44 @@ def test_the_scara_end_effector_moves_as_the_fields_point_mass(scara, stairway_t
     _, xs, _ = simulate_point(damped, START, 1e-3, goal.t.size - 1)
     assert np.abs(x - xs).max() < 2e-3
     assert np.linalg.norm(x[-1] - GOAL) < 2e-3 and np.abs(x[:, 2] - 0.5).max() < 1e-9  # z stays: no force along it
+
+
+def test_mass_and_a_moved_goal_enter_the_dynamics():
+    """M ddx = -grad U(x; goal) with the goal term centred where the caller puts it: the
+    acceleration is the force over M, and a mass of 2 kg swings with 1/2 M |v|^2 + U kept."""
+    heavy = Field((GaussianTerm(GOAL, -2.0, 0.3), GaussianTerm([0.45, 0.6, 0.5], 0.4, 0.08)), goal=0, mass=2.0)
+    moved = GOAL + np.array([0.05, -0.1, 0.0])  # the goal's centre, not the term's own
+    U, f = heavy.functions()
+    x, dx = np.array([0.4, 0.2, 0.5]), np.array([0.1, -0.2, 0.0])
+    h = 1e-6
+    grad = np.array([(float(U(x + h * e, moved)) - float(U(x - h * e, moved))) / (2 * h) for e in np.eye(3)])
+    import casadi as ca
+
+    acc = np.array(ca.Function("a", [], [heavy.acceleration(ca.DM(x), ca.DM(dx), ca.DM(moved))])()["o0"]).ravel()
+    assert acc == pytest.approx(-grad / 2.0, abs=1e-7)
+    t, xs, vs = simulate_point(heavy, START, 5e-4, 4000, goal=moved)
+    assert t == pytest.approx(np.arange(4001) * 5e-4)
+    energy = 0.5 * 2.0 * np.sum(vs**2, axis=1) + np.array([float(U(xi, moved)) for xi in xs])
+    assert np.abs(energy - energy[0]).max() < 5e-3 * 2.0
+    damped = Field(heavy.terms, goal=0, damping=6.0, mass=2.0)
+    _, xs, _ = simulate_point(damped, START, 1e-3, 12000, goal=moved)
+    assert np.linalg.norm(xs[-1] - moved) < 0.02  # near the moved goal (the hill shifts the well a little)
+    assert damped.equilibrium(xs[-1], goal=moved, tol=1e-4) and not damped.equilibrium(START, goal=moved)
+
+
+def test_field_values_are_checked():
+    term = GaussianTerm(GOAL, -1.0, 0.2)
+    with pytest.raises(WorkbenchError, match="nonzero amplitude") as exc:
+        GaussianTerm(GOAL, 0.0, 0.2)
+    assert exc.value.key == "amplitude"
+    with pytest.raises(WorkbenchError, match="a list of numbers") as exc:
+        GaussianTerm([[0.0, 1.0]], -1.0, 0.2)
+    assert exc.value.key == "center"
+    for kwargs in ({"damping": -1.0}, {"mass": 0.0}):
+        with pytest.raises(WorkbenchError, match="damping >= 0 and mass > 0"):
+            Field((term,), **kwargs)
+    with pytest.raises(WorkbenchError, match="goal must be one of the attractive terms"):
+        Field((term,), goal=1)
+    with pytest.raises(WorkbenchError, match="at least one term"):
+        Field(())
+    assert Field((term,), goal=0).m == 3 and term.attracts and not GaussianTerm(GOAL, 1.0, 0.2).attracts
