@@ -8,6 +8,8 @@ and the plant's limits. Errors are desired minus actual, ``e = q_d - q``.
   (:class:`Model`: the true robot, the nominal one without the payload, its diagonal part);
 * ``operational_inverse_dynamics``: ``y = J^{-1} (ddx_d + K_D dx~ + K_P x~ - dJ dq)``
   (task x, y, z, phi);
+* ``potential`` (built by the potentials stage): operational-space inverse dynamics with
+  the acceleration of an artificial potential field;
 * ``robust``: inverse dynamics plus the unit-vector term ``w`` (Siciliano et al. 2009,
   Sec. 8.5.3): ``z = D^T Q xi`` with ``xi = [e; de]``, ``Q`` solving the Lyapunov equation
   of the error dynamics (here ``z = (K_P e + K_D de) / 2``, see :meth:`Robust.lyapunov`),
@@ -206,6 +208,57 @@ class OperationalInverseDynamics(ControlLaw):
     def command(self, s: ControlState, model: Robot) -> Command:
         ts = task_state(model, TaskSpace(self.task), s.q, s.dq, s.ref)
         a = ts.ddx_d + ca.DM(self.K_D) * ts.de + ca.DM(self.K_P) * ts.e - ts.Jdot_dq
+        B, n = self.model.terms(model, s.q, s.dq)
+        return Command(ca.solve(ts.J, a), B, n, ca.SX.zeros(model.n))
+
+
+@dataclass(frozen=True)
+class PotentialField(ControlLaw):
+    """Operational-space inverse dynamics with the desired acceleration of an artificial
+    potential field (:func:`workbench.ocp.potentials.task_acceleration`): the end effector
+    moves as the field's point mass, ``K_P, K_D`` hold the task components outside the field
+    at their reference. The task needs as many components as joints. Built by the
+    potentials stage, not a law of ``[control]`` tables (the field has a table of its own)."""
+
+    name: ClassVar[str] = "potential"
+    field: object = None
+    task: tuple[str, ...] = ("x", "y", "z", "phi")
+    K_P: float | np.ndarray = 400.0
+    K_D: float | np.ndarray = 40.0
+
+    def bind(self, robot: Robot) -> PotentialField:
+        from ..ocp.potentials import check_task
+
+        space = TaskSpace(self.task)
+        if space.m != robot.n:
+            raise WorkbenchError(
+                f"expected as many task components as joints ({robot.n}), got {list(self.task)}", "task"
+            )
+        if self.field is None:
+            raise WorkbenchError("expected a potential field", "field")
+        check_task(self.field, space.components)
+        m = space.m
+        values = {"task": space.components, "K_P": _vector(self.K_P, m, "K_P"), "K_D": _vector(self.K_D, m, "K_D")}
+        return type(self)(**{**self.__dict__, **values})
+
+    def gains(self) -> dict:
+        f = self.field
+        return {
+            "terms": len(f.terms),
+            "damping": f.damping,
+            "mass": f.mass,
+            "task": list(self.task),
+            "K_P": np.asarray(self.K_P).tolist(),
+            "K_D": np.asarray(self.K_D).tolist(),
+            "model": self.model.kind,
+            "model_scale": self.model.scale,
+        }
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        from ..ocp.potentials import task_acceleration
+
+        ts = task_state(model, TaskSpace(self.task), s.q, s.dq, s.ref)
+        a = task_acceleration(self.field, self.task, ts, self.K_P, self.K_D) - ts.Jdot_dq
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(ca.solve(ts.J, a), B, n, ca.SX.zeros(model.n))
 

@@ -96,33 +96,11 @@ def simulate_data(
 def read_csv(path, n: int, cutoff: float) -> IdentificationData:
     """Data from a CSV file with a header line: ``t, q1..qn, tau1..taun`` and optionally
     ``dq1..dqn, ddq1..ddqn`` (else differentiated by :func:`derivatives` at ``cutoff`` [Hz])."""
-    from pathlib import Path
+    from ..csvdata import read_columns
 
-    path = Path(path)
-    if not path.is_file():
-        raise WorkbenchError(f"expected an existing CSV file, got {path}", "csv")
-    try:
-        with path.open() as fh:
-            header = [c.strip() for c in fh.readline().strip().split(",")]
-        values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise WorkbenchError(
-            f"{path}: not a CSV of numbers with a header line ({str(exc).splitlines()[0]})", "csv"
-        ) from None
-    if values.shape[1] != len(header):
-        raise WorkbenchError(f"{path}: {len(header)} names in the header, {values.shape[1]} values a row", "csv")
-    columns = {name: values[:, i] for i, name in enumerate(header)}
     need = ["t", *(f"q{i + 1}" for i in range(n)), *(f"tau{i + 1}" for i in range(n))]
-    missing = [c for c in need if c not in columns]
-    if missing:
-        raise WorkbenchError(f"{path} lacks the columns {', '.join(missing)} (it has {', '.join(header)})", "csv")
+    columns = read_columns(path, need)
     t = columns["t"]
-    bad = ~np.isfinite(values).all(axis=1)
-    if bad.any():
-        raise WorkbenchError(f"{path}: row {int(np.argmax(bad)) + 2} holds a value that is not a number", "csv")
-    if np.any(np.diff(t) <= 0):
-        k = int(np.argmax(np.diff(t) <= 0))
-        raise WorkbenchError(f"{path}: time does not increase at row {k + 3} (t = {t[k + 1]:.6g} s)", "csv")
     stack = lambda prefix: np.column_stack([columns[f"{prefix}{i + 1}"] for i in range(n)])  # noqa: E731
     q, tau = stack("q"), stack("tau")
     if all(f"{p}{i + 1}" in columns for p in ("dq", "ddq") for i in range(n)):

@@ -123,27 +123,45 @@ class NullSpace:
 @dataclass(frozen=True)
 class PotentialLaw(TaskLaw):
     """An artificial potential field (:mod:`workbench.ocp.potentials`) as a second-order
-    law: ``ddx = f(x, dx, goal) / M`` with the goal at the reference, ``x = x_d - e`` and
-    ``dx = dx_d - de``; the command is ``ddx - dJ dq``. Not registered for problem files
-    yet (its stage is the next step of issue 10)."""
+    law over the components ``task``: ``ddx = f(x, dx, goal) / M`` on the field's
+    coordinates with the goal at the reference, ``K_P, K_D`` hold the others; the command is
+    ``ddx - dJ dq``. Built by the potentials stage (it is not a law of ``[ik]`` tables: the
+    field has a table of its own)."""
 
     name: ClassVar[str] = "potential"
     order: ClassVar[int] = 2
     field: object = None
-    components: tuple[str, ...] = ("x", "y", "z")
+    task: tuple[str, ...] = ("x", "y", "z")
+    K_P: float | np.ndarray = 2500.0
+    K_D: float | np.ndarray = 100.0
 
     def __post_init__(self) -> None:
-        if self.field is None or self.field.m != len(self.components):
-            raise WorkbenchError("expected a field over the task's components", "field")
+        from .potentials import check_task
+
+        if self.field is None:
+            raise WorkbenchError("expected a potential field", "field")
+        object.__setattr__(self, "task", tuple(self.task))
+        check_task(self.field, self.task)
+        for name in ("K_P", "K_D"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim > 1 or not np.all(np.isfinite(value)) or np.any(value <= 0):
+                raise WorkbenchError(f"expected a number > 0 or a list of numbers > 0, got {value.tolist()}", name)
 
     def check(self, m: int) -> None:
-        if m != len(self.components):
-            raise WorkbenchError(f"the field has {len(self.components)} coordinates, the task {m}", "task")
+        if m != len(self.task):
+            raise WorkbenchError(f"the law is written for {len(self.task)} task components, the task has {m}", "task")
+        for name in ("K_P", "K_D"):
+            if np.size(getattr(self, name)) not in (1, m):
+                raise WorkbenchError(f"expected a number or a list of {m} numbers (one per task component)", name)
 
     def gains(self) -> dict:
-        return {"terms": len(self.field.terms), "damping": self.field.damping, "mass": self.field.mass}
+        held = [c for c in self.task if c not in self.field.coordinates]
+        out = {"terms": len(self.field.terms), "damping": self.field.damping, "mass": self.field.mass}
+        if held:
+            out |= {"K_P": np.asarray(self.K_P).tolist(), "K_D": np.asarray(self.K_D).tolist()}
+        return out
 
     def command(self, s: TaskState) -> tuple[ca.SX, ca.SX]:
-        goal = s.x_d
-        x, dx = goal - s.e, s.dx_d - s.de  # the end effector's task position and rate
-        return -s.Jdot_dq, self.field.acceleration(x, dx, goal)
+        from .potentials import task_acceleration
+
+        return -s.Jdot_dq, task_acceleration(self.field, self.task, s, self.K_P, self.K_D)

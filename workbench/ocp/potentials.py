@@ -4,14 +4,17 @@ r"""Artificial potential fields (report Section 9): Gaussian attractive and repu
     U(x) = \sum_i A_i \exp\Big(-\tfrac12 \sum_k \big((x_k - c_{ik}) / \sigma_{ik}\big)^2\Big),
     \qquad f = -\nabla U(x) - D \dot x,
 
-over task coordinates x (x, y, z and optionally phi). A negative amplitude attracts (a
-well at its centre), a positive one repels (a hill). One attractive term may be the goal,
-whose centre the caller moves (a goal time series). The force comes from CasADi's AD of U.
-As a task law, a unit (or given) mass M obeys ``M ddx = f`` and a second-order resolver
-turns that acceleration into joint motion; with ``D = 0`` the end effector is a nonlinear
-mass-spring system that conserves ``1/2 M |dx|^2 + U``.
+over task coordinates x (some of x, y, z, phi). A negative amplitude attracts (a well at
+its centre), a positive one repels (a hill). One attractive term may be the goal, whose
+centre the caller moves (a goal time series). The force comes from CasADi's AD of U.
 
-This module holds the field; the stage that runs it along a goal series is the next step.
+The end effector is a point of mass M in the field, ``M ddx = f``: as an IK task law
+(:class:`~workbench.ocp.laws.PotentialLaw`) a second-order resolver turns that acceleration
+into joint motion, and as a control law
+(:class:`~workbench.control.laws.PotentialField`) operational-space inverse dynamics makes
+the torque. Task components outside the field are held at their reference by a PD term.
+With ``D = 0`` and a fixed goal the end effector is a nonlinear mass-spring system that
+conserves ``1/2 M |dx|^2 + U``.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ import casadi as ca
 import numpy as np
 
 from ..errors import WorkbenchError
+
+
+COORDINATES = ("x", "y", "z", "phi")
 
 
 @dataclass(frozen=True)
@@ -57,13 +63,15 @@ class GaussianTerm:
 
 @dataclass(frozen=True)
 class Field:
-    """Terms over an m-dimensional task space; ``goal``: the index of the attractive term
-    whose centre moves with the goal (-1: none); ``damping`` D [N s/m]; ``mass`` M [kg]."""
+    """Terms over the task ``coordinates`` (default x, y, z); ``goal``: the index of the
+    attractive term whose centre moves with the goal (-1: none); ``damping`` D [N s/m];
+    ``mass`` M [kg]."""
 
     terms: tuple[GaussianTerm, ...]
     goal: int = -1
     damping: float = 0.0
     mass: float = 1.0
+    coordinates: tuple[str, ...] = ("x", "y", "z")
 
     def __post_init__(self) -> None:
         if not self.terms:
@@ -75,10 +83,28 @@ class Field:
             raise WorkbenchError("the goal must be one of the attractive terms (amplitude < 0)", "goal")
         if not (self.damping >= 0 and self.mass > 0):
             raise WorkbenchError("expected damping >= 0 and mass > 0", "damping")
+        coords = tuple(self.coordinates)
+        if len(set(coords)) != len(coords) or any(c not in COORDINATES for c in coords):
+            raise WorkbenchError(f"expected distinct coordinates from {', '.join(COORDINATES)}, got {list(coords)}", "field")
+        if len(coords) != self.terms[0].center.size:
+            raise WorkbenchError(
+                f"the terms' centres have {self.terms[0].center.size} numbers, one per coordinate {list(coords)}", "terms"
+            )
+        object.__setattr__(self, "coordinates", coords)
 
     @property
     def m(self) -> int:
         return self.terms[0].center.size
+
+    @property
+    def goal_center(self) -> np.ndarray | None:
+        """The goal term's own centre (m,), None without a goal."""
+        return self.terms[self.goal].center if self.goal >= 0 else None
+
+    def _goal(self, goal):
+        if goal is not None:
+            return goal
+        return ca.DM(self.goal_center if self.goal >= 0 else np.zeros(self.m))
 
     def potential(self, x, goal=None):
         """U (SX/MX scalar) at x (m,), the goal term centred at ``goal`` when given."""
@@ -92,8 +118,7 @@ class Field:
         xs = ca.SX.sym("x", self.m)
         gs = ca.SX.sym("g", self.m)
         grad = ca.Function("grad_U", [xs, gs], [ca.gradient(self.potential(xs, gs), xs)])
-        g = goal if goal is not None else ca.DM(self.terms[self.goal].center if self.goal >= 0 else np.zeros(self.m))
-        return -grad(x, g) - self.damping * dx
+        return -grad(x, self._goal(goal)) - self.damping * dx
 
     def acceleration(self, x, dx, goal=None):
         """ddx = f / M."""
@@ -110,30 +135,87 @@ class Field:
     def equilibrium(self, x: np.ndarray, goal: np.ndarray | None = None, tol: float = 1e-6) -> bool:
         """True where the force of the field alone (no damping) is below ``tol`` [N]."""
         _, f = self.functions()
-        g = goal if goal is not None else (self.terms[self.goal].center if self.goal >= 0 else np.zeros(self.m))
-        return bool(np.linalg.norm(np.array(f(x, np.zeros(self.m), g)).ravel()) < tol)
+        return bool(np.linalg.norm(np.array(f(x, np.zeros(self.m), self._goal(goal))).ravel()) < tol)
 
 
 def simulate_point(field: Field, x0: np.ndarray, dt: float, steps: int, goal: np.ndarray | None = None):
-    """The field's own dynamics for a free point mass, M ddx = f (semi-implicit Euler):
-    (t, x (N, m), dx (N, m)). A reference for the robot runs and the tests."""
+    """The field's own dynamics for a free point mass from rest at x0, M ddx = f
+    (semi-implicit Euler): (t, x (N, m), dx (N, m)). ``goal``: the goal's centre (m,), or
+    one per sample (steps + 1, m) for a moving goal. A reference for the robot runs."""
     _, f = field.functions()
-    g = goal if goal is not None else (field.terms[field.goal].center if field.goal >= 0 else np.zeros(field.m))
-    step_x, step_v = ca.SX.sym("x", field.m), ca.SX.sym("v", field.m)
-    v_next = step_v + dt * f(step_x, step_v, ca.DM(g)) / field.mass
-    step = ca.Function("step", [ca.vertcat(step_x, step_v)], [ca.vertcat(step_x + dt * v_next, v_next)])
-    run = step.mapaccum(steps)
-    X = np.array(run(np.concatenate([x0, np.zeros(field.m)])))
+    g = np.asarray(field._goal(goal), dtype=float)
+    G = np.tile(g.ravel(), (steps, 1)) if g.ndim < 2 or 1 in g.shape else g[:steps]
+    step_x, step_v, step_g = ca.SX.sym("x", field.m), ca.SX.sym("v", field.m), ca.SX.sym("g", field.m)
+    v_next = step_v + dt * f(step_x, step_v, step_g) / field.mass
+    step = ca.Function("step", [ca.vertcat(step_x, step_v), step_g], [ca.vertcat(step_x + dt * v_next, v_next)])
+    X = np.array(step.mapaccum(steps)(np.concatenate([x0, np.zeros(field.m)]), G.T))
     xs = np.vstack([x0, X[: field.m].T])
     vs = np.vstack([np.zeros(field.m), X[field.m :].T])
     return np.arange(steps + 1) * dt, xs, vs
 
 
-def potential_law(field: Field, components: tuple[str, ...]):
-    """The field as a second-order IK task law over ``components`` (the field's coordinates,
-    a subset of x, y, z, phi): the goal term sits at the reference (the task trajectory is
-    the goal's motion), ``M ddx = f(x, dx, goal)``, and the resolver makes ``J ddq =
-    ddx - dJ dq``. Returned as a :class:`~workbench.ocp.laws.TaskLaw` instance."""
+def task_acceleration(field: Field, task: tuple[str, ...], s, K_P, K_D) -> ca.SX:
+    r"""The desired acceleration (m,) of the task components ``task`` from a
+    :class:`~workbench.tasks.TaskState` ``s``: ``f(x, dx, goal) / M`` on the field's
+    coordinates, the goal at the reference ``s.x_d`` (the goal's motion is the task
+    trajectory), ``x = x_d - e`` and ``dx = dx_d - de`` the end effector's own; on the other
+    components the PD law ``ddx_d + K_D de + K_P e`` holds them at their reference."""
+    index = {c: i for i, c in enumerate(task)}
+    field_rows = [index[c] for c in field.coordinates]
+    x, dx = s.x_d - s.e, s.dx_d - s.de
+    a_field = field.acceleration(x[field_rows], dx[field_rows], s.x_d[field_rows])
+    a = [None] * len(task)
+    for k, row in enumerate(field_rows):
+        a[row] = a_field[k]
+    K_P, K_D = (np.broadcast_to(np.asarray(v, dtype=float), (len(task),)) for v in (K_P, K_D))
+    for i in range(len(task)):
+        if a[i] is None:
+            a[i] = s.ddx_d[i] + K_D[i] * s.de[i] + K_P[i] * s.e[i]
+    return ca.vertcat(*a)
+
+
+def check_task(field: Field, task: tuple[str, ...]) -> None:
+    """The task must contain every coordinate of the field."""
+    missing = [c for c in field.coordinates if c not in task]
+    if missing:
+        raise WorkbenchError(f"the task {list(task)} lacks the field's coordinates {missing}", "task")
+
+
+def goal_trajectory(t: np.ndarray, goal: np.ndarray, rest: np.ndarray, coordinates: tuple[str, ...]):
+    """The task trajectory the field runs along (N samples at times ``t``): the goal's
+    coordinates ``goal`` (N, m) on the field's coordinates, the pose ``rest`` = (x, y, z, phi)
+    on the others; rates by finite differences (the field uses the goal's position only)."""
+    from ..trajectory import TaskTrajectory
+
+    pose = np.tile(np.asarray(rest, dtype=float), (t.size, 1))
+    for k, c in enumerate(coordinates):
+        pose[:, COORDINATES.index(c)] = goal[:, k]
+    dpose = np.gradient(pose, t, axis=0) if t.size > 1 else np.zeros_like(pose)
+    ddpose = np.gradient(dpose, t, axis=0) if t.size > 1 else np.zeros_like(pose)
+    c, s_ = np.cos(pose[:, 3]), np.sin(pose[:, 3])
+    R = np.zeros((t.size, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s_, s_, c, 1.0
+    zeros = np.zeros((t.size, 3))
+    omega, domega = zeros.copy(), zeros.copy()
+    omega[:, 2], domega[:, 2] = dpose[:, 3], ddpose[:, 3]
+    return TaskTrajectory(
+        t=t,
+        p=pose[:, :3],
+        dp=dpose[:, :3],
+        ddp=ddpose[:, :3],
+        R=R,
+        omega=omega,
+        domega=domega,
+        phi=pose[:, 3],
+        dphi=dpose[:, 3],
+        ddphi=ddpose[:, 3],
+    )
+
+
+def potential_law(field: Field, task: tuple[str, ...] | None = None, K_P=2500.0, K_D=100.0):
+    """The field as a second-order IK task law over ``task`` (default: the field's
+    coordinates); components outside the field are held by ``K_P, K_D``. Returned as a
+    :class:`~workbench.ocp.laws.PotentialLaw`."""
     from .laws import PotentialLaw
 
-    return PotentialLaw(field=field, components=tuple(components))
+    return PotentialLaw(field=field, task=tuple(task or field.coordinates), K_P=K_P, K_D=K_D)

@@ -73,6 +73,14 @@ def registry() -> dict[str, Stage]:
     from .ik import IKStage
     from .manipulability import ManipulabilityStage
     from .plan import PlanStage
+    from .potentials import PotentialsStage
 
-    stages: list[Stage] = [ManipulabilityStage(), PlanStage(), IKStage(), ControlStage(), IdentifyStage()]
+    stages: list[Stage] = [
+        ManipulabilityStage(),
+        PlanStage(),
+        IKStage(),
+        ControlStage(),
+        IdentifyStage(),
+        PotentialsStage(),
+    ]
     return {s.name: s for s in stages}

@@ -11,7 +11,7 @@ from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult, Scheme, solve_clik
 from ..ocp.ik_offline import OfflineIK
 from ..ocp.laws import LAWS, NullSpace
-from ..ocp.resolvers import RESOLVERS, Pinv
+from ..ocp.resolvers import RESOLVERS, Pinv, Resolver
 from ..problem import ProblemFile, Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, rotation_error, wrap, yaw
@@ -48,6 +48,21 @@ class IKSpec:
     limits: Limits
 
 
+def read_resolver(t: Table, name: str, base: Resolver | None) -> Resolver:
+    """The resolver ``name`` with its options table (``dls``, ``qp``), whose keys it does
+    not set come from ``base``; another resolver's options table is refused."""
+    for other_name, other in RESOLVERS.items():  # each resolver reads its own options table
+        if other.options and t.has(other.options) and other_name != name:
+            raise t.error(other.options, f"no {other.options} options unless resolver = {other_name!r}")
+    cls = RESOLVERS[name]
+    options = t.table(cls.options) if cls.options and t.has(cls.options) else None
+    with t.checking():
+        chosen = cls.read(options, base)
+        if options is not None:
+            options.finish()
+    return chosen
+
+
 def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:
     """A run from a table; keys it does not set come from ``base`` (for comparisons)."""
     b = base.scheme if base else Scheme()
@@ -71,19 +86,30 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
         ot.finish()
     elif t.has("offline"):
         raise t.error("offline", "no offline options unless resolver = 'offline'")
-    for name, other in RESOLVERS.items():  # each resolver reads its own options table
-        if other.options and t.has(other.options) and name != resolver:
-            raise t.error(other.options, f"no {other.options} options unless resolver = {name!r}")
-    cls = Pinv if offline else RESOLVERS[resolver]  # the offline NLP starts from a J^+ CLIK
-    options = t.table(cls.options) if cls.options and t.has(cls.options) else None
+    # the offline NLP starts from a J^+ CLIK
+    chosen = read_resolver(t, Pinv.name if offline else resolver, base.scheme.resolver if base else None)
     with t.checking():
-        chosen = cls.read(options, base.scheme.resolver if base else None)
-        if options is not None:
-            options.finish()
         scheme = Scheme(task=task, law=law, resolver=chosen, null_space=null_space)
         scheme.check(robot)
     name = label or (f"{law.name}/{resolver}" if not offline else "offline NLP")
     return Run(label=name, scheme=scheme, offline=offline)
+
+
+def read_limits(t: Table, robot: Robot) -> Limits:
+    """The ``limits`` table of an IK: the joint ranges, rates and accelerations a QP
+    resolver keeps (default: the robot's)."""
+    lim = t.table("limits")
+    limits = Limits(
+        q_min=lim.vector("q_min", robot.n, robot.limits.q_min),
+        q_max=lim.vector("q_max", robot.n, robot.limits.q_max),
+        dq_max=lim.vector("dq_max", robot.n, robot.limits.dq_max, min=0.0, strict_min=True),
+        ddq_max=lim.vector("ddq_max", robot.n, robot.limits.ddq_max, min=0.0, strict_min=True),
+        tau_max=robot.limits.tau_max,
+    )
+    if np.any(limits.q_min >= limits.q_max):
+        raise lim.error("q_min", "values below q_max")
+    lim.finish()
+    return limits
 
 
 class IKStage:
@@ -107,17 +133,7 @@ class IKStage:
         if q0 is None and robot.analytic_ik is None:
             raise t.error("q0", f"the initial joint vector ({robot.n} numbers): {robot.name} has no closed-form IK")
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
-        lim = t.table("limits")
-        limits = Limits(
-            q_min=lim.vector("q_min", robot.n, robot.limits.q_min),
-            q_max=lim.vector("q_max", robot.n, robot.limits.q_max),
-            dq_max=lim.vector("dq_max", robot.n, robot.limits.dq_max, min=0.0, strict_min=True),
-            ddq_max=lim.vector("ddq_max", robot.n, robot.limits.ddq_max, min=0.0, strict_min=True),
-            tau_max=robot.limits.tau_max,
-        )
-        if np.any(limits.q_min >= limits.q_max):
-            raise lim.error("q_min", "values below q_max")
-        lim.finish()
+        limits = read_limits(t, robot)
         t.finish()
         return IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
 

@@ -1,0 +1,436 @@
+"""The potentials stage (report Section 9): the end effector moves as a point mass in a field.
+
+``[potentials]`` holds the field (``[[potentials.terms]]``, ``field``, ``damping``,
+``mass``), the goal's motion (its term's centre, or ``goal_csv``), the start, the run's
+length and rate, and the kinematic runs: the main one (``resolver`` and its options, as
+in ``[ik]``) and ``[[potentials.compare]]``, each any second-order IK resolver. The
+optional ``[potentials.control]`` runs the same field on the simulated plant through
+operational-space inverse dynamics (keys as in ``[control]``).
+
+The stage writes ik.csv (and sim.csv) with U and the goal per sample, and the
+``potentials`` summary: the field, and per run the final distance to the goal, the closest
+approach to each repulsive centre, where the run came to rest (a local minimum when that
+is away from the goal), the energy drift of an undamped run, min w and the largest joint
+rates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..control.laws import MODELS, Model, PotentialField
+from ..control.sim import INTEGRATORS, Controller, Reference
+from ..errors import SolverError, WorkbenchError
+from ..ocp.ik import IKResult, Scheme
+from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
+from ..ocp.resolvers import RESOLVERS
+from ..problem import ProblemFile, Table
+from ..robots import Limits, Robot
+from ..tasks import ERRORS, ROWS, TaskSpace, yaw
+from ..trajectory import TaskTrajectory
+from . import Context, Series, StageResult, joint_columns
+from .control import Run as ControlRun
+from .control import _read_resolver as read_torque_resolver
+from .control import read_plant, sim_series
+from .ik import Run as IKRun
+from .ik import read_limits, read_resolver
+
+
+@dataclass(frozen=True)
+class Rest:
+    """Thresholds of coming to rest: speed [m/s] and field force [N] below them, and a
+    distance to the goal [m] within which the rest is the goal (else a local minimum)."""
+
+    speed: float = 1e-3
+    force: float = 1e-3
+    goal: float = 0.01
+
+
+@dataclass(frozen=True)
+class PotentialsSpec:
+    field: Field
+    goal: TaskTrajectory  # the goal's motion on the field's coordinates, the start pose elsewhere
+    goal_source: str
+    q0: np.ndarray
+    runs: tuple[IKRun, ...]  # the main run first
+    limits: Limits
+    control: ControlRun | None
+    plant: object
+    rest: Rest
+
+
+def read_terms(t: Table, coordinates: tuple[str, ...]) -> tuple[tuple[GaussianTerm, ...], int]:
+    """``[[potentials.terms]]`` and the index of the goal: the term marked ``goal = true``,
+    else the only attractive one."""
+    terms, marked = [], []
+    m = len(coordinates)
+    for i, tt in enumerate(t.tables("terms")):
+        center = tt.vector("center", m)
+        raw = tt.data.get("width")
+        width = tt.vector("width", m, min=0.0, strict_min=True) if isinstance(raw, list) else None
+        if width is None:
+            width = tt.number("width", min=0.0, strict_min=True)
+        with tt.checking():
+            terms.append(GaussianTerm(center, tt.number("amplitude"), width))
+        if tt.boolean("goal", False):
+            if terms[-1].amplitude >= 0:
+                raise tt.error("goal", "goal = true only on an attractive term (amplitude < 0)", True)
+            marked.append(i)
+        tt.finish()
+    if not terms:
+        raise t.error("terms", "at least one [[potentials.terms]]")
+    attractive = [i for i, term in enumerate(terms) if term.attracts]
+    if len(marked) > 1:
+        raise t.error(f"terms[{marked[1]}].goal", f"one goal (terms[{marked[0]}] is the goal already)")
+    if marked:
+        return tuple(terms), marked[0]
+    if not attractive:
+        raise t.error("terms", "an attractive term (amplitude < 0): the goal the field pulls the end effector to")
+    if len(attractive) > 1:
+        raise t.error("terms", f"goal = true on one of the attractive terms {attractive} (which is the goal?)")
+    return tuple(terms), attractive[0]
+
+
+def read_goal(t: Table, field: Field, rate: float) -> tuple[np.ndarray, np.ndarray, str]:
+    """Sample times (N,) and the goal (N, m): fixed at its term's centre for ``duration`` [s],
+    or along ``goal_csv`` (columns t and the field's coordinates), held after its end."""
+    dt = 1.0 / rate
+    if t.has("goal_csv"):
+        path = Path(t.sources.get("goal_csv", t.file)).parent / t.string("goal_csv")
+        from ..csvdata import read_columns
+
+        with t.checking():
+            try:
+                cols = read_columns(path, ["t", *field.coordinates], key="goal_csv")
+            except WorkbenchError as exc:
+                raise WorkbenchError(exc.expected, "goal_csv") from None
+        tc = cols["t"]
+        if tc.size < 2:
+            raise t.error("goal_csv", f"at least two rows in {path}", f"{tc.size}")
+        if tc[0] < 0:
+            raise t.error("goal_csv", f"times from 0 s in {path}", f"t = {tc[0]:.6g} s")
+        duration = t.number("duration", float(tc[-1]), min=0.0, strict_min=True)
+        times = np.arange(int(round(duration * rate)) + 1) * dt
+        goal = np.column_stack([np.interp(times, tc, cols[c]) for c in field.coordinates])
+        return times, goal, str(path)
+    duration = t.number("duration", min=0.0, strict_min=True)
+    times = np.arange(int(round(duration * rate)) + 1) * dt
+    return times, np.tile(field.goal_center, (times.size, 1)), "fixed"
+
+
+def read_start(t: Table, robot: Robot) -> np.ndarray:
+    """q0 (n,): ``q0``, or ``start`` (x, y, z[, phi]) through the closed-form IK."""
+    if t.has("q0") and t.has("start"):
+        raise t.error("start", "either start or q0, not both")
+    if t.has("q0"):
+        return t.vector("q0", robot.n)
+    if robot.analytic_ik is None:
+        raise t.error("q0", f"the initial joint vector ({robot.n} numbers): {robot.name} has no closed-form IK")
+    raw = t.data.get("start")
+    start = t.vector("start", 4 if isinstance(raw, list) and len(raw) == 4 else 3)
+    elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
+    phi = float(start[3]) if start.size == 4 else 0.0
+    with t.checking():
+        return robot.analytic_ik.point(start[:3], phi, elbow, key="start")
+
+
+def check_inside(t: Table, robot: Robot, field: Field, rest_pose: np.ndarray) -> None:
+    """``inside_workspace = true``: every term's centre (the start pose on the other
+    coordinates) must lie in the robot's workspace."""
+    if robot.analytic_ik is None:
+        raise t.error("inside_workspace", f"false: {robot.name} has no closed-form workspace to check against", True)
+    for i, term in enumerate(field.terms):
+        pose = rest_pose.copy()
+        for k, c in enumerate(field.coordinates):
+            pose[COORDINATES.index(c)] = term.center[k]
+        with t.checking():
+            robot.analytic_ik.point(pose[:3], pose[3], key=f"terms[{i}].center")
+
+
+def read_ik_run(t: Table, robot: Robot, field: Field, base: IKRun | None, label: str | None) -> IKRun:
+    """A kinematic run: ``resolver`` (a second-order one) and its options, the ``task``
+    (default: the field's coordinates) and ``K_P, K_D`` holding the task's other components."""
+    b = base.scheme if base else None
+    second = tuple(name for name, cls in RESOLVERS.items() if 2 in cls.orders)
+    name = t.string("resolver", b.resolver.name if b else "pinv", choices=second)
+    task = t.strings("task", list(b.task.components) if b else list(field.coordinates), choices=tuple(ROWS))
+    with t.checking():
+        space = TaskSpace(task)
+        m = space.m
+        gains = {k: t.vector_or_scalar(k, m, getattr(b.law, k) if b else d, min=0.0, strict_min=True)
+                 for k, d in (("K_P", 2500.0), ("K_D", 100.0))}
+        law = potential_law(field, space.components, **gains)
+    resolver = read_resolver(t, name, b.resolver if b else None)
+    with t.checking():
+        scheme = Scheme(task=space, law=law, resolver=resolver)
+        scheme.check(robot)
+    return IKRun(label=label or name, scheme=scheme)
+
+
+def read_control(t: Table, robot: Robot, field: Field) -> tuple[ControlRun, object]:
+    """``[potentials.control]``: the field through operational-space inverse dynamics."""
+    plant, tau_max = read_plant(t, robot)
+    default_task = list(COORDINATES[: robot.n]) if robot.n <= 4 else None
+    task = t.strings("task", default_task, choices=tuple(ROWS)) if default_task or t.has("task") else t.strings("task")
+    model = Model(t.string("model", "true", choices=MODELS), t.number("model_scale", 1.0))
+    K_P = t.vector_or_scalar("K_P", len(task), 400.0, min=0.0, strict_min=True)
+    K_D = t.vector_or_scalar("K_D", len(task), 40.0, min=0.0, strict_min=True)
+    resolver = read_torque_resolver(t, None)
+    integrator = t.string("integrator", "rk4", choices=INTEGRATORS)
+    if integrator != "rk4" and resolver.runs_as_qp:
+        raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
+    compiled = t.boolean("compiled", False)
+    label = t.string("label", f"control: potential/{resolver.name}")
+    t.finish()
+    with t.checking():
+        law = PotentialField(model=model, field=field, task=tuple(task), K_P=K_P, K_D=K_D)
+        limits = replace(robot.limits, tau_max=tau_max)
+        controller = Controller(robot, law, resolver, limits)
+    return ControlRun(label, controller, integrator, compiled), plant
+
+
+class PotentialsStage:
+    name = "potentials"
+    needs = ()
+
+    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> PotentialsSpec:
+        coordinates = t.strings("field", ["x", "y", "z"], choices=COORDINATES)
+        if len(set(coordinates)) != len(coordinates):
+            raise t.error("field", "distinct coordinates", list(coordinates))
+        terms, goal = read_terms(t, coordinates)
+        with t.checking():
+            field = Field(
+                terms,
+                goal=goal,
+                damping=t.number("damping", 0.0, min=0.0),
+                mass=t.number("mass", 1.0, min=0.0, strict_min=True),
+                coordinates=coordinates,
+            )
+        rate = t.number("rate", 1000.0, min=0.0, strict_min=True)
+        times, goal_xyz, source = read_goal(t, field, rate)
+        q0 = read_start(t, robot)
+        T0 = robot.fk(q0[None])[0]
+        rest_pose = np.array([*T0[:3, 3], yaw(T0[None, :3, :3])[0]])
+        if t.boolean("inside_workspace", False):
+            check_inside(t, robot, field, rest_pose)
+        with t.checking():
+            goal_task = goal_trajectory(times, goal_xyz, rest_pose, coordinates)
+        main = read_ik_run(t, robot, field, None, t.string("label", None) if t.has("label") else None)
+        runs = [main]
+        for c in t.tables("compare", []):
+            label = c.string("label", None) if c.has("label") else None
+            run = read_ik_run(c, robot, field, main, label)
+            if label is None:
+                changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "resolver")]
+                run = replace(run, label=" ".join([run.label, *changed]))
+            c.finish()
+            if run.label in {r.label for r in runs}:
+                raise c.error("label", f"a label that no other run has (two runs called {run.label!r})")
+            runs.append(run)
+        limits = read_limits(t, robot)
+        rt = t.table("rest")
+        rest = Rest(
+            speed=rt.number("speed", Rest.speed, min=0.0, strict_min=True),
+            force=rt.number("force", Rest.force, min=0.0, strict_min=True),
+            goal=rt.number("goal", Rest.goal, min=0.0, strict_min=True),
+        )
+        rt.finish()
+        control, plant = (None, None)
+        if t.has("control"):
+            control, plant = read_control(t.table("control"), robot, field)
+        t.finish()
+        out = (q0 < limits.q_min) | (q0 > limits.q_max)
+        if out.any():
+            j = int(np.argmax(out))
+            raise t.error(
+                "start", f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})"
+            )
+        return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest)
+
+    def run(self, spec: PotentialsSpec, ctx: Context) -> StageResult:
+        robot, field = ctx.robot, spec.field
+        paths: dict[str, FieldPath] = {}
+        results: dict[str, IKResult] = {}
+        failed: dict[str, str] = {}
+        for i, run in enumerate(spec.runs):
+            ctx.progress(f"potentials: {run.label}")
+            try:
+                results[run.label] = run.solve(robot, spec.goal, spec.q0, spec.limits)
+            except SolverError as exc:
+                if i == 0:
+                    raise
+                failed[run.label] = exc.message
+                continue
+            j = results[run.label].joints
+            paths[run.label] = FieldPath.along(robot, field, j.t, j.q, j.dq)
+        sim = None
+        if spec.control is not None:
+            ctx.progress(f"potentials: {spec.control.label}")
+            main_joints = results[spec.runs[0].label].joints
+            sim = spec.control.solve(spec.plant, Reference(main_joints, spec.goal), spec.q0)
+            paths[spec.control.label] = FieldPath.along(robot, field, sim.t, sim.q, sim.dq)
+        goal = goal_coordinates(spec.goal, field)
+        U, f = field.functions()
+        metrics = {
+            "field": describe(field),
+            "goal": {"motion": spec.goal_source, "start": goal[0].tolist(), "end": goal[-1].tolist()},
+            "duration_s": float(spec.goal.t[-1]),
+            "rate_hz": float(1.0 / np.mean(np.diff(spec.goal.t))),
+            "q0": spec.q0.tolist(),
+            "main": spec.runs[0].label,
+            "runs": {},
+        }
+        _, xs, _ = simulate_point(field, paths[spec.runs[0].label].x[0], spec.goal.t[1] - spec.goal.t[0],
+                                  spec.goal.t.size - 1, goal=goal)
+        for label, path in paths.items():
+            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, U, f, xs)
+            if label in results:
+                metrics["runs"][label] |= {"resolver": results[label].scheme.resolver.name,
+                                           "step_us": results[label].step_us}
+        for label, why in failed.items():
+            metrics["runs"][label] = {"diverged": why}
+        main = results[spec.runs[0].label]
+        series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
+        if sim is not None:
+            cpath = paths[spec.control.label]
+            base = sim_series(robot, spec.control, sim)
+            extra = np.column_stack([cpath.U, goal, cpath.distance])
+            names = (*base.columns, "U", *(f"goal_{c}" for c in field.coordinates), "distance")
+            series["sim.csv"] = Series(names, np.column_stack([base.data, extra]))
+        from . import potentials_plots as pp
+
+        plots = {
+            "potentials_field.png": lambda out: pp.field_map(robot, field, paths, goal, metrics, out),
+            "potentials_path3d.png": lambda out: pp.path3d(field, paths, goal, out),
+            "potentials_energy.png": lambda out: pp.energy(field, paths, out),
+            "potentials_joint_rates.png": lambda out: pp.joint_rates(robot, paths, spec.limits, out),
+        }
+        return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+
+
+@dataclass
+class FieldPath:
+    """One run seen by the field: times (N,), the end effector on the field's coordinates
+    x and dx (N, m), the joint rates (N, n), w (N,) of the field's rows of the Jacobian;
+    :func:`run_metrics` adds U (N,), the field's force (N, m) and the distance to the goal
+    over the field's position coordinates (N,)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    dx: np.ndarray
+    dq: np.ndarray
+    w: np.ndarray
+    U: np.ndarray | None = None
+    force: np.ndarray | None = None
+    distance: np.ndarray | None = None
+
+    @classmethod
+    def along(cls, robot: Robot, field: Field, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> FieldPath:
+        """The path of joints q, dq (N, n) at times t."""
+        T, Jg = robot.kinematics(q)
+        pose = np.column_stack([T[:, :3, 3], np.unwrap(yaw(T[:, :3, :3]))])
+        J = Jg[:, [ROWS[c] for c in field.coordinates], :]
+        w = np.sqrt(np.abs(np.linalg.det(J @ J.transpose(0, 2, 1))))
+        x = pose[:, [COORDINATES.index(c) for c in field.coordinates]]
+        return cls(t, x, np.einsum("kij,kj->ki", J, dq), dq, w)
+
+
+def goal_coordinates(goal: TaskTrajectory, field: Field) -> np.ndarray:
+    pose = np.column_stack([goal.p, goal.phi])
+    return pose[:, [COORDINATES.index(c) for c in field.coordinates]]
+
+
+def describe(field: Field) -> dict:
+    return {
+        "coordinates": list(field.coordinates),
+        "damping": field.damping,
+        "mass": field.mass,
+        "goal_term": field.goal,
+        "terms": [
+            {
+                "center": term.center.tolist(),
+                "amplitude": term.amplitude,
+                "width": term.width.tolist(),
+                "kind": "goal" if i == field.goal else ("attractive" if term.attracts else "repulsive"),
+            }
+            for i, term in enumerate(field.terms)
+        ],
+    }
+
+
+def position_index(field: Field) -> list[int]:
+    """Positions of the field's x, y, z coordinates (distances are taken over these)."""
+    return [k for k, c in enumerate(field.coordinates) if c != "phi"]
+
+
+def run_metrics(field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, U, f, point_mass: np.ndarray) -> dict:
+    """What the summary says of one run; fills ``path``'s U, force and distance."""
+    N = path.t.size
+    Uk = np.array(U.map(N)(path.x.T, goal.T)).ravel()
+    Fk = np.array(f.map(N)(path.x.T, np.zeros_like(path.x.T), goal.T)).T
+    pos = position_index(field)
+    dist = np.linalg.norm(path.x[:, pos] - goal[:, pos], axis=1)
+    path.U, path.force, path.distance = Uk, Fk, dist
+    speed = np.linalg.norm(path.dx, axis=1)
+    at_rest = (speed < rest.speed) & (np.linalg.norm(Fk, axis=1) < rest.force)
+    out: dict = {
+        "final_distance_m": float(dist[-1]),
+        "min_distance_m": float(dist.min()),
+        "final_position": path.x[-1].tolist(),
+        "min_w": float(path.w.min()),
+        "max_joint_rate": np.abs(path.dq).max(axis=0).tolist(),
+        "max_joint_rate_norm": float(np.linalg.norm(path.dq, axis=1).max()),
+        "max_speed": float(speed.max()),
+        "max_deviation_from_point_mass_m": float(np.linalg.norm(path.x[:, pos] - point_mass[:, pos], axis=1).max()),
+        "repulsive": [],
+    }
+    for i, term in enumerate(field.terms):
+        if term.attracts:
+            continue
+        d = np.linalg.norm(path.x[:, pos] - term.center[pos], axis=1)
+        k = int(np.argmin(d))
+        out["repulsive"].append({"term": i, "min_distance_m": float(d[k]), "t_s": float(path.t[k])})
+    stopped = bool(at_rest[-1])
+    moving = np.flatnonzero(~at_rest)
+    k_rest = int(moving[-1] + 1) if moving.size else 0
+    out["rest"] = {
+        "stopped": stopped,
+        "at_goal": bool(stopped and dist[-1] < rest.goal),
+        "local_minimum": bool(stopped and dist[-1] >= rest.goal),
+        "point": path.x[-1].tolist() if stopped else None,
+        "t_s": float(path.t[k_rest]) if stopped else None,
+        "force_N": float(np.linalg.norm(Fk[-1])),
+        "speed": float(speed[-1]),
+        "U": float(Uk[-1]),
+    }
+    energy = 0.5 * field.mass * np.sum(path.dx**2, axis=1) + Uk
+    out["energy_J"] = {"start": float(energy[0]), "end": float(energy[-1])}
+    if field.damping == 0:
+        out["energy_J"]["drift"] = float(np.abs(energy - energy[0]).max())
+        out["energy_J"]["conserved"] = bool(np.ptp(goal, axis=0).max() == 0)  # a moving goal does work
+    return out
+
+
+def ik_series(robot: Robot, field: Field, r: IKResult, path: FieldPath, goal: np.ndarray) -> Series:
+    """ik.csv of the main run: the IK's columns, the end effector's pose, U, the goal, the distance."""
+    j = r.joints
+    T = robot.fk(j.q)
+    pose = np.column_stack([T[:, :3, 3], np.unwrap(yaw(T[:, :3, :3]))])
+    columns = (
+        "t",
+        *joint_columns(robot.n),
+        *(f"e{c}" for c in ERRORS),
+        "w",
+        "x",
+        "y",
+        "z",
+        "phi",
+        "U",
+        *(f"goal_{c}" for c in field.coordinates),
+        "distance",
+    )
+    data = np.column_stack([j.t, j.q, j.dq, j.ddq, r.errors, r.w, pose, path.U, goal, path.distance])
+    return Series(columns, data)
