@@ -21,7 +21,9 @@ def read_columns(path: str | Path, need: list[str], key: str = "csv") -> dict[st
             header = [c.strip() for c in fh.readline().strip().split(",")]
         values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise WorkbenchError(f"{path}: not a CSV of numbers with a header line ({str(exc).splitlines()[0]})", key) from None
+        raise WorkbenchError(
+            f"{path}: not a CSV of numbers with a header line ({str(exc).splitlines()[0]})", key
+        ) from None
     if values.shape[1] != len(header):
         raise WorkbenchError(f"{path}: {len(header)} names in the header, {values.shape[1]} values a row", key)
     columns = {name: values[:, i] for i, name in enumerate(header)}

@@ -62,6 +62,8 @@ class SolverError(WorkbenchError):
     ``stage``: the key of the stage or table whose solver failed; ``status``: the solver's.
     """
 
+    partial = None  # what the solver made before it failed, where it can say (a diverged CLIK's result)
+
     def __init__(self, stage: str, status: str, hint: str = "") -> None:
         self.stage, self.status = stage, status
         super().__init__(f"solver failed ({status})" + (f"; {hint}" if hint else ""), stage)

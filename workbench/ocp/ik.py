@@ -220,12 +220,19 @@ def solve_clik(
     runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, :n]).max(axis=1) > 1e6)
     if runaway.any():
         k = int(np.argmax(runaway))
-        raise SolverError(
-            "ik",
-            "diverged",
-            f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); "
-            "is the gain beyond the stability bound?",
+        w = log[:k, log_layout(n)["w"]].ravel()
+        w = w[np.isfinite(w)]
+        near = w.size and w.min() < 1e-3 * max(w[0], 1e-12)
+        why = (
+            f"it passed a singularity (w fell to {w.min():.3g}); a damped resolver (dls) stays bounded there"
+            if near
+            else "is the gain beyond the stability bound?"
         )
+        err = SolverError(
+            "ik", "diverged", f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); {why}"
+        )
+        err.partial = _result(robot, scheme, task.until(task.t[k - 1]), log[:k], step_us, {}) if k > 1 else None
+        raise err
     return _result(robot, scheme, task, log, step_us, {})
 
 

@@ -26,7 +26,6 @@ import numpy as np
 
 from ..errors import WorkbenchError
 
-
 COORDINATES = ("x", "y", "z", "phi")
 
 
@@ -85,10 +84,13 @@ class Field:
             raise WorkbenchError("expected damping >= 0 and mass > 0", "damping")
         coords = tuple(self.coordinates)
         if len(set(coords)) != len(coords) or any(c not in COORDINATES for c in coords):
-            raise WorkbenchError(f"expected distinct coordinates from {', '.join(COORDINATES)}, got {list(coords)}", "field")
+            raise WorkbenchError(
+                f"expected distinct coordinates from {', '.join(COORDINATES)}, got {list(coords)}", "field"
+            )
         if len(coords) != self.terms[0].center.size:
             raise WorkbenchError(
-                f"the terms' centres have {self.terms[0].center.size} numbers, one per coordinate {list(coords)}", "terms"
+                f"the terms' centres have {self.terms[0].center.size} numbers, one per coordinate {list(coords)}",
+                "terms",
             )
         object.__setattr__(self, "coordinates", coords)
 
@@ -131,6 +133,30 @@ class Field:
             ca.Function("U", [x, g], [self.potential(x, g)], ["x", "goal"], ["U"]),
             ca.Function("f", [x, dx, g], [self.force(x, dx, g)], ["x", "dx", "goal"], ["f"]),
         )
+
+    def hessian(self, x: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        """The Hessian of U (m, m) at x (AD): all eigenvalues > 0 at a minimum, one < 0 at a saddle."""
+        xs = ca.SX.sym("x", self.m)
+        H, _ = ca.hessian(self.potential(xs, self._goal(goal)), xs)
+        return np.array(ca.Function("H", [xs], [H])(x))
+
+    def minimum(self, start: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        """The local minimum of U (m,) that a descent from ``start`` reaches (BFGS on the AD
+        gradient): from the goal's centre, the bottom of its well, which nearby terms shift."""
+        from scipy.optimize import minimize
+
+        xs = ca.SX.sym("x", self.m)
+        U = self.potential(xs, self._goal(goal))
+        fun = ca.Function("U", [xs], [U, ca.gradient(U, xs)])
+
+        def value_and_gradient(v: np.ndarray) -> tuple[float, np.ndarray]:
+            u, g = fun(v)
+            return float(u), np.array(g).ravel()
+
+        res = minimize(
+            value_and_gradient, np.asarray(start, dtype=float), jac=True, method="BFGS", options={"gtol": 1e-10}
+        )
+        return np.asarray(res.x)
 
     def equilibrium(self, x: np.ndarray, goal: np.ndarray | None = None, tol: float = 1e-6) -> bool:
         """True where the force of the field alone (no damping) is below ``tol`` [N]."""

@@ -160,8 +160,10 @@ def read_ik_run(t: Table, robot: Robot, field: Field, base: IKRun | None, label:
     with t.checking():
         space = TaskSpace(task)
         m = space.m
-        gains = {k: t.vector_or_scalar(k, m, getattr(b.law, k) if b else d, min=0.0, strict_min=True)
-                 for k, d in (("K_P", 2500.0), ("K_D", 100.0))}
+        gains = {
+            k: t.vector_or_scalar(k, m, getattr(b.law, k) if b else d, min=0.0, strict_min=True)
+            for k, d in (("K_P", 2500.0), ("K_D", 100.0))
+        }
         law = potential_law(field, space.components, **gains)
     resolver = read_resolver(t, name, b.resolver if b else None)
     with t.checking():
@@ -245,9 +247,7 @@ class PotentialsStage:
         out = (q0 < limits.q_min) | (q0 > limits.q_max)
         if out.any():
             j = int(np.argmax(out))
-            raise t.error(
-                "start", f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})"
-            )
+            raise t.error("start", f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})")
         return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest)
 
     def run(self, spec: PotentialsSpec, ctx: Context) -> StageResult:
@@ -260,9 +260,17 @@ class PotentialsStage:
             try:
                 results[run.label] = run.solve(robot, spec.goal, spec.q0, spec.limits)
             except SolverError as exc:
-                if i == 0:
+                if i == 0 or exc.partial is None:
                     raise
-                failed[run.label] = exc.message
+                j = exc.partial.joints
+                spike = np.any(np.abs(j.dq) > 10 * spec.limits.dq_max, axis=1)
+                k = int(np.argmax(spike)) if spike.any() else j.t.size
+                failed[run.label] = {
+                    "diverged": exc.message,
+                    "first_rate_spike_s": float(j.t[k]) if spike.any() else None,
+                    "rate_at_spike": np.abs(j.dq[k]).tolist() if spike.any() else None,
+                }
+                paths[run.label] = FieldPath.along(robot, field, j.t[:k], j.q[:k], j.dq[:k])
                 continue
             j = results[run.label].joints
             paths[run.label] = FieldPath.along(robot, field, j.t, j.q, j.dq)
@@ -273,7 +281,6 @@ class PotentialsStage:
             sim = spec.control.solve(spec.plant, Reference(main_joints, spec.goal), spec.q0)
             paths[spec.control.label] = FieldPath.along(robot, field, sim.t, sim.q, sim.dq)
         goal = goal_coordinates(spec.goal, field)
-        U, f = field.functions()
         metrics = {
             "field": describe(field),
             "goal": {"motion": spec.goal_source, "start": goal[0].tolist(), "end": goal[-1].tolist()},
@@ -283,15 +290,22 @@ class PotentialsStage:
             "main": spec.runs[0].label,
             "runs": {},
         }
-        _, xs, _ = simulate_point(field, paths[spec.runs[0].label].x[0], spec.goal.t[1] - spec.goal.t[0],
-                                  spec.goal.t.size - 1, goal=goal)
+        _, xs, _ = simulate_point(
+            field, paths[spec.runs[0].label].x[0], spec.goal.t[1] - spec.goal.t[0], spec.goal.t.size - 1, goal=goal
+        )
+        minimum = field.minimum(goal[-1], goal[-1])
+        metrics["goal"]["minimum"] = minimum.tolist()
         for label, path in paths.items():
-            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, U, f, xs)
+            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, xs, minimum)
+            metrics["runs"][label] |= failed.get(label, {})
             if label in results:
-                metrics["runs"][label] |= {"resolver": results[label].scheme.resolver.name,
-                                           "step_us": results[label].step_us}
-        for label, why in failed.items():
-            metrics["runs"][label] = {"diverged": why}
+                r = results[label]
+                over = np.maximum(r.joints.q - spec.limits.q_max, spec.limits.q_min - r.joints.q).max(axis=0)
+                metrics["runs"][label] |= {
+                    "resolver": r.scheme.resolver.name,
+                    "joint_limit_excess": np.maximum(over, 0.0).tolist(),
+                    "step_us": r.step_us,
+                }
         main = results[spec.runs[0].label]
         series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
         if sim is not None:
@@ -366,17 +380,21 @@ def position_index(field: Field) -> list[int]:
     return [k for k, c in enumerate(field.coordinates) if c != "phi"]
 
 
-def run_metrics(field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, U, f, point_mass: np.ndarray) -> dict:
+def run_metrics(
+    field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, point_mass: np.ndarray, minimum: np.ndarray
+) -> dict:
     """What the summary says of one run; fills ``path``'s U, force and distance."""
+    U, f = field.functions()
     N = path.t.size
-    Uk = np.array(U.map(N)(path.x.T, goal.T)).ravel()
-    Fk = np.array(f.map(N)(path.x.T, np.zeros_like(path.x.T), goal.T)).T
+    Uk = np.array(U.map(N)(path.x.T, goal[:N].T)).ravel()
+    Fk = np.array(f.map(N)(path.x.T, np.zeros_like(path.x.T), goal[:N].T)).T
     pos = position_index(field)
-    dist = np.linalg.norm(path.x[:, pos] - goal[:, pos], axis=1)
+    dist = np.linalg.norm(path.x[:, pos] - goal[:N, pos], axis=1)
     path.U, path.force, path.distance = Uk, Fk, dist
     speed = np.linalg.norm(path.dx, axis=1)
     at_rest = (speed < rest.speed) & (np.linalg.norm(Fk, axis=1) < rest.force)
     out: dict = {
+        "n_steps": int(N),
         "final_distance_m": float(dist[-1]),
         "min_distance_m": float(dist.min()),
         "final_position": path.x[-1].tolist(),
@@ -384,7 +402,7 @@ def run_metrics(field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, U, 
         "max_joint_rate": np.abs(path.dq).max(axis=0).tolist(),
         "max_joint_rate_norm": float(np.linalg.norm(path.dq, axis=1).max()),
         "max_speed": float(speed.max()),
-        "max_deviation_from_point_mass_m": float(np.linalg.norm(path.x[:, pos] - point_mass[:, pos], axis=1).max()),
+        "max_deviation_from_point_mass_m": float(np.linalg.norm(path.x[:, pos] - point_mass[:N, pos], axis=1).max()),
         "repulsive": [],
     }
     for i, term in enumerate(field.terms):
@@ -396,10 +414,14 @@ def run_metrics(field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, U, 
     stopped = bool(at_rest[-1])
     moving = np.flatnonzero(~at_rest)
     k_rest = int(moving[-1] + 1) if moving.size else 0
+    off = float(np.linalg.norm(path.x[-1, pos] - minimum[pos]))
+    curvature = np.linalg.eigvalsh(field.hessian(path.x[-1], goal[N - 1]))
     out["rest"] = {
         "stopped": stopped,
-        "at_goal": bool(stopped and dist[-1] < rest.goal),
-        "local_minimum": bool(stopped and dist[-1] >= rest.goal),
+        "at_goal": bool(stopped and off < rest.goal),
+        "local_minimum": bool(stopped and off >= rest.goal),
+        "distance_to_goal_minimum_m": off,
+        "hessian_eigenvalues": curvature.tolist(),  # all > 0: a minimum; one < 0: a saddle
         "point": path.x[-1].tolist() if stopped else None,
         "t_s": float(path.t[k_rest]) if stopped else None,
         "force_N": float(np.linalg.norm(Fk[-1])),

@@ -61,8 +61,15 @@ def field_map(robot: Robot, field: Field, paths: dict, goal: np.ndarray, metrics
         ax.plot(p.x[0, ix], p.x[0, iy], "o", color=line.get_color(), mfc="w")
         rest = metrics["runs"][label]["rest"]
         if rest["local_minimum"]:
-            ax.plot(rest["point"][ix], rest["point"][iy], "s", color=line.get_color(), mec="k", ms=9,
-                    label=f"{label}: local minimum")
+            ax.plot(
+                rest["point"][ix],
+                rest["point"][iy],
+                "s",
+                color=line.get_color(),
+                mec="k",
+                ms=9,
+                label=f"{label}: local minimum",
+            )
     _centres(ax, field, ix, iy)
     ax.set(xlabel=f"{names[ix]} [m]", ylabel=f"{names[iy]} [m]", xlim=(gx[0], gx[-1]), ylim=(gy[0], gy[-1]))
     ax.set_title("the field from above: goal (star), repulsive centres (X), paths from their start (o)")
@@ -85,7 +92,9 @@ def path3d(field: Field, paths: dict, goal: np.ndarray, out: Path) -> None:
         x = pad(p.x[k])
         ax.plot(x[:, 0], x[:, 1], x[:, 2], lw=1.4, label=label)
     c = pad(np.array([t.center for t in field.terms]))
-    kinds = ["gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)]
+    kinds = [
+        "gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)
+    ]
     ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=kinds, s=80, edgecolors="k", depthshade=False)
     g = pad(goal)
     if np.ptp(goal, axis=0).max() > 0:
