@@ -222,7 +222,7 @@ def solve_clik(
         k = int(np.argmax(runaway))
         w = log[:k, log_layout(n)["w"]].ravel()
         w = w[np.isfinite(w)]
-        near = w.size and w.min() < 1e-3 * max(w[0], 1e-12)
+        near = w.size and w.min() < 1e-2 * max(w[0], 1e-12)  # w below 1 % of its start
         why = (
             f"it passed a singularity (w fell to {w.min():.3g}); a damped resolver (dls) stays bounded there"
             if near

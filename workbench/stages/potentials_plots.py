@@ -79,28 +79,38 @@ def field_map(robot: Robot, field: Field, paths: dict, goal: np.ndarray, metrics
 
 
 def path3d(field: Field, paths: dict, goal: np.ndarray, out: Path) -> None:
-    """The end effector's path of each run in 3-D (on the field's first three coordinates)."""
+    """The paths in 3-D: over x, y, z for a field in space; for a field over two
+    coordinates, riding on the surface of U (the landscape the point mass rolls on)."""
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
-    m = min(field.m, 3)
-    names = list(field.coordinates[:m]) + ["-"] * (3 - m)
-    pad = lambda a: np.column_stack([a[:, :m], np.zeros((a.shape[0], 3 - m))])  # noqa: E731
-    for label, p in paths.items():
-        k = thin(p.t.size)
-        x = pad(p.x[k])
-        ax.plot(x[:, 0], x[:, 1], x[:, 2], lw=1.4, label=label)
-    c = pad(np.array([t.center for t in field.terms]))
-    kinds = [
-        "gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)
-    ]
-    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=kinds, s=80, edgecolors="k", depthshade=False)
-    g = pad(goal)
-    if np.ptp(goal, axis=0).max() > 0:
-        ax.plot(g[:, 0], g[:, 1], g[:, 2], color="gold", ls=":", lw=1.2, label="goal's motion")
-    ax.set(xlabel=f"{names[0]} [m]", ylabel=f"{names[1]} [m]", zlabel=f"{names[2]} [m]")
-    ax.set_title("end-effector paths; terms: goal gold, attractive green, repulsive red")
+    fig = plt.figure(figsize=(9, 7.5))
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)  # paths drawn over the surface
+    names = field.coordinates
+    c = np.array([t.center for t in field.terms])
+    colours = ["gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)]
+    if field.m >= 3:
+        for label, p in paths.items():
+            k = thin(p.t.size)
+            ax.plot(p.x[k, 0], p.x[k, 1], p.x[k, 2], lw=1.4, label=label)
+        ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=colours, s=80, edgecolors="k", depthshade=False)
+        if np.ptp(goal, axis=0).max() > 0:
+            ax.plot(goal[:, 0], goal[:, 1], goal[:, 2], color="gold", ls=":", lw=1.2, label="goal's motion")
+        ax.set(xlabel=f"{names[0]} [m]", ylabel=f"{names[1]} [m]", zlabel=f"{names[2]} [m]")
+        ax.set_title("end-effector paths; terms: goal gold, attractive green, repulsive red")
+    else:
+        U, _ = field.functions()
+        xs = np.concatenate([p.x for p in paths.values()] + [c])
+        lo, hi = xs.min(axis=0) - 0.1, xs.max(axis=0) + 0.1
+        X, Y = np.meshgrid(np.linspace(lo[0], hi[0], 90), np.linspace(lo[-1], hi[-1], 90))
+        pts = np.column_stack([X.ravel(), Y.ravel()])[:, : field.m]
+        Z = np.array(U.map(X.size)(pts.T, np.tile(goal[0], (X.size, 1)).T)).reshape(X.shape)
+        ax.plot_surface(X, Y, Z, cmap="RdBu_r", alpha=0.45, linewidth=0, antialiased=True, zorder=1)
+        for label, p in paths.items():
+            k = thin(p.t.size)
+            ax.plot(p.x[k, 0], p.x[k, -1], p.U[k], lw=2, label=label, zorder=5)
+        ax.view_init(elev=50, azim=-70)
+        ax.set(xlabel=f"{names[0]} [m]", ylabel=f"{names[-1]} [m]", zlabel="U [J]")
+        ax.set_title("the paths on the potential's surface (goal's well at its start)")
     ax.legend(fontsize=8)
     save(fig, out, tight=True)
 
