@@ -23,7 +23,7 @@ import numpy as np
 
 from ..control.laws import MODELS, Model, PotentialField
 from ..control.sim import INTEGRATORS, Controller, Reference
-from ..errors import SolverError, WorkbenchError
+from ..errors import SolverError
 from ..ocp.ik import IKResult, Scheme
 from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
 from ..ocp.resolvers import RESOLVERS
@@ -103,10 +103,7 @@ def read_goal(t: Table, field: Field, rate: float) -> tuple[np.ndarray, np.ndarr
         from ..csvdata import read_columns
 
         with t.checking():
-            try:
-                cols = read_columns(path, ["t", *field.coordinates], key="goal_csv")
-            except WorkbenchError as exc:
-                raise WorkbenchError(exc.expected, "goal_csv") from None
+            cols = read_columns(path, ["t", *field.coordinates], key="goal_csv")
         tc = cols["t"]
         if tc.size < 2:
             raise t.error("goal_csv", f"at least two rows in {path}", f"{tc.size}")
@@ -137,9 +134,9 @@ def read_start(t: Table, robot: Robot) -> np.ndarray:
         return robot.analytic_ik.point(start[:3], phi, elbow, key="start")
 
 
-def check_inside(t: Table, robot: Robot, field: Field, rest_pose: np.ndarray) -> None:
+def check_inside(t: Table, robot: Robot, field: Field, rest_pose: np.ndarray, goal: TaskTrajectory) -> None:
     """``inside_workspace = true``: every term's centre (the start pose on the other
-    coordinates) must lie in the robot's workspace."""
+    coordinates) and the goal's whole motion must lie in the robot's workspace."""
     if robot.analytic_ik is None:
         raise t.error("inside_workspace", f"false: {robot.name} has no closed-form workspace to check against", True)
     for i, term in enumerate(field.terms):
@@ -148,6 +145,14 @@ def check_inside(t: Table, robot: Robot, field: Field, rest_pose: np.ndarray) ->
             pose[COORDINATES.index(c)] = term.center[k]
         with t.checking():
             robot.analytic_ik.point(pose[:3], pose[3], key=f"terms[{i}].center")
+    _, inside = robot.analytic_ik.solve(goal.p, goal.phi)
+    if not inside.all():
+        k = int(np.argmin(inside))
+        raise t.error(
+            "goal_csv",
+            "a goal inside the workspace (inside_workspace = true)",
+            f"{np.round(goal.p[k], 4).tolist()} at t = {goal.t[k]:.3f} s",
+        )
 
 
 def read_ik_run(t: Table, robot: Robot, field: Field, base: IKRun | None, label: str | None) -> IKRun:
@@ -216,10 +221,10 @@ class PotentialsStage:
         q0 = read_start(t, robot)
         T0 = robot.fk(q0[None])[0]
         rest_pose = np.array([*T0[:3, 3], yaw(T0[None, :3, :3])[0]])
-        if t.boolean("inside_workspace", False):
-            check_inside(t, robot, field, rest_pose)
         with t.checking():
             goal_task = goal_trajectory(times, goal_xyz, rest_pose, coordinates)
+        if t.boolean("inside_workspace", False):
+            check_inside(t, robot, field, rest_pose, goal_task)
         main = read_ik_run(t, robot, field, None, t.string("label", None) if t.has("label") else None)
         runs = [main]
         for c in t.tables("compare", []):
@@ -247,7 +252,10 @@ class PotentialsStage:
         out = (q0 < limits.q_min) | (q0 > limits.q_max)
         if out.any():
             j = int(np.argmax(out))
-            raise t.error("start", f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})")
+            raise t.error(
+                "q0" if t.has("q0") else "start",
+                f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})",
+            )
         return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest)
 
     def run(self, spec: PotentialsSpec, ctx: Context) -> StageResult:

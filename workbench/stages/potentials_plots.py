@@ -87,7 +87,9 @@ def path3d(field: Field, paths: dict, goal: np.ndarray, out: Path) -> None:
     ax = fig.add_subplot(projection="3d", computed_zorder=False)  # paths drawn over the surface
     names = field.coordinates
     c = np.array([t.center for t in field.terms])
-    colours = ["gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)]
+    colours = [
+        "gold" if i == field.goal else ("tab:green" if t.attracts else "tab:red") for i, t in enumerate(field.terms)
+    ]
     if field.m >= 3:
         for label, p in paths.items():
             k = thin(p.t.size)
