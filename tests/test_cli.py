@@ -232,7 +232,7 @@ SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
     """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    out, summary = shipped(name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml"))
+    out, summary = shipped(name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml"))
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
@@ -283,3 +283,5 @@ def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     shipped = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.toml")}
     assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13
+    csv = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.csv")}
+    assert csv and csv <= names  # the goal series and identification data that problems name

@@ -138,3 +138,126 @@ def test_field_values_are_checked():
     with pytest.raises(WorkbenchError, match="at least one term"):
         Field(())
     assert Field((term,), goal=0).m == 3 and term.attracts and not GaussianTerm(GOAL, 1.0, 0.2).attracts
+
+
+def planar_run(scara, field: Field, resolver, start, duration: float = 4.0, rate: float = 1000.0, goal=None):
+    """The field over x, y as the IK law of the SCARA (task x, y, z, phi; z and the yaw held)
+    from rest at ``start`` (x, y) at z = 0.5; ``goal(t)`` (N, 2) moves the goal."""
+    from workbench.ocp.ik import Scheme, solve_clik
+    from workbench.ocp.potentials import goal_trajectory, potential_law
+    from workbench.tasks import TaskSpace
+
+    task = ("x", "y", "z", "phi")
+    t = np.arange(int(round(duration * rate)) + 1) / rate
+    q0 = scara.analytic_ik.point(np.array([*start, 0.5]), 0.0)
+    g = np.tile(field.goal_center, (t.size, 1)) if goal is None else goal(t)
+    reference = goal_trajectory(t, g, np.array([*start, 0.5, 0.0]), field.coordinates)
+    return solve_clik(scara, reference, Scheme(TaskSpace(task), potential_law(field, task), resolver), q0)
+
+
+def gaussian_U(terms, x: np.ndarray) -> np.ndarray:
+    """U at points x (N, m) of terms ((centre, amplitude, width), ...), written out in numpy."""
+    U = np.zeros(len(x))
+    for c, a, w in terms:
+        U += a * np.exp(-0.5 * np.sum(((x - np.asarray(c)) / np.asarray(w)) ** 2, axis=1))
+    return U
+
+
+def planar_state(scara, result):
+    """The end effector's (x, y) and its rate (N, 2), from fk and the Jacobian."""
+    T, J = scara.kinematics(result.joints.q)
+    return T[:, :2, 3], np.einsum("kij,kj->ki", J[:, :2, :], result.joints.dq)
+
+
+def test_an_undamped_kinematic_run_keeps_its_energy_to_the_integrators_order(scara):
+    """The field as the IK law (J^-1, unit mass, no damping): 1/2 |dx|^2 + U, taken from fk
+    and U written out in numpy, drifts O(dt). Measured over 4 s at dt = 1 ms: 2.4e-3 J of a
+    well 3 J deep (tolerance 0.5 % of it); at dt = 0.5 ms half of that (rate 1 +- 0.3)."""
+    from workbench.ocp.resolvers import Inverse
+
+    terms = (([0.5, 0.2], -3.0, 0.4), ([0.65, 0.15], 0.3, 0.1))
+    field = Field(tuple(GaussianTerm(*t[:1], t[1], t[2]) for t in terms), goal=0, coordinates=("x", "y"))
+    drift = []
+    for rate in (1000.0, 2000.0):
+        r = planar_run(scara, field, Inverse(), [0.65, -0.1], rate=rate)
+        x, dx = planar_state(scara, r)
+        energy = 0.5 * np.sum(dx**2, axis=1) + gaussian_U(terms, x)
+        assert np.linalg.norm(x - [0.5, 0.2], axis=1).min() < 0.05  # it swings through the goal
+        drift.append(np.abs(energy - energy[0]).max())
+    assert drift[0] < 5e-3 * 3.0
+    assert drift[1] == pytest.approx(drift[0] / 2, rel=0.3)
+
+
+def test_dls_is_bounded_where_the_jacobian_inverse_blows_up_and_equal_far_from_it(scara):
+    """A goal beyond reach pulls the arm straight (w -> 0): J^-1 needs joint rates 20 times
+    DLS's. A goal well inside leaves w above DLS's threshold: the two runs are the same."""
+    from workbench.ocp.resolvers import DLS, Inverse
+
+    dls = DLS(damping_max=0.1, w_threshold=0.03)
+    beyond = Field((GaussianTerm([1.3, 0.2], -3.0, 0.6),), goal=0, damping=2.0, coordinates=("x", "y"))
+    a, b = planar_run(scara, beyond, Inverse(), [0.5, 0.0]), planar_run(scara, beyond, dls, [0.5, 0.0])
+    assert a.w.min() < 1e-2 and b.w.min() < 1e-2  # both reach the outstretched arm
+    peak_inverse, peak_dls = np.abs(a.joints.dq).max(), np.abs(b.joints.dq).max()
+    assert peak_inverse > 20 * peak_dls and peak_dls < 50.0
+    inside = Field((GaussianTerm([0.3, 0.5], -3.0, 0.6),), goal=0, damping=2.0, coordinates=("x", "y"))
+    a, b = planar_run(scara, inside, Inverse(), [0.5, -0.3]), planar_run(scara, inside, dls, [0.5, -0.3])
+    assert a.w.min() > 0.03
+    assert np.abs(a.joints.q - b.joints.q).max() < 1e-12
+
+
+def test_a_moving_goal_is_followed_with_a_lag_that_shrinks_as_the_attraction_grows(scara):
+    """The goal circles (radius 0.15 m, 0.3 Hz); critically damped wells of growing depth
+    (stiffness |A| / sigma^2 = 11, 44, 178 N/m) follow it ever closer: the mean distance over
+    the last 3 s falls, as 1/sqrt(k) for the stiffer wells: a critically damped mass-spring
+    lags its moving anchor by about D v / k = 2 v / sqrt(k)."""
+    from workbench.ocp.resolvers import Inverse
+
+    w = 2 * np.pi * 0.3
+    circle = lambda t: np.column_stack([0.6 + 0.15 * np.cos(w * t), 0.15 * np.sin(w * t)])  # noqa: E731
+    lags = []
+    for amplitude in (-1.0, -4.0, -16.0):
+        k = abs(amplitude) / 0.3**2
+        field = Field(
+            (GaussianTerm([0.75, 0.0], amplitude, 0.3),), goal=0, damping=2 * np.sqrt(k), coordinates=("x", "y")
+        )
+        r = planar_run(scara, field, Inverse(), [0.75, 0.0], duration=6.0, goal=circle)
+        x, _ = planar_state(scara, r)
+        last = r.joints.t >= 3.0
+        lags.append(np.linalg.norm(x[last] - circle(r.joints.t[last]), axis=1).mean())
+    assert lags[0] > lags[1] > lags[2]
+    assert lags[1] / lags[2] == pytest.approx(2.0, rel=0.15)
+
+
+def test_the_control_law_moves_the_plant_as_the_kinematic_law_moves_the_joints(scara):
+    """The field through operational-space inverse dynamics on the plant (the true model)
+    makes the same end-effector motion as the kinematic run to within the two
+    integrators' difference, and the torque QP, with no bound active, equals the closed form."""
+    from workbench.control.laws import PotentialField
+    from workbench.control.plant import Plant
+    from workbench.control.sim import Controller, Reference, simulate
+    from workbench.control.torque import TorqueQP
+    from workbench.ocp.potentials import goal_trajectory
+    from workbench.ocp.resolvers import Inverse
+
+    field = Field(  # gentle enough that the QP's rate and acceleration bounds never bind
+        (GaussianTerm([0.3, 0.5], -1.5, 0.6), GaussianTerm([0.45, 0.1], 0.25, 0.1)),
+        goal=0,
+        damping=2.0,
+        coordinates=("x", "y"),
+    )
+    kin = planar_run(scara, field, Inverse(), [0.5, -0.3], duration=2.0)
+    reference = Reference(
+        kin.joints,
+        goal_trajectory(
+            kin.joints.t, np.tile([0.3, 0.5], (kin.joints.t.size, 1)), np.array([0.5, -0.3, 0.5, 0.0]), ("x", "y")
+        ),
+    )
+    law = PotentialField(field=field, task=("x", "y", "z", "phi"), K_P=400.0, K_D=40.0)
+    plant = Plant(scara)
+    log = simulate(plant, Controller(scara, law), reference, kin.joints.q[0])
+    x_kin, _ = planar_state(scara, kin)
+    assert np.abs(log.x[:, :2] - x_kin).max() < 1e-3  # measured 3.8e-4
+    assert np.linalg.norm(log.x[-1, :2] - x_kin[-1]) < 1e-3  # measured 5.1e-4
+    assert np.all(np.abs(log.dq).max(axis=0) < scara.limits.dq_max)
+    qp = simulate(plant, Controller(scara, law, TorqueQP()), reference, kin.joints.q[0])
+    assert np.abs(qp.u - log.u).max() < 1e-6

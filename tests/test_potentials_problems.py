@@ -1,0 +1,140 @@
+"""The potentials problems of report Section 9, checked from their files against numbers the
+tests work out themselves (U written out in numpy, finite differences, the shipped CSV), and
+one line for each bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS
+from workbench.cli import main
+
+
+def read_csv(path):
+    header = path.read_text().splitlines()[0].split(",")
+    return {name: col for name, col in zip(header, np.loadtxt(path, delimiter=",", skiprows=1).T, strict=True)}
+
+
+def U_of(field: dict, x: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+    """U at points x (N, m) from the summary's description of the field, in numpy; the goal
+    term centred at ``goal`` (N, m) when given."""
+    U = np.zeros(len(x))
+    for i, term in enumerate(field["terms"]):
+        c = goal if (goal is not None and i == field["goal_term"]) else np.asarray(term["center"])
+        U += term["amplitude"] * np.exp(-0.5 * np.sum(((x - c) / np.asarray(term["width"])) ** 2, axis=1))
+    return U
+
+
+def fd_gradient(field: dict, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    return np.array(
+        [(U_of(field, (x + h * e)[None]) - U_of(field, (x - h * e)[None]))[0] / (2 * h) for e in np.eye(x.size)]
+    )
+
+
+def test_the_local_minimum_is_reported_at_a_zero_of_the_gradient(shipped):
+    out, summary = shipped("potentials-local-minimum")
+    pot = summary["potentials"]
+    rest = pot["runs"]["J^-1"]["rest"]
+    assert rest["stopped"] and rest["local_minimum"] and not rest["at_goal"]
+    point = np.array(rest["point"])
+    goal = np.array(pot["field"]["terms"][pot["field"]["goal_term"]]["center"])
+    assert np.linalg.norm(point - goal) > 0.5  # far from the goal: it stopped in front of the wall
+    assert np.linalg.norm(fd_gradient(pot["field"], point)) < 1e-3  # the rest thresholds' force
+    h = 1e-4  # the Hessian by second differences of U: both curvatures > 0, a minimum
+    H = np.array(
+        [
+            [
+                (fd_gradient(pot["field"], point + h * ej)[i] - fd_gradient(pot["field"], point - h * ej)[i]) / (2 * h)
+                for ej in np.eye(2)
+            ]
+            for i in range(2)
+        ]
+    )
+    assert np.linalg.eigvalsh(H) == pytest.approx(rest["hessian_eigenvalues"], rel=1e-4)
+    assert min(rest["hessian_eigenvalues"]) > 0
+    ik = read_csv(out / "ik.csv")
+    x = np.column_stack([ik["x"], ik["y"]])
+    assert ik["U"] == pytest.approx(U_of(pot["field"], x), abs=1e-8)  # CSV precision
+    assert rest["U"] == pytest.approx(ik["U"][-1], abs=1e-8)  # CSV precision
+
+
+def test_dls_passes_the_singularity_where_the_jacobian_inverse_runs_away(shipped):
+    _, summary = shipped("potentials-dls")
+    runs = summary["potentials"]["runs"]
+    inverse, dls, qp = runs["J^-1"], runs["DLS"], runs["QP with rate limits"]
+    assert "ran away" in inverse["diverged"] and "singularity" in inverse["diverged"]
+    dq_max = np.array([3.0, 4.0, 1.0, 6.0])  # the SCARA's rate limits
+    assert np.any(np.asarray(inverse["rate_at_spike"]) > 10 * dq_max)
+    assert dls["min_w"] < 0.01 and dls["rest"]["at_goal"]  # through the singularity, to the goal
+    assert np.max(dls["max_joint_rate"]) < 10 * dq_max.max()
+    assert np.all(np.asarray(qp["max_joint_rate"]) <= dq_max * (1 + 1e-6)) and qp["rest"]["at_goal"]
+
+
+def test_the_chase_follows_the_shipped_goal_series(shipped):
+    out, summary = shipped("potentials-chase")
+    ik = read_csv(out / "ik.csv")
+    goal = read_csv(PROBLEMS / "potentials-chase-goal.csv")
+    for c in ("x", "y"):
+        assert ik[f"goal_{c}"] == pytest.approx(np.interp(ik["t"], goal["t"], goal[c]), abs=1e-8)  # CSV precision
+    x, g = np.column_stack([ik["x"], ik["y"]]), np.column_stack([ik["goal_x"], ik["goal_y"]])
+    assert ik["distance"] == pytest.approx(np.linalg.norm(x - g, axis=1), abs=1e-8)  # CSV precision
+    pot = summary["potentials"]
+    assert ik["U"] == pytest.approx(U_of(pot["field"], x, g), abs=1e-8)  # CSV precision
+    main = pot["runs"]["DLS"]
+    assert main["energy_J"]["conserved"] is False  # the moving goal does work
+    assert main["max_joint_rate"] == pytest.approx(np.abs([ik[f"dq{i}"] for i in range(1, 5)]).max(axis=1), rel=1e-8)
+    assert "diverged" in pot["runs"]["J^-1"]
+
+
+def test_a_slalom_keeps_the_qp_inside_the_files_rate_limits_and_writes_the_control_run(shipped):
+    out, summary = shipped("potentials-slalom-1")
+    runs = summary["potentials"]["runs"]
+    limits = np.array([1.5, 2.0, 1.0, 6.0])  # [potentials.limits] of the file
+    assert np.all(np.asarray(runs["QP with joint limits"]["max_joint_rate"]) <= limits * (1 + 1e-6))
+    assert np.any(np.asarray(runs["J^-1"]["max_joint_rate"]) > limits * 1.1)
+    assert runs["J^-1"]["max_joint_rate"] == pytest.approx(runs["DLS"]["max_joint_rate"], rel=1e-12)  # w > threshold
+    sim = read_csv(out / "sim.csv")
+    x = np.column_stack([sim["x"], sim["y"]])
+    assert sim["U"] == pytest.approx(U_of(summary["potentials"]["field"], x), abs=1e-8)  # CSV precision
+    for label in runs:
+        assert runs[label]["rest"]["at_goal"], label
+
+
+SLALOM = (PROBLEMS / "potentials-slalom-1.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("width = 0.13", "width = 0.0", "potentials.terms[1].width"),
+        ("width = 0.13", "width = [0.1, -0.2]", "potentials.terms[1].width[1]"),
+        ("amplitude = -4.0\nwidth = 0.8\ngoal = true", "amplitude = 4.0\nwidth = 0.8", "potentials.terms"),
+        ("amplitude = 1.2\nwidth = 0.13", "amplitude = 1.2\nwidth = 0.13\ngoal = true", "potentials.terms[1].goal"),
+        ("duration = 15.0", 'goal_csv = "missing.csv"', "potentials.goal_csv"),
+        ("duration = 15.0", 'goal_csv = "backwards.csv"', "potentials.goal_csv"),
+        ("duration = 15.0", 'goal_csv = "no-y.csv"', "potentials.goal_csv"),
+        ("duration = 15.0", 'goal_csv = "outside.csv"', "potentials.goal_csv"),
+        ("center = [0.3, -0.3]", "center = [1.3, -0.3]", "potentials.terms[1].center"),
+        ("start = [0.4, -0.69, 0.5, 0.0]", "start = [1.4, -0.69, 0.5, 0.0]", "potentials.start"),
+        ('task = ["x", "y", "z", "phi"]', 'task = ["x", "z", "phi"]', "potentials.task"),
+        ('resolver = "inverse"', 'resolver = "transpose"', "potentials.resolver"),
+        ("damping = 2.0", "damping = -2.0", "potentials.damping"),
+        ("[[potentials.terms]]", "[[potentials.terms]]\nsigma = 1", "potentials.terms[0].sigma"),
+        ('resolver = "closed_form"', 'resolver = "closed_form"\ntask = ["x", "y", "z"]', "potentials.control.task"),
+    ],
+)
+def test_bad_input_is_one_line_and_nothing_is_written(tmp_path, capsys, old, new, key):
+    assert old in SLALOM
+    (tmp_path / "backwards.csv").write_text("t,x,y\n0,0.4,0.6\n1,0.4,0.6\n0.5,0.4,0.6\n")
+    (tmp_path / "no-y.csv").write_text("t,x\n0,0.4\n1,0.4\n")
+    (tmp_path / "outside.csv").write_text("t,x,y\n0,0.4,0.6\n1,1.4,0.6\n")
+    path = tmp_path / "p.toml"
+    path.write_text(SLALOM.replace(old, new, 1))
+    rc = main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1 and f": {key}: " in lines[0], err
+    assert "Traceback" not in err and not (tmp_path / "out").exists()
