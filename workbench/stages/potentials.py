@@ -262,23 +262,15 @@ class PotentialsStage:
         robot, field = ctx.robot, spec.field
         paths: dict[str, FieldPath] = {}
         results: dict[str, IKResult] = {}
-        failed: dict[str, str] = {}
+        failed: dict[str, dict] = {}
         for i, run in enumerate(spec.runs):
             ctx.progress(f"potentials: {run.label}")
             try:
                 results[run.label] = run.solve(robot, spec.goal, spec.q0, spec.limits)
             except SolverError as exc:
-                if i == 0 or exc.partial is None:
+                if i == 0 or exc.partial is None:  # the main run must finish
                     raise
-                j = exc.partial.joints
-                spike = np.any(np.abs(j.dq) > 10 * spec.limits.dq_max, axis=1)
-                k = int(np.argmax(spike)) if spike.any() else j.t.size
-                failed[run.label] = {
-                    "diverged": exc.message,
-                    "first_rate_spike_s": float(j.t[k]) if spike.any() else None,
-                    "rate_at_spike": np.abs(j.dq[k]).tolist() if spike.any() else None,
-                }
-                paths[run.label] = FieldPath.along(robot, field, j.t[:k], j.q[:k], j.dq[:k])
+                paths[run.label], failed[run.label] = diverged(robot, field, exc, spec.limits)
                 continue
             j = results[run.label].joints
             paths[run.label] = FieldPath.along(robot, field, j.t, j.q, j.dq)
@@ -358,6 +350,20 @@ class FieldPath:
         w = np.sqrt(np.abs(np.linalg.det(J @ J.transpose(0, 2, 1))))
         x = pose[:, [COORDINATES.index(c) for c in field.coordinates]]
         return cls(t, x, np.einsum("kij,kj->ki", J, dq), dq, w)
+
+
+def diverged(robot: Robot, field: Field, exc: SolverError, limits: Limits) -> tuple[FieldPath, dict]:
+    """A comparison run that ran away: its path up to where its joint rates passed ten
+    times their limits, and what the summary says of it."""
+    j = exc.partial.joints
+    spike = np.any(np.abs(j.dq) > 10 * limits.dq_max, axis=1)
+    k = max(int(np.argmax(spike)) if spike.any() else j.t.size, 2)  # at least two samples to draw
+    info = {
+        "diverged": exc.message,
+        "first_rate_spike_s": float(j.t[k]) if spike.any() else None,
+        "rate_at_spike": np.abs(j.dq[k]).tolist() if spike.any() else None,
+    }
+    return FieldPath.along(robot, field, j.t[:k], j.q[:k], j.dq[:k]), info
 
 
 def goal_coordinates(goal: TaskTrajectory, field: Field) -> np.ndarray:
