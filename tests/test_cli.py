@@ -232,7 +232,9 @@ SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
     """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    out, summary = shipped(name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml"))
+    out, summary = shipped(
+        name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")
+    )
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0

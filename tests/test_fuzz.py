@@ -275,3 +275,69 @@ def test_random_identify_tables_are_read_or_refused_with_a_key(table, tmp_path_f
     except WorkbenchError as exc:
         assert "\n" not in str(exc) and (exc.key or "valid TOML" in str(exc)), str(exc)
         event(f"refused: {exc.key}")
+
+
+POTENTIALS = {
+    "field": mostly(st.just(["x", "y"]), st.sampled_from([["x", "y", "z"], ["x", "phi"], ["x", "x"], ["q"]])),
+    "damping": st.floats(-1.0, 5.0),
+    "mass": st.floats(-0.5, 3.0),
+    "duration": mostly(st.floats(0.05, 0.3), st.floats(-0.1, 0.05)),
+    "rate": st.sampled_from([200.0, 500.0, 0.0]),
+    "start": mostly(st.just([0.5, 0.2, 0.5]), st.lists(st.floats(-1.2, 1.2), min_size=2, max_size=5)),
+    "resolver": st.sampled_from(["inverse", "pinv", "dls", "qp", "transpose", "offline"]),
+    "task": st.sampled_from([["x", "y", "z", "phi"], ["x", "y"], ["x", "y", "z"], ["z", "phi"]]),
+    "inside_workspace": st.booleans(),
+    "goal_csv": st.sampled_from(["goal.csv", "missing.csv"]),
+    "K_P": st.floats(-10.0, 3000.0),
+}
+
+
+def term(amplitude, goal=st.booleans()):
+    """A [[potentials.terms]] table: mostly a 2-D centre in reach, ``amplitude``, a positive width."""
+    return st.fixed_dictionaries(
+        {
+            "center": mostly(
+                st.lists(st.floats(-0.9, 0.9), min_size=2, max_size=2), st.lists(st.floats(-1.5, 1.5), max_size=4)
+            ),
+            "amplitude": mostly(amplitude, st.floats(-5.0, 5.0)),
+            "width": mostly(
+                st.floats(0.05, 1.0), st.one_of(st.floats(-0.1, 0.05), st.lists(st.floats(-0.1, 1.0), max_size=4))
+            ),
+        },
+        optional={"goal": goal},
+    )
+
+
+GOAL_AND_HILLS = st.tuples(
+    term(st.floats(-5.0, -0.1), mostly(st.just(True))),
+    st.lists(term(st.floats(0.1, 3.0), mostly(st.just(False))), max_size=2),
+).map(lambda pair: [pair[0], *pair[1]])
+potentials_tables = st.fixed_dictionaries(
+    {
+        "terms": mostly(GOAL_AND_HILLS, st.lists(term(st.floats(-5.0, 5.0)), max_size=3)),
+        "field": POTENTIALS["field"],
+        "start": POTENTIALS["start"],
+        "duration": POTENTIALS["duration"],
+    },
+    optional={k: mostly(v) for k, v in POTENTIALS.items() if k not in ("field", "start", "duration")},
+)
+
+
+@settings(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(table=potentials_tables)
+def test_random_potentials_tables_run_or_fail_with_one_line(table, tmp_path_factory):
+    """A [potentials] table of random terms, keys and values (runs of at most 0.3 s): a
+    solve with ik.csv, or one line that names the file and a key."""
+    folder = tmp_path_factory.mktemp("fuzz")
+    (folder / "goal.csv").write_text("t,x,y\n0,0.5,0.3\n0.2,0.55,0.35\n")
+    terms = table.pop("terms")
+    text = '[robot]\nmodel = "scara"\n[potentials]\n' + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+    text += "".join("[[potentials.terms]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in t.items()) for t in terms)
+    path = folder / "p.toml"
+    path.write_text(text)
+    summary, refusal = solve_or_refuse(path, folder)
+    if refusal is not None:
+        assert refusal.key or "valid TOML" in str(refusal), str(refusal)
+    else:
+        event("solved")
+        assert (folder / "out" / "ik.csv").exists() and summary["potentials"]["runs"]

@@ -4,8 +4,6 @@ one line for each bad input."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
