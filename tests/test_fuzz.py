@@ -292,7 +292,7 @@ POTENTIALS = {
 }
 
 
-def term(amplitude, goal=st.booleans()):
+def term(amplitude, goal):
     """A [[potentials.terms]] table: mostly a 2-D centre in reach, ``amplitude``, a positive width."""
     return st.fixed_dictionaries(
         {
@@ -314,7 +314,7 @@ GOAL_AND_HILLS = st.tuples(
 ).map(lambda pair: [pair[0], *pair[1]])
 potentials_tables = st.fixed_dictionaries(
     {
-        "terms": mostly(GOAL_AND_HILLS, st.lists(term(st.floats(-5.0, 5.0)), max_size=3)),
+        "terms": mostly(GOAL_AND_HILLS, st.lists(term(st.floats(-5.0, 5.0), st.booleans()), max_size=3)),
         "field": POTENTIALS["field"],
         "start": POTENTIALS["start"],
         "duration": POTENTIALS["duration"],

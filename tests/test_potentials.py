@@ -23,6 +23,11 @@ def field(damping: float = 0.0, hill: bool = False) -> Field:
     return Field(tuple(terms), goal=0, damping=damping)
 
 
+def field_force(f: Field, x: np.ndarray, goal: np.ndarray) -> float:
+    """|f| [N] of the field at rest at x (no damping)."""
+    return float(np.linalg.norm(np.array(f.functions()[1](x, np.zeros(x.size), goal)).ravel()))
+
+
 def test_force_is_minus_the_finite_difference_gradient():
     U, f = field(damping=1.5).functions()
     rng = np.random.default_rng(0)
@@ -63,7 +68,7 @@ def test_a_goal_hidden_behind_a_hill_is_a_local_minimum():
     h = 1e-6
     grad = np.array([(float(U(stop + h * e, GOAL)) - float(U(stop - h * e, GOAL))) / (2 * h) for e in np.eye(3)])
     assert np.linalg.norm(grad) < 1e-5  # a zero of the gradient, by finite differences
-    assert hidden.equilibrium(stop, tol=1e-5)
+    assert field_force(hidden, stop, GOAL) < 1e-5
 
 
 def test_bad_terms_are_refused_with_their_key():
@@ -119,7 +124,7 @@ def test_mass_and_a_moved_goal_enter_the_dynamics():
     damped = Field(heavy.terms, goal=0, damping=6.0, mass=2.0)
     _, xs, _ = simulate_point(damped, START, 1e-3, 12000, goal=moved)
     assert np.linalg.norm(xs[-1] - moved) < 0.02  # near the moved goal (the hill shifts the well a little)
-    assert damped.equilibrium(xs[-1], goal=moved, tol=1e-4) and not damped.equilibrium(START, goal=moved)
+    assert field_force(damped, xs[-1], moved) < 1e-4 and field_force(damped, START, moved) > 0.1
 
 
 def test_field_values_are_checked():

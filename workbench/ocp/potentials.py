@@ -158,11 +158,6 @@ class Field:
         )
         return np.asarray(res.x)
 
-    def equilibrium(self, x: np.ndarray, goal: np.ndarray | None = None, tol: float = 1e-6) -> bool:
-        """True where the force of the field alone (no damping) is below ``tol`` [N]."""
-        _, f = self.functions()
-        return bool(np.linalg.norm(np.array(f(x, np.zeros(self.m), self._goal(goal))).ravel()) < tol)
-
 
 def simulate_point(field: Field, x0: np.ndarray, dt: float, steps: int, goal: np.ndarray | None = None):
     """The field's own dynamics for a free point mass from rest at x0, M ddx = f
