@@ -349,6 +349,69 @@ def test_urdf_robot_equals_pinocchio(path):
         assert np.max(np.abs(robot.jdot_dq(q[k], dq[k]) - np.concatenate([acc.linear, acc.angular]))) <= 1e-9
 
 
+ARMS = {  # example-robot-data URDF -> (joints kept, the default end effector, joints locked)
+    "ur_description/urdf/ur5_robot.urdf": (6, "tool0", []),
+    "panda_description/urdf/panda.urdf": (7, "panda_hand_tcp", ["panda_finger_joint1", "panda_finger_joint2"]),
+    "kinova_description/robots/kinova.urdf": (6, "j2s6s200_end_effector", []),
+    "xarm_description/urdf/xarm7.urdf": (7, "link_eef", []),
+    "z1_description/urdf/z1.urdf": (6, "gripperStator", ["jointGripper"]),
+    "talos_data/robots/talos_left_arm.urdf": (6, "wrist_left_ft_tool_link", ["gripper_left_joint"]),
+    "so_arm_description/urdf/so100.urdf": (5, "gripper", ["gripper"]),
+}
+
+
+@pytest.mark.parametrize("relative", list(ARMS), ids=[k.split("/")[-1][:-5] for k in ARMS])
+def test_real_arms_keep_the_joints_to_their_tool_and_equal_pinocchio(relative):
+    """Real arms: the joints from the base to a tool frame (fingers and mimic joints locked,
+    their bodies carried), continuous joints as unbounded revolute ones; fk, J, B, rnea and
+    the regressor against pinocchio's own reduced model, continuous joints as (cos, sin)."""
+    from tests.helpers import example_robot_urdf
+
+    path = example_robot_urdf(relative)
+    n, ee, locked = ARMS[relative]
+    robot = robots.load(path)
+    assert (robot.n, robot.info["ee_frame"], robot.info["locked_joints"]) == (n, ee, locked)
+    # the reference: pinocchio's full model with the locked joints at rest at their neutral
+    # position, whose dynamics on the kept joints are the kept rows and columns
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    fid = next(i for i, f in enumerate(model.frames) if f.name == ee and f.type == pin.FrameType.BODY)
+    kept = [j for j in range(1, model.njoints) if model.names[j] not in locked]
+    v = [model.joints[j].idx_v for j in kept]
+    unbounded = [model.joints[j].nq == 2 for j in kept]
+    assert list(np.isinf(robot.limits.q_max)) == unbounded
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q = rng.uniform(np.where(unbounded, -np.pi, robot.limits.q_min), np.where(unbounded, np.pi, robot.limits.q_max))
+        dq, ddq = rng.normal(size=n), rng.normal(size=n)
+        q_pin, dq_pin, ddq_pin = pin.neutral(model), np.zeros(model.nv), np.zeros(model.nv)
+        for k, j in enumerate(kept):
+            i = model.joints[j].idx_q
+            q_pin[i : i + 1 + unbounded[k]] = [np.cos(q[k]), np.sin(q[k])] if unbounded[k] else [q[k]]
+        dq_pin[v], ddq_pin[v] = dq, ddq
+        pin.forwardKinematics(model, data, q_pin)
+        pin.updateFramePlacements(model, data)
+        assert np.abs(robot.fk(q) - data.oMf[fid].homogeneous).max() < 1e-12
+        J = pin.computeFrameJacobian(model, data, q_pin, fid, pin.LOCAL_WORLD_ALIGNED)
+        assert np.abs(robot.jacobian(q) - J[:, v]).max() < 1e-12
+        B = pin.crba(model, data, q_pin)
+        B = np.triu(B) + np.triu(B, 1).T
+        assert np.abs(robot.mass_matrix(q) - B[np.ix_(v, v)]).max() < 1e-9
+        tau = pin.rnea(model, data, q_pin, dq_pin, ddq_pin)[v]
+        assert np.abs(robot.inverse_dynamics(q, dq, ddq) - tau).max() < 1e-9
+        assert np.abs(robot.regressor(q, dq, ddq) @ robot.pi - tau).max() < 1e-9
+
+
+def test_a_wrong_frame_name_lists_the_frames():
+    from tests.helpers import example_robot_urdf
+
+    with pytest.raises(
+        WorkbenchError, match="no frame named 'hand'; the frames are panda_link1, .*panda_hand_tcp"
+    ) as exc:
+        robots.load(example_robot_urdf("panda_description/urdf/panda.urdf"), "hand")
+    assert exc.value.key == "ee_frame"
+
+
 def test_casadi_functions_are_exposed_for_optimization(scara):
     import casadi as ca
 
@@ -364,8 +427,15 @@ def test_missing_and_invalid_urdf_give_workbench_errors(tmp_path):
     with pytest.raises(WorkbenchError, match="URDF file not found"):
         robots.load(tmp_path / "none.urdf")
     bad = tmp_path / "bad.urdf"
-    bad.write_text("<robot><link name='a'>")
+    bad.write_text("<robot>\n  <link name='a'>\n")
+    with pytest.raises(WorkbenchError, match="not valid XML at line 3, column 1") as exc:
+        robots.load(bad)
+    assert exc.value.key == "model"
+    bad.write_text("<robot name='r'><link name='a'/><joint name='j' type='revolute'><parent link='a'/></joint></robot>")
     with pytest.raises(WorkbenchError, match="not a valid URDF"):
+        robots.load(bad)
+    bad.write_text("<sdf><model/></sdf>")
+    with pytest.raises(WorkbenchError, match="its root element is <sdf>"):
         robots.load(bad)
 
 

@@ -13,6 +13,7 @@ expected. ``Table.finish()`` rejects keys that no accessor asked for.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from collections.abc import Iterator
@@ -29,8 +30,23 @@ from .expr import ExpressionError, evaluate
 _MISSING = object()
 
 
+def _toml(value: Any) -> str:
+    """A value as TOML writes it (``true``, ``"text"``, ``[1, 2]``, ``{ a = 1 }``), for messages."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }" if value else "{}"
+    return repr(value)
+
+
 def _describe(value: Any) -> str:
-    text = repr(value)
+    text = _toml(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
 

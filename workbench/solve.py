@@ -32,7 +32,8 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         raise t.error("model", "'scara' or the path of a .urdf file", model)
     if not path.is_file():
         raise t.error("model", "an existing URDF file", str(path))
-    return load(path, ee_frame)
+    with t.checking():  # the loader's errors name robot.model or robot.ee_frame
+        return load(path, ee_frame)
 
 
 def stderr_progress(message: str) -> None:

@@ -34,54 +34,139 @@ def _quiet_stderr():
         os.close(saved)
 
 
-def _joint_kind_axis(jm, name: str, path: Path) -> tuple[str, np.ndarray]:
+UNBOUNDED = {"JointModelRUBX": "X", "JointModelRUBY": "Y", "JointModelRUBZ": "Z"}
+TOOL_NAMES = ("tcp", "tool0", "tool", "eef", "ee_link", "end_effector", "endeffector", "flange")
+GRIPPER_WORDS = ("finger", "gripper", "jaw", "knuckle")
+
+
+def _joint_kind_axis(jm, name: str, path: Path) -> tuple[str, np.ndarray, bool]:
+    """(kind, axis, continuous) of a 1-DOF joint; continuous joints turn without bounds."""
     short = jm.shortname()
     if short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-        return REVOLUTE, _AXES[short[-1]]
+        return REVOLUTE, _AXES[short[-1]], False
     if short in ("JointModelPX", "JointModelPY", "JointModelPZ"):
-        return PRISMATIC, _AXES[short[-1]]
+        return PRISMATIC, _AXES[short[-1]], False
     if short == "JointModelRevoluteUnaligned":
-        return REVOLUTE, np.array(jm.extract().axis, dtype=float)
+        return REVOLUTE, np.array(jm.extract().axis, dtype=float), False
     if short == "JointModelPrismaticUnaligned":
-        return PRISMATIC, np.array(jm.extract().axis, dtype=float)
+        return PRISMATIC, np.array(jm.extract().axis, dtype=float), False
+    if short in UNBOUNDED:
+        return REVOLUTE, _AXES[UNBOUNDED[short]], True
+    if short == "JointModelRevoluteUnboundedUnaligned":
+        return REVOLUTE, np.array(jm.extract().axis, dtype=float), True
     raise WorkbenchError(
-        f"{path}: joint {name!r} is {short}; only revolute and prismatic joints are supported "
-        "(write a continuous joint as revolute with limits)"
+        f"{path}: joint {name!r} is {short}; only revolute, continuous and prismatic joints are supported", "model"
     )
 
 
+def _parse_xml(path: Path) -> dict[str, str]:
+    """Check the file is XML (saying where it is not) and return its mimic joints: {joint: master}."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        line, column = exc.position
+        raise WorkbenchError(f"{path}: not valid XML at line {line}, column {column + 1}", "model") from None
+    if root.tag != "robot":
+        raise WorkbenchError(f"{path}: not a URDF (its root element is <{root.tag}>, not <robot>)", "model")
+    return {j.get("name"): j.find("mimic").get("joint") for j in root.iter("joint") if j.find("mimic") is not None}
+
+
+def _is_gripper(name: str) -> bool:
+    return any(word in name.lower() for word in GRIPPER_WORDS)
+
+
+def end_effector_frame(model, ee_frame: str | None, path: Path):
+    """The end-effector frame: ``ee_frame``; else the first frame named like a tool
+    (TOOL_NAMES, in that order) on a joint that is not a gripper's; else the last frame on
+    such a joint; else the last frame. Frames fixed to the base cannot be it."""
+    import pinocchio as pin
+
+    moving = [f for f in model.frames if f.parentJoint > 0]
+    links = [f for f in moving if f.type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
+    frames = links or moving  # prefer links to the joints that fix them (the same placement)
+    if ee_frame is not None:
+        if not model.existFrame(ee_frame):
+            names = ", ".join(dict.fromkeys(f.name for f in links or moving))
+            raise WorkbenchError(f"{path}: no frame named {ee_frame!r}; the frames are {names}", "ee_frame")
+        frame = next((f for f in model.frames if f.name == ee_frame), None)
+        if frame.parentJoint == 0:
+            raise WorkbenchError(
+                f"{path}: frame {frame.name!r} is fixed to the base: it cannot be the end effector", "ee_frame"
+            )
+        return frame
+    if not frames:
+        raise WorkbenchError(f"{path}: no frame moves with a joint: nothing can be the end effector", "model")
+    arm = [f for f in frames if not _is_gripper(model.names[f.parentJoint])]
+    for tool in TOOL_NAMES:
+        for f in arm:
+            if tool in f.name.lower():
+                return f
+    return (arm or frames)[-1]
+
+
+def _rename_clashes(model, locked: list[int]) -> None:
+    """A locked joint named like a link (so100's "gripper") makes pinocchio's reduction
+    ambiguous: give such a joint, and its frame, a name of its own."""
+    import pinocchio as pin
+
+    links = {f.name for f in model.frames if f.type == pin.FrameType.BODY}
+    for jid in locked:
+        name = model.names[jid]
+        if name in links:
+            model.names[jid] = f"{name}__joint"
+            for k, f in enumerate(model.frames):
+                if f.name == name and f.type == pin.FrameType.JOINT:
+                    f.name = model.names[jid]
+                    model.frames[k] = f
+
+
 def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
-    """Robot from a URDF; ``ee_frame`` names the end-effector frame (default: the last one)."""
+    """Robot from a URDF: the joints from the base to the end-effector frame
+    (:func:`end_effector_frame`); joints off that path (grippers' fingers, mimic joints) are
+    locked at their neutral position, their bodies carried rigidly. Continuous joints are
+    revolute joints without position bounds."""
     import pinocchio as pin
 
     path = Path(path)
     if not path.is_file():
-        raise WorkbenchError(f"{path}: URDF file not found")
+        raise WorkbenchError(f"{path}: URDF file not found", "model")
+    mimic = _parse_xml(path)
     try:
         with _quiet_stderr():  # urdfdom prints its parse errors to fd 2
-            model = pin.buildModelFromUrdf(str(path))
+            full = pin.buildModelFromUrdf(str(path))
     except (RuntimeError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise WorkbenchError(f"{path}: not a valid URDF ({first})") from None
-    if model.nq != model.nv or model.nv == 0:
-        raise WorkbenchError(f"{path}: needs 1-DOF revolute or prismatic joints, got nq={model.nq}, nv={model.nv}")
-    joints, params = [], []
+        raise WorkbenchError(f"{path}: not a valid URDF ({first})", "model") from None
+    if full.nv == 0:
+        raise WorkbenchError(f"{path}: has no moving joint", "model")
+    frame = end_effector_frame(full, ee_frame, path)
+    support = set(full.supports[frame.parentJoint]) - {0}
+    for jid in sorted(support):
+        if full.names[jid] in mimic:
+            raise WorkbenchError(
+                f"{path}: joint {full.names[jid]!r} mimics {mimic[full.names[jid]]!r} on the way to the end effector "
+                f"{frame.name!r}: mimic joints are supported off that path only (grippers)",
+                "model",
+            )
+    locked = [jid for jid in range(1, full.njoints) if jid not in support]
+    locked_names = [full.names[j] for j in locked]
+    _rename_clashes(full, locked)
+    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    frame = model.frames[model.getFrameId(frame.name, frame.type)]
+    joints, params, bounded = [], [], []
     for jid in range(1, model.njoints):
         name = model.names[jid]
-        kind, axis = _joint_kind_axis(model.joints[jid], name, path)
+        kind, axis, continuous = _joint_kind_axis(model.joints[jid], name, path)
         joints.append(
             Joint(name, kind, int(model.parents[jid]) - 1, model.jointPlacements[jid].homogeneous.copy(), axis)
         )
         params.append(model.inertias[jid].toDynamicParameters())
+        bounded.append(not continuous)
     n = len(joints)
-    if ee_frame is None:
-        frame = model.frames[len(model.frames) - 1]
-    elif model.existFrame(ee_frame):
-        frame = model.frames[model.getFrameId(ee_frame)]
-    else:
-        raise WorkbenchError(f"{path}: no frame named {ee_frame!r}")
-    if frame.parentJoint == 0:
-        raise WorkbenchError(f"{path}: frame {frame.name!r} is fixed to the base: it cannot be the end effector")
+    idx_q = [model.joints[j].idx_q for j in range(1, model.njoints)]
+    idx_v = [model.joints[j].idx_v for j in range(1, model.njoints)]
     A = np.zeros((n, 10, 10 * n))
     for j in range(n):
         A[j, :, 10 * j : 10 * j + 10] = np.eye(10)
@@ -92,13 +177,16 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
         ee_offset=frame.placement.homogeneous.copy(),
         gravity=np.array(model.gravity.linear, dtype=float),
     )
-    dq_max = np.array(model.velocityLimit, dtype=float)
+    dq_max = np.array(model.velocityLimit, dtype=float)[idx_v]
+    inf = np.full(n, np.inf)
+    q_min = np.where(bounded, np.array(model.lowerPositionLimit, dtype=float)[idx_q], -inf)
+    q_max = np.where(bounded, np.array(model.upperPositionLimit, dtype=float)[idx_q], inf)
     limits = Limits(
-        q_min=np.array(model.lowerPositionLimit, dtype=float),
-        q_max=np.array(model.upperPositionLimit, dtype=float),
+        q_min=q_min,
+        q_max=q_max,
         dq_max=dq_max,
         ddq_max=10.0 * dq_max,  # URDF has no acceleration limits: 10 x velocity, as a default
-        tau_max=np.array(model.effortLimit, dtype=float),
+        tau_max=np.array(model.effortLimit, dtype=float)[idx_v],
     )
     return Robot(
         name=model.name or path.stem,
@@ -108,5 +196,10 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
         joint_names=tuple(j.name for j in joints),
         limits=limits,
         kr=np.ones(n),
-        info={"urdf": str(path), "ee_frame": frame.name},
+        info={
+            "urdf": str(path),
+            "ee_frame": frame.name,
+            "locked_joints": locked_names,
+            "continuous_joints": [j.name for j, b in zip(joints, bounded, strict=True) if not b],
+        },
     )
