@@ -501,10 +501,13 @@ def test_runs_read_from_tables_inherit_and_label_themselves(scara, planar3r):
     assert [r.label for r in spec.compare] == ["first_order/dls K=10.0", "mine"]
     assert np.allclose(spec.compare[0].scheme.law.K, 10.0) and spec.compare[1].scheme.null_space.k0 == 1.0
     assert spec.q0 is None and np.array_equal(spec.q0_offset, np.zeros(4))
-    with pytest.raises(
-        WorkbenchError, match=r"ik.q0: expected the initial joint vector \(3 numbers\): planar3r has no"
-    ):
-        IKStage().read(Table({"task": ["x", "y"], "resolver": "pinv"}, "p.toml", "ik"), planar3r, None)
+    # an arm without a closed form starts from the plan's first joints (its numerical IK)
+    spec = IKStage().read(Table({"task": ["x", "y"], "resolver": "pinv"}, "p.toml", "ik"), planar3r, None)
+    assert spec.q0 is None
+    with pytest.raises(WorkbenchError, match=r"ik.q0: expected a list of 3 numbers"):
+        IKStage().read(
+            Table({"task": ["x", "y"], "resolver": "pinv", "q0": [0.0, 1.0]}, "p.toml", "ik"), planar3r, None
+        )
 
 
 def test_a_start_on_a_limit_is_inside_it_and_one_past_it_is_not(scara, stairway_task):

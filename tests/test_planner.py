@@ -368,8 +368,9 @@ def test_the_plan_summary_echoes_the_file_and_checks_the_nominal_timing(solved, 
     plan = summary["plan"]
     assert set(plan) == {
         "nominal_limit_check", "duration", "n_samples", "rate_hz", "elbow", "segments", "points",
-        "via_deviation_m", "limits", "time_optimal",
+        "via_deviation_m", "limits", "time_optimal", "ik",
     }  # fmt: skip
+    assert plan["ik"] == {"kind": "closed_form", "task": ["x", "y", "z", "phi"]}
     assert plan["rate_hz"] == 1000.0 and plan["elbow"] == "up"
     assert [p["type"] for p in plan["points"]] == [p.kind for p in path.points]
     assert [p["advance_percent"] for p in plan["points"]] == pytest.approx([100 * p.advance for p in path.points])
@@ -395,20 +396,29 @@ def test_the_plan_summary_echoes_the_file_and_checks_the_nominal_timing(solved, 
     assert check["max_dq_ratio"] == pytest.approx((np.abs(dq).max(axis=0) / L.dq_max).tolist(), rel=1e-6)
 
 
-def test_a_urdf_plan_skips_the_joint_motion_and_refuses_retiming(tmp_path, planar3r):
+def test_a_urdf_plan_maps_its_joints_by_the_numerical_ik_and_retimes(tmp_path, planar3r):
+    """The planar 3R arm has no closed form: its plan's joints come from the numerical IK
+    (positions only: the points give no angle), fk of them is the planned path, their rates
+    are the finite differences of q, and TOPP-RA and Ruckig retime it (the trapezoid NLP
+    needs a closed form)."""
     from tests.helpers import PLANAR3R_URDF
-    from workbench.errors import WorkbenchError
     from workbench.solve import solve
 
     text = (PROBLEMS / "planar3r-path.toml").read_text().replace("../robots/planar3r.urdf", str(PLANAR3R_URDF))
     path = tmp_path / "p.toml"
-    path.write_text(text)
-    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
-    assert "nominal_limit_check" not in summary["plan"] and "time_optimal" not in summary["plan"]
-    assert not (tmp_path / "out" / "plan_joints.csv").exists()
     path.write_text(text.replace("time_optimal = { enabled = false }", "time_optimal = { enabled = true }"))
-    with pytest.raises(WorkbenchError, match="plan.time_optimal.enabled: expected false for planar3r"):
-        solve(path, tmp_path / "out2", progress=lambda m: None, plots=False)
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    plan = summary["plan"]
+    assert plan["ik"] == {"kind": "numerical", "task": ["x", "y"]}
+    joints = np.loadtxt(tmp_path / "out" / "plan_joints.csv", delimiter=",", skiprows=1)
+    task = np.loadtxt(tmp_path / "out" / "plan.csv", delimiter=",", skiprows=1)
+    t, q, dq = joints[:, 0], joints[:, 1:4], joints[:, 4:7]
+    assert np.abs(planar3r.fk(q)[:, :2, 3] - task[:, 1:3]).max() < 1e-8  # CSV precision
+    fd = np.gradient(q, t, axis=0)
+    assert np.abs(fd - dq)[1:-1].max() < 1e-3 * np.abs(dq).max()
+    to = plan["time_optimal"]
+    assert to["trapezoid_s"] is None and set(to["methods"]) == {"toppra", "ruckig"}
+    assert 0 < to["toppra_s"] < plan["duration"] and to["methods"]["ruckig"]["status"] == "ok"
 
 
 @pytest.mark.parametrize(

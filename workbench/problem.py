@@ -57,6 +57,8 @@ class Table:
         self.data, self.file, self.prefix = data, str(file), prefix
         self.sources = sources or {}  # key -> file it came from (inclusion)
         self.used: set[str] = set()
+        self.asked: set[str] = set()  # names looked up, read or not
+        self.children: list[Table] = []
 
     def key(self, name: str) -> str:
         return f"{self.prefix}.{name}" if self.prefix else name
@@ -66,10 +68,12 @@ class Table:
         return ProblemError(file, self.key(name), expected, None if got is _MISSING else _describe(got))
 
     def has(self, name: str) -> bool:
+        self.asked.add(name)
         return name in self.data
 
     def _get(self, name: str, default: Any) -> Any:
         self.used.add(name)
+        self.asked.add(name)
         if name in self.data:
             return self.data[name]
         if default is _MISSING:
@@ -202,13 +206,35 @@ class Table:
         value = self._get(name, default)
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(name, "an array of tables ([[...]])", value)
-        return [Table(v, self.sources.get(name, self.file), self.key(f"{name}[{i}]")) for i, v in enumerate(value)]
+        tables = [Table(v, self.sources.get(name, self.file), self.key(f"{name}[{i}]")) for i, v in enumerate(value)]
+        self.children.extend(tables)
+        return tables
 
     def table(self, name: str, default: Any = _MISSING) -> Table:
         value = self._get(name, {} if default is _MISSING else default)
         if not isinstance(value, dict):
             raise self.error(name, "a table", value)
-        return Table(value, self.sources.get(name, self.file), self.key(name))
+        child = Table(value, self.sources.get(name, self.file), self.key(name))
+        self.children.append(child)
+        return child
+
+    def misspelled(self) -> ProblemError | None:
+        """The first key, here or in a table read from here, that nothing asked for and
+        that looks like a name that was asked for (``resolvr`` for ``resolver``): an error
+        raised while reading is reported as that typo instead, its likely cause."""
+        import difflib
+
+        for name in self.data:
+            if name in self.asked or isinstance(self.data[name], dict):
+                continue
+            close = difflib.get_close_matches(name, sorted(self.asked), n=1, cutoff=0.75)
+            if close:
+                return self.error(name, f"a known key (did you mean {close[0]!r}?)", name)
+        for child in self.children:
+            found = child.misspelled()
+            if found is not None:
+                return found
+        return None
 
     def located(self, exc: WorkbenchError) -> WorkbenchError:
         """``exc`` (raised by library code with a key relative to this table) with this

@@ -81,7 +81,13 @@ def solve(
                     raise ProblemError(
                         str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
                     )
-            specs[stage_name] = stage.read(table, robot, problem)
+            try:
+                specs[stage_name] = stage.read(table, robot, problem)
+            except WorkbenchError:
+                typo = table.misspelled()  # a misspelled key is the likelier cause: say that
+                if typo is not None:
+                    raise typo from None
+                raise
         if not specs:
             raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
         results: dict[str, StageResult] = {}

@@ -1,5 +1,5 @@
-"""The joint motion of a planned task trajectory by the robot's closed-form IK, and the
-checks that a joint path can meet its limits at all."""
+"""The joint motion of a planned task trajectory by the robot's IK (the closed form where
+it has one, else the numerical one), and the checks that a joint path can meet its limits."""
 
 from __future__ import annotations
 
@@ -12,21 +12,21 @@ from ..trajectory import JointTrajectory, TaskTrajectory
 from .planner import Path
 
 
-def closed_form_ik(robot: Robot):
-    """The robot's closed-form IK, or a WorkbenchError saying that it has none."""
-    if robot.analytic_ik is None:
-        raise WorkbenchError(f"{robot.name} has no closed-form inverse kinematics", "robot")
-    return robot.analytic_ik
-
-
 def task_to_joints(
-    robot: Robot, path: Path, task: TaskTrajectory, elbow: int, limits: Limits, singular_ok: bool = False
+    robot: Robot,
+    path: Path,
+    task: TaskTrajectory,
+    elbow: int,
+    limits: Limits,
+    singular_ok: bool = False,
+    ik=None,
 ) -> JointTrajectory:
     """Closed-form IK of every sample, joint rates through the task Jacobian; raises naming the
     time and segment where the trajectory leaves the workspace or a joint range (or passes a
-    singularity, unless ``singular_ok``: rates there are then NaN)."""
-    ik = closed_form_ik(robot)
-    q, ok = ik.solve(task.p, task.phi, elbow)
+    singularity, unless ``singular_ok``: rates there are then NaN). ``ik``: default the
+    robot's (a numerical IK seeded elsewhere picks another branch)."""
+    ik = ik or robot.ik
+    q, ok = ik.solve(task.p, task.phi, elbow, R=task.R)
     where = lambda i: f"t = {task.t[i]:.3f} s (segment {path.segment_at(task.t[i]) + 1})"  # noqa: E731
     if not ok.all():
         i = int(np.argmin(ok))
@@ -44,17 +44,19 @@ def task_to_joints(
             )
     space = TaskSpace(ik.task)
     J = space.jacobian(robot.jacobian(q))
-    det = np.linalg.det(J)
-    if not singular_ok and np.min(np.abs(det)) < 1e-9:
-        i = int(np.argmin(np.abs(det)))
+    w = np.sqrt(np.abs(np.linalg.det(J @ np.swapaxes(J, 1, 2))))  # |det J| for a square task
+    if not singular_ok and np.min(w) < 1e-9:
+        i = int(np.argmin(w))
         raise WorkbenchError(f"the trajectory passes a kinematic singularity at {where(i)}", "plan")
-    singular = np.abs(det) < 1e-12
-    J[singular] = np.eye(robot.n)  # a stand-in: the rates of singular samples are set to NaN
+    singular = w < 1e-12
+    J[singular] = np.eye(space.m, robot.n)  # a stand-in: the rates of singular samples are set to NaN
+    # the least-norm rates of a redundant arm (the numerical IK's Newton steps are least-norm too)
+    J_inv = np.linalg.inv(J) if space.m == robot.n else np.linalg.pinv(J)
     dx, ddx = task.rates(space.components)
-    dq = np.linalg.solve(J, dx[:, :, None])[:, :, 0]
+    dq = np.einsum("kij,kj->ki", J_inv, dx)
     dq[singular] = np.nan
     Jdot_dq = space.jacobian(robot.jdot_dq(q, np.nan_to_num(dq))[:, :, None])[:, :, 0]
-    ddq = np.linalg.solve(J, (ddx - Jdot_dq)[:, :, None])[:, :, 0]
+    ddq = np.einsum("kij,kj->ki", J_inv, ddx - Jdot_dq)
     ddq[singular] = np.nan
     return JointTrajectory(t=task.t, q=q, dq=dq, ddq=ddq)
 

@@ -49,6 +49,11 @@ class PathPoint:
     axis: np.ndarray = field(default_factory=lambda: Z.copy())
 
     @property
+    def R(self) -> np.ndarray:
+        """The orientation (3, 3): ``angle`` about ``axis`` (Rodrigues)."""
+        return rotation(self.axis, self.angle)
+
+    @property
     def yaw(self) -> float:
         """The rotation about +z0 [rad] (exact when the axis is +-z0, the SCARA's case)."""
         return self.angle * float(self.axis @ Z) / float(np.linalg.norm(self.axis))
@@ -106,7 +111,7 @@ class Segment:
         return out
 
 
-def _rotation(axis: np.ndarray, angle):
+def rotation(axis: np.ndarray, angle):
     """Rodrigues' formula, numeric or symbolic angle."""
     k = axis / np.linalg.norm(axis)
     K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
@@ -149,13 +154,13 @@ class Path:
         base = self.points[near[0]]
         p = ca.DM(base.p)
         phi = base.yaw
-        R = ca.DM(_rotation(base.axis, base.angle))
+        R = ca.DM(rotation(base.axis, base.angle))
         for j, (start, D, pa, pd) in zip(near, windows, strict=True):
             seg = self.segments[j]
             sigma = trapezoid(t - start, D, pa, pd)
             p = p + seg.geometry.position(sigma) - ca.DM(self.points[j].p)
             phi = phi + sigma * seg.rot_angle * float(seg.rot_axis @ Z)
-            R = R @ _rotation(seg.rot_axis, sigma * seg.rot_angle)
+            R = R @ rotation(seg.rot_axis, sigma * seg.rot_angle)
         return p, phi, R
 
     def active(self, k: int) -> list[int]:
@@ -299,8 +304,8 @@ def build_path(points: list[PathPoint], specs: list[SegmentSpec]) -> Path:
         if planar:
             axis, angle = Z.copy(), points[k + 1].yaw - points[k].yaw
         else:
-            R0 = _rotation(points[k].axis, points[k].angle)
-            R1 = _rotation(points[k + 1].axis, points[k + 1].angle)
+            R0 = rotation(points[k].axis, points[k].angle)
+            R1 = rotation(points[k + 1].axis, points[k + 1].angle)
             axis, angle = _angle_axis(R0.T @ R1)
         segments.append(
             Segment(

@@ -30,7 +30,7 @@ from ..errors import SolverError
 from ..robots import Limits, Robot
 from ..tasks import TaskSpace
 from ..trajectory import JointTrajectory
-from .joints import closed_form_ik, task_to_joints
+from .joints import task_to_joints
 from .planner import Path
 from .timing import trapezoid
 
@@ -379,39 +379,47 @@ def retime_all(
     rate: float,
     options: TimeOptimal,
     progress: Callable[[str], None] = lambda message: None,
+    ik=None,
 ) -> dict[str, Retiming]:
     """The trapezoid NLP, TOPP-RA and Ruckig on the same path, each resampled at ``rate``;
-    ``joints`` is the plan's joint trajectory (TOPP-RA's path, Ruckig's via velocities)."""
-    ik = closed_form_ik(robot)
+    ``joints`` is the plan's joint trajectory (TOPP-RA's path, Ruckig's via velocities).
+    The trapezoid NLP maps the path to the joints inside the NLP, by a closed-form IK of a
+    planar path: robots without one get TOPP-RA and Ruckig only. ``ik``: the IK of the
+    plan's joints (default the robot's)."""
+    ik = ik or robot.ik
+    out: dict[str, Retiming] = {}
+    if robot.analytic_ik is not None:
 
-    def sample(p: Path, T, pa, pd) -> JointTrajectory:
-        retimed = p.retimed(T, pa, pd)
-        return task_to_joints(robot, retimed, retimed.sample(rate), elbow, limits)
+        def sample(p: Path, T, pa, pd) -> JointTrajectory:
+            retimed = p.retimed(T, pa, pd)
+            return task_to_joints(robot, retimed, retimed.sample(rate), elbow, limits)
 
-    progress("plan: time-optimal trapezoids (CasADi NLP, IPOPT)")
-    trap = time_optimal_trapezoids(
-        robot,
-        path,
-        lambda p, phi: ik.expression(p, phi, elbow),
-        limits,
-        samples_per_phase=options.samples_per_phase,
-        optimize_phases=options.optimize_phases,
-        margin=options.margin,
-        sample=sample,
-        ipopt={"max_iter": options.max_iter},
-    )
-    progress(f"plan: trapezoids {trap.duration:.3f} s; TOPP-RA on the same path")
+        progress("plan: time-optimal trapezoids (CasADi NLP, IPOPT)")
+        out["trapezoid"] = time_optimal_trapezoids(
+            robot,
+            path,
+            lambda p, phi: ik.expression(p, phi, elbow),
+            limits,
+            samples_per_phase=options.samples_per_phase,
+            optimize_phases=options.optimize_phases,
+            margin=options.margin,
+            sample=sample,
+            ipopt={"max_iter": options.max_iter},
+        )
+        progress(f"plan: trapezoids {out['trapezoid'].duration:.3f} s")
+    progress("plan: TOPP-RA on the path")
     stops = [p.t for p in path.points if p.kind == "path"]
-    tp = toppra_retime(robot, joints, stops, limits, rate)
-    progress(f"plan: TOPP-RA {tp.duration:.3f} s; Ruckig through the points")
+    out["toppra"] = toppra_retime(robot, joints, stops, limits, rate)
+    progress(f"plan: TOPP-RA {out['toppra'].duration:.3f} s; Ruckig through the points")
     P = np.array([p.p for p in path.points])
     yaws = np.array([p.yaw for p in path.points])
-    waypoints, _ = ik.solve(P, yaws, elbow)  # theta1 unwrapped along the points
+    R = np.array([p.R for p in path.points])
+    waypoints, _ = ik.solve(P, yaws, elbow, R=R)  # theta1 unwrapped along the points
     vel = np.zeros_like(waypoints)
     for i, p in enumerate(path.points):
         if p.kind == "via":
             k = int(np.argmin(np.abs(joints.t - p.t)))
             vel[i] = np.clip(joints.dq[k], -0.99 * limits.dq_max, 0.99 * limits.dq_max)
     jerk_max = options.jerk_max if options.jerk_max is not None else 10.0 * limits.ddq_max
-    rk = ruckig_retime(robot, waypoints, vel, limits, jerk_max, rate)
-    return {"trapezoid": trap, "toppra": tp, "ruckig": rk}
+    out["ruckig"] = ruckig_retime(robot, waypoints, vel, limits, jerk_max, rate)
+    return out

@@ -101,6 +101,16 @@ class Robot:
         return replace(self, pi=pi)
 
     @cached_property
+    def ik(self):
+        """The closed-form IK where the robot has one, else a numerical one on the task its
+        joints can hold (:class:`~workbench.ocp.numerical_ik.NumericalIK`): same interface."""
+        if self.analytic_ik is not None:
+            return self.analytic_ik
+        from ..ocp.numerical_ik import NumericalIK
+
+        return NumericalIK(self)
+
+    @cached_property
     def fn(self) -> Functions:
         """Build the CasADi Functions once (SX), with ``pi`` as numbers so zeros fold away."""
         n, p = self.n, self.pi.size

@@ -233,8 +233,9 @@ class ScaraIK:
         z = P[..., 2]
         return (np.abs(c2) <= 1 + self.tol) & (z >= self.z_min - self.tol) & (z <= self.z_max + self.tol)
 
-    def solve(self, P: np.ndarray, phi: np.ndarray, elbow: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """q (N, 4) of N samples P (N, 3), phi (N,) and a mask (N,) of the reachable ones."""
+    def solve(self, P: np.ndarray, phi: np.ndarray, elbow: int = 1, R=None) -> tuple[np.ndarray, np.ndarray]:
+        """q (N, 4) of N samples P (N, 3), phi (N,) and a mask (N,) of the reachable ones
+        (``R``, the numerical IK's orientations, is not needed: the SCARA turns about z0)."""
         P = np.asarray(P, dtype=float)
         q, c2 = self._function(elbow)(P, np.asarray(phi, dtype=float), batch=True)
         q = np.array(q)
@@ -243,7 +244,7 @@ class ScaraIK:
         q[:, 0] = th1
         return q, self.reachable(P, c2[:, 0] if c2.ndim == 2 else c2)
 
-    def point(self, p: np.ndarray, phi: float = 0.0, elbow: int = 1, key: str | None = None) -> np.ndarray:
+    def point(self, p: np.ndarray, phi: float = 0.0, elbow: int = 1, key: str | None = None, R=None) -> np.ndarray:
         """q (4,) of one point; raises UnreachableError (with ``key``) outside the workspace."""
         p = np.asarray(p, dtype=float)
         q, c2 = self._function(elbow)(p, np.array([float(phi)]), batch=False)

@@ -129,9 +129,7 @@ class IKStage:
             if run.label in {main.label, *(r.label for r in compare)}:
                 raise c.error("label", f"a label that no other run has (two runs called {run.label!r})")
             compare.append(run)
-        q0 = t.vector("q0", robot.n) if t.has("q0") else None
-        if q0 is None and robot.analytic_ik is None:
-            raise t.error("q0", f"the initial joint vector ({robot.n} numbers): {robot.name} has no closed-form IK")
+        q0 = t.vector("q0", robot.n) if t.has("q0") else None  # default: the plan's first joint vector
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         limits = read_limits(t, robot)
         t.finish()
@@ -143,8 +141,8 @@ class IKStage:
         task = plan.task
         if spec.q0 is not None:
             q0 = spec.q0 + spec.q0_offset
-        else:
-            q0 = robot.analytic_ik.point(task.p[0], task.phi[0], plan.elbow, key="ik.q0") + spec.q0_offset
+        else:  # the closed-form or numerical IK of the first sample
+            q0 = plan.joints.q[0] + spec.q0_offset
         check_start(robot, spec, q0, task)
         runs: dict[str, IKResult] = {}
         for run in (spec.main, *spec.compare):

@@ -42,6 +42,17 @@ def _metrics(m: Manipulability) -> dict:
     }
 
 
+def position_ik(robot: Robot):
+    """A numerical IK of positions only (a point names no orientation), the yaw too for a
+    planar arm."""
+    from ..ocp.numerical_ik import NumericalIK, default_task
+    from ..tasks import TaskSpace
+
+    task = default_task(robot)
+    keep = tuple(c for c in task.components if c in ("x", "y", "z", "phi"))
+    return NumericalIK(robot, TaskSpace(keep))
+
+
 class ManipulabilityStage:
     name = "manipulability"
     needs: tuple[str, ...] = ()
@@ -57,11 +68,10 @@ class ManipulabilityStage:
             P = t.matrix("positions", 3)
             yaw = t.number("yaw", 0.0)
             elbow = t.string("elbow", "up", choices=("up", "down"))
-            if robot.analytic_ik is None:
-                raise t.error("positions", f"joint 'configurations' ({robot.name} has no closed-form IK)")
             up = 1 if elbow == "up" else -1
+            ik = robot.ik if robot.analytic_ik is not None else position_ik(robot)
             with t.checking():
-                Q = np.array([robot.analytic_ik.point(p, yaw, up, key=f"positions[{i}]") for i, p in enumerate(P)])
+                Q = np.array([ik.point(p, yaw, up, key=f"positions[{i}]") for i, p in enumerate(P)])
         tasks = t.strings("tasks", list(DEFAULT_TASKS), choices=TASKS)
         scale = t.table("scale")
         spec = ManipulabilitySpec(

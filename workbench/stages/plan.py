@@ -26,16 +26,17 @@ class PlanSpec:
     elbow: int
     limits: Limits
     time_optimal: TimeOptimal
+    ik: object  # the closed-form IK, or a numerical one seeded at q0
 
 
 @dataclass(frozen=True)
 class Plan:
-    """What later stages use: the path, the task trajectory, its joint trajectory (robots with
-    a closed-form IK) and the elbow."""
+    """What later stages use: the path, the task trajectory, its joint trajectory (by the
+    closed-form or the numerical IK) and the elbow."""
 
     path: Path
     task: TaskTrajectory
-    joints: JointTrajectory | None
+    joints: JointTrajectory
     elbow: int
 
 
@@ -97,6 +98,9 @@ class PlanStage:
         rate = t.number("rate", 1000.0, min=1.0, max=1e5)
         elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
         points, specs = read_points(t), read_segments(t)
+        if t.has("q0") and robot.analytic_ik is not None:
+            raise t.error("q0", f"no q0 for {robot.name}: its closed-form IK takes the branch from elbow")
+        q_seed = t.vector("q0", robot.n) if t.has("q0") else None  # the numerical IK's branch
         limits = read_limits(t, robot)
         to = t.table("time_optimal")
         time_optimal = TimeOptimal(
@@ -109,13 +113,6 @@ class PlanStage:
         )
         to.finish()
         t.finish()
-        if robot.analytic_ik is None and time_optimal.enabled:
-            raise to.error(
-                "enabled",
-                f"false for {robot.name} (the retimings map the path to the joints by a closed-form IK, "
-                "which only the SCARA has)",
-                True,
-            )
         with t.checking():
             path = build_path(points, specs)
         if path.duration * rate > MAX_SAMPLES:
@@ -126,23 +123,31 @@ class PlanStage:
                 f"at least 2 samples over the {path.duration:g} s path (a rate of {2 / path.duration:.4g} Hz or more)",
                 rate,
             )
-        if robot.analytic_ik is not None:
-            for i, pt in enumerate(points):
-                with t.checking():
-                    robot.analytic_ik.point(pt.p, pt.yaw, elbow, key=f"points[{i}] (point {i + 1})")
-        return PlanSpec(path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal)
+        ik = robot.ik
+        oriented = any(pt.has("angle") for pt in t.tables("points"))
+        if robot.analytic_ik is None and (q_seed is not None or not oriented):
+            from ..ocp.numerical_ik import NumericalIK, default_task
+            from ..tasks import TaskSpace
+
+            task = default_task(robot)  # points without an angle ask for positions only
+            task = task if oriented else TaskSpace(tuple(c for c in task.components if c in "xyz"))
+            ik = NumericalIK(robot, task, q_seed=q_seed)
+        for i, pt in enumerate(points):  # every point in reach (a numerical IK for URDF arms)
+            with t.checking():
+                ik.point(pt.p, pt.yaw, elbow, key=f"points[{i}] (point {i + 1})", R=pt.R)
+        return PlanSpec(path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, ik=ik)
 
     def run(self, spec: PlanSpec, ctx: Context) -> StageResult:
         robot, path = ctx.robot, spec.path
         task = path.sample(spec.rate)
-        joints = None
         metrics = {}
-        if robot.analytic_ik is not None:  # the joint motion of the plan, by the closed-form IK
-            joints = task_to_joints(
-                robot, path, task, spec.elbow, spec.limits, singular_ok=not spec.time_optimal.enabled
-            )
-            static_check(robot, path, joints, spec.limits)
-            metrics["nominal_limit_check"] = check_limits(robot, joints, spec.limits).as_dict()
+        ctx.progress(f"plan: the joint motion by the {'closed-form' if robot.analytic_ik else 'numerical'} IK")
+        joints = task_to_joints(
+            robot, path, task, spec.elbow, spec.limits, singular_ok=not spec.time_optimal.enabled, ik=spec.ik
+        )
+        static_check(robot, path, joints, spec.limits)
+        metrics["nominal_limit_check"] = check_limits(robot, joints, spec.limits).as_dict()
+        metrics["ik"] = {"kind": "closed_form" if robot.analytic_ik else "numerical", "task": list(spec.ik.task)}
         metrics |= {
             "duration": path.duration,
             "n_samples": int(task.t.size),
@@ -169,14 +174,14 @@ class PlanStage:
         retimings: dict[str, Retiming] = {}
         if spec.time_optimal.enabled:
             retimings = retime_all(
-                robot, path, joints, spec.limits, spec.elbow, spec.rate, spec.time_optimal, ctx.progress
+                robot, path, joints, spec.limits, spec.elbow, spec.rate, spec.time_optimal, ctx.progress, spec.ik
             )
-            tr, tp, rk = retimings["trapezoid"], retimings["toppra"], retimings["ruckig"]
+            tr, tp, rk = retimings.get("trapezoid"), retimings["toppra"], retimings["ruckig"]
             metrics["time_optimal"] = {
-                "trapezoid_s": tr.duration,
+                "trapezoid_s": tr.duration if tr else None,  # the NLP needs a closed-form IK
                 "toppra_s": tp.duration,
                 "ruckig_s": rk.duration,
-                "ratio": tr.duration / tp.duration,
+                "ratio": tr.duration / tp.duration if tr else None,
                 "methods": {
                     name: {
                         "duration_s": r.duration,
@@ -190,10 +195,9 @@ class PlanStage:
             }
         data = np.column_stack([task.t, task.p, task.phi, task.dp, task.dphi, task.ddp, task.ddphi])
         series = {"plan.csv": Series(PLAN_COLUMNS, data)}
-        if joints is not None:
-            series["plan_joints.csv"] = Series(
-                ("t", *joint_columns(robot.n)), np.column_stack([joints.t, joints.q, joints.dq, joints.ddq])
-            )
+        series["plan_joints.csv"] = Series(
+            ("t", *joint_columns(robot.n)), np.column_stack([joints.t, joints.q, joints.dq, joints.ddq])
+        )
         from . import plan_plots as pp
 
         plots = {
