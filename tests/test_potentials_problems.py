@@ -136,3 +136,116 @@ def test_bad_input_is_one_line_and_nothing_is_written(tmp_path, capsys, old, new
     lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
     assert rc == 2 and len(lines) == 1 and f": {key}: " in lines[0], err
     assert "Traceback" not in err and not (tmp_path / "out").exists()
+
+
+def grad_U(field: dict, x: np.ndarray) -> np.ndarray:
+    """The gradient of U (m,) at x, written out: d/dx A exp(-|z|^2/2) = -A exp(...) (x - c) / sigma^2."""
+    g = np.zeros_like(x)
+    for term in field["terms"]:
+        c, w = np.asarray(term["center"]), np.asarray(term["width"])
+        g += -term["amplitude"] * np.exp(-0.5 * np.sum(((x - c) / w) ** 2)) * (x - c) / w**2
+    return g
+
+
+def test_every_number_of_a_run_in_the_summary_is_recomputed_from_ik_csv(shipped, scara):
+    """The summary's run against ik.csv and U written out in numpy: the keys exactly, and each
+    value (w = a1 a2 |sin theta2| of the SCARA's x, y rows; the free point mass by a numpy
+    semi-implicit Euler; the rest by its thresholds; the goal's minimum by scipy)."""
+    from scipy.optimize import minimize
+
+    out, summary = shipped("potentials-local-minimum")
+    pot = summary["potentials"]
+    field, run = pot["field"], pot["runs"]["J^-1"]
+    assert set(run) == {
+        "n_steps", "final_distance_m", "min_distance_m", "final_position", "min_w", "max_joint_rate",
+        "max_joint_rate_norm", "max_speed", "max_deviation_from_point_mass_m", "repulsive", "rest", "energy_J",
+        "resolver", "joint_limit_excess", "step_us",
+    }  # fmt: skip
+    ik = read_csv(out / "ik.csv")
+    t = ik["t"]
+    q = np.column_stack([ik[f"q{i}"] for i in range(1, 5)])
+    dq = np.column_stack([ik[f"dq{i}"] for i in range(1, 5)])
+    x = np.column_stack([ik["x"], ik["y"]])
+    goal = np.array(field["terms"][field["goal_term"]]["center"])
+    dx = np.einsum("kij,kj->ki", scara.jacobian(q)[:, :2, :], dq)
+    speed = np.linalg.norm(dx, axis=1)
+    d = np.linalg.norm(x - goal, axis=1)
+    tol = 1e-8  # CSV precision
+    assert run["n_steps"] == t.size and run["resolver"] == "inverse" and run["step_us"] > 0
+    assert run["final_distance_m"] == pytest.approx(d[-1], abs=tol) and run["min_distance_m"] == pytest.approx(
+        d.min(), abs=tol
+    )
+    assert run["final_position"] == pytest.approx(x[-1], abs=tol)
+    assert run["min_w"] == pytest.approx((0.25 * np.abs(np.sin(q[:, 1]))).min(), abs=tol)
+    assert run["max_joint_rate"] == pytest.approx(np.abs(dq).max(axis=0), abs=tol)
+    assert run["max_joint_rate_norm"] == pytest.approx(np.linalg.norm(dq, axis=1).max(), abs=tol)
+    assert run["max_speed"] == pytest.approx(speed.max(), abs=1e-7)
+    assert run["joint_limit_excess"] == [0.0] * 4
+    # the free point mass of the same field, from rest at the start (semi-implicit Euler, dt = 1 ms)
+    dt, v, p = t[1] - t[0], np.zeros(2), x[0].copy()
+    free = [p.copy()]
+    for _ in range(t.size - 1):
+        v = v + dt * (-grad_U(field, p) - field["damping"] * v) / field["mass"]
+        p = p + dt * v
+        free.append(p.copy())
+    assert run["max_deviation_from_point_mass_m"] == pytest.approx(
+        np.linalg.norm(x - np.array(free), axis=1).max(), abs=1e-6
+    )
+    for rep in run["repulsive"]:
+        dist = np.linalg.norm(x - np.array(field["terms"][rep["term"]]["center"]), axis=1)
+        assert rep["min_distance_m"] == pytest.approx(dist.min(), abs=tol) and rep["t_s"] == pytest.approx(
+            t[np.argmin(dist)]
+        )
+    assert [r["term"] for r in run["repulsive"]] == [1, 2, 3]
+    force = np.linalg.norm([grad_U(field, xk) for xk in x], axis=1)
+    resting = (speed < 1e-3) & (force < 1e-3)  # the default rest thresholds
+    rest = run["rest"]
+    first = int(np.flatnonzero(~resting)[-1] + 1)
+    assert rest["stopped"] and rest["t_s"] == pytest.approx(t[first], abs=2e-3)  # CSV-rounded speeds may cross a sample
+    assert not resting[first - 5] and resting[first + 5 :].all()
+    bottom = minimize(lambda z: U_of(field, z[None])[0], goal, jac=lambda z: grad_U(field, z), method="BFGS").x
+    assert pot["goal"]["minimum"] == pytest.approx(bottom, abs=1e-5)
+    assert rest["distance_to_goal_minimum_m"] == pytest.approx(np.linalg.norm(x[-1] - bottom), abs=1e-5)
+    assert rest["point"] == pytest.approx(x[-1], abs=tol) and rest["U"] == pytest.approx(ik["U"][-1], abs=tol)
+    assert rest["force_N"] == pytest.approx(force[-1], abs=1e-7) and rest["speed"] == pytest.approx(speed[-1], abs=1e-7)
+    energy = 0.5 * field["mass"] * speed**2 + ik["U"]
+    assert run["energy_J"] == pytest.approx({"start": energy[0], "end": energy[-1]}, abs=1e-7)
+    assert pot["duration_s"] == t[-1] and pot["rate_hz"] == pytest.approx(1000.0) and pot["main"] == "J^-1"
+    assert pot["goal"]["motion"] == "fixed" and pot["goal"]["start"] == pot["goal"]["end"] == goal.tolist()
+    assert pot["q0"] == pytest.approx(q[0], abs=tol)
+    assert [term["kind"] for term in field["terms"]] == ["goal", "repulsive", "repulsive", "repulsive"]
+    assert field["coordinates"] == ["x", "y"] and field["damping"] == 3.0 and field["mass"] == 1.0
+
+
+PLANAR3R_FIELD = """
+[robot]
+model = "{urdf}"
+[potentials]
+field = ["x", "y"]
+damping = 3.0
+duration = 8.0
+start = [0.8, -0.3, 0.0]
+inside_workspace = true
+task = ["x", "y"]
+[[potentials.terms]]
+center = {goal}
+amplitude = -2.0
+width = 0.6
+"""
+
+
+def test_a_urdf_arm_starts_by_its_numerical_ik_and_checks_its_workspace(tmp_path, planar3r):
+    """The planar 3R arm (no closed form) starts where its numerical IK puts the start, follows
+    the field to the goal, and a goal beyond its 1.2 m reach is refused before anything runs."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.solve import solve
+
+    path = tmp_path / "p.toml"
+    path.write_text(PLANAR3R_FIELD.format(urdf=PLANAR3R_URDF, goal=[0.5, 0.6]))
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    q0 = np.array(summary["potentials"]["q0"])
+    assert planar3r.fk(q0)[:2, 3] == pytest.approx([0.8, -0.3], abs=1e-6)
+    assert summary["potentials"]["runs"]["pinv"]["final_distance_m"] < 1e-3
+    path.write_text(PLANAR3R_FIELD.format(urdf=PLANAR3R_URDF, goal=[1.5, 0.6]))
+    rc = main(["solve", str(path), "--out", str(tmp_path / "out2"), "--no-plots"])
+    assert rc == 2 and not (tmp_path / "out2").exists()

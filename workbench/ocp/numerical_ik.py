@@ -48,6 +48,15 @@ def default_task(robot: Robot) -> TaskSpace:
     return TaskSpace(tuple(position))
 
 
+def position_ik(robot: Robot):
+    """The robot's IK of points that name no orientation: the closed form where it has one,
+    else a numerical IK of the position components (and the yaw of a planar arm)."""
+    if robot.analytic_ik is not None:
+        return robot.analytic_ik
+    keep = tuple(c for c in default_task(robot).components if c in ("x", "y", "z", "phi"))
+    return NumericalIK(robot, TaskSpace(keep))
+
+
 def _rz(phi: np.ndarray) -> np.ndarray:
     c, s = np.cos(phi), np.sin(phi)
     R = np.zeros((np.size(phi), 3, 3))

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..manipulability import DEFAULT_TASKS, TASKS, Manipulability, manipulability
+from ..ocp.numerical_ik import position_ik
 from ..problem import ProblemFile, Table
 from ..robots import Robot
 from ..tasks import TaskSpace
@@ -42,17 +43,6 @@ def _metrics(m: Manipulability) -> dict:
     }
 
 
-def position_ik(robot: Robot):
-    """A numerical IK of positions only (a point names no orientation), the yaw too for a
-    planar arm."""
-    from ..ocp.numerical_ik import NumericalIK, default_task
-    from ..tasks import TaskSpace
-
-    task = default_task(robot)
-    keep = tuple(c for c in task.components if c in ("x", "y", "z", "phi"))
-    return NumericalIK(robot, TaskSpace(keep))
-
-
 class ManipulabilityStage:
     name = "manipulability"
     needs: tuple[str, ...] = ()
@@ -69,7 +59,7 @@ class ManipulabilityStage:
             yaw = t.number("yaw", 0.0)
             elbow = t.string("elbow", "up", choices=("up", "down"))
             up = 1 if elbow == "up" else -1
-            ik = robot.ik if robot.analytic_ik is not None else position_ik(robot)
+            ik = position_ik(robot)
             with t.checking():
                 Q = np.array([ik.point(p, yaw, up, key=f"positions[{i}]") for i, p in enumerate(P)])
         tasks = t.strings("tasks", list(DEFAULT_TASKS), choices=TASKS)

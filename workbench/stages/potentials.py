@@ -23,8 +23,9 @@ import numpy as np
 
 from ..control.laws import MODELS, Model, PotentialField
 from ..control.sim import INTEGRATORS, Controller, Reference
-from ..errors import SolverError
+from ..errors import SolverError, WorkbenchError
 from ..ocp.ik import IKResult, Scheme
+from ..ocp.numerical_ik import position_ik
 from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
 from ..ocp.resolvers import RESOLVERS
 from ..problem import ProblemFile, Table
@@ -124,28 +125,34 @@ def read_start(t: Table, robot: Robot) -> np.ndarray:
         raise t.error("start", "either start or q0, not both")
     if t.has("q0"):
         return t.vector("q0", robot.n)
-    if robot.analytic_ik is None:
-        raise t.error("q0", f"the initial joint vector ({robot.n} numbers): {robot.name} has no closed-form IK")
     raw = t.data.get("start")
     start = t.vector("start", 4 if isinstance(raw, list) and len(raw) == 4 else 3)
     elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
     phi = float(start[3]) if start.size == 4 else 0.0
     with t.checking():
-        return robot.analytic_ik.point(start[:3], phi, elbow, key="start")
+        return position_ik(robot).point(start[:3], phi, elbow, key="start")
 
 
 def check_inside(t: Table, robot: Robot, field: Field, rest_pose: np.ndarray, goal: TaskTrajectory) -> None:
     """``inside_workspace = true``: every term's centre (the start pose on the other
     coordinates) and the goal's whole motion must lie in the robot's workspace."""
-    if robot.analytic_ik is None:
-        raise t.error("inside_workspace", f"false: {robot.name} has no closed-form workspace to check against", True)
+    ik = position_ik(robot)
     for i, term in enumerate(field.terms):
         pose = rest_pose.copy()
         for k, c in enumerate(field.coordinates):
             pose[COORDINATES.index(c)] = term.center[k]
         with t.checking():
-            robot.analytic_ik.point(pose[:3], pose[3], key=f"terms[{i}].center")
-    _, inside = robot.analytic_ik.solve(goal.p, goal.phi)
+            ik.point(pose[:3], pose[3], key=f"terms[{i}].center")
+    if robot.analytic_ik is not None:
+        _, inside = ik.solve(goal.p, goal.phi)
+    else:  # the numerical IK point by point: at most 50 of the goal's samples
+        picks = np.unique(np.linspace(0, goal.t.size - 1, 50).astype(int))
+        inside = np.ones(goal.t.size, dtype=bool)
+        for k in picks:
+            try:
+                ik.point(goal.p[k], goal.phi[k])
+            except WorkbenchError:
+                inside[k] = False
     if not inside.all():
         k = int(np.argmin(inside))
         raise t.error(
