@@ -75,7 +75,7 @@ BAD = {
     "unknown-table": (GOOD + "\n[plann]\nx = 1\n", "plann: expected a known table"),
     "unknown-key": (
         GOOD.replace("[manipulability]", "[manipulability]\nelbo = 'up'"),
-        "manipulability.elbo: expected a known key (clip, elbow, positions",
+        "manipulability.elbo: expected a known key (did you mean 'elbow'?)",
     ),
     "wrong-type": (
         GOOD.replace("[[0.7, 0.1, 0.5]]", "[[0.7, 0.1]]"),

@@ -188,11 +188,19 @@ def test_bad_manipulability_tables_name_their_key(table, message, tmp_path):
         solve_text(tmp_path, f"[manipulability]\n{table}\n")
 
 
-def test_positions_need_a_closed_form_ik(tmp_path):
+def test_positions_of_an_arm_without_a_closed_form_go_through_its_numerical_ik(tmp_path, planar3r):
     from tests.helpers import PLANAR3R_URDF
     from workbench.errors import WorkbenchError
 
-    with pytest.raises(
-        WorkbenchError, match="manipulability.positions: expected joint 'configurations' \\(planar3r has no"
-    ):
-        solve_text(tmp_path, f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\npositions = [[0.5, 0.1, 0]]\n')
+    summary, _ = solve_text(
+        tmp_path,
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\npositions = [[0.5, 0.1, 0]]\ntasks = ["planar"]\n',
+    )
+    point = summary["manipulability"]["points"][0]
+    assert point["ee_position"] == pytest.approx([0.5, 0.1, 0.0], abs=1e-6)
+    assert planar3r.fk(np.array(point["q"]))[:3, 3] == pytest.approx([0.5, 0.1, 0.0], abs=1e-6)
+    (tmp_path / "b").mkdir()
+    with pytest.raises(WorkbenchError, match=r"manipulability.positions\[0\]: \[1.5, 0.1, 0\] is out of reach"):
+        solve_text(
+            tmp_path / "b", f'[robot]\nmodel = "{PLANAR3R_URDF}"\n[manipulability]\npositions = [[1.5, 0.1, 0]]\n'
+        )
