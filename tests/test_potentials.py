@@ -266,3 +266,21 @@ def test_the_control_law_moves_the_plant_as_the_kinematic_law_moves_the_joints(s
     assert np.all(np.abs(log.dq).max(axis=0) < scara.limits.dq_max)
     qp = simulate(plant, Controller(scara, law, TorqueQP()), reference, kin.joints.q[0])
     assert np.abs(qp.u - log.u).max() < 1e-6
+
+
+def test_the_wells_bottom_and_the_hessian_follow_a_moved_goal():
+    """Field.minimum and Field.hessian with the goal term centred elsewhere: the bottom is a
+    zero of the finite-difference gradient there, and the Hessian its second differences."""
+    f = Field((GaussianTerm(GOAL, -2.0, 0.3), GaussianTerm([0.5, 0.2, 0.5], 0.4, 0.1)), goal=0)
+    moved = GOAL + np.array([-0.1, -0.05, 0.0])
+    U, _ = f.functions()
+    u = lambda x: float(U(x, moved))  # noqa: E731
+    h = 1e-5
+    grad = lambda x: np.array([(u(x + h * e) - u(x - h * e)) / (2 * h) for e in np.eye(3)])  # noqa: E731
+    bottom = f.minimum(moved, moved)
+    assert np.linalg.norm(grad(bottom)) < 1e-6 and np.linalg.norm(bottom - moved) > 1e-3  # the hill shifts it
+    assert np.linalg.norm(f.minimum(GOAL) - moved) > 0.05  # without the moved goal: another bottom
+    x = np.array([0.55, 0.25, 0.45])
+    H = np.array([(grad(x + 1e-4 * e) - grad(x - 1e-4 * e)) / 2e-4 for e in np.eye(3)])
+    assert f.hessian(x, moved) == pytest.approx(H, abs=1e-4)
+    assert not np.allclose(f.hessian(x), H, atol=1e-2)

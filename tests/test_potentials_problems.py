@@ -115,6 +115,8 @@ SLALOM = (PROBLEMS / "potentials-slalom-1.toml").read_text()
         ("duration = 15.0", 'goal_csv = "backwards.csv"', "potentials.goal_csv"),
         ("duration = 15.0", 'goal_csv = "no-y.csv"', "potentials.goal_csv"),
         ("duration = 15.0", 'goal_csv = "outside.csv"', "potentials.goal_csv"),
+        ("duration = 15.0", 'goal_csv = "one-row.csv"', "potentials.goal_csv"),
+        ("duration = 15.0", 'goal_csv = "before-zero.csv"', "potentials.goal_csv"),
         ("center = [0.3, -0.3]", "center = [1.3, -0.3]", "potentials.terms[1].center"),
         ("start = [0.4, -0.69, 0.5, 0.0]", "start = [1.4, -0.69, 0.5, 0.0]", "potentials.start"),
         ('task = ["x", "y", "z", "phi"]', 'task = ["x", "z", "phi"]', "potentials.task"),
@@ -129,6 +131,8 @@ def test_bad_input_is_one_line_and_nothing_is_written(tmp_path, capsys, old, new
     (tmp_path / "backwards.csv").write_text("t,x,y\n0,0.4,0.6\n1,0.4,0.6\n0.5,0.4,0.6\n")
     (tmp_path / "no-y.csv").write_text("t,x\n0,0.4\n1,0.4\n")
     (tmp_path / "outside.csv").write_text("t,x,y\n0,0.4,0.6\n1,1.4,0.6\n")
+    (tmp_path / "one-row.csv").write_text("t,x,y\n0,0.4,0.6\n")
+    (tmp_path / "before-zero.csv").write_text("t,x,y\n-1,0.4,0.6\n1,0.4,0.6\n")
     path = tmp_path / "p.toml"
     path.write_text(SLALOM.replace(old, new, 1))
     rc = main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
@@ -171,7 +175,7 @@ def test_every_number_of_a_run_in_the_summary_is_recomputed_from_ik_csv(shipped,
     speed = np.linalg.norm(dx, axis=1)
     d = np.linalg.norm(x - goal, axis=1)
     tol = 1e-8  # CSV precision
-    assert run["n_steps"] == t.size and run["resolver"] == "inverse" and run["step_us"] > 0
+    assert run["n_steps"] == t.size == 10001 and run["resolver"] == "inverse" and run["step_us"] > 0  # 10 s at 1 kHz
     assert run["final_distance_m"] == pytest.approx(d[-1], abs=tol) and run["min_distance_m"] == pytest.approx(
         d.min(), abs=tol
     )
