@@ -287,3 +287,32 @@ def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
     assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13
     csv = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.csv")}
     assert csv and csv <= names  # the goal series and identification data that problems name
+
+
+def test_output_rate_thins_the_series_and_folders_follow_the_umask(tmp_path):
+    """[output] rate = 100 keeps every 10th row of the 1 kHz series (and the summary's
+    full-rate numbers); CSV rows carry 9 significant digits; the folder's mode is what the
+    umask gives (mkdtemp alone would make it 0700)."""
+    import os
+    import stat
+
+    from workbench.solve import solve
+
+    text = (
+        (PROBLEMS / "clik-inverse.toml")
+        .read_text()
+        .replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
+    )
+    path = tmp_path / "p.toml"
+    path.write_text(text + "\n[output]\nrate = 100.0\n")
+    old = os.umask(0o022)
+    try:
+        summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
+    ik = np.loadtxt(tmp_path / "out" / "ik.csv", delimiter=",", skiprows=1)
+    assert summary["ik"]["n_steps"] == 30001 and ik.shape[0] == 3001
+    assert np.diff(ik[:, 0]) == pytest.approx(0.01) and summary["output"] == {"series_rate_hz": 100.0}
+    row = (tmp_path / "out" / "ik.csv").read_text().splitlines()[5].split(",")
+    assert max(len(v.lstrip("-").replace(".", "").split("e")[0].lstrip("0")) for v in row) <= 9

@@ -14,6 +14,7 @@ def save(fig, path: Path, tight: bool = False, dpi: int = 110) -> None:
     """Write a figure as PNG and free it."""
     import matplotlib.pyplot as plt
 
+    fig.set_dpi(dpi)  # lay out at the saving resolution: the text extents are then measured once
     if tight:
         fig.tight_layout()
     fig.savefig(path, dpi=dpi)

@@ -46,13 +46,30 @@ def check_destination(out: Path, force: bool) -> None:
 
 
 def write_series(path: Path, series: Series) -> None:
-    """A CSV file: a header of column names, then one row per sample with 10 significant digits.
+    """A CSV file: a header of column names, then one row per sample with 9 significant
+    digits (what a double's sensor-level data need; 17 would double the size for noise).
 
     One %-formatting of the whole table (numpy's savetxt formats row by row, 10x slower)."""
     data = np.asarray(series.data, dtype=float)
     rows, cols = data.shape
-    row = ",".join(["%.10g"] * cols) + "\n"
+    row = ",".join(["%.9g"] * cols) + "\n"
     path.write_text(",".join(series.columns) + "\n" + (row * rows) % tuple(data.ravel().tolist()))
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def thinned(series: Series, rate: float | None) -> Series:
+    """Every k-th row of a time series (first column ``t``) so that it has about ``rate``
+    rows per second; other tables, and series already that sparse, as they are."""
+    if rate is None or not series.columns or series.columns[0] != "t" or len(series.data) < 3:
+        return series
+    dt = float(np.median(np.diff(series.data[:, 0])))
+    k = int(round(1.0 / (rate * dt))) if dt > 0 else 1
+    return series if k <= 1 else Series(series.columns, series.data[::k])
 
 
 def _json_default(value):
@@ -86,8 +103,12 @@ def write_results(
     force: bool,
     plots: bool = True,
     started: float | None = None,
+    progress=lambda message: None,
+    output_rate: float | None = None,
 ) -> dict:
     """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
+    ``output_rate`` [Hz] thins the time series (their first column ``t``) to that rate; the
+    summary keeps the full-rate numbers. ``progress`` hears of each plot.
 
     Returns the summary as written: with ``files`` and the timings of writing and in total
     (from ``started``, a ``time.perf_counter()`` value) added.
@@ -98,9 +119,10 @@ def write_results(
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         files = []
+        drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
         for result in results.values():
             for name, series in result.series.items():
-                write_series(tmp / name, series)
+                write_series(tmp / name, thinned(series, output_rate))
                 files.append(name)
             for name, text in result.texts.items():
                 (tmp / name).write_text(text)
@@ -108,15 +130,17 @@ def write_results(
             for name, document in result.documents.items():
                 (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
                 files.append(name)
-            for name, draw in result.plots.items() if plots else ():
-                draw(tmp / name)
-                files.append(name)
+        for i, (name, draw) in enumerate(drawings):
+            progress(f"plot {i + 1}/{len(drawings)}: {name}")
+            draw(tmp / name)
+            files.append(name)
         files.append("summary.json")
         now = time.perf_counter()
         timings = dict(summary.get("timings_s", {}), write=now - t0)
         timings["total"] = now - (started if started is not None else t0)
         summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         if out.exists():
             old = out.with_name(f".{out.name}.old")
             if old.exists():

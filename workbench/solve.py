@@ -13,7 +13,7 @@ from .results import check_destination, versions, write_results
 from .robots import Robot, load
 from .stages import Context, StageResult, registry
 
-TOP_LEVEL = ("problem", "robot")
+TOP_LEVEL = ("problem", "robot", "output")
 
 
 def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
@@ -69,6 +69,9 @@ def solve(
     name = meta.string("name", problem.path.stem)
     description = meta.string("description", "")
     meta.finish()
+    output = problem.tables.get("output") or Table({}, problem.path, "output")
+    output_rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
+    output.finish()
     try:
         robot = read_robot(problem.tables.get("robot"), problem)
         specs = {}
@@ -109,10 +112,13 @@ def solve(
         "problem": {"name": name, "file": str(problem.path), "description": description},
         "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
         **{k: r.metrics for k, r in results.items()},
+        **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
         "timings_s": timings,
         "versions": versions(),
     }
     progress("writing results")
-    summary = write_results(out, summary, results, force, plots=plots, started=start)
+    summary = write_results(
+        out, summary, results, force, plots=plots, started=start, progress=progress, output_rate=output_rate
+    )
     progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary
