@@ -176,8 +176,8 @@ def planar_state(scara, result):
 
 def test_an_undamped_kinematic_run_keeps_its_energy_to_the_integrators_order(scara):
     """The field as the IK law (J^-1, unit mass, no damping): 1/2 |dx|^2 + U, taken from fk
-    and U written out in numpy, drifts O(dt). Measured over 4 s at dt = 1 ms: 2.4e-3 J of a
-    well 3 J deep (tolerance 0.5 % of it); at dt = 0.5 ms half of that (rate 1 +- 0.3)."""
+    and U written out in numpy, drifts O(dt). Measured over 4 s at dt = 1 ms: 9.8e-3 J of a
+    well 3 J deep (tolerance 0.5 % of it, 1.5e-2 J); at dt = 0.5 ms 4.9e-3 J, half (rate 1 +- 0.3)."""
     from workbench.ocp.resolvers import Inverse
 
     terms = (([0.5, 0.2], -3.0, 0.4), ([0.65, 0.15], 0.3, 0.1))
@@ -195,7 +195,7 @@ def test_an_undamped_kinematic_run_keeps_its_energy_to_the_integrators_order(sca
 
 def test_dls_is_bounded_where_the_jacobian_inverse_blows_up_and_equal_far_from_it(scara):
     """A goal beyond reach pulls the arm straight (w -> 0): J^-1 needs joint rates 20 times
-    DLS's. A goal well inside leaves w above DLS's threshold: the two runs are the same."""
+    DLS's (measured: 813 against 37 rad/s). A goal well inside leaves w above DLS's threshold: the two runs are the same."""
     from workbench.ocp.resolvers import DLS, Inverse
 
     dls = DLS(damping_max=0.1, w_threshold=0.03)
