@@ -56,22 +56,22 @@ def test_summary_errors_equal_the_errors_recomputed_from_ik_csv(clik_inverse, sc
     q = np.column_stack([ik[f"q{i}"] for i in range(1, 5)])
     T = scara.fk(q)
     e = np.column_stack([plan[c] for c in "xyz"]) - T[:, :3, 3]
-    assert np.allclose(e, np.column_stack([ik["ex"], ik["ey"], ik["ez"]]), atol=1e-9)
+    assert np.allclose(e, np.column_stack([ik["ex"], ik["ey"], ik["ez"]]), atol=2e-8)
     norm = np.linalg.norm(e, axis=1)
-    assert norm.max() == pytest.approx(s["max_position_error_m"], abs=1e-9)
-    assert np.sqrt(np.mean(norm**2)) == pytest.approx(s["rms_position_error_m"], abs=1e-9)
-    assert norm[-1] == pytest.approx(s["final_position_error_m"], abs=1e-9)
+    assert norm.max() == pytest.approx(s["max_position_error_m"], abs=2e-8)
+    assert np.sqrt(np.mean(norm**2)) == pytest.approx(s["rms_position_error_m"], abs=2e-8)
+    assert norm[-1] == pytest.approx(s["final_position_error_m"], abs=2e-8)
     # the window starts 1 s after the first sample, not earlier or later
-    assert norm[ik["t"] >= 1.0].max() == pytest.approx(s["max_position_error_after_1s_m"], abs=1e-9)
+    assert norm[ik["t"] >= 1.0].max() == pytest.approx(s["max_position_error_after_1s_m"], abs=2e-8)
     # orientation: the yaw error from the joints, wrapped, and its largest magnitude
     yaw = np.arctan2(T[:, 1, 0], T[:, 0, 0])
     e_phi = np.angle(np.exp(1j * (plan["phi"] - yaw)))
-    assert np.allclose(e_phi, ik["ephi"], atol=5e-9)  # 10 digits of q in the CSV
-    assert np.abs(e_phi).max() == pytest.approx(s["max_orientation_error_rad"], abs=1e-9)
-    assert np.allclose(np.abs(ik["erz"]), np.abs(e_phi), atol=5e-9)  # a rotation about z0
+    assert np.allclose(e_phi, ik["ephi"], atol=5e-8)  # 9 digits of q (up to 6 rad) in the CSV
+    assert np.abs(e_phi).max() == pytest.approx(s["max_orientation_error_rad"], abs=2e-8)
+    assert np.allclose(np.abs(ik["erz"]), np.abs(e_phi), atol=5e-8)  # a rotation about z0
     # w of the 4x4 task, and sigma_min/sigma_max from an SVD of the task Jacobian
-    assert np.allclose(ik["w"], 0.25 * np.abs(np.sin(ik["q2"])), atol=1e-9)
-    assert s["min_w"] == pytest.approx(ik["w"].min(), abs=1e-9)
+    assert np.allclose(ik["w"], 0.25 * np.abs(np.sin(ik["q2"])), atol=2e-8)
+    assert s["min_w"] == pytest.approx(ik["w"].min(), abs=2e-8)
     J = scara.jacobian(q)[:, [0, 1, 2, 5], :]
     sv = np.linalg.svd(J, compute_uv=False)
     assert s["min_sigma_ratio"] == pytest.approx((sv[:, -1] / sv[:, 0]).min(), rel=1e-9)
@@ -153,7 +153,7 @@ def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path
     out, summary = solved(tmp_path_factory, "pinv-over", text=text)
     ik, _ = read_csv(out / "ik.csv")
     excess = summary["ik"]["joint_limit_excess"]
-    assert excess[2] == pytest.approx(ik["q3"].max() - 1.1, abs=1e-9) and excess[2] > 0.2
+    assert excess[2] == pytest.approx(ik["q3"].max() - 1.1, abs=2e-8) and excess[2] > 0.2
     assert excess[0] == excess[1] == 0.0
 
 
@@ -166,7 +166,7 @@ def test_max_orientation_error_of_a_position_task_is_the_largest_yaw_error(shipp
     e = np.angle(np.exp(1j * (plan["phi"] - np.arctan2(T[:, 1, 0], T[:, 0, 0]))))
     s = summary["ik"]
     assert not s["orientation_controlled"] and s["task"] == ["x", "y", "z"]
-    assert s["max_orientation_error_rad"] == pytest.approx(np.abs(e).max(), abs=1e-9) and np.abs(e).max() > 0.05
+    assert s["max_orientation_error_rad"] == pytest.approx(np.abs(e).max(), abs=2e-8) and np.abs(e).max() > 0.05
 
 
 def test_the_offline_nlp_summary_of_its_own_samples(shipped):
@@ -395,7 +395,7 @@ def test_the_start_is_the_closed_form_ik_of_the_first_sample_plus_the_offset(shi
     offset = np.array([0.05, -0.05, 0.02, 0.1])  # q0_offset of clik-inverse.toml
     plan, _ = read_csv(out / "plan.csv")
     T = scara.fk(q0 - offset)
-    assert np.allclose(T[:3, 3], [plan["x"][0], plan["y"][0], plan["z"][0]], atol=1e-9)
+    assert np.allclose(T[:3, 3], [plan["x"][0], plan["y"][0], plan["z"][0]], atol=2e-8)
     assert np.arctan2(T[1, 0], T[0, 0]) == pytest.approx(plan["phi"][0], abs=1e-9) and q0[1] - offset[1] > 0
     ik, _ = read_csv(out / "ik.csv")
     assert np.allclose([ik[f"q{i}"][0] for i in range(1, 5)], q0, atol=1e-9)
