@@ -71,6 +71,8 @@ def solve(
     meta.finish()
     output = problem.tables.get("output") or Table({}, problem.path, "output")
     output_rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
+    on_limit = output.string("limits", "fail", choices=("fail", "report"))
+    bound = output.number("max_position_error", min=0.0, strict_min=True) if output.has("max_position_error") else None
     output.finish()
     try:
         robot = read_robot(problem.tables.get("robot"), problem)
@@ -99,20 +101,31 @@ def solve(
             raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
         if compare and "control" not in specs:
             raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
-        ctx = Context(problem=problem, robot=robot, results=results, progress=progress, compare=compare)
+        ctx = Context(
+            problem=problem, robot=robot, results=results, progress=progress, compare=compare, max_position_error=bound
+        )
         for stage_name, spec in specs.items():
             progress(f"{stage_name}: running")
             t0 = time.perf_counter()
             results[stage_name] = stages[stage_name].run(spec, ctx)
             timings[stage_name] = time.perf_counter() - t0
             progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+        violations = [v for r in results.values() for v in r.violations]
+        if violations and on_limit == "fail":
+            v = min(violations, key=lambda v: v.t)
+            raise WorkbenchError(f'{v.message}; [output] limits = "report" writes the results anyway', v.key)
     except WorkbenchError as exc:
         raise exc.located(str(problem.path)) from None
+    for kind in dict.fromkeys(v.kind for v in violations):
+        of_kind = [v for v in violations if v.kind == kind]
+        more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
+        progress(f"warning: {kind}: {of_kind[0].message}{more}")
     summary = {
         "problem": {"name": name, "file": str(problem.path), "description": description},
         "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
         **{k: r.metrics for k, r in results.items()},
         **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
+        **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
         "timings_s": timings,
         "versions": versions(),
     }

@@ -44,6 +44,7 @@ class StageResult:
     value: Any = None
     documents: dict[str, dict] = field(default_factory=dict)
     texts: dict[str, str] = field(default_factory=dict)  # files written as they are (CSV with names)
+    violations: list = field(default_factory=list)  # workbench.checks.Violation of its runs
 
 
 @dataclass
@@ -55,6 +56,7 @@ class Context:
     results: dict[str, StageResult]
     progress: Callable[[str], None]
     compare: bool = False  # ``workbench compare``: stages run their comparison variants too
+    max_position_error: float | None = None  # [output] max_position_error [m], a bound on tracking
 
 
 class Stage(Protocol):

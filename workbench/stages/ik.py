@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from ..checks import joint_violations, tracking_violation
 from ..errors import WorkbenchError
 from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult, Scheme, solve_clik
@@ -148,6 +149,14 @@ class IKStage:
         for run in (spec.main, *spec.compare):
             ctx.progress(f"ik: {run.label}")
             runs[run.label] = run.solve(robot, task, q0, spec.limits)
+        violations = []
+        for run in (spec.main, *spec.compare):
+            j, r = runs[run.label].joints, runs[run.label]
+            ddq = j.ddq if run.scheme.order == 2 else None  # a first-order run's ddq is differenced rates
+            violations += joint_violations("ik", run.label, robot.joint_names, j.t, j.q, j.dq, spec.limits, ddq)
+            pos = [i for i, c in enumerate("xyz") if c in run.scheme.task.components] or [0, 1, 2]
+            error = np.linalg.norm(r.errors[:, pos], axis=1)
+            violations += tracking_violation("ik", run.label, j.t, error, ctx.max_position_error)
         main = runs[spec.main.label]
         metrics = ik_metrics(robot, spec.main, main, spec.limits, task)
         metrics["q0"] = q0.tolist()
@@ -163,7 +172,7 @@ class IKStage:
             "ik_joints.png": lambda f: ik_plots.joints(robot, main, spec.limits, f),
             "ik_manipulability.png": lambda f: ik_plots.manipulability(robot, runs, f),
         }
-        return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+        return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)
 
 
 def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, task: TaskTrajectory) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import Violation, joint_violations
 from ..control.laws import MODELS, Model, PotentialField
 from ..control.sim import INTEGRATORS, Controller, Reference
 from ..errors import SolverError, WorkbenchError
@@ -313,6 +314,15 @@ class PotentialsStage:
                     "joint_limit_excess": np.maximum(over, 0.0).tolist(),
                     "step_us": r.step_us,
                 }
+        violations = [
+            Violation(
+                "diverged", label, "potentials", f"run {label!r}: {info['diverged']}", info["first_rate_spike_s"] or 0.0
+            )
+            for label, info in failed.items()
+        ]
+        for label, r in results.items():
+            j = r.joints
+            violations += joint_violations("potentials", label, robot.joint_names, j.t, j.q, j.dq, spec.limits, j.ddq)
         main = results[spec.runs[0].label]
         series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
         if sim is not None:
@@ -329,7 +339,7 @@ class PotentialsStage:
             "potentials_energy.png": lambda out: pp.energy(field, paths, out),
             "potentials_joint_rates.png": lambda out: pp.joint_rates(robot, paths, spec.limits, out),
         }
-        return StageResult(metrics=metrics, series=series, plots=plots, value=main)
+        return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)
 
 
 @dataclass

@@ -1,0 +1,101 @@
+"""Runs that go wrong say so: joint trajectories against their limits after the run, a
+failure by default and warnings with [output] limits = "report"."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS
+from workbench.checks import joint_violations, tracking_violation
+from workbench.cli import main
+from workbench.robots import Limits
+
+LIMITS = Limits(
+    q_min=np.array([-1.0, -2.0]),
+    q_max=np.array([1.0, 2.0]),
+    dq_max=np.array([1.0, 3.0]),
+    ddq_max=np.array([5.0, 5.0]),
+    tau_max=np.ones(2),
+)
+
+
+def test_the_earliest_excess_of_each_kind_names_its_joint_time_and_limit():
+    t = np.arange(6) * 0.1
+    q = np.array([[0, 0], [0.5, 0], [0.9, 1.9], [0.9, 2.1], [1.2, 0], [0, 0]], dtype=float)
+    dq = np.zeros((6, 2))
+    dq[4, 0], dq[2, 1] = 1.5, -3.5  # joint b passes its rate first
+    ddq = np.zeros((6, 2))
+    v = joint_violations("ik", "run", ("a", "b"), t, q, dq, LIMITS, ddq)
+    assert [x.kind for x in v] == ["joint range", "joint rate"]
+    assert v[0].t == pytest.approx(0.3) and "joint b reaches 2.1, outside its range [-2, 2]" in v[0].message
+    assert (
+        v[1].t == pytest.approx(0.2) and "joint b reaches the rate -3.5 (up to 3.5), beyond its limit 3" in v[1].message
+    )
+    at_limit = joint_violations("ik", "run", ("a", "b"), t, np.clip(q, -1, 1), np.clip(dq, -1, 1), LIMITS)
+    assert at_limit == []  # exactly on a limit is inside it
+    ddq[5, 0] = -6.0
+    (acc,) = [x for x in joint_violations("ik", "r", ("a", "b"), t, q * 0, dq * 0, LIMITS, ddq)]
+    assert acc.kind == "joint acceleration" and acc.t == pytest.approx(0.5)
+
+
+def test_a_tracking_bound_is_passed_at_its_first_sample():
+    t = np.arange(4) * 0.5
+    (v,) = tracking_violation("ik", "r", t, np.array([0.0, 0.02, 0.05, 0.01]), 0.03)
+    assert v.t == 1.0 and "reaches 0.05 m (up to 0.05) at t = 1.000 s" in v.message
+    assert (
+        tracking_violation("ik", "r", t, np.zeros(4), None) == [] == tracking_violation("ik", "r", t, np.zeros(4), 0.1)
+    )
+
+
+def clik_problem(tmp_path, ik_lines: str, output: str = "") -> str:
+    text = (PROBLEMS / "clik-inverse.toml").read_text()
+    text = text.replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
+    text = text.split("[[ik.compare]]")[0].split("[output]")[0]
+    text = text.replace('resolver = "inverse"', 'resolver = "pinv"') + ik_lines + "\n" + output
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_a_run_past_a_limit_fails_with_one_line_unless_the_file_says_report(tmp_path, capsys):
+    """K = 1990 with J^+ (K dt = 1.99, just inside the stability bound: the error flips sign
+    every step and decays by 1 % a step) asks rates of about 100 rad/s; it fails naming the
+    joint, the time and the limit, and writes nothing. With limits = "report" the results
+    are written with a warnings list and one line a kind."""
+    path = clik_problem(tmp_path, "", "")
+    text = open(path).read().replace("K = 50.0", "K = 1990.0")
+    open(path, "w").write(text)
+    rc = main(["solve", path, "--out", str(tmp_path / "out"), "--no-plots"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+    assert rc == 2 and len(lines) == 1 and not (tmp_path / "out").exists()
+    assert "ik: run 'first_order/pinv': joint theta" in lines[0] and 'limits = "report"' in lines[0]
+    open(path, "w").write(text + '\n[output]\nlimits = "report"\n')
+    rc = main(["solve", path, "--out", str(tmp_path / "out"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    kinds = [w["kind"] for w in summary["warnings"]]
+    assert "joint rate" in kinds and len(kinds) == len(set(kinds))
+    warnings = [line for line in err.splitlines() if line.startswith("workbench: warning:")]
+    assert len(warnings) == len(kinds)
+    dq = np.loadtxt(tmp_path / "out" / "ik.csv", delimiter=",", skiprows=1)[:, 5:9]
+    assert np.abs(dq).max(axis=0)[0] > 10 * 3.0  # the run it reports did leave theta1's 3 rad/s
+
+
+def test_a_tracking_bound_from_the_file(tmp_path):
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    path = clik_problem(tmp_path, "", "[output]\nmax_position_error = 1e-4\n")
+    with pytest.raises(
+        WorkbenchError,
+        match=r"ik: run 'first_order/pinv': the position error reaches .* beyond \[output\] max_position_error",
+    ):
+        solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    path = clik_problem(tmp_path, "", "[output]\nmax_position_error = 0.2\n")
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    assert "warnings" not in summary and summary["ik"]["max_position_error_m"] < 0.2
