@@ -99,3 +99,18 @@ def test_a_tracking_bound_from_the_file(tmp_path):
     path = clik_problem(tmp_path, "", "[output]\nmax_position_error = 0.2\n")
     summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
     assert "warnings" not in summary and summary["ik"]["max_position_error_m"] < 0.2
+
+
+def test_an_infeasible_qp_at_a_singularity_blames_the_target_not_a_limit(tmp_path, capsys):
+    """The equality QP on the line out to the outstretched arm (dls-singularity with the QP):
+    at r = a1 + a2 its task Jacobian loses rank; the one line says so, not a velocity limit."""
+    text = (PROBLEMS / "dls-singularity.toml").read_text().split("[[ik.compare]]")[0]
+    text = text.replace('resolver = "dls"', 'resolver = "qp"').replace(
+        "dls = { damping = 0.0, damping_max = 0.1, w_threshold = 0.02 }", ""
+    )
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    rc = main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    line = [x for x in capsys.readouterr().err.splitlines() if x.startswith("workbench: error:")][0]
+    assert rc == 2 and "the QP is infeasible at t = 3.0" in line and "the task Jacobian has lost rank" in line
+    assert "limit" not in line.split("infeasible")[1]

@@ -208,7 +208,7 @@ def solve_clik(
             return _qp_in_graph(robot, task, scheme, step, x0, U, plugin)
 
         def infeasible(k: int, status: str, terms) -> SolverError:
-            why = _blocking_limit(robot, terms, lims, scheme.order)
+            why = _target_cause(robot, scheme, terms, U[k]) or _blocking_limit(robot, terms, lims, scheme.order)
             return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
 
         resolver = scheme.resolver
@@ -243,6 +243,24 @@ def _result(robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray,
         ddq = np.vstack([np.zeros((1, robot.n)), np.diff(parts["dq"], axis=0) / np.diff(task.t)[:, None]])
     joints = JointTrajectory(t=task.t, q=parts["q"], dq=parts["dq"], ddq=ddq)
     return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status)
+
+
+def _target_cause(robot: Robot, scheme: Scheme, fn: PinnedFunction, reference: np.ndarray) -> str | None:
+    """Where the target, not a limit, makes the step infeasible, say so: a task Jacobian
+    that has lost rank (a singular configuration), or a target out of the arm's reach."""
+    q = np.asarray(fn.inputs[0][: robot.n], dtype=float)
+    J = scheme.task.jacobian(robot.jacobian(q))
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] < 1e-6 * max(sv[0], 1e-12):
+        return (
+            f"the task Jacobian has lost rank at q = {np.round(q, 4).tolist()} (a singular configuration: "
+            f"sigma_min/sigma_max = {sv[-1] / max(sv[0], 1e-12):.2g}); a damped resolver (dls) passes it"
+        )
+    p = REFERENCE.split(reference)["p"]
+    reach = robot.analytic_ik is not None and not robot.analytic_ik.solve(p[None], np.zeros(1))[1][0]
+    if reach:
+        return f"the target {np.round(p, 4).tolist()} is out of the arm's reach"
+    return None
 
 
 def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: int) -> str:
