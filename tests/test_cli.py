@@ -304,7 +304,7 @@ def test_output_rate_thins_the_series_and_folders_follow_the_umask(tmp_path):
         .replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
     )
     path = tmp_path / "p.toml"
-    path.write_text(text + "\n[output]\nrate = 100.0\n")
+    path.write_text(text.replace("[output]\n", "[output]\nrate = 100.0\n"))  # the file reports its limits
     old = os.umask(0o022)
     try:
         summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
