@@ -75,7 +75,9 @@ def joint_violations(
             what = f"reaches {q[k, j]:.4g}, outside its range [{limits.q_min[j]:.4g}, {limits.q_max[j]:.4g}],"
         else:
             peak = np.nanmax(np.abs(values[:, j]))
-            what = f"reaches the {kind.split()[1]} {values[k, j]:.4g} (up to {peak:.4g}), beyond its limit {bound[j]:.4g},"
+            what = (
+                f"reaches the {kind.split()[1]} {values[k, j]:.4g} (up to {peak:.4g}), beyond its limit {bound[j]:.4g},"
+            )
         message = f"run {run!r}: joint {joint_names[j]} {what} at t = {t[k]:.3f} s"
         out.append(Violation(kind, run, key, message, float(t[k])))
     return out

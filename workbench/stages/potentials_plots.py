@@ -59,6 +59,8 @@ def field_map(robot: Robot, field: Field, paths: dict, goal: np.ndarray, metrics
         k = thin(p.t.size)
         line = ax.plot(p.x[k, ix], p.x[k, iy], lw=1.6, label=label)[0]
         ax.plot(p.x[0, ix], p.x[0, iy], "o", color=line.get_color(), mfc="w")
+        if "diverged" in metrics["runs"][label]:
+            ax.plot(p.x[-1, ix], p.x[-1, iy], "x", color=line.get_color(), mew=3, ms=12, label=f"{label}: ran away")
         rest = metrics["runs"][label]["rest"]
         if rest["local_minimum"]:
             ax.plot(
