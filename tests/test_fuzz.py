@@ -90,6 +90,11 @@ def toml_value(v) -> str:
     return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
 
 
+def toml_lines(table: dict) -> str:
+    """``key = value`` lines of a table's entries."""
+    return "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+
+
 def solve_or_refuse(path, folder):
     """(summary, None) for a solved file, or (None, error) for a refusal: one line that starts
     with the file, and no output folder."""
@@ -160,9 +165,9 @@ def test_random_paths_plan_or_fail_with_one_line(pts, data, rate, tmp_path_facto
     path = folder / "p.toml"
     text = f'[robot]\nmodel = "scara"\n[plan]\nrate = {toml_value(rate)}\ntime_optimal = {{ enabled = false }}\n'
     for p in pts:
-        text += "[[plan.points]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in p.items())
+        text += "[[plan.points]]\n" + toml_lines(p)
     for s in segs:
-        text += "[[plan.segments]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in s.items())
+        text += "[[plan.segments]]\n" + toml_lines(s)
     path.write_text(text)
     summary, refusal = solve_or_refuse(path, folder)
     if refusal is None:
@@ -209,9 +214,9 @@ def test_random_control_tables_simulate_or_fail_with_one_line(control, tmp_path_
     folder = tmp_path_factory.mktemp("fuzz")
     path = folder / "p.toml"
     tables = {k: control.pop(k) for k in ("qp", "plant") if isinstance(control.get(k), dict)}
-    text = PLAN + "[control]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in control.items())
+    text = PLAN + "[control]\n" + toml_lines(control)
     for name, table in tables.items():
-        text += f"[control.{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+        text += f"[control.{name}]\n" + toml_lines(table)
     path.write_text(text)
     summary, refusal = solve_or_refuse(path, folder)
     if refusal is not None:
@@ -262,9 +267,9 @@ def test_random_identify_tables_are_read_or_refused_with_a_key(table, tmp_path_f
     folder = tmp_path_factory.mktemp("fuzz")
     (folder / "identify-data.csv").write_text((PROBLEMS / "identify-data.csv").read_text())
     subtables = {k: table.pop(k) for k in ("excitation", "data") if isinstance(table.get(k), dict)}
-    text = '[robot]\nmodel = "scara"\n[identify]\n' + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
+    text = '[robot]\nmodel = "scara"\n[identify]\n' + toml_lines(table)
     for name, sub in subtables.items():
-        text += f"[identify.{name}]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in sub.items())
+        text += f"[identify.{name}]\n" + toml_lines(sub)
     path = folder / "p.toml"
     path.write_text(text)
     try:
@@ -331,8 +336,8 @@ def test_random_potentials_tables_run_or_fail_with_one_line(table, tmp_path_fact
     folder = tmp_path_factory.mktemp("fuzz")
     (folder / "goal.csv").write_text("t,x,y\n0,0.5,0.3\n0.2,0.55,0.35\n")
     terms = table.pop("terms")
-    text = '[robot]\nmodel = "scara"\n[potentials]\n' + "".join(f"{k} = {toml_value(v)}\n" for k, v in table.items())
-    text += "".join("[[potentials.terms]]\n" + "".join(f"{k} = {toml_value(v)}\n" for k, v in t.items()) for t in terms)
+    text = '[robot]\nmodel = "scara"\n[potentials]\n' + toml_lines(table)
+    text += "".join("[[potentials.terms]]\n" + toml_lines(t) for t in terms)
     path = folder / "p.toml"
     path.write_text(text)
     summary, refusal = solve_or_refuse(path, folder)
