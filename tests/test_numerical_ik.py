@@ -175,3 +175,24 @@ def test_a_misspelled_key_is_reported_before_the_error_it_causes(tmp_path):
     path.write_text(text)  # the default resolver (inverse) needs a square task: the typo is the cause
     with pytest.raises(WorkbenchError, match=r"ik.resolvr: expected a known key \(did you mean 'resolver'\?\)"):
         solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+
+
+def test_operational_space_control_of_a_ur5_holds_the_full_orientation(tmp_path):
+    """Computed torque in operational space on x, y, z, rx, ry, rz (the UR5 carrying 1 kg
+    the model knows): the joints follow the plan's numerical-IK joints, which hold the
+    planned orientation, to 1e-5 rad, so position and orientation are tracked."""
+    from workbench.solve import solve
+
+    robot, path = ur5_plan(tmp_path)
+    text = path.read_text().split("[ik]")[0] + (
+        '[control]\nlaw = "operational_inverse_dynamics"\ntask = ["x", "y", "z", "rx", "ry", "rz"]\n'
+        'model = "true"\nK_P = 2500.0\nK_D = 100.0\n[control.plant]\npayload = { mass = 1.0 }\n'
+    )
+    path.write_text(text)
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    c = summary["control"]
+    assert c["max_joint_error"] < 1e-5 and c["max_position_error_m"] < 1e-5 and c["payload_kg"] == 1.0
+    sim = np.loadtxt(tmp_path / "out" / "sim.csv", delimiter=",", skiprows=1)
+    joints = np.loadtxt(tmp_path / "out" / "plan_joints.csv", delimiter=",", skiprows=1)
+    R_sim, R_plan = robot.fk(sim[:, 1:7])[:, :3, :3], robot.fk(joints[:, 1:7])[:, :3, :3]
+    assert np.abs(R_sim - R_plan).max() < 1e-5
