@@ -114,3 +114,26 @@ def test_an_infeasible_qp_at_a_singularity_blames_the_target_not_a_limit(tmp_pat
     line = [x for x in capsys.readouterr().err.splitlines() if x.startswith("workbench: error:")][0]
     assert rc == 2 and "the QP is infeasible at t = 3.0" in line and "the task Jacobian has lost rank" in line
     assert "limit" not in line.split("infeasible")[1]
+
+
+@pytest.mark.parametrize(
+    ("ik_lines", "key"),
+    [
+        ("q0 = [3.0, 0.5, 0.5, 0.0]", "ik.q0"),  # theta1 beyond its 2.8
+        ("offline = { stride = 20000 }", "ik.offline.stride"),
+    ],
+)
+def test_the_start_and_the_offline_stride_are_checked_with_the_tables(tmp_path, ik_lines, key):
+    """A start outside the limits and a stride that leaves too few samples are refused while
+    the tables are read: before the plan runs (no plan progress line is printed)."""
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    path = clik_problem(tmp_path, "\n" + ik_lines, "")
+    if "offline" in ik_lines:
+        text = open(path).read()
+        open(path, "w").write(text.replace('resolver = "pinv"', 'resolver = "offline"'))
+    messages = []
+    with pytest.raises(WorkbenchError, match=rf"{key}: "):
+        solve(path, tmp_path / "out", progress=messages.append, plots=False)
+    assert not any(m.startswith("plan:") for m in messages), messages

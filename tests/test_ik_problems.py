@@ -519,11 +519,11 @@ def test_a_start_on_a_limit_is_inside_it_and_one_past_it_is_not(scara, stairway_
     spec = IKStage().read(
         Table({"q0": q0.tolist(), "limits": {"q_min": [0.3, -2.0, 0.0, -3.0]}}, "p.toml", "ik"), scara, None
     )
-    check_start(scara, spec, q0, stairway_task)
+    check_start(scara, spec, q0, stairway_task.t.size)
     with pytest.raises(WorkbenchError, match=r"joint theta1 starts at 0.3, outside ik.limits \[0.3001, "):
         check_start(
             scara,
             replace(spec, limits=replace(spec.limits, q_min=np.array([0.3001, -2.0, 0.0, -3.0]))),
             q0,
-            stairway_task,
+            stairway_task.t.size,
         )

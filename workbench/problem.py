@@ -18,7 +18,7 @@ import math
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -262,10 +262,12 @@ class Table:
 
 @dataclass(frozen=True)
 class ProblemFile:
-    """A parsed problem file: its path and its top-level tables (inclusions resolved)."""
+    """A parsed problem file: its path and its top-level tables (inclusions resolved);
+    ``specs``: the stage specs read so far (a later stage's checks may use an earlier one's)."""
 
     path: Path
     tables: dict[str, Table]
+    specs: dict = field(default_factory=dict)
 
     def table(self, name: str) -> Table | None:
         return self.tables.get(name)

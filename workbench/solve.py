@@ -87,7 +87,7 @@ def solve(
                         str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
                     )
             try:
-                specs[stage_name] = stage.read(table, robot, problem)
+                specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
             except WorkbenchError:
                 typo = table.misspelled()  # a misspelled key is the likelier cause: say that
                 if typo is not None:

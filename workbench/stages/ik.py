@@ -134,7 +134,14 @@ class IKStage:
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         limits = read_limits(t, robot)
         t.finish()
-        return IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
+        spec = IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
+        plan = problem.specs.get("plan") if problem is not None else None
+        if plan is not None:  # the start and the samples are known now: check them with the table
+            first = plan.path.points[0]
+            start = q0 if q0 is not None else plan.ik.point(first.p, first.yaw, plan.elbow, key="ik.q0", R=first.R)
+            n_samples = int(round(plan.path.duration * plan.rate)) + 1
+            check_start(robot, spec, start + q0_offset, n_samples)
+        return spec
 
     def run(self, spec: IKSpec, ctx: Context) -> StageResult:
         robot = ctx.robot
@@ -144,7 +151,7 @@ class IKStage:
             q0 = spec.q0 + spec.q0_offset
         else:  # the closed-form or numerical IK of the first sample
             q0 = plan.joints.q[0] + spec.q0_offset
-        check_start(robot, spec, q0, task)
+        check_start(robot, spec, q0, task.t.size)  # again here: a spec built in Python skips the read
         runs: dict[str, IKResult] = {}
         for run in (spec.main, *spec.compare):
             ctx.progress(f"ik: {run.label}")
@@ -175,7 +182,7 @@ class IKStage:
         return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)
 
 
-def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, task: TaskTrajectory) -> None:
+def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, n_samples: int) -> None:
     """The start must lie inside the IK's joint limits, every task component must be one the
     robot can move, and the offline NLP needs a few samples."""
     lim = spec.limits
@@ -194,9 +201,9 @@ def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, task: TaskTrajectory
                 raise WorkbenchError(
                     f"{robot.name} cannot move its end effector along {comp!r} (a zero row of its Jacobian)", "ik.task"
                 )
-        if run.offline and len(range(0, task.t.size, run.offline.stride)) < 3:
+        if run.offline and len(range(0, n_samples, run.offline.stride)) < 3:
             raise WorkbenchError(
-                f"{run.offline.stride} leaves fewer than 3 of the {task.t.size} samples", "ik.offline.stride"
+                f"{run.offline.stride} leaves fewer than 3 of the {n_samples} samples", "ik.offline.stride"
             )
 
 
