@@ -137,3 +137,26 @@ def test_the_start_and_the_offline_stride_are_checked_with_the_tables(tmp_path, 
     with pytest.raises(WorkbenchError, match=rf"{key}: "):
         solve(path, tmp_path / "out", progress=messages.append, plots=False)
     assert not any(m.startswith("plan:") for m in messages), messages
+
+
+def test_a_control_run_is_held_to_the_bound_on_its_path(tmp_path):
+    """ct-joint with the nominal model sags 2.3 mm under the unknown 4 kg: a 1 mm bound on
+    the tracking error fails it, naming the run; with a 5 mm bound it solves."""
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    text = (
+        (PROBLEMS / "ct-joint.toml")
+        .read_text()
+        .replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
+    )
+    text = text.split("[[control.compare]]")[0].replace('model = "true"', 'model = "nominal"')
+    path = tmp_path / "p.toml"
+    path.write_text(text + "\n[output]\nmax_position_error = 1e-3\n")
+    with pytest.raises(
+        WorkbenchError, match=r"control: run 'inverse_dynamics/closed_form': the position error reaches"
+    ):
+        solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    path.write_text(text + "\n[output]\nmax_position_error = 5e-3\n")
+    summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
+    assert 1e-3 < summary["control"]["max_position_error_m"] < 5e-3 and "warnings" not in summary

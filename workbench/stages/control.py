@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from ..checks import joint_violations, tracking_violation
 from ..control import interaction  # noqa: F401 (registers the interaction laws)
 from ..control.environment import CompliantPlane, NoContact, Planes
 from ..control.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
@@ -213,6 +214,12 @@ class ControlStage:
         for label, run in runs.items():
             ctx.progress(f"control: {label}")
             logs[label] = run.solve(spec.plant, reference, q0)
+        violations = []
+        for label, log in logs.items():  # the plant's joints against the limits, the path against the bound
+            lim = runs[label].controller.limits or robot.limits
+            violations += joint_violations("control", label, robot.joint_names, log.t, log.q, log.dq, lim)
+            error = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
+            violations += tracking_violation("control", label, log.t, error, ctx.max_position_error)
         main = logs[spec.main.label]
         metrics = control_metrics(robot, spec.plant, spec.main, main)
         from . import control_plots as cp
@@ -238,7 +245,9 @@ class ControlStage:
             series["compare.csv"] = compare_series(table)
             plots["compare_torques.png"] = lambda f: cp.compare_torques(robot, logs, f)
         documents = {"compare.json": metrics["compare"]} if ctx.compare else {}
-        return StageResult(metrics=metrics, series=series, plots=plots, value=main, documents=documents)
+        return StageResult(
+            metrics=metrics, series=series, plots=plots, value=main, documents=documents, violations=violations
+        )
 
 
 def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:

@@ -323,6 +323,11 @@ class PotentialsStage:
         for label, r in results.items():
             j = r.joints
             violations += joint_violations("potentials", label, robot.joint_names, j.t, j.q, j.dq, spec.limits, j.ddq)
+        if sim is not None:
+            lim = spec.control.controller.limits
+            violations += joint_violations(
+                "potentials", spec.control.label, robot.joint_names, sim.t, sim.q, sim.dq, lim
+            )
         main = results[spec.runs[0].label]
         series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
         if sim is not None:
