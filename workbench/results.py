@@ -56,6 +56,41 @@ def write_series(path: Path, series: Series) -> None:
     path.write_text(",".join(series.columns) + "\n" + (row * rows) % tuple(data.ravel().tolist()))
 
 
+def draw_all(drawings: list, folder: Path, progress) -> None:
+    """Draw the plots into ``folder``: half of them in a forked child where the machine has
+    two cores or more (a figure is one core's work: matplotlib draws single-threaded)."""
+    total = len(drawings)
+
+    def draw(items) -> None:
+        for i, name, fn in items:
+            progress(f"plot {i + 1}/{total}: {name}")
+            fn(folder / name)
+
+    items = [(i, name, fn) for i, (name, fn) in enumerate(drawings)]
+    if total < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
+        draw(items)
+        return
+    child_items, own = items[1::2], items[0::2]
+    pid = os.fork()
+    if pid == 0:  # the child draws its share and leaves without running the parent's cleanup
+        code = 0
+        try:
+            draw(child_items)
+        except BaseException:
+            import traceback
+
+            traceback.print_exc()
+            code = 1
+        finally:
+            os._exit(code)
+    try:
+        draw(own)
+    finally:
+        _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise RuntimeError(f"drawing the plots {[name for _, name, _ in child_items]} failed (see above)")
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -130,10 +165,8 @@ def write_results(
             for name, document in result.documents.items():
                 (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
                 files.append(name)
-        for i, (name, draw) in enumerate(drawings):
-            progress(f"plot {i + 1}/{len(drawings)}: {name}")
-            draw(tmp / name)
-            files.append(name)
+        draw_all(drawings, tmp, progress)
+        files.extend(name for name, _ in drawings)
         files.append("summary.json")
         now = time.perf_counter()
         timings = dict(summary.get("timings_s", {}), write=now - t0)
