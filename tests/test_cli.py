@@ -316,3 +316,28 @@ def test_output_rate_thins_the_series_and_folders_follow_the_umask(tmp_path):
     assert np.diff(ik[:, 0]) == pytest.approx(0.01) and summary["output"] == {"series_rate_hz": 100.0}
     row = (tmp_path / "out" / "ik.csv").read_text().splitlines()[5].split(",")
     assert max(len(v.lstrip("-").replace(".", "").split("e")[0].lstrip("0")) for v in row) <= 9
+
+
+def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(tmp_path):
+    from workbench.results import draw_all
+
+    def writer(text):
+        return lambda path: path.write_text(text)
+
+    drawings = [(f"p{i}.txt", writer(str(i))) for i in range(5)]
+    seen = []
+    draw_all(drawings, tmp_path, seen.append)
+    assert [(tmp_path / f"p{i}.txt").read_text() for i in range(5)] == [str(i) for i in range(5)]
+    import os
+
+    mine = range(0, 5, 2) if (os.cpu_count() or 1) >= 2 else range(5)  # the child reports the odd ones itself
+    assert seen == [f"plot {i + 1}/5: p{i}.txt" for i in mine]
+
+    def broken(path):
+        raise ValueError("no")
+
+    with pytest.raises((RuntimeError, ValueError)):
+        draw_all([("a.txt", writer("a")), ("b.txt", broken)], tmp_path, lambda m: None)  # b: the child's share
+    with pytest.raises(ValueError):
+        draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)  # c: the parent's
+    assert (tmp_path / "d.txt").read_text() == "d"  # the child finished its share before the parent raised
