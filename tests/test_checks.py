@@ -160,3 +160,33 @@ def test_a_control_run_is_held_to_the_bound_on_its_path(tmp_path):
     path.write_text(text + "\n[output]\nmax_position_error = 5e-3\n")
     summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
     assert 1e-3 < summary["control"]["max_position_error_m"] < 5e-3 and "warnings" not in summary
+
+
+def test_the_tolerance_of_each_limit_is_one_part_in_a_million():
+    """Inside: within 1e-6 of the range's span past a bound (a QP's precision), 1e-6 relative
+    past a rate or acceleration limit; outside: twice that. A continuous joint has no range."""
+    from workbench.checks import TOLERANCE
+
+    lim = Limits(
+        q_min=np.array([-1.0, -np.inf]),
+        q_max=np.array([3.0, np.inf]),
+        dq_max=np.array([2.0, 2.0]),
+        ddq_max=np.array([4.0, 4.0]),
+        tau_max=np.ones(2),
+    )
+    t = np.array([0.0, 0.1])
+    for f, inside in ((0.5, True), (2.0, False)):
+        tol = f * TOLERANCE
+        for q0 in (3.0 + 4.0 * tol, -1.0 - 4.0 * tol):  # the span is 4
+            v = joint_violations("k", "r", ("a", "b"), t, np.array([[0.0, 1e9], [q0, -1e9]]), np.zeros((2, 2)), lim)
+            assert (v == []) is inside
+        for scale in (1.0, -1.0):
+            dq = np.array([[0.0, 0.0], [0.0, scale * 2.0 * (1 + tol)]])
+            ddq = np.array([[0.0, 0.0], [scale * 4.0 * (1 + tol), 0.0]])
+            v = joint_violations("k", "r", ("a", "b"), t, np.zeros((2, 2)), dq, lim, ddq)
+            assert [x.kind for x in v] == ([] if inside else ["joint rate", "joint acceleration"])
+            assert all(x.run == "r" and x.key == "k" and x.t == 0.1 for x in v)
+    t4 = np.arange(3.0)
+    assert tracking_violation("k", "r", t4, np.array([0.0, 0.1, 0.1]), 0.1) == []  # on the bound is inside
+    (v,) = tracking_violation("k", "r", t4, np.array([0.0, 0.1, 0.2]), 0.1)
+    assert (v.kind, v.run, v.key, v.t) == ("tracking error", "r", "k", 2.0)
