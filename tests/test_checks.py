@@ -175,7 +175,7 @@ def test_the_tolerance_of_each_limit_is_one_part_in_a_million():
         tau_max=np.ones(2),
     )
     t = np.array([0.0, 0.1])
-    for f, inside in ((0.5, True), (2.0, False)):
+    for f, inside in ((0.75, True), (2.0, False)):
         tol = f * TOLERANCE
         for q0 in (3.0 + 4.0 * tol, -1.0 - 4.0 * tol):  # the span is 4
             v = joint_violations("k", "r", ("a", "b"), t, np.array([[0.0, 1e9], [q0, -1e9]]), np.zeros((2, 2)), lim)
