@@ -21,7 +21,6 @@ from ..control.torque import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResol
 from ..errors import WorkbenchError
 from ..problem import ProblemFile, Table
 from ..robots import Robot
-from ..trajectory import JointTrajectory
 from . import Context, Series, StageResult, joint_columns
 
 
@@ -197,7 +196,7 @@ class ControlStage:
     def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
         robot = ctx.robot
         plan = ctx.results["plan"].value
-        joints = _joint_reference(ctx, plan)
+        joints = plan.joints  # by the closed-form or the numerical IK
         reference = Reference(joints, plan.task)
         for run in (spec.main, *spec.compare):
             check_contact(run.controller.law, spec.plant, reference)
@@ -287,18 +286,6 @@ def check_contact(law: ControlLaw, plant: Plant, reference: Reference) -> None:
             "presses only where the path does",
             "control",
         )
-
-
-def _joint_reference(ctx: Context, plan) -> JointTrajectory:
-    """The plan's joint trajectory (closed-form IK), else the IK stage's."""
-    if plan.joints is not None:
-        return plan.joints
-    if "ik" in ctx.results:
-        return ctx.results["ik"].value.joints
-    raise WorkbenchError(
-        f"{ctx.robot.name} has no closed-form IK: add an [ik] table, whose joint trajectory the controller tracks",
-        "control",
-    )
 
 
 COMPARE_COLUMNS = (

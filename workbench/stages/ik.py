@@ -137,8 +137,7 @@ class IKStage:
         spec = IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
         plan = problem.specs.get("plan") if problem is not None else None
         if plan is not None:  # the start and the samples are known now: check them with the table
-            first = plan.path.points[0]
-            start = q0 if q0 is not None else plan.ik.point(first.p, first.yaw, plan.elbow, key="ik.q0", R=first.R)
+            start = q0 if q0 is not None else plan.q_start
             n_samples = int(round(plan.path.duration * plan.rate)) + 1
             check_start(robot, spec, start + q0_offset, n_samples)
         return spec
@@ -161,8 +160,7 @@ class IKStage:
             j, r = runs[run.label].joints, runs[run.label]
             ddq = j.ddq if run.scheme.order == 2 else None  # a first-order run's ddq is differenced rates
             violations += joint_violations("ik", run.label, robot.joint_names, j.t, j.q, j.dq, spec.limits, ddq)
-            pos = [i for i, c in enumerate("xyz") if c in run.scheme.task.components] or [0, 1, 2]
-            error = np.linalg.norm(r.errors[:, pos], axis=1)
+            error = np.linalg.norm(r.errors[:, position_rows(run.scheme.task)], axis=1)
             violations += tracking_violation("ik", run.label, j.t, error, ctx.max_position_error)
         main = runs[spec.main.label]
         metrics = ik_metrics(robot, spec.main, main, spec.limits, task)
@@ -207,6 +205,11 @@ def check_start(robot: Robot, spec: IKSpec, q0: np.ndarray, n_samples: int) -> N
             )
 
 
+def position_rows(space: TaskSpace) -> list[int]:
+    """The controlled position components (0, 1, 2 for x, y, z), all three if none is."""
+    return [i for i, c in enumerate("xyz") if c in space.components] or [0, 1, 2]
+
+
 def ik_metrics(robot: Robot, run: Run, r: IKResult, limits: Limits, task: TaskTrajectory) -> dict:
     """Errors recomputed from the joint trajectory through fk (not taken from the solver's log):
     position over the controlled position components (all three if none is), orientation as
@@ -219,8 +222,7 @@ def ik_metrics(robot: Robot, run: Run, r: IKResult, limits: Limits, task: TaskTr
         e_rot = np.linalg.norm(rotation_error(task.R[idx], T[:, :3, :3]), axis=1)
     else:
         e_rot = np.abs(wrap(task.phi[idx] - yaw(T[:, :3, :3])))
-    pos = [i for i, c in enumerate("xyz") if c in space.components] or [0, 1, 2]
-    norm = np.linalg.norm(p_err[:, pos], axis=1)
+    norm = np.linalg.norm(p_err[:, position_rows(space)], axis=1)
     after = r.joints.t >= r.joints.t[0] + 1.0
     over = np.maximum(np.max(r.joints.q - limits.q_max, axis=0), np.max(limits.q_min - r.joints.q, axis=0))
     out = {

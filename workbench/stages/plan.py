@@ -27,6 +27,7 @@ class PlanSpec:
     limits: Limits
     time_optimal: TimeOptimal
     ik: object  # the closed-form IK, or a numerical one seeded at q0
+    q_start: np.ndarray  # the joints at the first point (the plan's first sample)
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,7 @@ class PlanStage:
                 rate,
             )
         ik = robot.ik
-        oriented = any(pt.has("angle") for pt in t.tables("points"))
+        oriented = any("angle" in pt for pt in t.data["points"])  # read_points has checked the tables
         if robot.analytic_ik is None and (q_seed is not None or not oriented):
             from ..ocp.numerical_ik import NumericalIK, default_task
             from ..tasks import TaskSpace
@@ -132,10 +133,13 @@ class PlanStage:
             task = default_task(robot)  # points without an angle ask for positions only
             task = task if oriented else TaskSpace(tuple(c for c in task.components if c in "xyz"))
             ik = NumericalIK(robot, task, q_seed=q_seed)
-        for i, pt in enumerate(points):  # every point in reach (a numerical IK for URDF arms)
-            with t.checking():
-                ik.point(pt.p, pt.yaw, elbow, key=f"points[{i}] (point {i + 1})", R=pt.R)
-        return PlanSpec(path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, ik=ik)
+        with t.checking():  # every point in reach (a numerical IK for URDF arms)
+            q_points = [
+                ik.point(pt.p, pt.yaw, elbow, key=f"points[{i}] (point {i + 1})", R=pt.R) for i, pt in enumerate(points)
+            ]
+        return PlanSpec(
+            path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, ik=ik, q_start=q_points[0]
+        )
 
     def run(self, spec: PlanSpec, ctx: Context) -> StageResult:
         robot, path = ctx.robot, spec.path
