@@ -1,0 +1,69 @@
+"""What a user reads: values quoted as TOML, a misspelled key named as such, thinned series."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from workbench.problem import Table, _describe, _toml
+from workbench.results import thinned
+from workbench.stages import Series
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [
+        (True, "true"),
+        (False, "false"),
+        ('say "hi"', '"say \\"hi\\""'),
+        (math.nan, "nan"),
+        (math.inf, "inf"),
+        (-math.inf, "-inf"),
+        (1.5, "1.5"),
+        (3, "3"),
+        ([1, "a", False], '[1, "a", false]'),
+        ((0.5,), "[0.5]"),
+        ({"mass": 4.0, "on": True}, "{ mass = 4.0, on = true }"),
+        ({}, "{}"),
+        (None, "None"),
+    ],
+)
+def test_values_are_quoted_as_toml_writes_them(value, text):
+    assert _toml(value) == text
+
+
+def test_a_long_value_is_cut_at_60_characters():
+    assert _describe("x" * 100) == '"' + "x" * 56 + "..." and len(_describe("x" * 100)) == 60
+    assert _describe("x" * 58) == '"' + "x" * 58 + '"'
+
+
+def test_a_misspelled_key_is_found_here_and_in_tables_read_from_here():
+    t = Table({"resolvr": "qp", "K": 1.0, "sub": {"dampng": 0.1, "w_threshold": 0.1}}, "p.toml", "ik")
+    t.string("resolver", "inverse")
+    t.number("K")
+    sub = t.table("sub")
+    sub.number("w_threshold")
+    sub.number("damping", 0.0)
+    err = t.misspelled()
+    assert err.key == "ik.resolvr" and "did you mean 'resolver'?" in err.message and err.got == '"resolvr"'
+    t.string("resolvr")  # read: no longer a typo; the nested one is next
+    err = t.misspelled()
+    assert err.key == "ik.sub.dampng" and "did you mean 'damping'?" in err.message
+    far = Table({"colour": 1}, "p.toml", "ik")
+    far.number("K", 1.0)
+    assert far.misspelled() is None  # nothing asked for looks like it
+
+
+def test_a_series_is_thinned_to_the_output_rate_and_other_tables_are_not():
+    t = np.arange(11) * 0.1  # 10 Hz
+    s = Series(("t", "x"), np.column_stack([t, t**2]))
+    assert thinned(s, 5.0).data[:, 0] == pytest.approx(t[::2])
+    assert thinned(s, None) is s and thinned(s, 10.0) is s and thinned(s, 20.0) is s  # not faster than it is
+    table = Series(("run", "x"), np.column_stack([t, t]))
+    assert thinned(table, 1.0) is table
+    short = Series(("t", "x"), np.array([[0.0, 1.0], [0.1, 2.0]]))
+    assert thinned(short, 1.0) is short
+    three = Series(("t", "x"), np.array([[0.0, 1.0], [0.1, 2.0], [0.2, 3.0]]))
+    assert thinned(three, 5.0).data[:, 0] == pytest.approx([0.0, 0.2])
