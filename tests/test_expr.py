@@ -43,8 +43,12 @@ def test_report_expressions(text, value):
         ("1 / 0", "division by zero"),
         ("sqrt(-1)", "domains"),
         ("10 ** 10 ** 10", "exponent"),
-        ("exp(1000)", "domains"),
-        ("10**400", "domains"),
+        ("exp(1000)", "fit in a float"),
+        ("10**400", "fit in a float"),
+        ("((9**999)**999)**999", "fit in a float"),  # each intermediate is bounded, not the operands
+        ("1e308 * 10 - 1e308 * 10", "finite real intermediate"),
+        ("(-8) ** (1 / 3)", "finite real"),
+        ("1" * 401, "fit in a float"),  # an int literal of 401 digits
         ("sqrt(1, 2)", "1 positional"),
         ("sin(x=1)", "1 positional"),
         ("1 +", "arithmetic expression"),

@@ -179,6 +179,7 @@ def test_positions_with_the_elbow_down_and_a_yaw(tmp_path, scara):
         ),
         ("positions = [[0.7, 0.1, 0.5]]\nclip = -1", "manipulability.clip: expected a number > 0"),
         ("positions = [[0.7, 0.1, 0.5]]\nscale = { speed = 1 }", "manipulability.scale.speed: expected a known key"),
+        ("positions = [[0.7, 0.1, 0.5]]\nq0 = [0, 1, 0.5, 0]", "manipulability.q0: expected no q0 for scara"),
     ],
 )
 def test_bad_manipulability_tables_name_their_key(table, message, tmp_path):

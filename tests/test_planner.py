@@ -286,9 +286,13 @@ def test_outputs_of_the_stairway_problem(solved, path):
     assert plan["duration"] == 30.0 and plan["n_samples"] == 30001 and len(plan["segments"]) == 9
     assert set(plan["time_optimal"]) >= {"trapezoid_s", "toppra_s", "ruckig_s", "ratio"}
     header = (out / "plan.csv").read_text().splitlines()[0]
-    assert header == "t,x,y,z,phi,dx,dy,dz,dphi,ddx,ddy,ddz,ddphi"
+    assert header == "t,x,y,z,phi,dx,dy,dz,dphi,ddx,ddy,ddz,ddphi,rx,ry,rz,wx,wy,wz"
     data = np.loadtxt(out / "plan.csv", delimiter=",", skiprows=1)
-    assert data.shape == (30001, 13)
+    assert data.shape == (30001, 19)
+    # the SCARA turns about z0 only: its rotation vector is (0, 0, phi wrapped), omega (0, 0, dphi)
+    assert np.allclose(data[:, 13:15], 0.0, atol=1e-9) and np.allclose(data[:, 16:18], 0.0, atol=1e-9)
+    assert np.allclose(data[:, 15], np.angle(np.exp(1j * data[:, 4])), atol=1e-7)
+    assert np.allclose(data[:, 18], data[:, 8], atol=1e-7)
     assert np.allclose(data[8000, 1:4], path.points[2].p, atol=1e-9)  # point 3 at t = 8 s (CSV keeps 10 digits)
     for png in (
         "path_3d.png",

@@ -49,7 +49,7 @@ def evaluate(text: str) -> float:
         raise ExpressionError(f"an expression of at most {MAX_LENGTH} characters")
     try:
         tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError:
+    except (SyntaxError, ValueError, RecursionError, MemoryError):  # ValueError: an int of > 4300 digits
         raise ExpressionError("an arithmetic expression") from None
     try:
         value = _eval(tree.body)
@@ -57,7 +57,9 @@ def evaluate(text: str) -> float:
             value = float(value)  # an int too large for a float overflows here
     except ZeroDivisionError:
         raise ExpressionError("an expression without division by zero") from None
-    except (OverflowError, ValueError, TypeError) as exc:
+    except OverflowError:
+        raise ExpressionError("an expression whose values fit in a float (below 1.8e308 in magnitude)") from None
+    except (ValueError, TypeError) as exc:
         if isinstance(exc, ExpressionError):
             raise
         raise ExpressionError(f"an expression inside the functions' domains ({exc})") from None
@@ -67,10 +69,19 @@ def evaluate(text: str) -> float:
 
 
 def _eval(node: ast.AST) -> float:
+    """Every value a float, every intermediate finite: ``((9**999)**999)**999`` overflows at
+    its first power instead of building an integer of billions of digits."""
+    value = _node(node)
+    if isinstance(value, complex) or not math.isfinite(value):
+        raise ExpressionError("an expression with finite real intermediate values")
+    return value
+
+
+def _node(node: ast.AST) -> float:
     if isinstance(node, ast.Constant):
         if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
             raise ExpressionError(f"numbers only, not {node.value!r}")
-        return node.value
+        return float(node.value)  # an integer too large for a float overflows here
     if isinstance(node, ast.Name):
         if node.id not in CONSTANTS:
             raise ExpressionError(f"only the constants pi and e, not {node.id!r}")

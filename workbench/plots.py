@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 
 def thin(n: int, points: int = 4000) -> slice:
     """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow)."""
@@ -27,3 +29,14 @@ def grid(axes, xlabel: str | None = None) -> None:
         ax.grid(alpha=0.3)
         if xlabel:
             ax.set_xlabel(xlabel)
+
+
+def equal_3d(ax, points: np.ndarray) -> None:
+    """Axes of one scale in x, y and z, a cube around ``points`` (K, 3): shapes drawn true
+    (matplotlib's ``set_aspect("equal")`` keeps the data box, so a flat set squeezes an axis)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    center, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-3) * 1.05
+    ax.set_xlim(center[0] - half, center[0] + half)
+    ax.set_ylim(center[1] - half, center[1] + half)
+    ax.set_zlim(center[2] - half, center[2] + half)
+    ax.set_box_aspect((1, 1, 1))

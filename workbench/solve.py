@@ -10,7 +10,7 @@ from pathlib import Path
 from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
 from .results import check_destination, versions, write_results
-from .robots import Robot, load
+from .robots import EXAMPLE_ROBOT_DATA, Robot, example_robot_data, load
 from .stages import Context, StageResult, registry
 
 TOP_LEVEL = ("problem", "robot", "output")
@@ -27,9 +27,13 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         if ee_frame is not None:
             raise t.error("ee_frame", "no ee_frame for the built-in SCARA (its end effector is the flange)", ee_frame)
         return load("scara")
-    path = Path(t.sources.get("model", t.file)).parent / model
+    if model.startswith(EXAMPLE_ROBOT_DATA):
+        with t.checking():
+            path = example_robot_data(model[len(EXAMPLE_ROBOT_DATA) :])
+    else:
+        path = Path(t.sources.get("model", t.file)).parent / model
     if path.suffix.lower() != ".urdf":
-        raise t.error("model", "'scara' or the path of a .urdf file", model)
+        raise t.error("model", f"'scara', '{EXAMPLE_ROBOT_DATA}<path>' or the path of a .urdf file", model)
     if not path.is_file():
         raise t.error("model", "an existing URDF file", str(path))
     with t.checking():  # the loader's errors name robot.model or robot.ee_frame

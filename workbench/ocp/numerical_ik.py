@@ -48,13 +48,14 @@ def default_task(robot: Robot) -> TaskSpace:
     return TaskSpace(tuple(position))
 
 
-def position_ik(robot: Robot):
+def position_ik(robot: Robot, q_seed: np.ndarray | None = None):
     """The robot's IK of points that name no orientation: the closed form where it has one,
-    else a numerical IK of the position components (and the yaw of a planar arm)."""
+    else a numerical IK of the position components (and the yaw of a planar arm) that
+    follows the branch of ``q_seed``."""
     if robot.analytic_ik is not None:
         return robot.analytic_ik
     keep = tuple(c for c in default_task(robot).components if c in ("x", "y", "z", "phi"))
-    return NumericalIK(robot, TaskSpace(keep))
+    return NumericalIK(robot, TaskSpace(keep), q_seed=q_seed)
 
 
 def _rz(phi: np.ndarray) -> np.ndarray:

@@ -8,16 +8,45 @@ from ..errors import WorkbenchError
 from .model import Functions, Limits, Robot
 
 BUILTIN = ("scara",)
+EXAMPLE_ROBOT_DATA = "example-robot-data:"
 
-__all__ = ["BUILTIN", "Functions", "Limits", "Robot", "load"]
+__all__ = ["BUILTIN", "EXAMPLE_ROBOT_DATA", "Functions", "Limits", "Robot", "example_robot_data", "load"]
+
+
+def example_robot_data(relative: str) -> Path:
+    """The path of a URDF of the example-robot-data package (``pip install 'workbench[arms]'``).
+
+    ``relative`` is under the package's ``robots`` folder, e.g.
+    ``ur_description/urdf/ur5_robot.urdf``; the package lays its files out under cmeel.prefix.
+    """
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        raise WorkbenchError(
+            "example-robot-data is not installed: pip install 'workbench[arms]' (or example-robot-data)", "model"
+        ) from None
+    base = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    path = (base / relative).resolve()
+    if base.resolve() not in path.parents or path.suffix.lower() != ".urdf" or not path.is_file():
+        folder = (base / relative).parent
+        if folder.is_dir() and base.resolve() in folder.resolve().parents:  # the files beside the asked one
+            found = sorted(str(p.relative_to(base)) for p in folder.glob("*.urdf"))
+        else:
+            found = sorted(p.name + "/" for p in base.iterdir() if p.is_dir())
+        raise WorkbenchError(f"no URDF {relative!r} in example-robot-data; it has {', '.join(found)}", "model")
+    return path
 
 
 def load(name_or_path: str | Path, ee_frame: str | None = None) -> Robot:
-    """``"scara"`` for the report's SCARA, or the path of a URDF file."""
+    """``"scara"`` for the report's SCARA, ``"example-robot-data:<path>"``, or the path of a URDF file."""
     if str(name_or_path) == "scara":
         from .scara import scara
 
         return scara()
+    if str(name_or_path).startswith(EXAMPLE_ROBOT_DATA):
+        name_or_path = example_robot_data(str(name_or_path)[len(EXAMPLE_ROBOT_DATA) :])
     path = Path(name_or_path)
     if path.suffix.lower() != ".urdf":
         raise WorkbenchError(

@@ -21,8 +21,27 @@ class ManipulabilitySpec:
 
     configurations: np.ndarray
     tasks: tuple[str, ...]
-    scale: dict[str, float]
+    scale: dict[str, float | None]  # None: sized to the points' spacing (auto_scale)
     clip: float
+
+
+KINDS = ("velocity", "force", "dynamic")
+
+
+def auto_scale(ms: list[Manipulability], P: np.ndarray, kind: str) -> float:
+    """Plot size [m per unit] that draws the largest finite semi-axis of ``kind`` over the
+    points at a third of their typical spacing (a tenth of the farthest point's distance
+    from the base for one point): ellipsoids of any arm visible and apart, whatever their units."""
+    axes = np.concatenate([getattr(m, kind).semi_axes for m in ms])
+    finite = axes[np.isfinite(axes) & (axes > 0)]
+    if finite.size == 0:
+        return 1.0
+    if len(P) > 1:
+        gaps = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=-1) + np.diag(np.full(len(P), np.inf))
+        length = np.median(gaps.min(axis=1)) / 3
+    else:
+        length = 0.1 * np.linalg.norm(P[0])
+    return float(length / finite.max()) if length > 0 else 1.0
 
 
 def _metrics(m: Manipulability) -> dict:
@@ -59,18 +78,21 @@ class ManipulabilityStage:
             yaw = t.number("yaw", 0.0)
             elbow = t.string("elbow", "up", choices=("up", "down"))
             up = 1 if elbow == "up" else -1
-            ik = position_ik(robot)
+            if t.has("q0") and robot.analytic_ik is not None:
+                raise t.error("q0", f"no q0 for {robot.name}: its closed-form IK takes the branch from elbow")
+            ik = position_ik(robot, t.vector("q0", robot.n) if t.has("q0") else None)
+            Q = []
             with t.checking():
-                Q = np.array([ik.point(p, yaw, up, key=f"positions[{i}]") for i, p in enumerate(P)])
+                for i, p in enumerate(P):  # a numerical IK follows the branch from point to point
+                    seed = {} if robot.analytic_ik is not None or not Q else {"q_seed": Q[-1]}
+                    Q.append(ik.point(p, yaw, up, key=f"positions[{i}]", **seed))
+            Q = np.array(Q)
         tasks = t.strings("tasks", list(DEFAULT_TASKS), choices=TASKS)
         scale = t.table("scale")
         spec = ManipulabilitySpec(
             configurations=Q,
             tasks=tasks,
-            scale={
-                k: scale.number(k, d, min=0.0, strict_min=True)
-                for k, d in (("velocity", 0.1), ("force", 0.1), ("dynamic", 0.02))
-            },
+            scale={k: scale.number(k, min=0.0, strict_min=True) if scale.has(k) else None for k in KINDS},
             clip=t.number("clip", 0.4, min=0.0, strict_min=True),
         )
         scale.finish()
@@ -81,6 +103,8 @@ class ManipulabilityStage:
         robot = ctx.robot
         results = {task: [manipulability(robot, q, task) for q in spec.configurations] for task in spec.tasks}
         P = robot.fk(spec.configurations)[:, :3, 3]
+        drawn = results.get("position", results[spec.tasks[0]])
+        scale = {k: spec.scale[k] or auto_scale(drawn, P, k) for k in KINDS}
         points = []
         for k, q in enumerate(spec.configurations):
             entry = {"q": q.tolist(), "ee_position": P[k].tolist()}
@@ -99,12 +123,13 @@ class ManipulabilityStage:
 
         plots = {}
         if "position" in spec.tasks:
-            plots["ellipsoids_3d.png"] = lambda path: mp.plot_3d(robot, spec, results["position"], P, path)
+            plots["ellipsoids_3d.png"] = lambda path: mp.plot_3d(robot, scale, spec.clip, results["position"], P, path)
         if "planar" in spec.tasks:
-            plots["ellipsoids_top.png"] = lambda path: mp.plot_top(robot, spec, results["planar"], P, path)
+            plots["ellipsoids_top.png"] = lambda path: mp.plot_top(robot, scale, spec.clip, results["planar"], P, path)
         metrics = {
             "tasks": list(spec.tasks),
             "task_rows": {t: TaskSpace.named(t).rows for t in spec.tasks},
+            "plot_scale_m_per_unit": scale,
             "points": points,
         }
         return StageResult(metrics=metrics, series={"manipulability.csv": series}, plots=plots)

@@ -16,7 +16,10 @@ from ..trajectory import JointTrajectory, TaskTrajectory
 from . import Context, Series, StageResult, joint_columns
 
 MAX_SAMPLES = 1e7
-PLAN_COLUMNS = ("t", "x", "y", "z", "phi", "dx", "dy", "dz", "dphi", "ddx", "ddy", "ddz", "ddphi")
+PLAN_COLUMNS = (
+    *("t", "x", "y", "z", "phi", "dx", "dy", "dz", "dphi", "ddx", "ddy", "ddz", "ddphi"),
+    *("rx", "ry", "rz", "wx", "wy", "wz"),  # the orientation's rotation vector, the angular velocity
+)
 
 
 @dataclass(frozen=True)
@@ -197,7 +200,10 @@ class PlanStage:
                     for name, r in retimings.items()
                 },
             }
-        data = np.column_stack([task.t, task.p, task.phi, task.dp, task.dphi, task.ddp, task.ddphi])
+        from scipy.spatial.transform import Rotation
+
+        rotvec = Rotation.from_matrix(task.R).as_rotvec()
+        data = np.column_stack([task.t, task.p, task.phi, task.dp, task.dphi, task.ddp, task.ddphi, rotvec, task.omega])
         series = {"plan.csv": Series(PLAN_COLUMNS, data)}
         series["plan_joints.csv"] = Series(
             ("t", *joint_columns(robot.n)), np.column_stack([joints.t, joints.q, joints.dq, joints.ddq])
