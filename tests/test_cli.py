@@ -328,10 +328,9 @@ def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(
     seen = []
     draw_all(drawings, tmp_path, seen.append)
     assert [(tmp_path / f"p{i}.txt").read_text() for i in range(5)] == [str(i) for i in range(5)]
-    import os
-
-    mine = range(0, 5, 2) if (os.cpu_count() or 1) >= 2 else range(5)  # the child reports the odd ones itself
-    assert seen == [f"plot {i + 1}/5: p{i}.txt" for i in mine]
+    # one report per plot, the child's too, counted up in the order they finished
+    assert [m.split(": ")[0] for m in seen] == [f"plot {k}/5" for k in range(1, 6)]
+    assert sorted(m.split(": ")[1] for m in seen) == [f"p{i}.txt" for i in range(5)]
 
     def broken(path):
         raise ValueError("no")

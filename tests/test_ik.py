@@ -471,7 +471,7 @@ def test_a_qpsolvers_backend_keeps_an_active_limit_like_proxsuite(planar3r, plan
     assert np.isclose(direct.joints.q[:, 2], 1.1, atol=1e-6).sum() > 100
     other = solve_clik(planar3r, task, replace(cfg, resolver=QP(solver="proxqp")), PLANAR_Q0, limits)
     assert np.max(np.abs(other.joints.q - direct.joints.q)) <= 1e-7
-    assert other.qp_status == {"found": task.t.size}
+    assert other.qp_status == {"SOLVED (qpsolvers: found)": task.t.size}
     graph = solve_clik(planar3r, task, replace(cfg, resolver=QP(solver="casadi:daqp")), PLANAR_Q0, limits)
     assert np.max(np.abs(graph.joints.q - direct.joints.q)) <= 1e-7
 

@@ -104,7 +104,7 @@ def test_weighted_qp_in_the_graph_equals_proxsuite(planar3r, planar_task):
         planar3r, task, replace(cfg, resolver=QP(mode="weighted", weight=100.0, solver="casadi:daqp")), PLANAR_Q0
     )
     assert np.max(np.abs(a.joints.q - b.joints.q)) <= 1e-8
-    assert b.qp_status == {"daqp": task.t.size} and 0 < b.step_us < 1e4
+    assert b.qp_status == {"SOLVED (constraints and bounds checked)": task.t.size} and 0 < b.step_us < 1e4
 
 
 def test_an_infeasible_qp_in_the_graph_names_the_state(planar3r, planar_task):

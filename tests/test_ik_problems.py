@@ -82,7 +82,7 @@ def test_summary_errors_equal_the_errors_recomputed_from_ik_csv(clik_inverse, sc
     assert tra["max_position_error_after_1s_m"] > 100 * s["max_position_error_after_1s_m"]
     assert set(summary["timings_s"]) >= {"plan", "ik", "write", "total"}
     assert sorted(p.name for p in out.iterdir()) == summary["files"]
-    for png in ("ik_errors.png", "ik_joints.png", "ik_manipulability.png"):
+    for png in ("ik_errors.png", "ik_joints.png", "ik_manipulability.png", "ik_path_3d.png"):
         assert (out / png).stat().st_size > 10_000
 
 
@@ -527,3 +527,39 @@ def test_a_start_on_a_limit_is_inside_it_and_one_past_it_is_not(scara, stairway_
             q0,
             stairway_task.t.size,
         )
+
+
+def test_the_numbers_the_problem_comments_state(scara, stairway_path, stairway_task, shipped):
+    """Comments that state a number are checked against a recomputation: the tilt of the
+    stairway's segment 9 plane, and dt K sigma_max^2 along the too-large-gain run."""
+    import re
+
+    stairway = (PROBLEMS / "stairway.toml").read_text()
+    tilt = float(re.search(r"tilted ([\d.]+) deg from\n#\s+horizontal", stairway)[1])
+    normal = stairway_path.segments[8].geometry.normal
+    assert np.degrees(np.arccos(abs(normal[2]))) == pytest.approx(tilt, abs=0.05)
+
+    text = (PROBLEMS / "clik-gain-too-large.toml").read_text()
+    lo, hi = (float(x) for x in re.search(r"here ([\d.]+) to\n# ([\d.]+) along the run", text).groups())
+    out, summary = shipped("clik-gain-too-large")
+    ik, _ = read_csv(out / "ik.csv")
+    q = np.column_stack([ik[f"q{i + 1}"] for i in range(4)])
+    K, dt = summary["ik"]["gain_K"][0], float(np.diff(ik["t"][:2])[0])
+    rows = [0, 1, 2, 5]  # x, y, z and the rotation about z0 of the geometric Jacobian
+    sigma = np.linalg.svd(scara.jacobian(q[::10])[:, rows, :], compute_uv=False)[:, 0]
+    product = dt * K * sigma**2
+    assert product.min() == pytest.approx(lo, abs=0.01) and product.max() == pytest.approx(hi, abs=0.01)
+
+
+def test_theta4_of_the_redundant_scara_stays_where_the_comment_says(shipped, scara):
+    """Frames 3 and 4 coincide: theta4 moves no position, so the position task and the
+    null-space term leave it at its start (the value the problem's comment states)."""
+    import re
+
+    out, summary = shipped("redundancy-manipulability")
+    ik, _ = read_csv(out / "ik.csv")
+    stated = float(re.search(r"q0\[3\] = (-?[\d.]+) rad", (PROBLEMS / "redundancy-manipulability.toml").read_text())[1])
+    assert np.ptp(ik["q4"]) == 0.0 and ik["q4"][0] == pytest.approx(stated, abs=5e-4)
+    q = np.column_stack([ik[f"q{i}"] for i in range(1, 5)])[::1000]
+    assert np.abs(scara.jacobian(q)[:, :3, 3]).max() < 1e-12  # its position column is zero
+    assert summary["ik"]["q0"][3] == pytest.approx(stated, abs=5e-4)

@@ -31,6 +31,12 @@ def grid(axes, xlabel: str | None = None) -> None:
             ax.set_xlabel(xlabel)
 
 
+def figure_ref(robot, figure: str) -> str:
+    """`` (Fig. N)`` for a title where the robot is the report's SCARA, else nothing: a UR5's
+    path is not the report's Fig. 4."""
+    return f" ({figure})" if robot.info.get("report_robot") else ""
+
+
 def equal_3d(ax, points: np.ndarray) -> None:
     """Axes of one scale in x, y and z, a cube around ``points`` (K, 3): shapes drawn true
     (matplotlib's ``set_aspect("equal")`` keeps the data box, so a flat set squeezes an axis)."""
@@ -40,3 +46,17 @@ def equal_3d(ax, points: np.ndarray) -> None:
     ax.set_ylim(center[1] - half, center[1] + half)
     ax.set_zlim(center[2] - half, center[2] + half)
     ax.set_box_aspect((1, 1, 1))
+
+
+UNITS = {
+    "revolute": {"q": "rad", "dq": "rad/s", "ddq": "rad/s^2", "tau": "N m"},
+    "prismatic": {"q": "m", "dq": "m/s", "ddq": "m/s^2", "tau": "N"},
+}
+
+
+def joint_unit(robot, quantity: str, j: int | None = None) -> str:
+    """``[unit]`` of a joint quantity (q, dq, ddq, tau) of joint ``j``, or of all joints
+    drawn on one axis (``[rad, m]`` for the SCARA's positions)."""
+    kinds = robot.joint_kinds if j is None else (robot.joint_kinds[j],)
+    units = dict.fromkeys(UNITS[k][quantity] for k in kinds)
+    return "[" + ", ".join(units) + "]"

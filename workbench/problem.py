@@ -45,6 +45,20 @@ def _toml(value: Any) -> str:
     return repr(value)
 
 
+def changed_keys(data: dict, skip: tuple[str, ...] = ()) -> list[str]:
+    """``key=value`` of each key a comparison run overrides, nested tables flattened
+    (``dls.damping=0.02``, not a dict repr): the words that tell runs apart in legends."""
+    out = []
+    for k, v in data.items():
+        if k in skip:
+            continue
+        if isinstance(v, dict) and v:
+            out += [f"{k}.{item}" for item in changed_keys(v)]
+        else:
+            out.append(f"{k}={v if isinstance(v, str) else _toml(v)}")
+    return out
+
+
 def _describe(value: Any) -> str:
     text = _toml(value)
     return text if len(text) <= 60 else text[:57] + "..."

@@ -58,24 +58,32 @@ def write_series(path: Path, series: Series) -> None:
 
 def draw_all(drawings: list, folder: Path, progress) -> None:
     """Draw the plots into ``folder``: half of them in a forked child where the machine has
-    two cores or more (a figure is one core's work: matplotlib draws single-threaded)."""
+    two cores or more (a figure is one core's work: matplotlib draws single-threaded).
+    The parent reports each finished plot, its own and the child's (sent through a pipe),
+    as ``plot k/N: name`` in the order they finish."""
     total = len(drawings)
+    done = 0
 
-    def draw(items) -> None:
-        for i, name, fn in items:
-            progress(f"plot {i + 1}/{total}: {name}")
-            fn(folder / name)
+    def finished(name: str) -> None:
+        nonlocal done
+        done += 1
+        progress(f"plot {done}/{total}: {name}")
 
-    items = [(i, name, fn) for i, (name, fn) in enumerate(drawings)]
     if total < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
-        draw(items)
+        for name, fn in drawings:
+            fn(folder / name)
+            finished(name)
         return
-    child_items, own = items[1::2], items[0::2]
+    child_items, own = drawings[1::2], drawings[0::2]
+    read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child draws its share and leaves without running the parent's cleanup
+        os.close(read_end)
         code = 0
         try:
-            draw(child_items)
+            for name, fn in child_items:
+                fn(folder / name)
+                os.write(write_end, name.encode() + b"\n")
         except BaseException:
             import traceback
 
@@ -83,12 +91,35 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             code = 1
         finally:
             os._exit(code)
+    os.close(write_end)
+    pending = b""
+
+    def from_child(block: bool) -> None:
+        nonlocal pending
+        os.set_blocking(read_end, block)
+        while True:
+            try:
+                chunk = os.read(read_end, 4096)
+            except BlockingIOError:
+                return
+            if not chunk:
+                return
+            pending += chunk
+            *names, pending = pending.split(b"\n")
+            for name in names:
+                finished(name.decode())
+
     try:
-        draw(own)
+        for name, fn in own:
+            fn(folder / name)
+            finished(name)
+            from_child(block=False)
+        from_child(block=True)  # until the child closes its end
     finally:
+        os.close(read_end)
         _, status = os.waitpid(pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"drawing the plots {[name for _, name, _ in child_items]} failed (see above)")
+        raise RuntimeError(f"drawing the plots {[name for name, _ in child_items]} failed (see above)")
 
 
 def _umask() -> int:

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
+from .progress import Progress
 from .results import check_destination, versions, write_results
 from .robots import EXAMPLE_ROBOT_DATA, Robot, example_robot_data, load
 from .stages import Context, StageResult, registry
@@ -40,15 +40,11 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         return load(path, ee_frame)
 
 
-def stderr_progress(message: str) -> None:
-    print(f"workbench: {message}", file=sys.stderr, flush=True)
-
-
 def solve(
     path: str | Path,
     out: str | Path,
     force: bool = False,
-    progress: Callable[[str], None] = stderr_progress,
+    progress: Callable[[str], None] | None = None,
     plots: bool = True,
     compare: bool = False,
     needs: str | None = None,
@@ -61,6 +57,7 @@ def solve(
     summary, the same as summary.json.
     """
     start = time.perf_counter()
+    progress = progress or Progress()  # a bar on a terminal, lines otherwise
     out = Path(out)
     check_destination(out, force)
     problem = read_problem_file(path)

@@ -319,7 +319,7 @@ def simulate(
                     f"{plugin} infeasible",
                     f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}",
                 )
-            logs, status = logs[:, :-2], {plugin: N}
+            logs, status = logs[:, :-2], {qpmod.IN_GRAPH_SOLVED: N}
         else:
 
             def infeasible(k: int, status: str, terms) -> SolverError:

@@ -295,4 +295,4 @@ def _qp_in_graph(robot, task, scheme, step: QPStep, x0, U, plugin: str) -> IKRes
             f"{plugin} infeasible",
             f"the QP is infeasible at t = {task.t[k]:.3f} s (q = {np.round(logs[k, :n], 4).tolist()})",
         )
-    return _result(robot, scheme, task, logs[:, :-2], step_us, {plugin: N})
+    return _result(robot, scheme, task, logs[:, :-2], step_us, {qpmod.IN_GRAPH_SOLVED: N})

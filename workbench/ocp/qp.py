@@ -184,7 +184,7 @@ class QpsolversSolver:
         import qpsolvers
 
         sol = qpsolvers.solve_problem(problem(H, g, A, b, lb, ub, C, l, u), solver=self.name, **self.tol)
-        return (sol.x, "found") if sol.found else (None, "not found")
+        return (sol.x, "SOLVED (qpsolvers: found)") if sol.found else (None, "not found (qpsolvers)")
 
 
 def check_solver(solver: str, key: str = "qp.solver") -> None:
@@ -217,6 +217,12 @@ def problem(H, g, A, b, lb, ub, C=None, l=None, u=None):
 
 NOT_FOR_QPS = ("cplex", "gurobi", "mosek", "xpress", "cbc", "clp", "nlpsol", "fatrop", "hpipm")  # vendor
 # libraries (the first four), linear programs only, or solvers that want a structure of their own
+
+
+# CasADi's conic plugins inside a graph give no status per step: a step counts as solved
+# when its solution meets the equalities and bounds (checked after the run, which fails
+# otherwise), and qp_status says so under this name.
+IN_GRAPH_SOLVED = "SOLVED (constraints and bounds checked)"
 
 
 def casadi_plugin(solver: str) -> str | None:

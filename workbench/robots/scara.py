@@ -176,6 +176,7 @@ def scara(data: ScaraData | None = None) -> Robot:
             "link_lengths": (d.a1, d.a2),
             "data": asdict(d),
             "source": __doc__.split("\n\n")[-1].strip(),
+            "report_robot": True,  # the report's arm: plots cite the report's figures
         },
     )
 

@@ -19,7 +19,7 @@ from ..control.plant import Friction, Payload, Plant
 from ..control.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
 from ..control.torque import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
 from ..errors import WorkbenchError
-from ..problem import ProblemFile, Table
+from ..problem import ProblemFile, Table, changed_keys
 from ..robots import Robot
 from . import Context, Series, StageResult, joint_columns
 
@@ -182,7 +182,7 @@ class ControlStage:
             label = c.string("label", None) if c.has("label") else None
             run = read_run(c, robot, main, label)
             if label is None:
-                changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "law", "resolver")]
+                changed = changed_keys(c.data, skip=("label", "law", "resolver"))
                 run = replace(run, label=" ".join([run.label, *changed]))
             c.finish()
             compare.append(replace(run, controller=replace(run.controller, limits=limits)))
@@ -227,7 +227,7 @@ class ControlStage:
         plots = {
             "control_path.png": lambda f: cp.path(logs, f),
             "control_torques.png": lambda f: cp.torques(robot, main, spec.main.controller.limits.tau_max, f),
-            "control_errors.png": lambda f: cp.errors(logs, f),
+            "control_errors.png": lambda f: cp.errors(robot, logs, f),
         }
         if getattr(spec.plant.environment, "planes", ()):
             plots["control_force.png"] = lambda f: cp.force(logs, spec.plant.environment.planes[0], f)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..control.laws import Adaptive
 from ..control.sim import SimLog
-from ..plots import grid, save, thin
+from ..plots import grid, joint_unit, save, thin
 from ..robots import Robot
 
 
@@ -69,7 +69,7 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
     save(fig, out, tight=True)
 
 
-def errors(logs: dict[str, SimLog], out: Path) -> None:
+def errors(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
@@ -79,7 +79,7 @@ def errors(logs: dict[str, SimLog], out: Path) -> None:
         e_p = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
         axes[0].semilogy(log.t[k], np.maximum(e_q[k], 1e-16), lw=1, label=label)
         axes[1].semilogy(log.t[k], np.maximum(e_p[k], 1e-16), lw=1, label=label)
-    axes[0].set_ylabel("|q_d - q|")
+    axes[0].set_ylabel(f"|q_d - q| {joint_unit(robot, 'q')}")
     axes[1].set_ylabel("|p_d - p| [m]")
     axes[0].legend(fontsize=8)
     grid(axes, "t [s]")
@@ -120,7 +120,7 @@ def compare_torques(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
         for j, ax in enumerate(np.atleast_1d(axes)):
             ax.plot(log.t[k], log.tau[k, j], lw=0.7, label=label)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        ax.set_ylabel(f"tau {robot.joint_names[j]}")
+        ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}")
     np.atleast_1d(axes)[0].legend(fontsize=8)
     grid(np.atleast_1d(axes))
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")

@@ -207,11 +207,13 @@ class IdentifyStage:
         if robot.analytic_ik is not None:
             ctx.progress(f"identify: validating on the plan of {spec.validation.name}")
             validation = validation_data(robot, spec.plant, spec.validation)
+            validated_on = f"the plan of {spec.validation.stem}"
         else:  # no closed-form IK to turn a plan into joint motion: a second excitation
             ctx.progress("identify: validating on a second excitation")
             e = spec.excitation
             other = random_excitation(e.q0, np.abs(data.q - e.q0).max(axis=0), e.omega_f, e.a.shape[1], 1000)
             validation = simulate_data(spec.plant, robot, other.sample(spec.rate))
+            validated_on = "a second excitation"
         metrics = identification_metrics(robot, spec.plant, result, validation)
         metrics["excitation"] = design_metrics | {"cond_data": result.cond}
         online = None
@@ -239,7 +241,7 @@ class IdentifyStage:
 
         plots = {
             "identify_excitation.png": lambda f: ip.excitation(robot, data, f),
-            "identify_validation.png": lambda f: ip.validation(robot, result, validation, f),
+            "identify_validation.png": lambda f: ip.validation(robot, result, validation, validated_on, f),
             "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f, online),
         }
         texts = {"parameters.csv": parameter_table(robot, result, spec.plant)}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots import grid, save, thin
+from ..plots import grid, joint_unit, save, thin
 
 
 def excitation(robot, data, out: Path) -> None:
@@ -18,8 +18,8 @@ def excitation(robot, data, out: Path) -> None:
     for j, name in enumerate(robot.joint_names):
         for ax, values in zip(axes, (data.q, data.dq, data.tau), strict=True):
             ax.plot(data.t[k], values[k, j], lw=1, label=name)
-    for ax, label in zip(axes, ("q", "dq", "tau (measured)"), strict=True):
-        ax.set_ylabel(label)
+    for ax, (label, quantity) in zip(axes, (("q", "q"), ("dq", "dq"), ("tau (measured)", "tau")), strict=True):
+        ax.set_ylabel(f"{label} {joint_unit(robot, quantity)}")
     axes[0].legend(fontsize=8, ncol=robot.n)
     grid(axes)
     axes[-1].set_xlabel("t [s]")
@@ -27,7 +27,7 @@ def excitation(robot, data, out: Path) -> None:
     save(fig, out, tight=True)
 
 
-def validation(robot, result, data, out: Path) -> None:
+def validation(robot, result, data, validated_on: str, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     from .identify import predicted
@@ -39,11 +39,11 @@ def validation(robot, result, data, out: Path) -> None:
         ax.plot(data.t[k], data.tau[k, j], "k", lw=1.5, label="measured")
         for name, e in result.estimates.items():
             ax.plot(data.t[k], predicted(robot, e.pi_hat, data)[k, j], "--", lw=1, label=name)
-        ax.set_ylabel(f"tau {robot.joint_names[j]}")
+        ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}")
     np.atleast_1d(axes)[0].legend(fontsize=8, ncol=4)
     grid(np.atleast_1d(axes))
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
-    fig.suptitle("Validation on the stairway: measured and predicted torques")
+    fig.suptitle(f"Validation on {validated_on}: measured and predicted torques")
     save(fig, out, tight=True)
 
 

@@ -13,7 +13,7 @@ from ..ocp.ik import IKResult, Scheme, solve_clik
 from ..ocp.ik_offline import OfflineIK
 from ..ocp.laws import LAWS, NullSpace
 from ..ocp.resolvers import RESOLVERS, Pinv, Resolver
-from ..problem import ProblemFile, Table
+from ..problem import ProblemFile, Table, changed_keys
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, rotation_error, wrap, yaw
 from ..trajectory import TaskTrajectory
@@ -124,7 +124,7 @@ class IKStage:
             label = c.string("label", None) if c.has("label") else None
             run = read_run(c, robot, main, label)
             if label is None:  # law/resolver, and the other keys it changes
-                changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "law", "resolver")]
+                changed = changed_keys(c.data, skip=("label", "law", "resolver"))
                 run = replace(run, label=" ".join([run.label, *changed]))
             c.finish()
             if run.label in {main.label, *(r.label for r in compare)}:
@@ -174,7 +174,8 @@ class IKStage:
 
         plots = {
             "ik_errors.png": lambda f: ik_plots.errors(runs, f),
-            "ik_joints.png": lambda f: ik_plots.joints(robot, main, spec.limits, f),
+            "ik_joints.png": lambda f: ik_plots.joints(robot, runs, spec.limits, f),
+            "ik_path_3d.png": lambda f: ik_plots.path_3d(robot, task, runs, f),
             "ik_manipulability.png": lambda f: ik_plots.manipulability(robot, runs, f),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult
-from ..plots import grid, save, thin
+from ..plots import figure_ref, grid, joint_unit, save, thin
 from ..robots import Limits, Robot
 from ..tasks import ERRORS
 
@@ -37,25 +37,35 @@ def errors(runs: dict[str, IKResult], out: Path) -> None:
     save(fig, out, tight=True)
 
 
-def joints(robot: Robot, r: IKResult, limits: Limits, out: Path) -> None:
+def joints(robot: Robot, runs: dict[str, IKResult], limits: Limits, out: Path) -> None:
+    """Joint positions and rates of every run (the main one first), over the limits."""
     import matplotlib.pyplot as plt
 
     n = robot.n
     fig, axes = plt.subplots(n, 2, figsize=(11, 2.2 * n + 1), sharex=True)
     axes = np.atleast_2d(axes)
-    k = thin(r.joints.t.size)
+    for label, r in runs.items():
+        k = thin(r.joints.t.size)
+        for i in range(n):
+            line = axes[i, 0].plot(r.joints.t[k], r.joints.q[k, i], lw=1, label=label)[0]
+            axes[i, 1].plot(r.joints.t[k], r.joints.dq[k, i], lw=1, color=line.get_color())
+    q_all = np.concatenate([r.joints.q for r in runs.values()])
+    dq_peak = np.abs(np.concatenate([r.joints.dq for r in runs.values()])).max(axis=0)
     for i in range(n):
-        axes[i, 0].plot(r.joints.t[k], r.joints.q[k, i], lw=1)
         for b in (limits.q_min[i], limits.q_max[i]):
-            if np.isfinite(b) and abs(b) < 10 * max(1.0, np.abs(r.joints.q[:, i]).max()):
+            if np.isfinite(b) and abs(b) < 10 * max(1.0, np.abs(q_all[:, i]).max()):
                 axes[i, 0].axhline(b, color="tab:red", lw=0.6, ls="--")
-        axes[i, 0].set_ylabel(robot.joint_names[i])
-        axes[i, 1].plot(r.joints.t[k], r.joints.dq[k, i], lw=1, color="tab:orange")
-        axes[i, 1].set_ylabel(f"d {robot.joint_names[i]}")
+        for b in (-limits.dq_max[i], limits.dq_max[i]):
+            if np.isfinite(b) and abs(b) < 3 * dq_peak[i]:  # a limit far above the rates would flatten them
+                axes[i, 1].axhline(b, color="tab:red", lw=0.6, ls=":")
+        axes[i, 0].set_ylabel(f"{robot.joint_names[i]} {joint_unit(robot, 'q', i)}")
+        axes[i, 1].set_ylabel(f"d {robot.joint_names[i]} {joint_unit(robot, 'dq', i)}")
+    if len(runs) > 1:
+        axes[0, 0].legend(fontsize=8)
     grid(axes)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
-    fig.suptitle("Joint positions (limits dashed) and rates")
+    fig.suptitle("Joint positions (limits dashed) and rates (limits dotted)")
     save(fig, out, tight=True)
 
 
@@ -72,5 +82,25 @@ def manipulability(robot: Robot, runs: dict[str, IKResult], out: Path) -> None:
     axes[1].set_xlabel("t [s]")
     axes[0].legend(fontsize=8)
     grid(axes)
-    fig.suptitle("Manipulability along the trajectory (Fig. 10)")
+    fig.suptitle("Manipulability along the trajectory" + figure_ref(robot, "Fig. 10"))
     save(fig, out, tight=True)
+
+
+def path_3d(robot: Robot, task, runs: dict[str, IKResult], out: Path) -> None:
+    """The actual end-effector path of each run (forward kinematics of its joints) over the
+    desired one, in 3-D."""
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(9, 7))
+    ax = fig.add_subplot(projection="3d")
+    k = thin(task.t.size, 2000)
+    ax.plot(*task.p[k].T, color="k", lw=2.5, alpha=0.35, label="desired")
+    for label, r in runs.items():
+        kr = thin(r.joints.t.size, 2000)
+        ax.plot(*robot.fk(r.joints.q[kr])[:, :3, 3].T, lw=1, label=f"actual: {label}")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title("Desired and actual end-effector path" + figure_ref(robot, "Fig. 5"))
+    ax.legend(loc="upper left", fontsize=8)
+    save(fig, out)

@@ -211,12 +211,12 @@ class PlanStage:
         from . import plan_plots as pp
 
         plots = {
-            "path_3d.png": lambda f: pp.path_3d(path, task, f),
+            "path_3d.png": lambda f: pp.path_3d(robot, path, task, f),
             "plan_timeseries.png": lambda f: pp.timeseries(task, f),
             "speed_profiles.png": lambda f: pp.speed_profiles(path, task.t, sigma_rates(path, task.t), f),
         }
         if any(s.geometry.kind == "circle" for s in path.segments):
-            plots["circle_substitution.png"] = lambda f: pp.circle_substitution(path, f)
+            plots["circle_substitution.png"] = lambda f: pp.circle_substitution(robot, path, f)
         if retimings:
             plots["time_optimal.png"] = lambda f: pp.retimings(retimings, spec.limits, robot, f)
         value = Plan(path=path, task=task, joints=joints, elbow=spec.elbow)

@@ -8,14 +8,14 @@ import numpy as np
 
 from ..ocp.planner import Path
 from ..ocp.retime import Retiming
-from ..plots import save, thin
+from ..plots import figure_ref, save, thin
 from ..robots import Limits, Robot
 from ..trajectory import TaskTrajectory
 
 KIND_COLORS = {"spline": "tab:blue", "line": "tab:green", "circle": "tab:orange"}
 
 
-def path_3d(path: Path, task: TaskTrajectory, out: FilePath) -> None:
+def path_3d(robot: Robot, path: Path, task: TaskTrajectory, out: FilePath) -> None:
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(9, 7))
@@ -34,7 +34,7 @@ def path_3d(path: Path, task: TaskTrajectory, out: FilePath) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("Planned path (Fig. 4)")
+    ax.set_title("Planned path" + figure_ref(robot, "Fig. 4"))
     ax.legend(loc="upper left", fontsize=8)
     save(fig, out)
 
@@ -90,7 +90,7 @@ def speed_profiles(path: Path, t: np.ndarray, rates: np.ndarray, out: FilePath) 
     save(fig, out)
 
 
-def circle_substitution(path: Path, out: FilePath) -> None:
+def circle_substitution(robot: Robot, path: Path, out: FilePath) -> None:
     """Fig. 20: each circle against the spline it replaces, with centre, radius and normal."""
     import matplotlib.pyplot as plt
 
@@ -111,10 +111,10 @@ def circle_substitution(path: Path, out: FilePath) -> None:
         ax.plot(*np.array([g.center, tip]).T, color="gold", lw=2, label="plane normal")
         ax.set_title(f"segment {seg.index + 1}")
         ax.legend(fontsize=7)
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
-        ax.set_zlabel("z")
-    fig.suptitle("Circular paths in place of the spline (Fig. 20)")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    fig.suptitle("Circular paths in place of the spline" + figure_ref(robot, "Fig. 20"))
     save(fig, out)
 
 

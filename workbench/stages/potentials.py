@@ -29,7 +29,7 @@ from ..ocp.ik import IKResult, Scheme
 from ..ocp.numerical_ik import position_ik
 from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
 from ..ocp.resolvers import RESOLVERS
-from ..problem import ProblemFile, Table
+from ..problem import ProblemFile, Table, changed_keys
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, yaw
 from ..trajectory import TaskTrajectory
@@ -239,7 +239,7 @@ class PotentialsStage:
             label = c.string("label", None) if c.has("label") else None
             run = read_ik_run(c, robot, field, main, label)
             if label is None:
-                changed = [f"{k}={c.data[k]}" for k in c.data if k not in ("label", "resolver")]
+                changed = changed_keys(c.data, skip=("label", "resolver"))
                 run = replace(run, label=" ".join([run.label, *changed]))
             c.finish()
             if run.label in {r.label for r in runs}:

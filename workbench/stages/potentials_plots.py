@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..ocp.potentials import Field
-from ..plots import grid, save, thin
+from ..plots import grid, joint_unit, save, thin
 from ..robots import Limits, Robot
 
 
@@ -156,7 +156,7 @@ def joint_rates(robot: Robot, paths: dict, limits: Limits, out: Path) -> None:
     for j, ax in enumerate(axes):
         for sign in (-1, 1):
             ax.axhline(sign * limits.dq_max[j], color="r", lw=0.8, ls=":")
-        ax.set_ylabel(f"dq {robot.joint_names[j]}")
+        ax.set_ylabel(f"dq {robot.joint_names[j]} {joint_unit(robot, 'dq', j)}")
     axes[0].set_title("joint rates per resolver (rate limits dotted)")
     axes[0].legend(fontsize=8)
     grid(axes)
