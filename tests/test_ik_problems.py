@@ -563,3 +563,20 @@ def test_theta4_of_the_redundant_scara_stays_where_the_comment_says(shipped, sca
     q = np.column_stack([ik[f"q{i}"] for i in range(1, 5)])[::1000]
     assert np.abs(scara.jacobian(q)[:, :3, 3]).max() < 1e-12  # its position column is zero
     assert summary["ik"]["q0"][3] == pytest.approx(stated, abs=5e-4)
+
+
+def test_second_order_is_more_precise_only_with_K_P_over_K_D_above_K(shipped, scara):
+    """The Euler step's error, derived in clik2-precision.toml: e1 = dt |J ddq_d| / (2 K)
+    and e2 / e1 = K K_D / K_P, checked with |J ddq_d| from the plan's own joints."""
+    out, summary = shipped("clik2-precision")
+    s = summary["ik"]
+    e1 = s["max_position_error_after_1s_m"]
+    same, faster = (s["compare"][k]["max_position_error_after_1s_m"] for k in s["compare"])
+    assert same / e1 == pytest.approx(100.0 * 50 / 2500, rel=0.03)  # 2: less precise at equal bandwidth
+    assert faster / e1 == pytest.approx(400.0 * 50 / 40000, rel=0.03)  # 0.5: more precise
+    joints, _ = read_csv(out / "plan_joints.csv")
+    late = joints["t"] >= 1.0
+    q = np.column_stack([joints[f"q{i}"] for i in range(1, 5)])[late]
+    ddq = np.column_stack([joints[f"ddq{i}"] for i in range(1, 5)])[late]
+    a = np.linalg.norm(np.einsum("kij,kj->ki", scara.jacobian(q)[:, :3, :], ddq), axis=1).max()
+    assert e1 == pytest.approx(1e-3 * a / (2 * 50.0), rel=0.03)
