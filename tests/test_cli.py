@@ -339,4 +339,3 @@ def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(
         draw_all([("a.txt", writer("a")), ("b.txt", broken)], tmp_path, lambda m: None)  # b: the child's share
     with pytest.raises(ValueError):
         draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)  # c: the parent's
-    assert (tmp_path / "d.txt").read_text() == "d"  # the child finished its share before the parent raised

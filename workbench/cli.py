@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -18,6 +19,11 @@ PROBLEMS = Path(__file__).resolve().parent / "problems"  # shipped as package da
 DESCRIPTION = (
     "Solve robot planning, inverse kinematics and control problems written as TOML files. "
     "User errors print one line and exit with status 2."
+)
+
+
+INCLUDE_HELP = (
+    "a folder whose problem files 'from' may name, besides the problem's own and the shipped ones (repeatable)"
 )
 
 
@@ -35,6 +41,12 @@ def shipped_problems() -> list[tuple[str, str]]:
         except (OSError, tomllib.TOMLDecodeError):
             out.append((str(path), "(unreadable)"))
     return out
+
+
+def one_line(text: str) -> str:
+    """``text`` with newlines and other control characters escaped: an error is one line
+    even when a key, a table name or a path holds a newline."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def compare_table(control: dict) -> str:
@@ -97,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
     p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_solve.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
+    p_solve.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     p_cmp = sub.add_parser(
         "compare", help="run a control problem with each torque resolver and every [[control.compare]] variant"
     )
@@ -104,13 +117,18 @@ def main(argv: list[str] | None = None) -> int:
     p_cmp.add_argument("--out", help="result folder (default: results/<problem file name>-compare)")
     p_cmp.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_cmp.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
+    p_cmp.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     p_id = sub.add_parser("identify", help="identify the dynamic parameters pi of a problem's [identify] table")
     p_id.add_argument("problem", help="problem file (TOML) with an [identify] table, or the name of a shipped one")
     p_id.add_argument("--out", help="result folder (default: results/<problem file name>)")
     p_id.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_id.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
+    p_id.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
+    from . import interrupt
+
+    previous = interrupt.install()
     try:
         if args.command == "list":
             print(f"shipped problems in {PROBLEMS} (workbench solve NAME):")
@@ -125,21 +143,37 @@ def main(argv: list[str] | None = None) -> int:
         compare = args.command == "compare"
         out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))
         needs = "identify" if args.command == "identify" else None
-        summary = solve(problem, out, force=args.force, plots=not args.no_plots, compare=compare, needs=needs)
+        summary = solve(
+            problem,
+            out,
+            force=args.force,
+            plots=not args.no_plots,
+            compare=compare,
+            needs=needs,
+            include=tuple(Path(p) for p in args.include),
+        )
         if compare:
             print(compare_table(summary["control"]))
         if needs:
             print(identification_table(summary["identify"]))
         return 0
     except WorkbenchError as exc:
-        print(f"workbench: error: {exc}", file=sys.stderr)
+        if interrupt.received() is not None:  # a solver turned the interrupt into a failure
+            print("workbench: interrupted; nothing was written", file=sys.stderr)
+            return 130 if interrupt.received() == signal.SIGINT else 143
+        print(f"workbench: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("workbench: interrupted; nothing was written", file=sys.stderr)
         return 130
+    except interrupt.Terminated:
+        print("workbench: terminated; nothing was written", file=sys.stderr)
+        return 143
     except BrokenPipeError:  # the reader went away (workbench list | head): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        interrupt.restore(previous)
 
 
 if __name__ == "__main__":

@@ -288,7 +288,11 @@ class ProblemFile:
 
 
 def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
-    if not path.is_file():
+    try:
+        is_file = path.is_file()
+    except (OSError, ValueError):  # a name too long, a NUL byte
+        is_file = False
+    if not is_file:
         where = str(referrer) if referrer else str(path)
         raise ProblemError(where, key, "an existing problem file", str(path))
     try:
@@ -296,12 +300,23 @@ def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(str(path), "", f"valid TOML ({exc})") from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise ProblemError(str(path), "", f"valid TOML with numbers Python can read ({exc})") from None
+    except RecursionError:
+        raise ProblemError(str(path), "", "TOML with arrays and tables nested less deep (hundreds of levels)") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ProblemError(str(path), "", f"a readable UTF-8 file ({exc})") from None
 
 
-def _resolve_table(name: str, data: Any, path: Path, stack: tuple[Path, ...]) -> tuple[dict, dict[str, Path]]:
-    """Follow ``from = "file"`` of one table; returns merged data and each key's file."""
+SHIPPED = Path(__file__).resolve().parent / "problems"
+
+
+def _resolve_table(
+    name: str, data: Any, path: Path, stack: tuple[Path, ...], roots: tuple[Path, ...] = ()
+) -> tuple[dict, dict[str, Path]]:
+    """Follow ``from = "file"`` of one table; returns merged data and each key's file.
+    The file must lie under one of ``roots`` (the problem's folder, the shipped problems,
+    folders named with --include): a problem file does not pull in any file of the disk."""
     if not isinstance(data, dict):
         raise ProblemError(str(path), name, "a table", _describe(data))
     data = dict(data)
@@ -310,24 +325,36 @@ def _resolve_table(name: str, data: Any, path: Path, stack: tuple[Path, ...]) ->
         return data, {k: path for k in data}
     if not isinstance(source, str):
         raise ProblemError(str(path), f"{name}.from", "the path of another problem file", _describe(source))
-    other = (path.parent / source).resolve()
+    if "\0" in source or len(source) > 4096:
+        raise ProblemError(str(path), f"{name}.from", "the path of another problem file", _describe(source))
+    try:
+        other = (path.parent / source).resolve()
+    except (OSError, RuntimeError) as exc:  # a symlink loop, a name too long
+        raise ProblemError(str(path), f"{name}.from", f"a path that resolves ({exc})", _describe(source)) from None
+    if roots and not any(other == r or r in other.parents for r in roots):
+        where = ", ".join(str(r) for r in roots)
+        raise ProblemError(
+            str(path), f"{name}.from", f"a file under {where} (workbench solve --include DIR allows another)", source
+        )
     if other in stack:
         raise ProblemError(str(path), f"{name}.from", "no circular inclusion", source)
     other_doc = _read_toml(other, f"{name}.from", path)
     if name not in other_doc:
         raise ProblemError(str(path), f"{name}.from", f"a file with a [{name}] table", source)
-    base, sources = _resolve_table(name, other_doc[name], other, stack + (other,))
+    base, sources = _resolve_table(name, other_doc[name], other, stack + (other,), roots)
     base.update(data)
     sources.update({k: path for k in data})
     return base, sources
 
 
-def read_problem_file(path: str | Path) -> ProblemFile:
-    """Parse a problem file and resolve every table's ``from`` inclusion."""
+def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> ProblemFile:
+    """Parse a problem file and resolve every table's ``from`` inclusion: files under the
+    problem's folder, the shipped problems and the folders of ``include``."""
     path = Path(path)
     doc = _read_toml(path, "", None)
+    roots = (path.resolve().parent, SHIPPED, *(Path(p).resolve() for p in include))
     tables = {}
     for name, data in doc.items():
-        merged, sources = _resolve_table(name, data, path, (path.resolve(),))
+        merged, sources = _resolve_table(name, data, path, (path.resolve(),), roots)
         tables[name] = Table(merged, path, name, sources)
     return ProblemFile(path=path, tables=tables)

@@ -7,17 +7,21 @@ existing result is replaced only when the caller allows it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
 import shutil
+import signal
 import tempfile
 import time
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
+from . import interrupt
 from .errors import WorkbenchError
 from .stages import Series, StageResult
 
@@ -38,11 +42,71 @@ def versions() -> dict[str, str]:
 
 
 def check_destination(out: Path, force: bool) -> None:
-    """Refuse to overwrite an existing result unless ``force``; fail before solving."""
-    if out.exists() and not force:
-        raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError(f"{out}: exists and is not a folder")
+    """Fail before solving where the result could not be written, or would replace what it
+    must not: an existing result without ``force``, a folder that is no result, the current
+    folder or one of its parents, a symbolic link, a parent that is a file or not writable."""
+    if out.is_symlink():
+        raise WorkbenchError(f"{out}: is a symbolic link; give the folder itself as --out")
+    resolved = out.resolve()
+    cwd = Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise WorkbenchError(f"{out}: is the current folder or one of its parents; name a folder for the results")
+    if out.exists():
+        if not out.is_dir():
+            raise WorkbenchError(f"{out}: exists and is not a folder")
+        if not force:
+            raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
+        if not (out / "summary.json").is_file() and any(out.iterdir()):
+            raise WorkbenchError(f"{out}: is not a workbench result (no summary.json); --force replaces only results")
+    parent = resolved.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise WorkbenchError(f"{out}: cannot be made, {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise WorkbenchError(f"{out}: cannot be made, {parent} is not writable")
+
+
+def _temp_prefix(out: Path) -> str:
+    """Name prefix of the temporary folders of one destination (``a`` and ``a.b`` never share one)."""
+    return f".{out.name}.tmp-"
+
+
+@contextlib.contextmanager
+def destination_lock(out: Path, force: bool) -> Iterator[None]:
+    """Hold an exclusive lock on the destination from the stages to the rename: a second run
+    writing the same folder fails at once, and the destination is checked again under the
+    lock. Temporaries a killed run left behind are removed here, where no other run owns them."""
+    import fcntl
+
+    parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    path = parent / f".{out.name}.lock"
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise WorkbenchError(
+                f"{out}: another workbench run is writing it; wait for it or choose another --out"
+            ) from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # the run before unlinked it as it ended: lock the file that is there now
+    try:
+        check_destination(out, force)
+        for stale in parent.glob(_temp_prefix(out) + "*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+        os.close(fd)
 
 
 def write_series(path: Path, series: Series) -> None:
@@ -84,10 +148,11 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             for name, fn in child_items:
                 fn(folder / name)
                 os.write(write_end, name.encode() + b"\n")
-        except BaseException:
-            import traceback
+        except BaseException as exc:
+            if not isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)):  # the parent says those
+                import traceback
 
-            traceback.print_exc()
+                traceback.print_exc()
             code = 1
         finally:
             os._exit(code)
@@ -115,6 +180,9 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             finished(name)
             from_child(block=False)
         from_child(block=True)  # until the child closes its end
+    except BaseException:
+        os.kill(pid, signal.SIGTERM)  # the parent stops (an error, Ctrl-C, SIGTERM): so does the child
+        raise
     finally:
         os.close(read_end)
         _, status = os.waitpid(pid, 0)
@@ -182,7 +250,7 @@ def write_results(
     t0 = time.perf_counter()
     check_destination(out, force)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
     try:
         files = []
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
@@ -205,15 +273,22 @@ def write_results(
         summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a result folder is the user's usual
+        interrupt.check()  # the last moment a Ctrl-C keeps the previous result
         if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
+            old = out.with_name(_temp_prefix(out) + "old")
             os.replace(out, old)
-            os.replace(tmp, out)
-            shutil.rmtree(old)
+            try:
+                os.replace(tmp, out)
+            except OSError:
+                os.replace(old, out)  # the previous result back where it was
+                raise
+            shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, out)
+    except OSError as exc:  # a full disk, a folder made read-only meanwhile: the previous result stays
+        raise WorkbenchError(
+            f"{out}: could not write the results ({exc.strerror or exc}); nothing was replaced"
+        ) from None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

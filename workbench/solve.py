@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from . import interrupt
 from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
 from .progress import Progress
-from .results import check_destination, versions, write_results
+from .results import check_destination, destination_lock, versions, write_results
 from .robots import EXAMPLE_ROBOT_DATA, Robot, example_robot_data, load
 from .stages import Context, StageResult, registry
 
@@ -34,7 +36,11 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         path = Path(t.sources.get("model", t.file)).parent / model
     if path.suffix.lower() != ".urdf":
         raise t.error("model", f"'scara', '{EXAMPLE_ROBOT_DATA}<path>' or the path of a .urdf file", model)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except (OSError, ValueError):  # a name too long, a NUL byte
+        found = False
+    if not found:
         raise t.error("model", "an existing URDF file", str(path))
     with t.checking():  # the loader's errors name robot.model or robot.ee_frame
         return load(path, ee_frame)
@@ -48,19 +54,26 @@ def solve(
     plots: bool = True,
     compare: bool = False,
     needs: str | None = None,
+    include: tuple[Path, ...] = (),
 ) -> dict:
     """Solve the problem file ``path`` and write its results into the folder ``out``.
 
     All tables are validated before any stage runs, so bad input fails fast and nothing is
     written. An error a stage raises without a file is located in the problem file.
-    ``plots=False`` skips the PNG files (they take most of a solve's time). Returns the
+    ``include``: folders besides the problem's own and the shipped problems whose files
+    ``from`` may name. ``plots=False`` skips the PNG files (they take most of a solve's time). Returns the
     summary, the same as summary.json.
     """
     start = time.perf_counter()
-    progress = progress or Progress()  # a bar on a terminal, lines otherwise
+    shown = progress or Progress()  # a bar on a terminal, lines otherwise
+
+    def progress(message: str) -> None:  # every step is a point where an interrupt ends the run
+        interrupt.check()
+        shown(message)
+
     out = Path(out)
     check_destination(out, force)
-    problem = read_problem_file(path)
+    problem = read_problem_file(path, include)
     stages = registry()
     for name in problem.tables:
         if name not in TOP_LEVEL and name not in stages:
@@ -75,64 +88,74 @@ def solve(
     on_limit = output.string("limits", "fail", choices=("fail", "report"))
     bound = output.number("max_position_error", min=0.0, strict_min=True) if output.has("max_position_error") else None
     output.finish()
-    try:
-        robot = read_robot(problem.tables.get("robot"), problem)
-        specs = {}
-        for stage_name, stage in stages.items():
-            table = problem.tables.get(stage_name)
-            if table is None:
-                continue
-            for need in stage.needs:
-                if need not in problem.tables:
-                    raise ProblemError(
-                        str(problem.path), stage_name, f"a [{need}] table too (the {stage_name} stage uses its result)"
-                    )
-            try:
-                specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
-            except WorkbenchError:
-                typo = table.misspelled()  # a misspelled key is the likelier cause: say that
-                if typo is not None:
-                    raise typo from None
-                raise
-        if not specs:
-            raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
-        results: dict[str, StageResult] = {}
-        timings = {}
-        if needs and needs not in specs:
-            raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
-        if compare and "control" not in specs:
-            raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
-        ctx = Context(
-            problem=problem, robot=robot, results=results, progress=progress, compare=compare, max_position_error=bound
+    with contextlib.ExitStack() as held:  # the destination's lock, from the stages to the rename
+        try:
+            robot = read_robot(problem.tables.get("robot"), problem)
+            specs = {}
+            for stage_name, stage in stages.items():
+                table = problem.tables.get(stage_name)
+                if table is None:
+                    continue
+                for need in stage.needs:
+                    if need not in problem.tables:
+                        raise ProblemError(
+                            str(problem.path),
+                            stage_name,
+                            f"a [{need}] table too (the {stage_name} stage uses its result)",
+                        )
+                try:
+                    specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
+                except WorkbenchError:
+                    typo = table.misspelled()  # a misspelled key is the likelier cause: say that
+                    if typo is not None:
+                        raise typo from None
+                    raise
+            if not specs:
+                raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
+            results: dict[str, StageResult] = {}
+            timings = {}
+            if needs and needs not in specs:
+                raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
+            if compare and "control" not in specs:
+                raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
+            ctx = Context(
+                problem=problem,
+                robot=robot,
+                results=results,
+                progress=progress,
+                compare=compare,
+                max_position_error=bound,
+            )
+            held.enter_context(destination_lock(out, force))
+            for stage_name, spec in specs.items():
+                progress(f"{stage_name}: running")
+                t0 = time.perf_counter()
+                results[stage_name] = stages[stage_name].run(spec, ctx)
+                timings[stage_name] = time.perf_counter() - t0
+                progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+            violations = [v for r in results.values() for v in r.violations]
+            if violations and on_limit == "fail":
+                v = min(violations, key=lambda v: v.t)
+                raise WorkbenchError(f'{v.message}; [output] limits = "report" writes the results anyway', v.key)
+        except WorkbenchError as exc:
+            interrupt.check()  # a solver stopped by Ctrl-C reports a failure: the interrupt is the cause
+            raise exc.located(str(problem.path)) from None
+        for kind in dict.fromkeys(v.kind for v in violations):
+            of_kind = [v for v in violations if v.kind == kind]
+            more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
+            progress(f"warning: {kind}: {of_kind[0].message}{more}")
+        summary = {
+            "problem": {"name": name, "file": str(problem.path), "description": description},
+            "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
+            **{k: r.metrics for k, r in results.items()},
+            **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
+            **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
+            "timings_s": timings,
+            "versions": versions(),
+        }
+        progress("writing results")
+        summary = write_results(
+            out, summary, results, force, plots=plots, started=start, progress=progress, output_rate=output_rate
         )
-        for stage_name, spec in specs.items():
-            progress(f"{stage_name}: running")
-            t0 = time.perf_counter()
-            results[stage_name] = stages[stage_name].run(spec, ctx)
-            timings[stage_name] = time.perf_counter() - t0
-            progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
-        violations = [v for r in results.values() for v in r.violations]
-        if violations and on_limit == "fail":
-            v = min(violations, key=lambda v: v.t)
-            raise WorkbenchError(f'{v.message}; [output] limits = "report" writes the results anyway', v.key)
-    except WorkbenchError as exc:
-        raise exc.located(str(problem.path)) from None
-    for kind in dict.fromkeys(v.kind for v in violations):
-        of_kind = [v for v in violations if v.kind == kind]
-        more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
-        progress(f"warning: {kind}: {of_kind[0].message}{more}")
-    summary = {
-        "problem": {"name": name, "file": str(problem.path), "description": description},
-        "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
-        **{k: r.metrics for k, r in results.items()},
-        **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
-        **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
-        "timings_s": timings,
-        "versions": versions(),
-    }
-    progress("writing results")
-    summary = write_results(
-        out, summary, results, force, plots=plots, started=start, progress=progress, output_rate=output_rate
-    )
     progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary
