@@ -10,10 +10,12 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 from . import __version__
 from .errors import WorkbenchError
+from .progress import one_line
 
 PROBLEMS = Path(__file__).resolve().parent / "problems"  # shipped as package data
 DESCRIPTION = (
@@ -41,12 +43,6 @@ def shipped_problems() -> list[tuple[str, str]]:
         except (OSError, tomllib.TOMLDecodeError):
             out.append((str(path), "(unreadable)"))
     return out
-
-
-def one_line(text: str) -> str:
-    """``text`` with newlines and other control characters escaped: an error is one line
-    even when a key, a table name or a path holds a newline."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def compare_table(control: dict) -> str:
@@ -129,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     from . import interrupt
 
     previous = interrupt.install()
+    warnings.simplefilter("ignore", RuntimeWarning)  # numpy's overflow notes: the checks and errors say what matters
     try:
         if args.command == "list":
             print(f"shipped problems in {PROBLEMS} (workbench solve NAME):")

@@ -30,6 +30,9 @@ from .expr import ExpressionError, evaluate
 _MISSING = object()
 
 
+MAX_MAGNITUDE = 1e12  # no length, gain, limit or weight of a problem comes near; beyond it solvers overflow
+
+
 def _toml(value: Any) -> str:
     """A value as TOML writes it (``true``, ``"text"``, ``[1, 2]``, ``{ a = 1 }``), for messages."""
     if isinstance(value, bool):
@@ -98,15 +101,21 @@ class Table:
         if isinstance(value, bool):
             raise self.error(name, expected, value)
         if isinstance(value, (int, float)):
+            if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:  # also ints too large for a float
+                raise self.error(name, f"a number of magnitude at most {MAX_MAGNITUDE:g}", value)
             if not math.isfinite(value):
                 raise self.error(name, expected, value)
-            return float(value)
-        if isinstance(value, str):
+            x = float(value)
+        elif isinstance(value, str):
             try:
-                return evaluate(value)
+                x = evaluate(value)
             except ExpressionError as exc:
                 raise self.error(name, str(exc), value) from None
-        raise self.error(name, expected, value)
+        else:
+            raise self.error(name, expected, value)
+        if abs(x) > MAX_MAGNITUDE:
+            raise self.error(name, f"a number of magnitude at most {MAX_MAGNITUDE:g}", value)
+        return x
 
     def number(
         self,
@@ -132,12 +141,15 @@ class Table:
         if hi is not None and x > hi:
             raise self.error(name, f"a number <= {hi:g}", got)
 
-    def integer(self, name: str, default: Any = _MISSING, *, min: int | None = None) -> int:
+    def integer(self, name: str, default: Any = _MISSING, *, min: int | None = None, max: int = 2**31 - 1) -> int:
+        """An integer in [min, max]: counts that size arrays and loops are bounded, so a
+        typo of a few digits fails here instead of filling the memory or never ending."""
         value = self._get(name, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(name, "an integer", value)
-        if min is not None and value < min:
-            raise self.error(name, f"an integer >= {min}", value)
+        if (min is not None and value < min) or value > max:
+            low = f">= {min} and " if min is not None else ""
+            raise self.error(name, f"an integer {low}<= {max}", value)
         return value
 
     def string(self, name: str, default: Any = _MISSING, *, choices: tuple[str, ...] | None = None) -> str:
@@ -234,14 +246,16 @@ class Table:
 
     def misspelled(self) -> ProblemError | None:
         """The first key, here or in a table read from here, that nothing asked for and
-        that looks like a name that was asked for (``resolvr`` for ``resolver``): an error
+        that looks like a name that was asked for and is not there (``resolvr`` for
+        ``resolver``; ``ddq_max`` beside ``dq_max`` is no typo of it): an error
         raised while reading is reported as that typo instead, its likely cause."""
         import difflib
 
         for name in self.data:
             if name in self.asked or isinstance(self.data[name], dict):
                 continue
-            close = difflib.get_close_matches(name, sorted(self.asked), n=1, cutoff=0.75)
+            missing = sorted(a for a in self.asked if a not in self.data)  # a typo's intended key is absent
+            close = difflib.get_close_matches(name, missing, n=1, cutoff=0.75)
             if close:
                 return self.error(name, f"a known key (did you mean {close[0]!r}?)", name)
         for child in self.children:

@@ -15,6 +15,12 @@ COUNTED = re.compile(r"(?P<what>.+?) (?P<k>\d+)/(?P<n>\d+): (?P<detail>.*)")
 WIDTH = 24  # characters of the bar
 
 
+def one_line(text: str) -> str:
+    """``text`` with newlines and other control characters escaped: an error or a step is
+    one line even when a key, a table name or a path holds a newline."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class Progress:
     """``progress(message)``: what a solve calls with each step."""
 
@@ -24,6 +30,7 @@ class Progress:
         self.open = False  # a bar is drawn and its line not ended
 
     def __call__(self, message: str) -> None:
+        message = one_line(message)
         counted = COUNTED.fullmatch(message) if self.terminal else None
         if counted is None:
             self._end_bar()

@@ -258,11 +258,18 @@ def toppra_retime(
         ds = np.linalg.norm(np.diff(Q, axis=0) / limits.dq_max, axis=1)
         keep = np.concatenate([[True], ds > 1e-9])
         Q, s = Q[keep], np.concatenate([[0.0], np.cumsum(ds[keep[1:]])])
+        if len(Q) < 2:  # the joints hold still over this piece: nothing to time
+            continue
         s = s / s[-1]
-        geo = toppra.SplineInterpolator(s, Q, bc_type="not-a-knot")
         gridpoints = np.linspace(0, 1, gridpoints_per_piece)
-        instance = algo.TOPPRA([vel, acc, tau], geo, gridpoints=gridpoints, parametrizer="ParametrizeConstAccel")
-        jt = instance.compute_trajectory(0, 0)
+        try:  # the library's own failures (a degenerate spline, its grid) become one line
+            geo = toppra.SplineInterpolator(s, Q, bc_type="not-a-knot" if len(Q) > 3 else "natural")
+            instance = algo.TOPPRA([vel, acc, tau], geo, gridpoints=gridpoints, parametrizer="ParametrizeConstAccel")
+            jt = instance.compute_trajectory(0, 0)
+        except (ValueError, RuntimeError, ArithmeticError) as exc:
+            raise SolverError(
+                "plan.time_optimal (toppra)", "failed", f"the piece from {a:g} s to {b:g} s: {exc}"
+            ) from None
         if jt is None:
             raise SolverError(
                 "plan.time_optimal (toppra)",
@@ -274,6 +281,10 @@ def toppra_retime(
         t_offset += jt.duration
         total += jt.duration
     solve_s = time.perf_counter() - t0
+    if not pieces:
+        raise SolverError(
+            "plan.time_optimal (toppra)", "no motion", "the path does not move the joints: nothing to time"
+        )
     out = _sample_pieces(pieces, total, rate, n, lambda jt, tl: (jt.eval(tl), jt.evald(tl), jt.evaldd(tl)))
     return Retiming(
         "toppra",
@@ -295,7 +306,7 @@ def ruckig_retime(
     rate: float = 1000.0,
 ) -> Retiming:
     """Jerk-limited motions through ``waypoints`` (K, n), passing each with ``velocities`` (K, n)."""
-    from ruckig import InputParameter, Result, Ruckig, Trajectory
+    from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
     n = robot.n
     otg = Ruckig(n)
@@ -312,7 +323,11 @@ def ruckig_retime(
             jerk_max.tolist(),
         )
         tr = Trajectory(n)
-        result = otg.calculate(inp, tr)
+        try:
+            result = otg.calculate(inp, tr)
+        except RuckigError as exc:  # e.g. jerk limits too small to reach the target in its time range
+            first = next((line for line in str(exc).splitlines() if line.strip()), "")
+            raise SolverError("plan.time_optimal (ruckig)", "error", f"segment {k + 1}: {first}") from None
         if result not in (Result.Working, Result.Finished):
             raise SolverError("plan.time_optimal (ruckig)", str(result), f"segment {k + 1}")
         pieces.append((total, tr))

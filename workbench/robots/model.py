@@ -19,6 +19,8 @@ from ..batch import BatchFunction
 from ..errors import WorkbenchError
 from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
 
+MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -226,4 +228,9 @@ class Robot:
         cache = self.__dict__.setdefault("_batch", {})
         if name not in cache:
             cache[name] = BatchFunction(getattr(self.fn, name))
-        return cache[name](*arrays, batch=arrays[0].ndim == 2)
+        out = cache[name](*arrays, batch=arrays[0].ndim == 2)
+        if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
+            if isinstance(out, tuple):
+                return tuple(o[..., None] if i in MATRICES[name] else o for i, o in enumerate(out))
+            return out[..., None]
+        return out

@@ -107,19 +107,19 @@ def end_effector_frame(model, ee_frame: str | None, path: Path):
 
 
 def _rename_clashes(model, locked: list[int]) -> None:
-    """A locked joint named like a link (so100's "gripper") makes pinocchio's reduction
-    ambiguous: give such a joint, and its frame, a name of its own."""
+    """A joint named like a link (so100's locked "gripper", a fixed joint called after its
+    child) makes pinocchio's reduction ambiguous ("Several frames match"): give such a
+    locked joint, and every joint frame of a link's name, a name of its own."""
     import pinocchio as pin
 
     links = {f.name for f in model.frames if f.type == pin.FrameType.BODY}
     for jid in locked:
-        name = model.names[jid]
-        if name in links:
-            model.names[jid] = f"{name}__joint"
-            for k, f in enumerate(model.frames):
-                if f.name == name and f.type == pin.FrameType.JOINT:
-                    f.name = model.names[jid]
-                    model.frames[k] = f
+        if model.names[jid] in links:
+            model.names[jid] = f"{model.names[jid]}__joint"
+    for k, f in enumerate(model.frames):
+        if f.type in (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT) and f.name in links:
+            f.name = f"{f.name}__joint"
+            model.frames[k] = f
 
 
 def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
@@ -153,7 +153,10 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
     locked = [jid for jid in range(1, full.njoints) if jid not in support]
     locked_names = [full.names[j] for j in locked]
     _rename_clashes(full, locked)
-    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    try:
+        model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    except (ValueError, RuntimeError) as exc:  # pinocchio's own refusal, as one line
+        raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({exc})", "model") from None
     frame = model.frames[model.getFrameId(frame.name, frame.type)]
     joints, params, bounded = [], [], []
     for jid in range(1, model.njoints):

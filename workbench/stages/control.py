@@ -131,7 +131,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     force_filter = pt.number("force_filter", 0.0, min=0.0)
     seed = noise.integer("seed", 0, min=0)
     noise.finish()
-    substeps = pt.integer("substeps", 4, min=1)
+    substeps = pt.integer("substeps", 4, min=1, max=1000)
     pt.finish()
     environment = read_environment(t)
     with pt.checking():

@@ -135,9 +135,9 @@ class IdentifyStage:
         ex = t.table("excitation")
         kind = ex.string("kind", "random", choices=("random", "optimized"))
         criterion = ex.string("criterion", "cond", choices=CRITERIA)
-        samples = ex.integer("samples", 60, min=10)
+        samples = ex.integer("samples", 60, min=10, max=10_000)
         margin = ex.number("margin", 0.05, min=0.0, max=0.5)
-        max_iter = ex.integer("max_iter", 150, min=1)
+        max_iter = ex.integer("max_iter", 150, min=1, max=100_000)
         q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
         half = (
             np.where(
@@ -147,8 +147,8 @@ class IdentifyStage:
         )
         amplitude = ex.vector_or_scalar("amplitude", n, (0.15 * half).tolist(), min=0.0, strict_min=True)
         frequency = ex.number("base_frequency", 0.2, min=0.0, strict_min=True)
-        harmonics = ex.integer("harmonics", 5, min=1)
-        periods = ex.integer("periods", 1, min=1)
+        harmonics = ex.integer("harmonics", 5, min=1, max=100)
+        periods = ex.integer("periods", 1, min=1, max=1000)
         rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
         seed = ex.integer("seed", 0, min=0)
         ex.finish()

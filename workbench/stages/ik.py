@@ -81,7 +81,7 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
     if resolver == OFFLINE:
         ot = t.table("offline")
         offline = OfflineIK(
-            stride=ot.integer("stride", base_offline.stride, min=1),
+            stride=ot.integer("stride", base_offline.stride, min=1, max=100_000),
             smoothness=ot.number("smoothness", base_offline.smoothness, min=0.0),
         )
         ot.finish()

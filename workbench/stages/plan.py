@@ -109,11 +109,11 @@ class PlanStage:
         to = t.table("time_optimal")
         time_optimal = TimeOptimal(
             enabled=to.boolean("enabled", True),
-            samples_per_phase=to.integer("samples_per_phase", 12, min=1),
+            samples_per_phase=to.integer("samples_per_phase", 12, min=1, max=1000),
             optimize_phases=to.boolean("optimize_phases", True),
             margin=to.number("margin", 0.01, min=0.0, max=0.5),
             jerk_max=to.vector("jerk_max", robot.n, 10.0 * limits.ddq_max, min=0.0, strict_min=True),
-            max_iter=to.integer("max_iter", 1000, min=1),
+            max_iter=to.integer("max_iter", 1000, min=1, max=100_000),
         )
         to.finish()
         t.finish()
