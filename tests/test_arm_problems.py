@@ -95,7 +95,12 @@ def test_pose_plan_retiming_and_qp_tracking(arm, shipped):
     dq_fd = np.diff(q_ik, axis=0) / np.diff(ik["t"])[:, None]
     assert np.all(np.abs(dq_fd) <= ref.model.velocityLimit[:n] + 1e-9)
     timed = summary["plan"]["time_optimal"]
-    assert timed["trapezoid_s"] is None  # the trapezoid NLP needs a closed-form IK
+    if arm == "panda":  # seven joints for a six-component task: no square implicit IK
+        assert timed["trapezoid_s"] is None and "trapezoid" not in timed["methods"]
+    else:  # the UR5's trapezoids through the implicit-IK NLP, within the limits at 500 Hz
+        nlp = timed["methods"]["trapezoid"]
+        assert nlp["status"] == "Solve_Succeeded" and nlp["worst_ratio"] <= 1.0 + 1e-6
+        assert timed["toppra_s"] * 0.95 <= timed["trapezoid_s"] < summary["plan"]["duration"]
     for method in ("toppra", "ruckig"):
         r = timed["methods"][method]
         assert r["status"] == "ok" and r["duration_s"] < summary["plan"]["duration"]

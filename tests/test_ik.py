@@ -490,7 +490,7 @@ def test_a_second_order_qp_in_the_casadi_graph_equals_the_closed_form(planar3r, 
 def test_infeasible_qps_are_reported_by_every_solver_path(scara, stairway_task, scara_q0):
     limits = Limits(**{**scara.limits.__dict__, "dq_max": np.array([3.0, 4.0, 1.0, 0.5])})
     task = stairway_task.until(0.2)
-    for solver, status in (("proxqp", "not found"), ("casadi:daqp", "daqp infeasible")):
+    for solver, status in (("proxqp", r"not found \(qpsolvers\)"), ("casadi:daqp", "daqp infeasible")):
         with pytest.raises(SolverError, match=rf"\({status}\); the QP is infeasible at t = 0.000 s") as exc:
             solve_clik(scara, task, Scheme(resolver=QP(solver=solver)), scara_q0, limits)
         assert exc.value.key == "ik"

@@ -462,7 +462,7 @@ def test_bad_ik_tables_name_their_key(extra, message, scara):
 @pytest.mark.parametrize(
     "offline, message",
     [
-        ({"stride": 0}, "ik.offline.stride: expected an integer >= 1, got 0"),
+        ({"stride": 0}, "ik.offline.stride: expected an integer >= 1 and <= 100000, got 0"),
         ({"smoothness": -1}, "ik.offline.smoothness: expected a number >= 0, got -1"),
         ({"stride": 2.5}, "ik.offline.stride: expected an integer, got 2.5"),
     ],

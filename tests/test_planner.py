@@ -10,7 +10,8 @@ import pytest
 
 from tests.helpers import PROBLEMS
 from workbench.cli import main
-from workbench.errors import WorkbenchError
+from workbench.errors import SolverError, WorkbenchError
+from workbench.ocp.joints import task_to_joints
 from workbench.ocp.planner import PathPoint, SegmentSpec, build_path
 from workbench.ocp.retime import sigma_rates
 
@@ -473,3 +474,28 @@ def test_the_plans_joint_motion_names_ranges_and_singularities(scara):
     low = replace(scara.limits, q_min=np.array([-3.0, -1.0, 0.0, -6.0]))
     with pytest.raises(WorkbenchError, match="try elbow = 'up'"):
         task_to_joints(scara, path, task, -1, low)
+
+
+def test_the_implicit_ik_nlp_finds_the_closed_form_nlp_s_timing(scara, stairway_spec):
+    """The trapezoid NLP of an arm without a closed-form IK (joints as variables held on the
+    path by equalities) is the same problem as the SCARA's closed-form one: same optimum."""
+    from workbench.ocp.retime import time_optimal_trapezoids
+    from workbench.tasks import TaskSpace
+
+    path, limits = stairway_spec.path, stairway_spec.limits
+    plan_joints = task_to_joints(scara, path, path.sample(100.0), 1, limits)
+    common = dict(samples_per_phase=3, optimize_phases=False, margin=0.01)
+    closed = time_optimal_trapezoids(
+        scara, path, lambda p, phi: scara.analytic_ik.expression(p, phi, 1), limits, **common
+    )
+
+    def q_guess(t):
+        return np.column_stack([np.interp(t, plan_joints.t, plan_joints.q[:, j]) for j in range(4)])
+
+    implicit = time_optimal_trapezoids(
+        scara, path, None, limits, space=TaskSpace(("x", "y", "z", "phi")), q_guess=q_guess, **common
+    )
+    assert implicit.status == "Solve_Succeeded"
+    assert np.allclose(implicit.detail["durations_s"], closed.detail["durations_s"], rtol=1e-5)
+    with pytest.raises(SolverError, match="square task"):
+        time_optimal_trapezoids(scara, path, None, limits, space=TaskSpace(("x", "y", "z")), q_guess=q_guess, **common)

@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         from .solve import solve
 
         problem = Path(args.problem)
-        if not problem.exists() and (PROBLEMS / f"{args.problem}.toml").is_file():
+        if not problem.is_file() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
         compare = args.command == "compare"
         out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))

@@ -171,7 +171,12 @@ class Path:
     def function(self, near: list[int] | None = None) -> ca.Function:
         """t -> the task reference at t, laid out as :data:`workbench.tasks.REFERENCE`."""
         t = ca.SX.sym("t")
-        p, phi, R = self.state(t, near)
+        return ca.Function("trajectory", [t], [ca.densify(ca.cse(self.reference(t, near)))], ["t"], ["x"])
+
+    def reference(self, t: ca.SX, near: list[int] | None = None, windows=None) -> ca.SX:
+        """The task reference (REFERENCE layout) at ``t`` as an expression of ``t`` and of
+        the segments' ``windows`` (see :meth:`state`; symbolic for the timing NLP)."""
+        p, phi, R = self.state(t, near, windows)
         dp = ca.jacobian(p, t)
         ddp = ca.jacobian(dp, t)
         if self.planar:
@@ -190,8 +195,7 @@ class Path:
         domega = ca.jacobian(omega, t)
         parts = {"p": p, "dp": dp, "ddp": ddp, "R": ca.vec(R), "omega": omega, "domega": domega}
         parts |= {"phi": phi, "dphi": dphi, "ddphi": ddphi}
-        out = ca.vertcat(*(parts[k] for k in REFERENCE.sizes))
-        return ca.Function("trajectory", [t], [ca.densify(ca.cse(out))], ["t"], ["x"])
+        return ca.vertcat(*(parts[k] for k in REFERENCE.sizes))
 
     def sample(self, rate: float = 1000.0, t: np.ndarray | None = None) -> TaskTrajectory:
         """The trajectory at ``rate`` [Hz] from the first to the last point (or at times ``t``).

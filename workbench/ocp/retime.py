@@ -3,7 +3,9 @@ r"""Timing the planned path against the robot's limits: trapezoid NLP, TOPP-RA, 
 * :func:`time_optimal_trapezoids`: a CasADi NLP (IPOPT) choosing each segment's
   duration and phase fractions to minimize the total time, with the joint velocity,
   acceleration and torque limits imposed at samples inside every phase of every
-  segment, through the robot's inverse kinematics and inverse dynamics.
+  segment, through the robot's inverse kinematics and inverse dynamics: the closed form
+  as an expression, or, for arms without one, the joints at every sample as variables of
+  the NLP held on the path by equality constraints (an implicit IK).
 * :func:`toppra_retime`: TOPP-RA on the joint path of the planned trajectory, piece by
   piece between path points (where the motion stops), with the constant-acceleration
   parametrizer (toppra's default output exceeds the acceleration limits between grid
@@ -28,7 +30,7 @@ import numpy as np
 from ..batch import BatchFunction
 from ..errors import SolverError
 from ..robots import Limits, Robot
-from ..tasks import TaskSpace
+from ..tasks import REFERENCE, TaskSpace, pose_error, reference_rates
 from ..trajectory import JointTrajectory
 from .joints import task_to_joints
 from .planner import Path
@@ -103,10 +105,23 @@ def joint_state_function(robot: Robot, ik: IK) -> ca.Function:
     return ca.Function("joint_state", [x, dx, ddx], [q, dq, ddq, tau])
 
 
+def implicit_joint_state(robot: Robot, space: TaskSpace) -> ca.Function:
+    """(q, reference u) -> (task error e, dq, ddq, tau): the NLP holds e = 0 at its joint
+    variables, and the rates follow from the (square) task Jacobian as in the closed form."""
+    q, u = ca.SX.sym("q", robot.n), ca.SX.sym("u", REFERENCE.size)
+    ref = REFERENCE.split(u)
+    e = pose_error(robot.fn.fk(q), ref)[space.index]
+    dx, ddx = (r[space.index] for r in reference_rates(ref))
+    J = robot.fn.jacobian(q)[space.rows, :]
+    dq = ca.solve(J, dx)
+    ddq = ca.solve(J, ddx - robot.fn.jdot_dq(q, dq)[space.rows])
+    return ca.Function("implicit_joint_state", [q, u], [e, dq, ddq, robot.fn.inverse_dynamics(q, dq, ddq)])
+
+
 def time_optimal_trapezoids(
     robot: Robot,
     path: Path,
-    ik: IK,
+    ik: IK | None,
     limits: Limits,
     samples_per_phase: int = 12,
     optimize_phases: bool = True,
@@ -114,6 +129,8 @@ def time_optimal_trapezoids(
     sample: Callable[[Path, np.ndarray, np.ndarray, np.ndarray], JointTrajectory] | None = None,
     ipopt: dict | None = None,
     expand: bool = False,
+    space: TaskSpace | None = None,
+    q_guess: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Retiming:
     """Minimize sum T_k over segment durations (and phase fractions) subject to the limits.
 
@@ -121,8 +138,13 @@ def time_optimal_trapezoids(
     ``margin``: the limits are tightened by this fraction inside the NLP, so that the
     dense resampling stays within the true limits between samples. ``sample`` turns the
     optimal timing into a sampled joint trajectory (the stage passes the planner's).
+    ``ik=None``: an arm without a closed-form IK, its square task ``space``; the joints at
+    the samples are variables, started from ``q_guess(t)`` (the plan's joints at times t).
     """
-    if not path.planar:
+    implicit = ik is None
+    if implicit and (space is None or q_guess is None or space.m != robot.n):
+        raise SolverError("plan.time_optimal", "unsupported", "the implicit-IK NLP needs a square task and a guess")
+    if not implicit and not path.planar:
         raise SolverError("plan.time_optimal", "unsupported", "the trapezoid NLP needs orientations about z0")
     K = len(path.segments)
     T0 = np.array([path.points[k + 1].t - path.points[k].t for k in range(K)])
@@ -138,21 +160,28 @@ def time_optimal_trapezoids(
         starts.append(t_k - adv[k] * T[k])
         D.append(T[k] * (1 + adv[k]))
         t_k = t_k + T[k]
-    joint = joint_state_function(robot, ik)
+    joint = implicit_joint_state(robot, space) if implicit else joint_state_function(robot, ik)
     fr = np.linspace(0.002, 0.998, samples_per_phase)
-    columns = []
+    columns, guesses = [], []
     for k in range(K):
         # a sample in segment k's window sees only segments k-1, k, k+1 move (the others
         # are done or not started: build_path and the constraints below keep it so)
-        task, near = _local_task(path, k)
+        task, near = (_local_reference if implicit else _local_task)(path, k)
         ta, td = pa[k] * D[k], pd[k] * D[k]
         ts = [
             starts[k] + lo + f * length for lo, length in ((0, ta), (ta, D[k] - ta - td), (D[k] - td, td)) for f in fr
         ]
         w = ca.vertcat(*[ca.vertcat(starts[j], D[j], pa[j], pd[j]) for j in near])
         M = len(ts)
-        X, dX, ddX = task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M))
-        columns.append(joint.map(M)(X, dX, ddX)[1:])
+        if implicit:
+            Q = opti.variable(robot.n, M)
+            E, *rates = joint.map(M)(Q, task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M)))
+            opti.subject_to(ca.vec(E) == 0)
+            guesses.append((Q, ca.horzcat(*ts)))
+            columns.append(rates)
+        else:
+            X, dX, ddX = task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M))
+            columns.append(joint.map(M)(X, dX, ddX)[1:])
     dq, ddq, tau = (ca.horzcat(*[c[i] for c in columns]) for i in range(3))
     M = dq.shape[1]
     scale = 1.0 - margin
@@ -173,10 +202,16 @@ def time_optimal_trapezoids(
     if optimize_phases:
         opti.set_initial(pa, pa0)
         opti.set_initial(pd, pd0)
+    for Q, ts in guesses:  # the plan's joints at the samples' times of the plan's own timing
+        opti.set_initial(Q, q_guess(np.atleast_1d(np.array(opti.value(ts, opti.initial())).ravel())).T)
     opti.solver(
         "ipopt",
         {"expand": expand, "print_time": False},
-        {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"} | (ipopt or {}),
+        {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"}
+        # the implicit IK's exact Hessian (second derivatives of the dynamics at every joint
+        # variable) costs 1 s an iteration on the UR5; L-BFGS reaches the same optimum 5x sooner
+        | ({"hessian_approximation": "limited-memory"} if implicit else {})
+        | (ipopt or {}),
     )
     t0 = time.perf_counter()
     try:
@@ -209,6 +244,14 @@ def time_optimal_trapezoids(
             "iterations": int(opti.stats()["iter_count"]),
         },
     )
+
+
+def _local_reference(path: Path, k: int) -> tuple[ca.Function, list[int]]:
+    """(t, windows of segments k-1..k+1) -> the REFERENCE row at t in segment k's window."""
+    near = [j for j in (k - 1, k, k + 1) if 0 <= j < len(path.segments)]
+    t, w = ca.SX.sym("t"), ca.SX.sym("w", 4 * len(near))
+    windows = [tuple(w[4 * i + c] for c in range(4)) for i in range(len(near))]
+    return ca.Function(f"reference{k}", [t, w], [path.reference(t, near, windows)]), near
 
 
 def _local_task(path: Path, k: int) -> tuple[ca.Function, list[int]]:
@@ -398,28 +441,35 @@ def retime_all(
 ) -> dict[str, Retiming]:
     """The trapezoid NLP, TOPP-RA and Ruckig on the same path, each resampled at ``rate``;
     ``joints`` is the plan's joint trajectory (TOPP-RA's path, Ruckig's via velocities).
-    The trapezoid NLP maps the path to the joints inside the NLP, by a closed-form IK of a
-    planar path: robots without one get TOPP-RA and Ruckig only. ``ik``: the IK of the
-    plan's joints (default the robot's)."""
+    The trapezoid NLP maps the path to the joints inside the NLP: by the closed-form IK of a
+    planar path, or, for arms without one whose task is square, by joint variables held on
+    the path (an implicit IK); redundant arms get TOPP-RA and Ruckig only. ``ik``: the IK
+    of the plan's joints (default the robot's)."""
     ik = ik or robot.ik
     out: dict[str, Retiming] = {}
-    if robot.analytic_ik is not None:
+    analytic = robot.analytic_ik is not None
+    if analytic or ik.space.m == robot.n:
 
         def sample(p: Path, T, pa, pd) -> JointTrajectory:
             retimed = p.retimed(T, pa, pd)
-            return task_to_joints(robot, retimed, retimed.sample(rate), elbow, limits)
+            return task_to_joints(robot, retimed, retimed.sample(rate), elbow, limits, ik=None if analytic else ik)
 
-        progress("plan: time-optimal trapezoids (CasADi NLP, IPOPT)")
+        def q_guess(t: np.ndarray) -> np.ndarray:
+            return np.column_stack([np.interp(t, joints.t, joints.q[:, j]) for j in range(robot.n)])
+
+        progress("plan: time-optimal trapezoids (CasADi NLP, IPOPT" + ("" if analytic else ", implicit IK") + ")")
         out["trapezoid"] = time_optimal_trapezoids(
             robot,
             path,
-            lambda p, phi: ik.expression(p, phi, elbow),
+            (lambda p, phi: ik.expression(p, phi, elbow)) if analytic else None,
             limits,
             samples_per_phase=options.samples_per_phase,
             optimize_phases=options.optimize_phases,
             margin=options.margin,
             sample=sample,
             ipopt={"max_iter": options.max_iter},
+            space=None if analytic else ik.space,
+            q_guess=q_guess,
         )
         progress(f"plan: trapezoids {out['trapezoid'].duration:.3f} s")
     progress("plan: TOPP-RA on the path")

@@ -185,7 +185,7 @@ class PlanStage:
             )
             tr, tp, rk = retimings.get("trapezoid"), retimings["toppra"], retimings["ruckig"]
             metrics["time_optimal"] = {
-                "trapezoid_s": tr.duration if tr else None,  # the NLP needs a closed-form IK
+                "trapezoid_s": tr.duration if tr else None,  # the NLP needs a closed form or a square task
                 "toppra_s": tp.duration,
                 "ruckig_s": rk.duration,
                 "ratio": tr.duration / tp.duration if tr else None,
