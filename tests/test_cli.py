@@ -337,5 +337,5 @@ def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(
 
     with pytest.raises((RuntimeError, ValueError)):
         draw_all([("a.txt", writer("a")), ("b.txt", broken)], tmp_path, lambda m: None)  # b: the child's share
-    with pytest.raises(ValueError):
-        draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)  # c: the parent's
+    with pytest.raises((RuntimeError, ValueError)):  # whichever process claimed c
+        draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)

@@ -15,7 +15,7 @@ import shutil
 import signal
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
 
@@ -121,10 +121,11 @@ def write_series(path: Path, series: Series) -> None:
 
 
 def draw_all(drawings: list, folder: Path, progress) -> None:
-    """Draw the plots into ``folder``: half of them in a forked child where the machine has
-    two cores or more (a figure is one core's work: matplotlib draws single-threaded).
-    The parent reports each finished plot, its own and the child's (sent through a pipe),
-    as ``plot k/N: name`` in the order they finish."""
+    """Draw the plots into ``folder``, shared with a forked child where the machine has two
+    cores or more (a figure is one core's work: matplotlib draws single-threaded). Each
+    process claims the next plot from a shared counter when it is free, so a few slow
+    figures do not leave one process idle. The parent reports each finished plot, its own
+    and the child's (sent through a pipe), as ``plot k/N: name`` in the order they finish."""
     total = len(drawings)
     done = 0
 
@@ -138,14 +139,31 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             fn(folder / name)
             finished(name)
         return
-    child_items, own = drawings[1::2], drawings[0::2]
+    import multiprocessing
+
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; imported before the fork, so the child does not pay it again
+    import matplotlib.pyplot  # noqa: F401
+
+    counter = multiprocessing.get_context("fork").Value("i", 0)
+
+    def claimed() -> Iterator[tuple[str, Callable]]:
+        while True:
+            with counter.get_lock():
+                i = counter.value
+                counter.value += 1
+            if i >= total:
+                return
+            yield drawings[i]
+
     read_end, write_end = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child draws its share and leaves without running the parent's cleanup
         os.close(read_end)
         code = 0
         try:
-            for name, fn in child_items:
+            for name, fn in claimed():
                 fn(folder / name)
                 os.write(write_end, name.encode() + b"\n")
         except BaseException as exc:
@@ -175,7 +193,7 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
                 finished(name.decode())
 
     try:
-        for name, fn in own:
+        for name, fn in claimed():
             fn(folder / name)
             finished(name)
             from_child(block=False)
@@ -187,7 +205,7 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
         os.close(read_end)
         _, status = os.waitpid(pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"drawing the plots {[name for name, _ in child_items]} failed (see above)")
+        raise RuntimeError("drawing a plot in the forked process failed (see above)")
 
 
 def _umask() -> int:
