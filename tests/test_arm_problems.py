@@ -124,3 +124,25 @@ def test_an_arm_of_example_robot_data_that_is_not_there(tmp_path):
     )
     with pytest.raises(WorkbenchError, match=r"robot\.model: .*no URDF"):
         solve(tmp_path / "q.toml", tmp_path / "out", progress=lambda m: None, plots=False)
+
+
+def test_operational_space_control_of_the_ur5_holds_the_full_pose(tmp_path):
+    """Computed torque in operational space on x, y, z, rx, ry, rz (the UR5's six joints)
+    along the ur5-pose plan: pinocchio's pose of the simulated joints stays on the plan."""
+    (tmp_path / "p.toml").write_text(
+        f'[robot]\nmodel = "example-robot-data:{URDF["ur5"]}"\n'
+        f'[plan]\nfrom = "{PROBLEMS / "ur5-pose.toml"}"\ntime_optimal = {{ enabled = false }}\n'
+        '[control]\nlaw = "operational_inverse_dynamics"\ntask = ["x", "y", "z", "rx", "ry", "rz"]\n'
+        'model = "true"\nK_P = 2500.0\nK_D = 100.0\n'
+    )
+    summary = solve(tmp_path / "p.toml", tmp_path / "out", progress=lambda m: None, plots=False)
+    assert summary["control"]["max_position_error_m"] < 1e-5
+    sim, plan = columns(tmp_path / "out" / "sim.csv"), columns(tmp_path / "out" / "plan.csv")
+    ref = Pinocchio("ur5")
+    R_d = Rotation.from_rotvec(np.column_stack([plan["rx"], plan["ry"], plan["rz"]])).as_matrix()
+    worst = 0.0
+    for k in range(0, len(sim["t"]), 101):
+        j = int(np.argmin(np.abs(plan["t"] - sim["t"][k])))
+        M = ref.pose(np.array([sim[f"q{i + 1}"][k] for i in range(6)]))
+        worst = max(worst, np.linalg.norm(pin.log3(R_d[j] @ M.rotation.T)))
+    assert worst < 1e-4

@@ -119,7 +119,8 @@ def ur5_plan(tmp_path, p1_offset=(0.1, -0.05, 0.08), extra=""):
 
 def test_a_ur5_plan_maps_its_joints_retimes_and_starts_its_ik_there(tmp_path):
     """The plan's joints by the numerical IK on the branch of plan.q0; TOPP-RA keeps the
-    limits (ratios <= 1 at its own grid); the IK starts from the plan's first joints."""
+    limits (ratios <= 1 at its own grid) and so do the NLP's trapezoids; the IK starts from
+    the plan's first joints."""
     from workbench.solve import solve
 
     robot, path = ur5_plan(tmp_path)
@@ -133,7 +134,8 @@ def test_a_ur5_plan_maps_its_joints_retimes_and_starts_its_ik_there(tmp_path):
     assert summary["ik"]["max_position_error_m"] < 1e-4  # first order, K = 200 at 200 Hz
     toppra = plan["time_optimal"]["methods"]["toppra"]
     assert toppra["status"] == "ok" and max(toppra["max_dq_ratio"]) < 1.0 + 1e-6
-    assert plan["time_optimal"]["trapezoid_s"] is None
+    nlp = plan["time_optimal"]["methods"]["trapezoid"]  # the implicit-IK NLP (six joints, six components)
+    assert nlp["status"] == "Solve_Succeeded" and nlp["worst_ratio"] <= 1.0 + 1e-6
 
 
 def test_a_point_3_m_from_the_ur5_is_refused_before_any_stage_runs(tmp_path):
