@@ -67,3 +67,55 @@ def test_a_series_is_thinned_to_the_output_rate_and_other_tables_are_not():
     assert thinned(short, 1.0) is short
     three = Series(("t", "x"), np.array([[0.0, 1.0], [0.1, 2.0], [0.2, 3.0]]))
     assert thinned(three, 5.0).data[:, 0] == pytest.approx([0.0, 0.2])
+
+
+def test_compared_keys_become_flat_words():
+    from workbench.problem import changed_keys
+
+    data = {"label": "x", "dls": {"damping": 0.02, "inner": {"on": True}}, "K": [1, 2], "solver": "casadi:daqp"}
+    data |= {"on": False, "empty": {}, "law": "second_order"}
+    assert changed_keys(data, skip=("label", "law")) == [
+        "dls.damping=0.02",
+        "dls.inner.on=true",
+        "K=[1, 2]",
+        "solver=casadi:daqp",
+        "on=false",
+        "empty={}",
+    ]
+    assert changed_keys({"a": 1}) == ["a=1"]
+
+
+@pytest.mark.parametrize(
+    ("value", "bounds", "message"),
+    [
+        (5, {"min": 1, "max": 4}, "an integer >= 1 and <= 4, got 5"),
+        (0, {"min": 1, "max": 4}, "an integer >= 1 and <= 4, got 0"),
+        (2**31, {}, f"an integer <= {2**31 - 1}, got {2**31}"),
+        (True, {"min": 0}, "an integer, got true"),
+        (2.0, {"min": 0}, "an integer, got 2.0"),
+        ("3", {}, 'an integer, got "3"'),
+    ],
+)
+def test_integers_are_bounded_both_ways(value, bounds, message):
+    from workbench.errors import ProblemError
+
+    t = Table({"n": value}, "p.toml", "plan")
+    with pytest.raises(ProblemError) as exc:
+        t.integer("n", **bounds)
+    assert f"plan.n: expected {message}" in str(exc.value)
+
+
+def test_integers_inside_their_bounds_and_defaults_are_read():
+    t = Table({"n": 4, "m": -3}, "p.toml", "plan")
+    assert t.integer("n", min=1, max=4) == 4 and t.integer("m") == -3 and t.integer("k", 7, min=1) == 7
+
+
+def test_a_key_beside_the_one_it_resembles_is_no_typo_of_it():
+    t = Table({"dq_max": 1.0, "ddq_max": 2.0, "x": 1}, "p.toml", "plan.limits")
+    t.number("dq_max")  # read; ddq_max not yet (the read stopped at an error, say)
+    assert t.misspelled() is None
+    u = Table({"dq_max": 1.0, "zeta": 1, "ddq_mx": 2.0, "tau_mx": 3}, "p.toml", "plan.limits")
+    for name in ("dq_max", "ddq_max", "tau_max"):
+        u.number(name, 1.0)
+    err = u.misspelled()  # each typo's key is found, the first in the file's order
+    assert err.key == "plan.limits.ddq_mx" and "did you mean 'ddq_max'?" in err.message
