@@ -446,3 +446,32 @@ def test_a_urdf_called_scara_has_no_closed_form_ik(tmp_path, scara_urdf, scara):
 def test_an_end_effector_frame_fixed_to_the_base_is_refused():
     with pytest.raises(WorkbenchError, match="fixed to the base"):
         robots.load(ROOT / "workbench" / "robots" / "planar3r.urdf", "base")
+
+
+@pytest.mark.parametrize("relative", ["ur_description/urdf/ur5_robot.urdf", "panda_description/urdf/panda.urdf"])
+def test_the_coriolis_matrix_from_newton_euler_is_christoffel_s_and_pinocchio_s(relative):
+    """C = 1/2 d(C dq)/d dq with C dq from Newton-Euler (ddq = 0, minus g): the Christoffel
+    matrix of the Lagrangian to 1e-12, pinocchio's computeCoriolisMatrix, dB/dt - 2C skew."""
+    import casadi as ca
+
+    from tests.helpers import example_robot_urdf
+    from workbench.robots.chain import lagrangian_dynamics
+
+    path = example_robot_urdf(relative)
+    robot = robots.load(path)
+    n = robot.n
+    qs, dqs = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    christoffel = ca.Function("C", [qs, dqs], [lagrangian_dynamics(robot.chain, qs, dqs, robot.pi).C])
+    full = pin.buildModelFromUrdf(str(path))
+    model = pin.buildReducedModel(full, list(range(n + 1, full.njoints)), pin.neutral(full))  # fingers locked
+    data = model.createData()
+    q, dq, _ = random_states(robot, 5, seed=21)
+    for k in range(len(q)):
+        C = robot.coriolis(q[k], dq[k])
+        assert np.max(np.abs(C - np.array(christoffel(q[k], dq[k])))) <= 1e-12
+        assert np.max(np.abs(C - pin.computeCoriolisMatrix(model, data, q[k], dq[k]))) <= 1e-9
+        eps = 1e-6
+        Bdot = (robot.mass_matrix(q[k] + eps * dq[k]) - robot.mass_matrix(q[k] - eps * dq[k])) / (2 * eps)
+        N = Bdot - 2 * C
+        assert np.max(np.abs(N + N.T)) <= 1e-7
+    assert robot.fn.coriolis.n_instructions() < christoffel.n_instructions()

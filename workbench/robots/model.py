@@ -120,10 +120,14 @@ class Robot:
         pi_sym = ca.SX.sym("pi", p)
         J = geometric_jacobian(self.chain, q)
         T = ee_pose(self.chain, q)
-        dyn = lagrangian_dynamics(self.chain, q, dq, self.pi)
         tau_id = newton_euler(self.chain, q, dq, ddq, self.pi)
         h = ca.substitute(tau_id, ddq, ca.DM.zeros(n))  # C dq + g
+        g = ca.substitute(h, dq, ca.DM.zeros(n))
         B = ca.jacobian(tau_id, ddq)  # fewer operations than the Hessian of T; tests compare both
+        # Christoffel's C from Newton-Euler: C dq = sum_jk Gamma_ijk dq_j dq_k with Gamma
+        # symmetric in j, k, so d(C dq)/d dq = 2 C. n sweeps of an O(n) recursion instead of
+        # the n^3 Christoffel symbols (the Panda's C: 5,205 CasADi instructions, not 46,367).
+        C = 0.5 * ca.jacobian(h - g, dq)
         Y = ca.jacobian(newton_euler(self.chain, q, dq, ddq, pi_sym), pi_sym)  # exact: tau is linear in pi
         Y = ca.substitute(Y, pi_sym, ca.DM.zeros(p))
 
@@ -137,8 +141,8 @@ class Robot:
             jacobian=fun("jacobian", [q], J, ["q"], "J"),
             jdot_dq=fun("jdot_dq", [q, dq], ca.jtimes(J @ dq, q, dq), ["q", "dq"], "Jdot_dq"),
             mass_matrix=fun("mass_matrix", [q], B, ["q"], "B"),
-            coriolis=fun("coriolis", [q, dq], dyn.C, ["q", "dq"], "C"),
-            gravity=fun("gravity", [q], dyn.g, ["q"], "g"),
+            coriolis=fun("coriolis", [q, dq], C, ["q", "dq"], "C"),
+            gravity=fun("gravity", [q], g, ["q"], "g"),
             inverse_dynamics=fun("inverse_dynamics", [q, dq, ddq], tau_id, ["q", "dq", "ddq"], "tau"),
             forward_dynamics=fun("forward_dynamics", [q, dq, tau], ca.solve(B, tau - h), ["q", "dq", "tau"], "ddq"),
             regressor=fun("regressor", [q, dq, ddq], Y, ["q", "dq", "ddq"], "Y"),
