@@ -46,21 +46,113 @@ class AnalyticIK(Protocol):
     def point(self, p: np.ndarray, phi: float = 0.0, elbow: int = 1, key: str | None = None) -> np.ndarray: ...
 
 
-@dataclass(frozen=True)
 class Functions:
-    """CasADi Functions of the robot (inputs and outputs are column vectors/matrices)."""
+    """CasADi Functions of the robot (inputs and outputs are column vectors/matrices), each
+    built when first used (SX, with ``pi`` as numbers so zeros fold away): a plan needs fk
+    and J, not the regressor, and a 7-joint arm's full set takes seconds to build.
 
-    fk: ca.Function  # q -> T (4x4)
-    kinematics: ca.Function  # q -> T (4x4), J (6xn), sharing their subexpressions
-    jacobian: ca.Function  # q -> J (6xn)
-    jdot_dq: ca.Function  # q, dq -> dJ dq (6x1)
-    mass_matrix: ca.Function  # q -> B (nxn)
-    coriolis: ca.Function  # q, dq -> C (nxn)
-    gravity: ca.Function  # q -> g (n)
-    inverse_dynamics: ca.Function  # q, dq, ddq -> tau (n)
-    forward_dynamics: ca.Function  # q, dq, tau -> ddq (n)
-    regressor: ca.Function  # q, dq, ddq -> Y (nxp), independent of pi
-    skeleton: ca.Function  # q -> 3x(2n+2) points base, joint origins before/after motion, ee
+    ``fk``: q -> T (4x4); ``kinematics``: q -> T, J (6xn), sharing their subexpressions;
+    ``jacobian``: q -> J; ``jdot_dq``: q, dq -> dJ dq (6x1); ``mass_matrix``: q -> B (nxn);
+    ``coriolis``: q, dq -> C (nxn); ``gravity``: q -> g (n); ``inverse_dynamics``:
+    q, dq, ddq -> tau (n); ``forward_dynamics``: q, dq, tau -> ddq (n); ``regressor``:
+    q, dq, ddq -> Y (nxp), independent of pi; ``skeleton``: q -> 3x(2n+2) points (base,
+    joint origins before and after their motion, end effector).
+    """
+
+    def __init__(self, robot: Robot) -> None:
+        self._robot = robot
+        n = robot.n
+        self.q, self.dq, self.ddq, self.tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
+
+    @staticmethod
+    def _fun(name: str, inputs: list, output: ca.SX, names: list[str], out: str) -> ca.Function:
+        # dense outputs (numpy buffers are dense) and shared subexpressions eliminated
+        return ca.Function(name, inputs, [ca.densify(ca.cse(output))], names, [out])
+
+    # the expressions, each derived once -----------------------------------------------------
+
+    @cached_property
+    def _J(self) -> ca.SX:
+        return geometric_jacobian(self._robot.chain, self.q)
+
+    @cached_property
+    def _T(self) -> ca.SX:
+        return ee_pose(self._robot.chain, self.q)
+
+    @cached_property
+    def _tau(self) -> ca.SX:
+        return newton_euler(self._robot.chain, self.q, self.dq, self.ddq, self._robot.pi)
+
+    @cached_property
+    def _h(self) -> ca.SX:  # C dq + g
+        return ca.substitute(self._tau, self.ddq, ca.DM.zeros(self._robot.n))
+
+    @cached_property
+    def _g(self) -> ca.SX:
+        return ca.substitute(self._h, self.dq, ca.DM.zeros(self._robot.n))
+
+    @cached_property
+    def _B(self) -> ca.SX:
+        return ca.jacobian(self._tau, self.ddq)  # fewer operations than the Hessian of T; tests compare both
+
+    # the Functions ----------------------------------------------------------------------------
+
+    @cached_property
+    def fk(self) -> ca.Function:
+        return self._fun("fk", [self.q], self._T, ["q"], "T")
+
+    @cached_property
+    def kinematics(self) -> ca.Function:
+        T, J = ca.cse([self._T, self._J])
+        return ca.Function("kinematics", [self.q], [ca.densify(T), ca.densify(J)], ["q"], ["T", "J"])
+
+    @cached_property
+    def jacobian(self) -> ca.Function:
+        return self._fun("jacobian", [self.q], self._J, ["q"], "J")
+
+    @cached_property
+    def jdot_dq(self) -> ca.Function:
+        q, dq = self.q, self.dq
+        return self._fun("jdot_dq", [q, dq], ca.jtimes(self._J @ dq, q, dq), ["q", "dq"], "Jdot_dq")
+
+    @cached_property
+    def mass_matrix(self) -> ca.Function:
+        return self._fun("mass_matrix", [self.q], self._B, ["q"], "B")
+
+    @cached_property
+    def coriolis(self) -> ca.Function:
+        # Christoffel's C from Newton-Euler: C dq = sum_jk Gamma_ijk dq_j dq_k with Gamma
+        # symmetric in j, k, so d(C dq)/d dq = 2 C. n sweeps of an O(n) recursion instead of
+        # the n^3 Christoffel symbols (the Panda's C: 5,205 CasADi instructions, not 46,367).
+        C = 0.5 * ca.jacobian(self._h - self._g, self.dq)
+        return self._fun("coriolis", [self.q, self.dq], C, ["q", "dq"], "C")
+
+    @cached_property
+    def gravity(self) -> ca.Function:
+        return self._fun("gravity", [self.q], self._g, ["q"], "g")
+
+    @cached_property
+    def inverse_dynamics(self) -> ca.Function:
+        q, dq, ddq = self.q, self.dq, self.ddq
+        return self._fun("inverse_dynamics", [q, dq, ddq], self._tau, ["q", "dq", "ddq"], "tau")
+
+    @cached_property
+    def forward_dynamics(self) -> ca.Function:
+        q, dq, tau = self.q, self.dq, self.tau
+        ddq = ca.solve(self._B, tau - self._h)
+        return self._fun("forward_dynamics", [q, dq, tau], ddq, ["q", "dq", "tau"], "ddq")
+
+    @cached_property
+    def regressor(self) -> ca.Function:
+        robot, p = self._robot, self._robot.pi.size
+        pi_sym = ca.SX.sym("pi", p)
+        Y = ca.jacobian(newton_euler(robot.chain, self.q, self.dq, self.ddq, pi_sym), pi_sym)  # tau is linear in pi
+        Y = ca.substitute(Y, pi_sym, ca.DM.zeros(p))
+        return self._fun("regressor", [self.q, self.dq, self.ddq], Y, ["q", "dq", "ddq"], "Y")
+
+    @cached_property
+    def skeleton(self) -> ca.Function:
+        return self._fun("skeleton", [self.q], self._robot._skeleton(self.q), ["q"], "points")
 
 
 @dataclass(frozen=True)
@@ -114,40 +206,8 @@ class Robot:
 
     @cached_property
     def fn(self) -> Functions:
-        """Build the CasADi Functions once (SX), with ``pi`` as numbers so zeros fold away."""
-        n, p = self.n, self.pi.size
-        q, dq, ddq, tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
-        pi_sym = ca.SX.sym("pi", p)
-        J = geometric_jacobian(self.chain, q)
-        T = ee_pose(self.chain, q)
-        tau_id = newton_euler(self.chain, q, dq, ddq, self.pi)
-        h = ca.substitute(tau_id, ddq, ca.DM.zeros(n))  # C dq + g
-        g = ca.substitute(h, dq, ca.DM.zeros(n))
-        B = ca.jacobian(tau_id, ddq)  # fewer operations than the Hessian of T; tests compare both
-        # Christoffel's C from Newton-Euler: C dq = sum_jk Gamma_ijk dq_j dq_k with Gamma
-        # symmetric in j, k, so d(C dq)/d dq = 2 C. n sweeps of an O(n) recursion instead of
-        # the n^3 Christoffel symbols (the Panda's C: 5,205 CasADi instructions, not 46,367).
-        C = 0.5 * ca.jacobian(h - g, dq)
-        Y = ca.jacobian(newton_euler(self.chain, q, dq, ddq, pi_sym), pi_sym)  # exact: tau is linear in pi
-        Y = ca.substitute(Y, pi_sym, ca.DM.zeros(p))
-
-        def fun(name: str, inputs: list, output: ca.SX, names: list[str], out: str) -> ca.Function:
-            # dense outputs (numpy buffers are dense) and shared subexpressions eliminated
-            return ca.Function(name, inputs, [ca.densify(ca.cse(output))], names, [out])
-
-        return Functions(
-            fk=fun("fk", [q], T, ["q"], "T"),
-            kinematics=ca.Function("kinematics", [q], [ca.densify(e) for e in ca.cse([T, J])], ["q"], ["T", "J"]),
-            jacobian=fun("jacobian", [q], J, ["q"], "J"),
-            jdot_dq=fun("jdot_dq", [q, dq], ca.jtimes(J @ dq, q, dq), ["q", "dq"], "Jdot_dq"),
-            mass_matrix=fun("mass_matrix", [q], B, ["q"], "B"),
-            coriolis=fun("coriolis", [q, dq], C, ["q", "dq"], "C"),
-            gravity=fun("gravity", [q], g, ["q"], "g"),
-            inverse_dynamics=fun("inverse_dynamics", [q, dq, ddq], tau_id, ["q", "dq", "ddq"], "tau"),
-            forward_dynamics=fun("forward_dynamics", [q, dq, tau], ca.solve(B, tau - h), ["q", "dq", "tau"], "ddq"),
-            regressor=fun("regressor", [q, dq, ddq], Y, ["q", "dq", "ddq"], "Y"),
-            skeleton=fun("skeleton", [q], self._skeleton(q), ["q"], "points"),
-        )
+        """The CasADi Functions, each built on first use (:class:`Functions`)."""
+        return Functions(self)
 
     @cached_property
     def reference_regressor(self) -> ca.Function:
