@@ -119,3 +119,54 @@ def test_a_key_beside_the_one_it_resembles_is_no_typo_of_it():
         u.number(name, 1.0)
     err = u.misspelled()  # each typo's key is found, the first in the file's order
     assert err.key == "plan.limits.ddq_mx" and "did you mean 'ddq_max'?" in err.message
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        (True, "plan.rate: expected a number or an arithmetic string, got true"),
+        (math.nan, "plan.rate: expected a number or an arithmetic string, got nan"),
+        (math.inf, "plan.rate: expected a number or an arithmetic string, got inf"),
+        ([1], "plan.rate: expected a number or an arithmetic string, got [1]"),
+        (10**12 + 1, "plan.rate: expected a number of magnitude at most 1e+12, got 1000000000001"),
+        (-1.5e12, "plan.rate: expected a number of magnitude at most 1e+12, got -1500000000000.0"),
+        ("2e12", 'plan.rate: expected a number of magnitude at most 1e+12, got "2e12"'),
+        ("1 +", 'plan.rate: expected an arithmetic expression, got "1 +"'),
+    ],
+)
+def test_numbers_are_refused_with_their_key_and_value(value, message):
+    from workbench.errors import ProblemError
+
+    with pytest.raises(ProblemError) as exc:
+        Table({"rate": value}, "p.toml", "plan").number("rate")
+    assert str(exc.value) == f"p.toml: {message}"
+
+
+def test_numbers_at_the_bounds_are_read():
+    t = Table({"a": 10**12, "b": -1e12, "c": "10**12", "d": 3}, "p.toml", "plan")
+    assert [t.number(k) for k in "abcd"] == [1e12, -1e12, 1e12, 3.0]
+
+
+def test_expressions_at_their_limits():
+    from workbench.expr import MAX_LENGTH, ExpressionError, evaluate
+
+    text = "10" + "+0" * ((MAX_LENGTH - 2) // 2)
+    assert len(text) == MAX_LENGTH and evaluate(text) == 10.0
+    with pytest.raises(ExpressionError, match=f"at most {MAX_LENGTH} characters"):
+        evaluate(text + "0")
+    assert evaluate("1.001**1000") == pytest.approx(1.001**1000) and evaluate("2**-1000") == 2.0**-1000
+    with pytest.raises(ExpressionError, match="exponent of at most 1000"):
+        evaluate("1**1000.5")
+    with pytest.raises(ExpressionError) as exc:
+        evaluate("(-1)**0.5")  # a complex value, even at the top
+    assert str(exc.value) == "an expression with finite real intermediate values"
+    for text, message in (
+        ("1/0", "an expression without division by zero"),
+        ("exp(710)", "an expression whose values fit in a float (below 1.8e308 in magnitude)"),
+        ("1 + ", "an arithmetic expression"),
+        ("f(1)", "a call of one of sqrt, sin, cos, tan, asin, acos, atan, atan2, exp, log"),
+        ("[1]", "numbers, + - * / **, parentheses, pi, e and sqrt, sin, cos, tan, asin, acos, atan, atan2, exp, log"),
+    ):
+        with pytest.raises(ExpressionError) as exc:
+            evaluate(text)
+        assert str(exc.value) == message

@@ -28,3 +28,14 @@ def test_a_log_gets_every_message_as_its_own_line():
     for message in ("plot 1/2: a.png", "plot 2/2: b.png", "wrote x"):
         progress(message)
     assert out.getvalue() == "workbench: plot 1/2: a.png\nworkbench: plot 2/2: b.png\nworkbench: wrote x\n"
+
+
+def test_a_bar_of_one_step_is_full_and_plain_lines_after_a_bar_end_it_once():
+    out = io.StringIO()
+    progress = Progress(out, terminal=True)
+    progress("plot 1/1: a.png")
+    assert out.getvalue() == "\r\x1b[Kworkbench: plot [" + "#" * 24 + "] 1/1 a.png\n"
+    progress("plot 1/3: a.png")
+    progress("one")
+    progress("two")  # the bar's line was ended once, not again
+    assert out.getvalue().endswith("1/3 a.png\nworkbench: one\nworkbench: two\n")

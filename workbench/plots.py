@@ -18,9 +18,26 @@ def save(fig, path: Path, tight: bool = False, dpi: int = 110) -> None:
 
     fig.set_dpi(dpi)  # lay out at the saving resolution: the text extents are then measured once
     if tight:
-        fig.tight_layout()
+        margins(fig)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
+
+
+def margins(fig) -> None:
+    """Fixed margins in inches for grids of time plots: room for tick labels and a y label
+    on the left, a suptitle on top, titles and x labels between rows. Half the time of
+    ``tight_layout``, which lays out every tick label once more before the figure is drawn."""
+    w, h = fig.get_size_inches()
+    axes = fig.get_axes()
+    titled = any(ax.get_title() for ax in axes)
+    labelled = any(ax.get_xlabel() for ax in axes[:-2]) if len(axes) > 2 else False
+    rows = max(1, len({round(ax.get_position().y0, 3) for ax in axes}))
+    gap = (0.35 if titled else 0.15) + (0.3 if labelled else 0.0)  # inches between rows
+    top = 0.55 if fig._suptitle is not None else 0.3
+    per_row = max((h - top - 0.55 - gap * (rows - 1)) / rows, 0.5)
+    fig.subplots_adjust(
+        left=0.95 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - top / h, hspace=gap / per_row, wspace=1.1 / (w / 2)
+    )
 
 
 def grid(axes, xlabel: str | None = None) -> None:

@@ -48,7 +48,8 @@ def validation(robot, result, data, validated_on: str, out: Path) -> None:
 
 
 def parameters(result, plant, out: Path, online=None) -> None:
-    """Each base parameter's estimate +- 3 std, divided by its true value; with ``online``
+    """Each base parameter's relative error (estimate - true) / |true| +- 3 std (a true
+    value of 0 scales by 1, so that parameter sits on the zero line when it is right); with ``online``
     (pi_hat, adapted names) the adaptive controller's final estimate beside them."""
     import matplotlib.pyplot as plt
 
@@ -59,14 +60,17 @@ def parameters(result, plant, out: Path, online=None) -> None:
     for i, (name, e) in enumerate(result.estimates.items()):
         x = np.arange(r) + (i - (len(result.estimates) - 1) / 2) * width
         scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
-        ax.errorbar(x, e.beta / scale, yerr=3 * e.std / scale, fmt="o", ms=4, capsize=3, label=name)
+        ax.errorbar(x, (e.beta - truth) / scale, yerr=3 * e.std / scale, fmt="o", ms=4, capsize=3, label=name)
     if online is not None:
         scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
-        ax.plot(np.arange(r), result.base.of(online[0]) / scale, "kx", ms=8, label="adaptive control, final")
-    ax.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax.plot(np.arange(r), (result.base.of(online[0]) - truth) / scale, "kx", ms=8, label="adaptive control, final")
+    ax.axhline(0.0, color="k", lw=0.8, ls=":")
     ax.set_xticks(np.arange(r))
     ax.set_xticklabels([f"beta{i + 1}" for i in range(r)])
-    ax.set(ylabel="estimate / true value (bars: 3 std)", title="Base parameters (names in summary.json)")
+    ax.set(
+        ylabel="(estimate - true) / |true| (bars: 3 std)",
+        title="Relative error of the base parameters (names in summary.json)",
+    )
     ax.legend(fontsize=8)
     grid([ax])
     save(fig, out, tight=True)
