@@ -4,12 +4,16 @@ Evaluates, on the motorless SCARA and N random joint states (q uniform within th
 limits, dq and ddq standard normal, seeded), the end-effector pose and geometric Jacobian,
 the mass matrix and the inverse dynamics with
 
-1. workbench: one mapped CasADi call per quantity on the (N, 4) batch;
+1. workbench: one mapped CasADi call per quantity on the (N, 4) batch, interpreted and
+   compiled (``Robot.with_compiled``: the Functions as C, cached on disk);
 2. pinocchio: a Python loop over the states on the same robot's URDF;
 3. roboticstoolbox-python (rtb): the same SCARA as a standard-DH ``DHRobot`` (ETS
    ``fkine`` in batch, ``jacob0`` per state, ``inertia`` and ``rne`` in batch).
 
-The three models are cross-checked on a few states before anything is timed.
+Then the same for the UR5 and the Franka Panda of example-robot-data (workbench interpreted
+and compiled against pinocchio on the same URDF, the Panda's fingers locked), with the
+Coriolis matrix C (pinocchio's computeCoriolisMatrix), and one call of fk + J from Python.
+The models are cross-checked on a few states before anything is timed.
 
 Run from the repository root (needs the ``bench`` extra: roboticstoolbox-python, pin-pink)::
 
@@ -175,6 +179,7 @@ def main() -> None:
     )
     ap.add_argument("--repeats", type=int, default=3, help="best of this many repeats")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--arms", nargs="*", default=list(ARMS), help="real arms to time as well (ur5, panda)")
     args = ap.parse_args()
     N, R = args.states, args.repeats
     N_rtb = min(args.rtb_states or N, N)
@@ -190,8 +195,10 @@ def main() -> None:
     dh = rtb_robot(r, ScaraData())
     ets = dh.ets()
 
+    c = r.with_compiled()
     evaluators: dict[str, tuple[Callable, Callable, Callable]] = {
         "workbench": (lambda Q: wb_kin(r, Q), r.mass_matrix, r.inverse_dynamics),
+        "compiled": (lambda Q: wb_kin(c, Q), c.mass_matrix, c.inverse_dynamics),
         "pinocchio": (
             lambda Q: pin_kin(model, data, fid, Q),
             lambda Q: pin_mass(model, data, Q),
@@ -219,6 +226,9 @@ def main() -> None:
     t0 = time.perf_counter()
     wb_kin(r, Q), r.mass_matrix(Q), r.inverse_dynamics(Q, DQ, DDQ)
     print(f"workbench warm-up (build Function.map({N}) of fk, J, B, tau): {time.perf_counter() - t0:.3f} s")
+    t0 = time.perf_counter()
+    wb_kin(c, Q), c.mass_matrix(Q), c.inverse_dynamics(Q, DQ, DDQ)
+    print(f"compiled warm-up (generate, compile or load from the cache, map): {time.perf_counter() - t0:.3f} s")
 
     # timing
     times: dict[str, list[float]] = {}
@@ -232,15 +242,115 @@ def main() -> None:
     # table
     rtb_note = "all states" if N_rtb == N else f"timed on {N_rtb:,} states, scaled x{N / N_rtb:g}"
     print(f"\nseconds for {N:,} states, best of {R} (rtb: {rtb_note})")
-    head = f"{'quantity':<18}{'workbench':>11}{'pinocchio loop':>16}{'rtb':>10}{'pin/wb':>9}{'rtb/wb':>9}"
+    head = (
+        f"{'quantity':<18}{'workbench':>11}{'compiled':>10}{'pinocchio loop':>16}{'rtb':>10}"
+        f"{'pin/wb':>9}{'pin/comp':>10}{'rtb/wb':>9}"
+    )
     print(head)
     print("-" * len(head))
     rows = [*QUANTITIES, "total"]
     for i, q_name in enumerate(rows):
-        wb, pn, rt = (sum(times[k]) if q_name == "total" else times[k][i] for k in ("workbench", "pinocchio", "rtb"))
-        print(f"{q_name:<18}{wb:>11.4f}{pn:>16.4f}{rt:>10.4f}{pn / wb:>9.1f}{rt / wb:>9.1f}")
+        wb, cp, pn, rt = (
+            sum(times[k]) if q_name == "total" else times[k][i] for k in ("workbench", "compiled", "pinocchio", "rtb")
+        )
+        print(f"{q_name:<18}{wb:>11.4f}{cp:>10.4f}{pn:>16.4f}{rt:>10.4f}{pn / wb:>9.1f}{pn / cp:>10.1f}{rt / wb:>9.1f}")
     us = {k: sum(v) / N * 1e6 for k, v in times.items()}
     print("per state, total [us]: " + ", ".join(f"{k} {v:.2f}" for k, v in us.items()))
+    for arm in args.arms:
+        bench_arm(arm, N, R, args.seed)
+
+
+ARMS = {"ur5": "ur_description/urdf/ur5_robot.urdf", "panda": "panda_description/urdf/panda.urdf"}
+
+
+def pin_coriolis(model: pin.Model, data: pin.Data, Q: np.ndarray, DQ: np.ndarray) -> np.ndarray:
+    """pinocchio's Coriolis matrix, one state at a time."""
+    C = np.empty((Q.shape[0], model.nv, model.nv))
+    for k in range(Q.shape[0]):
+        C[k] = pin.computeCoriolisMatrix(model, data, Q[k], DQ[k])
+    return C
+
+
+def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
+    """A real arm of example-robot-data: workbench interpreted and compiled against a
+    pinocchio loop on the same URDF (joints the workbench locks locked in pinocchio too)."""
+    t0 = time.perf_counter()
+    r = robots.load(f"example-robot-data:{ARMS[arm]}")
+    load_s = time.perf_counter() - t0
+    c = r.with_compiled()
+    full = pin.buildModelFromUrdf(r.info["urdf"])
+    locked = [full.getJointId(name) for name in r.info.get("locked_joints", [])]
+    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    data = model.createData()
+    fid = model.getFrameId(r.info["ee_frame"], pin.FrameType.BODY)
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(r.limits.q_min), r.limits.q_min, -np.pi)
+    hi = np.where(np.isfinite(r.limits.q_max), r.limits.q_max, np.pi)
+    Q = rng.uniform(lo, hi, size=(N, r.n))
+    DQ, DDQ = rng.standard_normal((N, r.n)), rng.standard_normal((N, r.n))
+    evaluators = {
+        name: (lambda Q, x=x: wb_kin(x, Q), x.mass_matrix, x.inverse_dynamics, x.coriolis)
+        for name, x in (("workbench", r), ("compiled", c))
+    }
+    evaluators["pinocchio"] = (
+        lambda Q: pin_kin(model, data, fid, Q),
+        lambda Q: upper_to_full(pin_mass(model, data, Q)),
+        lambda Q, DQ, DDQ: pin_rnea(model, data, Q, DQ, DDQ),
+        lambda Q, DQ: pin_coriolis(model, data, Q, DQ),
+    )
+    n_chk = 20
+    args = {"kin": (Q[:n_chk],), "mass": (Q[:n_chk],), "rnea": (Q[:n_chk], DQ[:n_chk], DDQ[:n_chk])}
+    args["coriolis"] = (Q[:n_chk], DQ[:n_chk])
+    ref = None
+    print(f"\n{arm}: {r.n} joints, end effector {r.info['ee_frame']!r}; load {load_s:.2f} s")
+    for name, fns in evaluators.items():
+        t0 = time.perf_counter()
+        out = [f(*a) for f, a in zip(fns, args.values(), strict=True)]
+        if name != "pinocchio":
+            print(
+                f"  {name} first call on {n_chk} states (builds, compiles or loads): {time.perf_counter() - t0:.2f} s"
+            )
+        flat = [*out[0], *out[1:]]
+        if ref is None:
+            ref = flat
+            continue
+        worst = max(float(np.abs(a - b).max()) for a, b in zip(flat, ref, strict=True))
+        print(f"  cross-check {name} against workbench: max |difference| {worst:.1e}")
+        if worst > TOL_PIN:
+            raise SystemExit("models disagree: not timing")
+    for x in (r, c):  # the batch size below: build and cache the mapped Functions
+        wb_kin(x, Q), x.mass_matrix(Q), x.inverse_dynamics(Q, DQ, DDQ), x.coriolis(Q, DQ)
+    times = {}
+    for name, (kin, mass, rnea, cor) in evaluators.items():
+        times[name] = [best_of(R, kin, Q), best_of(R, mass, Q), best_of(R, rnea, Q, DQ, DDQ), best_of(R, cor, Q, DQ)]
+    head = f"{'quantity':<18}{'workbench':>11}{'compiled':>10}{'pinocchio loop':>16}{'pin/wb':>9}{'pin/comp':>10}"
+    print(f"  seconds for {N:,} states, best of {R}")
+    print("  " + head)
+    for i, q_name in enumerate([*QUANTITIES, "Coriolis matrix", "fk + J, B, tau"]):
+        wb, cp, pn = (sum(times[k][:3]) if i == 4 else times[k][i] for k in ("workbench", "compiled", "pinocchio"))
+        print(f"  {q_name:<18}{wb:>11.4f}{cp:>10.4f}{pn:>16.4f}{pn / wb:>9.2f}{pn / cp:>10.2f}")
+    q = Q[0]
+    one = {
+        "workbench": lambda: r.kinematics(q),
+        "compiled": lambda: c.kinematics(q),
+        "pinocchio": lambda: (
+            pin.framesForwardKinematics(model, data, q),
+            pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED),
+        ),
+    }
+    calls = 5000
+    us = {}
+    for name, f in one.items():
+        f()
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            f()
+        us[name] = (time.perf_counter() - t0) / calls * 1e6
+    print(
+        "  one call of fk + J from Python [us]: "
+        + ", ".join(f"{k} {v:.1f}" for k, v in us.items())
+        + f"; compiled / pinocchio {us['compiled'] / us['pinocchio']:.2f}"
+    )
 
 
 if __name__ == "__main__":

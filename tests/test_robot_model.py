@@ -475,3 +475,26 @@ def test_the_coriolis_matrix_from_newton_euler_is_christoffel_s_and_pinocchio_s(
         N = Bdot - 2 * C
         assert np.max(np.abs(N + N.T)) <= 1e-7
     assert robot.fn.coriolis.n_instructions() < christoffel.n_instructions()
+
+
+def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a_compiler(
+    ur5, monkeypatch, tmp_path, capsys
+):
+    """``with_compiled``: the numpy calls run the Functions as C (cached on disk), to 1e-12;
+    without a C compiler they run interpreted, and one line says so."""
+    import workbench.compiled as comp
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    q, dq, ddq = random_states(ur5, 50, seed=31)
+    fast = ur5.with_compiled()
+    assert fast.compiled and not ur5.compiled
+    for name, args in (("kinematics", (q,)), ("inverse_dynamics", (q, dq, ddq)), ("coriolis", (q[0], dq[0]))):
+        a, b = getattr(fast, name)(*args), getattr(ur5, name)(*args)
+        for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,), strict=True):
+            assert x.shape == y.shape and np.abs(x - y).max() <= 1e-12
+    assert len(list(tmp_path.glob("*.so"))) == 3  # one library per Function, in the cache
+    monkeypatch.setattr(comp, "compiler", lambda: None)
+    monkeypatch.setattr(comp, "_warned", [])
+    plain = ur5.with_compiled()
+    assert np.array_equal(plain.gravity(q[0]), ur5.gravity(q[0]))
+    assert capsys.readouterr().err.count("no C compiler found") == 1

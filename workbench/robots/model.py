@@ -173,6 +173,7 @@ class Robot:
     kr: np.ndarray
     analytic_ik: AnalyticIK | None = None
     info: dict = field(default_factory=dict)
+    compiled: bool = False  # the numpy calls run the Functions as compiled C (cached on disk)
 
     @property
     def n(self) -> int:
@@ -186,6 +187,12 @@ class Robot:
     def link_lengths(self) -> tuple[float, ...] | None:
         """Link lengths [m] where the model has them (the SCARA's a1, a2)."""
         return self.info.get("link_lengths")
+
+    def with_compiled(self, compiled: bool = True) -> Robot:
+        """The same robot whose numpy calls (fk, jacobian, mass_matrix, ...) evaluate the
+        Functions as C code compiled once and cached (:mod:`workbench.compiled`); the
+        symbolic ``fn`` stays SX for building other expressions."""
+        return replace(self, compiled=compiled)
 
     def with_pi(self, pi: np.ndarray) -> Robot:
         """The same robot with other dynamic parameters (payload, estimates, no motors)."""
@@ -291,7 +298,12 @@ class Robot:
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
         cache = self.__dict__.setdefault("_batch", {})
         if name not in cache:
-            cache[name] = BatchFunction(getattr(self.fn, name))
+            f = getattr(self.fn, name)
+            if self.compiled:
+                from ..compiled import compiled
+
+                f = compiled(f)
+            cache[name] = BatchFunction(f)
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
         if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
             if isinstance(out, tuple):
