@@ -26,36 +26,48 @@ class BatchFunction:
         self.f = f
         self._buffers: dict[int, tuple] = {}
         self.in_sizes = [f.numel_in(i) for i in range(f.n_in())]
+        self.shapes = [f.size_out(i) for i in range(f.n_out())]  # asked once: each query costs microseconds
 
     def _buffer(self, N: int):
+        """CasADi's buffer for N samples, bound once to numpy arrays it reads and writes:
+        binding (``set_arg``, ``set_res``) costs ~4 us a call through SWIG, copying a
+        sample in and out a fraction of that."""
         if N not in self._buffers:
-            self._buffers[N] = (self.f if N == 1 else self.f.map(N)).buffer()
+            buf, evaluate = (self.f if N == 1 else self.f.map(N)).buffer()
+            ins = [np.empty(N * k) for k in self.in_sizes]
+            outs = [np.empty((N, cols, rows)) for rows, cols in self.shapes]
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            for i, out in enumerate(outs):
+                buf.set_res(i, memoryview(out))
+            self._buffers[N] = (buf, evaluate, ins, outs)
         return self._buffers[N]
 
     def __call__(self, *args: np.ndarray, batch: bool | None = None) -> np.ndarray:
-        arrays = [np.ascontiguousarray(a, dtype=float) for a in args]
+        # the hot path of every numpy call of a robot: a few microseconds on top of the
+        # evaluation for one state, so nothing is converted, checked or bound twice
+        arrays = [np.asarray(a, dtype=float) for a in args]
         if len(arrays) != len(self.in_sizes):
             raise ValueError(f"{self.f.name()}: expected {len(self.in_sizes)} inputs, got {len(arrays)}")
         first = arrays[0]
         if batch is None:
             batch = first.ndim == 2 or (self.in_sizes[0] == 1 and first.ndim == 1 and first.size != 1)
         N = first.shape[0] if batch else 1
-        for a, k in zip(arrays, self.in_sizes, strict=True):
+        for a, k in zip(arrays, self.in_sizes):  # noqa: B905 (same lengths, checked above)
             if a.size != N * k:
                 raise ValueError(
                     f"{self.f.name()}: inputs must hold {k} values per sample for {N} samples, got shape {a.shape}"
                 )
-        shapes = [self.f.size_out(i) for i in range(self.f.n_out())]
-        outs = [np.empty((N, cols, rows)) for rows, cols in shapes]
-        if N:
-            buf, evaluate = self._buffer(N)
-            for i, a in enumerate(arrays):
-                buf.set_arg(i, memoryview(a))
-            for i, out in enumerate(outs):
-                buf.set_res(i, memoryview(out))
+        if not N:
+            outs = [np.empty((0, cols, rows)) for rows, cols in self.shapes]
+        else:
+            _, evaluate, ins, bound = self._buffer(N)
+            for dst, a in zip(ins, arrays):  # noqa: B905
+                dst[:] = a.reshape(-1)  # C order: sample after sample, as the map reads them
             evaluate()
+            outs = [out.copy() for out in bound]
         results = []
-        for out, (_, cols) in zip(outs, shapes, strict=True):
+        for out, (_, cols) in zip(outs, self.shapes):  # noqa: B905
             out = out.transpose(0, 2, 1)
             if cols == 1:
                 out = out[:, :, 0]

@@ -292,8 +292,8 @@ class Robot:
 
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
-        shapes = {a.shape for a in arrays}
-        if len(shapes) != 1 or arrays[0].ndim not in (1, 2) or arrays[0].shape[-1] != self.n:
+        shape = arrays[0].shape
+        if any(a.shape != shape for a in arrays) or len(shape) not in (1, 2) or shape[-1] != self.n:
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
         cache = self.__dict__.setdefault("_batch", {})
