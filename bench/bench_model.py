@@ -271,6 +271,14 @@ def pin_coriolis(model: pin.Model, data: pin.Data, Q: np.ndarray, DQ: np.ndarray
     return C
 
 
+def pin_nle(model: pin.Model, data: pin.Data, Q: np.ndarray, DQ: np.ndarray) -> np.ndarray:
+    """pinocchio's nonLinearEffects (C dq + g), one state at a time."""
+    h = np.empty_like(Q)
+    for k in range(Q.shape[0]):
+        h[k] = pin.nonLinearEffects(model, data, Q[k], DQ[k])
+    return h
+
+
 def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
     """A real arm of example-robot-data: workbench interpreted and compiled against a
     pinocchio loop on the same URDF (joints the workbench locks locked in pinocchio too)."""
@@ -289,7 +297,7 @@ def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
     Q = rng.uniform(lo, hi, size=(N, r.n))
     DQ, DDQ = rng.standard_normal((N, r.n)), rng.standard_normal((N, r.n))
     evaluators = {
-        name: (lambda Q, x=x: wb_kin(x, Q), x.mass_matrix, x.inverse_dynamics, x.coriolis)
+        name: (lambda Q, x=x: wb_kin(x, Q), x.mass_matrix, x.inverse_dynamics, x.coriolis, x.nonlinear_effects)
         for name, x in (("workbench", r), ("compiled", c))
     }
     evaluators["pinocchio"] = (
@@ -297,10 +305,11 @@ def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
         lambda Q: upper_to_full(pin_mass(model, data, Q)),
         lambda Q, DQ, DDQ: pin_rnea(model, data, Q, DQ, DDQ),
         lambda Q, DQ: pin_coriolis(model, data, Q, DQ),
+        lambda Q, DQ: pin_nle(model, data, Q, DQ),
     )
     n_chk = 20
     args = {"kin": (Q[:n_chk],), "mass": (Q[:n_chk],), "rnea": (Q[:n_chk], DQ[:n_chk], DDQ[:n_chk])}
-    args["coriolis"] = (Q[:n_chk], DQ[:n_chk])
+    args["coriolis"] = args["nle"] = (Q[:n_chk], DQ[:n_chk])
     ref = None
     print(f"\n{arm}: {r.n} joints, end effector {r.info['ee_frame']!r}; load {load_s:.2f} s")
     for name, fns in evaluators.items():
@@ -319,15 +328,16 @@ def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
         if worst > TOL_PIN:
             raise SystemExit("models disagree: not timing")
     for x in (r, c):  # the batch size below: build and cache the mapped Functions
-        wb_kin(x, Q), x.mass_matrix(Q), x.inverse_dynamics(Q, DQ, DDQ), x.coriolis(Q, DQ)
+        wb_kin(x, Q), x.mass_matrix(Q), x.inverse_dynamics(Q, DQ, DDQ), x.coriolis(Q, DQ), x.nonlinear_effects(Q, DQ)
     times = {}
-    for name, (kin, mass, rnea, cor) in evaluators.items():
-        times[name] = [best_of(R, kin, Q), best_of(R, mass, Q), best_of(R, rnea, Q, DQ, DDQ), best_of(R, cor, Q, DQ)]
+    for name, (kin, mass, rnea, cor, nle) in evaluators.items():
+        times[name] = [best_of(R, kin, Q), best_of(R, mass, Q), best_of(R, rnea, Q, DQ, DDQ)]
+        times[name] += [best_of(R, cor, Q, DQ), best_of(R, nle, Q, DQ)]
     head = f"{'quantity':<18}{'workbench':>11}{'compiled':>10}{'pinocchio loop':>16}{'pin/wb':>9}{'pin/comp':>10}"
     print(f"  seconds for {N:,} states, best of {R}")
     print("  " + head)
-    for i, q_name in enumerate([*QUANTITIES, "Coriolis matrix", "fk + J, B, tau"]):
-        wb, cp, pn = (sum(times[k][:3]) if i == 4 else times[k][i] for k in ("workbench", "compiled", "pinocchio"))
+    for i, q_name in enumerate([*QUANTITIES, "Coriolis matrix", "C dq + g", "fk + J, B, tau"]):
+        wb, cp, pn = (sum(times[k][:3]) if i == 5 else times[k][i] for k in ("workbench", "compiled", "pinocchio"))
         print(f"  {q_name:<18}{wb:>11.4f}{cp:>10.4f}{pn:>16.4f}{pn / wb:>9.2f}{pn / cp:>10.2f}")
     q = Q[0]
     one = {

@@ -470,6 +470,9 @@ def test_the_coriolis_matrix_from_newton_euler_is_christoffel_s_and_pinocchio_s(
         C = robot.coriolis(q[k], dq[k])
         assert np.max(np.abs(C - np.array(christoffel(q[k], dq[k])))) <= 1e-12
         assert np.max(np.abs(C - pin.computeCoriolisMatrix(model, data, q[k], dq[k]))) <= 1e-9
+        h = pin.nonLinearEffects(model, data, q[k], dq[k])
+        assert np.max(np.abs(robot.nonlinear_effects(q[k], dq[k]) - h)) <= 1e-9
+        assert np.max(np.abs(C @ dq[k] + robot.gravity(q[k]) - h)) <= 1e-9
         eps = 1e-6
         Bdot = (robot.mass_matrix(q[k] + eps * dq[k]) - robot.mass_matrix(q[k] - eps * dq[k])) / (2 * eps)
         N = Bdot - 2 * C

@@ -53,7 +53,8 @@ class Functions:
 
     ``fk``: q -> T (4x4); ``kinematics``: q -> T, J (6xn), sharing their subexpressions;
     ``jacobian``: q -> J; ``jdot_dq``: q, dq -> dJ dq (6x1); ``mass_matrix``: q -> B (nxn);
-    ``coriolis``: q, dq -> C (nxn); ``gravity``: q -> g (n); ``inverse_dynamics``:
+    ``coriolis``: q, dq -> C (nxn); ``nonlinear_effects``: q, dq -> C dq + g (n), by
+    Newton-Euler with ddq = 0 (what the control loops need); ``gravity``: q -> g (n); ``inverse_dynamics``:
     q, dq, ddq -> tau (n); ``forward_dynamics``: q, dq, tau -> ddq (n); ``regressor``:
     q, dq, ddq -> Y (nxp), independent of pi; ``skeleton``: q -> 3x(2n+2) points (base,
     joint origins before and after their motion, end effector).
@@ -126,6 +127,10 @@ class Functions:
         # the n^3 Christoffel symbols (the Panda's C: 5,205 CasADi instructions, not 46,367).
         C = 0.5 * ca.jacobian(self._h - self._g, self.dq)
         return self._fun("coriolis", [self.q, self.dq], C, ["q", "dq"], "C")
+
+    @cached_property
+    def nonlinear_effects(self) -> ca.Function:
+        return self._fun("nonlinear_effects", [self.q, self.dq], self._h, ["q", "dq"], "h")
 
     @cached_property
     def gravity(self) -> ca.Function:
@@ -268,6 +273,10 @@ class Robot:
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Christoffel-symbol matrix C(q, dq), (n, n): dB/dt - 2C is skew-symmetric."""
         return self._call("coriolis", q, dq)
+
+    def nonlinear_effects(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """C(q, dq) dq + g(q), (n,): Newton-Euler with ddq = 0, without forming C."""
+        return self._call("nonlinear_effects", q, dq)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques g(q), (n,)."""
