@@ -46,6 +46,33 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         return load(path, ee_frame)
 
 
+def read_specs(problem: ProblemFile, stages: dict | None = None) -> tuple[Robot, dict]:
+    """The robot and the validated spec of every stage the problem has a table for (what
+    ``solve`` runs, and ``workbench codegen`` generates); errors are not yet located."""
+    stages = stages or registry()
+    robot = read_robot(problem.tables.get("robot"), problem)
+    specs = {}
+    for stage_name, stage in stages.items():
+        table = problem.tables.get(stage_name)
+        if table is None:
+            continue
+        for need in stage.needs:
+            if need not in problem.tables:
+                raise ProblemError(
+                    str(problem.path),
+                    stage_name,
+                    f"a [{need}] table too (the {stage_name} stage uses its result)",
+                )
+        try:
+            specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
+        except WorkbenchError:
+            typo = table.misspelled()  # a misspelled key is the likelier cause: say that
+            if typo is not None:
+                raise typo from None
+            raise
+    return robot, specs
+
+
 def solve(
     path: str | Path,
     out: str | Path,
@@ -90,26 +117,7 @@ def solve(
     output.finish()
     with contextlib.ExitStack() as held:  # the destination's lock, from the stages to the rename
         try:
-            robot = read_robot(problem.tables.get("robot"), problem)
-            specs = {}
-            for stage_name, stage in stages.items():
-                table = problem.tables.get(stage_name)
-                if table is None:
-                    continue
-                for need in stage.needs:
-                    if need not in problem.tables:
-                        raise ProblemError(
-                            str(problem.path),
-                            stage_name,
-                            f"a [{need}] table too (the {stage_name} stage uses its result)",
-                        )
-                try:
-                    specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
-                except WorkbenchError:
-                    typo = table.misspelled()  # a misspelled key is the likelier cause: say that
-                    if typo is not None:
-                        raise typo from None
-                    raise
+            robot, specs = read_specs(problem, stages)
             if not specs:
                 raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
             results: dict[str, StageResult] = {}

@@ -1,0 +1,75 @@
+"""``workbench codegen``: the C code of a problem's CLIK step, built with the system compiler
+and run on the states the Python loop logged, gives the Python step's numbers."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS
+from workbench.cli import main
+from workbench.codegen import step_function
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("codegen") / "clik"
+    assert main(["codegen", str(PROBLEMS / "clik-inverse.toml"), "--out", str(out)]) == 0
+    return out
+
+
+def test_the_built_driver_gives_the_python_step_on_the_logged_states(generated, shipped, stairway_task):
+    out, _ = shipped("clik-inverse")
+    header = (out / "ik.csv").read_text().split("\n", 1)[0].split(",")
+    log = dict(zip(header, np.loadtxt(out / "ik.csv", delimiter=",", skiprows=1).T, strict=True))
+    n = 4
+    q = np.column_stack([log[f"q{i + 1}"] for i in range(n)])
+    dq = np.column_stack([log[f"dq{i + 1}"] for i in range(n)])
+    rows = np.arange(0, 3000, 7)
+    x = np.column_stack([q[rows], dq[np.maximum(rows - 1, 0)]])  # the state's rate is the last applied one
+    u = stairway_task.reference()[rows]
+    text = "\n".join(",".join(f"{v:.17g}" for v in row) for row in np.column_stack([x, u])) + "\n"
+    run = subprocess.run([str(generated / "driver")], input=text, capture_output=True, text=True, check=True)
+    got = np.loadtxt(run.stdout.splitlines(), delimiter=",")
+    f, layout = step_function(PROBLEMS / "clik-inverse.toml")
+    x_next, row = (np.array(v).T for v in f.map(len(rows))(x.T, u.T))
+    assert got.shape == (len(rows), len(layout["x_next"]) + len(layout["log"]))
+    assert np.abs(got - np.column_stack([x_next, row])).max() <= 1e-12
+    # and the Python loop went on from where the C step goes
+    assert np.abs(got[:, :n] - q[rows + 1]).max() < 1e-8  # ik.csv keeps 9 digits
+    assert json.loads((generated / "layout.json").read_text())["dt"] == pytest.approx(1e-3)
+
+
+def test_the_makefile_builds_the_same_driver(generated, tmp_path):
+    import shutil
+
+    for name in ("clik_step.c", "clik_step.h", "driver.c", "Makefile"):
+        shutil.copy(generated / name, tmp_path / name)
+    subprocess.run(["make", "-s"], cwd=tmp_path, check=True, capture_output=True)
+    x = "0.1,0.2,0.3,0.4,0,0,0,0," + ",".join(["0.5"] * 27)  # any numbers: both drivers must agree
+    a = subprocess.run([str(tmp_path / "driver")], input=x, capture_output=True, text=True, check=True).stdout
+    b = subprocess.run([str(generated / "driver")], input=x, capture_output=True, text=True, check=True).stdout
+    assert a == b and len(a.strip().split(",")) == 8 + 3 * 4 + 7 + 1
+    short = subprocess.run([str(tmp_path / "driver")], input=x[:-4] + "\n", capture_output=True, text=True)
+    assert short.returncode == 2 and short.stderr.strip() == "driver: row 1 has 34 values, expected 35 (x then u)"
+
+
+@pytest.mark.parametrize(
+    ("problem", "expected"),
+    [("qp-limits", "expected a closed-form resolver for codegen"), ("manipulability", "expected an [ik] table")],
+)
+def test_problems_without_a_closed_form_step_are_refused(problem, expected, tmp_path, capsys):
+    assert main(["codegen", str(PROBLEMS / f"{problem}.toml"), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0] and not (tmp_path / "c").exists()
+
+
+def test_no_compiler_is_one_line(tmp_path, capsys, monkeypatch):
+    import workbench.codegen as cg
+
+    monkeypatch.setattr(cg, "compiler", lambda: None)
+    assert main(["codegen", str(PROBLEMS / "clik-inverse.toml"), "--out", str(tmp_path / "c")]) == 2
+    assert "no C compiler found" in capsys.readouterr().err and not (tmp_path / "c").exists()
