@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pinocchio as pin
@@ -501,3 +502,40 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
     plain = ur5.with_compiled()
     assert np.array_equal(plain.gravity(q[0]), ur5.gravity(q[0]))
     assert capsys.readouterr().err.count("no C compiler found") == 1
+
+
+def test_a_corrupted_cached_library_is_rebuilt_and_an_unwritable_cache_is_replaced(tmp_path):
+    """In fresh processes (a library a process has loaded stays mapped): a cached file that
+    is no library is built again, and a cache folder that cannot be made is replaced by a
+    temporary one with one line."""
+    import json
+    import subprocess
+    import sys
+
+    from tests.helpers import example_robot_urdf
+
+    script = (
+        "import json, sys, numpy as np; from workbench import robots; "
+        f"r = robots.load({str(example_robot_urdf('ur_description/urdf/ur5_robot.urdf'))!r}); "
+        "q = np.array([0.1, -0.5, 0.4, 0.2, 0.3, -0.1]); "
+        "print(json.dumps([r.with_compiled().gravity(q).tolist(), r.gravity(q).tolist()]))"
+    )
+
+    def run(cache):
+        env = {**os.environ, "WORKBENCH_CACHE": str(cache)}
+        done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+        compiled, interpreted = json.loads(done.stdout)
+        assert np.abs(np.array(compiled) - interpreted).max() <= 1e-12
+        return done.stderr
+
+    cache = tmp_path / "cache"
+    run(cache)
+    (library,) = cache.glob("gravity-*.so")
+    corrupt = tmp_path / "corrupt"
+    corrupt.write_bytes(b"not a shared library")
+    os.replace(corrupt, library)
+    run(cache)  # rebuilt in place
+    assert library.read_bytes()[:4] == b"\x7fELF"
+    blocked = tmp_path / "file"
+    blocked.write_text("a file where the cache folder should be")
+    assert "is not writable: compiled code goes to" in run(blocked / "cache")

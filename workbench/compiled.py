@@ -24,8 +24,11 @@ from pathlib import Path
 
 import casadi as ca
 
+from .errors import WorkbenchError
+
 FLAGS = ("-O2", "-fPIC", "-shared")
 _warned: list[bool] = []
+_warned_cache: list[bool] = []
 
 
 def cache_folder() -> Path:
@@ -60,14 +63,39 @@ def compiled(f: ca.Function) -> ca.Function:
         source = Path(tmp) / f"{name}.c"
         code = source.read_bytes()
         key = hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
-        folder = cache_folder()
+        folder = _writable(cache_folder())
         library = folder / f"{name}-{key}.so"
-        if not library.exists():
-            folder.mkdir(parents=True, exist_ok=True)
-            partial = Path(tmp) / "out.so"
-            subprocess.run([cc, *FLAGS, str(source), "-o", str(partial), "-lm"], check=True, capture_output=True)
-            fd, staged = tempfile.mkstemp(dir=folder, suffix=".so.part")
-            os.close(fd)
-            shutil.copyfile(partial, staged)
-            os.replace(staged, library)
+        if library.exists():
+            try:
+                return ca.external(name, str(library))
+            except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
+                pass
+        partial = Path(tmp) / "out.so"
+        build = subprocess.run([cc, *FLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True)
+        if build.returncode != 0:
+            first = (build.stderr.strip().splitlines() or ["no output"])[0]
+            raise WorkbenchError(f"compiling the CasADi Function {name!r} with {cc} failed: {first}")
+        fd, staged = tempfile.mkstemp(dir=folder, suffix=".so.part")
+        os.close(fd)
+        shutil.copyfile(partial, staged)
+        os.replace(staged, library)  # atomic: a concurrent run loads the old file or this one, whole
     return ca.external(name, str(library))
+
+
+def _writable(folder: Path) -> Path:
+    """The cache folder, or, where it cannot be written, a temporary one (with one line)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=folder, suffix=".probe")
+        probe.close()
+        return folder
+    except OSError:
+        fallback = Path(tempfile.gettempdir()) / f"workbench-cache-{os.getuid()}"
+        fallback.mkdir(mode=0o700, exist_ok=True)
+        if not _warned_cache:
+            print(
+                f"workbench: the cache folder {folder} is not writable: compiled code goes to {fallback}",
+                file=sys.stderr,
+            )
+            _warned_cache.append(True)
+        return fallback
