@@ -27,6 +27,7 @@ class BatchFunction:
         self._buffers: dict[int, tuple] = {}
         self.in_sizes = [f.numel_in(i) for i in range(f.n_in())]
         self.shapes = [f.size_out(i) for i in range(f.n_out())]  # asked once: each query costs microseconds
+        self._single = None  # (evaluate, inputs, output views) of one sample, bound on first use
 
     def _buffer(self, N: int):
         """CasADi's buffer for N samples, bound once to numpy arrays it reads and writes:
@@ -42,6 +43,24 @@ class BatchFunction:
                 buf.set_res(i, memoryview(out))
             self._buffers[N] = (buf, evaluate, ins, outs)
         return self._buffers[N]
+
+    def one(self, *arrays: np.ndarray):
+        """One sample, inputs already float arrays of the right sizes (the caller checked):
+        the shortest path from Python, a few microseconds over the evaluation itself."""
+        evaluate, ins, views = self._single or self._bind_single()
+        for dst, a in zip(ins, arrays):  # noqa: B905
+            dst[:] = a.reshape(-1)
+        evaluate()
+        if len(views) == 1:
+            return views[0].copy()
+        return tuple(v.copy() for v in views)
+
+    def _bind_single(self):
+        _, evaluate, ins, bound = self._buffer(1)
+        # each output as the caller gets it: (rows,) for a column, else (rows, cols)
+        views = [out[0, 0] if cols == 1 else out[0].T for out, (_, cols) in zip(bound, self.shapes)]  # noqa: B905
+        self._single = (evaluate, ins, views)
+        return self._single
 
     def __call__(self, *args: np.ndarray, batch: bool | None = None) -> np.ndarray:
         # the hot path of every numpy call of a robot: a few microseconds on top of the

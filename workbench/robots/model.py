@@ -19,6 +19,7 @@ from ..batch import BatchFunction
 from ..errors import WorkbenchError
 from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
 
+_NONE: dict = {}
 MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
 
 
@@ -302,6 +303,13 @@ class Robot:
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
+        one = self.__dict__.get("_batch", _NONE).get(name)
+        if one is not None and shape == (self.n,) and self.n > 1:  # one state, the Function built: the short path
+            for a in arrays[1:]:
+                if a.shape != shape:
+                    break
+            else:
+                return one.one(*arrays)
         if any(a.shape != shape for a in arrays) or len(shape) not in (1, 2) or shape[-1] != self.n:
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
