@@ -523,3 +523,13 @@ def test_build_ik_at_a_state_on_a_bound_gives_the_bounded_rate(planar3r, planar_
     assert z[2] == pytest.approx(0.5 * (1.1 - r.joints.q[k, 2]) / 1e-3, abs=1e-7)  # on the position bound
     free = Pinv().closed_form  # and not what the unbounded law would do
     assert problem.ub[2] == pytest.approx(z[2], abs=1e-9) and free is not None
+
+
+def test_a_compiled_clik_loop_gives_the_interpreted_numbers(scara, stairway_task, scara_q0, monkeypatch, tmp_path):
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    task = stairway_task.until(2.0)
+    scheme = Scheme(TaskSpace(("x", "y", "z", "phi")), FirstOrder(K=50.0), Inverse())
+    slow = solve_clik(scara, task, scheme, scara_q0)
+    fast = solve_clik(scara, task, scheme, scara_q0, compiled=True)
+    assert np.abs(fast.joints.q - slow.joints.q).max() <= 1e-12 and np.abs(fast.errors - slow.errors).max() <= 1e-12
+    assert list(tmp_path.glob("*.so"))  # the loop ran as a compiled library

@@ -580,3 +580,26 @@ def test_second_order_is_more_precise_only_with_K_P_over_K_D_above_K(shipped, sc
     ddq = np.column_stack([joints[f"ddq{i}"] for i in range(1, 5)])[late]
     a = np.linalg.norm(np.einsum("kij,kj->ki", scara.jacobian(q)[:, :3, :], ddq), axis=1).max()
     assert e1 == pytest.approx(1e-3 * a / (2 * 50.0), rel=0.03)
+
+
+def test_compiled_clik_from_a_problem_file_and_refused_for_a_qp(tmp_path, shipped, monkeypatch):
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path / "cache"))
+    text = (PROBLEMS / "clik-inverse.toml").read_text().replace('"stairway.toml"', f'"{PROBLEMS / "stairway.toml"}"')
+    (tmp_path / "c.toml").write_text(text.replace('resolver = "inverse"', 'resolver = "inverse"\ncompiled = true', 1))
+    summary = solve(tmp_path / "c.toml", tmp_path / "out", progress=lambda m: None, plots=False)
+    _, interpreted = shipped("clik-inverse")
+    assert summary["ik"]["compiled"] is True and "compiled" not in interpreted["ik"]
+    assert summary["ik"]["max_position_error_m"] == pytest.approx(interpreted["ik"]["max_position_error_m"], rel=1e-9)
+    qp = (
+        (PROBLEMS / "qp-limits.toml")
+        .read_text()
+        .replace('"planar3r-path.toml"', f'"{PROBLEMS / "planar3r-path.toml"}"')
+    )
+    (tmp_path / "q.toml").write_text(qp.replace('resolver = "qp"', 'resolver = "qp"\ncompiled = true', 1))
+    with pytest.raises(
+        WorkbenchError, match=r"ik\.compiled: expected compiled = true with a closed-form resolver only"
+    ):
+        solve(tmp_path / "q.toml", tmp_path / "out2", progress=lambda m: None, plots=False)

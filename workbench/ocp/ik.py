@@ -184,8 +184,10 @@ def solve_clik(
     q0: np.ndarray,
     limits: Limits | Sequence | None = None,
     integrator: Euler | None = None,
+    compiled: bool = False,
 ) -> IKResult:
     """Run ``scheme`` along ``task`` from ``q0`` (n,) at rest, one step per sample.
+    ``compiled``: a closed-form resolver's loop runs as C compiled once and cached.
 
     ``limits``: the joint limits a QP resolver keeps (default: the robot's), as
     :class:`~workbench.robots.Limits` or as limit objects of :mod:`workbench.ocp.limits`.
@@ -215,7 +217,7 @@ def solve_clik(
         log, counts, step_us = run_qp_loop(step, x0, U, resolver.solver, resolver.eps_abs, infeasible)
         return _result(robot, scheme, task, log, step_us, counts)
     step = closed_form_step(robot, scheme, dt, integrator)
-    log, step_us = timed(lambda: run_chunked(step, x0, U), N)
+    log, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
     n = robot.n
     runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, :n]).max(axis=1) > 1e6)
     if runaway.any():

@@ -28,15 +28,23 @@ QP_OUTPUTS = ("H", "g", "A", "b", "lb", "ub", "C", "lC", "uC")  # then lb_<limit
 FIRST_LIMIT = len(QP_OUTPUTS)
 
 
-def run_chunked(step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
+def run_chunked(
+    step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK, compiled: bool = False
+) -> np.ndarray:
     """Run ``step(x, u) -> (x_next, log)`` over the rows of ``U`` (N, nu) from ``x0``: (N, nlog).
 
     One ``mapaccum`` of ``chunk`` steps is built and chained (building one over all N
     steps costs more than running it: its construction grows faster than linearly);
-    the last chunk is padded with the last input and its extra steps dropped.
+    the last chunk is padded with the last input and its extra steps dropped. ``compiled``:
+    the chunk's loop runs as compiled C.
     """
     size = min(chunk, len(U))
-    run = BatchFunction(step.mapaccum(size))
+    loop = step.mapaccum(size)
+    if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
+        from ..compiled import compiled as to_c
+
+        loop = to_c(loop)
+    run = BatchFunction(loop)
     logs, x = [], np.asarray(x0, dtype=float)
     for start in range(0, len(U), size):
         part = U[start : start + size]

@@ -29,6 +29,7 @@ class Run:
     label: str
     scheme: Scheme
     offline: OfflineIK | None = None
+    compiled: bool = False  # a closed-form resolver's loop as compiled C
 
     @property
     def resolver(self) -> str:
@@ -37,7 +38,7 @@ class Run:
     def solve(self, robot: Robot, task: TaskTrajectory, q0: np.ndarray, limits: Limits) -> IKResult:
         if self.offline:
             return self.offline.solve(robot, task, self.scheme, q0, limits)
-        return solve_clik(robot, task, self.scheme, q0, limits)
+        return solve_clik(robot, task, self.scheme, q0, limits, compiled=self.compiled)
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,12 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
         scheme = Scheme(task=task, law=law, resolver=chosen, null_space=null_space)
         scheme.check(robot)
     name = label or (f"{law.name}/{resolver}" if not offline else "offline NLP")
-    return Run(label=name, scheme=scheme, offline=offline)
+    fast = t.boolean("compiled", base.compiled if base else False)
+    if fast and (offline or chosen.runs_as_qp):
+        raise t.error(
+            "compiled", "compiled = true with a closed-form resolver only (inverse, transpose, pinv, dls)", fast
+        )
+    return Run(label=name, scheme=scheme, offline=offline, compiled=fast)
 
 
 def read_limits(t: Table, robot: Robot) -> Limits:
@@ -252,4 +258,6 @@ def ik_metrics(robot: Robot, run: Run, r: IKResult, limits: Limits, task: TaskTr
         out["resolver_options"] = options
     if run.scheme.null_space.k0:
         out["k0"] = run.scheme.null_space.k0
+    if run.compiled:
+        out["compiled"] = True
     return out
