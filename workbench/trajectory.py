@@ -30,12 +30,18 @@ class TaskTrajectory:
     ddphi: np.ndarray
 
     def reference(self) -> np.ndarray:
-        """(N, REFERENCE.size) rows of :data:`workbench.tasks.REFERENCE` (R column-major)."""
-        from .tasks import REFERENCE
+        """(N, REFERENCE.size) rows of :data:`workbench.tasks.REFERENCE` (R column-major),
+        packed once (a 30 s plan at 1 kHz takes 10 ms) and read-only, as the fields are."""
+        cached = self.__dict__.get("_reference")
+        if cached is None:
+            from .tasks import REFERENCE
 
-        R = self.R.transpose(0, 2, 1).reshape(-1, 9)  # column-major vec
-        fields = {k: getattr(self, k) for k in REFERENCE.sizes if k != "R"}
-        return REFERENCE.pack(R=R, **fields)
+            R = self.R.transpose(0, 2, 1).reshape(-1, 9)  # column-major vec
+            fields = {k: getattr(self, k) for k in REFERENCE.sizes if k != "R"}
+            cached = REFERENCE.pack(R=R, **fields)
+            cached.setflags(write=False)
+            object.__setattr__(self, "_reference", cached)  # frozen: a cache, not a field
+        return cached
 
     @classmethod
     def from_reference(cls, t: np.ndarray, X: np.ndarray) -> TaskTrajectory:

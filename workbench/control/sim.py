@@ -117,7 +117,7 @@ class Reference:
         until t_k+1, and feeding ddq_d(t_k) alone lags the reference by half a period (an
         error of jerk dt / (2 K_P))."""
         j, dt = self.joints, self.dt
-        task = self.task.reference()
+        task = self.task.reference().copy()  # changed below; the trajectory keeps its own
 
         def mean(rate: np.ndarray, accel: np.ndarray) -> np.ndarray:
             return np.vstack([np.diff(rate, axis=0) / dt, accel[-1:]])

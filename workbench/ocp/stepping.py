@@ -28,6 +28,27 @@ QP_OUTPUTS = ("H", "g", "A", "b", "lb", "ub", "C", "lC", "uC")  # then lb_<limit
 FIRST_LIMIT = len(QP_OUTPUTS)
 
 
+_LOOPS: dict[tuple[str, int, bool], BatchFunction] = {}
+
+
+def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
+    """The ``mapaccum`` of ``size`` steps, built once per step Function (keyed by its
+    serialization): building it takes longer than running a 30 s loop compiled."""
+    import hashlib
+
+    key = (hashlib.sha256(step.serialize().encode()).hexdigest(), size, compiled)
+    if key not in _LOOPS:
+        loop = step.mapaccum(size)
+        if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
+            from ..compiled import compiled as to_c
+
+            loop = to_c(loop)
+        if len(_LOOPS) >= 32:
+            _LOOPS.pop(next(iter(_LOOPS)))
+        _LOOPS[key] = BatchFunction(loop)
+    return _LOOPS[key]
+
+
 def run_chunked(
     step: ca.Function, x0: np.ndarray, U: np.ndarray, chunk: int = CHUNK, compiled: bool = False
 ) -> np.ndarray:
@@ -39,12 +60,7 @@ def run_chunked(
     the chunk's loop runs as compiled C.
     """
     size = min(chunk, len(U))
-    loop = step.mapaccum(size)
-    if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
-        from ..compiled import compiled as to_c
-
-        loop = to_c(loop)
-    run = BatchFunction(loop)
+    run = _chunk_loop(step, size, compiled)
     logs, x = [], np.asarray(x0, dtype=float)
     for start in range(0, len(U), size):
         part = U[start : start + size]
