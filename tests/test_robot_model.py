@@ -497,6 +497,15 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
         for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,), strict=True):
             assert x.shape == y.shape and np.abs(x - y).max() <= 1e-12
     assert len(list(tmp_path.glob("*.so"))) == 3  # one library per Function, in the cache
+    again = robots.load(ur5.info["urdf"]).with_compiled()
+    assert np.abs(again.inverse_dynamics(q, dq, ddq) - ur5.inverse_dynamics(q, dq, ddq)).max() <= 1e-12
+    assert "fn" not in again.__dict__  # found in the cache by the model's key: no SX Function built
+    other = robots.load(ur5.info["urdf"]).with_pi(ur5.pi * 1.1).with_compiled()
+    assert (
+        np.abs(other.inverse_dynamics(q, dq, ddq) - ur5.with_pi(ur5.pi * 1.1).inverse_dynamics(q, dq, ddq)).max()
+        <= 1e-12
+    )
+    assert len(list(tmp_path.glob("*.so"))) == 4  # other parameters, another library
     monkeypatch.setattr(comp, "compiler", lambda: None)
     monkeypatch.setattr(comp, "_warned", [])
     plain = ur5.with_compiled()

@@ -46,9 +46,24 @@ def compiler() -> str | None:
     return None
 
 
-def compiled(f: ca.Function) -> ca.Function:
+def cached(name: str, key: str) -> ca.Function | None:
+    """The library ``name`` compiled before under ``key`` (see :func:`compiled`), or None:
+    a caller that can name what it compiles finds it without building the Function."""
+    if compiler() is None:
+        return None
+    library = _writable(cache_folder()) / f"{name}-{key}.so"
+    if library.exists():
+        try:
+            return ca.external(name, str(library))
+        except RuntimeError:
+            return None
+    return None
+
+
+def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
     """``f`` as compiled C code, loaded with ``ca.external`` (cached on disk), or ``f`` itself
-    when no C compiler is found."""
+    when no C compiler is found. The cache key is a hash of the generated code, or ``key``
+    (which must then stand for everything the code depends on)."""
     cc = compiler()
     if cc is None:
         if not _warned:
@@ -62,7 +77,7 @@ def compiled(f: ca.Function) -> ca.Function:
         cg.generate(tmp + os.sep)
         source = Path(tmp) / f"{name}.c"
         code = source.read_bytes()
-        key = hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
+        key = key or hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
         folder = _writable(cache_folder())
         library = folder / f"{name}-{key}.so"
         if library.exists():

@@ -300,6 +300,25 @@ class Robot:
         before and after its own motion, end effector (a tree is drawn as one path)."""
         return self._call("skeleton", q).T if np.ndim(q) == 1 else self._call("skeleton", q).transpose(0, 2, 1)
 
+    def _library_key(self, name: str) -> str:
+        """The cache key of a compiled Function: everything its code depends on (the chain,
+        pi, kr, the sources that derive the expressions, CasADi, the compiler and flags)."""
+        import hashlib
+        import pickle
+        from pathlib import Path
+
+        from .. import compiled as comp
+
+        base = self.__dict__.get("_library_base")
+        if base is None:
+            here = Path(__file__).resolve().parent
+            sources = b"".join((here / f).read_bytes() for f in ("chain.py", "model.py"))
+            data = pickle.dumps((self.chain, self.pi, self.kr)) + sources
+            data += " ".join((comp.compiler() or "", *comp.FLAGS, ca.__version__)).encode()
+            base = hashlib.sha256(data).hexdigest()
+            self.__dict__["_library_base"] = base
+        return hashlib.sha256(f"{base}:{name}".encode()).hexdigest()[:24]
+
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
@@ -315,11 +334,13 @@ class Robot:
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
         cache = self.__dict__.setdefault("_batch", {})
         if name not in cache:
-            f = getattr(self.fn, name)
             if self.compiled:
-                from ..compiled import compiled
+                from ..compiled import cached, compiled
 
-                f = compiled(f)
+                key = self._library_key(name)  # found on disk without building the SX Function
+                f = cached(name, key) or compiled(getattr(self.fn, name), key)
+            else:
+                f = getattr(self.fn, name)
             cache[name] = BatchFunction(f)
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
         if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
