@@ -59,7 +59,11 @@ def test_the_makefile_builds_the_same_driver(generated, tmp_path):
 
 @pytest.mark.parametrize(
     ("problem", "expected"),
-    [("qp-limits", "expected a closed-form resolver for codegen"), ("manipulability", "expected an [ik] table")],
+    [
+        ("qp-limits", "expected a closed-form resolver for codegen"),
+        ("manipulability", "expected an [ik] or a [control] table"),
+        ("torque-limits", "control.resolver: expected the closed-form torque resolver for codegen"),
+    ],
 )
 def test_problems_without_a_closed_form_step_are_refused(problem, expected, tmp_path, capsys):
     assert main(["codegen", str(PROBLEMS / f"{problem}.toml"), "--out", str(tmp_path / "c")]) == 2
@@ -73,3 +77,51 @@ def test_no_compiler_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(cg, "compiler", lambda: None)
     assert main(["codegen", str(PROBLEMS / "clik-inverse.toml"), "--out", str(tmp_path / "c")]) == 2
     assert "no C compiler found" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_path):
+    """ct-joint's controller as C: at random states, tau = B(q) (ddq_d + K_D (dq_d - dq) +
+    K_P (q_d - q)) + C(q, dq) dq + g(q) with the model the law compensates with (numpy)."""
+    from workbench.problem import read_problem_file
+    from workbench.solve import read_specs
+
+    out = tmp_path / "ct"
+    assert main(["codegen", str(PROBLEMS / "ct-joint.toml"), "--out", str(out)]) == 0
+    layout = json.loads((out / "layout.json").read_text())
+    problem = read_problem_file(PROBLEMS / "ct-joint.toml")
+    _, specs = read_specs(problem)
+    controller, plant = specs["control"].main.controller, specs["control"].plant
+    model, law = controller.model(plant), controller.law
+    rng = np.random.default_rng(5)
+    n, K = 4, 20
+    q, dq = rng.uniform(model.limits.q_min, model.limits.q_max, (K, n)), rng.normal(size=(K, n))
+    q_d, dq_d, ddq_d = q + 0.01 * rng.normal(size=(K, n)), rng.normal(size=(K, n)), rng.normal(size=(K, n))
+    ref = rng.normal(size=(K, len(layout["u"]) - 3 * n))  # the joint-space law does not read it
+    x = np.column_stack([q, dq, np.zeros((K, len(layout["x"]) - 2 * n))])
+    u = np.column_stack([q_d, dq_d, ddq_d, ref])
+    text = "\n".join(",".join(f"{v:.17g}" for v in row) for row in np.column_stack([x, u])) + "\n"
+    got = np.loadtxt(
+        subprocess.run(
+            [str(out / "driver")], input=text, capture_output=True, text=True, check=True
+        ).stdout.splitlines(),
+        delimiter=",",
+    ).reshape(K, -1)
+    K_P, K_D = np.broadcast_to(law.K_P, (n,)), np.broadcast_to(law.K_D, (n,))
+    for k in range(K):
+        a = ddq_d[k] + K_D * (dq_d[k] - dq[k]) + K_P * (q_d[k] - q[k])
+        tau = model.mass_matrix(q[k]) @ a + model.nonlinear_effects(q[k], dq[k])
+        assert np.abs(got[k, :n] - tau).max() <= 1e-9 * max(1.0, np.abs(tau).max())
+    f, _ = step_function(PROBLEMS / "ct-joint.toml")
+    py = np.column_stack([np.array(v).T for v in f.map(K)(x.T, u.T)])
+    assert np.abs(got - py).max() <= 1e-12 * max(1.0, np.abs(py).max())
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in PROBLEMS.glob("*.toml")))
+def test_every_shipped_problem_generates_its_step_or_says_why_not(name, tmp_path, capsys):
+    rc = main(["codegen", str(PROBLEMS / f"{name}.toml"), "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err.strip().splitlines()
+    if rc == 0:
+        assert (tmp_path / "c" / "driver").is_file() and not err
+    else:
+        assert rc == 2 and len(err) == 1
+        assert any(why in err[0] for why in ("closed-form", "expected an [ik] or a [control] table")), err[0]

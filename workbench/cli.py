@@ -120,7 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     p_id.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_id.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
     p_id.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
-    p_cg = sub.add_parser("codegen", help="write the C code of a problem's IK step, a driver and a Makefile")
+    p_cg = sub.add_parser(
+        "codegen", help="write the C code of a problem's controller or IK step, a driver and a Makefile"
+    )
     p_cg.add_argument("problem", help="problem file (TOML) with an [ik] table, or the name of a shipped one")
     p_cg.add_argument("--out", help="folder for the code (default: codegen/<problem file name>)")
     p_cg.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
@@ -145,8 +147,9 @@ def main(argv: list[str] | None = None) -> int:
             from .codegen import write
 
             out = write(problem, Path(args.out or Path("codegen") / problem.stem), tuple(Path(p) for p in args.include))
-            print(f"wrote {out}: clik_step.c, clik_step.h, driver.c, Makefile, layout.json and the built driver")
-            print(f"try: {out / 'driver'} < states.csv  (rows of x = [q; dq] and u, named in layout.json)")
+            name = next(out.glob("*_step.c")).stem
+            print(f"wrote {out}: {name}.c, {name}.h, driver.c, Makefile, layout.json and the built driver")
+            print(f"try: {out / 'driver'} < rows.csv  (each row: the inputs x and u named in layout.json)")
             return 0
         compare = args.command == "compare"
         out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))

@@ -1,18 +1,24 @@
 """``workbench codegen``: a problem's step function as C a real system can call.
 
 The report's future work (Section 10, item 2) is to turn its simulation functions into C
-for a real system. For a problem with an ``[ik]`` table whose main run has a closed-form
-resolver (inverse, transpose, pinv, DLS), this writes into a folder:
+for a real system. This writes into a folder, for a problem with
 
-* ``clik_step.c`` and ``clik_step.h``: CasADi's generated code of one CLIK step,
-  ``(x = [q; dq], u = the task reference) -> (x_next, log row)``, with the robot's model and
-  the problem's gains and step dt folded in (no dependency but libm);
-* ``driver.c``: reads rows ``x, u`` (comma separated) from stdin, writes ``x_next, log`` rows;
+* a ``[control]`` table whose main run has the closed-form torque resolver:
+  ``control_step.c`` and ``.h``, the controller alone (what runs beside a real arm),
+  ``(x = [q; dq; law state; force reading], u = [q_d; dq_d; ddq_d; task reference]) ->
+  (tau, next law state)``, with the model the law compensates with, its gains and dt;
+* else an ``[ik]`` table whose main run has a closed-form resolver (inverse, transpose,
+  pinv, DLS): ``clik_step.c`` and ``.h``, one CLIK step ``(x = [q; dq], u = the task
+  reference) -> (x_next, log row)``;
+
+CasADi's generated code with everything folded in (no dependency but libm), and
+
+* ``driver.c``: reads rows of the two inputs (comma separated) from stdin, writes rows of the two outputs;
 * ``Makefile`` and ``layout.json`` (the names of every input and output entry), and the
   driver built with the system C compiler (a missing compiler is an error here).
 
 A QP resolver needs a QP solver at run time and the offline NLP is no step: both are
-refused with one line. The control laws' steps come with a later version.
+refused with one line.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ from pathlib import Path
 import casadi as ca
 
 from .compiled import compiler
+from .control.laws import ControlState
+from .control.torque import ClosedForm
 from .errors import WorkbenchError
 from .ocp.ik import closed_form_step, log_layout
 from .problem import read_problem_file
@@ -34,25 +42,23 @@ from .results import _umask
 from .solve import read_specs
 from .tasks import ERRORS, REFERENCE
 
-NAME = "clik_step"
-
-DRIVER = r"""/* Runs the generated step on rows read from stdin: each row holds the NX state values
-   x = [q; dq] and the NU reference values u (see layout.json), comma separated; each output
-   row holds x_next and the log row. Build with make; run ./driver < states.csv > out.csv */
+DRIVER = r"""/* Runs the generated step on rows read from stdin: each row holds the values of its two
+   inputs (see layout.json), comma separated; each output row holds its two outputs.
+   Build with make; run ./driver < states.csv > out.csv */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include "clik_step.h"
+#include "@NAME@.h"
 
 int main(void) {
     casadi_int sz_arg, sz_res, sz_iw, sz_w;
-    if (clik_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+    if (@NAME@_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
     const casadi_real *arg[sz_arg > 2 ? sz_arg : 2];
     casadi_real *res[sz_res > 2 ? sz_res : 2];
     casadi_int *iw = malloc(sizeof(casadi_int) * (sz_iw ? sz_iw : 1));
     casadi_real *w = malloc(sizeof(casadi_real) * (sz_w ? sz_w : 1));
-    const casadi_int nx = clik_step_sparsity_in(0)[0], nu = clik_step_sparsity_in(1)[0];
-    const casadi_int ny = clik_step_sparsity_out(0)[0], nl = clik_step_sparsity_out(1)[0];
+    const casadi_int nx = @NAME@_sparsity_in(0)[0], nu = @NAME@_sparsity_in(1)[0];
+    const casadi_int ny = @NAME@_sparsity_out(0)[0], nl = @NAME@_sparsity_out(1)[0];
     casadi_real *x = malloc(sizeof(casadi_real) * nx), *u = malloc(sizeof(casadi_real) * nu);
     casadi_real *y = malloc(sizeof(casadi_real) * ny), *l = malloc(sizeof(casadi_real) * nl);
     static char line[1 << 16];
@@ -77,7 +83,7 @@ int main(void) {
                     (long long)(nx + nu));
             return 2;
         }
-        if (clik_step(arg, res, iw, w, 0)) return 3;
+        if (@NAME@(arg, res, iw, w, 0)) return 3;
         for (k = 0; k < ny + nl; ++k) printf(k ? ",%.17g" : "%.17g", k < ny ? y[k] : l[k - ny]);
         printf("\n");
     }
@@ -85,52 +91,96 @@ int main(void) {
 }
 """
 
-MAKEFILE = """# Builds the driver of the generated CLIK step (any C99 compiler; CC=clang make works too)
+MAKEFILE = """# Builds the driver of the generated step (any C99 compiler; CC=clang make works too)
 CC ?= cc
 CFLAGS ?= -O2
-driver: driver.c clik_step.c clik_step.h
-\t$(CC) $(CFLAGS) -o driver driver.c clik_step.c -lm
+driver: driver.c @NAME@.c @NAME@.h
+\t$(CC) $(CFLAGS) -o driver driver.c @NAME@.c -lm
 clean:
 \trm -f driver
 """
 
 
 def step_function(problem_path: str | Path, include: tuple[Path, ...] = ()) -> tuple[ca.Function, dict]:
-    """The dense CLIK step of the problem's main ``[ik]`` run and its layout (entry names)."""
+    """The dense step of the problem: its ``[control]`` run's controller if it has one, else
+    its main ``[ik]`` run's CLIK step, and the layout (the names of every entry)."""
     problem = read_problem_file(problem_path, include)
     try:
         robot, specs = read_specs(problem)
-        if "ik" not in specs:
-            raise WorkbenchError("expected an [ik] table (codegen writes the step of its main run)", "ik")
-        run = specs["ik"].main
-        if run.offline is not None or run.scheme.resolver.runs_as_qp:
-            raise WorkbenchError(
-                f"expected a closed-form resolver for codegen (inverse, transpose, pinv, dls), got {run.resolver!r} "
-                "(a QP needs a solver at run time; the offline NLP is no step)",
-                "ik.resolver",
-            )
-        dt = 1.0 / specs["plan"].rate
-        f = closed_form_step(robot, run.scheme, dt)
+        if "control" in specs:
+            return _control_step(robot, specs)
+        if "ik" in specs:
+            return _ik_step(robot, specs)
+        raise WorkbenchError("expected an [ik] or a [control] table (codegen writes the step of its main run)", "ik")
     except WorkbenchError as exc:
         raise exc.located(str(problem.path)) from None
-    x, u = ca.SX.sym("x", f.size1_in(0)), ca.SX.sym("u", f.size1_in(1))
-    outs = f(x, u)
-    dense = ca.Function(NAME, [x, u], [ca.densify(o) for o in outs], ["x", "u"], ["x_next", "log"])
-    n = robot.n
-    joints = [f"{name}" for name in robot.joint_names]
-    log = log_layout(n)
+
+
+def _dense(name: str, f: ca.Function, names_in: list[str], names_out: list[str]) -> ca.Function:
+    x, u = ca.SX.sym(names_in[0], f.size1_in(0)), ca.SX.sym(names_in[1], f.size1_in(1))
+    return ca.Function(name, [x, u], [ca.densify(o) for o in f(x, u)], names_in, names_out)
+
+
+def _reference_names() -> list[str]:
+    return [f"{name}[{i}]" if size > 1 else name for name, size in REFERENCE.sizes.items() for i in range(size)]
+
+
+def _ik_step(robot, specs) -> tuple[ca.Function, dict]:
+    run = specs["ik"].main
+    if run.offline is not None or run.scheme.resolver.runs_as_qp:
+        raise WorkbenchError(
+            f"expected a closed-form resolver for codegen (inverse, transpose, pinv, dls), got {run.resolver!r} "
+            "(a QP needs a solver at run time; the offline NLP is no step)",
+            "ik.resolver",
+        )
+    dt = 1.0 / specs["plan"].rate
+    f = _dense("clik_step", closed_form_step(robot, run.scheme, dt), ["x", "u"], ["x_next", "log"])
+    joints = list(robot.joint_names)
     log_names = [f"{part}_{j}" for part in ("q", "dq", "ddq") for j in joints] + [f"e_{c}" for c in ERRORS] + ["w"]
-    assert len(log_names) == log.size
+    assert len(log_names) == log_layout(robot.n).size
+    state = [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints]
+    layout = {"robot": robot.name, "dt": dt, "scheme": run.label, "x": state, "u": _reference_names()}
+    return f, layout | {"x_next": state, "log": log_names}
+
+
+def _control_step(robot, specs) -> tuple[ca.Function, dict]:
+    """The controller alone (what a real system runs; the plant is the real one): from the
+    measured state, the law's state and the force sensor's reading, and the reference, the
+    torque command and the law's next state."""
+    spec = specs["control"]
+    run, plant = spec.main, spec.plant
+    controller = run.controller
+    if not isinstance(controller.resolver, ClosedForm):
+        raise WorkbenchError(
+            f"expected the closed-form torque resolver for codegen, got {controller.resolver.name!r} "
+            "(a QP needs a solver at run time)",
+            "control.resolver",
+        )
+    n, law = robot.n, controller.law
+    nc = law.state_size(controller.robot)
+    dt = 1.0 / specs["plan"].rate
+    q, dq, xc, f = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("xc", nc), ca.SX.sym("f", 3)
+    q_d, dq_d, ddq_d, ref = (
+        ca.SX.sym(k, m) for k, m in (("q_d", n), ("dq_d", n), ("ddq_d", n), ("ref", REFERENCE.size))
+    )
+    s = ControlState(q=q, dq=dq, q_d=q_d, dq_d=dq_d, ddq_d=ddq_d, ref=REFERENCE.split(ref), f=f, xc=xc)
+    model = controller.model(plant)
+    u_cmd = controller.resolver.closed_form(law.command(s, model))
+    xc_next = xc + dt * law.state_rate(s, model) if nc else xc
+    x, u = ca.vertcat(q, dq, xc, f), ca.vertcat(q_d, dq_d, ddq_d, ref)
+    step = ca.Function("control_step", [x, u], [ca.densify(u_cmd), ca.densify(xc_next)], ["x", "u"], ["tau", "xc_next"])
+    joints = list(robot.joint_names)
+    xc_names = [f"xc[{i}]" for i in range(nc)]
     layout = {
         "robot": robot.name,
         "dt": dt,
-        "scheme": run.label,
-        "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints],
-        "u": [f"{name}[{i}]" if size > 1 else name for name, size in REFERENCE.sizes.items() for i in range(size)],
-        "x_next": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints],
-        "log": log_names,
+        "law": law.name,
+        "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc_names + ["f_x", "f_y", "f_z"],
+        "u": [f"{k}_{j}" for k in ("q_d", "dq_d", "ddq_d") for j in joints] + _reference_names(),
+        "tau": [f"tau_{j}" for j in joints],
+        "xc_next": xc_names,
     }
-    return dense, layout
+    return step, layout
 
 
 def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] = ()) -> Path:
@@ -146,14 +196,15 @@ def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] =
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
-        cg = ca.CodeGenerator(f"{NAME}.c", {"with_header": True})
+        name = f.name()
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
         cg.add(f)
         cg.generate(str(tmp) + os.sep)
-        (tmp / "driver.c").write_text(DRIVER)
-        (tmp / "Makefile").write_text(MAKEFILE)
+        (tmp / "driver.c").write_text(DRIVER.replace("@NAME@", name))
+        (tmp / "Makefile").write_text(MAKEFILE.replace("@NAME@", name))
         (tmp / "layout.json").write_text(json.dumps(layout, indent=2) + "\n")
         build = subprocess.run(
-            [cc, "-O2", "-o", "driver", "driver.c", f"{NAME}.c", "-lm"], cwd=tmp, capture_output=True, text=True
+            [cc, "-O2", "-o", "driver", "driver.c", f"{name}.c", "-lm"], cwd=tmp, capture_output=True, text=True
         )
         if build.returncode != 0:  # the generated code must build where it was generated
             first = (build.stderr.strip().splitlines() or ["no output"])[0]
