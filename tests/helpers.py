@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "workbench" / "problems"
@@ -57,3 +58,12 @@ def sine_joints(q0, amplitude, frequency: float, duration: float, rate: float = 
     a = np.asarray(amplitude, dtype=float)
     s, c = np.sin(w * t)[:, None], np.cos(w * t)[:, None]
     return JointTrajectory(t=t, q=np.asarray(q0) + a * s, dq=a * w * c, ddq=-a * w**2 * s)
+
+
+def _no_compiler() -> bool:
+    from workbench.compiled import compiler
+
+    return compiler() is None
+
+
+needs_compiler = pytest.mark.skipif(_no_compiler(), reason="no C compiler on this machine (cc, gcc, $CC)")

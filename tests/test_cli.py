@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -241,6 +242,7 @@ def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped)
     assert (out / "plan.csv").exists() or "plan" not in summary
 
 
+@pytest.mark.skipif(shutil.which("head") is None, reason="no head(1) to close the pipe early")
 def test_a_closed_pipe_is_no_traceback():
     proc = subprocess.run(
         f"{sys.executable} -m workbench.cli list | head -1", shell=True, capture_output=True, text=True, check=False

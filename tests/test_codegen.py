@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, needs_compiler
 from workbench.cli import main
 from workbench.codegen import step_function
 
@@ -21,6 +21,7 @@ def generated(tmp_path_factory):
     return out
 
 
+@needs_compiler
 def test_the_built_driver_gives_the_python_step_on_the_logged_states(generated, shipped, stairway_task):
     out, _ = shipped("clik-inverse")
     header = (out / "ik.csv").read_text().split("\n", 1)[0].split(",")
@@ -43,6 +44,7 @@ def test_the_built_driver_gives_the_python_step_on_the_logged_states(generated, 
     assert json.loads((generated / "layout.json").read_text())["dt"] == pytest.approx(1e-3)
 
 
+@needs_compiler
 def test_the_makefile_builds_the_same_driver(generated, tmp_path):
     import shutil
 
@@ -65,6 +67,7 @@ def test_the_makefile_builds_the_same_driver(generated, tmp_path):
         ("torque-limits", "control.resolver: expected the closed-form torque resolver for codegen"),
     ],
 )
+@needs_compiler
 def test_problems_without_a_closed_form_step_are_refused(problem, expected, tmp_path, capsys):
     assert main(["codegen", str(PROBLEMS / f"{problem}.toml"), "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -79,6 +82,7 @@ def test_no_compiler_is_one_line(tmp_path, capsys, monkeypatch):
     assert "no C compiler found" in capsys.readouterr().err and not (tmp_path / "c").exists()
 
 
+@needs_compiler
 def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_path):
     """ct-joint's controller as C: at random states, tau = B(q) (ddq_d + K_D (dq_d - dq) +
     K_P (q_d - q)) + C(q, dq) dq + g(q) with the model the law compensates with (numpy)."""
@@ -117,6 +121,7 @@ def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_pat
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in PROBLEMS.glob("*.toml")))
+@needs_compiler
 def test_every_shipped_problem_generates_its_step_or_says_why_not(name, tmp_path, capsys):
     rc = main(["codegen", str(PROBLEMS / f"{name}.toml"), "--out", str(tmp_path / "c")])
     err = capsys.readouterr().err.strip().splitlines()

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.helpers import random_states, sine_joints
+from tests.helpers import needs_compiler, random_states, sine_joints
 from workbench.control.laws import Adaptive, InverseDynamics, Model, OperationalInverseDynamics, Robust
 from workbench.control.plant import Payload, Plant, payload_pi
 from workbench.control.sim import Controller, Reference, control_step, simulate
@@ -337,6 +337,7 @@ def test_a_reference_through_a_singularity_is_refused(scara):
         Reference(joints, _until(ok.task, 0.05))
 
 
+@needs_compiler
 def test_compiled_loop_gives_the_interpreted_numbers_and_is_cached(scara, payload_plant, monkeypatch, tmp_path, capsys):
     import workbench.compiled as comp
 

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from tests.helpers import held
+from tests.helpers import held, needs_compiler
 from workbench.errors import SolverError, WorkbenchError
 from workbench.ocp.ik import Scheme, build_ik, closed_form_step, log_layout, solve_clik
 from workbench.ocp.ik_offline import OfflineIK, solve_offline_ik
@@ -525,6 +525,7 @@ def test_build_ik_at_a_state_on_a_bound_gives_the_bounded_rate(planar3r, planar_
     assert problem.ub[2] == pytest.approx(z[2], abs=1e-9) and free is not None
 
 
+@needs_compiler
 def test_a_compiled_clik_loop_gives_the_interpreted_numbers(scara, stairway_task, scara_q0, monkeypatch, tmp_path):
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     task = stairway_task.until(2.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, needs_compiler
 from workbench.cli import main
 
 
@@ -582,6 +582,7 @@ def test_second_order_is_more_precise_only_with_K_P_over_K_D_above_K(shipped, sc
     assert e1 == pytest.approx(1e-3 * a / (2 * 50.0), rel=0.03)
 
 
+@needs_compiler
 def test_compiled_clik_from_a_problem_file_and_refused_for_a_qp(tmp_path, shipped, monkeypatch):
     from workbench.errors import WorkbenchError
     from workbench.solve import solve

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tests.helpers import ROOT, random_states
+from tests.helpers import ROOT, needs_compiler, random_states
 from workbench import robots
 from workbench.errors import UnreachableError, WorkbenchError
 from workbench.robots.chain import lagrangian_dynamics
@@ -481,6 +481,7 @@ def test_the_coriolis_matrix_from_newton_euler_is_christoffel_s_and_pinocchio_s(
     assert robot.fn.coriolis.n_instructions() < christoffel.n_instructions()
 
 
+@needs_compiler
 def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a_compiler(
     ur5, monkeypatch, tmp_path, capsys
 ):
@@ -513,6 +514,7 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
     assert capsys.readouterr().err.count("no C compiler found") == 1
 
 
+@needs_compiler
 def test_a_corrupted_cached_library_is_rebuilt_and_an_unwritable_cache_is_replaced(tmp_path):
     """In fresh processes (a library a process has loaded stays mapped): a cached file that
     is no library is built again, and a cache folder that cannot be made is replaced by a
