@@ -98,9 +98,7 @@ def path_3d(robot: Robot, task, runs: dict[str, IKResult], out: Path) -> None:
     for label, r in runs.items():
         kr = thin(r.joints.t.size, 2000)
         ax.plot(*robot.fk(r.joints.q[kr])[:, :3, 3].T, lw=1, label=f"actual: {label}")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
     ax.set_title("Desired and actual end-effector path" + figure_ref(robot, "Fig. 5"))
     ax.legend(loc="upper left", fontsize=8)
     save(fig, out)

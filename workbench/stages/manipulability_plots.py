@@ -43,9 +43,7 @@ def plot_3d(
                 alpha=0.6,
                 label=_label(kind, scale) if k == 0 else None,
             )
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
     ax.set_title("Velocity (red), force (green) and dynamic (blue) manipulability ellipsoids")
     ax.legend(loc="upper left")
     equal_3d(ax, np.concatenate(drawn))  # ellipsoids drawn true to shape
