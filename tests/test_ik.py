@@ -527,7 +527,10 @@ def test_build_ik_at_a_state_on_a_bound_gives_the_bounded_rate(planar3r, planar_
 
 @needs_compiler
 def test_a_compiled_clik_loop_gives_the_interpreted_numbers(scara, stairway_task, scara_q0, monkeypatch, tmp_path):
+    import workbench.ocp.stepping as stepping
+
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    monkeypatch.setattr(stepping, "_LOOPS", {})  # loops this process built before are not reused here
     task = stairway_task.until(2.0)
     scheme = Scheme(TaskSpace(("x", "y", "z", "phi")), FirstOrder(K=50.0), Inverse())
     slow = solve_clik(scara, task, scheme, scara_q0)
