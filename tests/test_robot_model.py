@@ -550,3 +550,36 @@ def test_a_corrupted_cached_library_is_rebuilt_and_an_unwritable_cache_is_replac
     blocked = tmp_path / "file"
     blocked.write_text("a file where the cache folder should be")
     assert "is not writable: compiled code goes to" in run(blocked / "cache")
+
+
+def test_one_state_calls_take_the_short_path_and_return_their_own_arrays(ur5):
+    """After the first call, one state goes straight through the bound buffer: the same
+    numbers as the batch, shapes (4, 4) and (6, n), arrays that later calls do not change."""
+    q = np.array([0.1, -0.5, 0.4, 0.2, 0.3, -0.1])
+    ur5.kinematics(q)  # builds and binds
+    T, J = ur5.kinematics(q)
+    T2, J2 = ur5.kinematics(q + 0.3)
+    Tb, Jb = ur5.kinematics(np.stack([q, q + 0.3]))
+    assert T.shape == (4, 4) and J.shape == (6, 6) and T.flags.c_contiguous and J.flags.c_contiguous
+    assert np.array_equal(T, Tb[0]) and np.array_equal(J, Jb[0]) and np.array_equal(J2, Jb[1])
+    assert not np.array_equal(T, T2)  # the first result was not overwritten by the second call
+    g = ur5.gravity(q)
+    assert ur5.gravity(q).shape == (6,) and np.array_equal(ur5.gravity(q), g)
+
+
+def test_the_c_compiler_is_cc_from_the_environment_first(monkeypatch, tmp_path):
+    import workbench.compiled as comp
+
+    for name in ("mycc", "cc", "gcc"):
+        exe = tmp_path / name
+        exe.write_text("#!/bin/sh\n")
+        exe.chmod(0o755)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setenv("CC", "mycc")
+    assert comp.compiler() == str(tmp_path / "mycc")
+    monkeypatch.delenv("CC")
+    assert comp.compiler() == str(tmp_path / "cc")
+    (tmp_path / "cc").unlink()
+    assert comp.compiler() == str(tmp_path / "gcc")
+    (tmp_path / "gcc").unlink()
+    assert comp.compiler() is None
