@@ -213,3 +213,17 @@ def test_progress_escapes_a_folder_name_with_a_newline(tmp_path, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     assert all(line.startswith("workbench: ") for line in lines), lines
     assert Path(tmp_path / "a\nb" / "summary.json").is_file()
+
+
+def test_a_failed_run_leaves_no_folder_it_made(tmp_path, capsys):
+    """The destination's parents are made for the lock; a run that fails in a stage removes
+    them again (nothing partial), a run that succeeds keeps them."""
+    text = STAIRWAY.replace("samples_per_phase = 12", "samples_per_phase = 12\nmax_iter = 1")  # IPOPT stops
+    (tmp_path / "p.toml").write_text(text.replace("position = [", "position = [", 1))
+    out = tmp_path / "a" / "b" / "out"
+    rc = main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"])
+    capsys.readouterr()
+    assert rc == 2 and not (tmp_path / "a").exists()
+    (tmp_path / "q.toml").write_text(GOOD)
+    assert main(["solve", str(tmp_path / "q.toml"), "--out", str(out), "--no-plots"]) == 0
+    assert (out / "summary.json").is_file()

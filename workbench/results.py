@@ -80,6 +80,7 @@ def destination_lock(out: Path, force: bool) -> Iterator[None]:
     import fcntl
 
     parent = out.resolve().parent
+    made = [p for p in (parent, *parent.parents) if not p.exists()]  # removed again if the run fails
     parent.mkdir(parents=True, exist_ok=True)
     path = parent / f".{out.name}.lock"
     while True:
@@ -107,6 +108,9 @@ def destination_lock(out: Path, force: bool) -> Iterator[None]:
         with contextlib.suppress(OSError):
             os.unlink(path)
         os.close(fd)
+        for folder in made:  # deepest first: what this run made and left empty goes
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def write_series(path: Path, series: Series) -> None:
