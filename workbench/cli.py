@@ -126,6 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     p_cg.add_argument("problem", help="problem file (TOML) with an [ik] table, or the name of a shipped one")
     p_cg.add_argument("--out", help="folder for the code (default: codegen/<problem file name>)")
     p_cg.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
+    p_an = sub.add_parser("animate", help="a result folder as a moving robot (GIF, or MP4 with imageio-ffmpeg)")
+    p_an.add_argument("result", help="a result folder written by workbench solve")
+    p_an.add_argument("--out", help="the .gif or .mp4 file (default: RESULT/animation.gif)")
+    p_an.add_argument("--fps", type=float, default=20.0, help="frames per second of the video (default 20)")
+    p_an.add_argument("--speed", type=float, default=1.0, help="seconds of motion per second of video (default 1)")
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     from . import interrupt
@@ -137,6 +142,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"shipped problems in {PROBLEMS} (workbench solve NAME):")
             for path, text in shipped_problems():
                 print(f"  {Path(path).stem:28s} {text}")
+            return 0
+        if args.command == "animate":
+            from .animate import write as animate
+            from .progress import Progress
+
+            out = animate(args.result, args.out, fps=args.fps, speed=args.speed, progress=Progress())
+            print(f"wrote {out}")
             return 0
         from .solve import solve
 

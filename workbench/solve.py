@@ -154,7 +154,13 @@ def solve(
             progress(f"warning: {kind}: {of_kind[0].message}{more}")
         summary = {
             "problem": {"name": name, "file": str(problem.path), "description": description},
-            "robot": {"name": robot.name, "n": robot.n, "joint_names": list(robot.joint_names)},
+            "robot": {
+                "name": robot.name,
+                "n": robot.n,
+                "joint_names": list(robot.joint_names),
+                "model": robot.info.get("urdf", "scara"),  # what workbench animate loads again
+                "ee_frame": robot.info.get("ee_frame"),
+            },
             **{k: r.metrics for k, r in results.items()},
             **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
             **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
