@@ -89,3 +89,19 @@ def test_an_mp4_without_imageio_ffmpeg_is_one_line(shipped, tmp_path, capsys):
     out, _ = shipped("ct-joint")
     assert main(["animate", str(out), "--out", str(tmp_path / "a.mp4")]) == 2
     assert "an MP4 needs imageio-ffmpeg" in capsys.readouterr().err and not list(tmp_path.iterdir())
+
+
+def test_output_animate_writes_the_gif_with_the_results(tmp_path, capsys):
+    from tests.helpers import PROBLEMS
+    from workbench.errors import WorkbenchError
+    from workbench.solve import solve
+
+    text = (PROBLEMS / "ct-joint.toml").read_text().replace('"stairway.toml"', f'"{PROBLEMS / "stairway.toml"}"')
+    (tmp_path / "p.toml").write_text(text + "\n[output]\nanimate = { fps = 4, speed = 8 }\n")
+    summary = solve(tmp_path / "p.toml", tmp_path / "out", progress=lambda m: None)
+    assert "animation.gif" in summary["files"] and Image.open(tmp_path / "out" / "animation.gif").n_frames == 16
+    quick = solve(tmp_path / "p.toml", tmp_path / "quick", progress=lambda m: None, plots=False)
+    assert "animation.gif" not in quick["files"]  # --no-plots: no pictures, moving or not
+    (tmp_path / "m.toml").write_text("[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n[output]\nanimate = true\n")
+    with pytest.raises(WorkbenchError, match=r"output\.animate: expected a stage with joint motion"):
+        solve(tmp_path / "m.toml", tmp_path / "m", progress=lambda m: None)

@@ -261,10 +261,12 @@ def write_results(
     started: float | None = None,
     progress=lambda message: None,
     output_rate: float | None = None,
+    animate: dict | None = None,
 ) -> dict:
     """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
     ``output_rate`` [Hz] thins the time series (their first column ``t``) to that rate; the
-    summary keeps the full-rate numbers. ``progress`` hears of each plot.
+    summary keeps the full-rate numbers. ``progress`` hears of each plot. ``animate``
+    (``fps``, ``speed``): write animation.gif of the result too (not without plots).
 
     Returns the summary as written: with ``files`` and the timings of writing and in total
     (from ``started``, a ``time.perf_counter()`` value) added.
@@ -294,6 +296,14 @@ def write_results(
         timings["total"] = now - (started if started is not None else t0)
         summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if animate and plots:  # [output] animate: the moving robot, from the files just written
+            from .animate import write as write_animation
+
+            write_animation(tmp, tmp / "animation.gif", progress=progress, **animate)
+            timings["write"] = time.perf_counter() - t0
+            timings["total"] = time.perf_counter() - (started if started is not None else t0)
+            summary = dict(summary, timings_s=timings, files=sorted([*files, "animation.gif"]))
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         interrupt.check()  # the last moment a Ctrl-C keeps the previous result
         if out.exists():

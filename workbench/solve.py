@@ -113,6 +113,14 @@ def solve(
     output = problem.tables.get("output") or Table({}, problem.path, "output")
     output_rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
     on_limit = output.string("limits", "fail", choices=("fail", "report"))
+    animate = None  # [output] animate: true, or { fps, speed } (workbench animate's options)
+    if isinstance(output.data.get("animate"), dict):
+        at = output.table("animate")
+        animate = {"fps": at.number("fps", 20.0, min=0.0, strict_min=True, max=120.0)}
+        animate["speed"] = at.number("speed", 1.0, min=0.0, strict_min=True)
+        at.finish()
+    elif output.boolean("animate", False):
+        animate = {"fps": 20.0, "speed": 1.0}
     bound = output.number("max_position_error", min=0.0, strict_min=True) if output.has("max_position_error") else None
     output.finish()
     with contextlib.ExitStack() as held:  # the destination's lock, from the stages to the rename
@@ -120,6 +128,13 @@ def solve(
             robot, specs = read_specs(problem, stages)
             if not specs:
                 raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
+            if animate and not {"plan", "ik", "control", "potentials"} & set(specs):
+                raise ProblemError(
+                    str(problem.path),
+                    "output.animate",
+                    "a stage with joint motion (plan, ik, control, potentials) to animate",
+                    "true",
+                )
             results: dict[str, StageResult] = {}
             timings = {}
             if needs and needs not in specs:
@@ -169,7 +184,15 @@ def solve(
         }
         progress("writing results")
         summary = write_results(
-            out, summary, results, force, plots=plots, started=start, progress=progress, output_rate=output_rate
+            out,
+            summary,
+            results,
+            force,
+            plots=plots,
+            started=start,
+            progress=progress,
+            output_rate=output_rate,
+            animate=animate,
         )
     progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary
