@@ -38,7 +38,7 @@ from .control.torque import ClosedForm
 from .errors import WorkbenchError
 from .ocp.ik import closed_form_step, log_layout
 from .problem import read_problem_file
-from .results import _umask
+from .results import current_umask
 from .solve import read_specs
 from .tasks import ERRORS, REFERENCE
 
@@ -209,7 +209,7 @@ def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] =
         if build.returncode != 0:  # the generated code must build where it was generated
             first = (build.stderr.strip().splitlines() or ["no output"])[0]
             raise WorkbenchError(f"{out}: the generated step does not build with {cc}: {first}")
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)

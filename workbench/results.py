@@ -84,7 +84,7 @@ def destination_lock(out: Path, force: bool) -> Iterator[None]:
     parent.mkdir(parents=True, exist_ok=True)
     path = parent / f".{out.name}.lock"
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~current_umask())
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -212,7 +212,8 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
         raise RuntimeError("drawing a plot in the forked process failed (see above)")
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process umask (read by setting and restoring it): folders made with mkdtemp follow it."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -304,7 +305,7 @@ def write_results(
             timings["total"] = time.perf_counter() - (started if started is not None else t0)
             summary = dict(summary, timings_s=timings, files=sorted([*files, "animation.gif"]))
             (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; a result folder is the user's usual
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         interrupt.check()  # the last moment a Ctrl-C keeps the previous result
         if out.exists():
             old = out.with_name(_temp_prefix(out) + "old")
