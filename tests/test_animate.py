@@ -105,3 +105,25 @@ def test_output_animate_writes_the_gif_with_the_results(tmp_path, capsys):
     (tmp_path / "m.toml").write_text("[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n[output]\nanimate = true\n")
     with pytest.raises(WorkbenchError, match=r"output\.animate: expected a stage with joint motion"):
         solve(tmp_path / "m.toml", tmp_path / "m", progress=lambda m: None)
+
+
+def test_a_result_names_its_robot_and_frame_and_frames_start_at_its_first_time(tmp_path, capsys):
+    """The robot comes back with the end-effector frame the result recorded; frames start
+    at the series' first time, whatever it is; a summary without a model is one line."""
+    import json
+
+    from tests.helpers import PLANAR3R_URDF
+
+    folder = tmp_path / "r"
+    folder.mkdir()
+    (folder / "summary.json").write_text(json.dumps({"robot": {"model": str(PLANAR3R_URDF), "ee_frame": "link2"}}))
+    t = 2.0 + np.arange(11) * 0.1
+    rows = np.column_stack([t, np.zeros((11, 3))])
+    (folder / "plan_joints.csv").write_text("t,q1,q2,q3\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+    motion = load_motion(folder)
+    assert motion.robot.info["ee_frame"] == "link2" and motion.robot.n == 2  # the third joint is past link2
+    times = frame_times(motion, fps=10, speed=1)
+    assert times[0] == 2.0 and len(times) == 11
+    (folder / "summary.json").write_text("{}")
+    assert main(["animate", str(folder)]) == 2
+    assert "no robot model recorded" in capsys.readouterr().err
