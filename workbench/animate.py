@@ -22,12 +22,35 @@ from .csvdata import read_columns
 from .errors import WorkbenchError
 
 SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has is animated
+ELLIPSOIDS = ("velocity", "force", "dynamic")
+COLOURS = {"velocity": "tab:blue", "force": "tab:orange", "dynamic": "tab:green"}
+DWELL_S, MOVE_S = 0.5, 1.5  # a manipulability result: rest at each point, then move to the next
+
+
+@dataclass(frozen=True)
+class Contact:
+    """The compliant planes (point, normal) and the contact force on the tip f (N, 3) [N]."""
+
+    planes: tuple[tuple[np.ndarray, np.ndarray], ...]
+    force: np.ndarray
+    desired: np.ndarray | None  # f_d (N, 3), where a force law had one
+
+
+@dataclass(frozen=True)
+class Potential:
+    """The field of a potentials result, its goal along the motion (N, m) and U (N,) [J]."""
+
+    field: object
+    goal: np.ndarray
+    U: np.ndarray | None
+    rest: np.ndarray  # the tip's first pose (x, y, z, phi): the field's other coordinates
 
 
 @dataclass(frozen=True)
 class Motion:
     """What an animation shows: joint positions q (N, n) at times t, the robot, and where
-    they exist the torque ratio |tau| / tau_max (N, n) and the desired path (M, 3)."""
+    they exist the torque ratio |tau| / tau_max (N, n), the desired path (M, 3), the contact,
+    the potential field and the manipulability ellipsoids to draw at the tip."""
 
     robot: object
     t: np.ndarray
@@ -35,26 +58,67 @@ class Motion:
     load: np.ndarray | None
     desired: np.ndarray | None
     source: str
+    contact: Contact | None = None
+    potential: Potential | None = None
+    ellipsoids: tuple[str, ...] = ()
+    scale: dict | None = None  # [m] per unit of each ellipsoid kind; None: fitted to the scene
 
 
-def load_motion(folder: str | Path) -> Motion:
-    """The motion of a result folder; one clear error when it is not one or has none."""
-    from . import robots
-
-    folder = Path(folder)
+def _summary(folder: Path) -> dict:
     summary_path = folder / "summary.json"
     if not summary_path.is_file():
         raise WorkbenchError(f"{folder}: not a result folder (no summary.json)")
     try:
         summary = json.loads(summary_path.read_text())
-        model = summary["robot"]["model"]
+        summary["robot"]["model"]
     except (ValueError, KeyError, TypeError):
         raise WorkbenchError(f"{summary_path}: no robot model recorded (a result of an older workbench?)") from None
+    return summary
+
+
+def _point_tour(points: list) -> tuple[np.ndarray, np.ndarray]:
+    """Times and joints that rest at each configuration, then move to the next (smoothstep)."""
+    qs = np.array([p["q"] for p in points], dtype=float)
+    rate = 50.0
+    q = [np.tile(qs[0], (int(DWELL_S * rate), 1))]
+    for a, b in zip(qs[:-1], qs[1:], strict=True):
+        s = np.arange(1, int(MOVE_S * rate) + 1) / (MOVE_S * rate)
+        blend = s * s * (3 - 2 * s)
+        q += [a + blend[:, None] * (b - a), np.tile(b, (int(DWELL_S * rate), 1))]
+    q = np.concatenate(q)
+    return np.arange(len(q)) / rate, q
+
+
+def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -> Motion:
+    """The motion of a result folder; one clear error when it is not one or has none.
+    ``ellipsoids``: the kinds to draw at the tip (default: all three for a manipulability
+    result, none otherwise)."""
+    from . import robots
+
+    folder = Path(folder)
+    summary = _summary(folder)
+    bad = sorted(set(ellipsoids or ()) - set(ELLIPSOIDS))
+    if bad:
+        raise WorkbenchError(f"unknown ellipsoid kind {bad[0]!r}: expected some of {', '.join(ELLIPSOIDS)}")
     source = next((name for name in SERIES if (folder / name).is_file()), None)
-    if source is None:
+    tour = summary.get("manipulability", {}).get("points") if isinstance(summary.get("manipulability"), dict) else None
+    if source is None and not tour:
         raise WorkbenchError(f"{folder}: nothing to animate (no joint motion: {', '.join(SERIES)})")
-    robot = robots.load(model, summary["robot"].get("ee_frame"))
+    robot = robots.load(summary["robot"]["model"], summary["robot"].get("ee_frame"))
     n = robot.n
+    if source is None:
+        t, q = _point_tour(tour)
+        scale = summary["manipulability"].get("plot_scale_m_per_unit")
+        return Motion(
+            robot,
+            t,
+            q,
+            None,
+            None,
+            "manipulability",
+            ellipsoids=ELLIPSOIDS if ellipsoids is None else ellipsoids,
+            scale=scale,
+        )
     columns = read_columns(folder / source, ["t", *(f"q{i + 1}" for i in range(n))], "animate")
     t = np.asarray(columns["t"], dtype=float)
     q = np.column_stack([columns[f"q{i + 1}"] for i in range(n)])
@@ -67,7 +131,60 @@ def load_motion(folder: str | Path) -> Motion:
     if (folder / "plan.csv").is_file():
         plan = read_columns(folder / "plan.csv", ["x", "y", "z"], "animate")
         desired = np.column_stack([plan["x"], plan["y"], plan["z"]])
-    return Motion(robot=robot, t=t, q=q, load=load, desired=desired, source=source)
+    return Motion(
+        robot=robot,
+        t=t,
+        q=q,
+        load=load,
+        desired=desired,
+        source=source,
+        contact=_contact(summary, columns),
+        potential=_potential(summary, columns, robot, q[0]),
+        ellipsoids=tuple(ellipsoids or ()),
+    )
+
+
+def _contact(summary: dict, columns: dict) -> Contact | None:
+    environment = summary.get("control", {}).get("environment") or {}
+    planes = tuple(
+        (np.asarray(p["point"], dtype=float), np.asarray(p["normal"], dtype=float) / np.linalg.norm(p["normal"]))
+        for p in environment.get("planes", ())
+    )
+    if not planes or not all(k in columns for k in ("fx", "fy", "fz")):
+        return None
+    force = np.column_stack([columns["fx"], columns["fy"], columns["fz"]])
+    desired = None
+    if all(k in columns for k in ("fdx", "fdy", "fdz")):
+        desired = np.column_stack([columns["fdx"], columns["fdy"], columns["fdz"]])
+        desired = desired if np.any(desired) else None
+    return Contact(planes, force, desired)
+
+
+def _potential(summary: dict, columns: dict, robot, q0: np.ndarray) -> Potential | None:
+    from .ocp.potentials import Field, GaussianTerm
+
+    spec = summary.get("potentials", {}).get("field")
+    if not spec:
+        return None
+    field = Field(
+        terms=tuple(
+            GaussianTerm(np.asarray(t["center"]), float(t["amplitude"]), np.asarray(t["width"])) for t in spec["terms"]
+        ),
+        goal=int(spec.get("goal_term", -1)),
+        damping=float(spec.get("damping", 0.0)),
+        mass=float(spec.get("mass", 1.0)),
+        coordinates=tuple(spec["coordinates"]),
+    )
+    names = [f"goal_{c}" for c in field.coordinates]
+    N = len(columns["t"])
+    if all(k in columns for k in names):
+        goal = np.column_stack([columns[k] for k in names])
+    else:
+        goal = np.tile(field.goal_center if field.goal >= 0 else np.zeros(field.m), (N, 1))
+    T = robot.fk(q0)
+    rest = np.array([*T[:3, 3], np.arctan2(T[1, 0], T[0, 0])])  # x, y, z, phi of the first pose
+    U = np.asarray(columns["U"], dtype=float) if "U" in columns else None
+    return Potential(field, goal, U, rest)
 
 
 def frame_times(motion: Motion, fps: float, speed: float) -> np.ndarray:
@@ -77,10 +194,21 @@ def frame_times(motion: Motion, fps: float, speed: float) -> np.ndarray:
     return t0 + np.arange(count) * speed / fps
 
 
-class Scene:
-    """One figure drawn once and updated per frame (only the moving artists change)."""
+def _plane_patch(point: np.ndarray, normal: np.ndarray, around: np.ndarray, half: float) -> np.ndarray:
+    """The corners (4, 3) of a square of the plane centred under ``around``'s mean."""
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    c = around.mean(axis=0)
+    c = c - ((c - point) @ normal) * normal
+    return np.array([c + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
 
-    def __init__(self, motion: Motion, size: tuple[float, float] = (6.4, 4.8), dpi: int = 100):
+
+class Scene:
+    """One figure drawn once and updated per frame (only the moving artists change). A
+    contact, a field or ellipsoids add a time plot beside the robot, with a cursor."""
+
+    def __init__(self, motion: Motion, dpi: int = 100):
         import matplotlib
 
         matplotlib.use("Agg")
@@ -90,8 +218,10 @@ class Scene:
 
         self.motion = motion
         robot = motion.robot
+        self.series = self._series()
+        size = (10.4, 4.8) if self.series else (6.4, 4.8)
         self.fig = plt.figure(figsize=size, dpi=dpi)
-        self.ax = self.fig.add_subplot(projection="3d")
+        self.ax = self.fig.add_axes([0.0, 0.02, 0.58, 0.92] if self.series else [0.0, 0.02, 1.0, 0.92], projection="3d")
         self.ax.computed_zorder = False  # drawn in the order added: the end effector on top
         every = max(1, len(motion.q) // 400)
         skeletons = robot.skeleton(motion.q[::every])
@@ -100,16 +230,169 @@ class Scene:
         if motion.desired is not None:
             self.ax.plot(*motion.desired.T, color="0.5", ls="--", lw=1, label="desired")
             extent.append(motion.desired)
-        equal_3d(self.ax, np.concatenate(extent))
+        self.planes = []
+        if motion.contact is not None:
+            reach = float(np.ptp(np.concatenate(extent), axis=0).max())
+            self.planes = [_plane_patch(p, n, self.trail, 0.35 * reach) for p, n in motion.contact.planes]
+            extent += self.planes
+        points = np.concatenate(extent)
+        self.size = float((points.max(axis=0) - points.min(axis=0)).max())
+        equal_3d(self.ax, points)
         self.ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
-        (self.path,) = self.ax.plot([], [], [], color="tab:blue", lw=1.2, label="actual")
+        self.field_artists: list = []
+        self.drawn_goal = None
+        if motion.potential is not None:
+            self._field_setup()
+        if self.planes:
+            from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+            for corners in self.planes:
+                self.ax.add_collection3d(
+                    Poly3DCollection([corners], facecolor="tab:cyan", edgecolor="tab:cyan", alpha=0.2)
+                )
+        label = "tip path" if motion.source == "manipulability" else "actual"
+        (self.path,) = self.ax.plot([], [], [], color="tab:blue", lw=1.2, label=label)
         (self.links,) = self.ax.plot([], [], [], color="0.25", lw=3)
         self.joints = self.ax.scatter([], [], [], s=40, depthshade=False)
-        (self.tip,) = self.ax.plot([], [], [], "o", color="tab:red", ms=8, label="end effector")
-        self.title = self.ax.set_title("")
+        (self.tip,) = self.ax.plot([], [], [], "o", color="tab:red", ms=8, label="end effector", zorder=10)
+        self.arrow = None
+        if motion.contact is not None:
+            peak = float(np.linalg.norm(motion.contact.force, axis=1).max())
+            self.force_scale = 0.25 * self.size / peak if peak > 0 else 0.0
+            label = f"contact force on the tip ({peak:.3g} N = {peak * self.force_scale:.3g} m)"
+            (self.arrow,) = self.ax.plot([], [], [], "-", color="tab:purple", lw=2.5, label=label)
+            (self.arrow_head,) = self.ax.plot([], [], [], "o", color="tab:purple", ms=4)
+        self.wires: list = []
+        if motion.ellipsoids:
+            self._ellipsoid_setup()
+        self.title = self.fig.suptitle("", fontsize=10)
         self.ax.legend(loc="upper left", fontsize=7)
         self.cmap = plt.get_cmap("RdYlGn_r")
+        self.cursors = []
+        if self.series:
+            self._panels(plt)
 
+    # -- the time plots beside the robot ---------------------------------------------------
+    def _series(self) -> list[tuple[str, list[tuple[str, np.ndarray]]]]:
+        """(y label, [(label, values (N,))]) of each panel beside the robot."""
+        m = self.motion
+        panels = []
+        if m.contact is not None:
+            normal = m.contact.planes[0][1]
+            lines = [("f . n (contact)", m.contact.force @ normal)]
+            if m.contact.desired is not None:
+                lines.append(("f_d . n", m.contact.desired @ normal))
+            panels.append(("normal force [N]", lines))
+        if m.potential is not None and m.potential.U is not None:
+            panels.append(("U [J]", [("field potential at the tip", m.potential.U)]))
+        if m.ellipsoids:
+            from .manipulability import task_jacobian
+
+            J = task_jacobian(m.robot.jacobian(m.q), "position")
+            w = np.sqrt(np.maximum(np.linalg.det(J @ J.transpose(0, 2, 1)), 0.0))
+            panels.append(("w (position task)", [("w = sqrt(det J J^T)", w)]))
+        return panels
+
+    def _panels(self, plt) -> None:
+        count = len(self.series)
+        height = 0.78 / count
+        for i, (ylabel, lines) in enumerate(self.series):
+            ax = self.fig.add_axes([0.64, 0.12 + (count - 1 - i) * height, 0.33, height - 0.08])
+            for j, (label, y) in enumerate(lines):
+                ax.plot(
+                    self.motion.t, y, lw=1.2, color=("tab:purple", "0.4")[j % 2], ls=("-", "--")[j % 2], label=label
+                )
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="best")
+            if i == count - 1:
+                ax.set_xlabel("t [s]", fontsize=8)
+            cursor = ax.axvline(self.motion.t[0], color="tab:red", lw=1)
+            (dot,) = ax.plot([], [], "o", color="tab:red", ms=4)
+            self.cursors.append((cursor, dot, lines[0][1]))
+
+    # -- the potential field ---------------------------------------------------------------
+    def _field_setup(self) -> None:
+        p = self.motion.potential
+        coords = p.field.coordinates
+        if not {"x", "y"} <= set(coords):
+            return  # a field over other coordinates is shown by its time plot only
+        lo, hi = self.trail[:, :2].min(axis=0), self.trail[:, :2].max(axis=0)
+        centres = np.array([t.center for t in p.field.terms])[:, [coords.index("x"), coords.index("y")]]
+        lo, hi = np.minimum(lo, centres.min(axis=0)), np.maximum(hi, centres.max(axis=0))
+        pad = 0.15 * max(float((hi - lo).max()), 0.1)
+        X, Y = np.meshgrid(np.linspace(lo[0] - pad, hi[0] + pad, 60), np.linspace(lo[1] - pad, hi[1] + pad, 60))
+        grid = np.tile(p.rest[[("x", "y", "z", "phi").index(c) for c in coords]], (X.size, 1))
+        grid[:, coords.index("x")], grid[:, coords.index("y")] = X.ravel(), Y.ravel()
+        self.grid, self.X, self.Y = grid, X, Y
+        self.U = p.field.functions()[0].map(X.size)
+        self.field_z = float(self.trail[:, 2].mean())
+        for t in p.field.terms:
+            if not t.attracts:
+                c = t.center
+                self.ax.plot([c[coords.index("x")]], [c[coords.index("y")]], [self.field_z], "x", color="k", ms=6)
+        (self.goal_marker,) = self.ax.plot([], [], [], "*", color="gold", mec="k", ms=12, label="goal")
+
+    def _draw_field(self, k: int) -> None:
+        p = self.motion.potential
+        if not hasattr(self, "U"):
+            return
+        goal = p.goal[k]
+        if self.drawn_goal is None or np.any(np.abs(goal - self.drawn_goal) > 1e-3 * self.size):
+            for artist in self.field_artists:
+                artist.remove()
+            values = np.asarray(self.U(self.grid.T, np.tile(goal, (self.X.size, 1)).T)).reshape(self.X.shape)
+            self.field_artists = [
+                self.ax.contourf(
+                    self.X,
+                    self.Y,
+                    values,
+                    levels=16,
+                    zdir="z",
+                    offset=self.field_z,
+                    cmap="coolwarm",
+                    alpha=0.45,
+                    zorder=0,
+                )
+            ]
+            self.drawn_goal = goal
+        coords = p.field.coordinates
+        self.goal_marker.set_data_3d([goal[coords.index("x")]], [goal[coords.index("y")]], [self.field_z])
+
+    # -- manipulability ellipsoids at the tip ---------------------------------------------
+    def _ellipsoid_setup(self) -> None:
+        from .manipulability import manipulability
+
+        m = self.motion
+        if m.scale:
+            self.scales = {k: float(m.scale[k]) for k in m.ellipsoids}
+        else:  # fitted: the largest semi-axis along the motion drawn at a fifth of the scene
+            every = max(1, len(m.q) // 40)
+            samples = [manipulability(m.robot, q, "position") for q in m.q[::every]]
+            self.scales = {}
+            for kind in m.ellipsoids:
+                axes = np.concatenate([getattr(s, kind).semi_axes for s in samples])
+                top = float(axes[np.isfinite(axes)].max(initial=0.0))
+                self.scales[kind] = 0.2 * self.size / top if top > 0 else 1.0
+        for kind in m.ellipsoids:
+            self.ax.plot([], [], [], color=COLOURS[kind], lw=1, label=f"{kind} (1 unit = {self.scales[kind]:.3g} m)")
+
+    def _draw_ellipsoids(self, k: int) -> None:
+        from .manipulability import ellipsoid_surface, manipulability
+
+        for wire in self.wires:
+            wire.remove()
+        self.wires = []
+        result = manipulability(self.motion.robot, self.motion.q[k], "position")
+        tip = self.trail[k]
+        for kind in self.motion.ellipsoids:
+            s = ellipsoid_surface(getattr(result, kind), self.scales[kind], clip=0.3 * self.size, n=16) + tip
+            self.wires.append(
+                self.ax.plot_wireframe(s[..., 0], s[..., 1], s[..., 2], color=COLOURS[kind], lw=0.6, alpha=0.8)
+            )
+
+    # -- one frame -------------------------------------------------------------------------
     def index(self, t: float) -> int:
         return int(min(np.searchsorted(self.motion.t, t - 1e-9), len(self.motion.t) - 1))
 
@@ -126,6 +409,17 @@ class Scene:
         self.joints.set_edgecolor("k")
         self.path.set_data_3d(*self.trail[: k + 1].T)
         self.tip.set_data_3d([self.trail[k, 0]], [self.trail[k, 1]], [self.trail[k, 2]])
+        if self.arrow is not None:
+            end = self.trail[k] + self.force_scale * m.contact.force[k]
+            self.arrow.set_data_3d(*np.stack([self.trail[k], end]).T)
+            self.arrow_head.set_data_3d([end[0]], [end[1]], [end[2]])
+        if m.potential is not None:
+            self._draw_field(k)
+        if m.ellipsoids:
+            self._draw_ellipsoids(k)
+        for cursor, dot, y in self.cursors:
+            cursor.set_xdata([m.t[k], m.t[k]])
+            dot.set_data([m.t[k]], [y[k]])
         load = "" if m.load is None else f", joints green to red by |tau|/tau_max (max {m.load[k].max():.2f})"
         self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}")
 
@@ -145,13 +439,14 @@ def write(
     fps: float = 20.0,
     speed: float = 1.0,
     progress: Callable[[str], None] = lambda message: None,
+    ellipsoids: tuple[str, ...] | None = None,
 ) -> Path:
     """Write the animation of a result folder (default ``FOLDER/animation.gif``): a GIF, or
     an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all."""
     if not fps > 0 or not speed > 0:
         raise WorkbenchError(f"expected fps and speed > 0, got fps {fps:g}, speed {speed:g}")
     folder = Path(folder)
-    motion = load_motion(folder)
+    motion = load_motion(folder, ellipsoids)
     out = Path(out) if out else folder / "animation.gif"
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):

@@ -131,6 +131,10 @@ def main(argv: list[str] | None = None) -> int:
     p_an.add_argument("--out", help="the .gif or .mp4 file (default: RESULT/animation.gif)")
     p_an.add_argument("--fps", type=float, default=20.0, help="frames per second of the video (default 20)")
     p_an.add_argument("--speed", type=float, default=1.0, help="seconds of motion per second of video (default 1)")
+    p_an.add_argument(
+        "--ellipsoids",
+        help="manipulability ellipsoids at the tip, e.g. velocity,force,dynamic (default: all for a manipulability result)",
+    )
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     from . import interrupt
@@ -147,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
             from .animate import write as animate
             from .progress import Progress
 
-            out = animate(args.result, args.out, fps=args.fps, speed=args.speed, progress=Progress())
+            kinds = (
+                None if args.ellipsoids is None else tuple(k.strip() for k in args.ellipsoids.split(",") if k.strip())
+            )
+            out = animate(args.result, args.out, fps=args.fps, speed=args.speed, progress=Progress(), ellipsoids=kinds)
             print(f"wrote {out}")
             return 0
         from .solve import solve

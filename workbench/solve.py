@@ -113,11 +113,15 @@ def solve(
     output = problem.tables.get("output") or Table({}, problem.path, "output")
     output_rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
     on_limit = output.string("limits", "fail", choices=("fail", "report"))
-    animate = None  # [output] animate: true, or { fps, speed } (workbench animate's options)
+    animate = None  # [output] animate: true, or { fps, speed, ellipsoids } (workbench animate's options)
     if isinstance(output.data.get("animate"), dict):
+        from .animate import ELLIPSOIDS
+
         at = output.table("animate")
         animate = {"fps": at.number("fps", 20.0, min=0.0, strict_min=True, max=120.0)}
         animate["speed"] = at.number("speed", 1.0, min=0.0, strict_min=True)
+        if at.has("ellipsoids"):
+            animate["ellipsoids"] = at.strings("ellipsoids", choices=ELLIPSOIDS)
         at.finish()
     elif output.boolean("animate", False):
         animate = {"fps": 20.0, "speed": 1.0}
@@ -128,11 +132,11 @@ def solve(
             robot, specs = read_specs(problem, stages)
             if not specs:
                 raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
-            if animate and not {"plan", "ik", "control", "potentials"} & set(specs):
+            if animate and not {"plan", "ik", "control", "potentials", "manipulability"} & set(specs):
                 raise ProblemError(
                     str(problem.path),
                     "output.animate",
-                    "a stage with joint motion (plan, ik, control, potentials) to animate",
+                    "a stage with motion (plan, ik, control, potentials) or manipulability points to animate",
                     "true",
                 )
             results: dict[str, StageResult] = {}
