@@ -204,6 +204,16 @@ def _plane_patch(point: np.ndarray, normal: np.ndarray, around: np.ndarray, half
     return np.array([c + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
 
 
+def _azimuth(trail: np.ndarray) -> float:
+    """A camera azimuth [deg] 60 deg off the path's main horizontal direction, so that a path
+    is never seen end on (matplotlib's default, -60, is this for a path along x)."""
+    xy = trail[:, :2] - trail[:, :2].mean(axis=0)
+    if not np.any(xy):
+        return -60.0
+    direction = np.linalg.svd(xy, full_matrices=False)[2][0]
+    return float(np.degrees(np.arctan2(direction[1], direction[0]))) % 180.0 - 60.0
+
+
 class Scene:
     """One figure drawn once and updated per frame (only the moving artists change). A
     contact, a field or ellipsoids add a time plot beside the robot, with a cursor."""
@@ -238,6 +248,7 @@ class Scene:
         points = np.concatenate(extent)
         self.size = float((points.max(axis=0) - points.min(axis=0)).max())
         equal_3d(self.ax, points)
+        self.ax.view_init(elev=30, azim=_azimuth(self.trail))
         self.ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
         self.field_artists: list = []
         self.drawn_goal = None
