@@ -135,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         "--ellipsoids",
         help="manipulability ellipsoids at the tip, e.g. velocity,force,dynamic (default: all for a manipulability result)",
     )
+    p_re = sub.add_parser("report", help="a result folder as one self-contained page, RESULT/index.html")
+    p_re.add_argument("result", help="a result folder written by workbench solve")
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     from . import interrupt
@@ -156,6 +158,11 @@ def main(argv: list[str] | None = None) -> int:
             )
             out = animate(args.result, args.out, fps=args.fps, speed=args.speed, progress=Progress(), ellipsoids=kinds)
             print(f"wrote {out}")
+            return 0
+        if args.command == "report":
+            from .report import write as report
+
+            print(f"wrote {report(args.result)}")
             return 0
         from .solve import solve
 

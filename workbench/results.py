@@ -263,11 +263,14 @@ def write_results(
     progress=lambda message: None,
     output_rate: float | None = None,
     animate: dict | None = None,
+    problem_text: str | None = None,
+    report: bool = False,
 ) -> dict:
     """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
     ``output_rate`` [Hz] thins the time series (their first column ``t``) to that rate; the
     summary keeps the full-rate numbers. ``progress`` hears of each plot. ``animate``
     (``fps``, ``speed``): write animation.gif of the result too (not without plots).
+    ``problem_text``: kept as problem.toml; ``report``: write index.html (workbench report).
 
     Returns the summary as written: with ``files`` and the timings of writing and in total
     (from ``started``, a ``time.perf_counter()`` value) added.
@@ -289,6 +292,9 @@ def write_results(
             for name, document in result.documents.items():
                 (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
                 files.append(name)
+        if problem_text is not None:
+            (tmp / "problem.toml").write_text(problem_text)
+            files.append("problem.toml")
         draw_all(drawings, tmp, progress)
         files.extend(name for name, _ in drawings)
         files.append("summary.json")
@@ -297,14 +303,23 @@ def write_results(
         timings["total"] = now - (started if started is not None else t0)
         summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        extras = []
         if animate and plots:  # [output] animate: the moving robot, from the files just written
             from .animate import write as write_animation
 
             write_animation(tmp, tmp / "animation.gif", progress=progress, **animate)
+            extras.append("animation.gif")
+        if report:
+            extras.append("index.html")
+        if extras:
             timings["write"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - (started if started is not None else t0)
-            summary = dict(summary, timings_s=timings, files=sorted([*files, "animation.gif"]))
+            summary = dict(summary, timings_s=timings, files=sorted([*files, *extras]))
             (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if report:  # [output] report: the page of everything above
+            from .report import write as write_report
+
+            write_report(tmp)
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         interrupt.check()  # the last moment a Ctrl-C keeps the previous result
         if out.exists():

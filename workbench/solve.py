@@ -101,6 +101,7 @@ def solve(
     out = Path(out)
     check_destination(out, force)
     problem = read_problem_file(path, include)
+    problem_text = problem.path.read_text(errors="replace")  # kept as the result's problem.toml
     stages = registry()
     for name in problem.tables:
         if name not in TOP_LEVEL and name not in stages:
@@ -125,6 +126,7 @@ def solve(
         at.finish()
     elif output.boolean("animate", False):
         animate = {"fps": 20.0, "speed": 1.0}
+    report = output.boolean("report", False)
     bound = output.number("max_position_error", min=0.0, strict_min=True) if output.has("max_position_error") else None
     output.finish()
     with contextlib.ExitStack() as held:  # the destination's lock, from the stages to the rename
@@ -197,6 +199,8 @@ def solve(
             progress=progress,
             output_rate=output_rate,
             animate=animate,
+            problem_text=problem_text,
+            report=report,
         )
     progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary

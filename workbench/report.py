@@ -1,0 +1,271 @@
+"""``workbench report RESULT_DIR``: one self-contained HTML page per result folder.
+
+index.html shows the problem file, the summary as tables with units (taken from the keys'
+suffixes: ``_m``, ``_s``, ``_N``, ...), every plot, the animation, a side-by-side table for a
+comparison, and links to the CSV and JSON files. Everything it references is in the folder
+and referenced relatively, so the folder can be opened offline or sent as it is.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from .errors import WorkbenchError
+from .results import current_umask
+
+# the unit of a summary key by its suffix, longest first
+UNITS = (
+    ("_Ns_per_m", "N s/m"),
+    ("_N_per_m", "N/m"),
+    ("_m_per_s2", "m/s^2"),
+    ("_m_per_s", "m/s"),
+    ("_rad_per_s", "rad/s"),
+    ("_m_per_unit", "m per unit"),
+    ("_per_s2", "1/s^2"),
+    ("_per_s", "1/s"),
+    ("_percent", "%"),
+    ("_rad", "rad"),
+    ("_deg", "deg"),
+    ("_hz", "Hz"),
+    ("_us", "us"),
+    ("_kg", "kg"),
+    ("_m", "m"),
+    ("_s", "s"),
+    ("_N", "N"),
+    ("_J", "J"),
+)
+NAMED_UNITS = {"duration": "s", "payload_kg": "kg", "step_us": "us", "solve_s": "s"}
+MOVING = ("animation.gif", "animation.mp4")
+STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+h1 { margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #ccc; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.9em; }
+td, th { border: 1px solid #ddd; padding: 2px 8px; text-align: left; vertical-align: top; }
+th { background: #f4f4f4; } td.num { font-family: monospace; text-align: right; }
+pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
+figure { display: inline-block; margin: 0.5em; vertical-align: top; } figure img { max-width: 520px; border: 1px solid #eee; }
+figcaption { font-size: 0.85em; color: #555; } .missing { color: #b00; }
+"""
+
+
+def unit_of(key: str) -> tuple[str, str]:
+    """(name, unit) of a summary key: ``max_normal_force_N`` -> (max_normal_force, N)."""
+    if key in NAMED_UNITS:
+        return key, NAMED_UNITS[key]
+    if key.endswith("_last_s"):  # a measure over the last second: its unit is not seconds
+        return key, ""
+    for suffix, unit in UNITS:
+        if key.endswith(suffix) and len(key) > len(suffix):
+            return key[: -len(suffix)], unit
+    return key, ""
+
+
+def _number(x) -> str:
+    if isinstance(x, bool) or x is None:
+        return str(x).lower() if isinstance(x, bool) else "null"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+def _value(x) -> str:
+    """A value as short text: numbers to 4 digits, short lists in full, long ones by range."""
+    if isinstance(x, list):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+            if len(x) <= 10:
+                return "[" + ", ".join(_number(v) for v in x) + "]"
+            return f"{len(x)} values from {_number(min(x))} to {_number(max(x))}"
+        if all(isinstance(v, list) for v in x) and len(x) <= 8:
+            return "[" + "; ".join(_value(v)[1:-1] for v in x) + "]"
+        if all(isinstance(v, str) for v in x):
+            return ", ".join(x)
+        return json.dumps(x)[:200]
+    if isinstance(x, dict):
+        return json.dumps(x)[:200]
+    return _number(x)
+
+
+def _numeric(v) -> bool:
+    """Right-aligned digits for numbers and lists of them, text for the rest."""
+    if isinstance(v, list):
+        return bool(v) and all(_numeric(i) for i in v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _cell(text: str, numeric: bool) -> str:
+    return f'<td class="num">{html.escape(text)}</td>' if numeric else f"<td>{html.escape(text)}</td>"
+
+
+def _rows_table(rows: list[tuple[str, str, object]], anchor: str) -> str:
+    body = "".join(
+        f"<tr><th>{html.escape(name)}</th>{_cell(_value(v), _numeric(v))}<td>{html.escape(unit)}</td></tr>"
+        for name, unit, v in rows
+    )
+    return f'<table id="{html.escape(anchor)}"><tr><th>quantity</th><th>value</th><th>unit</th></tr>{body}</table>'
+
+
+def _records_table(items: list[dict], anchor: str) -> str:
+    """A list of dicts (segments, points, terms) as one row per item."""
+    keys: list[str] = []
+    for item in items:
+        keys += [k for k in item if k not in keys and not isinstance(item[k], dict)]
+    head = "".join(f"<th>{html.escape(n)}{f' [{html.escape(u)}]' if u else ''}</th>" for n, u in map(unit_of, keys))
+    body = "".join(
+        "<tr>" + "".join(_cell(_value(item.get(k, "")), _numeric(item.get(k))) for k in keys) + "</tr>"
+        for item in items
+    )
+    return f'<table id="{html.escape(anchor)}"><tr>{head}</tr>{body}</table>'
+
+
+def _runs_table(runs: dict, anchor: str) -> str:
+    """Side by side: a row per scalar metric the runs share, a column per run."""
+    labels = list(runs)
+    keys = [k for k in runs[labels[0]] if k != "label" and all(_comparable(r.get(k)) for r in runs.values())]
+    keys = [k for k in keys if not isinstance(runs[labels[0]][k], str) or len({r[k] for r in runs.values()}) > 1]
+    head = "<th>quantity</th><th>unit</th>" + "".join(f"<th>{html.escape(str(label))}</th>" for label in labels)
+    body = "".join(
+        f"<tr><th>{html.escape(unit_of(k)[0])}</th><td>{html.escape(unit_of(k)[1])}</td>"
+        + "".join(_cell(_value(runs[label][k]), _numeric(runs[label][k])) for label in labels)
+        + "</tr>"
+        for k in keys
+    )
+    return f'<table id="{html.escape(anchor)}" class="compare"><tr>{head}</tr>{body}</table>'
+
+
+def _is_scalar(v) -> bool:
+    return isinstance(v, (int, float, str)) and not isinstance(v, bool) or isinstance(v, bool)
+
+
+def _comparable(v) -> bool:
+    """A number, a text or a short list of numbers (max |tau| per joint): one cell per run."""
+    return _is_scalar(v) or (isinstance(v, list) and 0 < len(v) <= 10 and _numeric(v))
+
+
+def _is_runs(v) -> bool:
+    return isinstance(v, dict) and len(v) >= 1 and all(isinstance(r, dict) for r in v.values())
+
+
+def _section(name: str, data: dict, depth: int = 0) -> str:
+    """A summary section: its scalars and short lists as one table, then its parts."""
+    anchor = anchor_of("summary-" + name)
+    rows = [(*unit_of(k), v) for k, v in data.items() if not isinstance(v, dict) and not _list_of_dicts(v)]
+    parts = [_rows_table(rows, anchor)] if rows else [f'<div id="{html.escape(anchor)}"></div>']
+    for k, v in data.items():
+        title = f"{name}.{k}"
+        tag = "h3" if depth == 0 else "h4"
+        side = _with_main(name, data, v) if k == "compare" and _is_runs(v) else v
+        if k in ("runs", "compare") and _is_runs(side) and len(side) > 1:
+            table = _runs_table(side, anchor_of("summary-" + title))
+            parts.append(f"<{tag}>{html.escape(title)}: side by side</{tag}>" + table)
+            each = "".join(
+                f"<{tag}>{html.escape(title)}.{html.escape(label)}</{tag}>"
+                + _section(f"{title}.{label}", run, depth + 1)
+                for label, run in v.items()
+            )
+            parts.append(f"<details><summary>each run in full</summary>{each}</details>")
+        elif isinstance(v, dict) and v:
+            parts.append(f"<{tag}>{html.escape(title)}</{tag}>" + _section(title, v, depth + 1))
+        elif _list_of_dicts(v):
+            parts.append(f"<{tag}>{html.escape(title)}</{tag}>" + _records_table(v, anchor_of("summary-" + title)))
+    return "".join(parts)
+
+
+def _with_main(name: str, data: dict, runs: dict) -> dict:
+    """A stage's compared runs with its main run first, where the main run is kept apart."""
+    label = str(data.get("label") or data.get("method") or f"{name} (main)")
+    if label in runs:
+        return runs
+    return {label: {k: x for k, x in data.items() if k != "compare" and _is_scalar(x)}, **runs}
+
+
+def anchor_of(text: str) -> str:
+    """An HTML id for a summary path: letters, digits, - and _ only."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", text)
+
+
+def _list_of_dicts(v) -> bool:
+    return isinstance(v, list) and len(v) > 0 and all(isinstance(i, dict) for i in v)
+
+
+def render(folder: Path) -> str:
+    """The page of a result folder (the text of index.html)."""
+    summary_path = folder / "summary.json"
+    if not summary_path.is_file():
+        raise WorkbenchError(f"{folder}: not a result folder (no summary.json)")
+    try:
+        summary = json.loads(summary_path.read_text())
+        problem = summary["problem"]
+    except (ValueError, KeyError, TypeError):
+        raise WorkbenchError(f"{summary_path}: not a workbench summary (no problem recorded)") from None
+    files = [f for f in summary.get("files", []) if isinstance(f, str)]
+    files += [m for m in MOVING if (folder / m).is_file() and m not in files]
+    present = [f for f in files if (folder / f).is_file() and f != "index.html"]
+    missing = [f for f in files if f not in present and f != "index.html"]
+    name = html.escape(str(problem.get("name", folder.name)))
+    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{name}</title><style>{STYLE}</style></head><body>"]
+    out.append(f"<h1>{name}</h1><p>{html.escape(str(problem.get('description', '')))}</p>")
+    robot = summary.get("robot", {})
+    out.append(f"<p>robot <b>{html.escape(str(robot.get('name', '?')))}</b> ({robot.get('n', '?')} joints)</p>")
+    moving = [m for m in MOVING if m in present]
+    for m in moving:
+        if m.endswith(".gif"):
+            out.append(f'<h2>Animation</h2><img id="animation" src="{m}" alt="the moving robot">')
+        else:
+            out.append(f'<h2>Animation</h2><video id="animation" src="{m}" controls></video>')
+    if "compare.json" in present:
+        try:
+            runs = json.loads((folder / "compare.json").read_text())
+        except ValueError:
+            runs = None
+        if _is_runs(runs):
+            out.append("<h2>Comparison</h2>" + _runs_table(runs, "compare"))
+    plots = [f for f in present if f.endswith(".png")]
+    if plots:
+        out.append("<h2>Plots</h2>")
+        out += [f'<figure><img src="{p}" alt="{p}"><figcaption>{p}</figcaption></figure>' for p in plots]
+    out.append("<h2>Summary</h2>")
+    for key, value in summary.items():
+        if key in ("files",):
+            continue
+        out.append(f"<h2>{html.escape(key)}</h2>")
+        out.append(
+            _section(key, value)
+            if isinstance(value, dict)
+            else _rows_table([(key, "", value)], anchor_of("summary-" + key))
+        )
+    if "problem.toml" in present:
+        out.append(f"<h2>Problem file</h2><pre id='problem'>{html.escape((folder / 'problem.toml').read_text())}</pre>")
+    data = [f for f in present if not f.endswith(".png") and f not in moving]
+    out.append("<h2>Files</h2><ul>" + "".join(f'<li><a href="{f}">{f}</a></li>' for f in data) + "</ul>")
+    if missing:
+        out.append(
+            f"<p class='missing'>listed in summary.json but not in the folder: {html.escape(', '.join(missing))}</p>"
+        )
+    out.append("</body></html>\n")
+    return "\n".join(out)
+
+
+def write(folder: str | Path) -> Path:
+    """Write FOLDER/index.html (whole or not at all) and return its path."""
+    folder = Path(folder)
+    page = render(folder)
+    target = folder / "index.html"
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index.html.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(page)
+        os.chmod(tmp, 0o666 & ~current_umask())
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise WorkbenchError(f"{target}: could not write the report ({exc.strerror or exc})") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
