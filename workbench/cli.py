@@ -135,6 +135,12 @@ def main(argv: list[str] | None = None) -> int:
         "--ellipsoids",
         help="manipulability ellipsoids at the tip, e.g. velocity,force,dynamic (default: all for a manipulability result)",
     )
+    p_app = sub.add_parser("app", help="a live page to play with impedance control (viser, on 127.0.0.1)")
+    p_app.add_argument("problem", help="a problem with the impedance law and a [[control.planes]]")
+    p_app.add_argument("--port", type=int, default=8080, help="the first port to try (default 8080)")
+    p_app.add_argument("--host", default="127.0.0.1", help="the address to serve on (default 127.0.0.1)")
+    p_app.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second (default 1)")
+    p_app.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     p_re = sub.add_parser("report", help="a result folder as one self-contained page, RESULT/index.html")
     p_re.add_argument("result", help="a result folder written by workbench solve")
     sub.add_parser("list", help="list the shipped problem files")
@@ -169,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         problem = Path(args.problem)
         if not problem.is_file() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
+        if args.command == "app":
+            from .app import run
+
+            return run(problem, args.host, args.port, args.speed, tuple(Path(p) for p in args.include))
         if args.command == "codegen":
             from .codegen import write
 

@@ -1,0 +1,201 @@
+"""``workbench app``: the live impedance page. The simulation's resting force is the two
+springs in series (K_e K_P / (K_e + K_P) x depth) for the gains a slider sets; the page in
+a real headless Chromium changes a slider and the app's state follows."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS
+from workbench.app import App, ImpedanceSim, free_port
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+
+PROBLEM = PROBLEMS / "impedance-plane.toml"
+DEPTH = 0.02  # the problem's last point is 2 cm below the plane at z = 0.5 m
+
+
+def series(K_e: float, K_P: float) -> float:
+    return K_e * K_P / (K_e + K_P) * DEPTH
+
+
+def settle(sim: ImpedanceSim, seconds: float) -> dict:
+    for _ in range(int(np.ceil(seconds / (sim.steps * sim.dt)))):
+        sim.advance()
+    return sim.snapshot()
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return ImpedanceSim(PROBLEM)
+
+
+def test_the_resting_force_is_the_springs_in_series_for_the_gains_set(sim):
+    sim.reset()
+    assert sim.gains == {"M_d": 1.0, "K_D": 100.0, "K_P": 2500.0, "K_e": 1e4}  # the problem file's
+    assert settle(sim, 2.0)["normal_force"] == pytest.approx(series(1e4, 2500.0), rel=1e-6)  # 40 N
+    sim.set_gain("K_e", 20000.0)
+    sim.set_gain("K_P", 5000.0)
+    snap = settle(sim, 2.0)
+    assert snap["normal_force"] == pytest.approx(series(2e4, 5000.0), rel=1e-6)
+    assert snap["rest_force"] == pytest.approx(series(2e4, 5000.0), rel=1e-12)
+    sim.set_target([0.59, 0.31, 0.55])  # above the plane: no contact at rest
+    assert np.allclose(settle(sim, 2.0)["f"], 0.0, atol=1e-9)
+    assert np.allclose(sim.snapshot()["tip"], [0.59, 0.31, 0.55], atol=1e-6)
+    sim.set_gain("K_e", 1e4)
+    sim.set_gain("K_P", 2500.0)
+    sim.set_target([0.59, 0.31, 0.48])
+
+
+def test_gains_and_targets_out_of_range_are_refused(sim):
+    with pytest.raises(WorkbenchError, match=r"K_P = 1e\+06 is outside"):
+        sim.set_gain("K_P", 1e6)
+    with pytest.raises(WorkbenchError, match="unknown gain 'K_I'"):
+        sim.set_gain("K_I", 1.0)
+    with pytest.raises(WorkbenchError, match="3 finite numbers"):
+        sim.set_target([0.5, np.nan, 0.5])
+
+
+def test_a_port_in_use_is_said_and_the_next_one_taken(capsys):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        said = []
+        got = free_port("127.0.0.1", port, said.append)
+        assert got != port and said[0] == f"port {port} on 127.0.0.1 is in use; trying {port + 1}"
+        import workbench.app as app
+
+        old = app.PORT_TRIES
+        app.PORT_TRIES = 1
+        try:
+            with pytest.raises(WorkbenchError, match=f"ports {port} to {port} on 127.0.0.1 are all in use"):
+                free_port("127.0.0.1", port, said.append)
+        finally:
+            app.PORT_TRIES = old
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("ct-joint", "plays with the impedance law; its [control] law is 'inverse_dynamics'"),
+        ("clik-inverse", "it has no [control] table"),
+    ],
+)
+def test_a_problem_without_the_impedance_law_is_one_line(name, expected, capsys):
+    assert main(["app", name]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expected in err[0]
+
+
+def test_the_command_serves_the_page_and_stops_cleanly_on_ctrl_c(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "workbench.cli", "app", str(PROBLEM), "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("workbench app: impedance-plane at http://127.0.0.1:")
+        address = line.split(" at ")[1].split()[0]
+        page = urllib.request.urlopen(address, timeout=10).read().decode()
+        assert "<html" in page.lower()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and out.strip().endswith("workbench app: stopped")
+    assert "Traceback" not in err
+
+
+def _browser():
+    """A headless Chromium driven by selenium, or the reason there is none."""
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver")
+    if not chromium or not driver:
+        pytest.skip("no Chromium and ChromeDriver here (.ci/run installs Debian's chromium and chromium-driver)")
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is in the test extra")
+    options = webdriver.ChromeOptions()
+    options.binary_location = chromium
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--window-size=1280,800",
+    ):
+        options.add_argument(flag)
+    return webdriver.Chrome(service=webdriver.ChromeService(executable_path=driver), options=options)
+
+
+def wait_for(condition, timeout: float = 30.0, what: str = ""):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_a_slider_moved_in_a_real_browser_changes_the_force_the_app_computes(tmp_path):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    browser = _browser()
+    app = App(ImpedanceSim(PROBLEM))
+    try:
+        address = app.start(port=free_port("127.0.0.1", 8180, lambda line: None), say=lambda line: None)
+        browser.get(address)
+        sliders = wait_for(lambda: browser.find_elements(By.CSS_SELECTOR, "[role=slider]"), what="the sliders")
+        assert len(sliders) == 4
+        k_p = sliders[2]
+        assert float(k_p.get_attribute("aria-valuenow")) == 2500.0
+        k_p.click()  # the click may move the thumb: the keys below set the value from there
+        k_p.send_keys(Keys.HOME)  # K_P = 100 N/m
+        k_p.send_keys(Keys.ARROW_RIGHT * 49)  # 49 steps of 100 N/m: 5000 N/m
+        wait_for(lambda: app.sim.snapshot()["gains"]["K_P"] == 5000.0, what="K_P = 5000 in the app")
+        expected = series(1e4, 5000.0)  # 66.7 N
+        wait_for(
+            lambda: abs(app.sim.snapshot()["normal_force"] - expected) < 0.05,
+            what=f"the resting force {expected:.2f} N",
+        )
+
+        def shown() -> float | None:
+            for field in browser.find_elements(By.CSS_SELECTOR, "input"):
+                value = field.get_attribute("value")
+                try:
+                    if abs(float(value) - expected) < 0.05:
+                        return float(value)
+                except (TypeError, ValueError):
+                    continue
+            return None
+
+        assert wait_for(shown, what="the page's force readout") == pytest.approx(expected, abs=0.05)
+        shot = Path(os.environ.get("WORKBENCH_SCREENSHOTS", tmp_path)) / "app.png"
+        shot.parent.mkdir(parents=True, exist_ok=True)
+        browser.save_screenshot(str(shot))
+        assert shot.stat().st_size > 10_000
+    finally:
+        browser.quit()
+        app.stop()

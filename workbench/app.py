@@ -1,0 +1,418 @@
+"""``workbench app PROBLEM``: a live page to play with impedance control (the report's
+future work #3).
+
+The problem's ``[control]`` must be the impedance law with a ``[[control.planes]]``. The
+robot is simulated under that law against the compliant plane, at real time (or
+``speed`` times faster), with the step the control stage runs (RK4 plant, one CasADi
+mapaccum call per frame). A viser server shows it in a browser on 127.0.0.1: drag the
+target for the tip, move the sliders for M_d, K_D, K_P (every task component alike) and the
+plane's stiffness K_e, and watch the robot and the contact force respond. At rest, pressed
+into the plane, the force is the two springs in series, K_e K_P / (K_e + K_P) x depth,
+which the page shows beside the simulated one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .errors import WorkbenchError
+
+FPS = 30.0
+HISTORY_S = 5.0  # the force plot's window
+SLIDERS = {  # gain: (label, min, max, step)
+    "M_d": ("M_d [kg]", 0.1, 10.0, 0.1),
+    "K_D": ("K_D [N s/m]", 0.0, 1000.0, 5.0),
+    "K_P": ("K_P [N/m]", 100.0, 20000.0, 100.0),
+    "K_e": ("plane K_e [N/m]", 500.0, 100000.0, 500.0),
+}
+PORT_TRIES = 20
+
+
+def _rotation_z(phi: float) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class ImpedanceSim:
+    """The simulation behind the page: the state, the gains, the target; thread safe."""
+
+    def __init__(self, problem: str | Path, include: tuple[Path, ...] = ()):
+        from .control.interaction import Impedance
+        from .problem import read_problem_file
+        from .solve import read_specs
+
+        path = Path(problem)
+        file = read_problem_file(path, include)
+        try:
+            robot, specs = read_specs(file)
+        except WorkbenchError as exc:
+            raise exc.located(str(file.path)) from None
+        control = specs.get("control")
+        law = control.main.controller.law if control else None
+        if not isinstance(law, Impedance):
+            what = f"its [control] law is {law.name!r}" if law is not None else "it has no [control] table"
+            raise WorkbenchError(f"{path}: workbench app plays with the impedance law; {what}")
+        planes = getattr(control.plant.environment, "planes", ())
+        if not planes:
+            raise WorkbenchError(f"{path}: workbench app needs a [[control.planes]] for the tip to press on")
+        self.name = path.stem
+        self.robot = robot
+        self.plant = control.plant
+        self.controller = control.main.controller
+        self.dt = 1.0 / specs["plan"].rate
+        last = specs["plan"].path.points[-1]
+        self.target = np.asarray(last.p, dtype=float)
+        self.phi = float(last.angle)
+        self.q0 = np.asarray(specs["plan"].q_start, dtype=float)
+        self.gains = {
+            "M_d": float(np.mean(np.diag(law.M_d))),
+            "K_D": float(np.mean(np.diag(law.K_D))),
+            "K_P": float(np.mean(np.diag(law.K_P))),
+            "K_e": float(planes[0].stiffness),
+        }
+        self.lock = threading.Lock()
+        self.steps = max(1, int(round(1.0 / (FPS * self.dt))))
+        self._built: dict | None = None
+        self.message = ""
+        self.reset()
+
+    # -- what the page reads ------------------------------------------------------------------
+    @property
+    def plane(self):
+        return self.plant.environment.planes[0]
+
+    def rest_force(self) -> float:
+        """The normal force at rest with the tip's target pressed ``depth`` into the plane:
+        K_e K_P / (K_e + K_P) x depth (0 when the target is outside it)."""
+        depth = float((self.plane.point - self.target) @ self.plane.normal)
+        K_e, K_P = self.gains["K_e"], self.gains["K_P"]
+        return K_e * K_P / (K_e + K_P) * max(depth, 0.0)
+
+    def snapshot(self) -> dict:
+        """The state as plain numbers: time, joints, tip, contact force, gains, target."""
+        with self.lock:
+            return {
+                "t": self.t,
+                "q": self.q.copy(),
+                "tip": self.tip.copy(),
+                "f": self.f.copy(),
+                "normal_force": float(self.f @ self.plane.normal),
+                "rest_force": self.rest_force(),
+                "gains": dict(self.gains),
+                "target": self.target.copy(),
+                "load": self.load.copy(),
+                "message": self.message,
+            }
+
+    # -- what the page changes -----------------------------------------------------------------
+    def set_gain(self, name: str, value: float) -> None:
+        if name not in SLIDERS:
+            raise WorkbenchError(f"unknown gain {name!r}: expected one of {', '.join(SLIDERS)}")
+        lo, hi = SLIDERS[name][1:3]
+        if not lo <= value <= hi:
+            raise WorkbenchError(f"{name} = {value:g} is outside [{lo:g}, {hi:g}]")
+        with self.lock:
+            self.gains[name] = float(value)
+
+    def set_target(self, p) -> None:
+        p = np.asarray(p, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise WorkbenchError(f"expected a target of 3 finite numbers, got {p.tolist()}")
+        with self.lock:
+            self.target = p
+
+    def reset(self) -> None:
+        """Back to the start: the plan's first joints at rest."""
+        from .control.sim import state_layout
+
+        with self.lock:
+            law = self.controller.law
+            nc = law.state_size(self.robot)
+            xc0 = law.initial_state(self.robot, self.controller.model_pi(self.plant), self.q0)
+            self.x = np.concatenate([self.q0, np.zeros(self.robot.n), xc0, np.zeros(3)])
+            assert self.x.size == state_layout(self.robot.n, nc).size
+            self.t = 0.0
+            self.q = self.q0.copy()
+            self.tip = self.robot.fk(self.q0)[:3, 3]
+            self.f = np.zeros(3)
+            self.load = np.zeros(self.robot.n)
+            self.history: list[tuple[float, float, float]] = []
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _step_function(self, gains: dict):
+        """The mapaccum of ``steps`` control periods at these gains (rebuilt when they change)."""
+        if self._built is not None and self._built["gains"] == gains:
+            return self._built["F"]
+        from .control.environment import Planes
+        from .control.sim import Controller, control_step
+
+        m = len(self.controller.law.task)
+        law = dataclasses.replace(self.controller.law, **{k: np.eye(m) * gains[k] for k in ("M_d", "K_D", "K_P")})
+        controller = Controller(self.robot, law, self.controller.resolver, self.controller.limits)
+        planes = self.plant.environment.planes
+        plant = dataclasses.replace(
+            self.plant, environment=Planes((dataclasses.replace(planes[0], stiffness=gains["K_e"]), *planes[1:]))
+        )
+        F = control_step(plant, controller, self.dt).mapaccum(self.steps)
+        self._built = {"gains": dict(gains), "F": F, "plant": plant}
+        return F
+
+    def _row(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """One input row: the target held still (zero velocity and acceleration)."""
+        from .control.sim import input_layout
+        from .trajectory import TaskTrajectory
+
+        n = self.robot.n
+        zeros = np.zeros((2, 3))
+        task = TaskTrajectory(
+            t=np.array([0.0, self.dt]),
+            p=np.tile(target, (2, 1)),
+            dp=zeros,
+            ddp=zeros,
+            R=np.tile(_rotation_z(self.phi), (2, 1, 1)),
+            omega=zeros,
+            domega=zeros,
+            phi=np.full(2, self.phi),
+            dphi=np.zeros(2),
+            ddphi=np.zeros(2),
+        )
+        row = np.concatenate([q, np.zeros(2 * n), task.reference()[0], np.zeros(2 * n + 3)])
+        assert row.size == input_layout(n).size
+        return row
+
+    def advance(self) -> None:
+        """One frame: ``steps`` control periods at the current gains and target."""
+        from .control.sim import log_layout
+
+        with self.lock:
+            gains, target, x = dict(self.gains), self.target.copy(), self.x.copy()
+        F = self._step_function(gains)
+        n = self.robot.n
+        U = np.tile(self._row(x[:n], target), (self.steps, 1)).T
+        X, logs = F(x, U)
+        X, logs = np.asarray(X), np.asarray(logs)
+        last = log_layout(n, x.size - 2 * n - 3).split(logs[:, -1])
+        finite = np.all(np.isfinite(X)) and np.abs(X[: 2 * n, -1]).max() < 1e3
+        if not finite:
+            self.reset()
+            with self.lock:
+                self.message = "the simulation diverged at these gains and started again (lower K_P/M_d)"
+            return
+        tau_max = self.robot.limits.tau_max
+        with self.lock:
+            self.x = X[:, -1].copy()
+            self.t += self.steps * self.dt
+            self.q = self.x[:n].copy()
+            self.tip = self.robot.fk(self.q)[:3, 3]
+            self.f = np.asarray(last["f"]).ravel()
+            self.load = np.clip(np.abs(np.asarray(last["tau"]).ravel()) / tau_max, 0.0, 1.0)
+            self.history.append((self.t, float(self.f @ self.plane.normal), self.rest_force()))
+            while self.history and self.history[0][0] < self.t - HISTORY_S:
+                self.history.pop(0)
+            self.message = ""
+
+
+def free_port(host: str, port: int, say: Callable[[str], None]) -> int:
+    """``port``, or the next free one after it (saying which is in use); one clear error
+    when none of PORT_TRIES is free."""
+    for candidate in range(port, port + PORT_TRIES):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+            try:
+                s.bind((host, candidate))
+                return candidate
+            except OSError:
+                say(f"port {candidate} on {host} is in use; trying {candidate + 1}")
+    raise WorkbenchError(f"ports {port} to {port + PORT_TRIES - 1} on {host} are all in use: pass --port")
+
+
+class App:
+    """The viser page over an :class:`ImpedanceSim`: start() serves it, stop() ends it."""
+
+    def __init__(self, sim: ImpedanceSim, speed: float = 1.0):
+        if not speed > 0:
+            raise WorkbenchError(f"expected speed > 0, got {speed:g}")
+        self.sim = sim
+        self.speed = speed
+        self.server = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+        self._top = 50.0  # [N] the force plot's upper end
+
+    def start(self, host: str = "127.0.0.1", port: int = 8080, say: Callable[[str], None] = print) -> str:
+        """Serve the page and start the simulation; returns the page's address."""
+        try:
+            import viser
+        except ImportError:
+            raise WorkbenchError("workbench app needs viser (pip install viser)") from None
+        port = free_port(host, port, say)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser's own banner: the address is said below
+            self.server = viser.ViserServer(host=host, port=port, label=f"workbench: {self.sim.name}", verbose=False)
+        self._build()
+        self._thread = threading.Thread(target=self._run, name="impedance-sim", daemon=True)
+        self._thread.start()
+        return f"http://{host}:{self.server.get_port()}"
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        if self.server is not None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
+                time.sleep(0.1)  # its thread says "Server stopped" as it ends
+
+    # -- the page ------------------------------------------------------------------------------
+    def _build(self) -> None:
+        sim, server = self.sim, self.server
+        gui, scene = server.gui, server.scene
+        gui.add_markdown(
+            "Impedance control against a compliant plane. Drag the target (the gizmo) for the tip; "
+            "the sliders set M_d, K_D, K_P on every task component and the plane's stiffness."
+        )
+        self.sliders = {}
+        for key, (label, lo, hi, step) in SLIDERS.items():
+            value = float(np.clip(sim.gains[key], lo, hi))
+            slider = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=value)
+            slider.on_update(lambda event, key=key, slider=slider: sim.set_gain(key, float(slider.value)))
+            self.sliders[key] = slider
+        self.readout = gui.add_number("normal force [N]", initial_value=0.0, step=0.01, disabled=True)
+        self.rest = gui.add_number("at rest, springs in series [N]", initial_value=0.0, step=0.01, disabled=True)
+        self.clock = gui.add_number("t [s]", initial_value=0.0, step=0.01, disabled=True)
+        self.note = gui.add_text("status", initial_value="running", disabled=True)
+        reset = gui.add_button("start again")
+        reset.on_click(lambda event: sim.reset())
+        self.plot = gui.add_uplot(
+            data=(np.zeros(2), np.zeros(2), np.zeros(2)),
+            series=(
+                {"label": "t [s]"},
+                {"label": "normal force [N]", "stroke": "purple", "width": 2},
+                {"label": "at rest [N]", "stroke": "gray", "dash": [6, 4]},
+            ),
+            title="contact force [N] over the last 5 s",
+            scales={"x": {"time": False, "range": [-HISTORY_S, 0.0]}, "y": {"time": False, "range": [0.0, 50.0]}},
+            aspect=1.6,
+        )
+        snap = sim.snapshot()
+        plane = sim.plane
+        u = np.cross(plane.normal, [1.0, 0.0, 0.0] if abs(plane.normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(plane.normal, u)
+        c = sim.target - ((sim.target - plane.point) @ plane.normal) * plane.normal
+        half = 0.3
+        corners = np.array([c + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        scene.add_mesh_simple(
+            "/plane",
+            corners.astype(np.float32),
+            np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32),
+            color=(80, 190, 220),
+            opacity=0.35,
+            side="double",
+        )
+        self.links = scene.add_line_segments("/robot/links", self._segments(snap["q"]), (60, 60, 60), thickness=0.02)
+        self.joints = scene.add_point_cloud(
+            "/robot/joints",
+            self._origins(snap["q"]),
+            colors=self._colours(snap["load"]),
+            point_size=0.05,
+            point_shape="circle",
+        )
+        self.tip = scene.add_icosphere("/robot/tip", radius=0.015, color=(220, 40, 40), position=snap["tip"])
+        self.arrow = scene.add_line_segments(
+            "/force", np.array([[snap["tip"], snap["tip"]]]), (150, 60, 200), thickness=0.012
+        )
+        self.target = scene.add_transform_controls(
+            "/target", scale=0.25, disable_rotations=True, position=tuple(sim.target)
+        )
+        self.target.on_update(lambda event: sim.set_target(np.asarray(self.target.position)))
+        reach = float(np.linalg.norm(sim.target - sim.robot.fk(sim.q0)[:3, 3])) + 0.8
+        server.initial_camera.look_at = tuple(c)
+        server.initial_camera.position = tuple(c + reach * np.array([0.9, -1.1, 0.8]))
+
+    def _segments(self, q: np.ndarray) -> np.ndarray:
+        sk = self.sim.robot.skeleton(q)
+        return np.stack([sk[:-1], sk[1:]], axis=1).astype(np.float32)
+
+    def _origins(self, q: np.ndarray) -> np.ndarray:
+        return self.sim.robot.skeleton(q)[2:-1:2].astype(np.float32)
+
+    @staticmethod
+    def _colours(load: np.ndarray) -> np.ndarray:
+        """Green to red by |tau| / tau_max, as in the animations."""
+        load = np.clip(load, 0.0, 1.0)[:, None]
+        return ((1 - load) * np.array([40, 170, 60]) + load * np.array([220, 40, 40])).astype(np.uint8)
+
+    def _draw(self) -> None:
+        snap = self.sim.snapshot()
+        self.links.points = self._segments(snap["q"])
+        self.joints.points = self._origins(snap["q"])
+        self.joints.colors = self._colours(snap["load"])
+        self.tip.position = tuple(snap["tip"])
+        self.arrow.points = np.array([[snap["tip"], snap["tip"] + 0.005 * snap["f"]]], dtype=np.float32)  # 40 N = 0.2 m
+        self.readout.value = round(snap["normal_force"], 2)
+        self.rest.value = round(snap["rest_force"], 2)
+        self.clock.value = round(snap["t"], 2)
+        self.note.value = snap["message"] or "running"
+        with self.sim.lock:
+            history = np.array(self.sim.history) if self.sim.history else np.zeros((2, 3))
+        if len(history) >= 2:  # the last seconds, at times relative to now (a fixed x range)
+            self.plot.data = (history[:, 0] - history[-1, 0], history[:, 1], history[:, 2])
+            top = float(np.ceil(max(10.0, 1.25 * np.abs(history[:, 1:]).max()) / 10.0) * 10.0)
+            if top != self._top:  # rescaled only when the force outgrows it or shrinks a lot
+                if top > self._top or top < 0.5 * self._top:
+                    self._top = top
+                    self.plot.scales = {
+                        "x": {"time": False, "range": [-HISTORY_S, 0.0]},
+                        "y": {"time": False, "range": [0.0, top]},
+                    }
+
+    def _run(self) -> None:
+        period = self.sim.steps * self.sim.dt / self.speed
+        next_frame = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                self.sim.advance()
+                self._draw()
+            except Exception as exc:  # a frame that fails is said on the page; the page goes on
+                self.sim.message = f"{type(exc).__name__}: {exc}"
+                print(f"workbench app: {self.sim.message}", file=sys.stderr)
+                self._stop.wait(1.0)
+            self.frames += 1
+            next_frame += period
+            delay = next_frame - time.perf_counter()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_frame = time.perf_counter()  # behind real time: do not try to catch up
+
+
+def run(
+    problem: str | Path, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0, include: tuple[Path, ...] = ()
+) -> int:
+    """The command: serve until Ctrl-C (or SIGTERM), then stop cleanly."""
+    from . import interrupt
+
+    app = App(ImpedanceSim(problem, include), speed)
+    address = app.start(host, port, say=lambda line: print(f"workbench: {line}", file=sys.stderr))
+    print(f"workbench app: {app.sim.name} at {address} (open it in a browser; Ctrl-C stops)", flush=True)
+    try:
+        while True:
+            time.sleep(0.2)
+            interrupt.check()
+    except (KeyboardInterrupt, interrupt.Terminated):
+        pass
+    finally:
+        app.stop()
+    print("workbench app: stopped", flush=True)
+    return 0
