@@ -82,6 +82,9 @@ def test_a_port_in_use_is_said_and_the_next_one_taken(capsys):
         try:
             with pytest.raises(WorkbenchError, match=f"ports {port} to {port} on 127.0.0.1 are all in use"):
                 free_port("127.0.0.1", port, said.append)
+            assert main(["app", str(PROBLEM), "--port", str(port)]) == 2  # the command: one line
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and f"ports {port} to {port} on 127.0.0.1 are all in use: pass --port" in err[0]
         finally:
             app.PORT_TRIES = old
 

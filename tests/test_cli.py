@@ -28,6 +28,7 @@ def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
     assert rc == 0, err
     assert {p.name for p in out.iterdir()} == {
         "summary.json",
+        "problem.toml",
         "manipulability.csv",
         "ellipsoids_3d.png",
         "ellipsoids_top.png",

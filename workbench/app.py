@@ -232,7 +232,8 @@ def free_port(host: str, port: int, say: Callable[[str], None]) -> int:
                 s.bind((host, candidate))
                 return candidate
             except OSError:
-                say(f"port {candidate} on {host} is in use; trying {candidate + 1}")
+                if candidate + 1 < port + PORT_TRIES:
+                    say(f"port {candidate} on {host} is in use; trying {candidate + 1}")
     raise WorkbenchError(f"ports {port} to {port + PORT_TRIES - 1} on {host} are all in use: pass --port")
 
 
