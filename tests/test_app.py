@@ -90,6 +90,44 @@ def test_a_port_in_use_is_said_and_the_next_one_taken(capsys):
 
 
 @pytest.mark.parametrize(
+    ("host", "port", "expected"),
+    [
+        ("127.0.0.1", 70000, "expected a port from 1 to"),
+        ("127.0.0.1", 0, "expected a port from 1 to"),
+        ("no-such-host.invalid", 8080, "no-such-host.invalid: not an address to serve on"),
+        ("192.0.2.1", 8080, "192.0.2.1: not an address of this machine"),
+    ],
+)
+def test_bad_addresses_are_one_line(host, port, expected):
+    with pytest.raises(WorkbenchError, match=expected):
+        free_port(host, port, lambda line: None)
+
+
+def test_starting_again_rests_at_the_start_and_drops_the_frame_under_way(sim, monkeypatch):
+    settle(sim, 0.5)
+    sim.reset()
+    snap = sim.snapshot()
+    assert snap["t"] == 0.0 and np.allclose(snap["q"], sim.q0) and np.allclose(snap["f"], 0.0)
+    assert np.allclose(snap["tip"], sim.robot.fk(sim.q0)[:3, 3])
+    settle(sim, 0.5)
+    real = sim._step_function
+
+    def racing(gains):  # the button is pressed while the frame is computed
+        F = real(gains)
+
+        def run(x, U):
+            out = F(x, U)
+            sim.reset()
+            return out
+
+        return run
+
+    monkeypatch.setattr(sim, "_step_function", racing)
+    sim.advance()
+    assert sim.snapshot()["t"] == 0.0 and np.allclose(sim.snapshot()["q"], sim.q0)
+
+
+@pytest.mark.parametrize(
     ("name", "expected"),
     [
         ("ct-joint", "plays with the impedance law; its [control] law is 'inverse_dynamics'"),

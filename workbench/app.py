@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import io
 import socket
 import sys
@@ -141,6 +142,7 @@ class ImpedanceSim:
             xc0 = law.initial_state(self.robot, self.controller.model_pi(self.plant), self.q0)
             self.x = np.concatenate([self.q0, np.zeros(self.robot.n), xc0, np.zeros(3)])
             assert self.x.size == state_layout(self.robot.n, nc).size
+            self.generation = getattr(self, "generation", 0) + 1  # a frame under way is dropped
             self.t = 0.0
             self.q = self.q0.copy()
             self.tip = self.robot.fk(self.q0)[:3, 3]
@@ -195,7 +197,7 @@ class ImpedanceSim:
         from .control.sim import log_layout
 
         with self.lock:
-            gains, target, x = dict(self.gains), self.target.copy(), self.x.copy()
+            gains, target, x, generation = dict(self.gains), self.target.copy(), self.x.copy(), self.generation
         F = self._step_function(gains)
         n = self.robot.n
         U = np.tile(self._row(x[:n], target), (self.steps, 1)).T
@@ -210,6 +212,8 @@ class ImpedanceSim:
             return
         tau_max = self.robot.limits.tau_max
         with self.lock:
+            if generation != self.generation:  # started again meanwhile
+                return
             self.x = X[:, -1].copy()
             self.t += self.steps * self.dt
             self.q = self.x[:n].copy()
@@ -225,13 +229,19 @@ class ImpedanceSim:
 def free_port(host: str, port: int, say: Callable[[str], None]) -> int:
     """``port``, or the next free one after it (saying which is in use); one clear error
     when none of PORT_TRIES is free."""
+    if not 1 <= port <= 65535 - PORT_TRIES:
+        raise WorkbenchError(f"expected a port from 1 to {65535 - PORT_TRIES}, got {port}")
     for candidate in range(port, port + PORT_TRIES):
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
             try:
                 s.bind((host, candidate))
                 return candidate
-            except OSError:
+            except socket.gaierror as exc:
+                raise WorkbenchError(f"{host}: not an address to serve on ({exc.strerror or exc})") from None
+            except OSError as exc:
+                if exc.errno == errno.EADDRNOTAVAIL:
+                    raise WorkbenchError(f"{host}: not an address of this machine") from None
                 if candidate + 1 < port + PORT_TRIES:
                     say(f"port {candidate} on {host} is in use; trying {candidate + 1}")
     raise WorkbenchError(f"ports {port} to {port + PORT_TRIES - 1} on {host} are all in use: pass --port")
