@@ -58,6 +58,20 @@ def test_the_resting_force_is_the_springs_in_series_for_the_gains_set(sim):
     sim.set_target([0.59, 0.31, 0.48])
 
 
+def test_gains_the_control_period_cannot_hold_start_the_run_again_and_say_why():
+    """K_D dt / M_d = 10 > 2: the sampled damping term alone makes the loop unstable."""
+    sim = ImpedanceSim(PROBLEM)
+    sim.set_gain("M_d", 0.1)
+    sim.set_gain("K_D", 1000.0)
+    sim.advance()
+    snap = sim.snapshot()
+    assert snap["message"].startswith("diverged: K_D/M_d or K_P/M_d is too large for the 1 ms control period")
+    assert snap["t"] == 0.0 and np.allclose(snap["q"], sim.q0)
+    sim.set_gain("M_d", 1.0)  # K_D dt / M_d = 1: stable again
+    sim.advance()
+    assert sim.snapshot()["message"] == "" and sim.snapshot()["t"] > 0
+
+
 def test_gains_and_targets_out_of_range_are_refused(sim):
     with pytest.raises(WorkbenchError, match=r"K_P = 1e\+06 is outside"):
         sim.set_gain("K_P", 1e6)

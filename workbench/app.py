@@ -208,7 +208,10 @@ class ImpedanceSim:
         if not finite:
             self.reset()
             with self.lock:
-                self.message = "the simulation diverged at these gains and started again (lower K_P/M_d)"
+                self.message = (
+                    f"diverged: K_D/M_d or K_P/M_d is too large for the {self.dt * 1e3:g} ms control period; "
+                    "started again"
+                )
             return
         tau_max = self.robot.limits.tau_max
         with self.lock:
