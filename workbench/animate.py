@@ -23,7 +23,7 @@ from .errors import WorkbenchError
 
 SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has is animated
 ELLIPSOIDS = ("velocity", "force", "dynamic")
-COLOURS = {"velocity": "tab:blue", "force": "tab:orange", "dynamic": "tab:green"}
+COLOURS = {"velocity": "tab:cyan", "force": "tab:orange", "dynamic": "tab:green"}  # the trail is tab:blue
 DWELL_S, MOVE_S = 0.5, 1.5  # a manipulability result: rest at each point, then move to the next
 
 
