@@ -152,3 +152,104 @@ def test_bad_input_is_one_line_and_writes_nothing(make, expected, tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0]
     assert not (folder / "index.html").exists()
+
+
+def synthetic(folder: Path) -> dict:
+    """A result folder written by hand: each kind of value the page lays out."""
+    folder.mkdir()
+    summary = {
+        "problem": {"name": "demo", "description": "a <b>bold</b> claim", "file": "demo.toml"},
+        "robot": {"name": "scara", "n": 4},
+        "plan": {
+            "duration": 2.0,
+            "rate_hz": 1000.0,
+            "elbow": "up",
+            "task": ["x", "y"],
+            "peak": [1.23456, 2.0],
+            "long": list(range(12)),
+            "matrix": [[1.0, 0.0], [0.0, 2.0]],
+            "ok": True,
+            "none": None,
+            "segments": [
+                {"index": 1, "length_m": 0.5, "kind": "line"},
+                {"index": 2, "length_m": 0.25, "kind": "circle"},
+            ],
+            "limits": {"dq_max": [3.0, 4.0]},
+        },
+        "control": {
+            "label": "a",
+            "max_position_error_m": 0.00123456,
+            "max_joint_error_last_s": 1e-7,
+            "compare": {"b": {"label": "b", "max_position_error_m": 0.5, "gains": {"K": 1.0}}},
+        },
+        "files": ["summary.json", "x.png", "sim.csv", "gone.png"],
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "x.png").write_bytes(b"\x89PNG")
+    (folder / "sim.csv").write_text("t\n0\n")
+    return summary
+
+
+def rows_of(page: Page, path: str) -> dict[str, list[str]]:
+    return {row[0]: row[1:] for row in page.tables[anchor_of("summary-" + path)][1:]}
+
+
+def test_the_values_of_a_summary_are_laid_out_with_their_units(tmp_path):
+    folder = tmp_path / "r"
+    synthetic(folder)
+    assert main(["report", str(folder)]) == 0
+    text = (folder / "index.html").read_text()
+    page = Page(text)
+    plan = rows_of(page, "plan")
+    assert plan["duration"] == ["2", "s"] and plan["rate"] == ["1000", "Hz"] and plan["elbow"] == ["up", ""]
+    assert plan["task"][0] == "x, y" and plan["peak"][0] == "[1.235, 2]" and plan["ok"][0] == "true"
+    assert plan["long"][0] == "12 values from 0 to 11" and plan["matrix"][0] == "[1, 0; 0, 2]"
+    assert plan["none"][0] == "null"
+    segments = page.tables[anchor_of("summary-plan.segments")]
+    assert segments[0] == ["index", "length [m]", "kind"] and segments[2] == ["2", "0.25", "circle"]
+    assert rows_of(page, "plan.limits")["dq_max"] == ["[3, 4]", ""]
+    control = rows_of(page, "control")
+    assert control["max_position_error"] == ["0.001235", "m"] and control["max_joint_error_last_s"] == ["1e-07", ""]
+    side = page.tables[anchor_of("summary-control.compare")]  # the main run first, then the compared one
+    assert side[0] == ["quantity", "unit", "a", "b"]
+    assert {r[0]: r[1:] for r in side[1:]}["max_position_error"] == ["m", "0.001235", "0.5"]
+    assert anchor_of("summary-control.compare.b.gains") in page.ids
+    assert "a <b>bold</b> claim" not in text and "a &lt;b&gt;bold&lt;/b&gt; claim" in text  # escaped
+    assert page.images == ["x.png"] and "sim.csv" in page.links and "gone.png" not in page.links
+    assert "listed in summary.json but not in the folder: gone.png" in text
+    assert sorted(p.name for p in folder.iterdir()) == ["index.html", "sim.csv", "summary.json", "x.png"]
+
+
+def test_the_page_is_written_with_the_users_permissions_and_replaces_the_old_one(tmp_path):
+    import os
+
+    folder = tmp_path / "r"
+    synthetic(folder)
+    (folder / "index.html").write_text("old")
+    old = os.umask(0o027)
+    try:
+        main(["report", str(folder)])
+    finally:
+        os.umask(old)
+    assert (folder / "index.html").read_text().startswith("<!doctype html>")
+    assert (folder / "index.html").stat().st_mode & 0o777 == 0o640
+
+
+def test_an_animation_is_shown_and_a_comparison_file_gets_its_table(tmp_path):
+    folder = tmp_path / "r"
+    summary = synthetic(folder)
+    (folder / "animation.gif").write_bytes(b"GIF89a")
+    runs = {
+        "one": {"label": "one", "step_us": 10.0, "law": "pd"},
+        "two": {"label": "two", "step_us": 20.0, "law": "pd"},
+    }
+    (folder / "compare.json").write_text(json.dumps(runs))
+    summary["files"] += ["compare.json"]
+    (folder / "summary.json").write_text(json.dumps(summary))
+    main(["report", str(folder)])
+    page = Page((folder / "index.html").read_text())
+    assert "animation.gif" in page.links and "animation" in page.ids
+    table = page.tables["compare"]
+    assert table[0] == ["quantity", "unit", "one", "two"]
+    body = {r[0]: r[1:] for r in table[1:]}
+    assert body == {"step": ["us", "10", "20"]}  # the label is the column; a text the runs share is left out

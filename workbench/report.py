@@ -39,7 +39,7 @@ UNITS = (
     ("_N", "N"),
     ("_J", "J"),
 )
-NAMED_UNITS = {"duration": "s", "payload_kg": "kg", "step_us": "us", "solve_s": "s"}
+NAMED_UNITS = {"duration": "s"}  # keys without a suffix
 MOVING = ("animation.gif", "animation.mp4")
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
