@@ -253,3 +253,72 @@ def test_an_animation_is_shown_and_a_comparison_file_gets_its_table(tmp_path):
     assert table[0] == ["quantity", "unit", "one", "two"]
     body = {r[0]: r[1:] for r in table[1:]}
     assert body == {"step": ["us", "10", "20"]}  # the label is the column; a text the runs share is left out
+
+
+def test_boundaries_headings_labels_and_anchors(tmp_path):
+    """Ten numbers are shown whole and eleven by their range; eight rows of a matrix whole;
+    numbers right-aligned; sections h3 under a stage and h4 below; the main run named by its
+    label or its method; runs side by side only when there are two or more."""
+    from workbench.report import render
+
+    folder = tmp_path / "r"
+    summary = synthetic(folder)
+    summary["plan"] |= {"ten": list(range(10)), "eleven": list(range(11)), "rows8": [[1]] * 8, "rows9": [[1]] * 9}
+    summary["plan"]["limits"]["deeper"] = {"a_m": 1.0}
+    summary["ik"] = {"method": "first_order/inverse", "step_us": 5.0, "compare": {"dls": {"step_us": 6.0}}}
+    summary["potentials"] = {"runs": {"J^-1": {"U": 1.0}, "DLS": {"U": 2.0}}, "alone": {"runs": {"only": {"U": 3.0}}}}
+    del summary["files"]
+    del summary["problem"]["name"]
+    (folder / "summary.json").write_text(json.dumps(summary))
+    text = render(folder)
+    page = Page(text)
+    plan = rows_of(page, "plan")
+    assert plan["ten"][0] == "[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]" and plan["eleven"][0] == "11 values from 0 to 10"
+    assert plan["rows8"][0] == "[" + "; ".join(["1"] * 8) + "]" and plan["rows9"][0].startswith("[[1], [1]")
+    assert '<td class="num">2</td>' in text and "<td>up</td>" in text
+    assert "<h3>plan.segments</h3>" in text and "<h4>plan.limits.deeper</h4>" in text
+    assert rows_of(page, "plan.limits.deeper")["a"] == ["1", "m"]
+    side = page.tables[anchor_of("summary-ik.compare")]
+    assert side[0] == ["quantity", "unit", "first_order/inverse", "dls"] and side[1] == ["step", "us", "5", "6"]
+    runs = page.tables[anchor_of("summary-potentials.runs")]
+    assert runs[0][2:] == ["J^-1", "DLS"] and anchor_of("summary-potentials.runs.J^-1") in page.ids
+    assert anchor_of("summary-potentials.alone.runs.only") in page.ids
+    assert anchor_of("summary-potentials.alone.runs") in page.ids and "potentials.alone.runs: side by side" not in text
+    assert "<h1>r</h1>" in text  # no name recorded: the folder's
+    assert anchor_of("summary-a.B/c d^-1") == "summary-a-B-c-d--1"  # runs of other characters: one -
+
+
+def test_the_page_lists_itself_nowhere_and_an_unlisted_animation_once(tmp_path):
+    folder = tmp_path / "r"
+    summary = synthetic(folder)
+    summary["files"] += ["index.html", "animation.gif"]
+    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "animation.gif").write_bytes(b"GIF89a")
+    main(["report", str(folder)])
+    main(["report", str(folder)])  # again, over its own page
+    text = (folder / "index.html").read_text()
+    page = Page(text)
+    assert "index.html" not in page.links and "index.html" not in text.split("not in the folder:")[-1]
+    assert page.links.count("animation.gif") == 1
+    assert "<h1>demo</h1>" in text and "robot <b>scara</b> (4 joints)" in text
+
+
+def test_a_page_that_cannot_be_written_is_one_line_and_leaves_no_temporary(tmp_path, capsys):
+    import os
+
+    folder = tmp_path / "r"
+    synthetic(folder)
+    (folder / "index.html").mkdir()  # a folder in the page's place: the rename fails
+    (folder / "index.html" / "keep").write_text("")
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "index.html: could not write the report (" in err[0]
+    assert sorted(p.name for p in folder.iterdir()) == ["index.html", "sim.csv", "summary.json", "x.png"]
+    (folder / "index.html" / "keep").unlink()
+    (folder / "index.html").rmdir()
+    old = os.umask(0)
+    try:
+        main(["report", str(folder)])
+    finally:
+        os.umask(old)
+    assert (folder / "index.html").stat().st_mode & 0o777 == 0o666
