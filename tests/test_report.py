@@ -285,7 +285,7 @@ def test_boundaries_headings_labels_and_anchors(tmp_path):
     assert anchor_of("summary-potentials.alone.runs.only") in page.ids
     assert anchor_of("summary-potentials.alone.runs") in page.ids and "potentials.alone.runs: side by side" not in text
     assert "<h1>r</h1>" in text  # no name recorded: the folder's
-    assert anchor_of("summary-a.B/c d^-1") == "summary-a-B-c-d--1"  # runs of other characters: one -
+    assert anchor_of("summary-a.B/c d^-1") == "summary-a-B-c-d--1"  # "^" becomes "-"; "-" is kept
 
 
 def test_the_page_lists_itself_nowhere_and_an_unlisted_animation_once(tmp_path):
