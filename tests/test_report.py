@@ -322,3 +322,46 @@ def test_a_page_that_cannot_be_written_is_one_line_and_leaves_no_temporary(tmp_p
     finally:
         os.umask(old)
     assert (folder / "index.html").stat().st_mode & 0o777 == 0o666
+
+
+def test_every_part_of_the_page_is_where_it_belongs(tmp_path):
+    """The headings, the problem file, numbers right-aligned in every kind of table, empty
+    and one-item lists, missing record fields, the main run unnamed, texts that differ
+    between runs, short lists side by side, a broken compare.json, and no table of files."""
+    from workbench.report import render
+
+    folder = tmp_path / "r"
+    summary = synthetic(folder)
+    summary = {"files": summary.pop("files") + ["problem.toml", "animation.gif", "compare.json"], **summary}
+    summary["plan"] |= {"empty": [], "one": [{"a_m": 1.5}]}
+    summary["plan"]["segments"][1]["radius_m"] = 0.1
+    summary["identify"] = {"rank": 3, "compare": {"x": {"rank": 4, "law": "w", "tau": [1.0] * 10, "t11": [1.0] * 11}}}
+    summary["identify"] |= {"law": "v", "tau": [2.0] * 10, "t11": [2.0] * 11, "empty": []}
+    summary["identify"]["compare"]["x"]["empty"] = []
+    summary["note"] = "a top-level text"
+    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "problem.toml").write_text('[problem]\nname = "<demo>"\n')
+    (folder / "animation.gif").write_bytes(b"GIF89a")
+    (folder / "compare.json").write_text("{not json")
+    text = render(folder)
+    page = Page(text)
+    for heading in ("Animation", "Plots", "Summary", "Problem file", "Files", "plan", "note"):
+        assert f"<h2>{heading}</h2>" in text
+    assert "<h2>Comparison</h2>" not in text and "compare" not in page.tables  # compare.json unreadable
+    assert '<img id="animation" src="animation.gif"' in text
+    assert "<pre id='problem'>[problem]\nname = &quot;&lt;demo&gt;&quot;\n</pre>" in text
+    assert "<h1>demo</h1><p>a &lt;b&gt;bold&lt;/b&gt; claim</p>" in text
+    assert '<th>duration</th><td class="num">2</td><td>s</td>' in text and "<th>elbow</th><td>up</td>" in text
+    segments = page.tables[anchor_of("summary-plan.segments")]
+    assert segments[0][-1] == "radius [m]" and segments[1][-1] == "" and segments[2][-1] == "0.1"
+    assert '<td class="num">0.25</td><td>circle</td>' in text
+    assert rows_of(page, "plan")["empty"] == ["[]", ""] and anchor_of("summary-plan.one") in page.ids
+    side = {r[0]: r[1:] for r in page.tables[anchor_of("summary-identify.compare")][1:]}
+    assert page.tables[anchor_of("summary-identify.compare")][0][2:] == ["identify (main)", "x"]
+    assert side["law"] == ["", "v", "w"] and side["rank"] == ["", "3", "4"]
+    assert side["tau"] == ["", "[2, 2, 2, 2, 2, 2, 2, 2, 2, 2]", "[1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    assert "t11" not in side and "empty" not in side  # eleven numbers and an empty list are no cells
+    assert '<td class="num">4</td>' in text
+    assert rows_of(page, "note") == {"note": ["a top-level text", ""]}
+    assert anchor_of("summary-files") not in page.ids and page.links.count("x.png") == 1
+    assert unit_of("_m") == ("_m", "")

@@ -182,7 +182,7 @@ def _with_main(name: str, data: dict, runs: dict) -> dict:
     label = str(data.get("label") or data.get("method") or f"{name} (main)")
     if label in runs:
         return runs
-    return {label: {k: x for k, x in data.items() if k != "compare" and _is_scalar(x)}, **runs}
+    return {label: {k: x for k, x in data.items() if k != "compare" and _comparable(x)}, **runs}
 
 
 def anchor_of(text: str) -> str:
