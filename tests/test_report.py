@@ -216,7 +216,7 @@ def test_the_values_of_a_summary_are_laid_out_with_their_units(tmp_path):
     assert anchor_of("summary-control.compare.b.gains") in page.ids
     assert "a <b>bold</b> claim" not in text and "a &lt;b&gt;bold&lt;/b&gt; claim" in text  # escaped
     assert page.images == ["x.png"] and "sim.csv" in page.links and "gone.png" not in page.links
-    assert "listed in summary.json but not in the folder: gone.png" in text
+    assert "listed in summary.json but not in the folder: gone.png</p>" in text
     assert sorted(p.name for p in folder.iterdir()) == ["index.html", "sim.csv", "summary.json", "x.png"]
 
 
@@ -288,6 +288,14 @@ def test_boundaries_headings_labels_and_anchors(tmp_path):
     assert anchor_of("summary-a.B/c d^-1") == "summary-a-B-c-d--1"  # "^" becomes "-"; "-" is kept
 
 
+def test_an_mp4_is_shown_as_a_video(tmp_path):
+    folder = tmp_path / "r"
+    synthetic(folder)
+    (folder / "animation.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    main(["report", str(folder)])
+    assert '<video id="animation" src="animation.mp4" controls></video>' in (folder / "index.html").read_text()
+
+
 def test_the_page_lists_itself_nowhere_and_an_unlisted_animation_once(tmp_path):
     folder = tmp_path / "r"
     summary = synthetic(folder)
@@ -336,8 +344,8 @@ def test_every_part_of_the_page_is_where_it_belongs(tmp_path):
     summary["plan"] |= {"empty": [], "one": [{"a_m": 1.5}]}
     summary["plan"]["segments"][1]["radius_m"] = 0.1
     summary["identify"] = {"rank": 3, "compare": {"x": {"rank": 4, "law": "w", "tau": [1.0] * 10, "t11": [1.0] * 11}}}
-    summary["identify"] |= {"law": "v", "tau": [2.0] * 10, "t11": [2.0] * 11, "empty": []}
-    summary["identify"]["compare"]["x"]["empty"] = []
+    summary["identify"] |= {"law": "v", "tau": [2.0] * 10, "t11": [2.0] * 11, "empty": [], "single": [5.0]}
+    summary["identify"]["compare"]["x"] |= {"empty": [], "single": [6.0]}
     summary["note"] = "a top-level text"
     (folder / "summary.json").write_text(json.dumps(summary))
     (folder / "problem.toml").write_text('[problem]\nname = "<demo>"\n')
@@ -361,7 +369,8 @@ def test_every_part_of_the_page_is_where_it_belongs(tmp_path):
     assert side["law"] == ["", "v", "w"] and side["rank"] == ["", "3", "4"]
     assert side["tau"] == ["", "[2, 2, 2, 2, 2, 2, 2, 2, 2, 2]", "[1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
     assert "t11" not in side and "empty" not in side  # eleven numbers and an empty list are no cells
-    assert '<td class="num">4</td>' in text
+    assert side["single"] == ["", "[5]", "[6]"]
+    assert '<th>rank</th><td></td><td class="num">3</td><td class="num">4</td>' in text
     assert rows_of(page, "note") == {"note": ["a top-level text", ""]}
     assert anchor_of("summary-files") not in page.ids and page.links.count("x.png") == 1
     assert unit_of("_m") == ("_m", "")
