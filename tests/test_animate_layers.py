@@ -1,0 +1,257 @@
+"""The animation's layers on result folders written by hand (fast, no solve): torque
+colours, the plane and the force, the field and its goal, the ellipsoids' scales, the tour
+of manipulability points, the camera, frame counts and the files written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from workbench import robots
+from workbench.animate import DWELL_S, MOVE_S, Scene, _azimuth, _plane_patch, frame_times, load_motion, write
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+
+N = 21
+TAU_MAX = [120.0, 60.0, 150.0, 10.0]
+PLANE = {"point": [0.0, 0.0, 0.45], "normal": [0.0, 0.0, 2.0]}  # not unit: the loader normalizes it
+TERMS = [
+    {"center": [0.5, 0.2], "amplitude": -2.0, "width": [0.3, 0.3], "kind": "goal"},
+    {"center": [0.6, -0.1], "amplitude": 1.0, "width": [0.1, 0.2], "kind": "repulsive"},
+]
+
+
+def write_csv(path: Path, columns: dict) -> None:
+    names = list(columns)
+    rows = np.column_stack([np.asarray(columns[k], dtype=float) for k in names])
+    path.write_text(",".join(names) + "\n" + "\n".join(",".join(f"{v:.12g}" for v in r) for r in rows) + "\n")
+
+
+def result(folder: Path, contact: bool = False, field: bool = False, goal_moves: bool = False) -> dict:
+    """A SCARA result: 2 s of joint motion at 10 Hz, its torques, and what the flags add."""
+    folder.mkdir()
+    t = np.linspace(0.0, 2.0, N)
+    q = np.column_stack([0.2 + 0.3 * t, 1.0 - 0.2 * t, 0.5 + 0.02 * t, 0.1 * t])
+    columns = {"t": t} | {f"q{i + 1}": q[:, i] for i in range(4)}
+    tau = np.column_stack([60.0 * t, -30.0 * np.ones(N), 300.0 * np.ones(N), np.zeros(N)])  # tau3 over its limit
+    columns |= {f"tau{i + 1}": tau[:, i] for i in range(4)}
+    summary = {"robot": {"model": "scara", "ee_frame": None}, "control": {"tau_max": TAU_MAX}}
+    if contact:
+        columns |= {"fx": np.zeros(N), "fy": 1.0 * t, "fz": 20.0 * t, "fdx": np.zeros(N), "fdy": np.zeros(N)}
+        columns |= {"fdz": np.full(N, 40.0)}
+        summary["control"]["environment"] = {"kind": "planes", "planes": [PLANE]}
+    if field:
+        goal = np.column_stack([0.5 + (0.1 * t if goal_moves else 0.0 * t), np.full(N, 0.2)])
+        columns |= {"U": -t, "goal_x": goal[:, 0], "goal_y": goal[:, 1]}
+        summary["potentials"] = {"field": {"coordinates": ["x", "y"], "damping": 1.0, "mass": 1.0, "goal_term": 0}}
+        summary["potentials"]["field"]["terms"] = TERMS
+    write_csv(folder / "sim.csv", columns)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    return {"t": t, "q": q, "tau": tau, **columns}
+
+
+@pytest.fixture(scope="module")
+def scara():
+    return robots.load("scara")
+
+
+def test_torque_colours_are_the_ratio_to_tau_max_clipped_at_one(tmp_path, scara):
+    data = result(tmp_path / "r")
+    motion = load_motion(tmp_path / "r")
+    assert motion.source == "sim.csv" and motion.contact is None and motion.potential is None
+    expected = np.minimum(np.abs(data["tau"]) / TAU_MAX, 1.0)
+    assert np.allclose(motion.load, expected) and motion.load[:, 2].min() == 1.0
+    scene = Scene(motion)
+    assert scene.fig.get_size_inches().tolist() == [6.4, 4.8] and not scene.series  # no panel beside
+    scene.draw(1.0)
+    k = scene.index(1.0)
+    assert k == 10 and motion.t[k] == pytest.approx(1.0)
+    assert np.allclose(scene.joints.get_facecolor(), scene.cmap(expected[k][: len(scene.joints.get_facecolor())]))
+    assert "max 1.00" in scene.title.get_text() and "t = 1.00 s" in scene.title.get_text()
+    assert np.allclose(np.ravel(scene.tip.get_data_3d()), scara.fk(data["q"][k])[:3, 3])
+    assert np.array(scene.path.get_data_3d()).shape == (3, k + 1)  # the trail up to now
+
+
+def test_without_torques_the_joints_are_grey_and_the_title_says_no_load(tmp_path):
+    folder = tmp_path / "r"
+    folder.mkdir()
+    t = np.linspace(0.0, 1.0, 11)
+    write_csv(folder / "plan_joints.csv", {"t": t, "q1": t, "q2": 1 + 0 * t, "q3": 0.5 + 0 * t, "q4": 0 * t})
+    write_csv(folder / "plan.csv", {"t": t, "x": 0.5 + 0 * t, "y": t, "z": 0.5 + 0 * t})
+    (folder / "summary.json").write_text(json.dumps({"robot": {"model": "scara"}}))
+    motion = load_motion(folder)
+    assert motion.source == "plan_joints.csv" and motion.load is None and motion.desired.shape == (11, 3)
+    scene = Scene(motion)
+    scene.draw(0.5)
+    assert np.allclose(scene.joints.get_facecolor()[:, :3], 0.4) and "tau" not in scene.title.get_text()
+
+
+def test_the_plane_and_the_contact_force_are_drawn_from_the_result(tmp_path, scara):
+    data = result(tmp_path / "r", contact=True)
+    motion = load_motion(tmp_path / "r")
+    contact = motion.contact
+    assert np.allclose(contact.planes[0][1], [0.0, 0.0, 1.0])  # normalized
+    assert np.allclose(contact.desired[:, 2], 40.0)
+    scene = Scene(motion)
+    assert scene.fig.get_size_inches().tolist() == [10.4, 4.8]
+    corners = scene.planes[0]
+    assert np.allclose(corners[:, 2], 0.45)  # in the plane
+    tip = scara.fk(data["q"])[:, :3, 3]
+    assert np.allclose(corners[:, :2].mean(axis=0), tip[:, :2].mean(axis=0))  # under the path
+    side = np.linalg.norm(corners[1] - corners[0])
+    reach = float(np.ptp(np.concatenate([scara.skeleton(data["q"]).reshape(-1, 3), tip]), axis=0).max())
+    assert side == pytest.approx(2 * 0.35 * reach)  # the square spans 0.7 of the arm's reach
+    peak = np.hypot(1.0 * 2.0, 20.0 * 2.0)
+    assert scene.force_scale == pytest.approx(0.25 * scene.size / peak)
+    assert f"({peak:.3g} N = {0.25 * scene.size:.3g} m)" in scene.arrow.get_label()
+    scene.draw(1.5)
+    k = scene.index(1.5)
+    start, end = np.array(scene.arrow.get_data_3d()).T
+    f = np.array([0.0, data["fy"][k], data["fz"][k]])
+    assert np.allclose(start, tip[k]) and np.allclose(end, tip[k] + scene.force_scale * f)
+    assert np.allclose(np.ravel(scene.arrow_head.get_data_3d()), end)
+    (label, lines) = scene.series[0]
+    assert label == "normal force [N]" and [name for name, _ in lines] == ["f . n (contact)", "f_d . n"]
+    assert np.allclose(lines[0][1], data["fz"]) and np.allclose(lines[1][1], 40.0)
+    cursor, dot, _ = scene.cursors[0]
+    assert np.ravel(cursor.get_xdata()).tolist() == [data["t"][k]] * 2
+    assert np.ravel(dot.get_data()).tolist() == pytest.approx([data["t"][k], data["fz"][k]])
+
+
+def test_a_force_law_without_a_desired_force_has_one_line_in_the_panel(tmp_path):
+    result(tmp_path / "r", contact=True)
+    sim = (tmp_path / "r" / "sim.csv").read_text().splitlines()
+    head = sim[0].split(",")
+    keep = [i for i, name in enumerate(head) if name not in ("fdz",)]
+    rows = [",".join(line.split(",")[i] for i in keep) for line in sim]
+    (tmp_path / "r" / "sim.csv").write_text("\n".join(rows) + "\n")
+    motion = load_motion(tmp_path / "r")
+    assert motion.contact.desired is None and len(Scene(motion).series[0][1]) == 1
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    summary["control"]["environment"] = {"kind": "none"}
+    (tmp_path / "r" / "summary.json").write_text(json.dumps(summary))
+    assert load_motion(tmp_path / "r").contact is None  # no plane, no contact drawn
+
+
+def test_the_field_is_the_gaussian_sum_and_follows_a_moving_goal(tmp_path):
+    data = result(tmp_path / "r", field=True, goal_moves=True)
+    motion = load_motion(tmp_path / "r")
+    p = motion.potential
+    assert np.allclose(p.goal, np.column_stack([data["goal_x"], data["goal_y"]]))
+    assert np.allclose(p.U, -data["t"])
+    scene = Scene(motion)
+    assert [label for label, _ in scene.series] == ["U [J]"]
+    scene.draw(0.0)
+    first = scene.field_artists[0]
+    grid = scene.grid
+
+    def gauss(x, c, a, w):  # the field's formula, written again
+        z = (x - np.asarray(c)) / np.asarray(w)
+        return a * np.exp(-0.5 * (z**2).sum(axis=1))
+
+    goal = p.goal[0]
+    expected = gauss(grid, goal, -2.0, [0.3, 0.3]) + gauss(grid, TERMS[1]["center"], 1.0, [0.1, 0.2])
+    values = np.asarray(scene.U(grid.T, np.tile(goal, (grid.shape[0], 1)).T)).ravel()
+    assert np.allclose(values, expected)
+    assert np.allclose(np.ravel(scene.goal_marker.get_data_3d())[:2], goal)
+    scene.draw(2.0)  # the goal moved 0.2 m: the field is drawn again around it
+    assert scene.field_artists[0] is not first and np.allclose(scene.drawn_goal, p.goal[-1])
+    again = scene.field_artists[0]
+    scene.draw(2.0)
+    assert scene.field_artists[0] is again  # the same goal: not drawn again
+    lo = scene.X.min(), scene.Y.min()
+    assert lo[0] <= min(0.5, 0.6) and lo[1] <= -0.1  # the hills are inside the drawn field
+
+
+def test_a_fixed_goal_comes_from_the_goal_term_when_the_series_has_none(tmp_path):
+    result(tmp_path / "r", field=True)
+    sim = (tmp_path / "r" / "sim.csv").read_text().splitlines()
+    head = sim[0].split(",")
+    keep = [i for i, name in enumerate(head) if not name.startswith("goal_") and name != "U"]
+    (tmp_path / "r" / "sim.csv").write_text("\n".join(",".join(r.split(",")[i] for i in keep) for r in sim) + "\n")
+    motion = load_motion(tmp_path / "r")
+    assert np.allclose(motion.potential.goal, [0.5, 0.2]) and motion.potential.U is None
+    assert Scene(motion).series == []  # no U logged: no panel
+
+
+def test_ellipsoids_are_scaled_to_a_fifth_of_the_scene_and_w_is_the_jacobians(tmp_path, scara):
+    from workbench.manipulability import manipulability
+
+    data = result(tmp_path / "r")
+    motion = load_motion(tmp_path / "r", ellipsoids=("velocity", "dynamic"))
+    scene = Scene(motion)
+    top = {}
+    for kind in ("velocity", "dynamic"):
+        axes = np.concatenate([getattr(manipulability(scara, q, "position"), kind).semi_axes for q in data["q"][::1]])
+        top[kind] = axes[np.isfinite(axes)].max()
+    for kind in ("velocity", "dynamic"):
+        assert scene.scales[kind] == pytest.approx(0.2 * scene.size / top[kind], rel=1e-9)
+    label, lines = scene.series[0]
+    J = scara.jacobian(data["q"])[:, :3]
+    assert label == "w (position task)" and np.allclose(lines[0][1], np.sqrt(np.linalg.det(J @ J.transpose(0, 2, 1))))
+    scene.draw(1.0)
+    assert len(scene.wires) == 2
+    scene.draw(1.5)
+    assert len(scene.wires) == 2  # the previous frame's are removed
+    with pytest.raises(WorkbenchError, match="unknown ellipsoid kind 'speed'"):
+        load_motion(tmp_path / "r", ellipsoids=("velocity", "speed"))
+
+
+def test_a_manipulability_result_rests_at_each_point_then_moves_smoothly(tmp_path, scara):
+    folder = tmp_path / "m"
+    folder.mkdir()
+    qs = [[0.0, 0.5, 0.5, 0.0], [0.4, 1.0, 0.5, 0.2], [0.8, 1.5, 0.4, -0.2]]
+    summary = {"robot": {"model": "scara"}, "manipulability": {"points": [{"q": q} for q in qs]}}
+    summary["manipulability"]["plot_scale_m_per_unit"] = {"velocity": 0.1, "force": 0.2, "dynamic": 0.3}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    motion = load_motion(folder)
+    assert motion.source == "manipulability" and motion.ellipsoids == ("velocity", "force", "dynamic")
+    assert motion.t[-1] == pytest.approx(3 * DWELL_S + 2 * MOVE_S - 0.02) and np.allclose(np.diff(motion.t), 0.02)
+    for i, q in enumerate(qs):  # at rest over each dwell
+        k0 = int(round(i * (DWELL_S + MOVE_S) / 0.02))
+        assert np.allclose(motion.q[k0 : k0 + int(DWELL_S / 0.02)], q)
+    halfway = int(round((DWELL_S + MOVE_S / 2) / 0.02)) - 1
+    assert np.allclose(motion.q[halfway], (np.array(qs[0]) + qs[1]) / 2, atol=0.01)  # smoothstep: half at half time
+    speeds = np.abs(np.diff(motion.q, axis=0)).max(axis=1)
+    assert speeds.max() < 1.6 * (0.5 / MOVE_S) * 0.02  # 1.5x the mean rate at most, no jumps
+    scene = Scene(motion)
+    assert scene.scales == {"velocity": 0.1, "force": 0.2, "dynamic": 0.3}
+    assert scene.path.get_label() == "tip path"
+    only = load_motion(folder, ellipsoids=("force",))
+    assert only.ellipsoids == ("force",)
+    summary["manipulability"]["points"] = []
+    (folder / "summary.json").write_text(json.dumps(summary))
+    with pytest.raises(WorkbenchError, match="nothing to animate"):
+        load_motion(folder)
+
+
+def test_the_camera_looks_sixty_degrees_off_the_paths_direction():
+    line = np.column_stack([np.linspace(0, 1, 5), np.zeros(5), np.zeros(5)])
+    assert _azimuth(line) == pytest.approx(-60.0)
+    diagonal = np.column_stack([np.linspace(0, 1, 5), np.linspace(0, 1, 5), np.zeros(5)])
+    assert _azimuth(diagonal) == pytest.approx(-15.0)
+    assert _azimuth(np.zeros((5, 3))) == -60.0  # no motion: matplotlib's default
+    corners = _plane_patch(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([[0.3, 1.0, 2.0]]), 0.5)
+    assert np.allclose(corners[:, 0], 0.0) and np.allclose(corners.mean(axis=0), [0.0, 1.0, 2.0])
+    assert np.allclose(np.linalg.norm(corners[0] - corners[2]), np.sqrt(2.0))
+
+
+def test_a_gif_has_one_frame_per_step_and_replaces_nothing_but_itself(tmp_path, capsys):
+    result(tmp_path / "r", contact=True)
+    motion = load_motion(tmp_path / "r")
+    times = frame_times(motion, fps=4, speed=2)
+    assert times.tolist() == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
+    said = []
+    out = write(tmp_path / "r", fps=4, speed=2, progress=said.append)
+    assert out == tmp_path / "r" / "animation.gif"
+    assert Image.open(out).n_frames == 5 and Image.open(out).size == (1040, 480)
+    assert said == [f"frame {i + 1}/5: t = {t:.2f} s" for i, t in enumerate(times)]
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["animation.gif", "sim.csv", "summary.json"]
+    assert main(["animate", str(tmp_path / "r"), "--ellipsoids", " velocity, ", "--fps", "2", "--speed", "4"]) == 0
+    assert Image.open(out).n_frames == 2
+    assert main(["animate", str(tmp_path / "r"), "--speed", "-1"]) == 2
+    assert "expected fps and speed > 0, got fps 20, speed -1" in capsys.readouterr().err
