@@ -172,14 +172,10 @@ def _segments3d(wire):
     return [np.asarray(seg, dtype=float).reshape(-1, 3) for seg in wire._segments3d]
 
 
-def test_an_mp4_without_imageio_ffmpeg_is_one_line(shipped, tmp_path, capsys):
-    pytest.importorskip("PIL")
-    try:
-        import imageio_ffmpeg  # noqa: F401
+def test_an_mp4_without_imageio_ffmpeg_is_one_line(shipped, tmp_path, capsys, monkeypatch):
+    import sys
 
-        pytest.skip("imageio-ffmpeg is installed here: the MP4 is written")
-    except ImportError:
-        pass
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # as if it were not installed: import fails
     out, _ = shipped("ct-joint")
     assert main(["animate", str(out), "--out", str(tmp_path / "a.mp4")]) == 2
     assert "an MP4 needs imageio-ffmpeg" in capsys.readouterr().err and not list(tmp_path.iterdir())

@@ -255,3 +255,15 @@ def test_a_gif_has_one_frame_per_step_and_replaces_nothing_but_itself(tmp_path, 
     assert Image.open(out).n_frames == 2
     assert main(["animate", str(tmp_path / "r"), "--speed", "-1"]) == 2
     assert "expected fps and speed > 0, got fps 20, speed -1" in capsys.readouterr().err
+
+
+def test_an_mp4_has_one_frame_per_step_of_video(tmp_path):
+    """Read back with imageio-ffmpeg's own reader (ffmpeg counts the frames it decodes)."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
+    result(tmp_path / "r", contact=True)
+    out = write(tmp_path / "r", tmp_path / "r" / "a.mp4", fps=4, speed=1)
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    frames = sum(1 for _ in reader)
+    assert frames == 9 and tuple(meta["size"]) == (1040, 480) and meta["fps"] == pytest.approx(4.0)
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["a.mp4", "sim.csv", "summary.json"]
