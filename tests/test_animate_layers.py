@@ -267,3 +267,118 @@ def test_an_mp4_has_one_frame_per_step_of_video(tmp_path):
     frames = sum(1 for _ in reader)
     assert frames == 9 and tuple(meta["size"]) == (1040, 480) and meta["fps"] == pytest.approx(4.0)
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["a.mp4", "sim.csv", "summary.json"]
+
+
+def test_three_panels_stack_beside_the_robot_top_to_bottom(tmp_path):
+    """A contact, a field and ellipsoids: three time plots, right of the 3-D axes, inside
+    the figure, not overlapping, in that order; only the bottom one names the time axis."""
+    result(tmp_path / "r", contact=True, field=True)
+    scene = Scene(load_motion(tmp_path / "r", ellipsoids=("velocity",)))
+    assert [label for label, _ in scene.series] == ["normal force [N]", "U [J]", "w (position task)"]
+    panels = [cursor.axes for cursor, _, _ in scene.cursors]
+    boxes = [ax.get_position() for ax in panels]
+    robot = scene.ax.get_position()
+    for box in boxes:
+        assert box.x0 >= robot.x1 - 1e-9 and 0 <= box.x0 < box.x1 <= 1 and 0 <= box.y0 < box.y1 <= 1
+    assert all(upper.y0 > lower.y1 for upper, lower in zip(boxes, boxes[1:], strict=False))  # in order, apart
+    assert [ax.get_xlabel() for ax in panels] == ["", "", "t [s]"]
+    assert [ax.get_ylabel() for ax in panels] == ["normal force [N]", "U [J]", "w (position task)"]
+    for cursor, dot, _ in scene.cursors:
+        assert np.ravel(cursor.get_xdata()).tolist() == [0.0, 0.0] and len(dot.get_xdata()) == 0  # before a frame
+
+
+def test_frames_start_at_the_first_time_and_a_tilted_plane_is_a_true_square(tmp_path):
+    folder = tmp_path / "r"
+    folder.mkdir()
+    t = 3.0 + np.linspace(0.0, 1.0, 11)
+    write_csv(folder / "plan_joints.csv", {"t": t, "q1": t, "q2": 1 + 0 * t, "q3": 0.5 + 0 * t, "q4": 0 * t})
+    (folder / "summary.json").write_text(json.dumps({"robot": {"model": "scara"}}))
+    times = frame_times(load_motion(folder), fps=10, speed=1)
+    assert times[0] == 3.0 and times[-1] == pytest.approx(4.0) and len(times) == 11
+    normal = np.array([0.6, 0.0, 0.8])
+    corners = _plane_patch(np.array([0.0, 0.0, 1.0]), normal, np.array([[1.0, 1.0, 1.0]]), 0.25)
+    assert np.allclose((corners - [0.0, 0.0, 1.0]) @ normal, 0.0)
+    sides = np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1)
+    assert np.allclose(sides, 0.5) and np.isclose(np.linalg.norm(corners[0] - corners[2]), 0.5 * np.sqrt(2))
+    centre = np.array([1.0, 1.0, 1.0]) - ((np.array([1.0, 1.0, 1.0]) - [0, 0, 1]) @ normal) * normal
+    assert np.allclose(corners.mean(axis=0), centre)
+
+
+def test_the_field_covers_the_path_and_the_hills_and_marks_each_hill(tmp_path, scara):
+    data = result(tmp_path / "r", field=True)
+    scene = Scene(load_motion(tmp_path / "r"))
+    tip = scara.fk(data["q"])[:, :3, 3]
+    centres = np.array([term["center"] for term in TERMS])
+    lo = np.minimum(tip[:, :2].min(axis=0), centres.min(axis=0))
+    hi = np.maximum(tip[:, :2].max(axis=0), centres.max(axis=0))
+    pad = 0.15 * max(float((hi - lo).max()), 0.1)
+    assert scene.X.shape == (60, 60) and scene.Y.shape == (60, 60)
+    assert [scene.X.min(), scene.X.max(), scene.Y.min(), scene.Y.max()] == pytest.approx(
+        [lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad]
+    )
+    assert scene.field_z == pytest.approx(tip[:, 2].mean())
+    hills = [line for line in scene.ax.lines if line.get_marker() == "x"]
+    assert len(hills) == 1 and np.allclose(np.ravel(hills[0].get_data_3d()), [0.6, -0.1, scene.field_z])
+
+
+def test_a_field_over_x_y_z_is_drawn_at_the_tips_first_height(tmp_path, scara):
+    data = result(tmp_path / "r", field=True)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    field = summary["potentials"]["field"]
+    field["coordinates"] = ["x", "y", "z"]
+    field["terms"] = [
+        {"center": [0.5, 0.2, 0.4], "amplitude": -2.0, "width": 0.3},
+        {"center": [0.6, -0.1, 0.5], "amplitude": 1.0, "width": 0.1},
+    ]
+    (tmp_path / "r" / "summary.json").write_text(json.dumps(summary))
+    sim = (tmp_path / "r" / "sim.csv").read_text().replace("goal_y", "goal_y,goal_z", 1).splitlines()
+    sim = [sim[0]] + [row + ",0.4" for row in sim[1:]]
+    (tmp_path / "r" / "sim.csv").write_text("\n".join(sim) + "\n")
+    scene = Scene(load_motion(tmp_path / "r"))
+    z0 = scara.fk(data["q"][0])[2, 3]
+    assert np.allclose(scene.grid[:, 2], z0)  # the field's z at the tip's first height
+    field["coordinates"] = ["z", "phi"]
+    field["terms"] = [{"center": [0.4, 0.0], "amplitude": -1.0, "width": 0.3}]
+    (tmp_path / "r" / "summary.json").write_text(json.dumps(summary))
+    scene = Scene(load_motion(tmp_path / "r"))
+    assert not hasattr(scene, "grid") and scene.series[0][0] == "U [J]"  # no x, y: the time plot only
+    scene.draw(1.0)
+
+
+def test_the_drawn_ellipsoid_reaches_scale_times_its_largest_semi_axis(tmp_path, scara):
+    from workbench.manipulability import manipulability
+
+    data = result(tmp_path / "r")
+    scene = Scene(load_motion(tmp_path / "r", ellipsoids=("velocity", "force")))
+    scene.draw(1.0)
+    k = scene.index(1.0)
+    m = manipulability(scara, data["q"][k], "position")
+    tip = scara.fk(data["q"][k])[:3, 3]
+    for wire, kind in zip(scene.wires, ("velocity", "force"), strict=True):
+        reach = max(np.linalg.norm(np.asarray(s).reshape(-1, 3) - tip, axis=1).max() for s in wire._segments3d)
+        expected = min(scene.scales[kind] * getattr(m, kind).semi_axes.max(), 0.3 * scene.size)
+        assert expected * np.cos(np.pi / 14) * np.cos(np.pi / 15) <= reach <= expected * (1 + 1e-9)
+        assert wire.get_color()[0][:3] == pytest.approx(
+            __import__("matplotlib").colors.to_rgb({"velocity": "tab:cyan", "force": "tab:orange"}[kind])
+        )
+
+
+def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_a_suffix(tmp_path):
+    pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
+    result(tmp_path / "r")
+    said = []
+    out = write(tmp_path / "r", progress=said.append)
+    assert out == tmp_path / "r" / "animation.gif" and len(said) == 41  # 2 s at 20 fps
+    gif = Image.open(out)  # Pillow merges repeated frames (the data is at 10 Hz) and adds up their time
+    total = 0
+    for i in range(gif.n_frames):
+        gif.seek(i)
+        total += gif.info["duration"]
+    assert total == 41 * 50
+    mp4 = write(tmp_path / "r", tmp_path / "new" / "A.MP4", fps=5)
+    assert mp4.is_file() and mp4.read_bytes()[4:8] == b"ftyp"  # an MP4, in a folder made for it
+    for fps, speed in ((0, 1), (1, 0)):
+        with pytest.raises(WorkbenchError, match=f"got fps {fps:g}, speed {speed:g}"):
+            write(tmp_path / "r", fps=fps, speed=speed)
+    with pytest.raises(WorkbenchError, match=r"x\.avi: expected a \.gif or \.mp4 file name"):
+        write(tmp_path / "r", tmp_path / "x.avi")
