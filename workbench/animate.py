@@ -9,7 +9,6 @@ each joint is coloured green to red by |tau| / tau_max, as in the report's video
 
 from __future__ import annotations
 
-import json
 import os
 import tempfile
 from collections.abc import Callable
@@ -65,14 +64,12 @@ class Motion:
 
 
 def _summary(folder: Path) -> dict:
-    summary_path = folder / "summary.json"
-    if not summary_path.is_file():
-        raise WorkbenchError(f"{folder}: not a result folder (no summary.json)")
-    try:
-        summary = json.loads(summary_path.read_text())
-        summary["robot"]["model"]
-    except (ValueError, KeyError, TypeError):
-        raise WorkbenchError(f"{summary_path}: no robot model recorded (a result of an older workbench?)") from None
+    from .results import read_summary
+
+    summary = read_summary(folder)
+    robot = summary.get("robot")
+    if not isinstance(robot, dict) or not isinstance(robot.get("model"), str):
+        raise WorkbenchError(f"{folder / 'summary.json'}: no robot model recorded (a result of an older workbench?)")
     return summary
 
 

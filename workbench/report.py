@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import WorkbenchError
-from .results import current_umask
+from .results import current_umask, read_summary
 
 # the unit of a summary key by its suffix, longest first
 UNITS = (
@@ -196,14 +196,10 @@ def _list_of_dicts(v) -> bool:
 
 def render(folder: Path) -> str:
     """The page of a result folder (the text of index.html)."""
-    summary_path = folder / "summary.json"
-    if not summary_path.is_file():
-        raise WorkbenchError(f"{folder}: not a result folder (no summary.json)")
-    try:
-        summary = json.loads(summary_path.read_text())
-        problem = summary["problem"]
-    except (ValueError, KeyError, TypeError):
-        raise WorkbenchError(f"{summary_path}: not a workbench summary (no problem recorded)") from None
+    summary = read_summary(folder)
+    problem = summary.get("problem")
+    if not isinstance(problem, dict):
+        raise WorkbenchError(f"{folder / 'summary.json'}: not a workbench summary (no problem recorded)")
     files = [f for f in summary.get("files", []) if isinstance(f, str)]
     files += [m for m in MOVING if (folder / m).is_file() and m not in files]
     present = [f for f in files if (folder / f).is_file() and f != "index.html"]

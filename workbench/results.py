@@ -212,6 +212,21 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
         raise RuntimeError("drawing a plot in the forked process failed (see above)")
 
 
+def read_summary(folder: Path) -> dict:
+    """summary.json of a result folder (what animate and report read back); one clear error
+    when the folder is not a result or the file is not a summary."""
+    path = Path(folder) / "summary.json"
+    if not path.is_file():
+        raise WorkbenchError(f"{folder}: not a result folder (no summary.json)")
+    try:
+        summary = json.loads(path.read_text())
+    except (ValueError, OSError) as exc:
+        raise WorkbenchError(f"{path}: not a workbench summary ({exc})") from None
+    if not isinstance(summary, dict):
+        raise WorkbenchError(f"{path}: not a workbench summary (not a JSON object)")
+    return summary
+
+
 def current_umask() -> int:
     """The process umask (read by setting and restoring it): folders made with mkdtemp follow it."""
     mask = os.umask(0)
