@@ -13,6 +13,15 @@ from workbench.cli import main
 from workbench.robots.scara import URDF_PATH
 
 
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """Each test's scenes are let go (pyplot keeps every figure until it is closed)."""
+    yield
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
 def test_a_control_result_becomes_a_gif_with_one_frame_per_step_of_video(shipped, tmp_path, capsys):
     out, summary = shipped("ct-joint")
     gif = tmp_path / "ct.gif"

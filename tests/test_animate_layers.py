@@ -59,6 +59,15 @@ def scara():
     return robots.load("scara")
 
 
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """Each test's scenes are let go (pyplot keeps every figure until it is closed)."""
+    yield
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
 def test_torque_colours_are_the_ratio_to_tau_max_clipped_at_one(tmp_path, scara):
     data = result(tmp_path / "r")
     motion = load_motion(tmp_path / "r")

@@ -431,6 +431,12 @@ class Scene:
         load = "" if m.load is None else f", joints green to red by |tau|/tau_max (max {m.load[k].max():.2f})"
         self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}")
 
+    def close(self) -> None:
+        """Let the figure go (pyplot keeps every figure until it is closed)."""
+        import matplotlib.pyplot as plt
+
+        plt.close(self.fig)
+
     def pixel(self, point: np.ndarray) -> tuple[float, float]:
         """Where a 3-D point lands in the rendered frame (pixels from the top left)."""
         from mpl_toolkits.mplot3d import proj3d
@@ -485,6 +491,7 @@ def write(
                 progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
         os.replace(tmp, out)
     finally:
+        scene.close()
         if os.path.exists(tmp):
             os.unlink(tmp)
     return out
