@@ -375,9 +375,16 @@ def test_the_drawn_ellipsoid_reaches_scale_times_its_largest_semi_axis(tmp_path,
 def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_a_suffix(tmp_path):
     pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
     result(tmp_path / "r")
+    import os
+
     said = []
-    out = write(tmp_path / "r", progress=said.append)
+    old = os.umask(0o022)
+    try:
+        out = write(tmp_path / "r", progress=said.append)
+    finally:
+        os.umask(old)
     assert out == tmp_path / "r" / "animation.gif" and len(said) == 41  # 2 s at 20 fps
+    assert out.stat().st_mode & 0o777 == 0o644  # the user's usual, not mkstemp's 0600
     gif = Image.open(out)  # Pillow merges repeated frames (the data is at 10 Hz) and adds up their time
     total = 0
     for i in range(gif.n_frames):

@@ -19,6 +19,7 @@ import numpy as np
 
 from .csvdata import read_columns
 from .errors import WorkbenchError
+from .results import current_umask
 
 SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has is animated
 ELLIPSOIDS = ("velocity", "force", "dynamic")
@@ -489,6 +490,7 @@ def write(
                 scene.draw(t)
                 writer.grab_frame()
                 progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; a picture is the user's usual
         os.replace(tmp, out)
     finally:
         scene.close()
