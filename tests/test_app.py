@@ -254,3 +254,76 @@ def test_a_slider_moved_in_a_real_browser_changes_the_force_the_app_computes(tmp
     finally:
         browser.quit()
         app.stop()
+
+
+def test_the_live_loop_is_the_control_stages_simulation_of_a_held_target(sim):
+    """Three frames of the app against workbench.control.sim.simulate on the same plant,
+    law and held target, from the same start: the same joints, time and contact force; the
+    joint colours are |tau| / tau_max with tau = g - J_p^T f at rest."""
+    from workbench.control.sim import Reference, simulate
+    from workbench.trajectory import JointTrajectory, TaskTrajectory
+
+    sim.reset()
+    assert np.allclose(sim.target, [0.59, 0.31, 0.48]) and sim.phi == pytest.approx(0.3)  # the plan's last point
+    assert sim.steps * sim.dt == pytest.approx(1.0 / 30, abs=1e-3)  # a frame: a 30th of a second
+    for _ in range(3):
+        sim.advance()
+    snap = sim.snapshot()
+    steps = 3 * sim.steps
+    assert snap["t"] == pytest.approx(steps * sim.dt)
+    t = np.arange(steps + 1) * sim.dt
+    N = t.size
+    c, s = np.cos(sim.phi), np.sin(sim.phi)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    zeros = np.zeros((N, 3))
+    task = TaskTrajectory(
+        t,
+        np.tile(sim.target, (N, 1)),
+        zeros,
+        zeros,
+        np.tile(R, (N, 1, 1)),
+        zeros,
+        zeros,
+        np.full(N, sim.phi),
+        np.zeros(N),
+        np.zeros(N),
+    )
+    joints = JointTrajectory(t, np.tile(sim.q0, (N, 1)), np.zeros((N, 4)), np.zeros((N, 4)))
+    log = simulate(sim.plant, sim.controller, Reference(joints, task), sim.q0)
+    assert np.allclose(snap["q"], log.q[-1], atol=1e-12)
+    assert np.allclose(snap["f"], log.f[-2], atol=1e-9)  # the force of the frame's last period
+    assert snap["gains"] == sim.gains
+    rest = settle(sim, 6.0)  # past the plot's 5 s window
+    J = sim.robot.jacobian(rest["q"])[:3]
+    tau = sim.robot.gravity(rest["q"]) - J.T @ rest["f"]
+    assert np.allclose(rest["load"], np.minimum(np.abs(tau) / sim.robot.limits.tau_max, 1.0), atol=1e-6)
+    assert np.allclose(rest["target"], sim.target) and rest["message"] == ""
+    with sim.lock:
+        history = list(sim.history)
+    assert history[-1][0] == pytest.approx(rest["t"]) and rest["t"] - 5.0 <= history[0][0] <= rest["t"] - 5.0 + 0.04
+    assert history[-1][1] == pytest.approx(rest["normal_force"]) and history[-1][2] == pytest.approx(40.0)
+
+
+def test_the_port_range_and_the_last_try_are_said_exactly():
+    import workbench.app as app
+
+    assert free_port("127.0.0.1", 65535 - app.PORT_TRIES, lambda line: None) >= 65535 - app.PORT_TRIES
+    with pytest.raises(WorkbenchError, match=f"expected a port from 1 to {65535 - app.PORT_TRIES}, got 65516"):
+        free_port("127.0.0.1", 65536 - app.PORT_TRIES, lambda line: None)
+    with socket.socket() as a, socket.socket() as b:
+        a.bind(("127.0.0.1", 0))
+        a.listen()
+        port = a.getsockname()[1]
+        try:
+            b.bind(("127.0.0.1", port + 1))
+            b.listen()
+        except OSError:
+            pytest.skip(f"port {port + 1} is taken by something else")
+        old, app.PORT_TRIES = app.PORT_TRIES, 2
+        said = []
+        try:
+            with pytest.raises(WorkbenchError, match=f"ports {port} to {port + 1} on 127.0.0.1 are all in use"):
+                free_port("127.0.0.1", port, said.append)
+        finally:
+            app.PORT_TRIES = old
+        assert said == [f"port {port} on 127.0.0.1 is in use; trying {port + 1}"]
