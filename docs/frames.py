@@ -47,9 +47,12 @@ def main() -> None:
             browser.save_screenshot(str(HERE / "report.png"))
             print(f"wrote {HERE / 'report.png'}")
             app = App(ImpedanceSim(PROBLEM))
-            browser.set_window_size(1280, 720)
+            browser.set_window_size(1280, 960)
             browser.get(app.start(port=8185, say=print))
-            time.sleep(6)
+            time.sleep(5)
+            app.sim.set_gain("K_P", 5000.0)  # the plot shows the step to the new resting force
+            app.sliders["K_P"].value = 5000.0
+            time.sleep(1.0)
             browser.save_screenshot(str(HERE / "app.png"))
             app.stop()
             print(f"wrote {HERE / 'app.png'}")

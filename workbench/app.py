@@ -344,7 +344,7 @@ class App:
         )
         self.tip = scene.add_icosphere("/robot/tip", radius=0.015, color=(220, 40, 40), position=snap["tip"])
         self.arrow = scene.add_line_segments(
-            "/force", np.array([[snap["tip"], snap["tip"]]]), (150, 60, 200), thickness=0.012
+            "/force", np.array([[snap["tip"], snap["tip"]]]), (200, 0, 200), thickness=0.02
         )
         self.target = scene.add_transform_controls(
             "/target", scale=0.25, disable_rotations=True, position=tuple(sim.target)
