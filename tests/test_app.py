@@ -36,8 +36,9 @@ def settle(sim: ImpedanceSim, seconds: float) -> dict:
     return sim.snapshot()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def sim():
+    """A simulation of its own per test (each test changes gains and targets)."""
     return ImpedanceSim(PROBLEM)
 
 
@@ -53,9 +54,6 @@ def test_the_resting_force_is_the_springs_in_series_for_the_gains_set(sim):
     sim.set_target([0.59, 0.31, 0.55])  # above the plane: no contact at rest
     assert np.allclose(settle(sim, 2.0)["f"], 0.0, atol=1e-9)
     assert np.allclose(sim.snapshot()["tip"], [0.59, 0.31, 0.55], atol=1e-6)
-    sim.set_gain("K_e", 1e4)
-    sim.set_gain("K_P", 2500.0)
-    sim.set_target([0.59, 0.31, 0.48])
 
 
 def test_gains_the_control_period_cannot_hold_start_the_run_again_and_say_why():
