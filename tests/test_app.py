@@ -325,3 +325,25 @@ def test_the_port_range_and_the_last_try_are_said_exactly():
         finally:
             app.PORT_TRIES = old
         assert said == [f"port {port} on 127.0.0.1 is in use; trying {port + 1}"]
+
+
+def test_a_problem_error_names_the_file_and_a_law_without_a_plane_is_refused(tmp_path, capsys):
+    text = PROBLEM.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("K_P = 2500.0", "K_P = -1.0"))
+    assert main(["app", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"workbench: error: {bad}: control.K_P: expected")
+    free = tmp_path / "free.toml"
+    free.write_text(text[: text.index("[[control.planes]]")])
+    assert main(["app", str(free)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs a [[control.planes]] for the tip to press on" in err[0]
+
+
+def test_a_new_simulation_says_nothing_and_port_1_is_a_port(sim):
+    assert sim.snapshot()["message"] == "" and sim.snapshot()["t"] == 0.0
+    try:
+        free_port("127.0.0.1", 1, lambda line: None)
+    except WorkbenchError as exc:  # not root: the low ports are refused, and said to be in use
+        assert "expected a port" not in str(exc)
