@@ -76,9 +76,20 @@ def test_torque_colours_are_the_ratio_to_tau_max_clipped_at_one(tmp_path, scara)
     assert np.allclose(motion.load, expected) and motion.load[:, 2].min() == 1.0
     scene = Scene(motion)
     assert scene.fig.get_size_inches().tolist() == [6.4, 4.8] and not scene.series  # no panel beside
+    box = scene.ax.get_position(original=True)  # the box given, before the equal aspect shrinks it
+    assert 0 <= box.x0 < box.x1 <= 1 and 0 <= box.y0 < box.y1 <= 1 and box.width > 0.9  # the whole figure
+    tip = scara.fk(data["q"])[:, :3, 3]
+    points = np.concatenate([scara.skeleton(data["q"]).reshape(-1, 3), tip])
+    assert scene.size == pytest.approx(float(np.ptp(points, axis=0).max()))
+    assert scene.ax.elev == 30 and scene.ax.azim == pytest.approx(_azimuth(tip))
+    for lim, axis in zip((scene.ax.get_xlim(), scene.ax.get_ylim(), scene.ax.get_zlim()), range(3), strict=True):
+        assert lim[0] <= points[:, axis].min() and points[:, axis].max() <= lim[1]  # the whole motion in view
+    assert scene.index(99.0) == N - 1 and scene.index(-1.0) == 0
     scene.draw(1.0)
     k = scene.index(1.0)
     assert k == 10 and motion.t[k] == pytest.approx(1.0)
+    assert np.allclose(np.array(scene.links.get_data_3d()).T, scara.skeleton(data["q"][k]))
+    assert len(scene.joints._offsets3d[0]) == 4  # one marker per joint
     assert np.allclose(scene.joints.get_facecolor(), scene.cmap(expected[k][: len(scene.joints.get_facecolor())]))
     assert "max 1.00" in scene.title.get_text() and "t = 1.00 s" in scene.title.get_text()
     assert np.allclose(np.ravel(scene.tip.get_data_3d()), scara.fk(data["q"][k])[:3, 3])
@@ -109,6 +120,8 @@ def test_the_plane_and_the_contact_force_are_drawn_from_the_result(tmp_path, sca
     assert scene.fig.get_size_inches().tolist() == [10.4, 4.8]
     corners = scene.planes[0]
     assert np.allclose(corners[:, 2], 0.45)  # in the plane
+    for lim, axis in zip((scene.ax.get_xlim(), scene.ax.get_ylim()), range(2), strict=True):
+        assert lim[0] <= corners[:, axis].min() and corners[:, axis].max() <= lim[1]  # the plane in view too
     tip = scara.fk(data["q"])[:, :3, 3]
     assert np.allclose(corners[:, :2].mean(axis=0), tip[:, :2].mean(axis=0))  # under the path
     side = np.linalg.norm(corners[1] - corners[0])
@@ -398,3 +411,18 @@ def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_
             write(tmp_path / "r", fps=fps, speed=speed)
     with pytest.raises(WorkbenchError, match=r"x\.avi: expected a \.gif or \.mp4 file name"):
         write(tmp_path / "r", tmp_path / "x.avi")
+
+
+def test_a_field_over_phi_takes_the_first_poses_yaw(tmp_path, scara):
+    data = result(tmp_path / "r", field=True)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    field = summary["potentials"]["field"]
+    field["coordinates"] = ["x", "y", "phi"]
+    field["terms"] = [{"center": [0.5, 0.2, 0.0], "amplitude": -2.0, "width": 0.3}]
+    (tmp_path / "r" / "summary.json").write_text(json.dumps(summary))
+    sim = (tmp_path / "r" / "sim.csv").read_text().replace("goal_y", "goal_y,goal_phi", 1).splitlines()
+    (tmp_path / "r" / "sim.csv").write_text("\n".join([sim[0]] + [row + ",0" for row in sim[1:]]) + "\n")
+    scene = Scene(load_motion(tmp_path / "r"))
+    T = scara.fk(data["q"][0])
+    assert np.allclose(scene.grid[:, 2], np.arctan2(T[1, 0], T[0, 0]))  # the yaw of the first pose
+    assert np.allclose(scene.grid[:, 2], data["q"][0, 0] + data["q"][0, 1] + data["q"][0, 3])  # theta1+2+4
