@@ -35,7 +35,7 @@ def result(folder: Path, contact: bool = False, field: bool = False, goal_moves:
     """A SCARA result: 2 s of joint motion at 10 Hz, its torques, and what the flags add."""
     folder.mkdir()
     t = np.linspace(0.0, 2.0, N)
-    q = np.column_stack([0.2 + 0.3 * t, 1.0 - 0.2 * t, 0.5 + 0.02 * t, 0.1 * t])
+    q = np.column_stack([-0.6 + 0.6 * t, 1.0 - 0.2 * t, 0.5 + 0.02 * t, 0.1 * t])  # y < 0 at first
     columns = {"t": t} | {f"q{i + 1}": q[:, i] for i in range(4)}
     tau = np.column_stack([60.0 * t, -30.0 * np.ones(N), 300.0 * np.ones(N), np.zeros(N)])  # tau3 over its limit
     columns |= {f"tau{i + 1}": tau[:, i] for i in range(4)}
