@@ -122,6 +122,9 @@ def test_the_plane_and_the_contact_force_are_drawn_from_the_result(tmp_path, sca
     assert np.allclose(corners[:, 2], 0.45)  # in the plane
     for lim, axis in zip((scene.ax.get_xlim(), scene.ax.get_ylim()), range(2), strict=True):
         assert lim[0] <= corners[:, axis].min() and corners[:, axis].max() <= lim[1]  # the plane in view too
+    arm = np.concatenate([scara.skeleton(data["q"]).reshape(-1, 3), scara.fk(data["q"])[:, :3, 3]])
+    for lim, axis in zip((scene.ax.get_xlim(), scene.ax.get_ylim(), scene.ax.get_zlim()), range(3), strict=True):
+        assert lim[0] <= arm[:, axis].min() and arm[:, axis].max() <= lim[1]  # and the arm
     tip = scara.fk(data["q"])[:, :3, 3]
     assert np.allclose(corners[:, :2].mean(axis=0), tip[:, :2].mean(axis=0))  # under the path
     side = np.linalg.norm(corners[1] - corners[0])
