@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from workbench import robots
-from workbench.animate import DWELL_S, MOVE_S, Scene, _azimuth, _plane_patch, frame_times, load_motion, write
+from workbench.animate import DWELL_S, MOVE_S, Scene, _azimuth, frame_times, load_motion, plane_square, write
 from workbench.cli import main
 from workbench.errors import WorkbenchError
 
@@ -260,7 +260,7 @@ def test_the_camera_looks_sixty_degrees_off_the_paths_direction():
     diagonal = np.column_stack([np.linspace(0, 1, 5), np.linspace(0, 1, 5), np.zeros(5)])
     assert _azimuth(diagonal) == pytest.approx(-15.0)
     assert _azimuth(np.zeros((5, 3))) == -60.0  # no motion: matplotlib's default
-    corners = _plane_patch(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([[0.3, 1.0, 2.0]]), 0.5)
+    corners = plane_square(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([[0.3, 1.0, 2.0]]), 0.5)
     assert np.allclose(corners[:, 0], 0.0) and np.allclose(corners.mean(axis=0), [0.0, 1.0, 2.0])
     assert np.allclose(np.linalg.norm(corners[0] - corners[2]), np.sqrt(2.0))
 
@@ -321,7 +321,7 @@ def test_frames_start_at_the_first_time_and_a_tilted_plane_is_a_true_square(tmp_
     times = frame_times(load_motion(folder), fps=10, speed=1)
     assert times[0] == 3.0 and times[-1] == pytest.approx(4.0) and len(times) == 11
     normal = np.array([0.6, 0.0, 0.8])
-    corners = _plane_patch(np.array([0.0, 0.0, 1.0]), normal, np.array([[1.0, 1.0, 1.0]]), 0.25)
+    corners = plane_square(np.array([0.0, 0.0, 1.0]), normal, np.array([[1.0, 1.0, 1.0]]), 0.25)
     assert np.allclose((corners - [0.0, 0.0, 1.0]) @ normal, 0.0)
     sides = np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1)
     assert np.allclose(sides, 0.5) and np.isclose(np.linalg.norm(corners[0] - corners[2]), 0.5 * np.sqrt(2))

@@ -192,7 +192,7 @@ def frame_times(motion: Motion, fps: float, speed: float) -> np.ndarray:
     return t0 + np.arange(count) * speed / fps
 
 
-def _plane_patch(point: np.ndarray, normal: np.ndarray, around: np.ndarray, half: float) -> np.ndarray:
+def plane_square(point: np.ndarray, normal: np.ndarray, around: np.ndarray, half: float) -> np.ndarray:
     """The corners (4, 3) of a square of the plane centred under ``around``'s mean."""
     u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
@@ -241,7 +241,7 @@ class Scene:
         self.planes = []
         if motion.contact is not None:
             reach = float(np.ptp(np.concatenate(extent), axis=0).max())
-            self.planes = [_plane_patch(p, n, self.trail, 0.35 * reach) for p, n in motion.contact.planes]
+            self.planes = [plane_square(p, n, self.trail, 0.35 * reach) for p, n in motion.contact.planes]
             extent += self.planes
         points = np.concatenate(extent)
         self.size = float((points.max(axis=0) - points.min(axis=0)).max())

@@ -319,13 +319,10 @@ class App:
             aspect=1.6,
         )
         snap = sim.snapshot()
-        plane = sim.plane
-        u = np.cross(plane.normal, [1.0, 0.0, 0.0] if abs(plane.normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        v = np.cross(plane.normal, u)
-        c = sim.target - ((sim.target - plane.point) @ plane.normal) * plane.normal
-        half = 0.3
-        corners = np.array([c + half * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        from .animate import plane_square
+
+        corners = plane_square(sim.plane.point, sim.plane.normal, sim.target[None], 0.3)
+        c = corners.mean(axis=0)  # the target's foot on the plane: the camera looks there
         scene.add_mesh_simple(
             "/plane",
             corners.astype(np.float32),
