@@ -66,13 +66,11 @@ def unit_of(key: str) -> tuple[str, str]:
 
 
 def _number(x) -> str:
-    if isinstance(x, bool) or x is None:
-        return str(x).lower() if isinstance(x, bool) else "null"
-    if isinstance(x, int):
-        return str(x)
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
+    if x is None:
+        return "null"
+    if isinstance(x, bool):
+        return str(x).lower()
+    return f"{x:.4g}" if isinstance(x, float) else str(x)
 
 
 def _value(x) -> str:
@@ -140,7 +138,7 @@ def _runs_table(runs: dict, anchor: str) -> str:
 
 
 def _is_scalar(v) -> bool:
-    return isinstance(v, (int, float, str)) and not isinstance(v, bool) or isinstance(v, bool)
+    return isinstance(v, (int, float, str))  # bool is an int
 
 
 def _comparable(v) -> bool:
