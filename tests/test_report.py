@@ -170,6 +170,7 @@ def synthetic(folder: Path) -> dict:
             "matrix": [[1.0, 0.0], [0.0, 2.0]],
             "ok": True,
             "none": None,
+            "mixed": ["a", 1],
             "segments": [
                 {"index": 1, "length_m": 0.5, "kind": "line"},
                 {"index": 2, "length_m": 0.25, "kind": "circle"},
@@ -205,6 +206,7 @@ def test_the_values_of_a_summary_are_laid_out_with_their_units(tmp_path):
     assert plan["task"][0] == "x, y" and plan["peak"][0] == "[1.235, 2]" and plan["ok"][0] == "true"
     assert plan["long"][0] == "12 values from 0 to 11" and plan["matrix"][0] == "[1, 0; 0, 2]"
     assert plan["none"][0] == "null"
+    assert plan["mixed"][0] == '["a", 1]'
     segments = page.tables[anchor_of("summary-plan.segments")]
     assert segments[0] == ["index", "length [m]", "kind"] and segments[2] == ["2", "0.25", "circle"]
     assert rows_of(page, "plan.limits")["dq_max"] == ["[3, 4]", ""]

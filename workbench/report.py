@@ -84,10 +84,8 @@ def _value(x) -> str:
             return "[" + "; ".join(_value(v)[1:-1] for v in x) + "]"
         if all(isinstance(v, str) for v in x):
             return ", ".join(x)
-        return json.dumps(x)[:200]
-    if isinstance(x, dict):
-        return json.dumps(x)[:200]
-    return _number(x)
+        return json.dumps(x)[:200]  # a mixed list, as JSON
+    return _number(x)  # dicts never get here: they are sections
 
 
 def _numeric(v) -> bool:
