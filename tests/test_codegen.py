@@ -130,3 +130,38 @@ def test_every_shipped_problem_generates_its_step_or_says_why_not(name, tmp_path
     else:
         assert rc == 2 and len(err) == 1
         assert any(why in err[0] for why in ("closed-form", "expected an [ik] or a [control] table")), err[0]
+
+
+@needs_compiler
+def test_codegen_replaces_only_a_folder_it_wrote(tmp_path, capsys, monkeypatch):
+    """--out . / .. / a symbolic link / a user's folder with a layout.json of its own: one
+    line, exit 2, nothing deleted; a folder codegen wrote is replaced."""
+    monkeypatch.chdir(tmp_path)
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "layout.json").write_text('{"mine": true}')
+    (work / "notes.txt").write_text("keep")
+    (tmp_path / "link").symlink_to(work)
+    monkeypatch.chdir(work)
+    problem = str(PROBLEMS / "clik-inverse.toml")
+    for out, expected in {
+        ".": "is the current folder or one of its parents",
+        "..": "is the current folder or one of its parents",
+        str(tmp_path / "link"): "is a symbolic link",
+        str(work): "is the current folder",
+    }.items():
+        assert main(["codegen", problem, "--out", out]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and expected in err[0], (out, err)
+    monkeypatch.chdir(tmp_path)
+    assert main(["codegen", problem, "--out", "work"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a folder workbench codegen wrote" in err[0]
+    assert sorted(p.name for p in work.iterdir()) == ["layout.json", "notes.txt"]
+    assert (work / "notes.txt").read_text() == "keep"
+    assert main(["codegen", problem, "--out", "gen"]) == 0
+    (tmp_path / "gen" / "stale.txt").write_text("from before")
+    assert main(["codegen", problem, "--out", "gen"]) == 0  # its own folder: replaced whole
+    assert not (tmp_path / "gen" / "stale.txt").exists() and (tmp_path / "gen" / "driver").is_file()
+    assert json.loads((tmp_path / "gen" / "layout.json").read_text())["generator"].startswith("workbench codegen")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gen", "link", "work"]  # no lock or temporary left

@@ -38,7 +38,7 @@ from .control.torque import ClosedForm
 from .errors import WorkbenchError
 from .ocp.ik import closed_form_step, log_layout
 from .problem import read_problem_file
-from .results import current_umask
+from .results import check_destination, current_umask, destination_lock, replace_folder
 from .solve import read_specs
 from .tasks import ERRORS, REFERENCE
 
@@ -183,36 +183,56 @@ def _control_step(robot, specs) -> tuple[ca.Function, dict]:
     return step, layout
 
 
+GENERATOR = "workbench codegen"  # layout.json's "generator": the mark of a folder codegen wrote
+
+
+def is_codegen(folder: Path) -> bool:
+    """Whether ``folder`` is one codegen wrote: its layout.json says so (a user's own
+    layout.json is not taken for one)."""
+    try:
+        layout = json.loads((folder / "layout.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(layout, dict) and str(layout.get("generator", "")).startswith(GENERATOR)
+
+
 def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] = ()) -> Path:
     """Write the C source, header, driver, Makefile and layout of the problem's step into
-    ``out`` (a new folder, or one codegen wrote before), all files at once."""
+    ``out`` (a new folder, or one codegen wrote before), all files at once. Like ``solve``'s
+    results: never the current folder, a parent of it, a symbolic link or a folder of anyone
+    else's (no layout.json of codegen's)."""
+    from . import __version__
+
     out = Path(out)
-    if out.exists() and not (out / "layout.json").is_file():
-        raise WorkbenchError(f"{out}: exists and is not a folder codegen wrote (no layout.json)")
+    what = "a folder workbench codegen wrote"
+    check_destination(out, True, is_codegen, what)
     cc = compiler()
     if cc is None:
         raise WorkbenchError("no C compiler found (cc or gcc on the PATH, or $CC): codegen builds what it writes")
     f, layout = step_function(problem_path, include)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
-        name = f.name()
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
-        cg.add(f)
-        cg.generate(str(tmp) + os.sep)
-        (tmp / "driver.c").write_text(DRIVER.replace("@NAME@", name))
-        (tmp / "Makefile").write_text(MAKEFILE.replace("@NAME@", name))
-        (tmp / "layout.json").write_text(json.dumps(layout, indent=2) + "\n")
-        build = subprocess.run(
-            [cc, "-O2", "-o", "driver", "driver.c", f"{name}.c", "-lm"], cwd=tmp, capture_output=True, text=True
-        )
-        if build.returncode != 0:  # the generated code must build where it was generated
-            first = (build.stderr.strip().splitlines() or ["no output"])[0]
-            raise WorkbenchError(f"{out}: the generated step does not build with {cc}: {first}")
-        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    layout = {"generator": f"{GENERATOR} {__version__}", **layout}
+    with destination_lock(out, True, is_codegen, what):
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.resolve().parent))
+        try:
+            name = f.name()
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+            cg.add(f)
+            cg.generate(str(tmp) + os.sep)
+            (tmp / "driver.c").write_text(DRIVER.replace("@NAME@", name))
+            (tmp / "Makefile").write_text(MAKEFILE.replace("@NAME@", name))
+            (tmp / "layout.json").write_text(json.dumps(layout, indent=2) + "\n")
+            build = subprocess.run(
+                [cc, "-O2", "-o", "driver", "driver.c", f"{name}.c", "-lm"], cwd=tmp, capture_output=True, text=True
+            )
+            if build.returncode != 0:  # the generated code must build where it was generated
+                first = (build.stderr.strip().splitlines() or ["no output"])[0]
+                raise WorkbenchError(f"{out}: the generated step does not build with {cc}: {first}")
+            os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700
+            replace_folder(tmp, out)
+        except OSError as exc:  # a full disk, a read-only folder: what was there stays
+            raise WorkbenchError(
+                f"{out}: could not write the code ({exc.strerror or exc}); nothing was replaced"
+            ) from None
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return out
