@@ -10,6 +10,11 @@ The cache folder is ``$WORKBENCH_CACHE``, else ``$XDG_CACHE_HOME/workbench``, el
 ``~/.cache/workbench``. A library is compiled into a temporary file and renamed into
 place, so concurrent runs never load a half-written one. Without a C compiler the
 Function is returned as it is (interpreted), with one line saying so.
+
+Loading a library runs its code, so only a library that this user owns, in a folder this
+user owns, that no one else can write, is loaded: where the cache folder cannot be written
+the fallback is ``$TMPDIR/workbench-cache-<uid>``, made with mode 0700, and one that
+someone else made or can write is not used (a private folder of this run's is).
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ def cached(name: str, key: str) -> ca.Function | None:
     if compiler() is None:
         return None
     library = _writable(cache_folder()) / f"{name}-{key}.so"
-    if library.exists():
+    if _trusted(library):
         try:
             return ca.external(name, str(library))
         except RuntimeError:
@@ -80,7 +85,7 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
         key = key or hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
         folder = _writable(cache_folder())
         library = folder / f"{name}-{key}.so"
-        if library.exists():
+        if _trusted(library):
             try:
                 return ca.external(name, str(library))
             except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
@@ -94,23 +99,52 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
         os.close(fd)
         shutil.copyfile(partial, staged)
         os.replace(staged, library)  # atomic: a concurrent run loads the old file or this one, whole
+    if not _trusted(library):  # replaced meanwhile by someone else: not loaded
+        raise WorkbenchError(f"{library}: changed by another user while it was written; not loaded")
     return ca.external(name, str(library))
 
 
+def _private(path: Path) -> bool:
+    """Owned by this user, not a symbolic link, and writable by no one else."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return False
+    return not os.path.islink(path) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
+def _trusted(library: Path) -> bool:
+    """Whether ``library`` may be loaded: a regular file of this user's that no one else can
+    write, in a folder of this user's that no one else can write (else another user could
+    place or swap a library whose constructor runs as this one)."""
+    return library.is_file() and _private(library) and _private(library.parent)
+
+
+_fallback: list[Path] = []
+
+
 def _writable(folder: Path) -> Path:
-    """The cache folder, or, where it cannot be written, a temporary one (with one line)."""
+    """The cache folder, or, where it cannot be written or is not this user's alone, a
+    private temporary one (with one line)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe = tempfile.NamedTemporaryFile(dir=folder, suffix=".probe")
         probe.close()
-        return folder
+        if _private(folder):
+            return folder
+        why = "is not this user's alone (another user owns it or can write it)"
     except OSError:
+        why = "is not writable"
+    if not _fallback:
         fallback = Path(tempfile.gettempdir()) / f"workbench-cache-{os.getuid()}"
-        fallback.mkdir(mode=0o700, exist_ok=True)
-        if not _warned_cache:
-            print(
-                f"workbench: the cache folder {folder} is not writable: compiled code goes to {fallback}",
-                file=sys.stderr,
-            )
-            _warned_cache.append(True)
-        return fallback
+        try:
+            fallback.mkdir(mode=0o700)
+        except OSError:
+            pass  # there already (ours from an earlier run, or planted), or not makeable: checked next
+        if not _private(fallback):
+            fallback = Path(tempfile.mkdtemp(prefix="workbench-cache-"))  # 0700, this run's own
+        _fallback.append(fallback)
+    if not _warned_cache:
+        print(f"workbench: the cache folder {folder} {why}: compiled code goes to {_fallback[0]}", file=sys.stderr)
+        _warned_cache.append(True)
+    return _fallback[0]
