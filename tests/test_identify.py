@@ -269,3 +269,45 @@ def test_pseudo_inertia_needs_ten_parameters_a_body(scara):
     data = simulate_data(plant, scara, excitation())
     with pytest.raises(WorkbenchError, match="ten standard parameters of each body"):
         identify(scara, data, ("pseudo_inertia",))
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "extra"),
+    [
+        ("identify.data", "csv", ""),
+        ("identify.validation", "plan", "\n[identify.data]\ncsv = 'd.csv'\n"),
+        ("identify.validation", "adaptive", "\n[identify.data]\ncsv = 'd.csv'\n"),
+    ],
+)
+def test_named_files_are_confined_like_from_and_never_quoted(tmp_path, capsys, table, key, extra):
+    """A file outside the problem's folder, the shipped problems and --include is refused
+    (naming the key), and a file inside that is no CSV is refused without its content."""
+    from workbench.cli import main
+
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    (secret / "token.csv").write_text("hunter2-the-password\n1,2\n")
+    folder = tmp_path / "p"
+    folder.mkdir()
+    (folder / "d.csv").write_text("hunter2-the-password,x\nsecret-value,1\n")
+    head = "[identify]\nmethods = ['ols']\n"
+    for name, body in {
+        "outside": f"{head}\n[{table}]\n{key} = '../secret/token.csv'\n",
+        "absolute": f"{head}\n[{table}]\n{key} = '{secret / 'token.csv'}'\n",
+    }.items():
+        path = folder / f"{name}.toml"
+        path.write_text(body + (extra if table != "identify.data" else ""))
+        assert main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"{table}.{key}" in err[0] and "workbench solve --include" in err[0], err
+        assert "hunter2" not in err[0]
+        assert main(["solve", str(path), "--out", str(tmp_path / "out"), "--no-plots", "--include", str(secret)]) == 2
+        err = capsys.readouterr().err
+        assert "--include" not in err and "hunter2" not in err  # allowed now: it fails as no problem or CSV
+    if table == "identify.data":
+        (folder / "inside.toml").write_text(f"{head}\n[identify.data]\ncsv = 'd.csv'\n")
+        assert main(["solve", str(folder / "inside.toml"), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("workbench: error:") and "line 2, column 1 is not a number" in err[-1], err
+        assert "hunter2" not in err[-1] and "secret-value" not in err[-1]
+    assert not (tmp_path / "out").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,20 +17,28 @@ def read_columns(path: str | Path, need: list[str], key: str = "csv") -> dict[st
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"expected an existing CSV file, got {path}", key)
-    try:
+    try:  # no message quotes the file: a file named by mistake may be a secret
         with path.open() as fh:
             header = [c.strip() for c in fh.readline().strip().split(",")]
         values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise WorkbenchError(
-            f"{path}: not a CSV of numbers with a header line ({str(exc).splitlines()[0]})", key
-        ) from None
+    except UnicodeDecodeError:
+        raise WorkbenchError(f"{path}: not a CSV of numbers with a header line (not UTF-8 text)", key) from None
+    except (OSError, ValueError) as exc:
+        where = re.search(r"at row (\d+), column (\d+)", str(exc))
+        count = re.search(r"changed from (\d+) to (\d+) at row (\d+)", str(exc))
+        if where:  # numpy counts data rows from 0 here and columns from 1
+            at = f"line {int(where[1]) + 2}, column {where[2]} is not a number"
+        elif count:  # and data rows from 1 here
+            at = f"line {int(count[3]) + 1} has {count[2]} values, the lines before {count[1]}"
+        else:
+            at = "rows of numbers expected"
+        raise WorkbenchError(f"{path}: not a CSV of numbers with a header line ({at})", key) from None
     if values.shape[1] != len(header):
         raise WorkbenchError(f"{path}: {len(header)} names in the header, {values.shape[1]} values a row", key)
     columns = {name: values[:, i] for i, name in enumerate(header)}
     missing = [c for c in need if c not in columns]
     if missing:
-        raise WorkbenchError(f"{path} lacks the columns {', '.join(missing)} (it has {', '.join(header)})", key)
+        raise WorkbenchError(f"{path} lacks the columns {', '.join(missing)} ({len(header)} columns are named)", key)
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
         raise WorkbenchError(f"{path}: row {int(np.argmax(bad)) + 2} holds a value that is not a number", key)

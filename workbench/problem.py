@@ -70,9 +70,18 @@ def _describe(value: Any) -> str:
 class Table:
     """A validated view of one TOML table: typed accessors plus an unknown-key check."""
 
-    def __init__(self, data: dict, file: Path | str, prefix: str, sources: dict[str, Path] | None = None) -> None:
+    def __init__(
+        self,
+        data: dict,
+        file: Path | str,
+        prefix: str,
+        sources: dict[str, Path] | None = None,
+        roots: tuple[Path, ...] | None = None,
+    ) -> None:
         self.data, self.file, self.prefix = data, str(file), prefix
         self.sources = sources or {}  # key -> file it came from (inclusion)
+        # the folders whose files this table may name (see read_problem_file); by default its file's own
+        self.roots = roots if roots is not None else (Path(file).resolve().parent, SHIPPED)
         self.used: set[str] = set()
         self.asked: set[str] = set()  # names looked up, read or not
         self.children: list[Table] = []
@@ -232,7 +241,10 @@ class Table:
         value = self._get(name, default)
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             raise self.error(name, "an array of tables ([[...]])", value)
-        tables = [Table(v, self.sources.get(name, self.file), self.key(f"{name}[{i}]")) for i, v in enumerate(value)]
+        tables = [
+            Table(v, self.sources.get(name, self.file), self.key(f"{name}[{i}]"), roots=self.roots)
+            for i, v in enumerate(value)
+        ]
         self.children.extend(tables)
         return tables
 
@@ -240,9 +252,31 @@ class Table:
         value = self._get(name, {} if default is _MISSING else default)
         if not isinstance(value, dict):
             raise self.error(name, "a table", value)
-        child = Table(value, self.sources.get(name, self.file), self.key(name))
+        child = Table(value, self.sources.get(name, self.file), self.key(name), roots=self.roots)
         self.children.append(child)
         return child
+
+    def path(self, name: str, expected: str, default: Any = _MISSING) -> Path:
+        """An existing file named by a string relative to the file the key came from, and
+        confined like ``from``: under the problem's folder, the shipped problems or a folder
+        of ``--include`` (a problem file does not make the workbench read any file of the disk)."""
+        value = self._get(name, default)
+        if not isinstance(value, str) or not value or "\0" in value or len(value) > 4096:
+            raise self.error(name, f"the path of {expected}", value)
+        try:
+            path = (Path(self.sources.get(name, self.file)).parent / value).resolve()
+            found = path.is_file()
+        except (OSError, RuntimeError, ValueError):  # a symlink loop, a name too long
+            found = False
+        else:
+            if not any(path == r or r in path.parents for r in self.roots):
+                where = ", ".join(str(r) for r in self.roots)
+                raise self.error(
+                    name, f"{expected} under {where} (workbench solve --include DIR allows another)", value
+                )
+        if not found:
+            raise self.error(name, f"an existing {expected.removeprefix('a ').removeprefix('an ')}", value)
+        return path
 
     def misspelled(self) -> ProblemError | None:
         """The first key, here or in a table read from here, that nothing asked for and
@@ -370,5 +404,5 @@ def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> Probl
     tables = {}
     for name, data in doc.items():
         merged, sources = _resolve_table(name, data, path, (path.resolve(),), roots)
-        tables[name] = Table(merged, path, name, sources)
+        tables[name] = Table(merged, path, name, sources, roots)
     return ProblemFile(path=path, tables=tables)

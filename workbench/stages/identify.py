@@ -79,11 +79,9 @@ class IdentifyStage:
         dt = t.table("data")
         csv = None
         if dt.has("csv"):
-            csv = Path(dt.sources.get("csv", dt.file)).parent / dt.string("csv")
+            csv = dt.path("csv", "a CSV file")
             if t.has("excitation"):
                 raise t.error("excitation", "no excitation table with data.csv (the data are the excitation)")
-            if not csv.is_file():
-                raise dt.error("csv", "an existing CSV file", str(csv))
         excitation, design, rate, periods = None, ExcitationDesign(False, "cond", 60, 0.05, 150), 1000.0, 1
         if csv is None:
             excitation, design, rate, periods = self._excitation(t, robot)
@@ -100,15 +98,11 @@ class IdentifyStage:
         if cutoff >= rate / 2:
             raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
         vt = t.table("validation")
-        validation = Path(vt.sources.get("plan", vt.file)).parent / vt.string("plan", str(STAIRWAY))
+        validation = vt.path("plan", "a problem file with a [plan] table", str(STAIRWAY))
         adaptive = None
         if vt.has("adaptive"):
-            adaptive = Path(vt.sources.get("adaptive", vt.file)).parent / vt.string("adaptive")
-            if not adaptive.is_file():
-                raise vt.error("adaptive", "an existing problem file with an adaptive [control] table", str(adaptive))
+            adaptive = vt.path("adaptive", "a problem file with an adaptive [control] table")
         vt.finish()
-        if not validation.is_file():
-            raise vt.error("plan", "an existing problem file with a [plan] table", str(validation))
         t.finish()
         with t.checking():
             plant = Plant.with_payload(robot, payload)

@@ -17,7 +17,6 @@ rates.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -101,7 +100,7 @@ def read_goal(t: Table, field: Field, rate: float) -> tuple[np.ndarray, np.ndarr
     or along ``goal_csv`` (columns t and the field's coordinates), held after its end."""
     dt = 1.0 / rate
     if t.has("goal_csv"):
-        path = Path(t.sources.get("goal_csv", t.file)).parent / t.string("goal_csv")
+        path = t.path("goal_csv", "a CSV file")
         from ..csvdata import read_columns
 
         with t.checking():
