@@ -4,6 +4,8 @@ every link resolves inside the folder (no network needed to view it)."""
 from __future__ import annotations
 
 import json
+import re
+import urllib.parse
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -11,6 +13,7 @@ import pytest
 
 from workbench.cli import main
 from workbench.report import anchor_of, unit_of
+from workbench.report import write as report
 
 
 class Page(HTMLParser):
@@ -376,3 +379,26 @@ def test_every_part_of_the_page_is_where_it_belongs(tmp_path):
     assert rows_of(page, "note") == {"note": ["a top-level text", ""]}
     assert anchor_of("summary-files") not in page.ids and page.links.count("x.png") == 1
     assert unit_of("_m") == ("_m", "")
+
+
+def test_a_received_result_cannot_inject_markup_or_link_files_outside(tmp_path):
+    """summary.json written by someone else: robot.n and file names with quotes and tags
+    are escaped, and only plain files of the folder itself are linked or shown."""
+    folder = tmp_path / "r"
+    folder.mkdir()
+    evil = 'x" onerror="alert(1)'
+    (folder / f"{evil}.png").write_bytes(b"")
+    (folder / "ok.csv").write_text("t\n0\n")
+    (tmp_path / "outside.csv").write_text("t\n0\n")
+    (folder / "link.csv").symlink_to(tmp_path / "outside.csv")
+    summary = {
+        "problem": {"name": "<script>alert(1)</script>"},
+        "robot": {"name": "r", "n": "<script>alert(2)</script>"},
+        "files": ["/etc/passwd", "../outside.csv", "link.csv", f"{evil}.png", "ok.csv", "javascript:alert(3)"],
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    page = report(folder).read_text()
+    assert "<script>" not in page and 'onerror="' not in page
+    assert "/etc/passwd" not in page.split("<h2>Summary</h2>")[0]  # listed in the summary table only, never linked
+    hrefs = re.findall(r'(?:href|src)="([^"]*)"', page)
+    assert sorted(hrefs) == sorted([urllib.parse.quote(f"{evil}.png", safe=""), "ok.csv"]), hrefs

@@ -13,6 +13,7 @@ import json
 import os
 import re
 import tempfile
+import urllib.parse
 from pathlib import Path
 
 from .errors import WorkbenchError
@@ -190,6 +191,24 @@ def _list_of_dicts(v) -> bool:
     return isinstance(v, list) and len(v) > 0 and all(isinstance(i, dict) for i in v)
 
 
+def _own_file(folder: Path, name: str) -> bool:
+    """Whether ``name`` is a file of the folder itself: a plain name, no path, no link out
+    (a received result's summary.json may list ``/etc/passwd`` or ``../x``)."""
+    if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+        return False
+    path = folder / name
+    try:
+        return path.is_file() and not path.is_symlink() and path.resolve().parent == folder.resolve()
+    except (OSError, ValueError):
+        return False
+
+
+def _url(name: str) -> str:
+    """A file name as a relative URL in an attribute: percent-encoded, so no quote or
+    character of the name can end the attribute or make it another scheme."""
+    return urllib.parse.quote(name, safe="")
+
+
 def render(folder: Path) -> str:
     """The page of a result folder (the text of index.html)."""
     summary = read_summary(folder)
@@ -198,19 +217,22 @@ def render(folder: Path) -> str:
         raise WorkbenchError(f"{folder / 'summary.json'}: not a workbench summary (no problem recorded)")
     files = [f for f in summary.get("files", []) if isinstance(f, str)]
     files += [m for m in MOVING if (folder / m).is_file() and m not in files]
-    present = [f for f in files if (folder / f).is_file() and f != "index.html"]
+    present = [f for f in files if _own_file(folder, f) and f != "index.html"]
     missing = [f for f in files if f not in present and f != "index.html"]
     name = html.escape(str(problem.get("name", folder.name)))
     out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{name}</title><style>{STYLE}</style></head><body>"]
     out.append(f"<h1>{name}</h1><p>{html.escape(str(problem.get('description', '')))}</p>")
     robot = summary.get("robot", {})
-    out.append(f"<p>robot <b>{html.escape(str(robot.get('name', '?')))}</b> ({robot.get('n', '?')} joints)</p>")
+    robot = robot if isinstance(robot, dict) else {}
+    out.append(
+        f"<p>robot <b>{html.escape(str(robot.get('name', '?')))}</b> ({html.escape(str(robot.get('n', '?')))} joints)</p>"
+    )
     moving = [m for m in MOVING if m in present]
     for m in moving:
         if m.endswith(".gif"):
-            out.append(f'<h2>Animation</h2><img id="animation" src="{m}" alt="the moving robot">')
+            out.append(f'<h2>Animation</h2><img id="animation" src="{_url(m)}" alt="the moving robot">')
         else:
-            out.append(f'<h2>Animation</h2><video id="animation" src="{m}" controls></video>')
+            out.append(f'<h2>Animation</h2><video id="animation" src="{_url(m)}" controls></video>')
     if "compare.json" in present:
         try:
             runs = json.loads((folder / "compare.json").read_text())
@@ -221,7 +243,10 @@ def render(folder: Path) -> str:
     plots = [f for f in present if f.endswith(".png")]
     if plots:
         out.append("<h2>Plots</h2>")
-        out += [f'<figure><img src="{p}" alt="{p}"><figcaption>{p}</figcaption></figure>' for p in plots]
+        out += [
+            f'<figure><img src="{_url(p)}" alt="{html.escape(p)}"><figcaption>{html.escape(p)}</figcaption></figure>'
+            for p in plots
+        ]
     out.append("<h2>Summary</h2>")
     for key, value in summary.items():
         if key in ("files",):
@@ -235,7 +260,9 @@ def render(folder: Path) -> str:
     if "problem.toml" in present:
         out.append(f"<h2>Problem file</h2><pre id='problem'>{html.escape((folder / 'problem.toml').read_text())}</pre>")
     data = [f for f in present if not f.endswith(".png") and f not in moving]
-    out.append("<h2>Files</h2><ul>" + "".join(f'<li><a href="{f}">{f}</a></li>' for f in data) + "</ul>")
+    out.append(
+        "<h2>Files</h2><ul>" + "".join(f'<li><a href="{_url(f)}">{html.escape(f)}</a></li>' for f in data) + "</ul>"
+    )
     if missing:
         out.append(
             f"<p class='missing'>listed in summary.json but not in the folder: {html.escape(', '.join(missing))}</p>"
