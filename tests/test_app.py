@@ -347,3 +347,51 @@ def test_a_new_simulation_says_nothing_and_port_1_is_a_port(sim):
         free_port("127.0.0.1", 1, lambda line: None)
     except WorkbenchError as exc:  # not root: the low ports are refused, and said to be in use
         assert "expected a port" not in str(exc)
+
+
+def _websocket(url: str, origin: str | None):
+    """A viser client's websocket to the page with the given Origin header (a browser sends one)."""
+    import viser
+    from websockets.sync.client import connect
+
+    headers = {"Origin": origin} if origin else {}
+    return connect(url, subprotocols=[f"viser-v{viser.__version__}"], additional_headers=headers, open_timeout=10)
+
+
+def test_a_page_of_another_origin_gets_no_state_and_the_own_page_does(sim):
+    """A web page the user opens elsewhere (Origin http://evil.example, or a name rebound to
+    127.0.0.1) is closed before any message; the page's own origin and a client without an
+    Origin (no browser) get the scene."""
+    from websockets.exceptions import ConnectionClosed
+
+    app = App(sim)
+    address = app.start("127.0.0.1", free_port("127.0.0.1", 18950, lambda _: None), say=lambda _: None)
+    try:
+        url = address.replace("http://", "ws://")
+        port = address.rsplit(":", 1)[1]
+        for origin in ("http://evil.example", f"http://rebound.example:{port}", "null"):
+            with _websocket(url, origin) as ws:
+                with pytest.raises(ConnectionClosed) as closed:
+                    ws.recv(timeout=10)
+                assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008, origin
+        assert app.refused == 3
+        for origin in (address, f"http://localhost:{port}", None):
+            with _websocket(url, origin) as ws:
+                assert len(ws.recv(timeout=10)) > 0, origin  # the scene's first message
+        assert app.refused == 3
+    finally:
+        app.stop()
+
+
+@pytest.mark.parametrize(
+    ("host", "speed", "expected"),
+    [
+        ("", 1.0, "expected an address to serve on"),
+        (" ", 1.0, "expected an address"),
+        ("127.0.0.1", float("inf"), "expected a speed > 0 and <= 100"),
+        ("127.0.0.1", 0.0, "expected a speed > 0"),
+    ],
+)
+def test_an_empty_host_and_an_endless_speed_are_refused(sim, host, speed, expected):
+    with pytest.raises(WorkbenchError, match=expected):
+        App(sim, speed).start(host, 18990, say=lambda _: None)

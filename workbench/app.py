@@ -37,6 +37,7 @@ SLIDERS = {  # gain: (label, min, max, step)
     "K_e": ("plane K_e [N/m]", 500.0, 100000.0, 500.0),
 }
 PORT_TRIES = 20
+MAX_SPEED = 100.0  # times real time: beyond, a frame is more steps than the page can follow
 
 
 def _rotation_z(phi: float) -> np.ndarray:
@@ -250,18 +251,31 @@ def free_port(host: str, port: int, say: Callable[[str], None]) -> int:
     raise WorkbenchError(f"ports {port} to {port + PORT_TRIES - 1} on {host} are all in use: pass --port")
 
 
+def _literal(origin: str) -> bool:
+    """Whether an origin's host is an IP address (a name may be rebound to this machine)."""
+    import ipaddress
+    from urllib.parse import urlsplit
+
+    try:
+        ipaddress.ip_address(urlsplit(origin).hostname or "")
+    except ValueError:
+        return False
+    return True
+
+
 class App:
     """The viser page over an :class:`ImpedanceSim`: start() serves it, stop() ends it."""
 
     def __init__(self, sim: ImpedanceSim, speed: float = 1.0):
-        if not speed > 0:
-            raise WorkbenchError(f"expected speed > 0, got {speed:g}")
+        if not 0 < speed <= MAX_SPEED:
+            raise WorkbenchError(f"expected a speed > 0 and <= {MAX_SPEED:g}, got {speed:g}")
         self.sim = sim
         self.speed = speed
         self.server = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
+        self.refused = 0  # websockets of a foreign origin closed
         self._top = 50.0  # [N] the force plot's upper end
 
     def start(self, host: str = "127.0.0.1", port: int = 8080, say: Callable[[str], None] = print) -> str:
@@ -270,13 +284,37 @@ class App:
             import viser
         except ImportError:
             raise WorkbenchError("workbench app needs viser (pip install viser)") from None
+        if not host.strip():
+            raise WorkbenchError("expected an address to serve on (127.0.0.1 by default; 0.0.0.0 for every interface)")
         port = free_port(host, port, say)
         with contextlib.redirect_stdout(io.StringIO()):  # viser's own banner: the address is said below
             self.server = viser.ViserServer(host=host, port=port, label=f"workbench: {self.sim.name}", verbose=False)
+        self._only_own_origin(host)
         self._build()
         self._thread = threading.Thread(target=self._run, name="impedance-sim", daemon=True)
         self._thread.start()
         return f"http://{host}:{self.server.get_port()}"
+
+    def _only_own_origin(self, host: str) -> None:
+        """Close every websocket a page of another origin opens, before the scene is sent: a
+        web page the user opens elsewhere must not read the state (viser has no option for it;
+        its first connection callback runs before any message goes out). The origin must be
+        this page's own address, with a host name of this machine's (DNS rebinding gives a
+        foreign name with the same Host header). A client that sends no Origin is no browser."""
+        websock = self.server._websock_server
+        port = self.server.get_port()
+        hosts = {"localhost", "127.0.0.1", "[::1]", host if ":" not in host else f"[{host}]"}
+        allowed = {f"http://{h}:{port}" for h in hosts}
+
+        async def check(conn) -> None:
+            connection = websock._live_connections.get(conn.client_id)
+            headers = connection.request.headers if connection is not None else {}
+            origin, own = headers.get("Origin"), f"http://{headers.get('Host', '')}".lower()
+            if origin is not None and origin.lower() not in allowed and not (origin.lower() == own and _literal(own)):
+                self.refused += 1
+                await connection.close(1008, "this page's origin is not allowed")
+
+        websock._client_connect_cb.insert(0, check)
 
     def stop(self) -> None:
         self._stop.set()
