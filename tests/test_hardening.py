@@ -191,7 +191,8 @@ def test_a_signal_during_the_nlp_ends_the_run_and_keeps_the_previous_result(tmp_
     or 143, the earlier --force result untouched, no temporary folder left."""
     out = tmp_path / "out"
     out.mkdir()
-    (out / "summary.json").write_text('{"earlier": true}')
+    earlier = '{"earlier": true, "versions": {"workbench": "0"}}'  # a result of the workbench's
+    (out / "summary.json").write_text(earlier)
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     cmd = [sys.executable, "-m", "workbench.cli", "solve", str(PROBLEMS / "stairway.toml"), "--out", str(out)]
     proc = subprocess.Popen([*cmd, "--force", "--no-plots"], stderr=subprocess.PIPE, text=True, env=env)
@@ -203,7 +204,7 @@ def test_a_signal_during_the_nlp_ends_the_run_and_keeps_the_previous_result(tmp_
     rest = proc.stderr.read()
     assert proc.wait(timeout=120) == code, rest
     assert "nothing was written" in rest.strip().splitlines()[-1] and "Traceback" not in rest
-    assert (out / "summary.json").read_text() == '{"earlier": true}'
+    assert (out / "summary.json").read_text() == earlier
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
@@ -227,3 +228,49 @@ def test_a_failed_run_leaves_no_folder_it_made(tmp_path, capsys):
     (tmp_path / "q.toml").write_text(GOOD)
     assert main(["solve", str(tmp_path / "q.toml"), "--out", str(out), "--no-plots"]) == 0
     assert (out / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("swap", [True, False])
+def test_a_signal_while_the_result_is_replaced_says_it_was_written(tmp_path, capsys, monkeypatch, swap):
+    """SIGINT arriving between the two halves of a --force replacement (injected there): the
+    replacement completes, the new result is whole, and the command says it was written
+    (exit 130), with paths swapped in one step and with two renames alike."""
+    import workbench.results as results
+
+    (tmp_path / "p.toml").write_text(GOOD)
+    out = tmp_path / "out"
+    assert main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+    first = (out / "summary.json").read_text()
+    real_exchange = results._exchange
+
+    def exchange(a, b):
+        os.kill(os.getpid(), signal.SIGINT)  # the signal arrives inside the replacement
+        return real_exchange(a, b) if swap else False
+
+    monkeypatch.setattr(results, "_exchange", exchange)
+    capsys.readouterr()
+    assert main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots", "--force"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"workbench: interrupted after {out} was written", err
+    assert (out / "summary.json").read_text() != first and "versions" in (out / "summary.json").read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.toml"]
+
+
+def test_a_result_left_between_the_two_renames_comes_back(tmp_path, capsys):
+    """A run killed after moving the old result aside (.out.tmp-old) and before moving the
+    new one in: the next run of that destination puts the old result back first, so
+    without --force it is refused as existing and with --force it is replaced."""
+    (tmp_path / "p.toml").write_text(GOOD)
+    out = tmp_path / "out"
+    assert main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+    first = (out / "summary.json").read_text()
+    os.replace(out, tmp_path / ".out.tmp-old")
+    (tmp_path / ".out.tmp-new").mkdir()  # the new one, half written
+    capsys.readouterr()
+    assert main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"]) == 2
+    assert "already exists; pass --force" in capsys.readouterr().err
+    assert (out / "summary.json").read_text() == first
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.tmp-new", "out", "p.toml"]
+    assert main(["solve", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots", "--force"]) == 0
+    assert (out / "summary.json").read_text() != first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.toml"]  # the half-written one went

@@ -96,6 +96,15 @@ def identification_table(ident: dict) -> str:
     return "\n".join(lines)
 
 
+def _stopped(signum: int) -> str:
+    """What an interrupt left: nothing, or the result already put in place."""
+    from . import interrupt
+
+    how = "interrupted" if signum == signal.SIGINT else "terminated"
+    written = interrupt.written()
+    return f"{how} after {written} was written" if written is not None else f"{how}; nothing was written"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="workbench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
@@ -206,15 +215,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except WorkbenchError as exc:
         if interrupt.received() is not None:  # a solver turned the interrupt into a failure
-            print("workbench: interrupted; nothing was written", file=sys.stderr)
+            print(f"workbench: {_stopped(interrupt.received())}", file=sys.stderr)
             return 130 if interrupt.received() == signal.SIGINT else 143
         print(f"workbench: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("workbench: interrupted; nothing was written", file=sys.stderr)
+        print(f"workbench: {_stopped(signal.SIGINT)}", file=sys.stderr)
         return 130
     except interrupt.Terminated:
-        print("workbench: terminated; nothing was written", file=sys.stderr)
+        print(f"workbench: {_stopped(signal.SIGTERM)}", file=sys.stderr)
         return 143
     except BrokenPipeError:  # the reader went away (workbench list | head): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

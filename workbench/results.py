@@ -41,26 +41,46 @@ def versions() -> dict[str, str]:
     return out
 
 
-def check_destination(out: Path, force: bool) -> None:
+def is_result(folder: Path) -> bool:
+    """Whether ``folder`` holds a result this workbench wrote: a summary.json that names the
+    workbench's version (a user's own summary.json is not taken for one)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (
+        isinstance(summary, dict) and isinstance(summary.get("versions"), dict) and "workbench" in summary["versions"]
+    )
+
+
+def check_destination(
+    out: Path, force: bool, mine: Callable[[Path], bool] = is_result, what: str = "a workbench result"
+) -> None:
     """Fail before solving where the result could not be written, or would replace what it
-    must not: an existing result without ``force``, a folder that is no result, the current
-    folder or one of its parents, a symbolic link, a parent that is a file or not writable."""
-    if out.is_symlink():
-        raise WorkbenchError(f"{out}: is a symbolic link; give the folder itself as --out")
-    resolved = out.resolve()
-    cwd = Path.cwd().resolve()
-    if resolved == cwd or resolved in cwd.parents:
-        raise WorkbenchError(f"{out}: is the current folder or one of its parents; name a folder for the results")
-    if out.exists():
-        if not out.is_dir():
-            raise WorkbenchError(f"{out}: exists and is not a folder")
-        if not force:
-            raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
-        if not (out / "summary.json").is_file() and any(out.iterdir()):
-            raise WorkbenchError(f"{out}: is not a workbench result (no summary.json); --force replaces only results")
-    parent = resolved.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent
+    must not: an existing result without ``force``, a folder that ``mine`` does not
+    recognise as one this workbench wrote, the current folder or one of its parents, a
+    symbolic link, a parent that is a file or not writable."""
+    try:
+        if out.is_symlink():
+            raise WorkbenchError(f"{out}: is a symbolic link; give the folder itself as --out")
+        resolved = out.resolve()
+        cwd = Path.cwd().resolve()
+        if resolved == cwd or resolved in cwd.parents:
+            raise WorkbenchError(f"{out}: is the current folder or one of its parents; name a new folder")
+        if out.exists():
+            if not out.is_dir():
+                raise WorkbenchError(f"{out}: exists and is not a folder")
+            if not mine(out) and any(out.iterdir()):
+                raise WorkbenchError(f"{out}: is not {what}; only a folder the workbench wrote is replaced")
+            if not force:
+                raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
+        parent = resolved.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+    except (OSError, RuntimeError) as exc:  # a name too long, a symlink loop, a folder without access
+        raise WorkbenchError(
+            f"{out}: cannot be used as a destination ({getattr(exc, 'strerror', None) or exc})"
+        ) from None
     if not parent.is_dir():
         raise WorkbenchError(f"{out}: cannot be made, {parent} is not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
@@ -73,7 +93,9 @@ def _temp_prefix(out: Path) -> str:
 
 
 @contextlib.contextmanager
-def destination_lock(out: Path, force: bool) -> Iterator[None]:
+def destination_lock(
+    out: Path, force: bool, mine: Callable[[Path], bool] = is_result, what: str = "a workbench result"
+) -> Iterator[None]:
     """Hold an exclusive lock on the destination from the stages to the rename: a second run
     writing the same folder fails at once, and the destination is checked again under the
     lock. Temporaries a killed run left behind are removed here, where no other run owns them."""
@@ -100,7 +122,10 @@ def destination_lock(out: Path, force: bool) -> Iterator[None]:
             break
         os.close(fd)  # the run before unlinked it as it ended: lock the file that is there now
     try:
-        check_destination(out, force)
+        old = out.with_name(_temp_prefix(out) + "old")
+        if old.is_dir() and not out.exists():  # a run killed between its two renames: its result comes back
+            os.replace(old, out)
+        check_destination(out, force, mine, what)
         for stale in parent.glob(_temp_prefix(out) + "*"):
             shutil.rmtree(stale, ignore_errors=True)
         yield
@@ -111,6 +136,46 @@ def destination_lock(out: Path, force: bool) -> Iterator[None]:
         for folder in made:  # deepest first: what this run made and left empty goes
             with contextlib.suppress(OSError):
                 folder.rmdir()
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux's renameat2 with RENAME_EXCHANGE); False where the
+    system or the file system cannot."""
+    import ctypes
+    import errno
+
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+def replace_folder(new: Path, out: Path) -> None:
+    """Put the folder ``new`` at ``out`` so that, seen from outside, ``out`` is always the old
+    folder or the new one, whole; no signal cuts it in two. The old folder is left at
+    ``new``'s path for the caller to remove. Where paths cannot be swapped in one step, the
+    old folder waits at ``.NAME.tmp-old`` between two renames, and the next run of that
+    destination puts it back if the second rename never happened."""
+    with interrupt.deferred():
+        if not out.exists():
+            os.replace(new, out)
+        elif not _exchange(new, out):
+            old = out.with_name(_temp_prefix(out) + "old")
+            os.replace(out, old)
+            try:
+                os.replace(new, out)
+            except OSError:
+                os.replace(old, out)  # the previous result back where it was
+                raise
+            os.replace(old, new)
+        interrupt.wrote(out)
 
 
 def write_series(path: Path, series: Series) -> None:
@@ -337,17 +402,7 @@ def write_results(
             write_report(tmp)
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         interrupt.check()  # the last moment a Ctrl-C keeps the previous result
-        if out.exists():
-            old = out.with_name(_temp_prefix(out) + "old")
-            os.replace(out, old)
-            try:
-                os.replace(tmp, out)
-            except OSError:
-                os.replace(old, out)  # the previous result back where it was
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        replace_folder(tmp, out)
     except OSError as exc:  # a full disk, a folder made read-only meanwhile: the previous result stays
         raise WorkbenchError(
             f"{out}: could not write the results ({exc.strerror or exc}); nothing was replaced"
