@@ -45,10 +45,10 @@ import numpy as np
 import pinocchio as pin
 from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
-from workbench.control.laws import Adaptive, InverseDynamics
-from workbench.control.plant import Payload, Plant
-from workbench.control.sim import Controller, Reference, simulate
-from workbench.control.torque import TorqueQP
+from workbench.controllers.laws import Adaptive, InverseDynamics
+from workbench.controllers.plant import Payload, Plant
+from workbench.controllers.resolvers import TorqueQP
+from workbench.controllers.sim import Controller, Reference, simulate
 from workbench.ocp.joints import task_to_joints
 from workbench.problem import read_problem_file
 from workbench.robots import load
@@ -279,8 +279,8 @@ def main() -> None:
         )
 
     print("\n3. impedance control against a compliant plane")
-    from workbench.control.environment import CompliantPlane, Planes
-    from workbench.control.interaction import Impedance
+    from workbench.controllers.environment import CompliantPlane, Planes
+    from workbench.controllers.interaction import Impedance
 
     plane = CompliantPlane([0.0, 0.0, PLANE_Z], [0.0, 0.0, 1.0], K_E, D_E)
     contact_plant = Plant(robot, environment=Planes((plane,)), substeps=SUBSTEPS)

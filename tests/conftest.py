@@ -110,7 +110,7 @@ def shipped(tmp_path_factory):
 @pytest.fixture(scope="session")
 def stairway_reference(scara, stairway_spec, stairway_task):
     """The first 3 s of the stairway plan as a control reference (joints by the closed-form IK)."""
-    from workbench.control.sim import Reference
+    from workbench.controllers.sim import Reference
     from workbench.ocp.joints import task_to_joints
 
     task = stairway_task.until(3.0)
@@ -122,6 +122,6 @@ def stairway_reference(scara, stairway_spec, stairway_task):
 @pytest.fixture(scope="session")
 def payload_plant(scara):
     """The SCARA carrying the report's unknown 4 kg at the flange."""
-    from workbench.control.plant import Payload, Plant
+    from workbench.controllers.plant import Payload, Plant
 
     return Plant.with_payload(scara, Payload(4.0))

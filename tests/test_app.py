@@ -255,10 +255,10 @@ def test_a_slider_moved_in_a_real_browser_changes_the_force_the_app_computes(tmp
 
 
 def test_the_live_loop_is_the_control_stages_simulation_of_a_held_target(sim):
-    """Three frames of the app against workbench.control.sim.simulate on the same plant,
+    """Three frames of the app against workbench.controllers.sim.simulate on the same plant,
     law and held target, from the same start: the same joints, time and contact force; the
     joint colours are |tau| / tau_max with tau = g - J_p^T f at rest."""
-    from workbench.control.sim import Reference, simulate
+    from workbench.controllers.sim import Reference, simulate
     from workbench.trajectory import JointTrajectory, TaskTrajectory
 
     sim.reset()

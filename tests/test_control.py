@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from tests.helpers import needs_compiler, random_states, sine_joints
-from workbench.control.laws import Adaptive, InverseDynamics, Model, OperationalInverseDynamics, Robust
-from workbench.control.plant import Payload, Plant, payload_pi
-from workbench.control.sim import Controller, Reference, control_step, simulate
-from workbench.control.torque import TorqueQP
+from workbench.controllers.laws import Adaptive, InverseDynamics, Model, OperationalInverseDynamics, Robust
+from workbench.controllers.plant import Payload, Plant, payload_pi
+from workbench.controllers.resolvers import TorqueQP
+from workbench.controllers.sim import Controller, Reference, control_step, simulate
 from workbench.errors import SolverError, WorkbenchError
 from workbench.robots.scara import URDF_PATH
 
@@ -257,7 +257,7 @@ def test_robust_law_is_the_textbook_unit_vector_law(scara):
     the boundary layer, rho z/epsilon inside."""
     import casadi as ca
 
-    from workbench.control.laws import ControlState
+    from workbench.controllers.laws import ControlState
     from workbench.tasks import REFERENCE
 
     law = Robust(K_P=[2500.0, 900.0, 400.0, 100.0], K_D=[100.0, 60.0, 40.0, 20.0], rho=10.0, epsilon=0.5).bind(scara)
@@ -297,7 +297,7 @@ def test_simulation_errors_name_the_time_and_the_joint(scara, payload_plant, sta
 
 def test_friction_enters_the_plant_as_viscous_and_smoothed_coulomb_torques(scara, stairway_reference):
     """With friction on, the logged rows satisfy B ddq + C dq + g = tau - F_v dq - F_c tanh(dq / v_c)."""
-    from workbench.control.plant import Friction
+    from workbench.controllers.plant import Friction
 
     friction = Friction(viscous=np.array([2.0, 1.0, 5.0, 0.01]), coulomb=np.array([0.5, 0.3, 2.0, 0.005]))
     plant = Plant.with_payload(scara, Payload(4.0), friction=friction)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import random_states
-from workbench.control.plant import Payload, Plant
+from workbench.controllers.plant import Payload, Plant
 from workbench.errors import WorkbenchError
 from workbench.identification.base import base_parameters
 from workbench.identification.data import simulate_data

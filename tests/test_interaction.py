@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from tests.helpers import PROBLEMS
-from workbench.control.environment import CompliantPlane, Planes
-from workbench.control.interaction import ForceInnerPosition, ForceInnerVelocity, Impedance, ParallelForcePosition
-from workbench.control.plant import Plant
-from workbench.control.sim import Controller, Reference, control_step, simulate
-from workbench.control.torque import TorqueQP
+from workbench.controllers.environment import CompliantPlane, Planes
+from workbench.controllers.interaction import ForceInnerPosition, ForceInnerVelocity, Impedance, ParallelForcePosition
+from workbench.controllers.plant import Plant
+from workbench.controllers.resolvers import TorqueQP
+from workbench.controllers.sim import Controller, Reference, control_step, simulate
 from workbench.errors import SolverError, WorkbenchError
 from workbench.trajectory import JointTrajectory
 

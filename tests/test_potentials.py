@@ -237,10 +237,10 @@ def test_the_control_law_moves_the_plant_as_the_kinematic_law_moves_the_joints(s
     """The field through operational-space inverse dynamics on the plant (the true model)
     makes the same end-effector motion as the kinematic run to within the two
     integrators' difference, and the torque QP, with no bound active, equals the closed form."""
-    from workbench.control.laws import PotentialField
-    from workbench.control.plant import Plant
-    from workbench.control.sim import Controller, Reference, simulate
-    from workbench.control.torque import TorqueQP
+    from workbench.controllers.laws import PotentialField
+    from workbench.controllers.plant import Plant
+    from workbench.controllers.resolvers import TorqueQP
+    from workbench.controllers.sim import Controller, Reference, simulate
     from workbench.ocp.potentials import goal_trajectory
     from workbench.ocp.resolvers import Inverse
 

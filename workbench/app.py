@@ -49,7 +49,7 @@ class ImpedanceSim:
     """The simulation behind the page: the state, the gains, the target; thread safe."""
 
     def __init__(self, problem: str | Path, include: tuple[Path, ...] = ()):
-        from .control.interaction import Impedance
+        from .controllers.interaction import Impedance
         from .problem import read_problem_file
         from .solve import read_specs
 
@@ -135,7 +135,7 @@ class ImpedanceSim:
 
     def reset(self) -> None:
         """Back to the start: the plan's first joints at rest."""
-        from .control.sim import state_layout
+        from .controllers.sim import state_layout
 
         with self.lock:
             law = self.controller.law
@@ -156,8 +156,8 @@ class ImpedanceSim:
         """The mapaccum of ``steps`` control periods at these gains (rebuilt when they change)."""
         if self._built is not None and self._built["gains"] == gains:
             return self._built["F"]
-        from .control.environment import Planes
-        from .control.sim import Controller, control_step
+        from .controllers.environment import Planes
+        from .controllers.sim import Controller, control_step
 
         m = len(self.controller.law.task)
         law = dataclasses.replace(self.controller.law, **{k: np.eye(m) * gains[k] for k in ("M_d", "K_D", "K_P")})
@@ -172,7 +172,7 @@ class ImpedanceSim:
 
     def _row(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
         """One input row: the target held still (zero velocity and acceleration)."""
-        from .control.sim import input_layout
+        from .controllers.sim import input_layout
         from .trajectory import TaskTrajectory
 
         n = self.robot.n
@@ -195,7 +195,7 @@ class ImpedanceSim:
 
     def advance(self) -> None:
         """One frame: ``steps`` control periods at the current gains and target."""
-        from .control.sim import log_layout
+        from .controllers.sim import log_layout
 
         with self.lock:
             gains, target, x, generation = dict(self.gains), self.target.copy(), self.x.copy(), self.generation

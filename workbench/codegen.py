@@ -33,8 +33,8 @@ from pathlib import Path
 import casadi as ca
 
 from .compiled import compiler
-from .control.laws import ControlState
-from .control.torque import ClosedForm
+from .controllers.laws import ControlState
+from .controllers.resolvers import ClosedForm
 from .errors import WorkbenchError
 from .ocp.ik import closed_form_step, log_layout
 from .problem import read_problem_file

@@ -72,8 +72,8 @@ def simulate_data(
     tracks closely), then measured: q with seeded noise and encoder steps of
     ``quantization`` [rad, m], tau with seeded noise (a number or one per joint). Noise-free
     data keep the plant's exact dq, ddq; noisy q is differentiated by :func:`derivatives`."""
-    from ..control.laws import InverseDynamics, Model
-    from ..control.sim import Controller, Reference, simulate
+    from ..controllers.laws import InverseDynamics, Model
+    from ..controllers.sim import Controller, Reference, simulate
 
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
     log = simulate(plant, Controller(robot, law), Reference.from_joints(robot, joints))

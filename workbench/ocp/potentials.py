@@ -11,7 +11,7 @@ centre the caller moves (a goal time series). The force comes from CasADi's AD o
 The end effector is a point of mass M in the field, ``M ddx = f``: as an IK task law
 (:class:`~workbench.ocp.laws.PotentialLaw`) a second-order resolver turns that acceleration
 into joint motion, and as a control law
-(:class:`~workbench.control.laws.PotentialField`) operational-space inverse dynamics makes
+(:class:`~workbench.controllers.laws.PotentialField`) operational-space inverse dynamics makes
 the torque. Task components outside the field are held at their reference by a PD term.
 With ``D = 0`` and a fixed goal the end effector is a nonlinear mass-spring system that
 conserves ``1/2 M |dx|^2 + U``.

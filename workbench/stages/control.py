@@ -12,12 +12,12 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from ..checks import joint_violations, tracking_violation
-from ..control import interaction  # noqa: F401 (registers the interaction laws)
-from ..control.environment import CompliantPlane, NoContact, Planes
-from ..control.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
-from ..control.plant import Friction, Payload, Plant
-from ..control.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
-from ..control.torque import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
+from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
+from ..controllers.environment import CompliantPlane, NoContact, Planes
+from ..controllers.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
+from ..controllers.plant import Friction, Payload, Plant
+from ..controllers.resolvers import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
+from ..controllers.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
 from ..errors import WorkbenchError
 from ..problem import ProblemFile, Table, changed_keys
 from ..robots import Robot

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.laws import Adaptive
-from ..control.sim import SimLog
+from ..controllers.laws import Adaptive
+from ..controllers.sim import SimLog
 from ..plots import grid, joint_unit, save, thin
 from ..robots import Robot
 

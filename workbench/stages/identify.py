@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.plant import Payload, Plant
+from ..controllers.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
 from ..identification.data import IdentificationData, read_csv, simulate_data
@@ -244,7 +244,7 @@ class IdentifyStage:
 
 def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[str, ...]]:
     """(final pi_hat, adapted parameter names) of the adaptive control problem ``problem``."""
-    from ..control.laws import Adaptive
+    from ..controllers.laws import Adaptive
     from ..ocp.joints import task_to_joints
     from .control import ControlStage
     from .plan import PlanStage
@@ -258,7 +258,7 @@ def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[st
     plan = PlanStage().read(pf.tables["plan"], robot, pf)
     task = plan.path.sample(plan.rate)
     joints = task_to_joints(robot, plan.path, task, plan.elbow, plan.limits, singular_ok=True)
-    from ..control.sim import Reference
+    from ..controllers.sim import Reference
 
     log = spec.main.solve(spec.plant, Reference(joints, task), joints.q[0])
     return log.xc[-1], spec.main.controller.law.adapt
@@ -266,8 +266,8 @@ def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[st
 
 def validation_data(robot: Robot, plant: Plant, problem: Path) -> IdentificationData:
     """The plan of ``problem`` tracked by the true robot under computed torque (exact data)."""
-    from ..control.laws import InverseDynamics, Model
-    from ..control.sim import Controller, Reference, simulate
+    from ..controllers.laws import InverseDynamics, Model
+    from ..controllers.sim import Controller, Reference, simulate
     from ..ocp.joints import task_to_joints
     from .plan import PlanStage
 

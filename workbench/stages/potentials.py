@@ -21,8 +21,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..checks import Violation, joint_violations
-from ..control.laws import MODELS, Model, PotentialField
-from ..control.sim import INTEGRATORS, Controller, Reference
+from ..controllers.laws import MODELS, Model, PotentialField
+from ..controllers.sim import INTEGRATORS, Controller, Reference
 from ..errors import SolverError, WorkbenchError
 from ..ocp.ik import IKResult, Scheme
 from ..ocp.numerical_ik import position_ik

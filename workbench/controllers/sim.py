@@ -2,7 +2,7 @@ r"""The closed loop: a controller drives the plant along a reference, in one Cas
 
 At each control instant (the reference's rate, zero-order hold) the controller reads the
 measured state (the true one plus seeded noise), its law makes a
-:class:`~workbench.control.laws.Command` and its torque resolver a torque; the plant
+:class:`~workbench.controllers.laws.Command` and its torque resolver a torque; the plant
 applies it (saturated where it saturates) for one period, integrated by RK4 with
 ``plant.substeps`` steps (or by CVODES for a reference run). A closed-form resolver makes
 the whole loop one expression, run as chained ``mapaccum`` chunks; a QP resolver runs
@@ -31,7 +31,7 @@ from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
 from .laws import Adaptive, ControlLaw, ControlState
 from .plant import Plant
-from .torque import ClosedForm, TorqueResolver
+from .resolvers import ClosedForm, TorqueResolver
 
 INTEGRATORS = ("rk4", "cvodes")
 

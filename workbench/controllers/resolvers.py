@@ -1,4 +1,4 @@
-r"""Torque resolvers: from a law's :class:`~workbench.control.laws.Command` to motor torques u.
+r"""Torque resolvers: from a law's :class:`~workbench.controllers.laws.Command` to motor torques u.
 
 * ``closed_form``: ``u = B y + n + tau``;
 * ``qp``: decision ``z = [ddq; u]``,
