@@ -64,7 +64,7 @@ def test_the_makefile_builds_the_same_driver(generated, tmp_path):
     [
         ("qp-limits", "expected a closed-form resolver for codegen"),
         ("manipulability", "expected an [ik] or a [control] table"),
-        ("torque-limits", "control.resolver: expected the closed-form torque resolver for codegen"),
+        ("torque-limits", "control.resolver: expected a closed-form torque resolver for codegen"),
     ],
 )
 @needs_compiler

@@ -413,9 +413,9 @@ def test_a_6_joint_arm_tracks_position_and_full_orientation(ur5):
         (lambda: TaskSpace(("x", "phi", "rz")), "task", "not both"),
         (lambda: Scheme(XY, FirstOrder(K=np.array([1.0, 2.0, 3.0, 4.0]))), "K", "a list of 2 numbers"),
         (lambda: FirstOrder(K=-1.0), "K", "a number > 0"),
-        (lambda: QP(solver="casadi:nosuch"), "qp.solver", "conic plugin"),
-        (lambda: QP(solver="nosuch"), "qp.solver", "qpsolvers backend"),
-        (lambda: DLS(damping=-1.0), "dls.damping", ">= 0"),
+        (lambda: QP(solver="casadi:nosuch"), "solver", "conic plugin"),
+        (lambda: QP(solver="nosuch"), "solver", "qpsolvers backend"),
+        (lambda: DLS(damping=-1.0), "damping", ">= 0"),
     ],
 )
 def test_bad_schemes_are_refused_with_their_key(build, key, message):

@@ -67,7 +67,7 @@ def test_unknown_names_list_the_known_ones():
 
     with pytest.raises(WorkbenchError, match=", ".join(qpsolvers.available_solvers)) as exc:
         QP(solver="nosuch")
-    assert exc.value.key == "qp.solver"
+    assert exc.value.key == "solver"  # relative to the options table (control.qp.solver in a file)
     with pytest.raises(
         WorkbenchError, match=r"\(daqp, highs, ipqp, osqp, piqp, proxqp, qpoases, qrqp, superscs\), got 'casadi:nosuch'"
     ):
@@ -295,7 +295,7 @@ def test_plugins_that_solve_no_qps_are_refused():
     for name in ("casadi:clp", "casadi:cbc", "casadi:nlpsol", "casadi:cplex", "casadi:../x"):
         with pytest.raises(WorkbenchError, match="expected a CasADi conic plugin") as exc:
             QP(solver=name)
-        assert exc.value.key == "qp.solver"
+        assert exc.value.key == "solver"  # relative to the options table (control.qp.solver in a file)
 
 
 def test_the_offline_result_holds_every_error_w_and_rates_by_central_differences(scara, stairway_task):

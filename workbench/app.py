@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import WorkbenchError
+from .ocp.stepping import runaway
+from .tasks import REFERENCE
 
 FPS = 30.0
 HISTORY_S = 5.0  # the force plot's window
@@ -171,27 +173,18 @@ class ImpedanceSim:
         return F
 
     def _row(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """One input row: the target held still (zero velocity and acceleration)."""
+        """One input row of the simulator's step: the target held still (zero velocity and
+        acceleration), no noise."""
         from .controllers.sim import input_layout
-        from .trajectory import TaskTrajectory
 
-        n = self.robot.n
-        zeros = np.zeros((2, 3))
-        task = TaskTrajectory(
-            t=np.array([0.0, self.dt]),
-            p=np.tile(target, (2, 1)),
-            dp=zeros,
-            ddp=zeros,
-            R=np.tile(_rotation_z(self.phi), (2, 1, 1)),
-            omega=zeros,
-            domega=zeros,
-            phi=np.full(2, self.phi),
-            dphi=np.zeros(2),
-            ddphi=np.zeros(2),
-        )
-        row = np.concatenate([q, np.zeros(2 * n), task.reference()[0], np.zeros(2 * n + 3)])
-        assert row.size == input_layout(n).size
-        return row
+        n, one = self.robot.n, np.ones((1, 1))
+        zeros = np.zeros((1, n))
+        ref = REFERENCE.pack(
+            p=target[None], dp=np.zeros((1, 3)), ddp=np.zeros((1, 3)), R=_rotation_z(self.phi).T.reshape(1, 9),
+            omega=np.zeros((1, 3)), domega=np.zeros((1, 3)), phi=self.phi * one, dphi=0 * one, ddphi=0 * one,
+        )  # fmt: skip
+        layout = input_layout(n)
+        return layout.pack(q_d=q[None], dq_d=zeros, ddq_d=zeros, ref=ref, noise=np.zeros((1, layout.sizes["noise"])))[0]
 
     def advance(self) -> None:
         """One frame: ``steps`` control periods at the current gains and target."""
@@ -205,8 +198,7 @@ class ImpedanceSim:
         X, logs = F(x, U)
         X, logs = np.asarray(X), np.asarray(logs)
         last = log_layout(n, x.size - 2 * n - 3).split(logs[:, -1])
-        finite = np.all(np.isfinite(X)) and np.abs(X[: 2 * n, -1]).max() < 1e3
-        if not finite:
+        if runaway(X.T, X[: 2 * n].T).any():
             self.reset()
             with self.lock:
                 self.message = (

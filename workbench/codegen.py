@@ -33,8 +33,6 @@ from pathlib import Path
 import casadi as ca
 
 from .compiled import compiler
-from .controllers.laws import ControlState
-from .controllers.resolvers import ClosedForm
 from .errors import WorkbenchError
 from .ocp.ik import closed_form_step, log_layout
 from .problem import read_problem_file
@@ -144,43 +142,26 @@ def _ik_step(robot, specs) -> tuple[ca.Function, dict]:
 
 
 def _control_step(robot, specs) -> tuple[ca.Function, dict]:
-    """The controller alone (what a real system runs; the plant is the real one): from the
-    measured state, the law's state and the force sensor's reading, and the reference, the
-    torque command and the law's next state."""
+    """The controller alone (what a real system runs; the plant is the real one): its step
+    (:meth:`~workbench.controllers.step.Controller.step`, what the simulator composes with
+    the plant), from the measured state, the law's state and the force sensor's reading,
+    and the reference, to the torque command and the law's next state."""
     spec = specs["control"]
     run, plant = spec.main, spec.plant
     controller = run.controller
-    if not isinstance(controller.resolver, ClosedForm):
+    dt = 1.0 / specs["plan"].rate
+    step = controller.step(dt, plant)
+    if step.function is None:
         raise WorkbenchError(
-            f"expected the closed-form torque resolver for codegen, got {controller.resolver.name!r} "
+            f"expected a closed-form torque resolver for codegen, got {controller.resolver.name!r} "
             "(a QP needs a solver at run time)",
             "control.resolver",
         )
-    n, law = robot.n, controller.law
-    nc = law.state_size(controller.robot)
-    dt = 1.0 / specs["plan"].rate
-    q, dq, xc, f = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("xc", nc), ca.SX.sym("f", 3)
-    q_d, dq_d, ddq_d, ref = (
-        ca.SX.sym(k, m) for k, m in (("q_d", n), ("dq_d", n), ("ddq_d", n), ("ref", REFERENCE.size))
-    )
-    s = ControlState(q=q, dq=dq, q_d=q_d, dq_d=dq_d, ddq_d=ddq_d, ref=REFERENCE.split(ref), f=f, xc=xc)
-    model = controller.model(plant)
-    u_cmd = controller.resolver.closed_form(law.command(s, model))
-    xc_next = xc + dt * law.state_rate(s, model) if nc else xc
-    x, u = ca.vertcat(q, dq, xc, f), ca.vertcat(q_d, dq_d, ddq_d, ref)
-    step = ca.Function("control_step", [x, u], [ca.densify(u_cmd), ca.densify(xc_next)], ["x", "u"], ["tau", "xc_next"])
-    joints = list(robot.joint_names)
-    xc_names = [f"xc[{i}]" for i in range(nc)]
-    layout = {
-        "robot": robot.name,
-        "dt": dt,
-        "law": law.name,
-        "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc_names + ["f_x", "f_y", "f_z"],
-        "u": [f"{k}_{j}" for k in ("q_d", "dq_d", "ddq_d") for j in joints] + _reference_names(),
-        "tau": [f"tau_{j}" for j in joints],
-        "xc_next": xc_names,
-    }
-    return step, layout
+    law = controller.law
+    names = step.names(tuple(robot.joint_names), law.state_names(controller.robot) or ())
+    f = _dense("control_step", step.function, ["x", "u"], ["tau", "xc_next"])
+    layout = {"robot": robot.name, "dt": dt, "law": law.name, "x": names["x"], "u": names["r"]}
+    return f, layout | {"tau": names["tau"], "xc_next": names["xc_next"]}
 
 
 GENERATOR = "workbench codegen"  # layout.json's "generator": the mark of a folder codegen wrote

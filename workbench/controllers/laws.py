@@ -25,7 +25,7 @@ registered with ``@CONTROL_LAWS.register``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import casadi as ca
@@ -127,6 +127,41 @@ class ControlLaw:
     def bind(self, robot: Robot) -> ControlLaw:
         """This law with its gains as arrays of the robot's sizes (raises on a wrong shape)."""
         return self
+
+    @classmethod
+    def from_table(cls, t, base: ControlLaw | None = None) -> ControlLaw:
+        """This law from its run's table ``t``: each field by its name, read as its annotation
+        says (``str``, ``bool``, ``float``: one number, ``tuple[str, ...]``: names, ``Model``:
+        ``model`` and ``model_scale``, a gain: a number, a list or the rows of a matrix); keys
+        ``t`` does not set come from ``base`` when that is of this class, else the defaults.
+        The law checks its values itself (``__post_init__``, ``bind``)."""
+        start = base if isinstance(base, cls) else cls()
+        values = {}
+        for f in fields(cls):
+            old, kind = getattr(start, f.name), str(f.type)
+            if kind == "Model":
+                values[f.name] = Model(t.string("model", old.kind, choices=MODELS), t.number("model_scale", old.scale))
+            elif not t.has(f.name):
+                values[f.name] = old
+            elif kind == "str":
+                values[f.name] = t.string(f.name)
+            elif kind == "bool":
+                values[f.name] = t.boolean(f.name)
+            elif kind == "float":
+                values[f.name] = t.number(f.name)
+            elif kind.startswith("tuple[str"):
+                values[f.name] = t.strings(f.name)
+            else:  # a gain: a number, a list, or rows of a matrix
+                raw = t.data[f.name]
+                if isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
+                    values[f.name] = t.matrix(f.name)
+                else:
+                    values[f.name] = t.vector(f.name) if isinstance(raw, list) else t.number(f.name)
+        return cls(**values)
+
+    def compensation(self, robot: Robot, plant_pi: np.ndarray) -> Robot:
+        """The robot with the parameters this law compensates with (``plant_pi``: the true ones)."""
+        return robot.with_pi(self.model.pi(robot, plant_pi))
 
     def state_size(self, robot: Robot) -> int:
         return 0
@@ -365,6 +400,10 @@ class Adaptive(ControlLaw):
             K_pi=K_pi,
             adapt=tuple(names),
         )
+
+    def compensation(self, robot: Robot, plant_pi: np.ndarray) -> Robot:
+        """The nominal robot: the estimate pi_hat is the law's state, started from its pi."""
+        return robot
 
     def state_size(self, robot: Robot) -> int:
         return robot.pi.size

@@ -8,13 +8,16 @@ r"""Torque resolvers: from a law's :class:`~workbench.controllers.laws.Command` 
       \text{s.t.} \quad B \ddot q + n + \tau = u, \quad |u| \le \tau_{max},
 
   with the joint position and velocity limits as bounds on ddq (over one control period,
-  :mod:`workbench.ocp.limits`). The regularization pulls u towards the closed form
+  :mod:`workbench.ocp.limits`) and the torque limit on u. The regularization pulls u towards the closed form
   ``u_cf = B y + n + tau``, so with no bound active both terms vanish at ``ddq = y`` and
   the QP equals the closed form exactly (to solver tolerance), while H stays positive
   definite for solvers that need it.
 
-Adding a resolver is one class with a ``name`` and ``closed_form`` or ``contributions``,
-registered with ``@TORQUE_RESOLVERS.register``.
+Both follow the resolver protocol of :mod:`workbench.ocp.resolution` (the IK resolvers'
+too): the command is the context's ``command``, the limits come as objects in the
+context and land on the decision's ``motion`` and ``torque`` parts. Adding a resolver is one
+class with a ``name`` and ``closed_form`` or ``decision`` and ``contributions``, registered
+with ``@TORQUE_RESOLVERS.register``; it reads its options from its table (``from_table``).
 """
 
 from __future__ import annotations
@@ -26,25 +29,20 @@ import casadi as ca
 import numpy as np
 
 from ..errors import WorkbenchError
-from ..ocp.limits import PositionLimit, VelocityLimit
-from ..ocp.qp import Bounds, Equality, Inequality, Objective, check_solver
+from ..ocp.qp import Equality, Inequality, Objective, check_solver
+from ..ocp.resolution import Resolver, ResolverContext
 from ..registry import Registry
-from .laws import Command
+from ..tasks import Layout
 
 TORQUE_RESOLVERS = Registry("torque resolver")
 
 
 @dataclass(frozen=True)
-class TorqueResolver:
-    name: ClassVar[str]
-    options: ClassVar[str | None] = None
+class TorqueResolver(Resolver):
+    """Base of the torque resolvers: they hand back the torque."""
 
-    @property
-    def runs_as_qp(self) -> bool:
-        return False
-
-    def closed_form(self, c: Command) -> ca.SX | None:
-        return None
+    output: ClassVar[str] = "torque"
+    orders: ClassVar[tuple[int, ...]] = (2,)
 
 
 @TORQUE_RESOLVERS.register
@@ -52,16 +50,8 @@ class TorqueResolver:
 class ClosedForm(TorqueResolver):
     name: ClassVar[str] = "closed_form"
 
-    def closed_form(self, c: Command) -> ca.SX:
-        return c.torque()
-
-
-def _lift(b: Bounds, n: int, part: int) -> Bounds:
-    """Bounds on one half (0: ddq, 1: u) of z = [ddq; u]."""
-    free = ca.DM.inf(n)
-    lb = ca.vertcat(b.lb, -free) if part == 0 else ca.vertcat(-free, b.lb)
-    ub = ca.vertcat(b.ub, free) if part == 0 else ca.vertcat(free, b.ub)
-    return Bounds(lb, ub, b.name)
+    def closed_form(self, ctx: ResolverContext) -> ca.SX:
+        return ctx.command.torque()
 
 
 @TORQUE_RESOLVERS.register
@@ -77,7 +67,7 @@ class TorqueQP(TorqueResolver):
     penetration; the barrier brakes in time."""
 
     name: ClassVar[str] = "qp"
-    options: ClassVar[str | None] = "qp"
+    table: ClassVar[str | None] = "qp"
     weight: float = 1.0
     regularization: float = 1e-4
     position_gain: float = 0.5
@@ -88,37 +78,33 @@ class TorqueQP(TorqueResolver):
 
     def __post_init__(self) -> None:
         if not self.f_max > 0:
-            raise WorkbenchError(f"expected a force > 0 [N], got {self.f_max}", "qp.f_max")
+            raise WorkbenchError(f"expected a force > 0 [N], got {self.f_max}", "f_max")
         if not (np.isfinite(self.f_horizon) and self.f_horizon > 0):
-            raise WorkbenchError(f"expected a time > 0 [s], got {self.f_horizon}", "qp.f_horizon")
+            raise WorkbenchError(f"expected a time > 0 [s], got {self.f_horizon}", "f_horizon")
         for key in ("weight", "regularization", "eps_abs"):
             if not getattr(self, key) > 0:
-                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
+                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", key)
         if not 0 < self.position_gain <= 1:
-            raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "qp.position_gain")
+            raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "position_gain")
         check_solver(self.solver)
 
     @property
     def runs_as_qp(self) -> bool:
         return True
 
-    def contributions(
-        self, c: Command, q, dq, dt: float, limits, tau_max: np.ndarray, environment=None, model=None
-    ) -> list:
-        n = c.y.numel()
+    def decision(self, ctx: ResolverContext) -> Layout:
+        return Layout(motion=ctx.n, torque=ctx.n)  # z = [ddq; u]
+
+    def contributions(self, ctx: ResolverContext) -> list:
+        c, n = ctx.command, ctx.n
         W, r = self.weight, self.regularization
         H = ca.diagcat(W * ca.SX.eye(n), r * ca.SX.eye(n))
         g = ca.vertcat(-W * c.y, -r * c.torque())
         out = [Objective(H, g), Equality(ca.horzcat(c.B, -ca.SX.eye(n)), -(c.n + c.tau))]
-        out.append(_lift(Bounds(-ca.DM(tau_max), ca.DM(tau_max), "torque"), n, 1))
-        for lim in (
-            PositionLimit(limits.q_min, limits.q_max, self.position_gain),
-            VelocityLimit(limits.dq_max),
-        ):
-            out.append(_lift(lim.bounds(q, dq, dt, 2), n, 0))
         if np.isfinite(self.f_max):
-            h = max(self.f_horizon, dt)  # time constant of the barrier
-            out += [self.force_bound(plane, model, q, dq, h) for plane in getattr(environment, "planes", ())]
+            h = max(self.f_horizon, ctx.dt)  # time constant of the barrier
+            planes = getattr(ctx.environment, "planes", ())
+            out += [self.force_bound(plane, ctx.model, ctx.q, ctx.dq, h) for plane in planes]
         return out
 
     def force_bound(self, plane, model, q, dq, h: float) -> Inequality:

@@ -17,7 +17,7 @@ parameters (friction off).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -25,40 +25,14 @@ import numpy as np
 from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..ocp import qp as qpmod
-from ..ocp.stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, timed
-from ..robots import Limits, Robot
+from ..ocp.stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, runaway, timed
+from ..robots import Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
-from .laws import Adaptive, ControlLaw, ControlState
 from .plant import Plant
-from .resolvers import ClosedForm, TorqueResolver
+from .step import Controller, ControllerStep, step_outputs
 
 INTEGRATORS = ("rk4", "cvodes")
-
-
-@dataclass(frozen=True)
-class Controller:
-    """What the controller knows and does: ``robot`` (the model without the payload), the
-    ``law``, the torque ``resolver`` and the ``limits`` a QP resolver keeps (default: the
-    robot's)."""
-
-    robot: Robot
-    law: ControlLaw
-    resolver: TorqueResolver = field(default_factory=ClosedForm)
-    limits: Limits | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "law", self.law.bind(self.robot))
-
-    def model(self, plant: Plant) -> Robot:
-        """The robot with the parameters the law compensates with (adaptive: the nominal
-        robot; its estimate is the law's state)."""
-        if isinstance(self.law, Adaptive):
-            return self.robot
-        return self.robot.with_pi(self.law.model.pi(self.robot, plant.robot.pi))
-
-    def model_pi(self, plant: Plant) -> np.ndarray:
-        return self.model(plant).pi
 
 
 @dataclass(frozen=True)
@@ -171,36 +145,20 @@ def state_layout(n: int, nc: int) -> Layout:
     return Layout(q=n, dq=n, xc=nc, f_s=3)
 
 
-def _state(controller: Controller, plant: Plant, x: ca.SX, u: ca.SX, nc: int, dt: float):
-    """The symbols of one step: (q, dq, xc, parts of u, ControlState, model robot, measure,
-    next force-filter state).
-
-    The law sees the measured state as symbols of their own (laws may differentiate with
-    respect to them); ``measure(exprs)`` puts the true state plus the noise in their place.
-    """
-    n = plant.robot.n
+def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX, dt: float):
+    """What the controller step reads in the loop: (its x: the true state plus the seeded
+    noise, the law's state and the force sensor's reading; its r: the reference row), and
+    (q, dq, xc, parts of u, next force-filter state) of the loop."""
+    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
     xs = state_layout(n, nc).split(x)
     q, dq, xc = xs["q"], xs["dq"], xs["xc"]
     parts = input_layout(n).split(u)
     noise = parts["noise"]
-    qm, dqm = ca.SX.sym("q_measured", n), ca.SX.sym("dq_measured", n)
     f, _ = plant.contact(q, dq)
     reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
-    s = ControlState(
-        q=qm,
-        dq=dqm,
-        q_d=parts["q_d"],
-        dq_d=parts["dq_d"],
-        ddq_d=parts["ddq_d"],
-        ref=REFERENCE.split(parts["ref"]),
-        f=reading,
-        xc=xc,
-    )
-
-    def measure(exprs: list) -> list:
-        return ca.substitute(exprs, [qm, dqm], [q + noise[:n], dq + noise[n : 2 * n]])
-
-    return q, dq, xc, parts, s, controller.model(plant), measure, f_s_next
+    x_c = ca.vertcat(q + noise[:n], dq + noise[n : 2 * n], xc, reading)
+    r = ca.vertcat(parts["q_d"], parts["dq_d"], parts["ddq_d"], parts["ref"])
+    return x_c, r, (q, dq, xc, parts, f_s_next)
 
 
 def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau) -> ca.SX:
@@ -214,48 +172,41 @@ def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau)
     return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc)
 
 
-def _closed_form_step(plant: Plant, controller: Controller, dt: float, integrator: str) -> ca.Function:
-    n, law = plant.robot.n, controller.law
-    nc = law.state_size(controller.robot)
+def _closed_form_step(
+    plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep
+) -> ca.Function:
+    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
     x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
-    q, dq, xc, parts, s, model, measure, f_s_next = _state(controller, plant, x, u, nc, dt)
-    u_cmd = controller.resolver.closed_form(law.command(s, model))
-    xc_next = xc + dt * law.state_rate(s, model) if nc else xc
-    u_cmd, xc_next = measure([u_cmd, xc_next])
+    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    u_cmd, xc_next = ctrl.function(x_c, r)
     xc_next = ca.vertcat(xc_next, f_s_next)
     tau = plant.applied(u_cmd)
     log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
     if integrator == "rk4":
         x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
         return ca.Function("control_step", [x, u], [x_next, log])
-    ctrl = ca.Function("controller", [x, u], [tau, xc_next, log])
+    loop = ca.Function("controller", [x, u], [tau, xc_next, log])
     F = plant.cvodes(dt)
     X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
-    tau_m, xc_m, log_m = ctrl(X, U)
+    tau_m, xc_m, log_m = loop(X, U)
     xf = F(x0=X[: 2 * n], p=tau_m)["xf"]
     return ca.Function("control_step_cvodes", [X, U], [ca.vertcat(xf, xc_m), log_m])
 
 
-def _qp_step(plant: Plant, controller: Controller, dt: float) -> QPStep:
-    n, law, robot = plant.robot.n, controller.law, controller.robot
-    nc = law.state_size(robot)
+def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep) -> QPStep:
+    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
     x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
-    q, dq, xc, parts, s, model, measure, f_s_next = _state(controller, plant, x, u, nc, dt)
-    limits = controller.limits or robot.limits
-    terms = controller.resolver.contributions(
-        law.command(s, model), s.q, s.dq, dt, limits, limits.tau_max, plant.environment, model
-    )
-    qp = qpmod.assemble(terms, 2 * n)
-    H, g, A, b, lb, ub, C, low, up = measure([qp.H, qp.g, qp.A, qp.b, qp.lb, qp.ub, qp.C, qp.l, qp.u])
-    each = measure([v for bd in qp.bounds for v in (bd.lb, bd.ub)])
-    bounds = tuple(qpmod.Bounds(each[2 * i], each[2 * i + 1], bd.name) for i, bd in enumerate(qp.bounds))
-    qp = qpmod.QPTerms(H, g, A, b, lb, ub, bounds, C, low, up, qp.inequalities)
-    z = ca.SX.sym("z", 2 * n)
-    u_cmd = z[n:]
+    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
+    z = ca.SX.sym("z", ctrl.decision.size)
+    y, _ = ctrl.qp.advance(x_c, r, z)
+    out = step_outputs(n, nc).split(y)
+    u_cmd = out["tau"]
     tau = plant.applied(u_cmd)
-    xc_next = xc + dt * measure([law.state_rate(s, model)])[0] if nc else xc
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
-    return QPStep.build(x, u, qp, z, x_next, _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau))
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), out["xc_next"], f_s_next)
+    log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
+    advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
+    return QPStep.of(terms, advance)
 
 
 def control_step(plant: Plant, controller: Controller, dt: float, integrator: str = "rk4") -> ca.Function | QPStep:
@@ -263,11 +214,12 @@ def control_step(plant: Plant, controller: Controller, dt: float, integrator: st
     :class:`~workbench.ocp.stepping.QPStep` for a QP resolver."""
     if integrator not in INTEGRATORS:
         raise WorkbenchError(f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}", "integrator")
-    if controller.resolver.runs_as_qp:
-        if integrator != "rk4":
-            raise WorkbenchError("the QP resolver runs with the rk4 plant only", "integrator")
-        return _qp_step(plant, controller, dt)
-    return _closed_form_step(plant, controller, dt, integrator)
+    if controller.resolver.runs_as_qp and integrator != "rk4":
+        raise WorkbenchError("the QP resolver runs with the rk4 plant only", "integrator")
+    ctrl = controller.step(dt, plant)
+    if ctrl.function is None:
+        return _qp_step(plant, controller, dt, ctrl)
+    return _closed_form_step(plant, controller, dt, integrator, ctrl)
 
 
 def simulate(
@@ -355,7 +307,7 @@ def simulate(
 def _check_diverged(robot: Robot, t: np.ndarray, logs: np.ndarray) -> None:
     n = robot.n
     state = logs[:, : 2 * n]
-    bad = ~np.isfinite(logs).all(axis=1) | (np.abs(state).max(axis=1) > 1e6)
+    bad = runaway(logs, state)
     if bad.any():
         k = int(np.argmax(bad))
         row = np.nan_to_num(state[k], nan=np.inf)

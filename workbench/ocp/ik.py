@@ -27,13 +27,14 @@ import numpy as np
 from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
-from ..tasks import ERRORS, REFERENCE, Layout, TaskSpace, TaskState, task_state
+from ..tasks import ERRORS, REFERENCE, Layout, TaskSpace, task_state
 from ..trajectory import JointTrajectory, TaskTrajectory
 from . import qp as qpmod
 from .laws import FirstOrder, NullSpace, TaskLaw
 from .limits import PositionLimit, joint_limits
-from .resolvers import RESOLVERS, Inverse, Resolver
-from .stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, timed
+from .resolution import Resolver, ResolverContext, qp_terms
+from .resolvers import RESOLVERS, Inverse
+from .stepping import DIVERGED, QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, runaway, timed
 
 
 @dataclass(frozen=True)
@@ -102,14 +103,21 @@ def log_layout(n: int) -> Layout:
     return Layout(q=n, dq=n, ddq=n, e=len(ERRORS), w=1)
 
 
-def _step_terms(robot: Robot, scheme: Scheme) -> tuple[ca.SX, ca.SX, TaskState, ca.SX, ca.SX, ca.SX]:
-    """Symbols of one step, the state [q; dq] and the reference, and what the law makes of
-    them: (x, u, task state, feed-forward, feedback, preferred motion)."""
+def _step_context(
+    robot: Robot, scheme: Scheme, dt: float, limits: Sequence = ()
+) -> tuple[ca.SX, ca.SX, ResolverContext]:
+    """Symbols of one step, the state [q; dq] and the reference, and what the resolver sees
+    of them: (x, u, context with the task state, the law's command and the limits)."""
     n = robot.n
     x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", REFERENCE.size)
     s = task_state(robot, scheme.task, x[:n], x[n:], REFERENCE.split(u))
     ff, fb = scheme.law.command(s)
-    return x, u, s, ff, fb, scheme.null_space.preferred(s, scheme.order)
+    z0 = scheme.null_space.preferred(s, scheme.order)
+    ctx = ResolverContext(
+        q=s.q, dq=s.dq, dt=dt, model=robot, order=scheme.order, limits=tuple(limits), reference=u.T,
+        task=s, ff=ff, fb=fb, z0=z0,
+    )  # fmt: skip
+    return x, u, ctx
 
 
 def _log(q, dq, z, order: int, extra):
@@ -121,10 +129,11 @@ def _log(q, dq, z, order: int, extra):
 def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler | None = None) -> ca.Function:
     """(state [q; dq], reference) -> (next state, log row) of a closed-form resolver."""
     integrator = integrator or Euler()
-    x, u, s, ff, fb, z0 = _step_terms(robot, scheme)
-    z = scheme.resolver.closed_form(s, ff, fb, z0)
+    x, u, ctx = _step_context(robot, scheme, dt)
+    z = scheme.resolver.closed_form(ctx)
     if z is None:
         raise WorkbenchError(f"{scheme.resolver.name!r} has no closed form", "resolver")
+    s = ctx.task
     q_next, dq_next = integrator.step(s.q, s.dq, z, scheme.order, dt)
     log = _log(s.q, s.dq, z, scheme.order, ca.vertcat(s.errors, s.w))
     return ca.Function("clik_step", [x, u], [ca.vertcat(q_next, dq_next), log])
@@ -132,12 +141,20 @@ def closed_form_step(robot: Robot, scheme: Scheme, dt: float, integrator: Euler 
 
 def qp_problem(robot: Robot, scheme: Scheme, dt: float, limits: Sequence) -> tuple[ca.SX, ca.SX, qpmod.QPTerms, ca.SX]:
     """The symbolic QP of one step: (x, u, assembled terms, extra log [errors, w])."""
-    x, u, s, ff, fb, z0 = _step_terms(robot, scheme)
-    terms = scheme.resolver.contributions(s, ff, fb, z0)
-    if terms is None:
-        raise WorkbenchError(f"{scheme.resolver.name!r} has no QP form", "resolver")
-    bounds = [b for b in (lim.bounds(s.q, s.dq, dt, scheme.order) for lim in limits) if b is not None]
-    return x, u, qpmod.assemble([*terms, *bounds], robot.n), ca.vertcat(s.errors, s.w)
+    x, u, ctx = _step_context(robot, scheme, dt, limits)
+    layout, terms = qp_terms(scheme.resolver, ctx)
+    assert layout.size == robot.n, "an IK resolver's decision is the joint motion"
+    return x, u, terms, ca.vertcat(ctx.task.errors, ctx.task.w)
+
+
+def step(
+    robot: Robot, scheme: Scheme, dt: float, limits: Sequence = (), integrator: Euler | None = None
+) -> ca.Function | QPStep:
+    """The IK step, the one builder: (state [q; dq], reference) -> (next state, log row), a
+    Function for a closed-form resolver, a :class:`~workbench.ocp.stepping.QPStep` for a QP one."""
+    if scheme.resolver.runs_as_qp:
+        return qp_step(robot, scheme, dt, limits, integrator)
+    return closed_form_step(robot, scheme, dt, integrator)
 
 
 def qp_step(robot: Robot, scheme: Scheme, dt: float, limits: Sequence, integrator: Euler | None = None) -> QPStep:
@@ -219,9 +236,9 @@ def solve_clik(
     step = closed_form_step(robot, scheme, dt, integrator)
     log, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
     n = robot.n
-    runaway = ~np.all(np.isfinite(log), axis=1) | (np.abs(log[:, :n]).max(axis=1) > 1e6)
-    if runaway.any():
-        k = int(np.argmax(runaway))
+    away = runaway(log, log[:, :n])
+    if away.any():
+        k = int(np.argmax(away))
         w = log[:k, log_layout(n)["w"]].ravel()
         w = w[np.isfinite(w)]
         near = w.size and w.min() < 1e-2 * max(w[0], 1e-12)  # w below 1 % of its start
@@ -231,7 +248,9 @@ def solve_clik(
             else "is the gain beyond the stability bound?"
         )
         err = SolverError(
-            "ik", "diverged", f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > 1e6); {why}"
+            "ik",
+            "diverged",
+            f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > {DIVERGED:g}); {why}",
         )
         err.partial = _result(robot, scheme, task.until(task.t[k - 1]), log[:k], step_us, {}) if k > 1 else None
         raise err

@@ -187,7 +187,7 @@ class QpsolversSolver:
         return (sol.x, "SOLVED (qpsolvers: found)") if sol.found else (None, "not found (qpsolvers)")
 
 
-def check_solver(solver: str, key: str = "qp.solver") -> None:
+def check_solver(solver: str, key: str = "solver") -> None:
     """Raise (under ``key``) unless ``solver`` is "proxsuite", a shipped CasADi conic plugin
     ("casadi:<plugin>") or an installed qpsolvers backend; the message lists them."""
     try:

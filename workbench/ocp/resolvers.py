@@ -13,11 +13,12 @@ one; ``cmd = ff + fb`` is the law's command and ``z0`` the preferred (null-space
   (``weight/2 |J z - cmd|^2 + regularization/2 |z - z0|^2``), plus the joint limits
   (:mod:`workbench.ocp.limits`); it has no closed form.
 
-A resolver with a closed form gives it as one expression (the loop runs in a CasADi
+Each resolver follows the protocol of :mod:`workbench.ocp.resolution` (shared with the torque
+resolvers): a closed form gives z as one expression (the loop runs in a CasADi
 ``mapaccum``); its QP contributions, where it has them, are the same law posed as a QP
-(``tests`` check that the two agree). Adding a resolver is one class here with a ``name``,
-``closed_form`` and/or ``contributions``, registered with ``@RESOLVERS.register``; its
-options, if any, come from the problem table named ``options`` (``read``).
+(``tests`` check that the two agree), the limits added by :func:`~workbench.ocp.resolution.qp_terms`.
+Adding a resolver is one class here registered with ``@RESOLVERS.register``; it reads its
+options from its table (``from_table``).
 """
 
 from __future__ import annotations
@@ -29,89 +30,61 @@ import casadi as ca
 
 from ..errors import WorkbenchError
 from ..registry import Registry
-from ..tasks import TaskState
 from .qp import Equality, Objective, check_solver, least_squares, regularization
+from .resolution import Resolver, ResolverContext
 
 RESOLVERS = Registry("resolver")
+__all__ = ["RESOLVERS", "DLS", "QP", "Inverse", "Pinv", "Resolver", "Transpose"]
 
 
 @dataclass(frozen=True)
-class Resolver:
-    """Base of the resolvers: which law orders it serves, whether it needs a square task."""
+class IKResolver(Resolver):
+    """Base of the IK resolvers: whether it needs a square task."""
 
-    name: ClassVar[str]
-    orders: ClassVar[tuple[int, ...]] = (1, 2)
     square: ClassVar[bool] = False
-    options: ClassVar[str | None] = None  # the problem table of its options, if any
-
-    def closed_form(self, s: TaskState, ff: ca.SX, fb: ca.SX, z0: ca.SX) -> ca.SX | None:
-        """z as one expression, or None where the resolver has only a QP form."""
-        return None
-
-    def contributions(self, s: TaskState, ff: ca.SX, fb: ca.SX, z0: ca.SX) -> list | None:
-        """The resolver's QP terms (:mod:`workbench.ocp.qp`), or None without a QP form."""
-        return None
-
-    @property
-    def runs_as_qp(self) -> bool:
-        """True when the loop solves this resolver's QP (with limits) instead of a closed form."""
-        return False
-
-    @classmethod
-    def read(cls, t, base: Resolver | None) -> Resolver:
-        """This resolver from its options table ``t`` (None without one); ``base`` is the
-        main run's resolver, whose options a comparison inherits when it is of this class."""
-        b = base if isinstance(base, cls) else cls()
-        return b if t is None else cls(**cls.read_options(t, b))
-
-    @classmethod
-    def read_options(cls, t, base: Resolver) -> dict:
-        """The options in table ``t``, with ``base``'s values as defaults (their values are
-        checked where the resolver is built, in ``__post_init__``)."""
-        return {}
 
 
 @RESOLVERS.register
 @dataclass(frozen=True)
-class Inverse(Resolver):
+class Inverse(IKResolver):
     name: ClassVar[str] = "inverse"
     square: ClassVar[bool] = True
 
-    def closed_form(self, s, ff, fb, z0):
-        return ca.solve(s.J, ff + fb)
+    def closed_form(self, ctx: ResolverContext) -> ca.SX:
+        return ca.solve(ctx.task.J, ctx.ff + ctx.fb)
 
 
 @RESOLVERS.register
 @dataclass(frozen=True)
-class Transpose(Resolver):
+class Transpose(IKResolver):
     name: ClassVar[str] = "transpose"
     orders: ClassVar[tuple[int, ...]] = (1,)
 
-    def closed_form(self, s, ff, fb, z0):
-        return s.J.T @ fb
+    def closed_form(self, ctx: ResolverContext) -> ca.SX:
+        return ctx.task.J.T @ ctx.fb
 
 
 @RESOLVERS.register
 @dataclass(frozen=True)
-class Pinv(Resolver):
+class Pinv(IKResolver):
     name: ClassVar[str] = "pinv"
 
-    def closed_form(self, s, ff, fb, z0):
-        J = s.J
+    def closed_form(self, ctx: ResolverContext) -> ca.SX:
+        J = ctx.task.J
         Jp = J.T @ ca.inv(J @ J.T)
-        return Jp @ (ff + fb) + (ca.DM.eye(J.shape[1]) - Jp @ J) @ z0
+        return Jp @ (ctx.ff + ctx.fb) + (ca.DM.eye(J.shape[1]) - Jp @ J) @ ctx.z0
 
-    def contributions(self, s, ff, fb, z0):
-        return [regularization(z0, s.J.shape[1]), Equality(s.J, ff + fb)]
+    def contributions(self, ctx: ResolverContext) -> list:
+        return [regularization(ctx.z0, ctx.n), Equality(ctx.task.J, ctx.ff + ctx.fb)]
 
 
 @RESOLVERS.register
 @dataclass(frozen=True)
-class DLS(Resolver):
+class DLS(IKResolver):
     """``damping`` lambda [-], or a variable damping up to ``damping_max`` below ``w_threshold``."""
 
     name: ClassVar[str] = "dls"
-    options: ClassVar[str | None] = "dls"
+    table: ClassVar[str | None] = "dls"
     damping: float = 0.0
     damping_max: float = 0.0
     w_threshold: float = 0.0
@@ -119,38 +92,38 @@ class DLS(Resolver):
     def __post_init__(self) -> None:
         for key in ("damping", "damping_max", "w_threshold"):
             if not getattr(self, key) >= 0:
-                raise WorkbenchError(f"expected a number >= 0, got {getattr(self, key)}", f"dls.{key}")
+                raise WorkbenchError(f"expected a number >= 0, got {getattr(self, key)}", key)
 
-    def lambda2(self, s: TaskState) -> ca.SX:
+    def lambda2(self, s) -> ca.SX:
+        """lambda^2 at the task state ``s`` (its w)."""
         lam2 = self.damping**2
         if self.w_threshold > 0:
             rise = self.damping_max**2 * (1 - (s.w / self.w_threshold) ** 2)
             lam2 = lam2 + ca.if_else(s.w < self.w_threshold, rise, 0)
         return lam2
 
-    def closed_form(self, s, ff, fb, z0):
-        m = s.J.shape[0]
-        return s.J.T @ ca.solve(s.J @ s.J.T + self.lambda2(s) * ca.DM.eye(m), ff + fb)
+    def closed_form(self, ctx: ResolverContext) -> ca.SX:
+        J, m = ctx.task.J, ctx.task.J.shape[0]
+        return J.T @ ca.solve(J @ J.T + self.lambda2(ctx.task) * ca.DM.eye(m), ctx.ff + ctx.fb)
 
-    def contributions(self, s, ff, fb, z0):
-        n = s.J.shape[1]
-        return [least_squares(s.J, ff + fb), Objective(self.lambda2(s) * ca.SX.eye(n), ca.SX.zeros(n))]
-
-    @classmethod
-    def read_options(cls, t, b):
-        return {key: t.number(key, getattr(b, key)) for key in ("damping", "damping_max", "w_threshold")}
+    def contributions(self, ctx: ResolverContext) -> list:
+        n = ctx.n
+        return [
+            least_squares(ctx.task.J, ctx.ff + ctx.fb),
+            Objective(self.lambda2(ctx.task) * ca.SX.eye(n), ca.SX.zeros(n)),
+        ]
 
 
 @RESOLVERS.register
 @dataclass(frozen=True)
-class QP(Resolver):
+class QP(IKResolver):
     """``mode``: "equality" or "weighted"; ``position_gain`` (0, 1] scales the velocity
     bounds that keep joints in range; ``weight`` and ``regularization`` of the weighted
     mode; ``solver``: "proxsuite" (direct, warm-started), "casadi:<conic plugin>" (inside
     the CasADi loop) or a qpsolvers backend name."""
 
     name: ClassVar[str] = "qp"
-    options: ClassVar[str | None] = "qp"
+    table: ClassVar[str | None] = "qp"
     mode: str = "equality"
     position_gain: float = 0.5
     weight: float = 1e4
@@ -160,25 +133,20 @@ class QP(Resolver):
 
     def __post_init__(self) -> None:
         if self.mode not in ("equality", "weighted"):
-            raise WorkbenchError(f"expected one of 'equality', 'weighted', got {self.mode!r}", "qp.mode")
+            raise WorkbenchError(f"expected one of 'equality', 'weighted', got {self.mode!r}", "mode")
         if not 0 < self.position_gain <= 1:
-            raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "qp.position_gain")
+            raise WorkbenchError(f"expected a number in (0, 1], got {self.position_gain}", "position_gain")
         for key in ("weight", "regularization"):
             if not getattr(self, key) > 0:
-                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", f"qp.{key}")
+                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", key)
         check_solver(self.solver)
 
     @property
     def runs_as_qp(self) -> bool:
         return True
 
-    def contributions(self, s, ff, fb, z0):
-        n = s.J.shape[1]
+    def contributions(self, ctx: ResolverContext) -> list:
+        n, J, cmd = ctx.n, ctx.task.J, ctx.ff + ctx.fb
         if self.mode == "equality":
-            return [regularization(z0, n), Equality(s.J, ff + fb)]
-        return [least_squares(s.J, ff + fb, self.weight), regularization(z0, n, self.regularization)]
-
-    @classmethod
-    def read_options(cls, t, b):
-        numbers = {key: t.number(key, getattr(b, key)) for key in ("position_gain", "weight", "regularization")}
-        return {"mode": t.string("mode", b.mode), "solver": t.string("solver", b.solver), **numbers}
+            return [regularization(ctx.z0, n), Equality(J, cmd)]
+        return [least_squares(J, cmd, self.weight), regularization(ctx.z0, n, self.regularization)]

@@ -24,6 +24,7 @@ from ..batch import BatchFunction, PinnedFunction
 from . import qp as qpmod
 
 CHUNK = 2048
+DIVERGED = 1e6  # |q| or |dq| beyond this (or not finite): a loop has run away (IK, control, the live page)
 QP_OUTPUTS = ("H", "g", "A", "b", "lb", "ub", "C", "lC", "uC")  # then lb_<limit>, ub_<limit> of each bound
 FIRST_LIMIT = len(QP_OUTPUTS)
 
@@ -73,6 +74,11 @@ def run_chunked(
     return np.vstack(logs)
 
 
+def runaway(logs: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """(N,) rows where a loop ran away: a log row not finite, or a state beyond DIVERGED."""
+    return ~np.isfinite(logs).all(axis=1) | (np.abs(states).max(axis=1) > DIVERGED)
+
+
 def timed(run: Callable[[], np.ndarray], N: int) -> tuple[np.ndarray, float]:
     """``run()`` and its time per step [us] over N steps."""
     t0 = time.perf_counter()
@@ -90,13 +96,27 @@ class QPStep:
     H_constant: bool = False  # H depends on neither input: proxsuite gets it once
 
     @classmethod
-    def build(cls, x: ca.SX, u: ca.SX, qp: qpmod.QPTerms, z: ca.SX, x_next: ca.SX, log: ca.SX) -> QPStep:
+    def build(
+        cls,
+        x: ca.SX,
+        u: ca.SX,
+        qp: qpmod.QPTerms,
+        z: ca.SX,
+        x_next: ca.SX,
+        log: ca.SX,
+        names: tuple[str, str] = ("x_next", "log"),
+    ) -> QPStep:
         """From the symbols x, u, the assembled QP and, as expressions of x, u and the
-        solution symbol z, the next state and the log row."""
+        solution symbol z, the next state and the log row (or what ``names`` says they are)."""
         each = [ca.densify(ca.SX(v)) for b in qp.bounds for v in (b.lb, b.ub)]
-        names = [*QP_OUTPUTS, *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
-        terms = ca.Function("qp_terms", [x, u], [*qp.outputs(), *each], ["x", "u"], names)
-        advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
+        outs = [*QP_OUTPUTS, *(f"{side}_{b.name}" for b in qp.bounds for side in ("lb", "ub"))]
+        terms = ca.Function("qp_terms", [x, u], [*qp.outputs(), *each], ["x", "u"], outs)
+        advance = ca.Function("advance", [x, u, z], [ca.densify(x_next), ca.densify(log)], ["x", "u", "z"], list(names))
+        return cls.of(terms, advance)
+
+    @classmethod
+    def of(cls, terms: ca.Function, advance: ca.Function) -> QPStep:
+        """The step of these two Functions (H handed to the solver once where it is constant)."""
         H_constant = not any(terms.sparsity_jac(i, 0).nnz() for i in range(terms.n_in()))
         return cls(terms, advance, H_constant)
 

@@ -7,18 +7,20 @@ the side-by-side table (compare.json, compare.csv) and overlay plots.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..checks import joint_violations, tracking_violation
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane, NoContact, Planes
-from ..controllers.laws import CONTROL_LAWS, MODELS, Adaptive, ControlLaw, Model
+from ..controllers.laws import CONTROL_LAWS, Adaptive, ControlLaw
 from ..controllers.plant import Friction, Payload, Plant
 from ..controllers.resolvers import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
-from ..controllers.sim import INTEGRATORS, Controller, Reference, SimLog, simulate
+from ..controllers.sim import INTEGRATORS, Reference, SimLog, simulate
+from ..controllers.step import Controller
 from ..errors import WorkbenchError
+from ..ocp.resolution import read_resolver
 from ..problem import ProblemFile, Table, changed_keys
 from ..robots import Robot
 from . import Context, Series, StageResult, joint_columns
@@ -45,60 +47,25 @@ class ControlSpec:
     q0_offset: np.ndarray
 
 
-def _read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
-    """A law from the table: its class by ``law``, each field by its name; fields it does not
-    set come from ``base`` when that is a law of the same class, else the defaults."""
-    cls = CONTROL_LAWS[t.string("law", base.name if base else "inverse_dynamics", choices=tuple(CONTROL_LAWS))]
-    start = base if isinstance(base, cls) else cls()
-    values = {}
-    for f in fields(cls):
-        old = getattr(start, f.name)
-        if f.name == "model":
-            values["model"] = Model(t.string("model", old.kind, choices=MODELS), t.number("model_scale", old.scale))
-        elif f.name in ("task", "adapt"):
-            values[f.name] = t.strings(f.name, list(old)) if t.has(f.name) else old
-        elif f.name in ("rho", "epsilon"):
-            values[f.name] = t.number(f.name, old)
-        elif f.name == "report_sign":
-            values[f.name] = t.boolean(f.name, old)
-        elif t.has(f.name):  # a gain: a number, a list, or rows of a matrix
-            raw = t.data[f.name]
-            if isinstance(raw, list) and raw and all(isinstance(r, list) for r in raw):
-                values[f.name] = t.matrix(f.name)
-            else:
-                values[f.name] = t.vector(f.name) if isinstance(raw, list) else t.number(f.name)
-        else:
-            values[f.name] = old
+def read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
+    """A law from the table: its class by ``law`` (registered in CONTROL_LAWS), its fields
+    read by the class itself; fields it does not set come from ``base`` when that is a law
+    of the same class."""
+    name = t.string("law", base.name if base else "inverse_dynamics")
+    if name not in CONTROL_LAWS:
+        raise t.error("law", "one of " + ", ".join(repr(k) for k in CONTROL_LAWS), name)
     with t.checking():
-        law = cls(**values)
-        return law.bind(robot)
+        return CONTROL_LAWS[name].from_table(t, base).bind(robot)
 
 
-def _read_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
-    name = t.string("resolver", base.name if base else "closed_form", choices=tuple(TORQUE_RESOLVERS))
-    if name != "qp":
-        if t.has("qp"):
-            raise t.error("qp", "no qp options unless resolver = 'qp'")
-        return ClosedForm()
-    b = base if isinstance(base, TorqueQP) else TorqueQP()
-    qt = t.table("qp")
-    with t.checking():
-        resolver = TorqueQP(
-            f_max=qt.number("f_max") if qt.has("f_max") else b.f_max,  # default: no bound (inf)
-            f_horizon=qt.number("f_horizon", b.f_horizon),
-            weight=qt.number("weight", b.weight),
-            regularization=qt.number("regularization", b.regularization),
-            position_gain=qt.number("position_gain", b.position_gain),
-            solver=qt.string("solver", b.solver),
-            eps_abs=qt.number("eps_abs", b.eps_abs),
-        )
-    qt.finish()
-    return resolver
+def read_torque_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
+    """The torque resolver the table names (registered in TORQUE_RESOLVERS), from its own options table."""
+    return read_resolver(t, TORQUE_RESOLVERS, base, ClosedForm.name)
 
 
 def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:
-    law = _read_law(t, robot, base.controller.law if base else None)
-    resolver = _read_resolver(t, base.controller.resolver if base else None)
+    law = read_law(t, robot, base.controller.law if base else None)
+    resolver = read_torque_resolver(t, base.controller.resolver if base else None)
     integrator = t.string("integrator", base.integrator if base else "rk4", choices=INTEGRATORS)
     if integrator != "rk4" and resolver.runs_as_qp:
         raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)

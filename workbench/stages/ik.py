@@ -9,6 +9,7 @@ import numpy as np
 from ..checks import joint_violations, tracking_violation
 from ..errors import WorkbenchError
 from ..manipulability import sigma_ratio
+from ..ocp import resolution as resolve
 from ..ocp.ik import IKResult, Scheme, solve_clik
 from ..ocp.ik_offline import OfflineIK
 from ..ocp.laws import LAWS, NullSpace
@@ -51,18 +52,9 @@ class IKSpec:
 
 
 def read_resolver(t: Table, name: str, base: Resolver | None) -> Resolver:
-    """The resolver ``name`` with its options table (``dls``, ``qp``), whose keys it does
+    """The IK resolver ``name`` with its options table (``dls``, ``qp``), whose keys it does
     not set come from ``base``; another resolver's options table is refused."""
-    for other_name, other in RESOLVERS.items():  # each resolver reads its own options table
-        if other.options and t.has(other.options) and other_name != name:
-            raise t.error(other.options, f"no {other.options} options unless resolver = {other_name!r}")
-    cls = RESOLVERS[name]
-    options = t.table(cls.options) if cls.options and t.has(cls.options) else None
-    with t.checking():
-        chosen = cls.read(options, base)
-        if options is not None:
-            options.finish()
-    return chosen
+    return resolve.read_resolver(t, RESOLVERS, base, name, name=name)
 
 
 def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:

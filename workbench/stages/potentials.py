@@ -34,8 +34,7 @@ from ..tasks import ERRORS, ROWS, TaskSpace, yaw
 from ..trajectory import TaskTrajectory
 from . import Context, Series, StageResult, joint_columns
 from .control import Run as ControlRun
-from .control import _read_resolver as read_torque_resolver
-from .control import read_plant, sim_series
+from .control import read_plant, read_torque_resolver, sim_series
 from .ik import Run as IKRun
 from .ik import read_limits, read_resolver
 

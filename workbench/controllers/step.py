@@ -1,0 +1,150 @@
+r"""The controller and its step: the one place a control period's torque command is derived.
+
+A :class:`Controller` (a law, a torque resolver, the model robot and its limits) builds its
+:class:`ControllerStep` once, from
+
+* ``x``: the measured state, the law's state and the force sensor's reading, ``[q; dq; xc; f]``
+  (:func:`step_inputs`);
+* ``r``: the reference window, W rows of ``[q_d; dq_d; ddq_d; task reference]``
+  (:func:`reference_row`; W = the resolver's ``window``, 1 for every law and resolver today),
+
+to ``y = [tau; xc_next]`` (:func:`step_outputs`): the torque command and the law's state one
+period on. A closed-form resolver makes it one CasADi Function; a QP resolver a
+:class:`~workbench.ocp.stepping.QPStep` whose QP gives the decision z and whose
+``advance(x, r, z)`` gives y. The simulator composes it with the plant's integrator
+(:mod:`workbench.controllers.sim`), ``workbench codegen`` exports it as C, and the live page
+runs the simulator's composition of it: all three apply the same expressions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..ocp.limits import PositionLimit, TorqueLimit, VelocityLimit
+from ..ocp.resolution import ResolverContext, qp_terms
+from ..ocp.stepping import QPStep
+from ..robots import Limits, Robot
+from ..tasks import REFERENCE, Layout
+from .laws import ControlLaw, ControlState
+from .resolvers import ClosedForm, TorqueResolver
+
+
+def step_inputs(n: int, nc: int) -> Layout:
+    """x of a controller step: the measured joints, the law's state, the force reading [N]."""
+    return Layout(q=n, dq=n, xc=nc, f=3)
+
+
+def reference_row(n: int) -> Layout:
+    """One row of a controller step's reference window."""
+    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size)
+
+
+def step_outputs(n: int, nc: int) -> Layout:
+    """y of a controller step: the torque command and the law's next state."""
+    return Layout(tau=n, xc_next=nc)
+
+
+@dataclass(frozen=True)
+class ControllerStep:
+    """A controller's step, built once: ``x`` (:func:`step_inputs`), ``r`` (``window`` rows
+    of :func:`reference_row`), ``y`` (:func:`step_outputs`); ``function`` (x, r) -> (tau,
+    xc_next) for a closed form, else ``qp`` (terms(x, r), advance(x, r, z) -> (y, z)) with
+    the QP's ``decision`` layout."""
+
+    x: Layout
+    r: Layout
+    window: int
+    y: Layout
+    function: ca.Function | None = None
+    qp: QPStep | None = None
+    decision: Layout | None = None
+
+    def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
+        """The name of every entry of x, r and y (codegen's layout.json)."""
+        ref = [f"{k}[{i}]" if m > 1 else k for k, m in REFERENCE.sizes.items() for i in range(m)]
+        row = [f"{k}_{j}" for k in ("q_d", "dq_d", "ddq_d") for j in joints] + ref
+        window = row if self.window == 1 else [f"{name}@{w}" for w in range(self.window) for name in row]
+        xc = [f"xc[{name}]" for name in xc_names]
+        return {
+            "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc + ["f_x", "f_y", "f_z"],
+            "r": window,
+            "tau": [f"tau_{j}" for j in joints],
+            "xc_next": xc,
+        }
+
+
+@dataclass(frozen=True)
+class Controller:
+    """What the controller knows and does: ``robot`` (the model without the payload), the
+    ``law``, the torque ``resolver`` and the ``limits`` a QP resolver keeps (default: the
+    robot's)."""
+
+    robot: Robot
+    law: ControlLaw
+    resolver: TorqueResolver = field(default_factory=ClosedForm)
+    limits: Limits | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "law", self.law.bind(self.robot))
+
+    def model(self, plant) -> Robot:
+        """The robot with the parameters the law compensates with (``plant``: the true one,
+        for a law whose model is the truth)."""
+        return self.law.compensation(self.robot, plant.robot.pi)
+
+    def model_pi(self, plant) -> np.ndarray:
+        return self.model(plant).pi
+
+    def limit_objects(self) -> tuple:
+        """The limits a QP resolver keeps, as the objects its context takes: the torque, then
+        the joint positions (approached at the resolver's ``position_gain``) and rates."""
+        lim = self.limits or self.robot.limits
+        gain = getattr(self.resolver, "position_gain", 0.5)
+        return (TorqueLimit(lim.tau_max), PositionLimit(lim.q_min, lim.q_max, gain), VelocityLimit(lim.dq_max))
+
+    def step(self, dt: float, plant) -> ControllerStep:
+        """The step at control period ``dt`` [s]; ``plant`` gives the true parameters (for a
+        law that compensates with them) and the environment (for a QP's contact-force bound)."""
+        robot, law, resolver = self.robot, self.law, self.resolver
+        n, nc = robot.n, law.state_size(robot)
+        X, R, Y = step_inputs(n, nc), reference_row(n), step_outputs(n, nc)
+        W = resolver.window
+        x, r = ca.SX.sym("x", X.size), ca.SX.sym("r", R.size * W)
+        xs, now = X.split(x), R.split(r[: R.size])
+        s = ControlState(
+            q=xs["q"],
+            dq=xs["dq"],
+            q_d=now["q_d"],
+            dq_d=now["dq_d"],
+            ddq_d=now["ddq_d"],
+            ref=REFERENCE.split(now["ref"]),
+            f=xs["f"],
+            xc=xs["xc"],
+        )
+        model = self.model(plant)
+        command = law.command(s, model)
+        xc_next = s.xc + dt * law.state_rate(s, model) if nc else s.xc
+        ctx = ResolverContext(
+            q=s.q,
+            dq=s.dq,
+            dt=dt,
+            model=model,
+            order=2,
+            limits=self.limit_objects(),
+            reference=ca.reshape(r, R.size, W).T,
+            environment=plant.environment,
+            command=command,
+        )
+        if not resolver.runs_as_qp:
+            tau = resolver.closed_form(ctx)
+            f = ca.Function(
+                "control_step", [x, r], [ca.densify(tau), ca.densify(xc_next)], ["x", "r"], ["tau", "xc_next"]
+            )
+            return ControllerStep(X, R, W, Y, function=f)
+        layout, qp = qp_terms(resolver, ctx)
+        z = ca.SX.sym("z", layout.size)
+        y = ca.vertcat(z[layout[resolver.output]], xc_next)
+        return ControllerStep(X, R, W, Y, qp=QPStep.build(x, r, qp, z, y, z, ("y", "decision")), decision=layout)
