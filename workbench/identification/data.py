@@ -41,6 +41,20 @@ class IdentificationData:
                 k = int(np.argmax(~np.isfinite(a).all(axis=1)))
                 raise WorkbenchError(f"{name} is not finite at t = {t[k]:.4g} s (row {k + 1})", f"data.{name}")
 
+    def split(self, fraction: float) -> tuple[IdentificationData, IdentificationData]:
+        """(the first samples, the last ``fraction`` (0, 1) of them, rounded up): two
+        time-contiguous parts of at least 2 samples each, as a log's fit and held-out parts."""
+        N = self.t.size
+        k = N - int(np.ceil(fraction * N - 1e-9))
+        if not 0 < fraction < 1 or k < 2 or N - k < 2:
+            raise WorkbenchError(
+                f"{N} samples do not split into two parts of at least 2 ({fraction:g} held out)", "data"
+            )
+        part = lambda s: IdentificationData(  # noqa: E731
+            t=self.t[s], q=self.q[s], dq=self.dq[s], ddq=self.ddq[s], tau=self.tau[s]
+        )
+        return part(slice(0, k)), part(slice(k, None))
+
 
 def derivatives(t: np.ndarray, q: np.ndarray, cutoff: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q, dq, ddq) of sampled positions: zero-phase 4th-order Butterworth low-pass at

@@ -4,7 +4,9 @@
 the data (``[identify.data]``: simulated from the true robot, with payload and noise, or a
 CSV) and the estimators; the estimate is validated on a second trajectory: the plan of
 ``[identify.validation]`` (the stairway) tracked under computed torque by the same true
-robot, or, for a robot without a closed-form IK, a second random excitation.
+robot, or, for a robot without a closed-form IK, a second random excitation; such a robot
+with a CSV (no plan to turn into joint motion, no excitation to draw a second one from) is
+validated on the last ``HOLD_OUT`` of its log, kept out of the fit.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from ..robots import Robot
 from . import Context, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
+HOLD_OUT = 0.2  # the share of a CSV log, its last samples, validated on when no plan can be simulated
 
 
 @dataclass(frozen=True)
@@ -196,19 +199,22 @@ class IdentifyStage:
 
     def _identify(self, ctx: Context, spec, base, data, design_metrics: dict, excitation) -> StageResult:
         robot = ctx.robot
-        ctx.progress("identify: estimating")
+        held_out = spec.csv is not None and robot.analytic_ik is None
+        if held_out:  # no plan to simulate that a user's log compares with: validate on its own end
+            data, validation = data.split(HOLD_OUT)
+            validated_on = f"the last {100 * HOLD_OUT:g} % of the log (held out)"
+            ctx.progress(f"identify: estimating on the first {100 - 100 * HOLD_OUT:g} % of the log")
+        else:
+            ctx.progress("identify: estimating")
         result = identify(robot, data, spec.methods, base)
-        if robot.analytic_ik is not None:
-            ctx.progress(f"identify: validating on the plan of {spec.validation.name}")
-            validation = validation_data(robot, spec.plant, spec.validation)
-            validated_on = f"the plan of {spec.validation.stem}"
-        else:  # no closed-form IK to turn a plan into joint motion: a second excitation
-            ctx.progress("identify: validating on a second excitation")
-            e = spec.excitation
-            other = random_excitation(e.q0, np.abs(data.q - e.q0).max(axis=0), e.omega_f, e.a.shape[1], 1000)
-            validation = simulate_data(spec.plant, robot, other.sample(spec.rate))
-            validated_on = "a second excitation"
+        if not held_out:
+            validation, validated_on = self._simulated_validation(ctx, spec, data)
         metrics = identification_metrics(robot, spec.plant, result, validation)
+        metrics |= {
+            "validated_on": validated_on,
+            "fit_samples": int(data.t.size),
+            "validation_samples": int(validation.t.size),
+        }
         metrics["excitation"] = design_metrics | {"cond_data": result.cond}
         online = None
         if spec.adaptive is not None:
@@ -240,6 +246,19 @@ class IdentifyStage:
         }
         texts = {"parameters.csv": parameter_table(robot, result, spec.plant)}
         return StageResult(metrics=metrics, series=series, plots=plots, value=result, texts=texts)
+
+    def _simulated_validation(self, ctx: Context, spec: IdentifySpec, data: IdentificationData):
+        """(validation data, what they are): the true plant on the plan of
+        ``[identify.validation]``, or, with no closed-form IK to turn a plan into joint
+        motion, on a second random excitation of the same reach."""
+        robot = ctx.robot
+        if robot.analytic_ik is not None:
+            ctx.progress(f"identify: validating on the plan of {spec.validation.name}")
+            return validation_data(robot, spec.plant, spec.validation), f"the plan of {spec.validation.stem}"
+        ctx.progress("identify: validating on a second excitation")
+        e = spec.excitation
+        other = random_excitation(e.q0, np.abs(data.q - e.q0).max(axis=0), e.omega_f, e.a.shape[1], 1000)
+        return simulate_data(spec.plant, robot, other.sample(spec.rate)), "a second excitation"
 
 
 def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[str, ...]]:
