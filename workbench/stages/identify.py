@@ -34,13 +34,14 @@ from ..robots import Robot
 from . import Context, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
+SIMULATED_ONLY = ("noise_q", "noise_tau", "quantization", "seed")  # [identify.data] keys that make simulated data
 HOLD_OUT = 0.2  # the share of a CSV log, its last samples, validated on when no plan can be simulated
 
 
 @dataclass(frozen=True)
 class IdentifySpec:
     methods: tuple[str, ...]
-    excitation: Excitation
+    excitation: Excitation | None  # None with data.csv
     rate: float
     periods: int
     plant: Plant
@@ -53,6 +54,7 @@ class IdentifySpec:
     design: ExcitationDesign
     csv: Path | None = None
     adaptive: Path | None = None
+    data: IdentificationData | None = None  # the CSV's samples, read with the table
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,11 @@ class IdentifyStage:
             csv = dt.path("csv", "a CSV file")
             if t.has("excitation"):
                 raise t.error("excitation", "no excitation table with data.csv (the data are the excitation)")
+            for key in SIMULATED_ONLY:  # refused rather than ignored: a CSV's samples are used as they are
+                if dt.has(key):
+                    raise dt.error(
+                        key, f"no {key} beside csv ({key} is for simulated data; a CSV's samples are used as they are)"
+                    )
         excitation, design, rate, periods = None, ExcitationDesign(False, "cond", 60, 0.05, 150), 1000.0, 1
         if csv is None:
             excitation, design, rate, periods = self._excitation(t, robot)
@@ -98,7 +105,7 @@ class IdentifyStage:
         cutoff = dt.number("cutoff", 20.0, min=0.0, strict_min=True)
         data_seed = dt.integer("seed", 0, min=0)
         dt.finish()
-        if cutoff >= rate / 2:
+        if csv is None and cutoff >= rate / 2:  # a CSV's own rate is checked where it is differentiated
             raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
         vt = t.table("validation")
         validation = vt.path("plan", "a problem file with a [plan] table", str(STAIRWAY))
@@ -109,6 +116,7 @@ class IdentifyStage:
         t.finish()
         with t.checking():
             plant = Plant.with_payload(robot, payload)
+        data = None if csv is None else self._read_csv(dt, csv, robot, cutoff)
         return IdentifySpec(
             methods,
             excitation,
@@ -124,7 +132,26 @@ class IdentifyStage:
             design,
             csv,
             adaptive,
+            data,
         )
+
+    def _read_csv(self, dt: Table, csv: Path, robot: Robot, cutoff: float) -> IdentificationData:
+        """The samples of ``[identify.data] csv``, checked now: a bad file fails before any
+        stage runs (errors under ``identify.data.csv``, never quoting the file)."""
+        with dt.checking():
+            data = read_csv(csv, robot.n, cutoff)
+        if robot.analytic_ik is None:  # validated on its held-out end (see _identify)
+            try:
+                data.split(HOLD_OUT)
+            except WorkbenchError:
+                raise dt.located(
+                    WorkbenchError(
+                        f"{csv}: {data.t.size} samples are too few to fit on some and hold the last "
+                        f"{100 * HOLD_OUT:g} % out for validation",
+                        "csv",
+                    )
+                ) from None
+        return data
 
     def _excitation(self, t: Table, robot: Robot):
         """The ``[identify.excitation]`` table: (random start, design options, rate, periods)."""
@@ -166,14 +193,8 @@ class IdentifyStage:
         robot = ctx.robot
         base = base_parameters(robot)
         excitation, design_metrics = spec.excitation, {"kind": "random"}
-        if spec.csv is not None:
-            ctx.progress(f"identify: reading {spec.csv}")
-            with_key = "identify.data"
-            try:
-                data = read_csv(spec.csv, robot.n, spec.cutoff)
-            except WorkbenchError as exc:
-                raise exc.located(str(ctx.problem.path), with_key) from None
-            return self._identify(ctx, spec, base, data, {"kind": "csv", "file": str(spec.csv)}, None)
+        if spec.data is not None:  # read with the table
+            return self._identify(ctx, spec, base, spec.data, {"kind": "csv", "file": str(spec.csv)}, None)
         if spec.design.optimize:
             ctx.progress("identify: optimizing the excitation (IPOPT)")
             d = spec.design
@@ -199,14 +220,22 @@ class IdentifyStage:
 
     def _identify(self, ctx: Context, spec, base, data, design_metrics: dict, excitation) -> StageResult:
         robot = ctx.robot
-        held_out = spec.csv is not None and robot.analytic_ik is None
+        held_out = spec.data is not None and robot.analytic_ik is None
         if held_out:  # no plan to simulate that a user's log compares with: validate on its own end
             data, validation = data.split(HOLD_OUT)
             validated_on = f"the last {100 * HOLD_OUT:g} % of the log (held out)"
             ctx.progress(f"identify: estimating on the first {100 - 100 * HOLD_OUT:g} % of the log")
         else:
             ctx.progress("identify: estimating")
-        result = identify(robot, data, spec.methods, base)
+        try:
+            result = identify(robot, data, spec.methods, base)
+        except WorkbenchError as exc:  # too few samples, unexcited parameters: the CSV's fault
+            if spec.csv is None or exc.key != "data" or exc.file is not None:
+                raise
+            part = f" (its first {100 - 100 * HOLD_OUT:g} %, {data.t.size} samples)" if held_out else ""
+            raise WorkbenchError(
+                f"{spec.csv}{part}: {exc.message}", "identify.data.csv", str(ctx.problem.path)
+            ) from None
         if not held_out:
             validation, validated_on = self._simulated_validation(ctx, spec, data)
         metrics = identification_metrics(robot, spec.plant, result, validation)
