@@ -311,3 +311,103 @@ def test_named_files_are_confined_like_from_and_never_quoted(tmp_path, capsys, t
         assert err[-1].startswith("workbench: error:") and "line 2, column 1 is not a number" in err[-1], err
         assert "hunter2" not in err[-1] and "secret-value" not in err[-1]
     assert not (tmp_path / "out").exists()
+
+
+UR5_MODEL = "example-robot-data:ur_description/urdf/ur5_robot.urdf"
+
+
+@pytest.fixture(scope="module")
+def ur5_log(ur5, tmp_path_factory):
+    """(folder, data, truth): a UR5 log made by the workbench, noise free (its plant's own dq
+    and ddq, no filter), of a random excitation of 4 s at 200 Hz (801 samples), written with
+    every digit as ``t, q1..q6, dq1..dq6, ddq1..ddq6, tau1..tau6`` (ur5.csv), and the true
+    base parameters of its plant."""
+    plant = Plant.with_payload(ur5, Payload(0.0))
+    q0 = np.array([0.0, -1.2, 1.0, -1.0, 1.2, 0.0])
+    joints = random_excitation(q0, np.full(6, 0.8), 2 * np.pi / 4.0, 4, seed=3).sample(200.0)
+    assert np.all((joints.q > ur5.limits.q_min) & (joints.q < ur5.limits.q_max))
+    data = simulate_data(plant, ur5, joints)
+    folder = tmp_path_factory.mktemp("ur5")
+    cols = ("t", *(f"{p}{i}" for p in ("q", "dq", "ddq", "tau") for i in range(1, 7)))
+    table = np.column_stack([data.t, data.q, data.dq, data.ddq, data.tau])
+    np.savetxt(folder / "ur5.csv", table, fmt="%.17g", delimiter=",", header=",".join(cols), comments="")
+    return folder, data, base_parameters(ur5).of(plant.robot.pi)
+
+
+def ur5_problem(folder, name: str, csv: str = "ur5.csv", extra: str = "") -> str:
+    """The path of a problem ``name``.toml in ``folder`` that identifies the UR5 from ``csv``."""
+    path = folder / f"{name}.toml"
+    path.write_text(f'[robot]\nmodel = "{UR5_MODEL}"\n\n[identify]\n\n[identify.data]\ncsv = "{csv}"\n{extra}')
+    return str(path)
+
+
+def test_a_urdf_robots_csv_is_fitted_on_its_first_80_percent_and_validated_on_the_rest(ur5, ur5_log, capsys):
+    """The UR5 (no closed-form IK) from a CSV: the first 80 % of the log (640 of 801 samples)
+    give the true base parameters to 1e-8 relative (1e-10 absolute for those that are 0: its
+    URDF's inertias are diagonal), and the torques of the held-out last 20 % (161 samples,
+    time-contiguous) are predicted to 1e-9 N m (measured: 4e-11 relative, 1e-12 N m)."""
+    import csv
+    import json
+
+    from workbench.cli import main
+
+    folder, data, truth = ur5_log
+    out = folder / "out"
+    assert main(["identify", ur5_problem(folder, "ur5"), "--out", str(out), "--no-plots"]) == 0
+    assert "identify: estimating on the first 80 % of the log" in capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())["identify"]
+    assert s["validated_on"] == "the last 20 % of the log (held out)"
+    assert (s["fit_samples"], s["validation_samples"]) == (640, 161) and data.t.size == 801
+    assert s["base_parameters"] == list(base_parameters(ur5).names) and s["rank"] == len(truth)
+    assert set(s["methods"]) == {"ols", "wls", "consistent"}
+    for m, e in s["methods"].items():
+        assert np.array(e["beta"]) == pytest.approx(truth, rel=1e-8, abs=1e-10), m
+        assert len(e["validation_rms"]) == len(e["validation_max"]) == 6
+        assert max(e["validation_max"]) < 1e-9 and max(e["validation_rms"]) <= max(e["validation_max"]), m
+    read = lambda name: list(csv.DictReader((out / name).open()))  # noqa: E731
+    fitted, held = read("excitation.csv"), read("validation.csv")
+    assert [float(r["t"]) for r in fitted] == pytest.approx(data.t[:640], abs=1e-12)
+    assert [float(r["t"]) for r in held] == pytest.approx(data.t[640:], abs=1e-12)
+    tau = np.array([[float(r[f"tau{j}"]) for j in range(1, 7)] for r in held])
+    wls = np.array([[float(r[f"tau{j}_wls"]) for j in range(1, 7)] for r in held])
+    assert tau == pytest.approx(data.tau[640:], rel=1e-8, abs=1e-9)
+    assert wls == pytest.approx(tau, abs=1e-6)  # the file's 9 digits of torques up to 150 N m
+
+
+def test_a_bad_csv_fails_as_the_table_is_read(ur5_log, capsys):
+    """Before any stage runs ("identify: running" is the first progress line), with one
+    line naming the key and never the file's content; keys that only make simulated data
+    are refused beside a CSV."""
+    from workbench.cli import main
+
+    folder, _, _ = ur5_log
+    lines = (folder / "ur5.csv").read_text().splitlines()
+    row = lines[2].split(",")
+    (folder / "broken.csv").write_text("\n".join([*lines[:2], ",".join([row[0], "s3cr3t", *row[2:]]), *lines[3:]]))
+    (folder / "short.csv").write_text("\n".join(lines[:6]) + "\n")
+    for csv, extra, message in (
+        ("broken.csv", "", f"identify.data.csv: {folder / 'broken.csv'}: not a CSV of numbers with a header line"),
+        ("broken.csv", "", "(line 3, column 2 is not a number)"),
+        ("short.csv", "", "5 samples are too few to fit on some and hold the last 20 % out for validation"),
+        ("none.csv", "", "identify.data.csv: expected an existing CSV file"),
+        ("ur5.csv", "noise_q = 1e-4\n", "identify.data.noise_q: expected no noise_q beside csv"),
+        ("ur5.csv", "seed = 3\n", "identify.data.seed: expected no seed beside csv"),
+    ):
+        out = folder / "bad"
+        problem = ur5_problem(folder, "bad", csv, extra)
+        assert main(["identify", problem, "--out", str(out), "--no-plots"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("workbench: error:") and message in err[0], err
+        assert "s3cr3t" not in err[0] and not out.exists()
+
+
+def test_the_scara_from_a_csv_is_still_validated_on_the_stairway(shipped):
+    """identify-csv (the SCARA has a closed-form IK): fitted on all of its 1251 samples and
+    validated on the stairway tracked by the true plant (30001 samples at 1 kHz), with the
+    4 kg payload found as the problem file says (WLS: 8.00001 kg)."""
+    _, summary = shipped("identify-csv")
+    s = summary["identify"]
+    assert s["validated_on"] == "the plan of stairway"
+    assert (s["fit_samples"], s["validation_samples"]) == (1251, 30001)
+    k = s["base_parameters"].index("m_l3 + m_l4 + m_m4")
+    assert s["methods"]["wls"]["beta"][k] == pytest.approx(8.0, abs=2e-5)
