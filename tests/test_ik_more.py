@@ -107,11 +107,13 @@ def test_weighted_qp_in_the_graph_equals_proxsuite(planar3r, planar_task):
     assert b.qp_status == {"SOLVED (constraints and bounds checked)": task.t.size} and 0 < b.step_us < 1e4
 
 
-def test_an_infeasible_qp_in_the_graph_names_the_state(planar3r, planar_task):
+def test_an_infeasible_qp_in_the_graph_names_the_limit_and_the_state(planar3r, planar_task):
+    """The in-graph plugin's failure is diagnosed as the warm solver's is (one run_loop)."""
     limits = replace(planar3r.limits, dq_max=np.array([0.3, 0.3, 0.3]))
     q0 = PLANAR_Q0 + [1.23456e-5, 0.0, 0.0]  # printed to 4 decimals
     scheme = Scheme(XY, FirstOrder(K=50.0), QP(solver="casadi:daqp"))
-    with pytest.raises(SolverError, match=r"infeasible at t = 0.000 s \(q = \[-0.32, 0.78, 0.9\]\)"):
+    expected = r"infeasible at t = 0.000 s: joint q1 needs the rate -0.7452 outside \[-0.3, 0.3\], set by its velocity limit \(q = -0.32 in"
+    with pytest.raises(SolverError, match=expected):
         solve_clik(planar3r, planar_task.until(0.1), scheme, q0, limits)
 
 

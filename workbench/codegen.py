@@ -34,7 +34,7 @@ import casadi as ca
 
 from .compiled import compiler
 from .errors import WorkbenchError
-from .ocp.ik import closed_form_step, log_layout
+from .ocp.ik import log_layout, step
 from .problem import read_problem_file
 from .results import check_destination, current_umask, destination_lock, replace_folder
 from .solve import read_specs
@@ -132,7 +132,7 @@ def _ik_step(robot, specs) -> tuple[ca.Function, dict]:
             "ik.resolver",
         )
     dt = 1.0 / specs["plan"].rate
-    f = _dense("clik_step", closed_form_step(robot, run.scheme, dt), ["x", "u"], ["x_next", "log"])
+    f = _dense("clik_step", step(robot, run.scheme, dt), ["x", "u"], ["x_next", "log"])
     joints = list(robot.joint_names)
     log_names = [f"{part}_{j}" for part in ("q", "dq", "ddq") for j in joints] + [f"e_{c}" for c in ERRORS] + ["w"]
     assert len(log_names) == log_layout(robot.n).size

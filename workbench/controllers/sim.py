@@ -22,10 +22,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..batch import PinnedFunction
 from ..errors import SolverError, WorkbenchError
-from ..ocp import qp as qpmod
-from ..ocp.stepping import QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, runaway, timed
+from ..ocp.stepping import QPStep, blocking_bound, run_loop, runaway
 from ..robots import Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
@@ -247,41 +245,27 @@ def simulate(
     x0 = np.concatenate([q0, np.zeros(n), xc0, np.zeros(3)])
     U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
     step = control_step(plant, controller, dt, integrator)
-    if compiled and integrator == "rk4":
-        from ..compiled import compiled as compile_function
+    layout = log_layout(n, xc0.size)
 
-        step = step.compiled() if isinstance(step, QPStep) else compile_function(step)
-    status: dict[str, int] = {}
-    if isinstance(step, QPStep):
-        solver = controller.resolver.solver
-        plugin = qpmod.casadi_plugin(solver)
-        if plugin:
-            logs, step_us = timed(lambda: run_chunked(step.in_graph(plugin, controller.resolver.eps_abs), x0, U), N)
-            scale = np.maximum(1.0, np.abs(logs[:, log_layout(n, 0)["u"]]).max(axis=1))
-            bad = in_graph_failures(logs, scale)
-            if bad.any():
-                k = int(np.argmax(bad))
-                terms = PinnedFunction(step.terms)  # that step's QP again, to name the bound
-                row = log_layout(n, xc0.size).split(logs[k, :-2])
-                terms.inputs[0][:] = np.concatenate([row["q"], row["dq"], row["xc"], row["f"]])
-                terms.inputs[1][:] = U[k]
-                terms()
-                raise SolverError(
-                    "control",
-                    f"{plugin} infeasible",
-                    f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}",
-                )
-            logs, status = logs[:, :-2], {qpmod.IN_GRAPH_SOLVED: N}
-        else:
+    def infeasible(k: int, status: str, terms) -> SolverError:
+        why = f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}"
+        return SolverError("control", status, why)
 
-            def infeasible(k: int, status: str, terms) -> SolverError:
-                return SolverError(
-                    "control", status, f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}"
-                )
+    def state_of(row: np.ndarray) -> np.ndarray:  # the loop's state x = [q, dq, xc, f_s] of a log row
+        parts = layout.split(row)
+        return np.concatenate([parts["q"], parts["dq"], parts["xc"], parts["f"]])
 
-            logs, status, step_us = run_qp_loop(step, x0, U, solver, controller.resolver.eps_abs, infeasible)
-    else:
-        logs, step_us = timed(lambda: run_chunked(step, x0, U), N)
+    logs, status, step_us = run_loop(
+        step,
+        x0,
+        U,
+        solver=getattr(controller.resolver, "solver", "proxsuite"),
+        eps_abs=getattr(controller.resolver, "eps_abs", 1e-9),
+        on_fail=infeasible,
+        state_of=state_of,
+        scale=lambda logs: np.maximum(1.0, np.abs(logs[:, layout["u"]]).max(axis=1)),
+        compiled=compiled and integrator == "rk4",
+    )
     _check_diverged(robot, t, logs)
     parts = log_layout(n, xc0.size).split(logs)
     return SimLog(

@@ -34,7 +34,7 @@ from .laws import FirstOrder, NullSpace, TaskLaw
 from .limits import PositionLimit, joint_limits
 from .resolution import Resolver, ResolverContext, qp_terms
 from .resolvers import RESOLVERS, Inverse
-from .stepping import DIVERGED, QPStep, blocking_bound, in_graph_failures, run_chunked, run_qp_loop, runaway, timed
+from .stepping import DIVERGED, QPStep, blocking_bound, run_loop, runaway
 
 
 @dataclass(frozen=True)
@@ -215,26 +215,28 @@ def solve_clik(
     dt = float(np.mean(np.diff(task.t)))
     if not np.allclose(np.diff(task.t), dt, rtol=1e-6, atol=1e-12):
         raise WorkbenchError("the trajectory must be sampled at a fixed rate", "ik")
-    integrator = integrator or Euler()
     U = task.reference()
     x0 = np.concatenate([np.asarray(q0, dtype=float), np.zeros(robot.n)])
-    N = task.t.size
-    if scheme.resolver.runs_as_qp:
-        lims = _limits(scheme, limits, robot)
-        step = qp_step(robot, scheme, dt, lims, integrator)
-        plugin = qpmod.casadi_plugin(scheme.resolver.solver)
-        if plugin:
-            return _qp_in_graph(robot, task, scheme, step, x0, U, plugin)
+    lims = _limits(scheme, limits, robot) if scheme.resolver.runs_as_qp else ()
+    resolver = scheme.resolver
 
-        def infeasible(k: int, status: str, terms) -> SolverError:
-            why = _target_cause(robot, scheme, terms, U[k]) or _blocking_limit(robot, terms, lims, scheme.order)
-            return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
+    def infeasible(k: int, status: str, terms) -> SolverError:
+        why = _target_cause(robot, scheme, terms, U[k]) or _blocking_limit(robot, terms, lims, scheme.order)
+        return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
 
-        resolver = scheme.resolver
-        log, counts, step_us = run_qp_loop(step, x0, U, resolver.solver, resolver.eps_abs, infeasible)
+    log, counts, step_us = run_loop(
+        step(robot, scheme, dt, lims, integrator),
+        x0,
+        U,
+        solver=getattr(resolver, "solver", "proxsuite"),
+        eps_abs=getattr(resolver, "eps_abs", 1e-9),
+        on_fail=infeasible,
+        state_of=lambda row: row[: 2 * robot.n],
+        scale=lambda logs: np.maximum(1.0, np.abs(logs[:, log_layout(robot.n)["e"]]).max(axis=1)),
+        compiled=compiled,
+    )
+    if resolver.runs_as_qp:  # a QP step is bounded by its limits
         return _result(robot, scheme, task, log, step_us, counts)
-    step = closed_form_step(robot, scheme, dt, integrator)
-    log, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
     n = robot.n
     away = runaway(log, log[:, :n])
     if away.any():
@@ -298,22 +300,3 @@ def _blocking_limit(robot: Robot, fn: PinnedFunction, limits: Sequence, order: i
         q = fn.inputs[0][j]
         text += f" (q = {q:.4g} in [{position[0].q_min[j]:.4g}, {position[0].q_max[j]:.4g}])"
     return text
-
-
-def _qp_in_graph(robot, task, scheme, step: QPStep, x0, U, plugin: str) -> IKResult:
-    """The whole loop in one CasADi ``mapaccum``, the step's QP solved by a CasADi conic
-    plugin at every step. A step whose solution breaks the equality or a bound is reported
-    as infeasible afterwards."""
-    n, N = robot.n, task.t.size
-    graph = step.in_graph(plugin, scheme.resolver.eps_abs)
-    logs, step_us = timed(lambda: run_chunked(graph, x0, U), N)
-    scale = np.maximum(1.0, np.abs(logs[:, log_layout(n)["e"]]).max(axis=1))
-    bad = in_graph_failures(logs, scale)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise SolverError(
-            "ik",
-            f"{plugin} infeasible",
-            f"the QP is infeasible at t = {task.t[k]:.3f} s (q = {np.round(logs[k, :n], 4).tolist()})",
-        )
-    return _result(robot, scheme, task, logs[:, :-2], step_us, {qpmod.IN_GRAPH_SOLVED: N})

@@ -29,7 +29,7 @@ QP_OUTPUTS = ("H", "g", "A", "b", "lb", "ub", "C", "lC", "uC")  # then lb_<limit
 FIRST_LIMIT = len(QP_OUTPUTS)
 
 
-_LOOPS: dict[tuple[str, int, bool], BatchFunction] = {}
+_LOOPS: dict[tuple, BatchFunction] = {}
 
 
 def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
@@ -37,7 +37,10 @@ def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
     serialization): building it takes longer than running a 30 s loop compiled."""
     import hashlib
 
-    key = (hashlib.sha256(step.serialize().encode()).hexdigest(), size, compiled)
+    from ..compiled import compiler
+
+    cc = compiler() if compiled else None  # a loop compiled once is not taken where no compiler is found now
+    key = (hashlib.sha256(step.serialize().encode()).hexdigest(), size, compiled, cc)
     if key not in _LOOPS:
         loop = step.mapaccum(size)
         if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
@@ -242,3 +245,43 @@ def in_graph_failures(logs: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Rows of an :meth:`QPStep.in_graph` log whose solution breaks the equality (relative
     to ``scale``) or a bound, or is not finite."""
     return ~np.isfinite(logs).all(axis=1) | (logs[:, -2] > 1e-6 * scale) | (logs[:, -1] > 1e-7 * scale)
+
+
+def run_loop(
+    step: ca.Function | QPStep,
+    x0: np.ndarray,
+    U: np.ndarray,
+    *,
+    solver: str = "proxsuite",
+    eps_abs: float = 1e-9,
+    on_fail: Callable[[int, str, PinnedFunction], Exception] | None = None,
+    state_of: Callable[[np.ndarray], np.ndarray] | None = None,
+    scale: Callable[[np.ndarray], np.ndarray] | None = None,
+    compiled: bool = False,
+) -> tuple[np.ndarray, dict[str, int], float]:
+    """The one driver of IK and control loops: ``step`` over the rows of U from x0, as a
+    chain of ``mapaccum`` (a closed-form Function; ``compiled``: as C), or one QP per row
+    (a :class:`QPStep`): through a CasADi conic plugin inside the graph where ``solver`` is
+    ``casadi:<plugin>``, else a solver kept warm. Returns (log (N, nlog), status counts, time
+    per step [us]). A QP without a solution at row k raises ``on_fail(k, status, terms)``
+    (``terms`` holds that QP's numbers; for the in-graph path, rebuilt from the state
+    ``state_of(log row)`` and row k, the rows judged against ``scale(logs)``)."""
+    N = len(U)
+    if not isinstance(step, QPStep):
+        logs, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
+        return logs, {}, step_us
+    if compiled:
+        step = step.compiled()
+    plugin = qpmod.casadi_plugin(solver)
+    if not plugin:
+        return run_qp_loop(step, x0, U, solver, eps_abs, on_fail)
+    logs, step_us = timed(lambda: run_chunked(step.in_graph(plugin, eps_abs), x0, U), N)
+    bad = in_graph_failures(logs, scale(logs[:, :-2]) if scale else np.ones(N))
+    if bad.any():
+        k = int(np.argmax(bad))
+        terms = PinnedFunction(step.terms)  # that step's QP again, to say why
+        terms.inputs[0][:] = state_of(logs[k, :-2])
+        terms.inputs[1][:] = U[k]
+        terms()
+        raise on_fail(k, f"{plugin} infeasible", terms)
+    return logs[:, :-2], {qpmod.IN_GRAPH_SOLVED: N}, step_us
