@@ -262,6 +262,7 @@ def test_random_identify_tables_are_read_or_refused_with_a_key(table, tmp_path_f
     from tests.helpers import PROBLEMS
     from workbench.problem import read_problem_file
     from workbench.robots import load
+    from workbench.solve import reading_of
     from workbench.stages.identify import IdentifyStage
 
     folder = tmp_path_factory.mktemp("fuzz")
@@ -274,7 +275,8 @@ def test_random_identify_tables_are_read_or_refused_with_a_key(table, tmp_path_f
     path.write_text(text)
     try:
         problem = read_problem_file(path)
-        spec = IdentifyStage().read(problem.tables["identify"], load("scara"), problem)
+        scara = load("scara")
+        spec = IdentifyStage().read(problem.tables["identify"], scara, reading_of(problem, scara))
         event("read")
         assert spec.methods and (spec.csv is not None or spec.excitation is not None)
     except WorkbenchError as exc:

@@ -207,7 +207,7 @@ def replace_tau(limits, j: int, value: float):
 def test_the_csv_path_gives_the_in_memory_estimate_and_refuses_bad_files(scara, tmp_path):
     from workbench.identification.data import IdentificationData, read_csv
     from workbench.results import write_series
-    from workbench.stages import Series
+    from workbench.stages.base import Series
 
     plant = Plant.with_payload(scara, Payload(0.0))
     data = simulate_data(plant, scara, excitation(), noise_tau=NOISE_TAU, seed=7)

@@ -91,7 +91,8 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
     the metrics are the closed forms of those, window from 1 s included."""
     from workbench.ocp.ik import IKResult, Scheme
     from workbench.ocp.resolvers import Pinv
-    from workbench.stages.ik import Run, ik_metrics
+    from workbench.stages.ik import ik_metrics
+    from workbench.stages.runs import IKRun as Run
     from workbench.tasks import TaskSpace
     from workbench.trajectory import JointTrajectory, TaskTrajectory
 

@@ -9,7 +9,7 @@ import pytest
 
 from workbench.problem import Table, _describe, _toml
 from workbench.results import thinned
-from workbench.stages import Series
+from workbench.stages.base import Series
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ import math
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -324,12 +324,12 @@ class Table:
 
 @dataclass(frozen=True)
 class ProblemFile:
-    """A parsed problem file: its path and its top-level tables (inclusions resolved);
-    ``specs``: the stage specs read so far (a later stage's checks may use an earlier one's)."""
+    """A parsed problem file: its path, its top-level tables (inclusions resolved) and the
+    folders whose files it may name (``roots``: its own, the shipped problems, --include)."""
 
     path: Path
     tables: dict[str, Table]
-    specs: dict = field(default_factory=dict)
+    roots: tuple[Path, ...] = ()
 
     def table(self, name: str) -> Table | None:
         return self.tables.get(name)
@@ -405,4 +405,4 @@ def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> Probl
     for name, data in doc.items():
         merged, sources = _resolve_table(name, data, path, (path.resolve(),), roots)
         tables[name] = Table(merged, path, name, sources, roots)
-    return ProblemFile(path=path, tables=tables)
+    return ProblemFile(path=path, tables=tables, roots=roots)

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import interrupt
 from .errors import WorkbenchError
-from .stages import Series, StageResult
+from .stages.base import Series, StageResult
 
 PACKAGES = ("casadi", "numpy", "scipy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
 

@@ -13,7 +13,8 @@ from .problem import ProblemFile, Table, read_problem_file
 from .progress import Progress
 from .results import check_destination, destination_lock, versions, write_results
 from .robots import EXAMPLE_ROBOT_DATA, Robot, example_robot_data, load
-from .stages import Context, StageResult, registry
+from .stages import registry
+from .stages.base import Context, Reading, StageResult
 
 TOP_LEVEL = ("problem", "robot", "output")
 
@@ -46,11 +47,29 @@ def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
         return load(path, ee_frame)
 
 
+def reading_of(problem: ProblemFile, robot: Robot, stages: dict | None = None) -> Reading:
+    """What the stages' readers of ``problem`` get: the file, and a reader of another file's
+    table (confined like the problem's own, read by that stage's reader with ``robot``)."""
+    stages = stages or registry()
+
+    def other(path: Path, stage_name: str):
+        pf = read_problem_file(path, tuple(r for r in problem.roots if r != path.resolve().parent))
+        table = pf.tables.get(stage_name)
+        if table is None:
+            raise WorkbenchError(f"{path} has no [{stage_name}] table")
+        return stages[stage_name].read(table, robot, reading_of(pf, robot, stages))
+
+    return Reading(problem, other)
+
+
 def read_specs(problem: ProblemFile, stages: dict | None = None) -> tuple[Robot, dict]:
     """The robot and the validated spec of every stage the problem has a table for (what
-    ``solve`` runs, and ``workbench codegen`` generates); errors are not yet located."""
+    ``solve`` runs, and ``workbench codegen`` generates), then one pass of the rules that
+    span stages (each stage's ``check``, with the specs it needs): nothing runs before all
+    of it holds. Errors are not yet located."""
     stages = stages or registry()
     robot = read_robot(problem.tables.get("robot"), problem)
+    reading = reading_of(problem, robot, stages)
     specs = {}
     for stage_name, stage in stages.items():
         table = problem.tables.get(stage_name)
@@ -64,12 +83,14 @@ def read_specs(problem: ProblemFile, stages: dict | None = None) -> tuple[Robot,
                     f"a [{need}] table too (the {stage_name} stage uses its result)",
                 )
         try:
-            specs[stage_name] = problem.specs[stage_name] = stage.read(table, robot, problem)
+            specs[stage_name] = stage.read(table, robot, reading)
         except WorkbenchError:
             typo = table.misspelled()  # a misspelled key is the likelier cause: say that
             if typo is not None:
                 raise typo from None
             raise
+    for stage_name, spec in specs.items():  # keys of these rules are whole (ik.q0): located in the problem file
+        stages[stage_name].check(spec, robot, specs)
     return robot, specs
 
 

@@ -286,3 +286,8 @@ def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior) -> np.ndarray:
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         raise SolverError("identification", status, "the pseudo-inertia NLP did not converge")
     return np.array(ca.Function("pi", [theta], [pi])(sol["x"])).ravel()
+
+
+def predicted(robot, pi: np.ndarray, data) -> np.ndarray:
+    """(N, n) torques the model with parameters ``pi`` predicts on the samples of ``data``."""
+    return robot.with_pi(pi).inverse_dynamics(data.q, data.dq, data.ddq)

@@ -9,6 +9,7 @@ from ..errors import WorkbenchError
 from ..robots import Limits, Robot
 from ..tasks import TaskSpace
 from ..trajectory import JointTrajectory, TaskTrajectory
+from .numerical_ik import inverse_kinematics
 from .planner import Path
 
 
@@ -25,7 +26,7 @@ def task_to_joints(
     time and segment where the trajectory leaves the workspace or a joint range (or passes a
     singularity, unless ``singular_ok``: rates there are then NaN). ``ik``: default the
     robot's (a numerical IK seeded elsewhere picks another branch)."""
-    ik = ik or robot.ik
+    ik = ik or inverse_kinematics(robot)
     q, ok = ik.solve(task.p, task.phi, elbow, R=task.R)
     where = lambda i: f"t = {task.t[i]:.3f} s (segment {path.segment_at(task.t[i]) + 1})"  # noqa: E731
     if not ok.all():

@@ -30,6 +30,12 @@ from ..robots import Robot
 from ..tasks import REFERENCE, TaskSpace, pose_error
 
 
+def inverse_kinematics(robot: Robot):
+    """The robot's closed-form IK where it has one, else a numerical one on the task its
+    joints can hold (:class:`NumericalIK`): the same interface."""
+    return robot.analytic_ik if robot.analytic_ik is not None else NumericalIK(robot)
+
+
 def default_task(robot: Robot) -> TaskSpace:
     """The task an arm's joints can hold: the position components its Jacobian moves, plus
     the full orientation where three more joints remain, else the yaw of a planar arm

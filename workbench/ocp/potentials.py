@@ -9,7 +9,7 @@ its centre), a positive one repels (a hill). One attractive term may be the goal
 centre the caller moves (a goal time series). The force comes from CasADi's AD of U.
 
 The end effector is a point of mass M in the field, ``M ddx = f``: as an IK task law
-(:class:`~workbench.ocp.laws.PotentialLaw`) a second-order resolver turns that acceleration
+(:class:`PotentialLaw`) a second-order resolver turns that acceleration
 into joint motion, and as a control law
 (:class:`~workbench.controllers.laws.PotentialField`) operational-space inverse dynamics makes
 the torque. Task components outside the field are held at their reference by a PD term.
@@ -20,11 +20,14 @@ conserves ``1/2 M |dx|^2 + U``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
 
 from ..errors import WorkbenchError
+from ..tasks import TaskState
+from .laws import TaskLaw
 
 COORDINATES = ("x", "y", "z", "phi")
 
@@ -236,7 +239,48 @@ def goal_trajectory(t: np.ndarray, goal: np.ndarray, rest: np.ndarray, coordinat
 def potential_law(field: Field, task: tuple[str, ...] | None = None, K_P=2500.0, K_D=100.0):
     """The field as a second-order IK task law over ``task`` (default: the field's
     coordinates); components outside the field are held by ``K_P, K_D``. Returned as a
-    :class:`~workbench.ocp.laws.PotentialLaw`."""
-    from .laws import PotentialLaw
-
+    :class:`PotentialLaw`."""
     return PotentialLaw(field=field, task=tuple(task or field.coordinates), K_P=K_P, K_D=K_D)
+
+
+@dataclass(frozen=True)
+class PotentialLaw(TaskLaw):
+    """An artificial potential field as a second-order
+    law over the components ``task``: ``ddx = f(x, dx, goal) / M`` on the field's
+    coordinates with the goal at the reference, ``K_P, K_D`` hold the others; the command is
+    ``ddx - dJ dq``. Built by the potentials stage (it is not a law of ``[ik]`` tables: the
+    field has a table of its own)."""
+
+    name: ClassVar[str] = "potential"
+    order: ClassVar[int] = 2
+    field: object = None
+    task: tuple[str, ...] = ("x", "y", "z")
+    K_P: float | np.ndarray = 2500.0
+    K_D: float | np.ndarray = 100.0
+
+    def __post_init__(self) -> None:
+        if self.field is None:
+            raise WorkbenchError("expected a potential field", "field")
+        object.__setattr__(self, "task", tuple(self.task))
+        check_task(self.field, self.task)
+        for name in ("K_P", "K_D"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim > 1 or not np.all(np.isfinite(value)) or np.any(value <= 0):
+                raise WorkbenchError(f"expected a number > 0 or a list of numbers > 0, got {value.tolist()}", name)
+
+    def check(self, m: int) -> None:
+        if m != len(self.task):
+            raise WorkbenchError(f"the law is written for {len(self.task)} task components, the task has {m}", "task")
+        for name in ("K_P", "K_D"):
+            if np.size(getattr(self, name)) not in (1, m):
+                raise WorkbenchError(f"expected a number or a list of {m} numbers (one per task component)", name)
+
+    def gains(self) -> dict:
+        held = [c for c in self.task if c not in self.field.coordinates]
+        out = {"terms": len(self.field.terms), "damping": self.field.damping, "mass": self.field.mass}
+        if held:
+            out |= {"K_P": np.asarray(self.K_P).tolist(), "K_D": np.asarray(self.K_D).tolist()}
+        return out
+
+    def command(self, s: TaskState) -> tuple[ca.SX, ca.SX]:
+        return -s.Jdot_dq, task_acceleration(self.field, self.task, s, self.K_P, self.K_D)

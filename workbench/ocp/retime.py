@@ -33,6 +33,7 @@ from ..robots import Limits, Robot
 from ..tasks import REFERENCE, TaskSpace, pose_error, reference_rates
 from ..trajectory import JointTrajectory
 from .joints import task_to_joints
+from .numerical_ik import inverse_kinematics
 from .planner import Path
 from .timing import trapezoid
 
@@ -445,7 +446,7 @@ def retime_all(
     planar path, or, for arms without one whose task is square, by joint variables held on
     the path (an implicit IK); redundant arms get TOPP-RA and Ruckig only. ``ik``: the IK
     of the plan's joints (default the robot's)."""
-    ik = ik or robot.ik
+    ik = ik or inverse_kinematics(robot)
     out: dict[str, Retiming] = {}
     analytic = robot.analytic_ik is not None
     if analytic or ik.space.m == robot.n:

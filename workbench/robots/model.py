@@ -208,16 +208,6 @@ class Robot:
         return replace(self, pi=pi)
 
     @cached_property
-    def ik(self):
-        """The closed-form IK where the robot has one, else a numerical one on the task its
-        joints can hold (:class:`~workbench.ocp.numerical_ik.NumericalIK`): same interface."""
-        if self.analytic_ik is not None:
-            return self.analytic_ik
-        from ..ocp.numerical_ik import NumericalIK
-
-        return NumericalIK(self)
-
-    @cached_property
     def fn(self) -> Functions:
         """The CasADi Functions, each built on first use (:class:`Functions`)."""
         return Functions(self)

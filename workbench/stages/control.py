@@ -13,169 +13,69 @@ import numpy as np
 
 from ..checks import joint_violations, tracking_violation
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
-from ..controllers.environment import CompliantPlane, NoContact, Planes
-from ..controllers.laws import CONTROL_LAWS, Adaptive, ControlLaw
-from ..controllers.plant import Friction, Payload, Plant
-from ..controllers.resolvers import TORQUE_RESOLVERS, ClosedForm, TorqueQP, TorqueResolver
-from ..controllers.sim import INTEGRATORS, Reference, SimLog, simulate
-from ..controllers.step import Controller
+from ..controllers.environment import CompliantPlane
+from ..controllers.laws import Adaptive, ControlLaw
+from ..controllers.plant import Plant
+from ..controllers.resolvers import ClosedForm, TorqueQP, TorqueResolver
+from ..controllers.sim import Reference, SimLog
 from ..errors import WorkbenchError
-from ..ocp.resolution import read_resolver
-from ..problem import ProblemFile, Table, changed_keys
+from ..problem import Table
 from ..robots import Robot
-from . import Context, Series, StageResult, joint_columns
-
-
-@dataclass(frozen=True)
-class Run:
-    """One closed-loop run: a label, the controller and the integrator of the plant."""
-
-    label: str
-    controller: Controller
-    integrator: str = "rk4"
-    compiled: bool = False
-
-    def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
-        return simulate(plant, self.controller, reference, q0, self.integrator, self.compiled)
+from .base import Context, Reading, Series, StageResult
+from .runs import ControlRun, read_control_run, read_plant, read_variants, sim_series
 
 
 @dataclass(frozen=True)
 class ControlSpec:
-    main: Run
-    compare: tuple[Run, ...]
+    main: ControlRun
+    compare: tuple[ControlRun, ...]
     plant: Plant
     q0_offset: np.ndarray
-
-
-def read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
-    """A law from the table: its class by ``law`` (registered in CONTROL_LAWS), its fields
-    read by the class itself; fields it does not set come from ``base`` when that is a law
-    of the same class."""
-    name = t.string("law", base.name if base else "inverse_dynamics")
-    if name not in CONTROL_LAWS:
-        raise t.error("law", "one of " + ", ".join(repr(k) for k in CONTROL_LAWS), name)
-    with t.checking():
-        return CONTROL_LAWS[name].from_table(t, base).bind(robot)
-
-
-def read_torque_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
-    """The torque resolver the table names (registered in TORQUE_RESOLVERS), from its own options table."""
-    return read_resolver(t, TORQUE_RESOLVERS, base, ClosedForm.name)
-
-
-def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:
-    law = read_law(t, robot, base.controller.law if base else None)
-    resolver = read_torque_resolver(t, base.controller.resolver if base else None)
-    integrator = t.string("integrator", base.integrator if base else "rk4", choices=INTEGRATORS)
-    if integrator != "rk4" and resolver.runs_as_qp:
-        raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
-    compiled = t.boolean("compiled", base.compiled if base else False)
-    return Run(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator, compiled)
-
-
-def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
-    """The ``[control.plant]`` table: the plant and the torque limits [N m, N] of the motors."""
-    n = robot.n
-    pt = t.table("plant")
-    pay = pt.table("payload")
-    with pt.checking():
-        payload = Payload(
-            mass=pay.number("mass", 0.0, min=0.0),
-            offset=pay.vector("offset", 3, [0.0, 0.0, 0.0]),
-            inertia=pay.vector("inertia", 3, [0.0, 0.0, 0.0], min=0.0),
-        )
-    pay.finish()
-    fr = pt.table("friction")
-    friction = Friction(
-        viscous=fr.vector_or_scalar("viscous", n, 0.0, min=0.0), coulomb=fr.vector_or_scalar("coulomb", n, 0.0, min=0.0)
-    )
-    fr.finish()
-    tau_max = pt.vector("tau_max", n, robot.limits.tau_max, min=0.0, strict_min=True)
-    saturation = pt.boolean("saturation", False)
-    noise = pt.table("noise")
-    noise_q, noise_dq = noise.number("q", 0.0, min=0.0), noise.number("dq", 0.0, min=0.0)
-    noise_f = noise.number("f", 0.0, min=0.0)
-    force_filter = pt.number("force_filter", 0.0, min=0.0)
-    seed = noise.integer("seed", 0, min=0)
-    noise.finish()
-    substeps = pt.integer("substeps", 4, min=1, max=1000)
-    pt.finish()
-    environment = read_environment(t)
-    with pt.checking():
-        return Plant.with_payload(
-            robot,
-            payload,
-            friction=friction if friction.on else None,
-            tau_max=tau_max if saturation else None,
-            noise_q=noise_q,
-            noise_dq=noise_dq,
-            noise_f=noise_f,
-            force_filter=force_filter,
-            seed=seed,
-            substeps=substeps,
-            environment=environment,
-        ), tau_max
-
-
-def read_environment(t: Table):
-    """``[[control.planes]]``: compliant planes (point, normal, stiffness, damping, friction); none: free space."""
-    planes = []
-    for pt in t.tables("planes", []):
-        with pt.checking():
-            planes.append(
-                CompliantPlane(
-                    point=pt.vector("point", 3),
-                    normal=pt.vector("normal", 3),
-                    stiffness=pt.number("stiffness"),
-                    damping=pt.number("damping", 0.0),
-                    friction=pt.number("friction", 0.0),
-                )
-            )
-        pt.finish()
-    return Planes(tuple(planes)) if planes else NoContact()
 
 
 class ControlStage:
     name = "control"
     needs = ("plan",)
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> ControlSpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> ControlSpec:
         plant, tau_max = read_plant(t, robot)
         limits = replace(robot.limits, tau_max=tau_max)
-        main = read_run(t, robot)
+        main = read_control_run(t, robot)
         main = replace(main, controller=replace(main.controller, limits=limits))
-        compare = []
-        for c in t.tables("compare", []):
-            label = c.string("label", None) if c.has("label") else None
-            run = read_run(c, robot, main, label)
-            if label is None:
-                changed = changed_keys(c.data, skip=("label", "law", "resolver"))
-                run = replace(run, label=" ".join([run.label, *changed]))
-            c.finish()
-            compare.append(replace(run, controller=replace(run.controller, limits=limits)))
+        other = compared_resolver(main)  # workbench compare runs the main run with it too: its label is taken
+        compare = read_variants(
+            t,
+            main,
+            lambda c, label: read_control_run(c, robot, main, label),
+            (f"{main.controller.law.name}/{other.name}",),
+        )
+        compare = tuple(replace(run, controller=replace(run.controller, limits=limits)) for run in compare)
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         t.finish()
         with t.checking():
             for i, run in enumerate((main, *compare)):
                 check_force(run.controller.law, plant, "" if i == 0 else f"compare[{i - 1}].")
-        return ControlSpec(main=main, compare=tuple(compare), plant=plant, q0_offset=q0_offset)
+        return ControlSpec(main=main, compare=compare, plant=plant, q0_offset=q0_offset)
+
+    def check(self, spec: ControlSpec, robot: Robot, specs: dict) -> None:
+        """Contact laws against the plan's path (sampled as the plan stage samples it)."""
+        plan = specs["plan"]
+        task = plan.path.sample(plan.rate)
+        for run in (spec.main, *spec.compare):
+            check_contact(run.controller.law, spec.plant, task)
 
     def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
         robot = ctx.robot
         plan = ctx.results["plan"].value
         joints = plan.joints  # by the closed-form or the numerical IK
         reference = Reference(joints, plan.task)
-        for run in (spec.main, *spec.compare):
-            check_contact(run.controller.law, spec.plant, reference)
         q0 = joints.q[0] + spec.q0_offset
         runs = {spec.main.label: spec.main}
         if ctx.compare:
-            other = TorqueQP() if not spec.main.controller.resolver.runs_as_qp else ClosedForm()
+            other = compared_resolver(spec.main)
             alt = replace(spec.main, controller=replace(spec.main.controller, resolver=other))
             alt = replace(alt, label=f"{alt.controller.law.name}/{other.name}")
             runs = {r.label: r for r in (spec.main, alt, *spec.compare)}
-            if len(runs) != 2 + len(spec.compare):
-                raise WorkbenchError("each [[control.compare]] run needs a label of its own", "control.compare")
         logs: dict[str, SimLog] = {}
         for label, run in runs.items():
             ctx.progress(f"control: {label}")
@@ -235,21 +135,27 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
         )
 
 
-def check_contact(law: ControlLaw, plant: Plant, reference: Reference) -> None:
+def compared_resolver(run: ControlRun) -> TorqueResolver:
+    """The torque resolver ``workbench compare`` runs beside the main run's: the QP beside a
+    closed form, the closed form beside a QP."""
+    return TorqueQP() if not run.controller.resolver.runs_as_qp else ClosedForm()
+
+
+def check_contact(law: ControlLaw, plant: Plant, task) -> None:
     """Impedance control presses only where the reference enters the plane, parallel control
     needs the reference to reach its surface: say so, with the gap, where it does not."""
     planes = getattr(plant.environment, "planes", ())
     if not planes or law.name not in ("impedance", "parallel_force_position"):
         return
     plane = planes[0]
-    depth = (plane.point - reference.task.p) @ plane.normal
+    depth = (plane.point - task.p) @ plane.normal
     enough = depth.max() > 0 if law.name == "impedance" else depth.max() > -1e-9
     if not enough:
         k = int(np.argmax(depth))
         what = "enter" if law.name == "impedance" else "reach"
         raise WorkbenchError(
             f"the reference does not {what} the plane: the closest it gets is {abs(depth[k]):.4g} m "
-            f"{'from' if depth[k] < 0 else 'on'} it (t = {reference.task.t[k]:.3f} s), and the {law.name} law "
+            f"{'from' if depth[k] < 0 else 'on'} it (t = {task.t[k]:.3f} s), and the {law.name} law "
             "presses only where the path does",
             "control",
         )
@@ -275,40 +181,7 @@ def compare_series(table: dict[str, dict]) -> Series:
     return Series(columns, np.array(rows, dtype=float))
 
 
-def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
-    n = robot.n
-    return (
-        "t",
-        *joint_columns(n, ("q", "dq", "ddq", "tau", "qd")),
-        "x",
-        "y",
-        "z",
-        "phi",
-        "xd",
-        "yd",
-        "zd",
-        "phid",
-        "fx",
-        "fy",
-        "fz",
-        "fdx",
-        "fdy",
-        "fdz",
-        "depth",
-        *(f"pi_hat_{name}" for name in law.logged(robot)),
-    )
-
-
-def sim_series(robot: Robot, run: Run, log: SimLog) -> Series:
-    law = run.controller.law
-    idx = [log.xc_names.index(k) for k in law.logged(robot)]
-    data = np.column_stack(
-        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx]]
-    )
-    return Series(sim_columns(robot, law), data)
-
-
-def control_metrics(robot: Robot, plant: Plant, run: Run, log: SimLog) -> dict:
+def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) -> dict:
     """Tracking errors, torques, saturation, chattering, solver statuses and timing of a run."""
     c = run.controller
     e = log.q_d - log.q

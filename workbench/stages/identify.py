@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from ..controllers.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
 from ..identification.data import IdentificationData, read_csv, simulate_data
-from ..identification.estimate import METHODS, Identification, identify, pseudo_inertia
+from ..identification.estimate import METHODS, Identification, identify, predicted, pseudo_inertia
 from ..identification.excitation import (
     CRITERIA,
     Excitation,
@@ -29,9 +30,10 @@ from ..identification.excitation import (
     random_excitation,
     regressor_cond,
 )
-from ..problem import ProblemFile, Table, read_problem_file
+from ..ocp.joints import task_to_joints
+from ..problem import Table
 from ..robots import Robot
-from . import Context, Series, StageResult, joint_columns
+from .base import Context, Reading, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
 SIMULATED_ONLY = ("noise_q", "noise_tau", "quantization", "seed")  # [identify.data] keys that make simulated data
@@ -55,6 +57,8 @@ class IdentifySpec:
     csv: Path | None = None
     adaptive: Path | None = None
     data: IdentificationData | None = None  # the CSV's samples, read with the table
+    validation_plan: Any = None  # the [plan] spec of validation, read with the table (robots with a closed-form IK)
+    adaptive_runs: tuple | None = None  # the [plan] and [control] specs of adaptive, read with the table
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,7 @@ class IdentifyStage:
     name = "identify"
     needs: tuple[str, ...] = ()
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> IdentifySpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> IdentifySpec:
         n = robot.n
         methods = t.strings("methods", [m for m in METHODS if m != "pseudo_inertia"], choices=METHODS)
         if "pseudo_inertia" in methods and (robot.pi.size != 10 * robot.n or robot.name == "scara"):
@@ -109,11 +113,21 @@ class IdentifyStage:
             raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
         vt = t.table("validation")
         validation = vt.path("plan", "a problem file with a [plan] table", str(STAIRWAY))
-        adaptive = None
+        adaptive, adaptive_runs, validation_plan = None, None, None
         if vt.has("adaptive"):
             adaptive = vt.path("adaptive", "a problem file with an adaptive [control] table")
         vt.finish()
         t.finish()
+        if robot.analytic_ik is not None:  # the plan becomes joint motion: read it now, with its errors
+            with vt.checking():
+                validation_plan = reading.other(validation, "plan")
+        if adaptive is not None:
+            from ..controllers.laws import Adaptive
+
+            with vt.checking():
+                adaptive_runs = (reading.other(adaptive, "plan"), reading.other(adaptive, "control"))
+            if not isinstance(adaptive_runs[1].main.controller.law, Adaptive):
+                raise vt.error("adaptive", "a problem file whose [control] law is adaptive", str(adaptive))
         with t.checking():
             plant = Plant.with_payload(robot, payload)
         data = None if csv is None else self._read_csv(dt, csv, robot, cutoff)
@@ -133,6 +147,8 @@ class IdentifyStage:
             csv,
             adaptive,
             data,
+            validation_plan,
+            adaptive_runs,
         )
 
     def _read_csv(self, dt: Table, csv: Path, robot: Robot, cutoff: float) -> IdentificationData:
@@ -188,6 +204,9 @@ class IdentifyStage:
                 f"[{robot.limits.q_min[j]:.4g}, {robot.limits.q_max[j]:.4g}] at t = {k / rate:.3f} s",
             )
         return excitation, design, rate, periods
+
+    def check(self, spec: IdentifySpec, robot: Robot, specs: dict) -> None:
+        """No rule spans this stage and another."""
 
     def run(self, spec: IdentifySpec, ctx: Context) -> StageResult:
         robot = ctx.robot
@@ -248,7 +267,7 @@ class IdentifyStage:
         online = None
         if spec.adaptive is not None:
             ctx.progress(f"identify: the adaptive run of {spec.adaptive.name}")
-            online = adaptive_estimate(robot, spec.adaptive)
+            online = adaptive_estimate(robot, *spec.adaptive_runs)
             truth = base.of(spec.plant.robot.pi)
             metrics["adaptive"] = {
                 "problem": str(spec.adaptive),
@@ -283,55 +302,35 @@ class IdentifyStage:
         robot = ctx.robot
         if robot.analytic_ik is not None:
             ctx.progress(f"identify: validating on the plan of {spec.validation.name}")
-            return validation_data(robot, spec.plant, spec.validation), f"the plan of {spec.validation.stem}"
+            return validation_data(robot, spec.plant, spec.validation_plan), f"the plan of {spec.validation.stem}"
         ctx.progress("identify: validating on a second excitation")
         e = spec.excitation
         other = random_excitation(e.q0, np.abs(data.q - e.q0).max(axis=0), e.omega_f, e.a.shape[1], 1000)
         return simulate_data(spec.plant, robot, other.sample(spec.rate)), "a second excitation"
 
 
-def adaptive_estimate(robot: Robot, problem: Path) -> tuple[np.ndarray, tuple[str, ...]]:
-    """(final pi_hat, adapted parameter names) of the adaptive control problem ``problem``."""
-    from ..controllers.laws import Adaptive
-    from ..ocp.joints import task_to_joints
-    from .control import ControlStage
-    from .plan import PlanStage
-
-    pf = read_problem_file(problem)
-    if "control" not in pf.tables or "plan" not in pf.tables:
-        raise WorkbenchError(f"{problem} has no [plan] and [control] tables", "identify.validation.adaptive")
-    spec = ControlStage().read(pf.tables["control"], robot, pf)
-    if not isinstance(spec.main.controller.law, Adaptive):
-        raise WorkbenchError(f"{problem}'s control law is not adaptive", "identify.validation.adaptive")
-    plan = PlanStage().read(pf.tables["plan"], robot, pf)
-    task = plan.path.sample(plan.rate)
-    joints = task_to_joints(robot, plan.path, task, plan.elbow, plan.limits, singular_ok=True)
+def adaptive_estimate(robot: Robot, plan, control) -> tuple[np.ndarray, tuple[str, ...]]:
+    """(final pi_hat, adapted parameter names) of an adaptive control problem's ``plan`` and
+    ``control`` specs, tracked by its plant."""
     from ..controllers.sim import Reference
 
-    log = spec.main.solve(spec.plant, Reference(joints, task), joints.q[0])
-    return log.xc[-1], spec.main.controller.law.adapt
+    task = plan.path.sample(plan.rate)
+    joints = task_to_joints(robot, plan.path, task, plan.elbow, plan.limits, singular_ok=True)
+    log = control.main.solve(control.plant, Reference(joints, task), joints.q[0])
+    return log.xc[-1], control.main.controller.law.adapt
 
 
-def validation_data(robot: Robot, plant: Plant, problem: Path) -> IdentificationData:
-    """The plan of ``problem`` tracked by the true robot under computed torque (exact data)."""
+def validation_data(robot: Robot, plant: Plant, plan) -> IdentificationData:
+    """A ``plan`` spec tracked by the true robot under computed torque (exact data)."""
     from ..controllers.laws import InverseDynamics, Model
-    from ..controllers.sim import Controller, Reference, simulate
-    from ..ocp.joints import task_to_joints
-    from .plan import PlanStage
+    from ..controllers.sim import Reference, simulate
+    from ..controllers.step import Controller
 
-    pf = read_problem_file(problem)
-    if "plan" not in pf.tables:
-        raise WorkbenchError(f"{problem} has no [plan] table to validate on", "identify.validation.plan")
-    spec = PlanStage().read(pf.tables["plan"], robot, pf)
-    task = spec.path.sample(spec.rate)
-    joints = task_to_joints(robot, spec.path, task, spec.elbow, spec.limits, singular_ok=True)
+    task = plan.path.sample(plan.rate)
+    joints = task_to_joints(robot, plan.path, task, plan.elbow, plan.limits, singular_ok=True)
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
     log = simulate(plant, Controller(robot, law), Reference(joints, task))
     return IdentificationData(t=log.t, q=log.q, dq=log.dq, ddq=log.ddq, tau=log.tau)
-
-
-def predicted(robot: Robot, pi: np.ndarray, data: IdentificationData) -> np.ndarray:
-    return robot.with_pi(pi).inverse_dynamics(data.q, data.dq, data.ddq)
 
 
 def identification_metrics(robot: Robot, plant: Plant, result: Identification, validation) -> dict:

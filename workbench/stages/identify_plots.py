@@ -30,7 +30,7 @@ def excitation(robot, data, out: Path) -> None:
 def validation(robot, result, data, validated_on: str, out: Path) -> None:
     import matplotlib.pyplot as plt
 
-    from .identify import predicted
+    from ..identification.estimate import predicted
 
     n = robot.n
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.4 * n), sharex=True)

@@ -2,62 +2,35 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ..checks import joint_violations, tracking_violation
 from ..errors import WorkbenchError
 from ..manipulability import sigma_ratio
-from ..ocp import resolution as resolve
-from ..ocp.ik import IKResult, Scheme, solve_clik
+from ..ocp.ik import IKResult, Scheme
 from ..ocp.ik_offline import OfflineIK
 from ..ocp.laws import LAWS, NullSpace
-from ..ocp.resolvers import RESOLVERS, Pinv, Resolver
-from ..problem import ProblemFile, Table, changed_keys
+from ..ocp.resolvers import RESOLVERS, Pinv
+from ..problem import Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, rotation_error, wrap, yaw
 from ..trajectory import TaskTrajectory
-from . import Context, Series, StageResult, joint_columns
-
-OFFLINE = "offline"
-
-
-@dataclass(frozen=True)
-class Run:
-    """One IK run: a label, the scheme and, for the offline NLP, its solver (else the CLIK)."""
-
-    label: str
-    scheme: Scheme
-    offline: OfflineIK | None = None
-    compiled: bool = False  # a closed-form resolver's loop as compiled C
-
-    @property
-    def resolver(self) -> str:
-        return OFFLINE if self.offline else self.scheme.resolver.name
-
-    def solve(self, robot: Robot, task: TaskTrajectory, q0: np.ndarray, limits: Limits) -> IKResult:
-        if self.offline:
-            return self.offline.solve(robot, task, self.scheme, q0, limits)
-        return solve_clik(robot, task, self.scheme, q0, limits, compiled=self.compiled)
+from .base import Context, Reading, Series, StageResult, joint_columns
+from .runs import OFFLINE, IKRun, read_ik_resolver, read_limits, read_variants
 
 
 @dataclass(frozen=True)
 class IKSpec:
-    main: Run
-    compare: tuple[Run, ...]
+    main: IKRun
+    compare: tuple[IKRun, ...]
     q0: np.ndarray | None
     q0_offset: np.ndarray
     limits: Limits
 
 
-def read_resolver(t: Table, name: str, base: Resolver | None) -> Resolver:
-    """The IK resolver ``name`` with its options table (``dls``, ``qp``), whose keys it does
-    not set come from ``base``; another resolver's options table is refused."""
-    return resolve.read_resolver(t, RESOLVERS, base, name, name=name)
-
-
-def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None = None) -> Run:
+def read_run(t: Table, robot: Robot, base: IKRun | None = None, label: str | None = None) -> IKRun:
     """A run from a table; keys it does not set come from ``base`` (for comparisons)."""
     b = base.scheme if base else Scheme()
     law_cls = LAWS[t.string("law", b.law.name, choices=tuple(LAWS))]
@@ -81,7 +54,7 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
     elif t.has("offline"):
         raise t.error("offline", "no offline options unless resolver = 'offline'")
     # the offline NLP starts from a J^+ CLIK
-    chosen = read_resolver(t, Pinv.name if offline else resolver, base.scheme.resolver if base else None)
+    chosen = read_ik_resolver(t, Pinv.name if offline else resolver, base.scheme.resolver if base else None)
     with t.checking():
         scheme = Scheme(task=task, law=law, resolver=chosen, null_space=null_space)
         scheme.check(robot)
@@ -91,54 +64,27 @@ def read_run(t: Table, robot: Robot, base: Run | None = None, label: str | None 
         raise t.error(
             "compiled", "compiled = true with a closed-form resolver only (inverse, transpose, pinv, dls)", fast
         )
-    return Run(label=name, scheme=scheme, offline=offline, compiled=fast)
-
-
-def read_limits(t: Table, robot: Robot) -> Limits:
-    """The ``limits`` table of an IK: the joint ranges, rates and accelerations a QP
-    resolver keeps (default: the robot's)."""
-    lim = t.table("limits")
-    limits = Limits(
-        q_min=lim.vector("q_min", robot.n, robot.limits.q_min),
-        q_max=lim.vector("q_max", robot.n, robot.limits.q_max),
-        dq_max=lim.vector("dq_max", robot.n, robot.limits.dq_max, min=0.0, strict_min=True),
-        ddq_max=lim.vector("ddq_max", robot.n, robot.limits.ddq_max, min=0.0, strict_min=True),
-        tau_max=robot.limits.tau_max,
-    )
-    if np.any(limits.q_min >= limits.q_max):
-        raise lim.error("q_min", "values below q_max")
-    lim.finish()
-    return limits
+    return IKRun(label=name, scheme=scheme, offline=offline, compiled=fast)
 
 
 class IKStage:
     name = "ik"
     needs = ("plan",)
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> IKSpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> IKSpec:
         main = read_run(t, robot)
-        compare = []
-        for c in t.tables("compare", []):
-            label = c.string("label", None) if c.has("label") else None
-            run = read_run(c, robot, main, label)
-            if label is None:  # law/resolver, and the other keys it changes
-                changed = changed_keys(c.data, skip=("label", "law", "resolver"))
-                run = replace(run, label=" ".join([run.label, *changed]))
-            c.finish()
-            if run.label in {main.label, *(r.label for r in compare)}:
-                raise c.error("label", f"a label that no other run has (two runs called {run.label!r})")
-            compare.append(run)
+        compare = read_variants(t, main, lambda c, label: read_run(c, robot, main, label))
         q0 = t.vector("q0", robot.n) if t.has("q0") else None  # default: the plan's first joint vector
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
         limits = read_limits(t, robot)
         t.finish()
-        spec = IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
-        plan = problem.specs.get("plan") if problem is not None else None
-        if plan is not None:  # the start and the samples are known now: check them with the table
-            start = q0 if q0 is not None else plan.q_start
-            n_samples = int(round(plan.path.duration * plan.rate)) + 1
-            check_start(robot, spec, start + q0_offset, n_samples)
-        return spec
+        return IKSpec(main=main, compare=tuple(compare), q0=q0, q0_offset=q0_offset, limits=limits)
+
+    def check(self, spec: IKSpec, robot: Robot, specs: dict) -> None:
+        """The start and the number of samples, known from the plan's spec."""
+        plan = specs["plan"]
+        start = spec.q0 if spec.q0 is not None else plan.q_start
+        check_start(robot, spec, start + spec.q0_offset, int(round(plan.path.duration * plan.rate)) + 1)
 
     def run(self, spec: IKSpec, ctx: Context) -> StageResult:
         robot = ctx.robot
@@ -148,7 +94,6 @@ class IKStage:
             q0 = spec.q0 + spec.q0_offset
         else:  # the closed-form or numerical IK of the first sample
             q0 = plan.joints.q[0] + spec.q0_offset
-        check_start(robot, spec, q0, task.t.size)  # again here: a spec built in Python skips the read
         runs: dict[str, IKResult] = {}
         for run in (spec.main, *spec.compare):
             ctx.progress(f"ik: {run.label}")
@@ -209,7 +154,7 @@ def position_rows(space: TaskSpace) -> list[int]:
     return [i for i, c in enumerate("xyz") if c in space.components] or [0, 1, 2]
 
 
-def ik_metrics(robot: Robot, run: Run, r: IKResult, limits: Limits, task: TaskTrajectory) -> dict:
+def ik_metrics(robot: Robot, run: IKRun, r: IKResult, limits: Limits, task: TaskTrajectory) -> dict:
     """Errors recomputed from the joint trajectory through fk (not taken from the solver's log):
     position over the controlled position components (all three if none is), orientation as
     the angle of R_d R^T for a full-orientation task, else as the yaw difference."""

@@ -8,10 +8,10 @@ import numpy as np
 
 from ..manipulability import DEFAULT_TASKS, TASKS, Manipulability, manipulability
 from ..ocp.numerical_ik import position_ik
-from ..problem import ProblemFile, Table
+from ..problem import Table
 from ..robots import Robot
 from ..tasks import TaskSpace
-from . import Context, Series, StageResult
+from .base import Context, Reading, Series, StageResult
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class ManipulabilityStage:
     name = "manipulability"
     needs: tuple[str, ...] = ()
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> ManipulabilitySpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> ManipulabilitySpec:
         if t.has("positions") == t.has("configurations"):
             raise t.error(
                 "positions", "exactly one of 'positions' (end-effector points) or 'configurations' (joint vectors)"
@@ -98,6 +98,9 @@ class ManipulabilityStage:
         scale.finish()
         t.finish()
         return spec
+
+    def check(self, spec: ManipulabilitySpec, robot: Robot, specs: dict) -> None:
+        """No rule spans this stage and another."""
 
     def run(self, spec: ManipulabilitySpec, ctx: Context) -> StageResult:
         robot = ctx.robot

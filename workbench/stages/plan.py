@@ -7,13 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ocp.joints import static_check, task_to_joints
+from ..ocp.numerical_ik import inverse_kinematics
 from ..ocp.planner import Path, PathPoint, SegmentSpec, build_path
 from ..ocp.retime import Retiming, TimeOptimal, check_limits, retime_all, sigma_rates
 from ..ocp.segments import BUILDERS
-from ..problem import ProblemFile, Table
+from ..problem import Table
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory, TaskTrajectory
-from . import Context, Series, StageResult, joint_columns
+from .base import Context, Reading, Series, StageResult, joint_columns
 
 MAX_SAMPLES = 1e7
 PLAN_COLUMNS = (
@@ -98,7 +99,7 @@ class PlanStage:
     name = "plan"
     needs: tuple[str, ...] = ()
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> PlanSpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> PlanSpec:
         rate = t.number("rate", 1000.0, min=1.0, max=1e5)
         elbow = 1 if t.string("elbow", "up", choices=("up", "down")) == "up" else -1
         points, specs = read_points(t), read_segments(t)
@@ -127,7 +128,7 @@ class PlanStage:
                 f"at least 2 samples over the {path.duration:g} s path (a rate of {2 / path.duration:.4g} Hz or more)",
                 rate,
             )
-        ik = robot.ik
+        ik = inverse_kinematics(robot)
         oriented = any("angle" in pt for pt in t.data["points"])  # read_points has checked the tables
         if robot.analytic_ik is None and (q_seed is not None or not oriented):
             from ..ocp.numerical_ik import NumericalIK, default_task
@@ -143,6 +144,9 @@ class PlanStage:
         return PlanSpec(
             path=path, rate=rate, elbow=elbow, limits=limits, time_optimal=time_optimal, ik=ik, q_start=q_points[0]
         )
+
+    def check(self, spec: PlanSpec, robot: Robot, specs: dict) -> None:
+        """No rule spans this stage and another."""
 
     def run(self, spec: PlanSpec, ctx: Context) -> StageResult:
         robot, path = ctx.robot, spec.path

@@ -22,21 +22,28 @@ import numpy as np
 
 from ..checks import Violation, joint_violations
 from ..controllers.laws import MODELS, Model, PotentialField
-from ..controllers.sim import INTEGRATORS, Controller, Reference
+from ..controllers.sim import Controller, Reference
 from ..errors import SolverError, WorkbenchError
 from ..ocp.ik import IKResult, Scheme
 from ..ocp.numerical_ik import position_ik
 from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
 from ..ocp.resolvers import RESOLVERS
-from ..problem import ProblemFile, Table, changed_keys
+from ..problem import Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, yaw
 from ..trajectory import TaskTrajectory
-from . import Context, Series, StageResult, joint_columns
-from .control import Run as ControlRun
-from .control import read_plant, read_torque_resolver, sim_series
-from .ik import Run as IKRun
-from .ik import read_limits, read_resolver
+from .base import Context, Reading, Series, StageResult, joint_columns
+from .runs import (
+    ControlRun,
+    IKRun,
+    read_ik_resolver,
+    read_integrator,
+    read_limits,
+    read_plant,
+    read_torque_resolver,
+    read_variants,
+    sim_series,
+)
 
 
 @dataclass(frozen=True)
@@ -176,7 +183,7 @@ def read_ik_run(t: Table, robot: Robot, field: Field, base: IKRun | None, label:
             for k, d in (("K_P", 2500.0), ("K_D", 100.0))
         }
         law = potential_law(field, space.components, **gains)
-    resolver = read_resolver(t, name, b.resolver if b else None)
+    resolver = read_ik_resolver(t, name, b.resolver if b else None)
     with t.checking():
         scheme = Scheme(task=space, law=law, resolver=resolver)
         scheme.check(robot)
@@ -192,9 +199,7 @@ def read_control(t: Table, robot: Robot, field: Field) -> tuple[ControlRun, obje
     K_P = t.vector_or_scalar("K_P", len(task), 400.0, min=0.0, strict_min=True)
     K_D = t.vector_or_scalar("K_D", len(task), 40.0, min=0.0, strict_min=True)
     resolver = read_torque_resolver(t, None)
-    integrator = t.string("integrator", "rk4", choices=INTEGRATORS)
-    if integrator != "rk4" and resolver.runs_as_qp:
-        raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
+    integrator = read_integrator(t, resolver)
     compiled = t.boolean("compiled", False)
     label = t.string("label", f"control: potential/{resolver.name}")
     t.finish()
@@ -209,7 +214,7 @@ class PotentialsStage:
     name = "potentials"
     needs = ()
 
-    def read(self, t: Table, robot: Robot, problem: ProblemFile) -> PotentialsSpec:
+    def read(self, t: Table, robot: Robot, reading: Reading) -> PotentialsSpec:
         coordinates = t.strings("field", ["x", "y", "z"], choices=COORDINATES)
         if len(set(coordinates)) != len(coordinates):
             raise t.error("field", "distinct coordinates", list(coordinates))
@@ -232,17 +237,7 @@ class PotentialsStage:
         if t.boolean("inside_workspace", False):
             check_inside(t, robot, field, rest_pose, goal_task)
         main = read_ik_run(t, robot, field, None, t.string("label", None) if t.has("label") else None)
-        runs = [main]
-        for c in t.tables("compare", []):
-            label = c.string("label", None) if c.has("label") else None
-            run = read_ik_run(c, robot, field, main, label)
-            if label is None:
-                changed = changed_keys(c.data, skip=("label", "resolver"))
-                run = replace(run, label=" ".join([run.label, *changed]))
-            c.finish()
-            if run.label in {r.label for r in runs}:
-                raise c.error("label", f"a label that no other run has (two runs called {run.label!r})")
-            runs.append(run)
+        runs = [main, *read_variants(t, main, lambda c, label: read_ik_run(c, robot, field, main, label))]
         limits = read_limits(t, robot)
         rt = t.table("rest")
         rest = Rest(
@@ -263,6 +258,9 @@ class PotentialsStage:
                 f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})",
             )
         return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest)
+
+    def check(self, spec: PotentialsSpec, robot: Robot, specs: dict) -> None:
+        """No rule spans this stage and another."""
 
     def run(self, spec: PotentialsSpec, ctx: Context) -> StageResult:
         robot, field = ctx.robot, spec.field

@@ -1,0 +1,229 @@
+"""The runs stages read from their tables, and the readers the IK, control and potentials
+stages share: an IK run (a scheme, or the offline NLP) and a closed-loop run (a controller and
+the plant's integrator), their resolvers, limits, plant and environment, and sim.csv's
+columns. Here so that no stage imports another."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
+from ..controllers.environment import CompliantPlane, NoContact, Planes
+from ..controllers.laws import CONTROL_LAWS, ControlLaw
+from ..controllers.plant import Friction, Payload, Plant
+from ..controllers.resolvers import TORQUE_RESOLVERS, ClosedForm, TorqueResolver
+from ..controllers.sim import INTEGRATORS, Reference, SimLog, simulate
+from ..controllers.step import Controller
+from ..ocp.ik import IKResult, Scheme, solve_clik
+from ..ocp.ik_offline import OfflineIK
+from ..ocp.resolution import read_resolver
+from ..ocp.resolvers import RESOLVERS, Resolver
+from ..problem import Table, changed_keys
+from ..robots import Limits, Robot
+from ..trajectory import TaskTrajectory
+from .base import Series, joint_columns
+
+OFFLINE = "offline"
+
+
+@dataclass(frozen=True)
+class IKRun:
+    """One IK run: a label, the scheme and, for the offline NLP, its solver (else the CLIK)."""
+
+    label: str
+    scheme: Scheme
+    offline: OfflineIK | None = None
+    compiled: bool = False  # a closed-form resolver's loop as compiled C
+
+    @property
+    def resolver(self) -> str:
+        return OFFLINE if self.offline else self.scheme.resolver.name
+
+    def solve(self, robot: Robot, task: TaskTrajectory, q0: np.ndarray, limits: Limits) -> IKResult:
+        if self.offline:
+            return self.offline.solve(robot, task, self.scheme, q0, limits)
+        return solve_clik(robot, task, self.scheme, q0, limits, compiled=self.compiled)
+
+
+def read_variants(t: Table, main, read_one, reserved: tuple[str, ...] = ()) -> tuple:
+    """The runs of ``[[<table>.compare]]``: each read by ``read_one(table, label)`` (the main
+    run's values its defaults), labelled by ``label`` or by the keys it changes; every label
+    once, among the main run's and ``reserved`` (runs a command adds, such as the other torque
+    resolver of ``workbench compare``)."""
+    out: list = []
+    for c in t.tables("compare", []):
+        label = c.string("label", None) if c.has("label") else None
+        run = read_one(c, label)
+        if label is None:  # law/resolver, and the other keys it changes
+            changed = changed_keys(c.data, skip=("label", "law", "resolver"))
+            run = replace(run, label=" ".join([run.label, *changed]))
+        c.finish()
+        if run.label in {main.label, *reserved, *(r.label for r in out)}:
+            raise c.error("label", f"a label that no other run has (two runs called {run.label!r})")
+        out.append(run)
+    return tuple(out)
+
+
+def read_ik_resolver(t: Table, name: str, base: Resolver | None) -> Resolver:
+    """The IK resolver ``name`` with its options table (``dls``, ``qp``), whose keys it does
+    not set come from ``base``; another resolver's options table is refused."""
+    return read_resolver(t, RESOLVERS, base, name, name=name)
+
+
+def read_limits(t: Table, robot: Robot) -> Limits:
+    """The ``limits`` table of an IK: the joint ranges, rates and accelerations a QP
+    resolver keeps (default: the robot's)."""
+    lim = t.table("limits")
+    limits = Limits(
+        q_min=lim.vector("q_min", robot.n, robot.limits.q_min),
+        q_max=lim.vector("q_max", robot.n, robot.limits.q_max),
+        dq_max=lim.vector("dq_max", robot.n, robot.limits.dq_max, min=0.0, strict_min=True),
+        ddq_max=lim.vector("ddq_max", robot.n, robot.limits.ddq_max, min=0.0, strict_min=True),
+        tau_max=robot.limits.tau_max,
+    )
+    if np.any(limits.q_min >= limits.q_max):
+        raise lim.error("q_min", "values below q_max")
+    lim.finish()
+    return limits
+
+
+@dataclass(frozen=True)
+class ControlRun:
+    """One closed-loop run: a label, the controller and the integrator of the plant."""
+
+    label: str
+    controller: Controller
+    integrator: str = "rk4"
+    compiled: bool = False
+
+    def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
+        return simulate(plant, self.controller, reference, q0, self.integrator, self.compiled)
+
+
+def read_law(t: Table, robot: Robot, base: ControlLaw | None) -> ControlLaw:
+    """A law from the table: its class by ``law`` (registered in CONTROL_LAWS), its fields
+    read by the class itself; fields it does not set come from ``base`` when that is a law
+    of the same class."""
+    name = t.string("law", base.name if base else "inverse_dynamics")
+    if name not in CONTROL_LAWS:
+        raise t.error("law", "one of " + ", ".join(repr(k) for k in CONTROL_LAWS), name)
+    with t.checking():
+        return CONTROL_LAWS[name].from_table(t, base).bind(robot)
+
+
+def read_integrator(t: Table, resolver: TorqueResolver, default: str = "rk4") -> str:
+    """The plant's ``integrator``: a QP resolver's loop runs with the rk4 plant only."""
+    integrator = t.string("integrator", default, choices=INTEGRATORS)
+    if integrator != "rk4" and resolver.runs_as_qp:
+        raise t.error("integrator", "'rk4' with resolver = 'qp'", integrator)
+    return integrator
+
+
+def read_torque_resolver(t: Table, base: TorqueResolver | None) -> TorqueResolver:
+    """The torque resolver the table names (registered in TORQUE_RESOLVERS), from its own options table."""
+    return read_resolver(t, TORQUE_RESOLVERS, base, ClosedForm.name)
+
+
+def read_control_run(t: Table, robot: Robot, base: ControlRun | None = None, label: str | None = None) -> ControlRun:
+    law = read_law(t, robot, base.controller.law if base else None)
+    resolver = read_torque_resolver(t, base.controller.resolver if base else None)
+    integrator = read_integrator(t, resolver, base.integrator if base else "rk4")
+    compiled = t.boolean("compiled", base.compiled if base else False)
+    return ControlRun(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator, compiled)
+
+
+def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
+    """The ``[control.plant]`` table: the plant and the torque limits [N m, N] of the motors."""
+    n = robot.n
+    pt = t.table("plant")
+    pay = pt.table("payload")
+    with pt.checking():
+        payload = Payload(
+            mass=pay.number("mass", 0.0, min=0.0),
+            offset=pay.vector("offset", 3, [0.0, 0.0, 0.0]),
+            inertia=pay.vector("inertia", 3, [0.0, 0.0, 0.0], min=0.0),
+        )
+    pay.finish()
+    fr = pt.table("friction")
+    friction = Friction(
+        viscous=fr.vector_or_scalar("viscous", n, 0.0, min=0.0), coulomb=fr.vector_or_scalar("coulomb", n, 0.0, min=0.0)
+    )
+    fr.finish()
+    tau_max = pt.vector("tau_max", n, robot.limits.tau_max, min=0.0, strict_min=True)
+    saturation = pt.boolean("saturation", False)
+    noise = pt.table("noise")
+    noise_q, noise_dq = noise.number("q", 0.0, min=0.0), noise.number("dq", 0.0, min=0.0)
+    noise_f = noise.number("f", 0.0, min=0.0)
+    force_filter = pt.number("force_filter", 0.0, min=0.0)
+    seed = noise.integer("seed", 0, min=0)
+    noise.finish()
+    substeps = pt.integer("substeps", 4, min=1, max=1000)
+    pt.finish()
+    environment = read_environment(t)
+    with pt.checking():
+        return Plant.with_payload(
+            robot,
+            payload,
+            friction=friction if friction.on else None,
+            tau_max=tau_max if saturation else None,
+            noise_q=noise_q,
+            noise_dq=noise_dq,
+            noise_f=noise_f,
+            force_filter=force_filter,
+            seed=seed,
+            substeps=substeps,
+            environment=environment,
+        ), tau_max
+
+
+def read_environment(t: Table):
+    """``[[control.planes]]``: compliant planes (point, normal, stiffness, damping, friction); none: free space."""
+    planes = []
+    for pt in t.tables("planes", []):
+        with pt.checking():
+            planes.append(
+                CompliantPlane(
+                    point=pt.vector("point", 3),
+                    normal=pt.vector("normal", 3),
+                    stiffness=pt.number("stiffness"),
+                    damping=pt.number("damping", 0.0),
+                    friction=pt.number("friction", 0.0),
+                )
+            )
+        pt.finish()
+    return Planes(tuple(planes)) if planes else NoContact()
+
+
+def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
+    n = robot.n
+    return (
+        "t",
+        *joint_columns(n, ("q", "dq", "ddq", "tau", "qd")),
+        "x",
+        "y",
+        "z",
+        "phi",
+        "xd",
+        "yd",
+        "zd",
+        "phid",
+        "fx",
+        "fy",
+        "fz",
+        "fdx",
+        "fdy",
+        "fdz",
+        "depth",
+        *(f"pi_hat_{name}" for name in law.logged(robot)),
+    )
+
+
+def sim_series(robot: Robot, run: ControlRun, log: SimLog) -> Series:
+    law = run.controller.law
+    idx = [log.xc_names.index(k) for k in law.logged(robot)]
+    data = np.column_stack(
+        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx]]
+    )
+    return Series(sim_columns(robot, law), data)
