@@ -119,3 +119,17 @@ class PinnedFunction:
         """Output ``i`` as a (rows, cols) view (CasADi stores column-major)."""
         rows, cols = self.f.size_out(i)
         return self.outputs[i].reshape(cols, rows).T
+
+
+class FieldsOnly:
+    """Mixin of frozen dataclasses that cache CasADi Functions in their ``__dict__``
+    (``cached_property``, batch buffers): pickled, they carry their fields alone, and the
+    caches are built again on first use where they are unpickled (a worker process)."""
+
+    def __getstate__(self) -> dict:
+        from dataclasses import fields
+
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)

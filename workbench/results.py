@@ -342,15 +342,15 @@ def write_results(
     started: float | None = None,
     progress=lambda message: None,
     output_rate: float | None = None,
-    animate: dict | None = None,
     problem_text: str | None = None,
-    report: bool = False,
+    extras: list[tuple[str, Callable[[Path], None]]] = (),
 ) -> dict:
     """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
     ``output_rate`` [Hz] thins the time series (their first column ``t``) to that rate; the
-    summary keeps the full-rate numbers. ``progress`` hears of each plot. ``animate``
-    (``fps``, ``speed``): write animation.gif of the result too (not without plots).
-    ``problem_text``: kept as problem.toml; ``report``: write index.html (workbench report).
+    summary keeps the full-rate numbers. ``progress`` hears of each plot. ``problem_text``:
+    kept as problem.toml. ``extras``: (file name, writer) of files made from the folder's
+    other files once they are written (the animation, the report), in order, before the
+    folder is put in place.
 
     Returns the summary as written: with ``files`` and the timings of writing and in total
     (from ``started``, a ``time.perf_counter()`` value) added.
@@ -383,23 +383,15 @@ def write_results(
         timings["total"] = now - (started if started is not None else t0)
         summary = _finite(_plain(dict(summary, timings_s=timings, files=sorted(files))))
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        extras = []
-        if animate and plots:  # [output] animate: the moving robot, from the files just written
-            from .animate import write as write_animation
-
-            write_animation(tmp, tmp / "animation.gif", progress=progress, **animate)
-            extras.append("animation.gif")
-        if report:
-            extras.append("index.html")
         if extras:
-            timings["write"] = time.perf_counter() - t0
-            timings["total"] = time.perf_counter() - (started if started is not None else t0)
-            summary = dict(summary, timings_s=timings, files=sorted([*files, *extras]))
-            (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        if report:  # [output] report: the page of everything above
-            from .report import write as write_report
-
-            write_report(tmp)
+            names = sorted([*files, *(name for name, _ in extras)])
+            for _name, write_extra in extras:
+                now = time.perf_counter()
+                timings["write"] = now - t0
+                timings["total"] = now - (started if started is not None else t0)
+                summary = dict(summary, timings_s=timings, files=names)
+                (tmp / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+                write_extra(tmp)
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; a result folder is the user's usual
         interrupt.check()  # the last moment a Ctrl-C keeps the previous result
         replace_folder(tmp, out)

@@ -1,10 +1,12 @@
-"""Solving a problem file: read and validate every table, run the stages, write results."""
+"""Solving a problem file in three steps: :func:`read` (every table, file and cross-rule
+checked), :func:`execute` (pure: its input and output pickle, so a worker process can run
+it), :func:`write` (the result folder, whole or not at all)."""
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import interrupt
@@ -94,46 +96,48 @@ def read_specs(problem: ProblemFile, stages: dict | None = None) -> tuple[Robot,
     return robot, specs
 
 
-def solve(
-    path: str | Path,
-    out: str | Path,
-    force: bool = False,
-    progress: Callable[[str], None] | None = None,
-    plots: bool = True,
-    compare: bool = False,
-    needs: str | None = None,
-    include: tuple[Path, ...] = (),
-) -> dict:
-    """Solve the problem file ``path`` and write its results into the folder ``out``.
+@dataclass(frozen=True)
+class Output:
+    """The ``[output]`` table: the series' ``rate`` [Hz] (None: every sample), what a limit
+    excess does (``limits``: "fail" or "report"), ``animate`` options (None: no animation),
+    ``report`` (index.html) and ``max_position_error`` [m] (None: no bound)."""
 
-    All tables are validated before any stage runs, so bad input fails fast and nothing is
-    written. An error a stage raises without a file is located in the problem file.
-    ``include``: folders besides the problem's own and the shipped problems whose files
-    ``from`` may name. ``plots=False`` skips the PNG files (they take most of a solve's time). Returns the
-    summary, the same as summary.json.
-    """
-    start = time.perf_counter()
-    shown = progress or Progress()  # a bar on a terminal, lines otherwise
+    rate: float | None = None
+    limits: str = "fail"
+    animate: dict | None = None
+    report: bool = False
+    max_position_error: float | None = None
 
-    def progress(message: str) -> None:  # every step is a point where an interrupt ends the run
-        interrupt.check()
-        shown(message)
 
-    out = Path(out)
-    check_destination(out, force)
-    problem = read_problem_file(path, include)
-    problem_text = problem.path.read_text(errors="replace")  # kept as the result's problem.toml
-    stages = registry()
-    for name in problem.tables:
-        if name not in TOP_LEVEL and name not in stages:
-            known = ", ".join(TOP_LEVEL + tuple(stages))
-            raise ProblemError(str(problem.path), name, f"a known table ({known})")
-    meta = problem.tables.get("problem") or Table({}, problem.path, "problem")
-    name = meta.string("name", problem.path.stem)
-    description = meta.string("description", "")
-    meta.finish()
+@dataclass(frozen=True)
+class Job:
+    """A problem read and checked (every table, file and cross-rule), ready to execute
+    anywhere: it pickles (a robot is built again from its fields on the other side)."""
+
+    path: Path
+    text: str  # the problem file as it was read (kept as problem.toml)
+    name: str
+    description: str
+    robot: Robot
+    specs: dict
+    output: Output
+    compare: bool = False
+
+
+@dataclass(frozen=True)
+class Result:
+    """What a job made: ``summary`` (JSON types, what summary.json holds but the files and
+    the writing's timings), each stage's result (series, plots, documents), the limit
+    excesses the run reports; it pickles."""
+
+    summary: dict
+    stages: dict[str, StageResult]
+    violations: tuple
+
+
+def read_output(problem: ProblemFile) -> Output:
     output = problem.tables.get("output") or Table({}, problem.path, "output")
-    output_rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
+    rate = output.number("rate", min=0.0, strict_min=True) if output.has("rate") else None
     on_limit = output.string("limits", "fail", choices=("fail", "report"))
     animate = None  # [output] animate: true, or { fps, speed, ellipsoids } (workbench animate's options)
     if isinstance(output.data.get("animate"), dict):
@@ -150,78 +154,166 @@ def solve(
     report = output.boolean("report", False)
     bound = output.number("max_position_error", min=0.0, strict_min=True) if output.has("max_position_error") else None
     output.finish()
-    with contextlib.ExitStack() as held:  # the destination's lock, from the stages to the rename
-        try:
-            robot, specs = read_specs(problem, stages)
-            if not specs:
-                raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
-            if animate and not {"plan", "ik", "control", "potentials", "manipulability"} & set(specs):
-                raise ProblemError(
-                    str(problem.path),
-                    "output.animate",
-                    "a stage with motion (plan, ik, control, potentials) or manipulability points to animate",
-                    "true",
-                )
-            results: dict[str, StageResult] = {}
-            timings = {}
-            if needs and needs not in specs:
-                raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
-            if compare and "control" not in specs:
-                raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
-            ctx = Context(
-                problem=problem,
-                robot=robot,
-                results=results,
-                progress=progress,
-                compare=compare,
-                max_position_error=bound,
+    return Output(rate, on_limit, animate, report, bound)
+
+
+def read(path: str | Path, include: tuple[Path, ...] = (), compare: bool = False, needs: str | None = None) -> Job:
+    """Read and check the problem file ``path``: every table, every file it names and every
+    rule across stages, so that a bad problem fails here, before anything runs. ``include``:
+    folders besides the problem's own and the shipped problems whose files it may name;
+    ``compare``: the command compares (control problems only); ``needs``: a stage the
+    command runs (``identify``)."""
+    problem = read_problem_file(path, include)
+    text = problem.path.read_text(errors="replace")
+    stages = registry()
+    for name in problem.tables:
+        if name not in TOP_LEVEL and name not in stages:
+            known = ", ".join(TOP_LEVEL + tuple(stages))
+            raise ProblemError(str(problem.path), name, f"a known table ({known})")
+    meta = problem.tables.get("problem") or Table({}, problem.path, "problem")
+    name = meta.string("name", problem.path.stem)
+    description = meta.string("description", "")
+    meta.finish()
+    output = read_output(problem)
+    try:
+        robot, specs = read_specs(problem, stages)
+        if not specs:
+            raise ProblemError(str(problem.path), "", "at least one stage table (" + ", ".join(stages) + ")")
+        if output.animate and not {"plan", "ik", "control", "potentials", "manipulability"} & set(specs):
+            raise ProblemError(
+                str(problem.path),
+                "output.animate",
+                "a stage with motion (plan, ik, control, potentials) or manipulability points to animate",
+                "true",
             )
-            held.enter_context(destination_lock(out, force))
-            for stage_name, spec in specs.items():
-                progress(f"{stage_name}: running")
-                t0 = time.perf_counter()
-                results[stage_name] = stages[stage_name].run(spec, ctx)
-                timings[stage_name] = time.perf_counter() - t0
-                progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
-            violations = [v for r in results.values() for v in r.violations]
-            if violations and on_limit == "fail":
-                v = min(violations, key=lambda v: v.t)
-                raise WorkbenchError(f'{v.message}; [output] limits = "report" writes the results anyway', v.key)
-        except WorkbenchError as exc:
-            interrupt.check()  # a solver stopped by Ctrl-C reports a failure: the interrupt is the cause
-            raise exc.located(str(problem.path)) from None
-        for kind in dict.fromkeys(v.kind for v in violations):
-            of_kind = [v for v in violations if v.kind == kind]
+        if needs and needs not in specs:
+            raise ProblemError(str(problem.path), needs, f"an [{needs}] table (workbench {needs} runs it)")
+        if compare and "control" not in specs:
+            raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
+    except WorkbenchError as exc:
+        raise exc.located(str(problem.path)) from None
+    return Job(problem.path, text, name, description, robot, specs, output, compare)
+
+
+def execute(job: Job, progress: Callable[[str], None] = lambda message: None) -> Result:
+    """Run the stages of ``job``: pure (nothing is written; its input and its output pickle,
+    so a worker process anywhere can run it). A limit excess fails the run unless the job's
+    ``[output] limits`` is "report". Errors are located in the job's problem file."""
+    stages = registry()
+    results: dict[str, StageResult] = {}
+    timings = {}
+    ctx = Context(
+        problem=job.path,
+        robot=job.robot,
+        results=results,
+        progress=progress,
+        compare=job.compare,
+        max_position_error=job.output.max_position_error,
+    )
+    try:
+        for stage_name, spec in job.specs.items():
+            progress(f"{stage_name}: running")
+            t0 = time.perf_counter()
+            results[stage_name] = stages[stage_name].run(spec, ctx)
+            timings[stage_name] = time.perf_counter() - t0
+            progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
+        violations = tuple(v for r in results.values() for v in r.violations)
+        if violations and job.output.limits == "fail":
+            v = min(violations, key=lambda v: v.t)
+            raise WorkbenchError(f'{v.message}; [output] limits = "report" writes the results anyway', v.key)
+    except WorkbenchError as exc:
+        interrupt.check()  # a solver stopped by Ctrl-C reports a failure: the interrupt is the cause
+        raise exc.located(str(job.path)) from None
+    robot = job.robot
+    summary = {
+        "problem": {"name": job.name, "file": str(job.path), "description": job.description},
+        "robot": {
+            "name": robot.name,
+            "n": robot.n,
+            "joint_names": list(robot.joint_names),
+            "model": robot.info.get("urdf", "scara"),  # what workbench animate loads again
+            "ee_frame": robot.info.get("ee_frame"),
+        },
+        **{k: r.metrics for k, r in results.items()},
+        **({"output": {"series_rate_hz": job.output.rate}} if job.output.rate else {}),
+        **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
+        "timings_s": timings,
+        "versions": versions(),
+    }
+    return Result(summary, results, violations)
+
+
+def write(
+    result: Result,
+    job: Job,
+    out: str | Path,
+    force: bool = False,
+    plots: bool = True,
+    progress: Callable[[str], None] = lambda message: None,
+    started: float | None = None,
+) -> dict:
+    """Write ``result`` into the folder ``out`` (whole or not at all; an existing result is
+    replaced only with ``force``): series, documents, the problem file, plots (unless
+    ``plots`` is False), summary.json, and the animation and report the job's ``[output]``
+    asks for. Returns the summary as written."""
+    extras = []
+    if job.output.animate and plots:  # [output] animate: the moving robot, from the files just written
+        from .animate import write as write_animation
+
+        def animation(folder: Path) -> None:
+            write_animation(folder, folder / "animation.gif", progress=progress, **job.output.animate)
+
+        extras.append(("animation.gif", animation))
+    if job.output.report:  # [output] report: the page of everything above
+        from .report import write as write_report
+
+        extras.append(("index.html", write_report))
+    return write_results(
+        Path(out),
+        result.summary,
+        result.stages,
+        force,
+        plots=plots,
+        started=started,
+        progress=progress,
+        output_rate=job.output.rate,
+        problem_text=job.text,
+        extras=extras,
+    )
+
+
+def solve(
+    path: str | Path,
+    out: str | Path,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+    plots: bool = True,
+    compare: bool = False,
+    needs: str | None = None,
+    include: tuple[Path, ...] = (),
+) -> dict:
+    """Solve the problem file ``path`` and write its results into the folder ``out``:
+    :func:`read`, :func:`execute`, :func:`write`, with the destination checked first and
+    locked from the stages to the rename (a second run writing the same folder fails at
+    once). ``plots=False`` skips the PNG files (they take most of a solve's time). Returns
+    the summary, the same as summary.json."""
+    start = time.perf_counter()
+    shown = progress or Progress()  # a bar on a terminal, lines otherwise
+
+    def progress(message: str) -> None:  # every step is a point where an interrupt ends the run
+        interrupt.check()
+        shown(message)
+
+    out = Path(out)
+    check_destination(out, force)
+    job = read(path, include, compare, needs)
+    with destination_lock(out, force):
+        result = execute(job, progress)
+        for kind in dict.fromkeys(v.kind for v in result.violations):
+            of_kind = [v for v in result.violations if v.kind == kind]
             more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
             progress(f"warning: {kind}: {of_kind[0].message}{more}")
-        summary = {
-            "problem": {"name": name, "file": str(problem.path), "description": description},
-            "robot": {
-                "name": robot.name,
-                "n": robot.n,
-                "joint_names": list(robot.joint_names),
-                "model": robot.info.get("urdf", "scara"),  # what workbench animate loads again
-                "ee_frame": robot.info.get("ee_frame"),
-            },
-            **{k: r.metrics for k, r in results.items()},
-            **({"output": {"series_rate_hz": output_rate}} if output_rate else {}),
-            **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
-            "timings_s": timings,
-            "versions": versions(),
-        }
         progress("writing results")
-        summary = write_results(
-            out,
-            summary,
-            results,
-            force,
-            plots=plots,
-            started=start,
-            progress=progress,
-            output_rate=output_rate,
-            animate=animate,
-            problem_text=problem_text,
-            report=report,
-        )
+        summary = write(result, job, out, force, plots, progress, start)
     progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
     return summary

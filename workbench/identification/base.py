@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..batch import FieldsOnly
 from ..robots import Robot
 
 
 @dataclass(frozen=True)
-class BaseParameters:
+class BaseParameters(FieldsOnly):
     """``T`` (r, p): beta = T pi; ``columns`` (r,): the pi index naming each base parameter;
     ``names`` (r,): a readable combination each; ``unidentifiable``: names of the pi entries
     that enter no base parameter."""

@@ -15,7 +15,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from ..batch import BatchFunction
+from ..batch import BatchFunction, FieldsOnly
 from ..errors import WorkbenchError
 from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
 
@@ -162,7 +162,7 @@ class Functions:
 
 
 @dataclass(frozen=True)
-class Robot:
+class Robot(FieldsOnly):
     """A manipulator: kinematics, dynamics with motors, regressor and parameters ``pi``.
 
     ``kr``: (n,) gear ratios (1 where a joint has no motor model); ``analytic_ik``: a

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..batch import FieldsOnly
 from ..errors import UnreachableError
 from .chain import PRISMATIC, REVOLUTE, Chain, Joint, Rotor
 from .model import Limits, Robot
@@ -189,7 +190,7 @@ def motorless_pi(pi: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ScaraIK:
+class ScaraIK(FieldsOnly):
     """The SCARA's closed-form inverse kinematics, written once as a CasADi expression.
 
     ``q = [theta1, theta2, d3, theta4]`` from an end-effector position p (3,) and yaw phi,

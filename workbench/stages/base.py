@@ -28,14 +28,28 @@ def joint_columns(n: int, quantities: tuple[str, ...] = ("q", "dq", "ddq")) -> t
 
 
 @dataclass(frozen=True)
+class Plot:
+    """A figure to draw: ``draw(*args, path, **kwargs)`` writes the PNG at ``path``. Data and a
+    module-level function, not a closure, so that a result pickles (a worker's result is
+    drawn where it is written)."""
+
+    draw: Callable[..., None]
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+
+    def __call__(self, path: Path) -> None:
+        self.draw(*self.args, path, **self.kwargs)
+
+
+@dataclass(frozen=True)
 class StageResult:
     """What a stage hands back: ``metrics`` (JSON-able), ``series``, ``documents`` (JSON files)
     and ``plots`` by file name (a plot is a function drawing into the given PNG path),
-    ``value`` for later stages."""
+    ``value`` for later stages; every part pickles."""
 
     metrics: dict
     series: dict[str, Series] = field(default_factory=dict)
-    plots: dict[str, Callable[[Path], None]] = field(default_factory=dict)
+    plots: dict[str, Plot] = field(default_factory=dict)
     value: Any = None
     documents: dict[str, dict] = field(default_factory=dict)
     texts: dict[str, str] = field(default_factory=dict)  # files written as they are (CSV with names)
@@ -44,9 +58,10 @@ class StageResult:
 
 @dataclass
 class Context:
-    """Everything a running stage may use: the problem, the robot, earlier results, progress."""
+    """Everything a running stage may use: the problem file's path, the robot, earlier
+    results, progress."""
 
-    problem: ProblemFile
+    problem: Path
     robot: Robot
     results: dict[str, StageResult]
     progress: Callable[[str], None]

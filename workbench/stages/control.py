@@ -21,7 +21,7 @@ from ..controllers.sim import Reference, SimLog
 from ..errors import WorkbenchError
 from ..problem import Table
 from ..robots import Robot
-from .base import Context, Reading, Series, StageResult
+from .base import Context, Plot, Reading, Series, StageResult
 from .runs import ControlRun, read_control_run, read_plant, read_variants, sim_series
 
 
@@ -92,14 +92,14 @@ class ControlStage:
 
         series = {"sim.csv": sim_series(robot, spec.main, main)}
         plots = {
-            "control_path.png": lambda f: cp.path(logs, f),
-            "control_torques.png": lambda f: cp.torques(robot, main, spec.main.controller.limits.tau_max, f),
-            "control_errors.png": lambda f: cp.errors(robot, logs, f),
+            "control_path.png": Plot(cp.path, (logs,)),
+            "control_torques.png": Plot(cp.torques, (robot, main, spec.main.controller.limits.tau_max)),
+            "control_errors.png": Plot(cp.errors, (robot, logs)),
         }
         if getattr(spec.plant.environment, "planes", ()):
-            plots["control_force.png"] = lambda f: cp.force(logs, spec.plant.environment.planes[0], f)
+            plots["control_force.png"] = Plot(cp.force, (logs, spec.plant.environment.planes[0]))
         if isinstance(spec.main.controller.law, Adaptive):
-            plots["control_adaptation.png"] = lambda f: cp.adaptation(robot, spec.main.controller.law, main, f)
+            plots["control_adaptation.png"] = Plot(cp.adaptation, (robot, spec.main.controller.law, main))
         if ctx.compare:
             table = {label: control_metrics(robot, spec.plant, runs[label], log) for label, log in logs.items()}
             cf = [lab for lab, r in runs.items() if not r.controller.resolver.runs_as_qp]
@@ -109,7 +109,7 @@ class ControlStage:
                 metrics["qp_vs_closed_form_max_torque_difference"] = float(np.abs(a.u - b.u).max())
             metrics["compare"] = table
             series["compare.csv"] = compare_series(table)
-            plots["compare_torques.png"] = lambda f: cp.compare_torques(robot, logs, f)
+            plots["compare_torques.png"] = Plot(cp.compare_torques, (robot, logs))
         documents = {"compare.json": metrics["compare"]} if ctx.compare else {}
         return StageResult(
             metrics=metrics, series=series, plots=plots, value=main, documents=documents, violations=violations

@@ -33,7 +33,7 @@ from ..identification.excitation import (
 from ..ocp.joints import task_to_joints
 from ..problem import Table
 from ..robots import Robot
-from .base import Context, Reading, Series, StageResult, joint_columns
+from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
 SIMULATED_ONLY = ("noise_q", "noise_tau", "quantization", "seed")  # [identify.data] keys that make simulated data
@@ -252,9 +252,7 @@ class IdentifyStage:
             if spec.csv is None or exc.key != "data" or exc.file is not None:
                 raise
             part = f" (its first {100 - 100 * HOLD_OUT:g} %, {data.t.size} samples)" if held_out else ""
-            raise WorkbenchError(
-                f"{spec.csv}{part}: {exc.message}", "identify.data.csv", str(ctx.problem.path)
-            ) from None
+            raise WorkbenchError(f"{spec.csv}{part}: {exc.message}", "identify.data.csv", str(ctx.problem)) from None
         if not held_out:
             validation, validated_on = self._simulated_validation(ctx, spec, data)
         metrics = identification_metrics(robot, spec.plant, result, validation)
@@ -288,9 +286,9 @@ class IdentifyStage:
         from . import identify_plots as ip
 
         plots = {
-            "identify_excitation.png": lambda f: ip.excitation(robot, data, f),
-            "identify_validation.png": lambda f: ip.validation(robot, result, validation, validated_on, f),
-            "identify_parameters.png": lambda f: ip.parameters(result, spec.plant, f, online),
+            "identify_excitation.png": Plot(ip.excitation, (robot, data)),
+            "identify_validation.png": Plot(ip.validation, (robot, result, validation, validated_on)),
+            "identify_parameters.png": Plot(ip.parameters, (result, spec.plant), {"online": online}),
         }
         texts = {"parameters.csv": parameter_table(robot, result, spec.plant)}
         return StageResult(metrics=metrics, series=series, plots=plots, value=result, texts=texts)

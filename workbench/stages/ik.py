@@ -17,7 +17,7 @@ from ..problem import Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, rotation_error, wrap, yaw
 from ..trajectory import TaskTrajectory
-from .base import Context, Reading, Series, StageResult, joint_columns
+from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 from .runs import OFFLINE, IKRun, read_ik_resolver, read_limits, read_variants
 
 
@@ -116,10 +116,10 @@ class IKStage:
         from . import ik_plots
 
         plots = {
-            "ik_errors.png": lambda f: ik_plots.errors(runs, f),
-            "ik_joints.png": lambda f: ik_plots.joints(robot, runs, spec.limits, f),
-            "ik_path_3d.png": lambda f: ik_plots.path_3d(robot, task, runs, f),
-            "ik_manipulability.png": lambda f: ik_plots.manipulability(robot, runs, f),
+            "ik_errors.png": Plot(ik_plots.errors, (runs,)),
+            "ik_joints.png": Plot(ik_plots.joints, (robot, runs, spec.limits)),
+            "ik_path_3d.png": Plot(ik_plots.path_3d, (robot, task, runs)),
+            "ik_manipulability.png": Plot(ik_plots.manipulability, (robot, runs)),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)
 

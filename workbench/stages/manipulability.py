@@ -11,7 +11,7 @@ from ..ocp.numerical_ik import position_ik
 from ..problem import Table
 from ..robots import Robot
 from ..tasks import TaskSpace
-from .base import Context, Reading, Series, StageResult
+from .base import Context, Plot, Reading, Series, StageResult
 
 
 @dataclass(frozen=True)
@@ -126,9 +126,9 @@ class ManipulabilityStage:
 
         plots = {}
         if "position" in spec.tasks:
-            plots["ellipsoids_3d.png"] = lambda path: mp.plot_3d(robot, scale, spec.clip, results["position"], P, path)
+            plots["ellipsoids_3d.png"] = Plot(mp.plot_3d, (robot, scale, spec.clip, results["position"], P))
         if "planar" in spec.tasks:
-            plots["ellipsoids_top.png"] = lambda path: mp.plot_top(robot, scale, spec.clip, results["planar"], P, path)
+            plots["ellipsoids_top.png"] = Plot(mp.plot_top, (robot, scale, spec.clip, results["planar"], P))
         metrics = {
             "tasks": list(spec.tasks),
             "task_rows": {t: TaskSpace.named(t).rows for t in spec.tasks},

@@ -14,7 +14,7 @@ from ..ocp.segments import BUILDERS
 from ..problem import Table
 from ..robots import Limits, Robot
 from ..trajectory import JointTrajectory, TaskTrajectory
-from .base import Context, Reading, Series, StageResult, joint_columns
+from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 
 MAX_SAMPLES = 1e7
 PLAN_COLUMNS = (
@@ -215,13 +215,13 @@ class PlanStage:
         from . import plan_plots as pp
 
         plots = {
-            "path_3d.png": lambda f: pp.path_3d(robot, path, task, f),
-            "plan_timeseries.png": lambda f: pp.timeseries(task, f),
-            "speed_profiles.png": lambda f: pp.speed_profiles(path, task.t, sigma_rates(path, task.t), f),
+            "path_3d.png": Plot(pp.path_3d, (robot, path, task)),
+            "plan_timeseries.png": Plot(pp.timeseries, (task,)),
+            "speed_profiles.png": Plot(pp.speed_profiles, (path, task.t, sigma_rates(path, task.t))),
         }
         if any(s.geometry.kind == "circle" for s in path.segments):
-            plots["circle_substitution.png"] = lambda f: pp.circle_substitution(robot, path, f)
+            plots["circle_substitution.png"] = Plot(pp.circle_substitution, (robot, path))
         if retimings:
-            plots["time_optimal.png"] = lambda f: pp.retimings(retimings, spec.limits, robot, f)
+            plots["time_optimal.png"] = Plot(pp.retimings, (retimings, spec.limits, robot))
         value = Plan(path=path, task=task, joints=joints, elbow=spec.elbow)
         return StageResult(metrics=metrics, series=series, plots=plots, value=value)

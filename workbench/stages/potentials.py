@@ -32,7 +32,7 @@ from ..problem import Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, yaw
 from ..trajectory import TaskTrajectory
-from .base import Context, Reading, Series, StageResult, joint_columns
+from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 from .runs import (
     ControlRun,
     IKRun,
@@ -335,10 +335,10 @@ class PotentialsStage:
         from . import potentials_plots as pp
 
         plots = {
-            "potentials_field.png": lambda out: pp.field_map(robot, field, paths, goal, metrics, out),
-            "potentials_path3d.png": lambda out: pp.path3d(field, paths, goal, out),
-            "potentials_energy.png": lambda out: pp.energy(field, paths, out),
-            "potentials_joint_rates.png": lambda out: pp.joint_rates(robot, paths, spec.limits, out),
+            "potentials_field.png": Plot(pp.field_map, (robot, field, paths, goal, metrics)),
+            "potentials_path3d.png": Plot(pp.path3d, (field, paths, goal)),
+            "potentials_energy.png": Plot(pp.energy, (field, paths)),
+            "potentials_joint_rates.png": Plot(pp.joint_rates, (robot, paths, spec.limits)),
         }
         return StageResult(metrics=metrics, series=series, plots=plots, value=main, violations=violations)
 
