@@ -96,3 +96,23 @@ def tracking_violation(key: str, run: str, t: np.ndarray, error: np.ndarray, bou
         f"t = {t[k]:.3f} s, beyond [output] max_position_error = {bound:.4g} m"
     )
     return [Violation("tracking error", run, key, message, float(t[k]))]
+
+
+def check_run(
+    key: str,
+    run: str,
+    joint_names: tuple[str, ...],
+    t: np.ndarray,
+    q: np.ndarray,
+    dq: np.ndarray,
+    limits: Limits,
+    ddq: np.ndarray | None = None,
+    error: np.ndarray | None = None,
+    bound: float | None = None,
+) -> list[Violation]:
+    """Every check of one run, the one call a stage makes: its joints against ``limits``
+    (accelerations with ``ddq``), its position error (N,) [m] against ``bound``."""
+    out = joint_violations(key, run, joint_names, t, q, dq, limits, ddq)
+    if error is not None:
+        out += tracking_violation(key, run, t, error, bound)
+    return out

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..checks import joint_violations, tracking_violation
+from ..checks import check_run
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane
 from ..controllers.laws import Adaptive, ControlLaw
@@ -83,9 +83,9 @@ class ControlStage:
         violations = []
         for label, log in logs.items():  # the plant's joints against the limits, the path against the bound
             lim = runs[label].controller.limits or robot.limits
-            violations += joint_violations("control", label, robot.joint_names, log.t, log.q, log.dq, lim)
             error = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
-            violations += tracking_violation("control", label, log.t, error, ctx.max_position_error)
+            bound = ctx.max_position_error
+            violations += check_run("control", label, robot.joint_names, log.t, log.q, log.dq, lim, None, error, bound)
         main = logs[spec.main.label]
         metrics = control_metrics(robot, spec.plant, spec.main, main)
         from . import control_plots as cp

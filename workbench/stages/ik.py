@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..checks import joint_violations, tracking_violation
+from ..checks import check_run
 from ..errors import WorkbenchError
 from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult, Scheme
@@ -102,9 +102,9 @@ class IKStage:
         for run in (spec.main, *spec.compare):
             j, r = runs[run.label].joints, runs[run.label]
             ddq = j.ddq if run.scheme.order == 2 else None  # a first-order run's ddq is differenced rates
-            violations += joint_violations("ik", run.label, robot.joint_names, j.t, j.q, j.dq, spec.limits, ddq)
             error = np.linalg.norm(r.errors[:, position_rows(run.scheme.task)], axis=1)
-            violations += tracking_violation("ik", run.label, j.t, error, ctx.max_position_error)
+            bound = ctx.max_position_error
+            violations += check_run("ik", run.label, robot.joint_names, j.t, j.q, j.dq, spec.limits, ddq, error, bound)
         main = runs[spec.main.label]
         metrics = ik_metrics(robot, spec.main, main, spec.limits, task)
         metrics["q0"] = q0.tolist()

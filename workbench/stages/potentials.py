@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..checks import Violation, joint_violations
+from ..checks import Violation, check_run
 from ..controllers.laws import MODELS, Model, PotentialField
 from ..controllers.sim import Controller, Reference
 from ..errors import SolverError, WorkbenchError
@@ -318,12 +318,10 @@ class PotentialsStage:
         ]
         for label, r in results.items():
             j = r.joints
-            violations += joint_violations("potentials", label, robot.joint_names, j.t, j.q, j.dq, spec.limits, j.ddq)
+            violations += check_run("potentials", label, robot.joint_names, j.t, j.q, j.dq, spec.limits, j.ddq)
         if sim is not None:
             lim = spec.control.controller.limits
-            violations += joint_violations(
-                "potentials", spec.control.label, robot.joint_names, sim.t, sim.q, sim.dq, lim
-            )
+            violations += check_run("potentials", spec.control.label, robot.joint_names, sim.t, sim.q, sim.dq, lim)
         main = results[spec.runs[0].label]
         series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
         if sim is not None:
