@@ -20,6 +20,7 @@ import numpy as np
 from .csvdata import read_columns
 from .errors import WorkbenchError
 from .results import current_umask
+from .tasks import yaw
 
 SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has is animated
 ELLIPSOIDS = ("velocity", "force", "dynamic")
@@ -102,7 +103,7 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
     tour = summary.get("manipulability", {}).get("points") if isinstance(summary.get("manipulability"), dict) else None
     if source is None and not tour:
         raise WorkbenchError(f"{folder}: nothing to animate (no joint motion: {', '.join(SERIES)})")
-    robot = robots.load(summary["robot"]["model"], summary["robot"].get("ee_frame"))
+    robot = robots.load_described(summary["robot"])
     n = robot.n
     if source is None:
         t, q = _point_tour(tour)
@@ -143,11 +144,9 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
 
 
 def _contact(summary: dict, columns: dict) -> Contact | None:
-    environment = summary.get("control", {}).get("environment") or {}
-    planes = tuple(
-        (np.asarray(p["point"], dtype=float), np.asarray(p["normal"], dtype=float) / np.linalg.norm(p["normal"]))
-        for p in environment.get("planes", ())
-    )
+    from .controllers.environment import planes_of
+
+    planes = planes_of(summary.get("control", {}).get("environment") or {})
     if not planes or not all(k in columns for k in ("fx", "fy", "fz")):
         return None
     force = np.column_stack([columns["fx"], columns["fy"], columns["fz"]])
@@ -159,20 +158,12 @@ def _contact(summary: dict, columns: dict) -> Contact | None:
 
 
 def _potential(summary: dict, columns: dict, robot, q0: np.ndarray) -> Potential | None:
-    from .ocp.potentials import Field, GaussianTerm
+    from .ocp.potentials import Field
 
     spec = summary.get("potentials", {}).get("field")
     if not spec:
         return None
-    field = Field(
-        terms=tuple(
-            GaussianTerm(np.asarray(t["center"]), float(t["amplitude"]), np.asarray(t["width"])) for t in spec["terms"]
-        ),
-        goal=int(spec.get("goal_term", -1)),
-        damping=float(spec.get("damping", 0.0)),
-        mass=float(spec.get("mass", 1.0)),
-        coordinates=tuple(spec["coordinates"]),
-    )
+    field = Field.from_json(spec)
     names = [f"goal_{c}" for c in field.coordinates]
     N = len(columns["t"])
     if all(k in columns for k in names):
@@ -180,7 +171,7 @@ def _potential(summary: dict, columns: dict, robot, q0: np.ndarray) -> Potential
     else:
         goal = np.tile(field.goal_center if field.goal >= 0 else np.zeros(field.m), (N, 1))
     T = robot.fk(q0)
-    rest = np.array([*T[:3, 3], np.arctan2(T[1, 0], T[0, 0])])  # x, y, z, phi of the first pose
+    rest = np.array([*T[:3, 3], yaw(T[None, :3, :3])[0]])  # x, y, z, phi of the first pose
     U = np.asarray(columns["U"], dtype=float) if "U" in columns else None
     return Potential(field, goal, U, rest)
 

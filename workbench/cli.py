@@ -45,57 +45,6 @@ def shipped_problems() -> list[tuple[str, str]]:
     return out
 
 
-def compare_table(control: dict) -> str:
-    """The terminal table of ``workbench compare``: one row per run."""
-    forces = any("force_final_N" in m for m in control["compare"].values())
-    head = ("run", "max |e_q|", "max |e_p| [m]", "last 1 s [m]", "max |tau|", "sat", "chatter", "step [us]")
-    rows = [head + (("f final [N]", "f max [N]", "settle [s]") if forces else ())]
-    for label, m in control["compare"].items():
-        row = (
-            label,
-            f"{m['max_joint_error']:.3g}",
-            f"{m['max_position_error_m']:.3g}",
-            f"{m['max_position_error_last_s_m']:.3g}",
-            " ".join(f"{v:.3g}" for v in m["max_abs_tau"]),
-            str(m["saturation_count"]),
-            f"{m['chattering']:.4g}",
-            f"{m['step_us']:.1f}",
-        )
-        if forces:
-            settle = m.get("settling_time_s")
-            row += (
-                f"{m.get('force_final_N', 0.0):.4g}",
-                f"{m.get('max_normal_force_N', 0.0):.4g}",
-                "-" if settle is None else f"{settle:.3g}",
-            )
-        rows.append(row)
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = [
-        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
-        for r in rows
-    ]
-    lines.insert(1, "-" * len(lines[0]))
-    if "qp_vs_closed_form_max_torque_difference" in control:
-        lines.append(f"QP vs closed form: max |u_qp - u_cf| = {control['qp_vs_closed_form_max_torque_difference']:.3g}")
-    return "\n".join(lines)
-
-
-def identification_table(ident: dict) -> str:
-    """The terminal table of ``workbench identify``: each base parameter, true and estimated."""
-    methods = list(ident["methods"])
-    rows = [("base parameter", "true", *(f"{m} (rel std %)" for m in methods))]
-    for i, name in enumerate(ident["base_parameters"]):
-        cells = [
-            f"{ident['methods'][m]['beta'][i]:.6g} ({ident['methods'][m]['rel_std_percent'][i]:.2g})" for m in methods
-        ]
-        rows.append((name, f"{ident['true_base'][i]:.6g}", *cells))
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    lines.insert(1, "-" * len(lines[0]))
-    lines.append(f"rank {ident['rank']}, condition number {ident['cond']:.4g}")
-    return "\n".join(lines)
-
-
 def _stopped(signum: int) -> str:
     """What an interrupt left: nothing, or the result already put in place."""
     from . import interrupt
@@ -209,8 +158,12 @@ def main(argv: list[str] | None = None) -> int:
             include=tuple(Path(p) for p in args.include),
         )
         if compare:
+            from .stages.control import compare_table
+
             print(compare_table(summary["control"]))
         if needs:
+            from .stages.identify import identification_table
+
             print(identification_table(summary["identify"]))
         return 0
     except WorkbenchError as exc:

@@ -14,7 +14,7 @@ from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, Table, read_problem_file
 from .progress import Progress
 from .results import check_destination, destination_lock, versions, write_results
-from .robots import EXAMPLE_ROBOT_DATA, Robot, example_robot_data, load
+from .robots import EXAMPLE_ROBOT_DATA, Robot, describe, example_robot_data, load
 from .stages import registry
 from .stages.base import Context, Reading, StageResult
 
@@ -224,16 +224,9 @@ def execute(job: Job, progress: Callable[[str], None] = lambda message: None) ->
     except WorkbenchError as exc:
         interrupt.check()  # a solver stopped by Ctrl-C reports a failure: the interrupt is the cause
         raise exc.located(str(job.path)) from None
-    robot = job.robot
     summary = {
         "problem": {"name": job.name, "file": str(job.path), "description": job.description},
-        "robot": {
-            "name": robot.name,
-            "n": robot.n,
-            "joint_names": list(robot.joint_names),
-            "model": robot.info.get("urdf", "scara"),  # what workbench animate loads again
-            "ee_frame": robot.info.get("ee_frame"),
-        },
+        "robot": describe(job.robot),  # what workbench animate loads again
         **{k: r.metrics for k, r in results.items()},
         **({"output": {"series_rate_hz": job.output.rate}} if job.output.rate else {}),
         **({"warnings": [v.as_dict() for v in violations]} if violations else {}),

@@ -110,3 +110,13 @@ class Planes:
 
     def describe(self) -> dict:
         return {"kind": "planes", "planes": [plane.describe() for plane in self.planes]}
+
+
+def planes_of(described: dict) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """(point, unit normal) of each plane an environment's :meth:`describe` wrote (none for
+    free space): what a result folder tells of its environment."""
+    planes = described.get("planes", ()) if isinstance(described, dict) else ()
+    return tuple(
+        (np.asarray(p["point"], dtype=float), np.asarray(p["normal"], dtype=float) / np.linalg.norm(p["normal"]))
+        for p in planes
+    )

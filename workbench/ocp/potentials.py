@@ -75,6 +75,38 @@ class Field:
     mass: float = 1.0
     coordinates: tuple[str, ...] = ("x", "y", "z")
 
+    def to_json(self) -> dict:
+        """The field as summary.json keeps it (:meth:`from_json` reads it back)."""
+        return {
+            "coordinates": list(self.coordinates),
+            "damping": self.damping,
+            "mass": self.mass,
+            "goal_term": self.goal,
+            "terms": [
+                {
+                    "center": term.center.tolist(),
+                    "amplitude": term.amplitude,
+                    "width": term.width.tolist(),
+                    "kind": "goal" if i == self.goal else ("attractive" if term.attracts else "repulsive"),
+                }
+                for i, term in enumerate(self.terms)
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> Field:
+        """The field :meth:`to_json` wrote."""
+        terms = tuple(
+            GaussianTerm(np.asarray(t["center"]), float(t["amplitude"]), np.asarray(t["width"])) for t in data["terms"]
+        )
+        return cls(
+            terms=terms,
+            goal=int(data.get("goal_term", -1)),
+            damping=float(data.get("damping", 0.0)),
+            mass=float(data.get("mass", 1.0)),
+            coordinates=tuple(data["coordinates"]),
+        )
+
     def __post_init__(self) -> None:
         if not self.terms:
             raise WorkbenchError("expected at least one term", "terms")

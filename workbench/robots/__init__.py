@@ -10,7 +10,33 @@ from .model import Functions, Limits, Robot
 BUILTIN = ("scara",)
 EXAMPLE_ROBOT_DATA = "example-robot-data:"
 
-__all__ = ["BUILTIN", "EXAMPLE_ROBOT_DATA", "Functions", "Limits", "Robot", "example_robot_data", "load"]
+__all__ = [
+    "BUILTIN",
+    "EXAMPLE_ROBOT_DATA",
+    "Functions",
+    "Limits",
+    "Robot",
+    "describe",
+    "example_robot_data",
+    "load",
+    "load_described",
+]
+
+
+def describe(robot: Robot) -> dict:
+    """What a result records of its robot, enough to load it again (:func:`load_described`)."""
+    return {
+        "name": robot.name,
+        "n": robot.n,
+        "joint_names": list(robot.joint_names),
+        "model": robot.info.get("urdf", "scara"),
+        "ee_frame": robot.info.get("ee_frame"),
+    }
+
+
+def load_described(description: dict) -> Robot:
+    """The robot :func:`describe` recorded (its model and end-effector frame)."""
+    return load(description["model"], description.get("ee_frame"))
 
 
 def example_robot_data(relative: str) -> Path:

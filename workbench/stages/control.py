@@ -281,3 +281,38 @@ def payload_estimate(robot: Robot, pi_hat: np.ndarray) -> float:
     """The end-effector body's mass in ``pi_hat`` minus its nominal mass [kg]."""
     mass_row = robot.chain.body_params[robot.chain.ee_joint, 0]
     return float(mass_row @ (np.asarray(pi_hat) - robot.pi))
+
+
+def compare_table(control: dict) -> str:
+    """The terminal table of ``workbench compare`` from the summary this stage wrote: one row per run."""
+    forces = any("force_final_N" in m for m in control["compare"].values())
+    head = ("run", "max |e_q|", "max |e_p| [m]", "last 1 s [m]", "max |tau|", "sat", "chatter", "step [us]")
+    rows = [head + (("f final [N]", "f max [N]", "settle [s]") if forces else ())]
+    for label, m in control["compare"].items():
+        row = (
+            label,
+            f"{m['max_joint_error']:.3g}",
+            f"{m['max_position_error_m']:.3g}",
+            f"{m['max_position_error_last_s_m']:.3g}",
+            " ".join(f"{v:.3g}" for v in m["max_abs_tau"]),
+            str(m["saturation_count"]),
+            f"{m['chattering']:.4g}",
+            f"{m['step_us']:.1f}",
+        )
+        if forces:
+            settle = m.get("settling_time_s")
+            row += (
+                f"{m.get('force_final_N', 0.0):.4g}",
+                f"{m.get('max_normal_force_N', 0.0):.4g}",
+                "-" if settle is None else f"{settle:.3g}",
+            )
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+        for r in rows
+    ]
+    lines.insert(1, "-" * len(lines[0]))
+    if "qp_vs_closed_form_max_torque_difference" in control:
+        lines.append(f"QP vs closed form: max |u_qp - u_cf| = {control['qp_vs_closed_form_max_torque_difference']:.3g}")
+    return "\n".join(lines)

@@ -397,3 +397,19 @@ def validation_series(robot: Robot, result: Identification, validation: Identifi
         cols += [f"tau{i + 1}_{name}" for i in range(n)]
         data.append(predicted(robot, e.pi_hat, validation))
     return Series(tuple(cols), np.column_stack(data))
+
+
+def identification_table(ident: dict) -> str:
+    """The terminal table of ``workbench identify`` from the summary this stage wrote: each base parameter, true and estimated."""
+    methods = list(ident["methods"])
+    rows = [("base parameter", "true", *(f"{m} (rel std %)" for m in methods))]
+    for i, name in enumerate(ident["base_parameters"]):
+        cells = [
+            f"{ident['methods'][m]['beta'][i]:.6g} ({ident['methods'][m]['rel_std_percent'][i]:.2g})" for m in methods
+        ]
+        rows.append((name, f"{ident['true_base'][i]:.6g}", *cells))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "-" * len(lines[0]))
+    lines.append(f"rank {ident['rank']}, condition number {ident['cond']:.4g}")
+    return "\n".join(lines)

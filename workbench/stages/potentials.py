@@ -286,7 +286,7 @@ class PotentialsStage:
             paths[spec.control.label] = FieldPath.along(robot, field, sim.t, sim.q, sim.dq)
         goal = goal_coordinates(spec.goal, field)
         metrics = {
-            "field": describe(field),
+            "field": field.to_json(),
             "goal": {"motion": spec.goal_source, "start": goal[0].tolist(), "end": goal[-1].tolist()},
             "duration_s": float(spec.goal.t[-1]),
             "rate_hz": float(1.0 / np.mean(np.diff(spec.goal.t))),
@@ -385,24 +385,6 @@ def diverged(robot: Robot, field: Field, exc: SolverError, limits: Limits) -> tu
 def goal_coordinates(goal: TaskTrajectory, field: Field) -> np.ndarray:
     pose = np.column_stack([goal.p, goal.phi])
     return pose[:, [COORDINATES.index(c) for c in field.coordinates]]
-
-
-def describe(field: Field) -> dict:
-    return {
-        "coordinates": list(field.coordinates),
-        "damping": field.damping,
-        "mass": field.mass,
-        "goal_term": field.goal,
-        "terms": [
-            {
-                "center": term.center.tolist(),
-                "amplitude": term.amplitude,
-                "width": term.width.tolist(),
-                "kind": "goal" if i == field.goal else ("attractive" if term.attracts else "repulsive"),
-            }
-            for i, term in enumerate(field.terms)
-        ],
-    }
 
 
 def position_index(field: Field) -> list[int]:
