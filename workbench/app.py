@@ -143,8 +143,10 @@ class ImpedanceSim:
             law = self.controller.law
             nc = law.state_size(self.robot)
             xc0 = law.initial_state(self.robot, self.controller.model_pi(self.plant), self.q0)
-            self.x = np.concatenate([self.q0, np.zeros(self.robot.n), xc0, np.zeros(3)])
-            assert self.x.size == state_layout(self.robot.n, nc).size
+            n = self.robot.n
+            self.x = state_layout(n, nc).pack(q=self.q0[None], dq=np.zeros((1, n)), xc=xc0[None], f_s=np.zeros((1, 3)))[
+                0
+            ]
             self.generation = getattr(self, "generation", 0) + 1  # a frame under way is dropped
             self.t = 0.0
             self.q = self.q0.copy()
