@@ -185,8 +185,11 @@ class ImpedanceSim:
             p=target[None], dp=np.zeros((1, 3)), ddp=np.zeros((1, 3)), R=_rotation_z(self.phi).T.reshape(1, 9),
             omega=np.zeros((1, 3)), domega=np.zeros((1, 3)), phi=self.phi * one, dphi=0 * one, ddphi=0 * one,
         )  # fmt: skip
-        layout = input_layout(n)
-        return layout.pack(q_d=q[None], dq_d=zeros, ddq_d=zeros, ref=ref, noise=np.zeros((1, layout.sizes["noise"])))[0]
+        window = self.controller.resolver.window
+        layout = input_layout(n, window)
+        now = np.concatenate([q[None], zeros, zeros, ref], axis=1)  # held: every row ahead is this one
+        ahead, noise = np.tile(now, (1, window - 1)), np.zeros((1, layout.sizes["noise"]))
+        return layout.pack(q_d=q[None], dq_d=zeros, ddq_d=zeros, ref=ref, ahead=ahead, noise=noise)[0]
 
     def advance(self) -> None:
         """One frame: ``steps`` control periods at the current gains and target."""

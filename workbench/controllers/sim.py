@@ -28,7 +28,7 @@ from ..robots import Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
 from .plant import Plant
-from .step import Controller, ControllerStep, step_outputs
+from .step import Controller, ControllerStep, reference_row, step_outputs
 
 INTEGRATORS = ("rk4", "cvodes")
 
@@ -99,9 +99,19 @@ class Reference:
         return np.column_stack([j.q, j.dq, mean(j.dq, j.ddq), task])
 
 
-def input_layout(n: int) -> Layout:
-    """One input row: joint reference, task reference, measurement noise on [q, dq, f]."""
-    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size, noise=2 * n + 3)
+def input_layout(n: int, window: int = 1) -> Layout:
+    """One input row: joint reference, task reference, the ``window - 1`` reference rows that
+    follow (for a resolver that looks ahead), measurement noise on [q, dq, f]."""
+    ahead = (window - 1) * reference_row(n).size
+    return Layout(q_d=n, dq_d=n, ddq_d=n, ref=REFERENCE.size, ahead=ahead, noise=2 * n + 3)
+
+
+def windows(rows: np.ndarray, window: int) -> np.ndarray:
+    """(N, window * m): each row followed by the ``window - 1`` next ones (the last held)."""
+    if window == 1:
+        return rows
+    N = len(rows)
+    return np.concatenate([rows[np.minimum(np.arange(N) + w, N - 1)] for w in range(window)], axis=1)
 
 
 def log_layout(n: int, k: int) -> Layout:
@@ -150,12 +160,12 @@ def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX,
     n, nc = plant.robot.n, controller.law.state_size(controller.robot)
     xs = state_layout(n, nc).split(x)
     q, dq, xc = xs["q"], xs["dq"], xs["xc"]
-    parts = input_layout(n).split(u)
+    parts = input_layout(n, controller.resolver.window).split(u)
     noise = parts["noise"]
     f, _ = plant.contact(q, dq)
     reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
     x_c = ca.vertcat(q + noise[:n], dq + noise[n : 2 * n], xc, reading)
-    r = ca.vertcat(parts["q_d"], parts["dq_d"], parts["ddq_d"], parts["ref"])
+    r = ca.vertcat(parts["q_d"], parts["dq_d"], parts["ddq_d"], parts["ref"], parts["ahead"])
     return x_c, r, (q, dq, xc, parts, f_s_next)
 
 
@@ -174,7 +184,8 @@ def _closed_form_step(
     plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep
 ) -> ca.Function:
     n, nc = plant.robot.n, controller.law.state_size(controller.robot)
-    x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
+    u = ca.SX.sym("u", input_layout(n, controller.resolver.window).size)
+    x = ca.SX.sym("x", state_layout(n, nc).size)
     x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     u_cmd, xc_next = ctrl.function(x_c, r)
     xc_next = ca.vertcat(xc_next, f_s_next)
@@ -193,7 +204,8 @@ def _closed_form_step(
 
 def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep) -> QPStep:
     n, nc = plant.robot.n, controller.law.state_size(controller.robot)
-    x, u = ca.SX.sym("x", state_layout(n, nc).size), ca.SX.sym("u", input_layout(n).size)
+    u = ca.SX.sym("u", input_layout(n, controller.resolver.window).size)
+    x = ca.SX.sym("x", state_layout(n, nc).size)
     x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
     z = ca.SX.sym("z", ctrl.decision.size)
@@ -243,7 +255,8 @@ def simulate(
     q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
     xc0 = law.initial_state(robot, model_pi, q0)
     x0 = np.concatenate([q0, np.zeros(n), xc0, np.zeros(3)])
-    U = np.ascontiguousarray(np.column_stack([reference.rows(), plant.noise(N)]))
+    rows = reference.rows()  # [q_d, dq_d, ddq_d, task reference] rows
+    U = np.ascontiguousarray(np.column_stack([windows(rows, controller.resolver.window), plant.noise(N)]))
     step = control_step(plant, controller, dt, integrator)
     layout = log_layout(n, xc0.size)
 
