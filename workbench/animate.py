@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .csvdata import read_columns
 from .errors import WorkbenchError
 from .results import current_umask
+from .stages.base import joint_columns
 from .tasks import yaw
 
 SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has is animated
@@ -65,14 +65,14 @@ class Motion:
     scale: dict | None = None  # [m] per unit of each ellipsoid kind; None: fitted to the scene
 
 
-def _summary(folder: Path) -> dict:
-    from .results import read_summary
+def _result(folder: Path):
+    from .results import ResultFolder
 
-    summary = read_summary(folder)
-    robot = summary.get("robot")
+    result = ResultFolder.from_folder(folder)
+    robot = result.summary.get("robot")
     if not isinstance(robot, dict) or not isinstance(robot.get("model"), str):
         raise WorkbenchError(f"{folder / 'summary.json'}: no robot model recorded (a result of an older workbench?)")
-    return summary
+    return result
 
 
 def _point_tour(points: list) -> tuple[np.ndarray, np.ndarray]:
@@ -95,11 +95,12 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
     from . import robots
 
     folder = Path(folder)
-    summary = _summary(folder)
+    result = _result(folder)
+    summary = result.summary
     bad = sorted(set(ellipsoids or ()) - set(ELLIPSOIDS))
     if bad:
         raise WorkbenchError(f"unknown ellipsoid kind {bad[0]!r}: expected some of {', '.join(ELLIPSOIDS)}")
-    source = next((name for name in SERIES if (folder / name).is_file()), None)
+    source = next((name for name in SERIES if result.has(name)), None)
     tour = summary.get("manipulability", {}).get("points") if isinstance(summary.get("manipulability"), dict) else None
     if source is None and not tour:
         raise WorkbenchError(f"{folder}: nothing to animate (no joint motion: {', '.join(SERIES)})")
@@ -118,7 +119,7 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
             ellipsoids=ELLIPSOIDS if ellipsoids is None else ellipsoids,
             scale=scale,
         )
-    columns = read_columns(folder / source, ["t", *(f"q{i + 1}" for i in range(n))], "animate")
+    columns = result.series(source, ("t", *joint_columns(n, ("q",))), "animate")
     t = np.asarray(columns["t"], dtype=float)
     q = np.column_stack([columns[f"q{i + 1}"] for i in range(n)])
     load = None
@@ -127,8 +128,8 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
         tau = np.column_stack([columns[f"tau{i + 1}"] for i in range(n)])
         load = np.clip(np.abs(tau) / tau_max, 0.0, 1.0)
     desired = None
-    if (folder / "plan.csv").is_file():
-        plan = read_columns(folder / "plan.csv", ["x", "y", "z"], "animate")
+    if result.has("plan.csv"):
+        plan = result.series("plan.csv", ("x", "y", "z"), "animate")
         desired = np.column_stack([plan["x"], plan["y"], plan["z"]])
     return Motion(
         robot=robot,

@@ -17,7 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from .errors import WorkbenchError
-from .results import current_umask, read_summary
+from .results import ResultFolder, current_umask
 
 # the unit of a summary key by its suffix, longest first
 UNITS = (
@@ -211,7 +211,7 @@ def _url(name: str) -> str:
 
 def render(folder: Path) -> str:
     """The page of a result folder (the text of index.html)."""
-    summary = read_summary(folder)
+    summary = ResultFolder.from_folder(folder).summary
     problem = summary.get("problem")
     if not isinstance(problem, dict):
         raise WorkbenchError(f"{folder / 'summary.json'}: not a workbench summary (no problem recorded)")

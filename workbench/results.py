@@ -16,6 +16,7 @@ import signal
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
@@ -275,6 +276,39 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
         _, status = os.waitpid(pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
         raise RuntimeError("drawing a plot in the forked process failed (see above)")
+
+
+@dataclass(frozen=True)
+class ResultFolder:
+    """A result folder read back, the inverse of :func:`write_results`: its ``summary``
+    (summary.json) and its series by file name (:meth:`series`), what animate, report and
+    sweeps read instead of parsing paths and headers themselves."""
+
+    folder: Path
+    summary: dict
+
+    @classmethod
+    def from_folder(cls, folder: str | Path) -> ResultFolder:
+        """The folder's summary, checked (one clear error when it is no result)."""
+        return cls(Path(folder), read_summary(Path(folder)))
+
+    def has(self, name: str) -> bool:
+        return (self.folder / name).is_file()
+
+    def series(self, name: str, need: tuple[str, ...] = (), key: str = "result") -> dict[str, np.ndarray]:
+        """The columns of the CSV series ``name`` by header name, those of ``need`` checked."""
+        from .csvdata import read_columns
+
+        return read_columns(self.folder / name, list(need), key)
+
+    def metric(self, path: str):
+        """A summary value by its dotted path (``control.max_position_error_m``); KeyError names the path."""
+        value = self.summary
+        for part in path.split("."):
+            if not isinstance(value, dict) or part not in value:
+                raise KeyError(f"{self.folder / 'summary.json'} has no {path}")
+            value = value[part]
+        return value
 
 
 def read_summary(folder: Path) -> dict:
