@@ -1,6 +1,13 @@
-"""Session fixtures: the shared test robots and trajectories, built once per test run."""
+"""Session fixtures: the shared test robots and trajectories, built once per test run, and the
+shipped problems solved once per session (shared by the xdist workers through files)."""
 
 from __future__ import annotations
+
+import os
+import pickle
+import shutil
+from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -90,21 +97,87 @@ def spatial3() -> robots.Robot:
     return robots.load(ROOT / "tests" / "data" / "spatial3.urdf")
 
 
+def shared_folder(tmp_path_factory) -> Path:
+    """A folder this test session's processes share: the xdist workers' common parent (each
+    worker's basetemp is ``<session>/popen-gwN``), or the basetemp of a run without workers."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextmanager
+def file_lock(path: Path):
+    """An exclusive lock on ``path`` across processes (flock; a no-op where there is none)."""
+    try:
+        import fcntl
+    except ImportError:  # no flock: each process computes for itself
+        yield
+        return
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def once_per_session(tmp_path_factory, key: str, make):
+    """``make()`` computed by the first process of the session that asks for ``key``, under a
+    lock, and read back (pickled) by the others: a value every xdist worker would otherwise
+    compute again. ``make`` gets a folder of the shared area to write files into."""
+    root = shared_folder(tmp_path_factory) / "once"
+    root.mkdir(exist_ok=True)
+    stored = root / f"{key}.pickle"
+    with file_lock(root / f"{key}.lock"):
+        if stored.exists():
+            return pickle.loads(stored.read_bytes())
+        folder = root / key
+        shutil.rmtree(folder, ignore_errors=True)  # what a failed attempt left
+        folder.mkdir()
+        value = make(folder)
+        partial = root / f"{key}.pickle.part"
+        partial.write_bytes(pickle.dumps(value))
+        partial.replace(stored)
+        return value
+
+
+class Shipped:
+    """``shipped(name, plots=False) -> (folder, summary)``: a shipped problem solved once per
+    test session, whatever the number of xdist workers (see :func:`once_per_session`). The
+    summary is the one ``solve`` returned (pickled), not a reading of summary.json, so a test
+    can compare the two. ``shipped.progress(name, plots)``: the progress lines of that solve.
+    The folder is shared by every test: a test that writes into a result copies it first."""
+
+    def __init__(self, tmp_path_factory):
+        self.factory = tmp_path_factory
+        self.cache: dict = {}
+
+    def solved(self, name: str, plots: bool = False) -> tuple[Path, dict, list[str]]:
+        if (name, plots) not in self.cache:
+
+            def make(folder: Path):
+                from workbench.solve import solve
+
+                lines: list[str] = []
+                out = folder / name
+                summary = solve(PROBLEMS / f"{name}.toml", out, progress=lines.append, plots=plots)
+                return out, summary, lines
+
+            key = f"shipped-{name}-{'plots' if plots else 'no-plots'}"
+            self.cache[name, plots] = once_per_session(self.factory, key, make)
+        return self.cache[name, plots]
+
+    def __call__(self, name: str, plots: bool = False) -> tuple[Path, dict]:
+        out, summary, _ = self.solved(name, plots)
+        return out, summary
+
+    def progress(self, name: str, plots: bool = False) -> list[str]:
+        return self.solved(name, plots)[2]
+
+
 @pytest.fixture(scope="session")
-def shipped(tmp_path_factory):
-    """``shipped(name, plots=False) -> (folder, summary)``: a shipped problem solved once per run."""
-    from workbench.solve import solve
-
-    cache: dict = {}
-
-    def get(name: str, plots: bool = False):
-        if (name, plots) not in cache:
-            out = tmp_path_factory.mktemp("shipped") / name
-            summary = solve(PROBLEMS / f"{name}.toml", out, progress=lambda message: None, plots=plots)
-            cache[name, plots] = (out, summary)
-        return cache[name, plots]
-
-    return get
+def shipped(tmp_path_factory) -> Shipped:
+    """A shipped problem solved once per test session (see :class:`Shipped`)."""
+    return Shipped(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")

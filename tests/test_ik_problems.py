@@ -425,11 +425,8 @@ def test_an_offset_adds_to_a_given_start(tmp_path_factory):
     assert summary["ik"]["q0"] == pytest.approx([-0.31, 0.78, 0.88])
 
 
-def test_each_run_reports_its_progress(tmp_path):
-    from workbench.solve import solve
-
-    lines = []
-    solve(PROBLEMS / "clik-inverse.toml", tmp_path / "o", progress=lines.append, plots=False)
+def test_each_run_reports_its_progress(shipped):
+    lines = shipped.progress("clik-inverse")  # the lines its solve gave (the solve other tests read)
     assert "ik: first_order/inverse" in lines and "ik: first_order/transpose" in lines
     assert lines[-1].startswith("wrote ") and any(line.startswith("ik: done in ") for line in lines)
 

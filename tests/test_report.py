@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import urllib.parse
 from html.parser import HTMLParser
 from pathlib import Path
@@ -90,7 +91,8 @@ def check_page(folder: Path) -> tuple[Page, dict]:
 
 @pytest.mark.parametrize("name", ["impedance-plane", "manipulability", "dls-singularity"])
 def test_the_page_shows_every_plot_table_and_file_of_the_result(name, shipped, tmp_path, capsys):
-    out, _ = shipped(name, plots=True)
+    out = tmp_path / name  # a copy: the shipped result is shared by every test
+    shutil.copytree(shipped(name, plots=True)[0], out)
     assert main(["report", str(out)]) == 0
     assert capsys.readouterr().out.strip() == f"wrote {out / 'index.html'}"
     page, summary = check_page(out)
@@ -98,11 +100,13 @@ def test_the_page_shows_every_plot_table_and_file_of_the_result(name, shipped, t
     assert "problem" in page.ids
 
 
-def test_the_side_by_side_table_has_a_column_per_run_with_its_numbers(shipped):
+def test_the_side_by_side_table_has_a_column_per_run_with_its_numbers(shipped, tmp_path):
     """dls-singularity compares J^-1 with damped least squares: the IK section's table shows
     both runs, each number the summary's to 4 digits, in metres where the key says _m."""
-    out, summary = shipped("dls-singularity", plots=True)
-    main(["report", str(out)])
+    solved, summary = shipped("dls-singularity", plots=True)
+    out = tmp_path / "dls-singularity"  # a copy: the shipped result is shared by every test
+    shutil.copytree(solved, out)
+    assert main(["report", str(out)]) == 0
     page, _ = check_page(out)
     rows = page.tables[anchor_of("summary-ik.compare")]
     head = rows[0]
