@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import pickle
+import shutil
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -67,3 +71,47 @@ def _no_compiler() -> bool:
 
 
 needs_compiler = pytest.mark.skipif(_no_compiler(), reason="no C compiler on this machine (cc, gcc, $CC)")
+
+
+def shared_folder(tmp_path_factory) -> Path:
+    """A folder this test session's processes share: the xdist workers' common parent (each
+    worker's basetemp is ``<session>/popen-gwN``), or the basetemp of a run without workers."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+@contextmanager
+def file_lock(path: Path):
+    """An exclusive lock on ``path`` across processes (flock; a no-op where there is none)."""
+    try:
+        import fcntl
+    except ImportError:  # no flock: each process computes for itself
+        yield
+        return
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def once_per_session(tmp_path_factory, key: str, make):
+    """``make(folder)`` computed by the first process of the test session that asks for ``key``,
+    under a lock, and read back (pickled) by the others: a value each xdist worker would
+    otherwise compute again. ``folder`` is the key's own, in the shared area, for the files
+    ``make`` writes (they stay for the whole session)."""
+    root = shared_folder(tmp_path_factory) / "once"
+    root.mkdir(exist_ok=True)
+    stored = root / f"{key}.pickle"
+    with file_lock(root / f"{key}.lock"):
+        if stored.exists():
+            return pickle.loads(stored.read_bytes())
+        folder = root / key
+        shutil.rmtree(folder, ignore_errors=True)  # what a failed attempt left
+        folder.mkdir()
+        value = make(folder)
+        partial = root / f"{key}.pickle.part"
+        partial.write_bytes(pickle.dumps(value))
+        partial.replace(stored)
+        return value

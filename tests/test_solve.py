@@ -11,18 +11,32 @@ import sys
 
 import pytest
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, once_per_session
 from workbench.cli import main
 from workbench.solve import Result, execute, read
 
 MEASURED = ("timings_s", "step_us", "solve_s")  # wall-clock times: never equal twice
+# the QP control loop, the IK with a comparison, identification from a CSV
+FRESH = ["torque-limits", "clik-inverse", "identify-csv"]
 WORKER = """
 import pickle, sys
 from workbench.solve import execute
-job = pickle.load(sys.stdin.buffer)
-result = execute(job)
-sys.stdout.buffer.write(pickle.dumps(result))
+jobs = pickle.load(sys.stdin.buffer)  # every job unpickled before any runs: none leans on another's state
+sys.stdout.buffer.write(pickle.dumps([execute(job) for job in jobs]))
 """
+
+
+@pytest.fixture(scope="session")
+def fresh_results(tmp_path_factory) -> dict:
+    """The FRESH jobs, read here, pickled and run in one fresh process (its start-up and
+    imports paid once, by one xdist worker for the session): name -> Result."""
+
+    def make(folder):
+        jobs = [read(PROBLEMS / f"{name}.toml") for name in FRESH]
+        run = subprocess.run([sys.executable, "-c", WORKER], input=pickle.dumps(jobs), capture_output=True, check=True)
+        return dict(zip(FRESH, pickle.loads(run.stdout), strict=True))
+
+    return once_per_session(tmp_path_factory, "fresh-process-jobs", make)
 
 
 def _unmeasured(d):
@@ -33,13 +47,12 @@ def _unmeasured(d):
     return d
 
 
-@pytest.mark.parametrize("name", ["torque-limits", "clik-inverse", "identify-csv"])
-def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name):
+@pytest.mark.parametrize("name", FRESH)
+def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name, fresh_results):
     """The QP control loop, the IK with a comparison, identification from a CSV."""
     job = read(PROBLEMS / f"{name}.toml")
     here = execute(job)
-    run = subprocess.run([sys.executable, "-c", WORKER], input=pickle.dumps(job), capture_output=True, check=True)
-    there = pickle.loads(run.stdout)
+    there = fresh_results[name]
     assert isinstance(there, Result) and set(there.stages) == set(here.stages)
     a, b = (json.dumps(_unmeasured(r.summary), sort_keys=True) for r in (here, there))  # floats as repr: every bit
     assert a == b
