@@ -25,11 +25,12 @@ def _close_figures():
 def test_a_control_result_becomes_a_gif_with_one_frame_per_step_of_video(shipped, tmp_path, capsys):
     out, summary = shipped("ct-joint")
     gif = tmp_path / "ct.gif"
-    assert main(["animate", str(out), "--out", str(gif), "--fps", "5", "--speed", "3"]) == 0
+    # 9 frames for the 30 s (a frame costs a render): 30 x 2 / 7 is no integer, so the count is floored
+    assert main(["animate", str(out), "--out", str(gif), "--fps", "2", "--speed", "7"]) == 0
     assert capsys.readouterr().out.strip() == f"wrote {gif}"
     im = Image.open(gif)
     duration = summary["plan"]["duration"]
-    assert im.n_frames == int(np.floor(duration * 5 / 3)) + 1 and im.size == (640, 480)
+    assert im.n_frames == int(np.floor(duration * 2 / 7)) + 1 == 9 and im.size == (640, 480)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ct.gif"]  # no temporary left
 
 
@@ -195,7 +196,9 @@ def test_output_animate_writes_the_gif_with_the_results(tmp_path, capsys):
     from workbench.errors import WorkbenchError
     from workbench.solve import solve
 
-    text = (PROBLEMS / "ct-joint.toml").read_text().replace('"stairway.toml"', f'"{PROBLEMS / "stairway.toml"}"')
+    # the plan at 250 Hz (7.5k steps, not 30k): the frames follow from the 30 s, fps and speed alone
+    text = (PROBLEMS / "ct-joint.toml").read_text()
+    text = text.replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"\nrate = 250.0')
     (tmp_path / "p.toml").write_text(text + "\n[output]\nanimate = { fps = 4, speed = 8 }\n")
     summary = solve(tmp_path / "p.toml", tmp_path / "out", progress=lambda m: None)
     assert "animation.gif" in summary["files"] and Image.open(tmp_path / "out" / "animation.gif").n_frames == 16

@@ -31,21 +31,24 @@ def write_csv(path: Path, columns: dict) -> None:
     path.write_text(",".join(names) + "\n" + "\n".join(",".join(f"{v:.12g}" for v in r) for r in rows) + "\n")
 
 
-def result(folder: Path, contact: bool = False, field: bool = False, goal_moves: bool = False) -> dict:
-    """A SCARA result: 2 s of joint motion at 10 Hz, its torques, and what the flags add."""
+def result(
+    folder: Path, contact: bool = False, field: bool = False, goal_moves: bool = False, seconds: float = 2.0
+) -> dict:
+    """A SCARA result: 2 s (or ``seconds``) of joint motion at 10 Hz, its torques, and what the flags add."""
     folder.mkdir()
-    t = np.linspace(0.0, 2.0, N)
+    n = int(round(10 * seconds)) + 1  # N (21) for the default 2 s
+    t = np.linspace(0.0, seconds, n)
     q = np.column_stack([-0.6 + 0.6 * t, 1.0 - 0.2 * t, 0.5 + 0.02 * t, 0.1 * t])  # y < 0 at first
     columns = {"t": t} | {f"q{i + 1}": q[:, i] for i in range(4)}
-    tau = np.column_stack([60.0 * t, -30.0 * np.ones(N), 300.0 * np.ones(N), np.zeros(N)])  # tau3 over its limit
+    tau = np.column_stack([60.0 * t, -30.0 * np.ones(n), 300.0 * np.ones(n), np.zeros(n)])  # tau3 over its limit
     columns |= {f"tau{i + 1}": tau[:, i] for i in range(4)}
     summary = {"robot": {"model": "scara", "ee_frame": None}, "control": {"tau_max": TAU_MAX}}
     if contact:
-        columns |= {"fx": np.zeros(N), "fy": 1.0 * t, "fz": 20.0 * t, "fdx": np.zeros(N), "fdy": np.zeros(N)}
-        columns |= {"fdz": np.full(N, 40.0)}
+        columns |= {"fx": np.zeros(n), "fy": 1.0 * t, "fz": 20.0 * t, "fdx": np.zeros(n), "fdy": np.zeros(n)}
+        columns |= {"fdz": np.full(n, 40.0)}
         summary["control"]["environment"] = {"kind": "planes", "planes": [PLANE]}
     if field:
-        goal = np.column_stack([0.5 + (0.1 * t if goal_moves else 0.0 * t), np.full(N, 0.2)])
+        goal = np.column_stack([0.5 + (0.1 * t if goal_moves else 0.0 * t), np.full(n, 0.2)])
         columns |= {"U": -t, "goal_x": goal[:, 0], "goal_y": goal[:, 1]}
         summary["potentials"] = {"field": {"coordinates": ["x", "y"], "damping": 1.0, "mass": 1.0, "goal_term": 0}}
         summary["potentials"]["field"]["terms"] = TERMS
@@ -390,7 +393,7 @@ def test_the_drawn_ellipsoid_reaches_scale_times_its_largest_semi_axis(tmp_path,
 
 def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_a_suffix(tmp_path):
     pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
-    result(tmp_path / "r")
+    result(tmp_path / "r", seconds=0.5)  # 11 frames to render, not 41: the defaults' rate is what is checked
     import os
 
     said = []
@@ -399,14 +402,14 @@ def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_
         out = write(tmp_path / "r", progress=said.append)
     finally:
         os.umask(old)
-    assert out == tmp_path / "r" / "animation.gif" and len(said) == 41  # 2 s at 20 fps
+    assert out == tmp_path / "r" / "animation.gif" and len(said) == 11  # 0.5 s at 20 fps
     assert out.stat().st_mode & 0o777 == 0o644  # the user's usual, not mkstemp's 0600
     gif = Image.open(out)  # Pillow merges repeated frames (the data is at 10 Hz) and adds up their time
     total = 0
     for i in range(gif.n_frames):
         gif.seek(i)
         total += gif.info["duration"]
-    assert total == 41 * 50
+    assert total == 11 * 50
     mp4 = write(tmp_path / "r", tmp_path / "new" / "A.MP4", fps=5)
     assert mp4.is_file() and mp4.read_bytes()[4:8] == b"ftyp"  # an MP4, in a folder made for it
     for fps, speed in ((0, 1), (1, 0)):

@@ -123,7 +123,12 @@ CLIK = (PROBLEMS / "clik-inverse.toml").read_text().replace('"stairway.toml"', f
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
-        (STAIRWAY.replace("jerk_max = [100, 150, 50, 300]", "jerk_max = [1e-300, 1e-300, 1e-300, 1e-300]"), "ruckig"),
+        (  # the trapezoid NLP (which runs before Ruckig) on 2 samples a phase, not 12: Ruckig's input is the same
+            STAIRWAY.replace("jerk_max = [100, 150, 50, 300]", "jerk_max = [1e-300, 1e-300, 1e-300, 1e-300]").replace(
+                "samples_per_phase = 12", "samples_per_phase = 2"
+            ),
+            "ruckig",
+        ),
         (CLIK.replace('resolver = "inverse"', 'resolver = "dls"\ndls = { damping = 1e200 }', 1), "magnitude"),
     ],
     ids=["ruckig-jerk", "dls-damping"],

@@ -121,7 +121,9 @@ def test_a_compare_result_gets_the_comparison_table_of_compare_json(tmp_path):
     from tests.helpers import PROBLEMS
     from workbench.solve import solve
 
-    text = (PROBLEMS / "ct-joint.toml").read_text().replace('"stairway.toml"', f'"{PROBLEMS / "stairway.toml"}"')
+    # the plan at 250 Hz (7.5k steps a run, not 30k): the page's tables do not depend on the number of steps
+    text = (PROBLEMS / "ct-joint.toml").read_text()
+    text = text.replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"\nrate = 250.0')
     (tmp_path / "p.toml").write_text(text + "\n[output]\nreport = true\nrate = 50\n")
     summary = solve(tmp_path / "p.toml", tmp_path / "out", progress=lambda m: None, compare=True)
     out = tmp_path / "out"
