@@ -1,11 +1,14 @@
-"""Session fixtures: the shared test robots and trajectories, built once per test run."""
+"""Session fixtures: the shared test robots and trajectories, built once per test run, and the
+shipped problems solved once per session (shared by the xdist workers through files)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
 
-from tests.helpers import PLANAR3R_URDF, PROBLEMS
+from tests.helpers import PLANAR3R_URDF, PROBLEMS, once_per_session
 from workbench import robots
 from workbench.robots.scara import URDF_PATH, motorless_pi
 
@@ -90,21 +93,44 @@ def spatial3() -> robots.Robot:
     return robots.load(ROOT / "tests" / "data" / "spatial3.urdf")
 
 
+class Shipped:
+    """``shipped(name, plots=False) -> (folder, summary)``: a shipped problem solved once per
+    test session, whatever the number of xdist workers (see :func:`once_per_session`). The
+    summary is the one ``solve`` returned (pickled), not a reading of summary.json, so a test
+    can compare the two. ``shipped.progress(name, plots)``: the progress lines of that solve.
+    The folder is shared by every test: a test that writes into a result copies it first."""
+
+    def __init__(self, tmp_path_factory):
+        self.factory = tmp_path_factory
+        self.cache: dict = {}
+
+    def solved(self, name: str, plots: bool = False) -> tuple[Path, dict, list[str]]:
+        if (name, plots) not in self.cache:
+
+            def make(folder: Path):
+                from workbench.solve import solve
+
+                lines: list[str] = []
+                out = folder / name
+                summary = solve(PROBLEMS / f"{name}.toml", out, progress=lines.append, plots=plots)
+                return out, summary, lines
+
+            key = f"shipped-{name}-{'plots' if plots else 'no-plots'}"
+            self.cache[name, plots] = once_per_session(self.factory, key, make)
+        return self.cache[name, plots]
+
+    def __call__(self, name: str, plots: bool = False) -> tuple[Path, dict]:
+        out, summary, _ = self.solved(name, plots)
+        return out, summary
+
+    def progress(self, name: str, plots: bool = False) -> list[str]:
+        return self.solved(name, plots)[2]
+
+
 @pytest.fixture(scope="session")
-def shipped(tmp_path_factory):
-    """``shipped(name, plots=False) -> (folder, summary)``: a shipped problem solved once per run."""
-    from workbench.solve import solve
-
-    cache: dict = {}
-
-    def get(name: str, plots: bool = False):
-        if (name, plots) not in cache:
-            out = tmp_path_factory.mktemp("shipped") / name
-            summary = solve(PROBLEMS / f"{name}.toml", out, progress=lambda message: None, plots=plots)
-            cache[name, plots] = (out, summary)
-        return cache[name, plots]
-
-    return get
+def shipped(tmp_path_factory) -> Shipped:
+    """A shipped problem solved once per test session (see :class:`Shipped`)."""
+    return Shipped(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")
