@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import shutil
@@ -62,6 +63,49 @@ def sine_joints(q0, amplitude, frequency: float, duration: float, rate: float = 
     a = np.asarray(amplitude, dtype=float)
     s, c = np.sin(w * t)[:, None], np.cos(w * t)[:, None]
     return JointTrajectory(t=t, q=np.asarray(q0) + a * s, dq=a * w * c, ddq=-a * w**2 * s)
+
+
+# --- the IK's closed forms, written again in numpy (test_ik_clik.py, test_ik_qp.py) ------------
+
+
+def pos_err(r):
+    """The position error's norm at each step of an IK result."""
+    return np.linalg.norm(r.errors[:, :3], axis=1)
+
+
+def one_step(robot, scheme, q, dq, ref, dt=1e-3):
+    """z of one closed-form step (the rate for order 1, the acceleration for order 2)."""
+    from workbench.ocp.ik import closed_form_step, log_layout
+
+    _, log = closed_form_step(robot, scheme, dt)(np.concatenate([q, dq]), ref)
+    parts = log_layout(robot.n).split(np.array(log).ravel())
+    return parts["dq"] if scheme.order == 1 else parts["ddq"]
+
+
+def task_numbers(robot, space, q, dq, ref_row):
+    """J (m, n), error (m,), dx_d (m,), ddx_d and dJ dq of a task, from numpy calls."""
+    J = space.jacobian(robot.jacobian(q))
+    T = robot.fk(q)
+    e_all = np.concatenate(
+        [
+            ref_row[0:3] - T[:3, 3],
+            [math.remainder(ref_row[24] - math.atan2(T[1, 0], T[0, 0]), 2 * math.pi)],
+            np.zeros(3),
+        ]
+    )
+    dx = np.concatenate([ref_row[3:6], ref_row[25:26], ref_row[18:21]])
+    ddx = np.concatenate([ref_row[6:9], ref_row[26:27], ref_row[21:24]])
+    return J, e_all[space.index], dx[space.index], ddx[space.index], robot.jdot_dq(q, dq)[space.rows]
+
+
+def grad_w(robot, space, q, h=1e-6):
+    """d sqrt(det(J J^T)) / dq by central differences."""
+
+    def w(x):
+        J = space.jacobian(robot.jacobian(x))
+        return math.sqrt(np.linalg.det(J @ J.T))
+
+    return np.array([(w(q + h * e) - w(q - h * e)) / (2 * h) for e in np.eye(q.size)])
 
 
 def _no_compiler() -> bool:
