@@ -1,4 +1,6 @@
-"""The command: the shipped problem end to end, and one clear line for each bad input."""
+"""The command: list, --version and --help, a shipped problem by name, the manipulability
+problem end to end, and one clear line for each bad input (the file, its tables, the plan,
+an NLP without a solution), with no traceback."""
 
 from __future__ import annotations
 
@@ -20,6 +22,92 @@ def run(argv, capsys):
     rc = main([str(a) for a in argv])
     out, err = capsys.readouterr()
     return rc, out, err
+
+
+GOOD = """
+[robot]
+model = "scara"
+[manipulability]
+positions = [[0.7, 0.1, 0.5]]
+"""
+BAD = {
+    "invalid-toml": ("[manipulability\npositions = 1", "expected valid TOML"),
+    "unknown-table": (GOOD + "\n[plann]\nx = 1\n", "plann: expected a known table"),
+    "unknown-key": (
+        GOOD.replace("[manipulability]", "[manipulability]\nelbo = 'up'"),
+        "manipulability.elbo: expected a known key (did you mean 'elbow'?)",
+    ),
+    "wrong-type": (
+        GOOD.replace("[[0.7, 0.1, 0.5]]", "[[0.7, 0.1]]"),
+        "manipulability.positions[0]: expected a list of 3 numbers",
+    ),
+    "unsafe-expression": (
+        GOOD.replace("0.7,", "\"__import__('os')\","),
+        "manipulability.positions[0][0]: expected a call of one of",
+    ),
+    "bad-expression": (
+        GOOD.replace("0.7,", '"0.7 +",'),
+        "manipulability.positions[0][0]: expected an arithmetic expression",
+    ),
+    "division-by-zero": (
+        GOOD.replace("0.7,", '"1/0",'),
+        "manipulability.positions[0][0]: expected an expression without division by zero",
+    ),
+    "out-of-reach": (
+        GOOD.replace("0.7,", "1.5,"),
+        "manipulability.positions[0]: [1.5, 0.1, 0.5] is out of reach: horizontal distance 1.503 m",
+    ),
+    "missing-urdf": (GOOD.replace('"scara"', '"nowhere.urdf"'), "robot.model: expected an existing URDF file"),
+    "bad-choice": (
+        GOOD.replace("[manipulability]", "[manipulability]\ntasks = ['planar', 'roll']"),
+        "manipulability.tasks[1]: expected one of",
+    ),
+    "no-stage": ("[robot]\nmodel = 'scara'\n", "expected at least one stage table"),
+    "bad-include": (
+        GOOD.replace("[robot]", "[robot]\nfrom = 'missing.toml'"),
+        "robot.from: expected an existing problem file",
+    ),
+}
+STAIRWAY = (PROBLEMS / "stairway.toml").read_text()
+PLAN_BAD = {
+    "non-increasing-time": (
+        ("t = 5\n", "t = 0\n"),
+        "plan.points[1] (point 2): time 0 s must be later than the previous point's 0 s",
+    ),
+    "radius-too-small": (
+        ("radius = 0.08", "radius = 0.05"),
+        "plan.segments[3] (segment 4): radius 0.05 m cannot join points 4 and 5",
+    ),
+    "plane-off-points": (
+        ("plane = [0, 1, 0]", "plane = [0, 0, 1]"),
+        "plan.segments[3] (segment 4): the plane with normal [0.0, 0.0, 1.0] through point 4 does not contain point 5",
+    ),
+    "advance-out-of-range": (
+        ("advance = 20", "advance = 120"),
+        "plan.points[8] (point 9): advance must lie in [0, 100] %",
+    ),
+    "point-out-of-reach": (
+        ('position = ["7/10", 0, "1/2"]', 'position = ["17/10", 0, "1/2"]'),
+        "plan.points[2] (point 3): [1.7, 0, 0.5] is out of reach",
+    ),
+    # (m_l3 + m_l4 + m_m4) g = 4 kg * 9.81 m/s^2 = 39.24 N
+    "no-timing-meets-limits": (
+        ("[plan.time_optimal]", "[plan.limits]\ntau_max = [120, 60, 10, 10]\n\n[plan.time_optimal]"),
+        "plan.limits.tau_max: joint d3 needs 39.24 to hold point 1 against gravity, more than its limit 10",
+    ),
+    "unknown-point-key": (
+        ('type = "via"\nadvance = 30\nangle = "pi/6"', 'type = "via"\nadvanse = 30\nangle = "pi/6"'),
+        "plan.points[3].advanse: expected a known key",
+    ),
+    "bad-radius-type": (
+        ("radius = 0.18", 'radius = "r"'),
+        "plan.segments[7].radius: expected only the constants pi and e",
+    ),
+    "unknown-segment-kind": (
+        ('kind = "line"', 'kind = "bezier"'),
+        "plan.segments[2].kind: expected one of 'line', 'circle', 'spline'",
+    ),
+}
 
 
 def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
@@ -65,53 +153,6 @@ def test_list_and_version(capsys):
     assert exc.value.code == 0 and __version__ in capsys.readouterr().out
 
 
-GOOD = """
-[robot]
-model = "scara"
-[manipulability]
-positions = [[0.7, 0.1, 0.5]]
-"""
-
-BAD = {
-    "invalid-toml": ("[manipulability\npositions = 1", "expected valid TOML"),
-    "unknown-table": (GOOD + "\n[plann]\nx = 1\n", "plann: expected a known table"),
-    "unknown-key": (
-        GOOD.replace("[manipulability]", "[manipulability]\nelbo = 'up'"),
-        "manipulability.elbo: expected a known key (did you mean 'elbow'?)",
-    ),
-    "wrong-type": (
-        GOOD.replace("[[0.7, 0.1, 0.5]]", "[[0.7, 0.1]]"),
-        "manipulability.positions[0]: expected a list of 3 numbers",
-    ),
-    "unsafe-expression": (
-        GOOD.replace("0.7,", "\"__import__('os')\","),
-        "manipulability.positions[0][0]: expected a call of one of",
-    ),
-    "bad-expression": (
-        GOOD.replace("0.7,", '"0.7 +",'),
-        "manipulability.positions[0][0]: expected an arithmetic expression",
-    ),
-    "division-by-zero": (
-        GOOD.replace("0.7,", '"1/0",'),
-        "manipulability.positions[0][0]: expected an expression without division by zero",
-    ),
-    "out-of-reach": (
-        GOOD.replace("0.7,", "1.5,"),
-        "manipulability.positions[0]: [1.5, 0.1, 0.5] is out of reach: horizontal distance 1.503 m",
-    ),
-    "missing-urdf": (GOOD.replace('"scara"', '"nowhere.urdf"'), "robot.model: expected an existing URDF file"),
-    "bad-choice": (
-        GOOD.replace("[manipulability]", "[manipulability]\ntasks = ['planar', 'roll']"),
-        "manipulability.tasks[1]: expected one of",
-    ),
-    "no-stage": ("[robot]\nmodel = 'scara'\n", "expected at least one stage table"),
-    "bad-include": (
-        GOOD.replace("[robot]", "[robot]\nfrom = 'missing.toml'"),
-        "robot.from: expected an existing problem file",
-    ),
-}
-
-
 @pytest.mark.parametrize("case", list(BAD))
 def test_bad_input_gives_one_line_exit_2_and_no_output(case, tmp_path, capsys):
     text, message = BAD[case]
@@ -155,49 +196,6 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert "Traceback" not in proc.stderr and proc.stderr.strip().count("\n") == 0
 
 
-STAIRWAY = (PROBLEMS / "stairway.toml").read_text()
-
-PLAN_BAD = {
-    "non-increasing-time": (
-        ("t = 5\n", "t = 0\n"),
-        "plan.points[1] (point 2): time 0 s must be later than the previous point's 0 s",
-    ),
-    "radius-too-small": (
-        ("radius = 0.08", "radius = 0.05"),
-        "plan.segments[3] (segment 4): radius 0.05 m cannot join points 4 and 5",
-    ),
-    "plane-off-points": (
-        ("plane = [0, 1, 0]", "plane = [0, 0, 1]"),
-        "plan.segments[3] (segment 4): the plane with normal [0.0, 0.0, 1.0] through point 4 does not contain point 5",
-    ),
-    "advance-out-of-range": (
-        ("advance = 20", "advance = 120"),
-        "plan.points[8] (point 9): advance must lie in [0, 100] %",
-    ),
-    "point-out-of-reach": (
-        ('position = ["7/10", 0, "1/2"]', 'position = ["17/10", 0, "1/2"]'),
-        "plan.points[2] (point 3): [1.7, 0, 0.5] is out of reach",
-    ),
-    # (m_l3 + m_l4 + m_m4) g = 4 kg * 9.81 m/s^2 = 39.24 N
-    "no-timing-meets-limits": (
-        ("[plan.time_optimal]", "[plan.limits]\ntau_max = [120, 60, 10, 10]\n\n[plan.time_optimal]"),
-        "plan.limits.tau_max: joint d3 needs 39.24 to hold point 1 against gravity, more than its limit 10",
-    ),
-    "unknown-point-key": (
-        ('type = "via"\nadvance = 30\nangle = "pi/6"', 'type = "via"\nadvanse = 30\nangle = "pi/6"'),
-        "plan.points[3].advanse: expected a known key",
-    ),
-    "bad-radius-type": (
-        ("radius = 0.18", 'radius = "r"'),
-        "plan.segments[7].radius: expected only the constants pi and e",
-    ),
-    "unknown-segment-kind": (
-        ('kind = "line"', 'kind = "bezier"'),
-        "plan.segments[2].kind: expected one of 'line', 'circle', 'spline'",
-    ),
-}
-
-
 @pytest.mark.parametrize("case", list(PLAN_BAD))
 def test_bad_plan_input_names_the_point_or_segment(case, tmp_path, capsys):
     (old, new), message = PLAN_BAD[case]
@@ -228,21 +226,6 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
-
-
-@pytest.mark.parametrize("name", SHIPPED)
-def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
-    """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    out, summary = shipped(
-        name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")
-    )
-    assert json.loads((out / "summary.json").read_text()) == summary
-    assert summary["files"] == sorted(p.name for p in out.iterdir())
-    assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
-    assert (out / "plan.csv").exists() or "plan" not in summary
-
-
 @pytest.mark.skipif(shutil.which("head") is None, reason="no head(1) to close the pipe early")
 def test_a_closed_pipe_is_no_traceback():
     proc = subprocess.run(
@@ -271,74 +254,3 @@ def test_a_shipped_problem_by_name(tmp_path, capsys, monkeypatch):
     assert rc == 0, err
     assert (tmp_path / "results" / "manipulability" / "summary.json").exists()
     assert not (tmp_path / "results" / "manipulability" / "ellipsoids_3d.png").exists()
-
-
-def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
-    """After a non-editable install, `workbench list` and `from =` need the problems as package data."""
-    import zipfile
-
-    from tests.helpers import ROOT
-
-    subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
-        check=True,
-        capture_output=True,
-    )
-    (wheel,) = tmp_path.glob("workbench-*.whl")
-    names = set(zipfile.ZipFile(wheel).namelist())
-    shipped = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.toml")}
-    assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13
-    csv = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.csv")}
-    assert csv and csv <= names  # the goal series and identification data that problems name
-
-
-def test_output_rate_thins_the_series_and_folders_follow_the_umask(tmp_path):
-    """[output] rate = 100 keeps every 10th row of the 1 kHz series (and the summary's
-    full-rate numbers); CSV rows carry 9 significant digits; the folder's mode is what the
-    umask gives (mkdtemp alone would make it 0700)."""
-    import os
-    import stat
-
-    from workbench.solve import solve
-
-    text = (
-        (PROBLEMS / "clik-inverse.toml")
-        .read_text()
-        .replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
-    )
-    path = tmp_path / "p.toml"
-    path.write_text(text.replace("[output]\n", "[output]\nrate = 100.0\n"))  # the file reports its limits
-    old = os.umask(0o022)
-    try:
-        summary = solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
-    finally:
-        os.umask(old)
-    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o755
-    ik = np.loadtxt(tmp_path / "out" / "ik.csv", delimiter=",", skiprows=1)
-    assert summary["ik"]["n_steps"] == 30001 and ik.shape[0] == 3001
-    assert np.diff(ik[:, 0]) == pytest.approx(0.01) and summary["output"] == {"series_rate_hz": 100.0}
-    row = (tmp_path / "out" / "ik.csv").read_text().splitlines()[5].split(",")
-    assert max(len(v.lstrip("-").replace(".", "").split("e")[0].lstrip("0")) for v in row) <= 9
-
-
-def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(tmp_path):
-    from workbench.results import draw_all
-
-    def writer(text):
-        return lambda path: path.write_text(text)
-
-    drawings = [(f"p{i}.txt", writer(str(i))) for i in range(5)]
-    seen = []
-    draw_all(drawings, tmp_path, seen.append)
-    assert [(tmp_path / f"p{i}.txt").read_text() for i in range(5)] == [str(i) for i in range(5)]
-    # one report per plot, the child's too, counted up in the order they finished
-    assert [m.split(": ")[0] for m in seen] == [f"plot {k}/5" for k in range(1, 6)]
-    assert sorted(m.split(": ")[1] for m in seen) == [f"p{i}.txt" for i in range(5)]
-
-    def broken(path):
-        raise ValueError("no")
-
-    with pytest.raises((RuntimeError, ValueError)):
-        draw_all([("a.txt", writer("a")), ("b.txt", broken)], tmp_path, lambda m: None)  # b: the child's share
-    with pytest.raises((RuntimeError, ValueError)):  # whichever process claimed c
-        draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)

@@ -9,8 +9,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tests.helpers import ROOT, needs_compiler, random_states
+from tests.helpers import PLANAR3R_URDF, ROOT, needs_compiler, random_states
 from workbench import robots
+from workbench.cli import main
 from workbench.errors import UnreachableError, WorkbenchError
 from workbench.robots.chain import lagrangian_dynamics
 from workbench.robots.scara import URDF_PATH, ScaraData, inverse_kinematics, urdf
@@ -447,6 +448,32 @@ def test_a_urdf_called_scara_has_no_closed_form_ik(tmp_path, scara_urdf, scara):
 def test_an_end_effector_frame_fixed_to_the_base_is_refused():
     with pytest.raises(WorkbenchError, match="fixed to the base"):
         robots.load(ROOT / "workbench" / "robots" / "planar3r.urdf", "base")
+
+
+def test_a_fixed_joint_named_like_a_link_and_a_one_joint_arm_load_and_agree_with_pinocchio(tmp_path, capsys):
+    """Pinocchio refuses to reduce a model whose joint frame has a link's name ("Several
+    frames match"): the clashing frames are renamed; and a one-joint arm keeps a (6, 1) Jacobian."""
+    text = PLANAR3R_URDF.read_text()
+    assert '<joint name="tool" type="fixed">' in text
+    (tmp_path / "c.urdf").write_text(
+        text.replace('<joint name="tool" type="fixed">', '<joint name="link3" type="fixed">')
+    )
+    robot = robots.load(tmp_path / "c.urdf", "link2")  # locks the third joint
+    assert robot.n == 2 and robot.info["locked_joints"]
+    model = pin.buildModelFromUrdf(str(tmp_path / "c.urdf"))
+    data = model.createData()
+    q = np.array([0.3, -0.4])
+    pin.framesForwardKinematics(model, data, np.concatenate([q, [0.0]]))
+    fid = next(i for i, f in enumerate(model.frames) if f.name == "link2" and f.type == pin.FrameType.BODY)
+    assert np.allclose(robot.fk(q), data.oMf[fid].homogeneous, atol=1e-12)
+    one = robots.load(tmp_path / "c.urdf", "link1")
+    assert one.n == 1 and one.jacobian(np.array([0.2])).shape == (6, 1)
+    assert one.jacobian(np.zeros((3, 1))).shape == (3, 6, 1) and one.mass_matrix(np.array([0.2])).shape == (1, 1)
+    (tmp_path / "m.toml").write_text(
+        '[robot]\nmodel = "c.urdf"\nee_frame = "link1"\n[manipulability]\npositions = [[0, 0.5, 0]]\ntasks = ["position"]\n'
+    )
+    rc = main(["solve", str(tmp_path / "m.toml"), "--out", str(tmp_path / "o"), "--no-plots"])
+    assert rc == 0, capsys.readouterr().err
 
 
 @pytest.mark.parametrize("relative", ["ur_description/urdf/ur5_robot.urdf", "panda_description/urdf/panda.urdf"])

@@ -1,0 +1,45 @@
+"""Every shipped problem solves and returns the summary it wrote; the wheel ships the problems,
+the data they name and the URDFs (package data, for a non-editable install)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.helpers import PROBLEMS
+
+SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
+    """Each problem file solves; the returned summary is summary.json, files and timings included."""
+    out, summary = shipped(
+        name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")
+    )
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert summary["files"] == sorted(p.name for p in out.iterdir())
+    assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
+    assert (out / "plan.csv").exists() or "plan" not in summary
+
+
+def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
+    """After a non-editable install, `workbench list` and `from =` need the problems as package data."""
+    import zipfile
+
+    from tests.helpers import ROOT
+
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
+    (wheel,) = tmp_path.glob("workbench-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    shipped = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.toml")}
+    assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13
+    csv = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.csv")}
+    assert csv and csv <= names  # the goal series and identification data that problems name
