@@ -18,6 +18,16 @@ from workbench.cli import main
 GOOD = '[robot]\nmodel = "scara"\n[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n'
 
 
+@pytest.fixture(autouse=True)
+def _no_signal_left(monkeypatch):
+    """The signal a test sends its own process stays recorded in workbench.interrupt after the
+    command returns: put back what was there, or the next solve called outside the command
+    in this process (another test's, on the same worker) raises it again."""
+    from workbench import interrupt
+
+    monkeypatch.setattr(interrupt, "_received", interrupt._received)
+
+
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_during_the_nlp_ends_the_run_and_keeps_the_previous_result(tmp_path, sig, code):
     """Ctrl-C inside IPOPT (which CasADi turns into a failed solve) and SIGTERM: exit 130
