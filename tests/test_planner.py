@@ -499,3 +499,49 @@ def test_the_implicit_ik_nlp_finds_the_closed_form_nlp_s_timing(scara, stairway_
     assert np.allclose(implicit.detail["durations_s"], closed.detail["durations_s"], rtol=1e-5)
     with pytest.raises(SolverError, match="square task"):
         time_optimal_trapezoids(scara, path, None, limits, space=TaskSpace(("x", "y", "z")), q_guess=q_guess, **common)
+
+
+def test_the_nlp_s_derivatives_through_the_windows_are_casadi_s_ad_of_it(scara, stairway_spec):
+    """The constraint Jacobian and the Lagrangian's Hessian that IPOPT is handed (each segment's
+    samples differentiated in its window, carried to the variables by the window's constant
+    Jacobian) are CasADi's AD of the same NLP, away from the plan's timing, for the closed form
+    and for the implicit IK (its joints as variables; L-BFGS, so no Hessian); and both ways of
+    differentiating reach the same optimum in the same iterations."""
+    import casadi as ca
+
+    from workbench.ocp.retime import build_trapezoid_nlp, time_optimal_trapezoids
+    from workbench.tasks import TaskSpace
+
+    path, limits = stairway_spec.path, stairway_spec.limits
+    plan_joints = task_to_joints(scara, path, path.sample(100.0), 1, limits)
+
+    def q_guess(t):
+        return np.column_stack([np.interp(t, plan_joints.t, plan_joints.q[:, j]) for j in range(4)])
+
+    ik = lambda p, phi: scara.analytic_ik.expression(p, phi, 1)  # noqa: E731
+    closed = build_trapezoid_nlp(scara, path, ik, limits, samples_per_phase=2, margin=0.01)
+    implicit = build_trapezoid_nlp(
+        scara, path, None, limits, samples_per_phase=2, space=TaskSpace(("x", "y", "z", "phi")), q_guess=q_guess
+    )
+    assert set(closed.derivatives) == {"jac_g", "hess_lag"} and set(implicit.derivatives) == {"jac_g"}
+    rng = np.random.default_rng(7)
+    for nlp in (closed, implicit):
+        opti = nlp.opti
+        ad = ca.nlpsol("ad", "ipopt", {"x": opti.x, "f": opti.f, "g": opti.g}, {"ipopt": {"sb": "yes"}})
+        x = opti.debug.value(opti.x, opti.initial()) * (1 + 0.05 * rng.standard_normal(opti.nx))
+        g, J = (m.full() for m in nlp.derivatives["jac_g"](x, []))
+        g_ad, J_ad = (m.full() for m in ad.get_function("nlp_jac_g")(x, []))
+        assert np.array_equal(g, g_ad)
+        assert np.abs(J - J_ad).max() <= 1e-12 * np.abs(J_ad).max()
+        if "hess_lag" in nlp.derivatives:
+            lam_g = rng.standard_normal(opti.ng)
+            H = nlp.derivatives["hess_lag"](x, [], 1.0, lam_g).full()
+            H_ad = ad.get_function("nlp_hess_l")(x, [], 1.0, lam_g).full()
+            assert np.abs(H - H_ad).max() <= 1e-12 * np.abs(H_ad).max()
+    common = dict(samples_per_phase=2, optimize_phases=False, margin=0.01)
+    windows, by_ad = (
+        time_optimal_trapezoids(scara, path, ik, limits, **common, derivatives=d) for d in ("windows", "ad")
+    )
+    assert windows.status == by_ad.status == "Solve_Succeeded"
+    assert windows.detail["iterations"] == by_ad.detail["iterations"]
+    assert np.allclose(windows.detail["durations_s"], by_ad.detail["durations_s"], rtol=1e-9, atol=0)

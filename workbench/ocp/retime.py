@@ -132,6 +132,7 @@ def time_optimal_trapezoids(
     expand: bool = False,
     space: TaskSpace | None = None,
     q_guess: Callable[[np.ndarray], np.ndarray] | None = None,
+    derivatives: str = "windows",
 ) -> Retiming:
     """Minimize sum T_k over segment durations (and phase fractions) subject to the limits.
 
@@ -141,7 +142,169 @@ def time_optimal_trapezoids(
     optimal timing into a sampled joint trajectory (the stage passes the planner's).
     ``ik=None``: an arm without a closed-form IK, its square task ``space``; the joints at
     the samples are variables, started from ``q_guess(t)`` (the plan's joints at times t).
+    ``derivatives``: "windows" (the constraint Jacobian and the Lagrangian's Hessian from
+    the samples' own, see :func:`window_derivatives`; about half the time) or "ad" (CasADi's
+    AD of the whole NLP). The NLP itself is :func:`build_trapezoid_nlp`'s.
     """
+    nlp = build_trapezoid_nlp(
+        robot, path, ik, limits, samples_per_phase, optimize_phases, margin, ipopt, expand, space, q_guess, derivatives
+    )
+    opti = nlp.opti
+    t0 = time.perf_counter()
+    try:
+        sol = opti.solve()
+        status = sol.stats()["return_status"]
+        value = sol.value
+    except RuntimeError:
+        status = opti.stats()["return_status"]
+        raise SolverError(
+            "plan.time_optimal", status, "no timing of these trapezoids meets the joint limits (check [plan.limits])"
+        ) from None
+    solve_s = time.perf_counter() - t0
+    Tv = np.atleast_1d(value(nlp.T))
+    pav = np.atleast_1d(value(nlp.pa)) if optimize_phases else nlp.pa0
+    pdv = np.atleast_1d(value(nlp.pd)) if optimize_phases else nlp.pd0
+    traj = sample(path, Tv, pav, pdv) if sample else None
+    check = check_limits(robot, traj, limits) if traj is not None else None
+    return Retiming(
+        method="trapezoid-nlp",
+        duration=float(Tv.sum()),
+        trajectory=traj,
+        check=check,
+        status=status,
+        solve_s=solve_s,
+        detail={
+            "durations_s": Tv.tolist(),
+            "accel_percent": (100 * pav).tolist(),
+            "decel_percent": (100 * pdv).tolist(),
+            "samples": nlp.samples,
+            "iterations": int(opti.stats()["iter_count"]),
+        },
+    )
+
+
+# The phase of a sample, as a row c for :func:`sample_times`: acceleration, cruise, deceleration.
+PHASES = np.array([[0, 0, 1, 0, 0], [1, 0, 0, 1, 0], [0, 1, 0, 0, 1]], dtype=float)
+
+
+def sample_times(start, D, pa, pd, c, f):
+    """t = start + lo + f length in a window (start, D, pa, pd) for a phase row c of :data:`PHASES`
+    (c[i] scalars, or rows for many samples) and fractions f in (0, 1) of the phase: lo = c0 ta +
+    c1 (D - td), length = c2 ta + c3 (D - ta - td) + c4 td, ta = pa D, td = pd D (the terms a row
+    leaves out are exact zeros)."""
+    ta, td = pa * D, pd * D
+    return start + (c[0] * ta + c[1] * (D - td)) + f * (c[2] * ta + c[3] * (D - ta - td) + c[4] * td)
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    r"""The limit quantities h(q, y) at a sample, [dq; ddq; tau] from the task value y = (x, dx,
+    ddx) there (closed-form IK, q empty), or [e; dq; ddq; tau] from its joints q and the reference
+    y (implicit IK); ``jacobian``: (q, y) -> (h, h_q, h_y); ``hessian``: (q, y, lambda) ->
+    \nabla^2_y lambda^T h (closed-form IK only)."""
+
+    q: ca.SX
+    value: ca.Function
+    jacobian: ca.Function | None
+    hessian: ca.Function | None
+
+
+def joint_limits(robot: Robot, ik: IK | None, space: TaskSpace | None, derivatives: bool = True) -> JointLimits:
+    """The :class:`JointLimits` of ``robot`` through its closed-form ``ik``, or (``ik=None``) held
+    on the square task ``space`` by its joints (without ``derivatives``: ``value`` only)."""
+    if ik is None:
+        q, y = ca.SX.sym("q", robot.n), ca.SX.sym("u", REFERENCE.size)
+        h = ca.vertcat(*implicit_joint_state(robot, space)(q, y))
+    else:
+        joint = joint_state_function(robot, ik)
+        m = joint.numel_in(0)
+        q, y = ca.SX.sym("q", 0), ca.SX.sym("y", 3 * m)
+        h = ca.vertcat(*joint(y[:m], y[m : 2 * m], y[2 * m :])[1:])
+    value = ca.Function("joint_limits", [q, y], [h])
+    if not derivatives:
+        return JointLimits(q, value, None, None)
+    jacobian = ca.Function("joint_limits_jac", [q, y], [h, ca.jacobian(h, q), ca.jacobian(h, y)])
+    hessian = None
+    if ik is not None:
+        lam = ca.SX.sym("lam", h.numel())
+        hessian = ca.Function("joint_limits_hess", [q, y, lam], [ca.hessian(ca.dot(lam, h), y)[0]])
+    return JointLimits(q, value, jacobian, hessian)
+
+
+@dataclass(frozen=True)
+class SegmentLimits:
+    r"""The limit quantities h at the samples of one segment as SX Functions of (c, f, q, W): a
+    sample's phase row c and fraction f (:data:`PHASES`), its joints q (implicit IK; else empty)
+    and the window W = (start, D, pa, pd) of each segment of ``near`` (k-1, k, k+1).
+
+    ``value`` -> h; ``jacobian`` -> (h, h_q, h_W^T); ``hessian`` (closed-form IK; one more input,
+    lambda) -> \nabla^2_W lambda^T h. The derivatives go through the task value y(W) at the
+    sample: h_W = h_y y_W and \nabla^2_W lambda^T h = y_W^T (\nabla^2_y lambda^T h) y_W +
+    \nabla^2_W mu^T y with mu = h_y^T lambda fixed, which takes half the operations of
+    differentiating h(W) as one expression.
+    """
+
+    near: list[int]
+    value: ca.Function
+    jacobian: ca.Function | None
+    hessian: ca.Function | None
+
+
+def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = True) -> SegmentLimits:
+    """The :class:`SegmentLimits` of segment ``k`` of ``path`` (without ``derivatives``: ``value`` only)."""
+    implicit = joint.q.numel() > 0
+    task, near = (_local_reference if implicit else _local_task)(path, k)
+    c, f, W = ca.SX.sym("c", 5), ca.SX.sym("f"), ca.SX.sym("w", 4 * len(near))
+    t = sample_times(*(W[4 * near.index(k) + i] for i in range(4)), c, f)
+    y = ca.vertcat(*task.call([t, W]))
+    q = joint.q
+    inputs = [c, f, q, W]
+    value = ca.Function(f"limits{k}", inputs, [joint.value(q, y)])
+    if not derivatives:
+        return SegmentLimits(near, value, None, None)
+    h, h_q, h_y = joint.jacobian(q, y)
+    y_W = ca.jacobian(y, W)
+    hessian = None
+    if joint.hessian is not None:
+        lam, mu = ca.SX.sym("lam", h.numel()), ca.SX.sym("mu", y.numel())
+        task_hessian = ca.Function("task_hessian", [c, f, W, mu], [ca.hessian(ca.dot(mu, y), W)[0]])
+        H = ca.mtimes([y_W.T, joint.hessian(q, y, lam), y_W]) + task_hessian(c, f, W, ca.mtimes(h_y.T, lam))
+        hessian = ca.Function(f"limits{k}_hess", [*inputs, lam], [H])
+    return SegmentLimits(near, value, ca.Function(f"limits{k}_jac", inputs, [h, h_q, ca.mtimes(h_y, y_W).T]), hessian)
+
+
+@dataclass(frozen=True)
+class TrapezoidNLP:
+    """The timing NLP of :func:`build_trapezoid_nlp`: the Opti (solver set), the durations ``T``
+    and phase fractions ``pa, pd`` (variables, or the plan's ``pa0, pd0`` (K,)), the number of
+    constraint samples, and the derivative Functions handed to IPOPT (``jac_g``, ``hess_lag``;
+    none with derivatives="ad")."""
+
+    opti: ca.Opti
+    T: ca.MX
+    pa: ca.MX | ca.DM
+    pd: ca.MX | ca.DM
+    pa0: np.ndarray
+    pd0: np.ndarray
+    samples: int
+    derivatives: dict
+
+
+def build_trapezoid_nlp(
+    robot: Robot,
+    path: Path,
+    ik: IK | None,
+    limits: Limits,
+    samples_per_phase: int = 12,
+    optimize_phases: bool = True,
+    margin: float = 0.0,
+    ipopt: dict | None = None,
+    expand: bool = False,
+    space: TaskSpace | None = None,
+    q_guess: Callable[[np.ndarray], np.ndarray] | None = None,
+    derivatives: str = "windows",
+) -> TrapezoidNLP:
+    """The NLP of :func:`time_optimal_trapezoids` (same arguments), ready to solve."""
     implicit = ik is None
     if implicit and (space is None or q_guess is None or space.m != robot.n):
         raise SolverError("plan.time_optimal", "unsupported", "the implicit-IK NLP needs a square task and a guess")
@@ -161,34 +324,33 @@ def time_optimal_trapezoids(
         starts.append(t_k - adv[k] * T[k])
         D.append(T[k] * (1 + adv[k]))
         t_k = t_k + T[k]
-    joint = implicit_joint_state(robot, space) if implicit else joint_state_function(robot, ik)
+    if derivatives not in ("windows", "ad"):
+        raise ValueError(f"derivatives: 'windows' or 'ad', not {derivatives!r}")
+    joint = joint_limits(robot, ik, space, derivatives == "windows")
     fr = np.linspace(0.002, 0.998, samples_per_phase)
-    columns, guesses = [], []
+    C = np.repeat(PHASES, samples_per_phase, axis=0).T  # (5, 3S): each sample's phase row, phase after phase
+    F = np.tile(fr, 3)[None, :]  # (1, 3S): its place in its phase
+    S = C.shape[1]
+    segments, windows, joints, values = [], [], [], []
     for k in range(K):
         # a sample in segment k's window sees only segments k-1, k, k+1 move (the others
         # are done or not started: build_path and the constraints below keep it so)
-        task, near = (_local_reference if implicit else _local_task)(path, k)
-        ta, td = pa[k] * D[k], pd[k] * D[k]
-        ts = [
-            starts[k] + lo + f * length for lo, length in ((0, ta), (ta, D[k] - ta - td), (D[k] - td, td)) for f in fr
-        ]
-        w = ca.vertcat(*[ca.vertcat(starts[j], D[j], pa[j], pd[j]) for j in near])
-        M = len(ts)
-        if implicit:
-            Q = opti.variable(robot.n, M)
-            E, *rates = joint.map(M)(Q, task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M)))
-            opti.subject_to(ca.vec(E) == 0)
-            guesses.append((Q, ca.horzcat(*ts)))
-            columns.append(rates)
-        else:
-            X, dX, ddX = task.map(M)(ca.horzcat(*ts), ca.repmat(w, 1, M))
-            columns.append(joint.map(M)(X, dX, ddX)[1:])
-    dq, ddq, tau = (ca.horzcat(*[c[i] for c in columns]) for i in range(3))
-    M = dq.shape[1]
+        seg = segment_limits(path, k, joint, derivatives == "windows")
+        W = ca.vertcat(*[ca.vertcat(starts[j], D[j], pa[j], pd[j]) for j in seg.near])
+        Q = opti.variable(robot.n, S) if implicit else ca.DM(0, S)
+        values.append(seg.value.map(f"limits{k}_map", "serial", S, [3], [])(C, F, Q, W))  # W: one for all
+        segments.append(seg)
+        windows.append(W)
+        joints.append(Q)
+    Y = ca.horzcat(*values)  # the limit quantities at every sample, a column each
+    M, n = Y.shape[1], robot.n
+    if implicit:
+        opti.subject_to(ca.vec(Y[:n, :]) == 0)  # the joints on the path
+    rates = Y[n:, :] if implicit else Y
     scale = 1.0 - margin
-    for value, lim in ((dq, limits.dq_max), (ddq, limits.ddq_max), (tau, limits.tau_max)):
+    for i, lim in enumerate((limits.dq_max, limits.ddq_max, limits.tau_max)):
         bound = ca.repmat(ca.DM(lim * scale), 1, M)
-        opti.subject_to(opti.bounded(-bound, value, bound))
+        opti.subject_to(opti.bounded(-bound, rates[i * n : (i + 1) * n, :], bound))
     opti.subject_to(opti.bounded(0.05 * T0, T, 20 * T0))
     if optimize_phases:
         opti.subject_to(opti.bounded(0.05, pa, 0.5))
@@ -203,48 +365,80 @@ def time_optimal_trapezoids(
     if optimize_phases:
         opti.set_initial(pa, pa0)
         opti.set_initial(pd, pd0)
-    for Q, ts in guesses:  # the plan's joints at the samples' times of the plan's own timing
-        opti.set_initial(Q, q_guess(np.atleast_1d(np.array(opti.value(ts, opti.initial())).ravel())).T)
-    opti.solver(
-        "ipopt",
-        {"expand": expand, "print_time": False},
-        {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"}
-        # the implicit IK's exact Hessian (second derivatives of the dynamics at every joint
-        # variable) costs 1 s an iteration on the UR5; L-BFGS reaches the same optimum 5x sooner
-        | ({"hessian_approximation": "limited-memory"} if implicit else {})
-        | (ipopt or {}),
-    )
-    t0 = time.perf_counter()
-    try:
-        sol = opti.solve()
-        status = sol.stats()["return_status"]
-        value = sol.value
-    except RuntimeError:
-        status = opti.stats()["return_status"]
-        raise SolverError(
-            "plan.time_optimal", status, "no timing of these trapezoids meets the joint limits (check [plan.limits])"
-        ) from None
-    solve_s = time.perf_counter() - t0
-    Tv = np.atleast_1d(value(T))
-    pav = np.atleast_1d(value(pa)) if optimize_phases else pa0
-    pdv = np.atleast_1d(value(pd)) if optimize_phases else pd0
-    traj = sample(path, Tv, pav, pdv) if sample else None
-    check = check_limits(robot, traj, limits) if traj is not None else None
-    return Retiming(
-        method="trapezoid-nlp",
-        duration=float(Tv.sum()),
-        trajectory=traj,
-        check=check,
-        status=status,
-        solve_s=solve_s,
-        detail={
-            "durations_s": Tv.tolist(),
-            "accel_percent": (100 * pav).tolist(),
-            "decel_percent": (100 * pdv).tolist(),
-            "samples": M,
-            "iterations": int(opti.stats()["iter_count"]),
-        },
-    )
+    if implicit:  # the plan's joints at the samples' times of the plan's own timing
+        rows = [ca.DM(c).T for c in C]
+        for k, Q in enumerate(joints):
+            ts = opti.value(sample_times(starts[k], D[k], pa[k], pd[k], rows, ca.DM(F)), opti.initial())
+            opti.set_initial(Q, q_guess(np.array(ts).ravel()).T)
+    options = {"hessian_approximation": "limited-memory"} if implicit else {}
+    # the implicit IK's exact Hessian (second derivatives of the dynamics at every joint
+    # variable) costs 1 s an iteration on the UR5; L-BFGS reaches the same optimum 5x sooner.
+    # The closed form's exact Hessian stays: L-BFGS found other local optima of some of its NLPs.
+    options |= {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"} | (ipopt or {})
+    found = {}
+    if derivatives == "windows":
+        exact = options.get("hessian_approximation", "exact") == "exact" and joint.hessian is not None
+        found = window_derivatives(opti, segments, windows, joints, values, C, F, exact)
+    opti.solver("ipopt", {"expand": expand, "print_time": False} | found, options)
+    return TrapezoidNLP(opti, T, pa, pd, pa0, pd0, M, found)
+
+
+def window_derivatives(
+    opti: ca.Opti,
+    segments: list[SegmentLimits],
+    windows: list[ca.MX],
+    joints: list[ca.MX | ca.DM],
+    values: list[ca.MX],
+    C: np.ndarray,
+    F: np.ndarray,
+    exact: bool,
+) -> dict[str, ca.Function]:
+    r"""IPOPT's constraint Jacobian (and, if ``exact``, the Lagrangian's Hessian) of the timing
+    NLP, from the samples' own (:class:`SegmentLimits`) instead of AD through the whole NLP.
+
+    The constraints are g(x, Y), linear in the quantities Y at the samples; segment k's samples
+    depend on the variables x only through its window W_k and their joints Q_k, both linear in x
+    (A_k = dW_k/dx and P_k = dQ_k/dx are constant). So dg/dx = g_x + g_Y [h_W A_k + h_Q P_k]_k,
+    and, as only the closed form's h has a Hessian to give (its Q is empty), the Hessian of the
+    Lagrangian is that of g and f at fixed Y (none here, kept for exactness) plus
+    sum_k A_k^T (sum over k's samples of \nabla^2_W mu^T h) A_k with mu = g_Y^T lambda.
+    """
+    x, p = opti.x, ca.MX.sym("p", 0)
+    symbols = [ca.MX.sym(f"Y{k}", Y.shape) for k, Y in enumerate(values)]
+    Ysym = ca.vertcat(*[ca.vec(s) for s in symbols])
+    g = ca.graph_substitute(opti.g, values, symbols)  # the constraints of x and of symbols for Y
+    g_Y = ca.jacobian(g, Ysym)
+    A = ca.jacobian(ca.vertcat(*windows), x)
+    P = ca.jacobian(ca.vertcat(*[ca.vec(Q) for Q in joints]), x)
+    if ca.depends_on(g_Y, ca.vertcat(x, Ysym)) or ca.depends_on(ca.vertcat(A, P), x):
+        raise ValueError("the constraints must be linear in the samples' quantities, the windows linear in x")
+    g_Y, A, P = ca.evalf(g_Y), ca.evalf(A), ca.evalf(P)
+    jacobians, h_values, w0, q0 = [], [], 0, 0
+    for seg, W, Q, Y in zip(segments, windows, joints, values, strict=True):
+        m = Y.shape[1]
+        h, h_q, h_Wt = seg.jacobian.map(f"{seg.jacobian.name()}_map", "serial", m, [3], [])(C, F, Q, W)
+        J = ca.mtimes(h_Wt.T, A[w0 : w0 + W.numel(), :])  # the samples' rows, one after the other
+        if Q.numel():  # each sample's rows depend on its own joints: a block diagonal
+            blocks = ca.MX(ca.diagcat(*[ca.Sparsity.dense(h.shape[0], Q.shape[0])] * m), ca.vec(h_q))
+            J += ca.mtimes(blocks, P[q0 : q0 + Q.numel(), :])
+        jacobians.append(J)
+        h_values.append(h)
+        w0, q0 = w0 + W.numel(), q0 + Q.numel()
+    jac = ca.graph_substitute(ca.jacobian(g, x), symbols, h_values) + ca.mtimes(g_Y, ca.vertcat(*jacobians))
+    out = {"jac_g": ca.Function("nlp_jac_g", [x, p], [ca.graph_substitute(g, symbols, h_values), jac])}
+    if exact:
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+        H = ca.graph_substitute(ca.hessian(lam_f * opti.f + ca.dot(lam_g, g), x)[0], symbols, values)
+        mu, w0, y0 = ca.mtimes(g_Y.T, lam_g), 0, 0
+        for seg, W, Q, Y in zip(segments, windows, joints, values, strict=True):
+            m = Y.shape[1]
+            lam = ca.reshape(mu[y0 : y0 + Y.numel()], Y.shape)
+            H_W = seg.hessian.map(f"{seg.hessian.name()}_map", "serial", m, [3], [0])(C, F, Q, W, lam)  # summed
+            A_k = A[w0 : w0 + W.numel(), :]
+            H += ca.mtimes([A_k.T, H_W, A_k])
+            w0, y0 = w0 + W.numel(), y0 + Y.numel()
+        out["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(H)])
+    return out
 
 
 def _local_reference(path: Path, k: int) -> tuple[ca.Function, list[int]]:
@@ -419,7 +613,8 @@ def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class TimeOptimal:
     """Options of the three timings: NLP samples per phase, whether the NLP chooses the phase
-    fractions, its limit margin and IPOPT iteration cap, and Ruckig's jerk limits (n,)."""
+    fractions, its limit margin and IPOPT iteration cap, and Ruckig's jerk limits (n,);
+    ``derivatives``: how IPOPT gets the NLP's derivatives (see :func:`time_optimal_trapezoids`)."""
 
     enabled: bool = True
     samples_per_phase: int = 12
@@ -427,6 +622,7 @@ class TimeOptimal:
     margin: float = 0.01
     jerk_max: np.ndarray | None = None
     max_iter: int = 1000
+    derivatives: str = "windows"
 
 
 def retime_all(
@@ -471,6 +667,7 @@ def retime_all(
             ipopt={"max_iter": options.max_iter},
             space=None if analytic else ik.space,
             q_guess=q_guess,
+            derivatives=options.derivatives,
         )
         progress(f"plan: trapezoids {out['trapezoid'].duration:.3f} s")
     progress("plan: TOPP-RA on the path")
