@@ -10,19 +10,28 @@ file, :func:`workbench.solve.solve` adds the problem file to what is still unloc
 from __future__ import annotations
 
 
+def one_line(text: str) -> str:
+    """``text`` with newlines and other control characters escaped (``\\n``, ``\\x00``): an
+    error is one line even when a key, a path or a solver's message holds a newline."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
 class WorkbenchError(Exception):
     """Root of all errors caused by input (files, values, infeasible requests).
 
     ``message``: what is wrong and what to do; ``key``: the dotted key of the problem file
     it concerns (or a stage name), if any; ``file``: the problem file, once known.
+    ``str(error)`` is one line, ``FILE: KEY: MESSAGE``, whatever the parts hold: a Python
+    caller gets the line the CLI prints.
     """
 
     def __init__(self, message: str, key: str | None = None, file: str | None = None) -> None:
+        message = one_line(message)
         self.message, self.key, self.file = message, key, file
         super().__init__(message)
 
     def __str__(self) -> str:
-        return ": ".join(part for part in (self.file, self.key, self.message) if part)
+        return one_line(": ".join(str(part) for part in (self.file, self.key, self.message) if part))
 
     def located(self, file: str, prefix: str | None = None) -> WorkbenchError:
         """This error, given ``file`` and its key put under ``prefix``, unless it names a file already."""

@@ -11,14 +11,10 @@ import re
 import sys
 from typing import TextIO
 
+from .errors import one_line
+
 COUNTED = re.compile(r"(?P<what>.+?) (?P<k>\d+)/(?P<n>\d+): (?P<detail>.*)")
 WIDTH = 24  # characters of the bar
-
-
-def one_line(text: str) -> str:
-    """``text`` with newlines and other control characters escaped: an error or a step is
-    one line even when a key, a table name or a path holds a newline."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class Progress:
