@@ -6,6 +6,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import WorkbenchError
+
+MAX_SAMPLES = 10_000_000  # of one time series: ten million rows of a few dozen columns are GiBs already
+
+
+def sample_count(duration: float, rate: float, key: str | None = None, what: str | None = None) -> int:
+    """The samples ``round(duration * rate) + 1`` of ``duration`` [s] at ``rate`` [Hz], each
+    time series an array of that many rows: a WorkbenchError under ``key`` when they would be
+    more than :data:`MAX_SAMPLES` (a typo of a few digits fails here instead of filling the
+    memory). ``what``: the product's words in the message (default: the duration and the rate)."""
+    product = float(duration) * float(rate)
+    if not np.isfinite(product) or product > MAX_SAMPLES * (1 + 1e-9):  # the bound, not its rounding
+        what = what or f"{float(duration):.6g} s at {float(rate):.6g} Hz"
+        raise WorkbenchError(
+            f"at most {MAX_SAMPLES:,} samples a series ({what} is {product:.3g}): a shorter time or a lower rate", key
+        )
+    return int(round(product)) + 1
+
 
 @dataclass(frozen=True)
 class TaskTrajectory:

@@ -24,10 +24,11 @@ import numpy as np
 
 from ..errors import SolverError, WorkbenchError
 from ..robots import Limits, Robot
-from ..trajectory import JointTrajectory
+from ..trajectory import JointTrajectory, sample_count
 from .base import BaseParameters, column_scale
 
 CRITERIA = ("cond", "logdet")
+REACH_SAMPLES = 100_000  # at most, over the period that scales a random excitation (>= 200 a highest harmonic)
 
 
 @dataclass(frozen=True)
@@ -43,9 +44,15 @@ class Excitation:
     def period(self) -> float:
         return 2 * np.pi / self.omega_f
 
+    def samples_text(self, rate: float, periods: int = 1) -> str:
+        """The product that counts the samples of :meth:`sample`, in words for an error."""
+        f = self.omega_f / (2 * np.pi)
+        return f"{periods} period{'s' if periods != 1 else ''} of a {f:.6g} Hz base frequency at {rate:.6g} Hz"
+
     def sample(self, rate: float, periods: int = 1) -> JointTrajectory:
-        """q, dq, ddq over ``periods`` periods at ``rate`` [Hz]."""
-        t = np.arange(int(round(periods * self.period * rate)) + 1) / rate
+        """q, dq, ddq over ``periods`` periods at ``rate`` [Hz] (at most
+        :data:`~workbench.trajectory.MAX_SAMPLES` samples)."""
+        t = np.arange(sample_count(periods * self.period, rate, "excitation", self.samples_text(rate, periods))) / rate
         L = self.a.shape[1]
         w = self.omega_f * np.arange(1, L + 1)  # (L,)
         s, c = np.sin(np.outer(t, w)), np.cos(np.outer(t, w))  # (N, L)
@@ -65,7 +72,9 @@ def random_excitation(q0, amplitude, omega_f: float, harmonics: int, seed: int =
     a -= a.mean(axis=1, keepdims=True)  # sum_l a_jl = 0
     ell = np.arange(1, L + 1)
     b -= np.outer(b @ ell, ell) / (ell @ ell)  # sum_l b_jl l = 0
-    traj = Excitation(a, b, q0, omega_f).sample(200.0 * L / (2 * np.pi) * omega_f + 50.0)
+    rate = 200.0 * L / (2 * np.pi) * omega_f + 50.0  # 200 samples a period of the highest harmonic, and more
+    rate = min(rate, REACH_SAMPLES * omega_f / (2 * np.pi))  # no more samples than it takes (a slow excitation)
+    traj = Excitation(a, b, q0, omega_f).sample(rate)
     reach = np.abs(traj.q - q0).max(axis=0)
     scale = amplitude / np.maximum(reach, 1e-12)
     return Excitation(a * scale[:, None], b * scale[:, None], q0, omega_f)

@@ -29,7 +29,7 @@ import numpy as np
 from ..batch import BatchFunction
 from ..errors import WorkbenchError
 from ..tasks import REFERENCE
-from ..trajectory import TaskTrajectory
+from ..trajectory import TaskTrajectory, sample_count
 from .segments import BUILDERS, Geometry, GlobalSpline, PlanError, SegmentContext
 from .timing import Trapezoid, trapezoid
 
@@ -205,7 +205,7 @@ class Path:
         """
         if t is None:
             t0, t1 = self.points[0].t, self.points[-1].t
-            t = t0 + np.arange(int(round((t1 - t0) * rate)) + 1) / rate
+            t = t0 + np.arange(sample_count(t1 - t0, rate, "rate")) / rate
         t = np.asarray(t, dtype=float)
         X = np.empty((t.size, REFERENCE.size))
         interval = self._intervals(t)

@@ -31,7 +31,7 @@ from ..batch import BatchFunction
 from ..errors import SolverError
 from ..robots import Limits, Robot
 from ..tasks import REFERENCE, TaskSpace, pose_error, reference_rates
-from ..trajectory import JointTrajectory
+from ..trajectory import JointTrajectory, sample_count
 from .joints import task_to_joints
 from .numerical_ik import inverse_kinematics
 from .planner import Path
@@ -397,6 +397,7 @@ def ruckig_retime(
 def _sample_pieces(pieces: list, total: float, rate: float, n: int, evaluate: Callable) -> JointTrajectory:
     """Sample consecutive pieces ``(offset [s], piece)`` at ``rate`` up to ``total`` [s];
     ``evaluate(piece, local_times)`` gives (q, dq, ddq) of a piece."""
+    sample_count(total, rate, "plan.rate", f"the {total:.6g} s retimed motion at {rate:.6g} Hz")
     t = np.arange(int(np.floor(total * rate)) + 1) / rate
     if t[-1] < total:
         t = np.append(t, total)

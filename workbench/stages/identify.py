@@ -33,6 +33,7 @@ from ..identification.excitation import (
 from ..ocp.joints import task_to_joints
 from ..problem import Table
 from ..robots import Robot
+from ..trajectory import sample_count
 from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
@@ -192,6 +193,9 @@ class IdentifyStage:
         rate = ex.number("rate", 1000.0, min=10.0, max=1e5)
         seed = ex.integer("seed", 0, min=0)
         ex.finish()
+        with ex.checking():  # the data's samples: periods x rate / base_frequency
+            text = f"{periods} period{'s' if periods != 1 else ''} of {frequency:.6g} Hz at {rate:.6g} Hz"
+            sample_count(periods / frequency, rate, "base_frequency", text)
         excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
         design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter)
         q = excitation.sample(rate).q

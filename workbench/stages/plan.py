@@ -13,10 +13,9 @@ from ..ocp.retime import Retiming, TimeOptimal, check_limits, retime_all, sigma_
 from ..ocp.segments import BUILDERS
 from ..problem import Table
 from ..robots import Limits, Robot
-from ..trajectory import JointTrajectory, TaskTrajectory
+from ..trajectory import JointTrajectory, TaskTrajectory, sample_count
 from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 
-MAX_SAMPLES = 1e7
 PLAN_COLUMNS = (
     *("t", "x", "y", "z", "phi", "dx", "dy", "dz", "dphi", "ddx", "ddy", "ddz", "ddphi"),
     *("rx", "ry", "rz", "wx", "wy", "wz"),  # the orientation's rotation vector, the angular velocity
@@ -120,8 +119,8 @@ class PlanStage:
         t.finish()
         with t.checking():
             path = build_path(points, specs)
-        if path.duration * rate > MAX_SAMPLES:
-            raise t.error("rate", f"at most {MAX_SAMPLES:.0e} samples over the {path.duration:g} s path", rate)
+        with t.checking():
+            sample_count(path.duration, rate, "rate", f"the {path.duration:.6g} s path at {rate:.6g} Hz")
         if round(path.duration * rate) < 1:
             raise t.error(
                 "rate",

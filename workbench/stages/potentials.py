@@ -31,7 +31,7 @@ from ..ocp.resolvers import RESOLVERS
 from ..problem import Table
 from ..robots import Limits, Robot
 from ..tasks import ERRORS, ROWS, TaskSpace, yaw
-from ..trajectory import TaskTrajectory
+from ..trajectory import TaskTrajectory, sample_count
 from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 from .runs import (
     ControlRun,
@@ -116,12 +116,22 @@ def read_goal(t: Table, field: Field, rate: float) -> tuple[np.ndarray, np.ndarr
             raise t.error("goal_csv", f"at least two rows in {path}", f"{tc.size}")
         if tc[0] < 0:
             raise t.error("goal_csv", f"times from 0 s in {path}", f"t = {tc[0]:.6g} s")
+        given = t.has("duration")
         duration = t.number("duration", float(tc[-1]), min=0.0, strict_min=True)
-        times = np.arange(int(round(duration * rate)) + 1) * dt
+        with t.checking():  # the CSV's last time sets the run's length unless duration does
+            count = sample_count(
+                duration,
+                rate,
+                "duration" if given else "goal_csv",
+                None if given else f"the times of goal_csv at {rate:.6g} Hz",
+            )
+        times = np.arange(count) * dt
         goal = np.column_stack([np.interp(times, tc, cols[c]) for c in field.coordinates])
         return times, goal, str(path)
     duration = t.number("duration", min=0.0, strict_min=True)
-    times = np.arange(int(round(duration * rate)) + 1) * dt
+    with t.checking():
+        count = sample_count(duration, rate, "duration")
+    times = np.arange(count) * dt
     return times, np.tile(field.goal_center, (times.size, 1)), "fixed"
 
 
