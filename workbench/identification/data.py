@@ -18,6 +18,8 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..trajectory import JointTrajectory
 
+MIN_CUTOFF = 1e-3  # of the Nyquist frequency: a 4th-order Butterworth in (b, a) form keeps 1e-5 of a constant there
+
 
 @dataclass(frozen=True)
 class IdentificationData:
@@ -65,6 +67,12 @@ def derivatives(t: np.ndarray, q: np.ndarray, cutoff: float) -> tuple[np.ndarray
     nyquist = 0.5 / dt
     if not 0 < cutoff < nyquist:
         raise WorkbenchError(f"the cut-off must lie in (0, {nyquist:.4g}) Hz (the Nyquist frequency)", "cutoff")
+    if cutoff < MIN_CUTOFF * nyquist:  # the filter's polynomials lose their digits: it returns noise, or fails
+        raise WorkbenchError(
+            f"the cut-off must be at least {MIN_CUTOFF:g} of the Nyquist frequency, {MIN_CUTOFF * nyquist:.4g} Hz "
+            "(below, a 4th-order Butterworth filter loses its precision): a higher cut-off, or fewer samples a second",
+            "cutoff",
+        )
     b, a = butter(4, cutoff / nyquist)
     qf = filtfilt(b, a, q, axis=0)
     dq = np.gradient(qf, t, axis=0)
@@ -109,18 +117,33 @@ def simulate_data(
 
 def read_csv(path, n: int, cutoff: float) -> IdentificationData:
     """Data from a CSV file with a header line: ``t, q1..qn, tau1..taun`` and optionally
-    ``dq1..dqn, ddq1..ddqn`` (else differentiated by :func:`derivatives` at ``cutoff`` [Hz])."""
+    ``dq1..dqn, ddq1..ddqn`` (else differentiated by :func:`derivatives` at ``cutoff`` [Hz]).
+    Every value, read or differentiated, is of magnitude at most
+    :data:`~workbench.problem.MAX_MAGNITUDE`: the regressor squares velocities, and beyond
+    that its normal equations overflow (errors name the column, never its values)."""
     from ..csvdata import read_columns
+    from ..problem import MAX_MAGNITUDE
 
     need = ["t", *(f"q{i + 1}" for i in range(n)), *(f"tau{i + 1}" for i in range(n))]
-    columns = read_columns(path, need)
+    rates = tuple(f"{p}{i + 1}" for p in ("dq", "ddq") for i in range(n))
+    columns = read_columns(path, need, known=rates)
     t = columns["t"]
     stack = lambda prefix: np.column_stack([columns[f"{prefix}{i + 1}"] for i in range(n)])  # noqa: E731
     q, tau = stack("q"), stack("tau")
-    if all(f"{p}{i + 1}" in columns for p in ("dq", "ddq") for i in range(n)):
+    if all(name in columns for name in rates):
         dq, ddq = stack("dq"), stack("ddq")
     else:
         if t.size < 16:
             raise WorkbenchError(f"{path}: {t.size} samples are too few to differentiate (at least 16)", "csv")
-        q, dq, ddq = derivatives(t, q, cutoff)
+        with np.errstate(all="ignore"):
+            q, dq, ddq = derivatives(t, q, cutoff)
+        for name, values in (("q", q), ("dq", dq), ("ddq", ddq)):
+            bad = ~(np.abs(values) <= MAX_MAGNITUDE)  # also NaN
+            if bad.any():
+                k, j = np.argwhere(bad)[0]
+                raise WorkbenchError(
+                    f"{path}: {name}{j + 1}, filtered and differentiated from q{j + 1}, is not a number of "
+                    f"magnitude at most {MAX_MAGNITUDE:g} at row {k + 2} (time steps too short for its changes?)",
+                    "csv",
+                )
     return IdentificationData(t=t, q=q, dq=dq, ddq=ddq, tau=tau)
