@@ -26,6 +26,9 @@ SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has 
 ELLIPSOIDS = ("velocity", "force", "dynamic")
 COLOURS = {"velocity": "tab:cyan", "force": "tab:orange", "dynamic": "tab:green"}  # the trail is tab:blue
 DWELL_S, MOVE_S = 0.5, 1.5  # a manipulability result: rest at each point, then move to the next
+MIN_FPS, MAX_FPS = 0.1, 120.0  # frames per second: a GIF holds a frame 655 s at most, and 1/100 s at least
+MIN_SPEED, MAX_SPEED = 1e-3, 1e3  # seconds of motion per second of video
+MAX_FRAMES = 10_000  # of one video: at 20 fps, 8 minutes (a frame takes tens of milliseconds to draw)
 
 
 @dataclass(frozen=True)
@@ -176,10 +179,36 @@ def _potential(summary: dict, columns: dict, robot, q0: np.ndarray) -> Potential
     return Potential(field, goal, U, rest)
 
 
+def check_rates(fps: float, speed: float) -> None:
+    """Raise unless ``fps`` lies in [MIN_FPS, MAX_FPS] and ``speed`` in [MIN_SPEED, MAX_SPEED]."""
+    if not fps > 0 or not speed > 0:
+        raise WorkbenchError(f"expected fps and speed > 0, got fps {fps:g}, speed {speed:g}")
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise WorkbenchError(f"expected fps from {MIN_FPS:g} to {MAX_FPS:g} frames per second, got fps {fps:g}")
+    if not MIN_SPEED <= speed <= MAX_SPEED:
+        raise WorkbenchError(
+            f"expected a speed from {MIN_SPEED:g} to {MAX_SPEED:g} seconds of motion per second of video, "
+            f"got speed {speed:g}"
+        )
+
+
 def frame_times(motion: Motion, fps: float, speed: float) -> np.ndarray:
-    """The result's time of each frame: ``speed`` seconds of motion per second of video."""
+    """The result's time of each frame: ``speed`` seconds of motion per second of video. A
+    motion is at least two frames and at most :data:`MAX_FRAMES` (a motion of one instant, one)."""
+    check_rates(fps, speed)
     t0, t1 = float(motion.t[0]), float(motion.t[-1])
-    count = int(np.floor((t1 - t0) * fps / speed)) + 1
+    frames = (t1 - t0) * fps / speed
+    if frames >= MAX_FRAMES:
+        raise WorkbenchError(
+            f"expected at most {MAX_FRAMES:,} frames, got {frames:.4g} ({t1 - t0:.4g} s of motion at speed "
+            f"{speed:g} and {fps:g} fps): a higher speed or a lower fps"
+        )
+    count = int(np.floor(frames)) + 1
+    if count < 2 and t1 > t0:
+        raise WorkbenchError(
+            f"expected at least 2 frames, got 1 ({t1 - t0:.4g} s of motion at speed {speed:g} and {fps:g} fps): "
+            "a lower speed or a higher fps"
+        )
     return t0 + np.arange(count) * speed / fps
 
 
@@ -449,8 +478,7 @@ def write(
 ) -> Path:
     """Write the animation of a result folder (default ``FOLDER/animation.gif``): a GIF, or
     an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all."""
-    if not fps > 0 or not speed > 0:
-        raise WorkbenchError(f"expected fps and speed > 0, got fps {fps:g}, speed {speed:g}")
+    check_rates(fps, speed)
     folder = Path(folder)
     motion = load_motion(folder, ellipsoids)
     out = Path(out) if out else folder / "animation.gif"

@@ -141,11 +141,11 @@ def read_output(problem: ProblemFile) -> Output:
     on_limit = output.string("limits", "fail", choices=("fail", "report"))
     animate = None  # [output] animate: true, or { fps, speed, ellipsoids } (workbench animate's options)
     if isinstance(output.data.get("animate"), dict):
-        from .animate import ELLIPSOIDS
+        from .animate import ELLIPSOIDS, MAX_FPS, MAX_SPEED, MIN_FPS, MIN_SPEED
 
         at = output.table("animate")
-        animate = {"fps": at.number("fps", 20.0, min=0.0, strict_min=True, max=120.0)}
-        animate["speed"] = at.number("speed", 1.0, min=0.0, strict_min=True)
+        animate = {"fps": at.number("fps", 20.0, min=MIN_FPS, max=MAX_FPS)}
+        animate["speed"] = at.number("speed", 1.0, min=MIN_SPEED, max=MAX_SPEED)
         if at.has("ellipsoids"):
             animate["ellipsoids"] = at.strings("ellipsoids", choices=ELLIPSOIDS)
         at.finish()
