@@ -9,7 +9,9 @@ each joint is coloured green to red by |tau| / tau_max, as in the report's video
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -500,10 +502,13 @@ def write(
         writer = animation.PillowWriter(fps=fps)
     times = frame_times(motion, fps, speed)
     scene = Scene(motion)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
-    os.close(fd)
+    parent = out.parent
+    made = [p for p in (parent, *parent.parents) if not p.exists()]  # removed again unless out is written
+    tmp, written = None, False
     try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{out.name}.", suffix=suffix)
+        os.close(fd)
         with writer.saving(scene.fig, tmp, dpi=scene.fig.dpi):
             for i, t in enumerate(times):
                 scene.draw(t)
@@ -511,8 +516,19 @@ def write(
                 progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
         os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; a picture is the user's usual
         os.replace(tmp, out)
+        written = True
+    except (OSError, subprocess.CalledProcessError) as exc:  # a full disk, a read-only folder, ffmpeg's failure
+        if isinstance(exc, subprocess.CalledProcessError):
+            why = f"ffmpeg exited with status {exc.returncode}"
+        else:
+            why = exc.strerror or exc
+        raise WorkbenchError(f"{out}: could not write the animation ({why}); nothing was replaced") from None
     finally:
         scene.close()
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if not written:
+            for made_folder in made:  # deepest first: what this run made and left empty goes
+                with contextlib.suppress(OSError):
+                    made_folder.rmdir()
     return out

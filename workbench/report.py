@@ -258,7 +258,9 @@ def render(folder: Path) -> str:
             else _rows_table([(key, "", value)], anchor_of("summary-" + key))
         )
     if "problem.toml" in present:
-        out.append(f"<h2>Problem file</h2><pre id='problem'>{html.escape((folder / 'problem.toml').read_text())}</pre>")
+        out.append(
+            f"<h2>Problem file</h2><pre id='problem'>{html.escape((folder / 'problem.toml').read_text(errors='replace'))}</pre>"
+        )
     data = [f for f in present if not f.endswith(".png") and f not in moving]
     out.append(
         "<h2>Files</h2><ul>" + "".join(f'<li><a href="{_url(f)}">{html.escape(f)}</a></li>' for f in data) + "</ul>"
@@ -276,15 +278,18 @@ def write(folder: str | Path) -> Path:
     folder = Path(folder)
     page = render(folder)
     target = folder / "index.html"
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index.html.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
+    tmp = None
+    try:  # a read-only or full file system: one line, and the page that was there stays
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index.html.", suffix=".tmp")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(page)
         os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, target)
     except OSError as exc:
-        raise WorkbenchError(f"{target}: could not write the report ({exc.strerror or exc})") from None
+        raise WorkbenchError(
+            f"{target}: could not write the report ({exc.strerror or exc}); nothing was replaced"
+        ) from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return target
