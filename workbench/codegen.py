@@ -193,8 +193,9 @@ def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] =
     f, layout = step_function(problem_path, include)
     layout = {"generator": f"{GENERATOR} {__version__}", **layout}
     with destination_lock(out, True, is_codegen, what):
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.resolve().parent))
+        tmp = None
         try:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.resolve().parent))
             name = f.name()
             cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
             cg.add(f)
@@ -215,5 +216,6 @@ def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] =
                 f"{out}: could not write the code ({exc.strerror or exc}); nothing was replaced"
             ) from None
         finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
     return out

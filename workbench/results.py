@@ -8,6 +8,7 @@ existing result is replaced only when the caller allows it.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import platform
@@ -25,6 +26,7 @@ from . import interrupt
 from .errors import WorkbenchError
 from .stages.base import Series, StageResult
 
+LOCK_ATTEMPTS = 20  # tries at a destination's lock whose folder another run removes as it ends
 PACKAGES = ("casadi", "numpy", "scipy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
 
 
@@ -101,12 +103,22 @@ def destination_lock(
     lock. Temporaries a killed run left behind are removed here, where no other run owns them."""
     import fcntl
 
-    parent = out.resolve().parent
-    made = [p for p in (parent, *parent.parents) if not p.exists()]  # removed again if the run fails
-    parent.mkdir(parents=True, exist_ok=True)
+    try:
+        parent = out.resolve().parent
+    except (OSError, RuntimeError) as exc:  # a symlink loop, a name too long
+        raise WorkbenchError(
+            f"{out}: cannot be used as a destination ({getattr(exc, 'strerror', None) or exc})"
+        ) from None
     path = parent / f".{out.name}.lock"
-    while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~current_umask())
+    made: list[Path] = []  # the folders this run made: removed again (if empty) as it ends
+    for _attempt in range(LOCK_ATTEMPTS):
+        try:
+            fd = _open_lock(parent, path, made)
+        except OSError as exc:  # a file where a folder should be, a read-only or pseudo file system
+            _remove_empty(made)
+            raise WorkbenchError(f"{out}: cannot be made ({exc.strerror or exc})") from None
+        if fd is None:  # a run that made the folder removed it as it ended: make it again
+            continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -121,6 +133,12 @@ def destination_lock(
         if same:
             break
         os.close(fd)  # the run before unlinked it as it ended: lock the file that is there now
+    else:
+        _remove_empty(made)
+        raise WorkbenchError(
+            f"{out}: its folder or lock file vanished {LOCK_ATTEMPTS} times as it was locked (another run removing "
+            "them?); try again"
+        )
     try:
         old = out.with_name(_temp_prefix(out) + "old")
         if old.is_dir() and not out.exists():  # a run killed between its two renames: its result comes back
@@ -133,16 +151,63 @@ def destination_lock(
         with contextlib.suppress(OSError):
             os.unlink(path)
         os.close(fd)
-        for folder in made:  # deepest first: what this run made and left empty goes
-            with contextlib.suppress(OSError):
-                folder.rmdir()
+        _remove_empty(made)
+
+
+def _open_lock(parent: Path, path: Path, made: list[Path]) -> int | None:
+    """The descriptor of the lock file ``path``, made with its folder ``parent`` and the
+    folder's missing parents (added to ``made``); None where the folder vanished meanwhile
+    (another run removed what it had made). OSError where it cannot be made."""
+    before = None
+    try:
+        _make_folders(parent, made)
+        before = os.stat(parent).st_ino
+        return os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~current_umask())
+    except FileNotFoundError:
+        try:
+            still = before is not None and os.stat(parent).st_ino == before
+        except OSError:
+            still = False
+        if still:  # the folder is there and the file cannot be made in it (/proc)
+            raise
+        return None
+
+
+class _NotMade(OSError):
+    """A folder that cannot be made where its parent is (not a FileNotFoundError: nothing vanished)."""
+
+
+def _make_folders(folder: Path, made: list[Path]) -> None:
+    """Make ``folder`` and its missing parents, adding each one this call makes to ``made``
+    (a folder another run makes meanwhile is that run's). FileNotFoundError where another
+    run removes a parent meanwhile."""
+    for p in reversed((folder, *folder.parents)):
+        if p.is_dir():
+            continue
+        try:
+            p.mkdir()
+        except FileExistsError:
+            if not p.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(p)) from None
+            continue
+        except FileNotFoundError:
+            if p.parent.is_dir():  # the folder above is there, and no folder can be made in it (/proc)
+                raise _NotMade(errno.ENOENT, os.strerror(errno.ENOENT), str(p)) from None
+            raise
+        made.append(p)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove each of ``folders`` that is empty, deepest first: what a run made and left so."""
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths in one step (Linux's renameat2 with RENAME_EXCHANGE); False where the
     system or the file system cannot."""
     import ctypes
-    import errno
 
     try:
         renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
