@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from . import interrupt
-from .errors import WorkbenchError
+from .errors import WorkbenchError, one_line
 from .stages.base import Series, StageResult
 
+FAILED = b"\0failed\t"  # a line of the plot child's that is no plot name: its OSError (errno, strerror)
 LOCK_ATTEMPTS = 20  # tries at a destination's lock whose folder another run removes as it ends
 PACKAGES = ("casadi", "numpy", "scipy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
 
@@ -300,11 +301,16 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             for name, fn in claimed():
                 fn(folder / name)
                 os.write(write_end, name.encode() + b"\n")
+        except OSError as exc:  # a full disk: the parent raises it, as where it draws itself
+            failure = f"{exc.errno or 0}\t{one_line(exc.strerror or str(exc))}"
+            with contextlib.suppress(OSError):
+                os.write(write_end, FAILED + failure.encode(errors="replace") + b"\n")
+            code = 1
         except BaseException as exc:
             if not isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)):  # the parent says those
                 import traceback
 
-                traceback.print_exc()
+                traceback.print_exc()  # a bug in a plot: its traceback
             code = 1
         finally:
             os._exit(code)
@@ -324,6 +330,9 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             pending += chunk
             *names, pending = pending.split(b"\n")
             for name in names:
+                if name.startswith(FAILED):  # the child's OSError, raised here
+                    code, _, why = name[len(FAILED) :].decode(errors="replace").partition("\t")
+                    raise OSError(int(code) if code.isdigit() else 0, why)
                 finished(name.decode())
 
     try:
@@ -422,9 +431,10 @@ def write_results(
     """
     t0 = time.perf_counter()
     check_destination(out, force)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
+    tmp = None
     try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
         files = []
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
         for result in results.values():
@@ -465,6 +475,6 @@ def write_results(
             f"{out}: could not write the results ({exc.strerror or exc}); nothing was replaced"
         ) from None
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return summary
