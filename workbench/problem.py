@@ -399,6 +399,13 @@ def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> Probl
     """Parse a problem file and resolve every table's ``from`` inclusion: files under the
     problem's folder, the shipped problems and the folders of ``include``."""
     path = Path(path)
+    for folder in include:  # a folder that is not there allows nothing: a typo, said now
+        try:
+            found = Path(folder).is_dir()
+        except (OSError, ValueError):  # a name too long, a NUL byte
+            found = False
+        if not found:
+            raise WorkbenchError(f"--include {folder}: expected an existing folder (its problem files 'from' may name)")
     doc = _read_toml(path, "", None)
     roots = (path.resolve().parent, SHIPPED, *(Path(p).resolve() for p in include))
     tables = {}
