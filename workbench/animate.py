@@ -9,7 +9,9 @@ each joint is coloured green to red by |tau| / tau_max, as in the report's video
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +28,9 @@ SERIES = ("sim.csv", "ik.csv", "plan_joints.csv")  # the first one a result has 
 ELLIPSOIDS = ("velocity", "force", "dynamic")
 COLOURS = {"velocity": "tab:cyan", "force": "tab:orange", "dynamic": "tab:green"}  # the trail is tab:blue
 DWELL_S, MOVE_S = 0.5, 1.5  # a manipulability result: rest at each point, then move to the next
+MIN_FPS, MAX_FPS = 0.1, 120.0  # frames per second: a GIF holds a frame 655 s at most, and 1/100 s at least
+MIN_SPEED, MAX_SPEED = 1e-3, 1e3  # seconds of motion per second of video
+MAX_FRAMES = 10_000  # of one video: at 20 fps, 8 minutes (a frame takes tens of milliseconds to draw)
 
 
 @dataclass(frozen=True)
@@ -177,10 +182,36 @@ def _potential(summary: dict, columns: dict, robot, q0: np.ndarray) -> Potential
     return Potential(field, goal, U, rest)
 
 
+def check_rates(fps: float, speed: float) -> None:
+    """Raise unless ``fps`` lies in [MIN_FPS, MAX_FPS] and ``speed`` in [MIN_SPEED, MAX_SPEED]."""
+    if not fps > 0 or not speed > 0:
+        raise WorkbenchError(f"expected fps and speed > 0, got fps {fps:g}, speed {speed:g}")
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise WorkbenchError(f"expected fps from {MIN_FPS:g} to {MAX_FPS:g} frames per second, got fps {fps:g}")
+    if not MIN_SPEED <= speed <= MAX_SPEED:
+        raise WorkbenchError(
+            f"expected a speed from {MIN_SPEED:g} to {MAX_SPEED:g} seconds of motion per second of video, "
+            f"got speed {speed:g}"
+        )
+
+
 def frame_times(motion: Motion, fps: float, speed: float) -> np.ndarray:
-    """The result's time of each frame: ``speed`` seconds of motion per second of video."""
+    """The result's time of each frame: ``speed`` seconds of motion per second of video. A
+    motion is at least two frames and at most :data:`MAX_FRAMES` (a motion of one instant, one)."""
+    check_rates(fps, speed)
     t0, t1 = float(motion.t[0]), float(motion.t[-1])
-    count = int(np.floor((t1 - t0) * fps / speed)) + 1
+    frames = (t1 - t0) * fps / speed
+    if frames >= MAX_FRAMES:
+        raise WorkbenchError(
+            f"expected at most {MAX_FRAMES:,} frames, got {frames:.4g} ({t1 - t0:.4g} s of motion at speed "
+            f"{speed:g} and {fps:g} fps): a higher speed or a lower fps"
+        )
+    count = int(np.floor(frames)) + 1
+    if count < 2 and t1 > t0:
+        raise WorkbenchError(
+            f"expected at least 2 frames, got 1 ({t1 - t0:.4g} s of motion at speed {speed:g} and {fps:g} fps): "
+            "a lower speed or a higher fps"
+        )
     return t0 + np.arange(count) * speed / fps
 
 
@@ -450,8 +481,7 @@ def write(
 ) -> Path:
     """Write the animation of a result folder (default ``FOLDER/animation.gif``): a GIF, or
     an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all."""
-    if not fps > 0 or not speed > 0:
-        raise WorkbenchError(f"expected fps and speed > 0, got fps {fps:g}, speed {speed:g}")
+    check_rates(fps, speed)
     folder = Path(folder)
     motion = load_motion(folder, ellipsoids)
     out = Path(out) if out else folder / "animation.gif"
@@ -473,10 +503,13 @@ def write(
         writer = animation.PillowWriter(fps=fps)
     times = frame_times(motion, fps, speed)
     scene = Scene(motion)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=suffix)
-    os.close(fd)
+    parent = out.parent
+    made = [p for p in (parent, *parent.parents) if not p.exists()]  # removed again unless out is written
+    tmp, written = None, False
     try:
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{out.name}.", suffix=suffix)
+        os.close(fd)
         with writer.saving(scene.fig, tmp, dpi=scene.fig.dpi):
             for i, t in enumerate(times):
                 scene.draw(t)
@@ -484,8 +517,19 @@ def write(
                 progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
         os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; a picture is the user's usual
         os.replace(tmp, out)
+        written = True
+    except (OSError, subprocess.CalledProcessError) as exc:  # a full disk, a read-only folder, ffmpeg's failure
+        if isinstance(exc, subprocess.CalledProcessError):
+            why = f"ffmpeg exited with status {exc.returncode}"
+        else:
+            why = exc.strerror or exc
+        raise WorkbenchError(f"{out}: could not write the animation ({why}); nothing was replaced") from None
     finally:
         scene.close()
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+        if not written:
+            for made_folder in made:  # deepest first: what this run made and left empty goes
+                with contextlib.suppress(OSError):
+                    made_folder.rmdir()
     return out
