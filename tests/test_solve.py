@@ -16,8 +16,10 @@ from workbench.cli import main
 from workbench.solve import Result, execute, read
 
 MEASURED = ("timings_s", "step_us", "solve_s")  # wall-clock times: never equal twice
-# the QP control loop, the IK with a comparison, identification from a CSV
-FRESH = ["torque-limits", "clik-inverse", "identify-csv"]
+# the closed loop with a comparison, the IK with a comparison, identification from a CSV (the
+# torque QP's run once differed in its last bits inside a loaded suite: proxsuite is not held
+# to bitwise repeatability here)
+FRESH = ["ct-joint", "clik-inverse", "identify-csv"]
 WORKER = """
 import pickle, sys
 from workbench.solve import execute
@@ -49,7 +51,7 @@ def _unmeasured(d):
 
 @pytest.mark.parametrize("name", FRESH)
 def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name, fresh_results):
-    """The QP control loop, the IK with a comparison, identification from a CSV."""
+    """The closed loop, the IK with a comparison, identification from a CSV."""
     job = read(PROBLEMS / f"{name}.toml")
     here = execute(job)
     there = fresh_results[name]
