@@ -38,6 +38,7 @@ from .planner import Path
 from .timing import trapezoid
 
 IK = Callable[[ca.SX, ca.SX], ca.SX]  # (p (3,), phi) -> q (n,), symbolic
+Sym = ca.SX | ca.MX
 
 
 @dataclass(frozen=True)
@@ -147,7 +148,18 @@ def time_optimal_trapezoids(
     AD of the whole NLP). The NLP itself is :func:`build_trapezoid_nlp`'s.
     """
     nlp = build_trapezoid_nlp(
-        robot, path, ik, limits, samples_per_phase, optimize_phases, margin, ipopt, expand, space, q_guess, derivatives
+        robot,
+        path,
+        ik,
+        limits,
+        samples_per_phase=samples_per_phase,
+        optimize_phases=optimize_phases,
+        margin=margin,
+        ipopt=ipopt,
+        expand=expand,
+        space=space,
+        q_guess=q_guess,
+        derivatives=derivatives,
     )
     opti = nlp.opti
     t0 = time.perf_counter()
@@ -187,7 +199,7 @@ def time_optimal_trapezoids(
 PHASES = np.array([[0, 0, 1, 0, 0], [1, 0, 0, 1, 0], [0, 1, 0, 0, 1]], dtype=float)
 
 
-def sample_times(start, D, pa, pd, c, f):
+def sample_times(start: Sym, D: Sym, pa: Sym, pd: Sym, c: Sym | list, f: Sym | ca.DM) -> Sym:
     """t = start + lo + f length in a window (start, D, pa, pd) for a phase row c of :data:`PHASES`
     (c[i] scalars, or rows for many samples) and fractions f in (0, 1) of the phase: lo = c0 ta +
     c1 (D - td), length = c2 ta + c3 (D - ta - td) + c4 td, ta = pa D, td = pd D (the terms a row
@@ -287,7 +299,7 @@ class TrapezoidNLP:
     pa0: np.ndarray
     pd0: np.ndarray
     samples: int
-    derivatives: dict
+    derivatives: dict[str, ca.Function]
 
 
 def build_trapezoid_nlp(
