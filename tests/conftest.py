@@ -151,3 +151,11 @@ def payload_plant(scara):
     from workbench.controllers.plant import Payload, Plant
 
     return Plant.with_payload(scara, Payload(4.0))
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that asks for a shipped solve (the ``shipped`` fixture, directly or through
+    another fixture) is end to end: marked e2e like those marked by hand."""
+    for item in items:
+        if "shipped" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.e2e)

@@ -117,6 +117,14 @@ def _no_compiler() -> bool:
 needs_compiler = pytest.mark.skipif(_no_compiler(), reason="no C compiler on this machine (cc, gcc, $CC)")
 
 
+def cases(names, e2e=()) -> list:
+    """``names`` as parametrize values, those in ``e2e`` marked e2e: bad input that a stage
+    refuses while it runs (a solver fails, a loop diverges), not the reading of the tables."""
+    names = list(names)
+    assert set(e2e) <= set(names), set(e2e) - set(names)
+    return [pytest.param(n, marks=pytest.mark.e2e) if n in e2e else n for n in names]
+
+
 def shared_folder(tmp_path_factory) -> Path:
     """A folder this test session's processes share: the xdist workers' common parent (each
     worker's basetemp is ``<session>/popen-gwN``), or the basetemp of a run without workers."""

@@ -191,6 +191,7 @@ def test_an_mp4_without_imageio_ffmpeg_is_one_line(shipped, tmp_path, capsys, mo
     assert "an MP4 needs imageio-ffmpeg" in capsys.readouterr().err and not list(tmp_path.iterdir())
 
 
+@pytest.mark.e2e
 def test_output_animate_writes_the_gif_with_the_results(tmp_path, capsys):
     from tests.helpers import PROBLEMS
     from workbench.errors import WorkbenchError

@@ -268,6 +268,7 @@ def test_the_camera_looks_sixty_degrees_off_the_paths_direction():
     assert np.allclose(np.linalg.norm(corners[0] - corners[2]), np.sqrt(2.0))
 
 
+@pytest.mark.e2e
 def test_a_gif_has_one_frame_per_step_and_replaces_nothing_but_itself(tmp_path, capsys):
     result(tmp_path / "r", contact=True)
     motion = load_motion(tmp_path / "r")
@@ -285,6 +286,7 @@ def test_a_gif_has_one_frame_per_step_and_replaces_nothing_but_itself(tmp_path, 
     assert "expected fps and speed > 0, got fps 20, speed -1" in capsys.readouterr().err
 
 
+@pytest.mark.e2e
 def test_an_mp4_has_one_frame_per_step_of_video(tmp_path):
     """Read back with imageio-ffmpeg's own reader (ffmpeg counts the frames it decodes)."""
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
@@ -391,6 +393,7 @@ def test_the_drawn_ellipsoid_reaches_scale_times_its_largest_semi_axis(tmp_path,
         )
 
 
+@pytest.mark.e2e
 def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_a_suffix(tmp_path):
     pytest.importorskip("imageio_ffmpeg", reason="imageio-ffmpeg is in the test and video extras")
     result(tmp_path / "r", seconds=0.5)  # 11 frames to render, not 41: the defaults' rate is what is checked

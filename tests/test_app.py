@@ -152,6 +152,7 @@ def test_a_problem_without_the_impedance_law_is_one_line(name, expected, capsys)
     assert len(err) == 1 and expected in err[0]
 
 
+@pytest.mark.e2e
 def test_the_command_serves_the_page_and_stops_cleanly_on_ctrl_c(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -211,6 +212,7 @@ def wait_for(condition, timeout: float = 30.0, what: str = ""):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+@pytest.mark.e2e
 def test_a_slider_moved_in_a_real_browser_changes_the_force_the_app_computes(tmp_path):
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys

@@ -126,6 +126,7 @@ def test_an_arm_of_example_robot_data_that_is_not_there(tmp_path):
         solve(tmp_path / "q.toml", tmp_path / "out", progress=lambda m: None, plots=False)
 
 
+@pytest.mark.e2e
 def test_operational_space_control_of_the_ur5_holds_the_full_pose(tmp_path):
     """Computed torque in operational space on x, y, z, rx, ry, rz (the UR5's six joints)
     along the ur5-pose plan: pinocchio's pose of the simulated joints stays on the plan."""

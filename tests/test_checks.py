@@ -60,6 +60,7 @@ def clik_problem(tmp_path, ik_lines: str, output: str = "") -> str:
     return str(path)
 
 
+@pytest.mark.e2e
 def test_a_run_past_a_limit_fails_with_one_line_unless_the_file_says_report(tmp_path, capsys):
     """K = 1990 with J^+ (K dt = 1.99, just inside the stability bound: the error flips sign
     every step and decays by 1 % a step) asks rates of about 100 rad/s; it fails naming the
@@ -86,6 +87,7 @@ def test_a_run_past_a_limit_fails_with_one_line_unless_the_file_says_report(tmp_
     assert np.abs(dq).max(axis=0)[0] > 10 * 3.0  # the run it reports did leave theta1's 3 rad/s
 
 
+@pytest.mark.e2e
 def test_a_tracking_bound_from_the_file(tmp_path):
     from workbench.errors import WorkbenchError
     from workbench.solve import solve
@@ -101,6 +103,7 @@ def test_a_tracking_bound_from_the_file(tmp_path):
     assert "warnings" not in summary and summary["ik"]["max_position_error_m"] < 0.2
 
 
+@pytest.mark.e2e
 def test_an_infeasible_qp_at_a_singularity_blames_the_target_not_a_limit(tmp_path, capsys):
     """The equality QP on the line out to the outstretched arm (dls-singularity with the QP):
     at r = a1 + a2 its task Jacobian loses rank; the one line says so, not a velocity limit."""
@@ -139,6 +142,7 @@ def test_the_start_and_the_offline_stride_are_checked_with_the_tables(tmp_path, 
     assert not any(m.startswith("plan:") for m in messages), messages
 
 
+@pytest.mark.e2e
 def test_a_control_run_is_held_to_the_bound_on_its_path(tmp_path):
     """ct-joint with the nominal model sags 2.3 mm under the unknown 4 kg: a 1 mm bound on
     the tracking error fails it, naming the run; with a 5 mm bound it solves."""

@@ -13,7 +13,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, cases
 from workbench import __version__
 from workbench.cli import main
 
@@ -110,6 +110,7 @@ PLAN_BAD = {
 }
 
 
+@pytest.mark.e2e
 def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
     out = tmp_path / "m"
     rc, _, err = run(["solve", PROBLEMS / "manipulability.toml", "--out", out], capsys)
@@ -172,6 +173,7 @@ def test_missing_problem_file(tmp_path, capsys):
     assert rc == 2 and "expected an existing problem file" in err and err.count("\n") == 1
 
 
+@pytest.mark.e2e
 def test_table_inclusion_takes_keys_from_another_file(tmp_path, capsys):
     (tmp_path / "base.toml").write_text(GOOD)
     (tmp_path / "p.toml").write_text(
@@ -184,6 +186,7 @@ def test_table_inclusion_takes_keys_from_another_file(tmp_path, capsys):
     assert summary["manipulability"]["points"][0]["ee_position"] == pytest.approx([0.7, 0.1, 0.5], abs=1e-12)
 
 
+@pytest.mark.e2e
 def test_console_script_prints_no_traceback(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text(GOOD.replace("0.7,", "1.5,"))
@@ -196,7 +199,7 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert "Traceback" not in proc.stderr and proc.stderr.strip().count("\n") == 0
 
 
-@pytest.mark.parametrize("case", list(PLAN_BAD))
+@pytest.mark.parametrize("case", cases(PLAN_BAD, e2e=("no-timing-meets-limits",)))
 def test_bad_plan_input_names_the_point_or_segment(case, tmp_path, capsys):
     (old, new), message = PLAN_BAD[case]
     assert old in STAIRWAY
@@ -210,6 +213,7 @@ def test_bad_plan_input_names_the_point_or_segment(case, tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.e2e
 def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     """Accelerations so small that the gravity-free motion still needs more time than the
     bounds on the durations allow (20 x the nominal ones): the NLP is infeasible."""
@@ -226,6 +230,7 @@ def test_limits_no_trapezoid_timing_can_meet_fail_the_nlp(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.e2e
 @pytest.mark.skipif(shutil.which("head") is None, reason="no head(1) to close the pipe early")
 def test_a_closed_pipe_is_no_traceback():
     proc = subprocess.run(
@@ -248,6 +253,7 @@ def test_versions_name_each_package_once():
     assert v["workbench"] == __version__ and {"scipy", "casadi", "pin", "proxsuite"} <= set(v)
 
 
+@pytest.mark.e2e
 def test_a_shipped_problem_by_name(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rc, _, err = run(["solve", "manipulability", "--no-plots"], capsys)

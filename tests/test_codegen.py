@@ -44,6 +44,7 @@ def test_the_built_driver_gives_the_python_step_on_the_logged_states(generated, 
     assert json.loads((generated / "layout.json").read_text())["dt"] == pytest.approx(1e-3)
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_the_makefile_builds_the_same_driver(generated, tmp_path):
     import shutil
@@ -82,6 +83,7 @@ def test_no_compiler_is_one_line(tmp_path, capsys, monkeypatch):
     assert "no C compiler found" in capsys.readouterr().err and not (tmp_path / "c").exists()
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_path):
     """ct-joint's controller as C: at random states, tau = B(q) (ddq_d + K_D (dq_d - dq) +
@@ -120,6 +122,7 @@ def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_pat
     assert np.abs(got - py).max() <= 1e-12 * max(1.0, np.abs(py).max())
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", sorted(p.stem for p in PROBLEMS.glob("*.toml")))
 @needs_compiler
 def test_every_shipped_problem_generates_its_step_or_says_why_not(name, tmp_path, capsys):
@@ -132,6 +135,7 @@ def test_every_shipped_problem_generates_its_step_or_says_why_not(name, tmp_path
         assert any(why in err[0] for why in ("closed-form", "expected an [ik] or a [control] table")), err[0]
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_codegen_replaces_only_a_folder_it_wrote(tmp_path, capsys, monkeypatch):
     """--out . / .. / a symbolic link / a user's folder with a layout.json of its own: one

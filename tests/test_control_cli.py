@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, cases
 from workbench.cli import main
 
 SHORT = """
@@ -61,6 +61,7 @@ def run(argv, capsys):
     return rc, out, err
 
 
+@pytest.mark.e2e
 def test_compare_prints_one_row_per_run_and_writes_the_table(tmp_path, capsys):
     path = problem(tmp_path, control='[[control.compare]]\nlabel = "robust"\nlaw = "robust"\nepsilon = 1.0')
     out = tmp_path / "cmp"
@@ -90,6 +91,7 @@ def test_compare_prints_one_row_per_run_and_writes_the_table(tmp_path, capsys):
     assert len(header) == 1 + 5 * 4 + 8 + 7
 
 
+@pytest.mark.e2e
 def test_adaptive_run_writes_pi_hat_columns_and_the_payload_estimate(tmp_path, capsys):
     control = 'law = "adaptive"\nLambda = 20.0\nK_D = [200, 60, 200, 2]\nadapt = ["m_l4", "m_l3"]\nK_pi = [0.01, 0.02]'
     path = problem(tmp_path, control=control)
@@ -142,7 +144,7 @@ BAD = {
 }
 
 
-@pytest.mark.parametrize("case", list(BAD))
+@pytest.mark.parametrize("case", cases(BAD, e2e=("diverges", "qp-infeasible", "qp-infeasible-in-graph")))
 def test_bad_control_input_gives_one_line_and_no_output(case, tmp_path, capsys):
     control, plant, message = BAD[case]
     path = problem(tmp_path, control, plant)
@@ -161,6 +163,7 @@ def test_compare_needs_a_control_table(tmp_path, capsys):
     assert rc == 2 and "control: expected a [control] table" in err and not (tmp_path / "o").exists()
 
 
+@pytest.mark.e2e
 def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
     """Each metric recomputed from the written series (not from the solver's log)."""
     path = problem(tmp_path, plant="tau_max = [0.2, 0.2, 150, 10]\nsaturation = true")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -108,6 +109,7 @@ def solve_or_refuse(path, folder):
         return None, exc
 
 
+@pytest.mark.e2e
 @settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ik=ik_tables)
 def test_random_ik_tables_solve_or_fail_with_one_line(ik, tmp_path_factory):
@@ -208,6 +210,7 @@ CONTROL = {
 control_tables = st.fixed_dictionaries({}, optional={k: mostly(v) for k, v in CONTROL.items()})
 
 
+@pytest.mark.e2e
 @settings(deadline=None, max_examples=15, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(control=control_tables)
 def test_random_control_tables_simulate_or_fail_with_one_line(control, tmp_path_factory):
@@ -330,6 +333,7 @@ potentials_tables = st.fixed_dictionaries(
 )
 
 
+@pytest.mark.e2e
 @settings(deadline=None, max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(table=potentials_tables)
 def test_random_potentials_tables_run_or_fail_with_one_line(table, tmp_path_factory):

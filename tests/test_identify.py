@@ -122,6 +122,7 @@ def test_bounded_estimate_holds_its_bounds_and_bad_input_is_named(scara):
         identify(scara, simulate_data(plant, scara, still))
 
 
+@pytest.mark.e2e
 def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, capsys):
     import json
 
@@ -245,6 +246,7 @@ def test_the_csv_path_gives_the_in_memory_estimate_and_refuses_bad_files(scara, 
     assert exc.value.key == "csv"
 
 
+@pytest.mark.e2e
 def test_pseudo_inertia_estimate_makes_every_body_physical(tmp_path, capsys):
     """identify-urdf: the same base parameters from every method, but only the log-Cholesky
     estimate has positive definite pseudo-inertias (the planar arm's prior split does not)."""
@@ -341,6 +343,7 @@ def ur5_problem(folder, name: str, csv: str = "ur5.csv", extra: str = "") -> str
     return str(path)
 
 
+@pytest.mark.e2e
 def test_a_urdf_robots_csv_is_fitted_on_its_first_80_percent_and_validated_on_the_rest(ur5, ur5_log, capsys):
     """The UR5 (no closed-form IK) from a CSV: the first 80 % of the log (640 of 801 samples)
     give the true base parameters to 1e-8 relative (1e-10 absolute for those that are 0: its

@@ -146,6 +146,7 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
     assert rz["max_orientation_error_rad"] == pytest.approx(0.1, abs=1e-6)
 
 
+@pytest.mark.e2e
 def test_joint_limit_excess_is_how_far_the_closed_form_leaves_the_range(tmp_path_factory):
     text = (PROBLEMS / "qp-limits.toml").read_text()
     text = text.replace('resolver = "qp"', 'resolver = "pinv"', 1).replace('[[ik.compare]]\nresolver = "pinv"', "")
@@ -199,6 +200,7 @@ def test_shipped_ik_problems_track_to_their_expected_magnitude(name, shipped):
     assert lo < summary["ik"]["max_position_error_after_1s_m"] < hi
 
 
+@pytest.mark.e2e
 def test_the_pose_task_of_a_6_joint_urdf_arm_from_a_problem_file(tmp_path_factory, ur5):
     """A problem file on the UR5: plan with a tilted rotation axis, IK with x..rz; the summary's
     orientation error is the angle of R_d R^T recomputed with scipy from the joints."""
@@ -334,12 +336,13 @@ def test_bad_ik_input_gives_one_line_and_exit_2(case, tmp_path, capsys):
             "ik.task: planar3r cannot move its end effector along 'z'",
         ),
         ("ik-offline.toml", {"stride = 10": "stride = 100000"}, "ik.offline.stride: 100000 leaves fewer than 3"),
-        (
+        pytest.param(
             "qp-limits.toml",
             {
                 "limits = { q_min = [-3.0, -2.8, -2.8], q_max = [3.0, 2.8, 1.1] }": "limits = { dq_max = [0.3, 0.3, 0.3] }"
             },
             "ik: solver failed (PROXQP_PRIMAL_INFEASIBLE); the QP is infeasible at t = ",
+            marks=pytest.mark.e2e,  # the IK stage runs
         ),
     ],
 )
@@ -417,6 +420,7 @@ def test_a_given_start_plus_its_offset_and_the_options_in_the_summary(shipped):
     assert off["ik"]["resolver_options"] == {"stride": 10, "smoothness": 1e-10, "max_iter": 200}
 
 
+@pytest.mark.e2e
 def test_an_offset_adds_to_a_given_start(tmp_path_factory):
     text = (PROBLEMS / "qp-limits.toml").read_text()
     text = text.replace('from = "planar3r-path.toml"', f'from = "{PROBLEMS / "planar3r-path.toml"}"')

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, cases
 from workbench.controllers.environment import CompliantPlane, Planes
 from workbench.controllers.interaction import ForceInnerPosition, ForceInnerVelocity, Impedance, ParallelForcePosition
 from workbench.controllers.plant import Plant
@@ -265,7 +265,7 @@ BAD = {
 }
 
 
-@pytest.mark.parametrize("case", list(BAD))
+@pytest.mark.parametrize("case", cases(BAD, e2e=("printed-sign-diverges",)))
 def test_bad_interaction_input_gives_one_line_and_no_output(case, tmp_path, capsys):
     from workbench.cli import main
 

@@ -15,6 +15,8 @@ import pytest
 from tests.helpers import PROBLEMS
 from workbench.cli import main
 
+pytestmark = pytest.mark.e2e  # every test here runs the command or a whole solve
+
 GOOD = '[robot]\nmodel = "scara"\n[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n'
 
 

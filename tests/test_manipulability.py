@@ -104,6 +104,7 @@ def solve_text(tmp_path, text):
     return solve(path, tmp_path / "out", progress=lambda m: None, plots=False), tmp_path / "out"
 
 
+@pytest.mark.e2e
 def test_configurations_of_a_urdf_arm_give_the_measures_recomputed_here(tmp_path, planar3r):
     from tests.helpers import PLANAR3R_URDF
 
@@ -141,6 +142,7 @@ def test_configurations_of_a_urdf_arm_give_the_measures_recomputed_here(tmp_path
         assert point["position"]["singular"] and point["position"]["force"]["semi_axes"][-1] is None
 
 
+@pytest.mark.e2e
 def test_positions_take_the_elbow_up_and_no_yaw_by_default(tmp_path, scara):
     summary, _ = solve_text(tmp_path, "[manipulability]\npositions = [[0.7, 0.1, 0.5]]\n")
     q = np.array(summary["manipulability"]["points"][0]["q"])
@@ -149,6 +151,7 @@ def test_positions_take_the_elbow_up_and_no_yaw_by_default(tmp_path, scara):
     assert summary["manipulability"]["tasks"] == ["planar", "position", "position_yaw"]
 
 
+@pytest.mark.e2e
 def test_positions_with_the_elbow_down_and_a_yaw(tmp_path, scara):
     summary, _ = solve_text(
         tmp_path,
@@ -189,6 +192,7 @@ def test_bad_manipulability_tables_name_their_key(table, message, tmp_path):
         solve_text(tmp_path, f"[manipulability]\n{table}\n")
 
 
+@pytest.mark.e2e
 def test_positions_of_an_arm_without_a_closed_form_go_through_its_numerical_ik(tmp_path, planar3r):
     from tests.helpers import PLANAR3R_URDF
     from workbench.errors import WorkbenchError

@@ -117,6 +117,7 @@ def ur5_plan(tmp_path, p1_offset=(0.1, -0.05, 0.08), extra=""):
     return robot, path
 
 
+@pytest.mark.e2e
 def test_a_ur5_plan_maps_its_joints_retimes_and_starts_its_ik_there(tmp_path):
     """The plan's joints by the numerical IK on the branch of plan.q0; TOPP-RA keeps the
     limits (ratios <= 1 at its own grid) and so do the NLP's trapezoids; the IK starts from
@@ -147,6 +148,7 @@ def test_a_point_3_m_from_the_ur5_is_refused_before_any_stage_runs(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.e2e
 def test_manipulability_positions_of_a_urdf_arm(tmp_path):
     """Positions (no orientation) through the numerical IK: the ellipsoid's centre is the point."""
     from workbench.solve import solve
@@ -179,6 +181,7 @@ def test_a_misspelled_key_is_reported_before_the_error_it_causes(tmp_path):
         solve(path, tmp_path / "out", progress=lambda m: None, plots=False)
 
 
+@pytest.mark.e2e
 def test_operational_space_control_of_a_ur5_holds_the_full_orientation(tmp_path):
     """Computed torque in operational space on x, y, z, rx, ry, rz (the UR5 carrying 1 kg
     the model knows): the joints follow the plan's numerical-IK joints, which hold the

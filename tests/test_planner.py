@@ -401,6 +401,7 @@ def test_the_plan_summary_echoes_the_file_and_checks_the_nominal_timing(solved, 
     assert check["max_dq_ratio"] == pytest.approx((np.abs(dq).max(axis=0) / L.dq_max).tolist(), rel=1e-6)
 
 
+@pytest.mark.e2e
 def test_a_urdf_plan_maps_its_joints_by_the_numerical_ik_and_retimes(tmp_path, planar3r):
     """The planar 3R arm has no closed form: its plan's joints come from the numerical IK
     (positions only: the points give no angle), fk of them is the planned path, their rates

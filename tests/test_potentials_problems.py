@@ -238,6 +238,7 @@ width = 0.6
 """
 
 
+@pytest.mark.e2e
 def test_a_urdf_arm_starts_by_its_numerical_ik_and_checks_its_workspace(tmp_path, planar3r):
     """The planar 3R arm (no closed form) starts where its numerical IK puts the start, follows
     the field to the goal, and a goal beyond its 1.2 m reach is refused before anything runs."""

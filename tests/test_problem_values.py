@@ -69,6 +69,7 @@ def test_from_names_a_readable_problem_file_of_the_allowed_folders(tmp_path, cap
     one_line_error(tmp_path, GOOD.replace('model = "scara"', f'from = "{source}"'), capsys, expected)
 
 
+@pytest.mark.e2e
 def test_include_allows_a_folder_outside_the_problem_s(tmp_path, capsys):
     other = tmp_path / "other"
     other.mkdir()
@@ -87,11 +88,12 @@ def test_a_robot_model_path_too_long_for_the_file_system(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
-        (  # the trapezoid NLP (which runs before Ruckig) on 2 samples a phase, not 12: Ruckig's input is the same
+        pytest.param(  # the trapezoid NLP (which runs before Ruckig) on 2 samples a phase, not 12: Ruckig's input is the same
             STAIRWAY.replace("jerk_max = [100, 150, 50, 300]", "jerk_max = [1e-300, 1e-300, 1e-300, 1e-300]").replace(
                 "samples_per_phase = 12", "samples_per_phase = 2"
             ),
             "ruckig",
+            marks=pytest.mark.e2e,  # the plan stage runs
         ),
         (CLIK.replace('resolver = "inverse"', 'resolver = "dls"\ndls = { damping = 1e200 }', 1), "magnitude"),
     ],

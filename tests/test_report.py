@@ -117,6 +117,7 @@ def test_the_side_by_side_table_has_a_column_per_run_with_its_numbers(shipped, t
     assert [float(x) for x in row[2:]] == [pytest.approx(r["max_position_error_m"], rel=5e-4) for r in runs]
 
 
+@pytest.mark.e2e
 def test_a_compare_result_gets_the_comparison_table_of_compare_json(tmp_path):
     from tests.helpers import PROBLEMS
     from workbench.solve import solve

@@ -39,6 +39,7 @@ def test_destinations_that_cannot_or_must_not_be_written(tmp_path, capsys, monke
     assert (tmp_path / "notes" / "mine.txt").read_text() == "keep"
 
 
+@pytest.mark.e2e
 def test_a_second_run_to_the_same_folder_fails_at_once_and_stale_temporaries_go(tmp_path, capsys):
     from workbench.results import destination_lock
 
@@ -59,6 +60,7 @@ def test_a_second_run_to_the_same_folder_fails_at_once_and_stale_temporaries_go(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.toml"]
 
 
+@pytest.mark.e2e
 def test_progress_escapes_a_folder_name_with_a_newline(tmp_path, capsys):
     (tmp_path / "p.toml").write_text(GOOD)
     assert main(["solve", str(tmp_path / "p.toml"), "--out", str(tmp_path / "a\nb"), "--no-plots"]) == 0
@@ -67,6 +69,7 @@ def test_progress_escapes_a_folder_name_with_a_newline(tmp_path, capsys):
     assert Path(tmp_path / "a\nb" / "summary.json").is_file()
 
 
+@pytest.mark.e2e
 def test_a_failed_run_leaves_no_folder_it_made(tmp_path, capsys):
     """The destination's parents are made for the lock; a run that fails in a stage removes
     them again (nothing partial), a run that succeeds keeps them."""
@@ -81,6 +84,7 @@ def test_a_failed_run_leaves_no_folder_it_made(tmp_path, capsys):
     assert (out / "summary.json").is_file()
 
 
+@pytest.mark.e2e
 def test_a_result_left_between_the_two_renames_comes_back(tmp_path, capsys):
     """A run killed after moving the old result aside (.out.tmp-old) and before moving the
     new one in: the next run of that destination puts the old result back first, so
@@ -101,6 +105,7 @@ def test_a_result_left_between_the_two_renames_comes_back(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "p.toml"]  # the half-written one went
 
 
+@pytest.mark.e2e
 def test_output_rate_thins_the_series_and_folders_follow_the_umask(tmp_path):
     """[output] rate = 100 keeps every 10th row of the 1 kHz series (and the summary's
     full-rate numbers); CSV rows carry 9 significant digits; the folder's mode is what the

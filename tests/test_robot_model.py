@@ -450,6 +450,7 @@ def test_an_end_effector_frame_fixed_to_the_base_is_refused():
         robots.load(ROOT / "workbench" / "robots" / "planar3r.urdf", "base")
 
 
+@pytest.mark.e2e
 def test_a_fixed_joint_named_like_a_link_and_a_one_joint_arm_load_and_agree_with_pinocchio(tmp_path, capsys):
     """Pinocchio refuses to reduce a model whose joint frame has a link's name ("Several
     frames match"): the clashing frames are renamed; and a one-joint arm keeps a (6, 1) Jacobian."""
@@ -541,6 +542,7 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
     assert capsys.readouterr().err.count("no C compiler found") == 1
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_a_corrupted_cached_library_is_rebuilt_and_an_unwritable_cache_is_replaced(tmp_path):
     """In fresh processes (a library a process has loaded stays mapped): a cached file that

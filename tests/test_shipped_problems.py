@@ -11,6 +11,8 @@ import pytest
 
 from tests.helpers import PROBLEMS
 
+pytestmark = pytest.mark.e2e  # every test here runs the command or a whole solve
+
 SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 
 

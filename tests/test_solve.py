@@ -47,6 +47,7 @@ def _unmeasured(d):
     return d
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", FRESH)
 def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name, fresh_results):
     """The QP control loop, the IK with a comparison, identification from a CSV."""
@@ -63,6 +64,7 @@ def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name, 
         assert set(here.stages[stage].plots) == set(there.stages[stage].plots)
 
 
+@pytest.mark.e2e
 def test_the_result_of_a_worker_draws_where_it_is_written(tmp_path):
     """A result that crossed a process boundary still has its plots (data and a function)."""
     job = read(PROBLEMS / "manipulability.toml")
@@ -99,6 +101,7 @@ def test_every_table_is_checked_before_any_stage_starts(tmp_path, capsys, change
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.e2e
 def test_writing_a_result_imports_neither_the_animation_nor_the_report():
     code = "import sys, workbench.results, workbench.solve; print(sorted(m for m in sys.modules if m in ('workbench.animate', 'workbench.report')))"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

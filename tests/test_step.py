@@ -77,6 +77,7 @@ def test_a_resolver_registered_from_a_test_is_picked_by_name_and_run_by_sim(clip
     assert clipped_rows.sum() > 10  # the clip is active, so the test tells the two resolvers apart
 
 
+@pytest.mark.e2e
 def test_the_registered_resolver_runs_in_compare_and_codegen_and_an_unknown_name_lists_them(clipped, tmp_path, capsys):
     path = _problem(tmp_path, "clipped_test")
     out = tmp_path / "cmp"
@@ -91,6 +92,7 @@ def test_the_registered_resolver_runs_in_compare_and_codegen_and_an_unknown_name
     assert len(err) == 1 and "control.resolver: expected one of 'closed_form', 'qp', 'clipped_test'" in err[0], err
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_codegen_exports_the_registered_resolver(clipped, tmp_path):
     path = _problem(tmp_path, "clipped_test")
@@ -112,6 +114,7 @@ def test_codegen_exports_the_registered_resolver(clipped, tmp_path):
     assert np.isclose(np.abs(got), TAU_MAX).any()
 
 
+@pytest.mark.e2e
 @needs_compiler
 def test_sim_codegen_and_the_live_page_apply_the_same_controller_function(tmp_path):
     """impedance-plane: the simulator's commanded torque on its own states, the generated
