@@ -68,7 +68,7 @@ def physical(robot: Robot) -> np.ndarray:
     names = robot.pi_names
     if robot.name == "scara":
         return np.array([(n.startswith("m_") and "*" not in n) or n.startswith("I_") for n in names])
-    return np.array([n.endswith((".m", ".I_xx", ".I_yy", ".I_zz")) for n in names])
+    return np.array([n.endswith((".m", ".I_xx", ".I_yy", ".I_zz", ".viscous", ".coulomb", ".armature")) for n in names])
 
 
 def identify(
@@ -78,12 +78,17 @@ def identify(
     base: BaseParameters | None = None,
     prior: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    W: np.ndarray | None = None,
+    tau: np.ndarray | None = None,
+    prior_weight: float = 0.0,
 ) -> Identification:
     """Estimate the base parameters of ``robot`` from ``data`` with each method of ``methods``
     (default: ols, wls, consistent, and pseudo_inertia for robots with ten parameters a body).
     ``prior`` (p,): the pi whose split of each combination pi_hat keeps (default: the
     robot's); ``bounds`` (lb, ub) (p,) for the consistent estimate (default: masses and
-    inertias >= 0)."""
+    inertias >= 0); ``W`` (N n, r) and ``tau`` (N, n): a stacked base regressor and torques
+    to fit instead of those of ``data`` (both filtered alike, :func:`.logs.filter_columns`);
+    ``prior_weight``: the pseudo-inertia estimate's pull towards the prior (0: none)."""
     if methods is None:
         ten = robot.pi.size == 10 * robot.n and robot.name != "scara"
         methods = tuple(m for m in METHODS if ten or m != "pseudo_inertia")
@@ -92,9 +97,9 @@ def identify(
             raise WorkbenchError(f"expected one of {', '.join(METHODS)}, got {m!r}", "methods")
     base = base or base_parameters(robot)
     prior = robot.pi if prior is None else np.asarray(prior, dtype=float)
-    tau = np.asarray(data.tau)
+    tau = np.asarray(data.tau if tau is None else tau)
     N, n = tau.shape
-    W = base.stacked(robot, data.q, data.dq, data.ddq)
+    W = base.stacked(robot, data.q, data.dq, data.ddq) if W is None else W
     y = tau.reshape(-1)
     if N * n <= base.rank:
         raise WorkbenchError(f"{N} samples give {N * n} equations for {base.rank} base parameters", "data")
@@ -131,7 +136,7 @@ def identify(
             if method == "consistent":
                 pi_hat = _consistent(robot, base, W, y, relative, prior, bounds)
             else:
-                pi_hat = _pseudo_inertia(robot, base, W, y, relative, prior)
+                pi_hat = _pseudo_inertia(robot, base, W, y, relative, prior, prior_weight)
             beta = base.of(pi_hat)
             cov = np.linalg.inv((W * w[:, None] ** 2).T @ W)
         residual = (y - W @ beta).reshape(N, n)
@@ -249,17 +254,22 @@ def _log_cholesky_start(phi: np.ndarray) -> np.ndarray:
     )
 
 
-def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior) -> np.ndarray:
-    """min 1/2 |diag(w) (W T pi(theta) - y)|^2 + eps/2 |theta - theta_prior|^2 over the
-    log-Cholesky parameters theta of every body (IPOPT); every body is physical by
-    construction."""
+def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior, prior_weight: float = 0.0) -> np.ndarray:
+    """min 1/2 |diag(w) (W T pi(theta, x) - y)|^2 / |diag(w) y|^2 + eps/2 |theta - theta_0|^2
+    + prior_weight/2 mean(((pi - prior) / s)^2) (up to a common factor) over the log-Cholesky parameters theta of
+    every body and the joint terms x of a :class:`~.drive.DriveModel` (friction and
+    armature >= 0 as bounds, offsets free), by IPOPT: every body is physical by
+    construction. ``s``: the prior's magnitudes, at least 1 % of its body's largest."""
     import casadi as ca
 
-    p = robot.pi.size
-    if p % 10 or p // 10 != robot.n or robot.name == "scara":
+    from .drive import DriveModel
+
+    rigid = robot.robot if isinstance(robot, DriveModel) else robot
+    p, n = robot.pi.size, rigid.n
+    if rigid.pi.size != 10 * n or rigid.name == "scara":
         raise WorkbenchError(
             f"the pseudo-inertia estimate needs the ten standard parameters of each body (URDF robots); "
-            f"{robot.name}'s pi is not that",
+            f"{rigid.name}'s pi is not that",
             "methods",
         )
     A = W * w[:, None]
@@ -268,24 +278,36 @@ def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior) -> np.ndarray:
     d = np.where(d > 0, d, 1.0)
     G = (A.T @ A) / np.outer(d, d)
     c = (A.T @ b) / d
-    theta = ca.MX.sym("theta", p)
-    pi = ca.vertcat(*[_log_cholesky_pi(theta[10 * j : 10 * j + 10]) for j in range(robot.n)])
+    bb = max(float(b @ b), 1e-300)
+    theta = ca.MX.sym("theta", 10 * n)
+    extra = ca.MX.sym("x", p - 10 * n)
+    pi = ca.vertcat(*[_log_cholesky_pi(theta[10 * j : 10 * j + 10]) for j in range(n)], extra)
     beta = ca.mtimes(ca.DM(base.T * d[:, None]), pi)
-    start = np.concatenate([_log_cholesky_start(prior[10 * j : 10 * j + 10]) for j in range(robot.n)])
-    fit = 0.5 * ca.mtimes([beta.T, ca.DM(G), beta]) - ca.dot(ca.DM(c), beta)
+    start = np.concatenate([_log_cholesky_start(prior[10 * j : 10 * j + 10]) for j in range(n)])
     scale = max(float(np.trace(G)), 1e-300)
+    fit = 0.5 * ca.mtimes([beta.T, ca.DM(G), beta]) - ca.dot(ca.DM(c), beta)  # (|r|^2 - |b|^2) / 2
     objective = fit / scale + 1e-8 * 0.5 * ca.sumsqr(theta - start)
+    if prior_weight:
+        body = np.abs(prior[: 10 * n]).reshape(n, 10)
+        s = np.maximum(body, 1e-2 * body.max(axis=1, keepdims=True)).ravel()
+        s = np.where(s > 0, s, 1.0)
+        pull = ca.sumsqr((pi[: 10 * n] - prior[: 10 * n]) / s) / (10 * n)
+        objective += prior_weight * 0.5 * pull * bb / scale  # as heavy as a relative residual of its size
+    lbx = np.full(p, -np.inf)
+    if isinstance(robot, DriveModel):
+        lbx[10 * n :] = np.where(physical(robot)[10 * n :], 0.0, -np.inf)
+    x0 = np.concatenate([start, np.maximum(prior[10 * n :], np.where(np.isfinite(lbx[10 * n :]), 0.0, -np.inf))])
     solver = ca.nlpsol(
         "pseudo_inertia",
         "ipopt",
-        {"x": theta, "f": objective},
-        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-14, "max_iter": 500}},
+        {"x": ca.vertcat(theta, extra), "f": objective},
+        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-14, "max_iter": 1000}},
     )
-    sol = solver(x0=start)
+    sol = solver(x0=x0, lbx=lbx)
     status = solver.stats()["return_status"]
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         raise SolverError("identification", status, "the pseudo-inertia NLP did not converge")
-    return np.array(ca.Function("pi", [theta], [pi])(sol["x"])).ravel()
+    return np.array(ca.Function("pi", [theta, extra], [pi])(sol["x"][: 10 * n], sol["x"][10 * n :])).ravel()
 
 
 def predicted(robot, pi: np.ndarray, data) -> np.ndarray:
