@@ -301,7 +301,7 @@ def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior, prior_weight: f
         "pseudo_inertia",
         "ipopt",
         {"x": ca.vertcat(theta, extra), "f": objective},
-        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-14, "max_iter": 1000}},
+        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 3000}},
     )
     sol = solver(x0=x0, lbx=lbx)
     status = solver.stats()["return_status"]

@@ -10,7 +10,8 @@ with timestamps that jitter and stop. :func:`read_log` makes :class:`LogData` of
    (the URDF joint name) or ``{index}`` (1-based), or a list of names in joint order; a
    column that matches nothing, or that two files both hold, is refused by name;
 2. the files are merged on the first file's times: the others are interpolated linearly
-   onto them where one of their samples lies within ``tolerance`` [s], and rows without
+   onto them where one of their samples lies within ``tolerance`` [s] (default: one median
+   step of the two), and rows without
    such a neighbour in every file are dropped (counted in the report);
 3. units become SI (deg -> rad, mm -> m, ...; a motor current [A] times its torque constant
    [N m/A] and gear ratio gives the joint torque); the time ``window`` is kept;
@@ -194,7 +195,7 @@ def _merge(spec: LogSpec, located, n: int) -> tuple[np.ndarray, dict[str, np.nda
         if k == 0:
             continue
         step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-        tol_k = tol if tol is not None else 0.5 * max(step, float(np.median(np.diff(t_ref))))
+        tol_k = tol if tol is not None else max(step, float(np.median(np.diff(t_ref))))
         j = np.clip(np.searchsorted(t, t_ref), 1, t.size - 1)
         near = np.minimum(np.abs(t[j] - t_ref), np.abs(t[j - 1] - t_ref))
         inside = (t_ref >= t[0] - tol_k) & (t_ref <= t[-1] + tol_k)

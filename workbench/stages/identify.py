@@ -79,14 +79,26 @@ class IdentifyStage:
 
     def read(self, t: Table, robot: Robot, reading: Reading) -> IdentifySpec:
         n = robot.n
-        methods = t.strings("methods", [m for m in METHODS if m != "pseudo_inertia"], choices=METHODS)
-        if "pseudo_inertia" in methods and (robot.pi.size != 10 * robot.n or robot.name == "scara"):
+        ten = robot.pi.size == 10 * robot.n and robot.name != "scara"
+        if not t.data.get("data", {}).get("files"):
+            methods = t.strings("methods", [m for m in METHODS if m != "pseudo_inertia"], choices=METHODS)
+        else:
+            methods = t.strings("methods", ["ols", "wls", *(["pseudo_inertia"] if ten else [])], choices=METHODS)
+        if "pseudo_inertia" in methods and not ten:
             raise t.error(
                 "methods",
                 f"methods that fit {robot.name}: pseudo_inertia needs the ten standard parameters of each body (URDF robots)",
                 list(methods),
             )
         dt = t.table("data")
+        if dt.has("files"):  # a real robot's logs
+            from .identify_log import read_log_table
+
+            if t.has("excitation"):
+                raise t.error("excitation", "no excitation table with data.files (the logs are the excitation)")
+            spec = read_log_table(t, dt, robot, methods)
+            t.finish()
+            return spec
         csv = None
         if dt.has("csv"):
             csv = dt.path("csv", "a CSV file")
@@ -214,6 +226,10 @@ class IdentifyStage:
 
     def run(self, spec: IdentifySpec, ctx: Context) -> StageResult:
         robot = ctx.robot
+        from .identify_log import LogIdentifySpec, run_log
+
+        if isinstance(spec, LogIdentifySpec):
+            return run_log(spec, robot, ctx.progress)
         base = base_parameters(robot)
         excitation, design_metrics = spec.excitation, {"kind": "random"}
         if spec.data is not None:  # read with the table
@@ -406,14 +422,22 @@ def validation_series(robot: Robot, result: Identification, validation: Identifi
 def identification_table(ident: dict) -> str:
     """The terminal table of ``workbench identify`` from the summary this stage wrote: each base parameter, true and estimated."""
     methods = list(ident["methods"])
-    rows = [("base parameter", "true", *(f"{m} (rel std %)" for m in methods))]
+    reference, values = ("true", ident["true_base"]) if "true_base" in ident else ("prior (URDF)", ident["prior_base"])
+    rows = [("base parameter", reference, *(f"{m} (rel std %)" for m in methods))]
     for i, name in enumerate(ident["base_parameters"]):
         cells = [
             f"{ident['methods'][m]['beta'][i]:.6g} ({ident['methods'][m]['rel_std_percent'][i]:.2g})" for m in methods
         ]
-        rows.append((name, f"{ident['true_base'][i]:.6g}", *cells))
+        rows.append((name, f"{values[i]:.6g}", *cells))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "-" * len(lines[0]))
     lines.append(f"rank {ident['rank']}, condition number {ident['cond']:.4g}")
+    if ident.get("source") == "log":
+        for m, e in ident["methods"].items():
+            r2 = ", ".join(f"{v:.3f}" for v in e["validation"]["r2"])
+            broken = "; ".join(e["violations"]) or "none"
+            lines.append(f"{m}: validation R^2 per joint {r2}; physical constraints broken: {broken}")
+        r2 = ", ".join(f"{v:.3f}" for v in ident["prior"]["validation"]["r2"])
+        lines.append(f"urdf prior: validation R^2 per joint {r2}")
     return "\n".join(lines)

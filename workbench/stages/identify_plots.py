@@ -74,3 +74,24 @@ def parameters(result, plant, out: Path, online=None) -> None:
     ax.legend(fontsize=8)
     grid([ax])
     save(fig, out, tight=True)
+
+
+def log_validation(robot, data, predictions: dict, quality: dict, validated_on: str, out: Path) -> None:
+    """Measured against predicted torques on a log's validation samples, per joint: the URDF
+    prior and each estimate, their R^2 in the legend."""
+    import matplotlib.pyplot as plt
+
+    n = robot.n
+    fig, axes = plt.subplots(n, 1, figsize=(11, 2.2 * n), sharex=True)
+    axes = np.atleast_1d(axes)
+    k = thin(data.t.size)
+    for j, ax in enumerate(axes):
+        ax.plot(data.t[k], data.tau[k, j], "k", lw=1.5, label="measured")
+        for name, tau in predictions.items():
+            ax.plot(data.t[k], tau[k, j], "--", lw=1, label=f"{name} (R^2 {quality[name]['r2'][j]:.3f})")
+        ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}", fontsize=8)
+        ax.legend(fontsize=7, ncol=len(predictions) + 1, loc="upper right")
+    grid(axes)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Validation on {validated_on}: measured and predicted efforts")
+    save(fig, out, tight=True)
