@@ -74,7 +74,10 @@ class BaseParameters(FieldsOnly):
     def pi_from(self, beta: np.ndarray, prior: np.ndarray) -> np.ndarray:
         """The pi closest to ``prior`` whose base parameters are ``beta``: the entries torques
         cannot tell apart keep the prior's split."""
-        return prior + np.linalg.pinv(self.T) @ (np.asarray(beta) - self.T @ prior)
+        pinv = self.__dict__.get("_pinv")
+        if pinv is None:  # once: an SVD per call is most of a small fit's time
+            pinv = self.__dict__["_pinv"] = np.linalg.pinv(self.T)
+        return prior + pinv @ (np.asarray(beta) - self.T @ prior)
 
 
 def combination(row: np.ndarray, names: tuple[str, ...], tol: float = 1e-9) -> str:

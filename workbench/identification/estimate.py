@@ -307,7 +307,8 @@ def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior, prior_weight: f
     status = solver.stats()["return_status"]
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         raise SolverError("identification", status, "the pseudo-inertia NLP did not converge")
-    return np.array(ca.Function("pi", [theta, extra], [pi])(sol["x"][: 10 * n], sol["x"][10 * n :])).ravel()
+    x = np.maximum(np.array(sol["x"]).ravel(), lbx)  # IPOPT relaxes bounds by 1e-8: friction >= 0 exactly
+    return np.array(ca.Function("pi", [theta, extra], [pi])(x[: 10 * n], x[10 * n :])).ravel()
 
 
 def predicted(robot, pi: np.ndarray, data) -> np.ndarray:

@@ -19,8 +19,10 @@ with timestamps that jitter and stop. :func:`read_log` makes :class:`LogData` of
    within a segment, uneven steps are either resampled onto a uniform grid at the median
    step (linear interpolation) or carried with their real timestamps (``resample``);
 5. per segment, positions and efforts go through the same zero-phase Butterworth low-pass
-   (scipy's ``filtfilt``), velocities and accelerations are the derivatives of the filtered
-   positions at the real times (``np.gradient``); logged velocities, filtered alike, are
+   (scipy's ``filtfilt``, padded by three periods of the cut-off), velocities and
+   accelerations are the derivatives of the filtered positions (``np.gradient``); with the
+   real, uneven timestamps carried, the derivatives are taken at those times first and then
+   filtered (the filter works on sample indices); logged velocities, filtered alike, are
    compared with them (relative RMS per joint); then every ``decimate``-th sample is kept.
 """
 
@@ -319,15 +321,23 @@ def read_log(spec: LogSpec, joints: tuple[str, ...]) -> LogData:
             grid = ts[0] + step * np.arange(m)
             vs = {k: np.column_stack([np.interp(grid, ts, v[:, j]) for j in range(n)]) for k, v in vs.items()}
             ts = grid
-        qf = filtfilt(b, a, vs["q"], axis=0)
-        tauf = filtfilt(b, a, vs["tau"], axis=0)
-        dq = np.gradient(qf, ts, axis=0)
-        ddq = np.gradient(dq, ts, axis=0)
+        pad = min(ts.size - 1, int(np.ceil(3.0 / (spec.cutoff * step))))  # three cut-off periods of padding
+
+        def low(x):
+            return filtfilt(b, a, x, axis=0, padlen=pad)
+
+        qf, tauf = low(vs["q"]), low(vs["tau"])
+        if resampled or not sampling["uneven"]:
+            dq = np.gradient(qf, ts, axis=0)
+            ddq = np.gradient(dq, ts, axis=0)
+        else:  # the filter runs on sample indices: differentiate at the real times first, then filter
+            dq = low(np.gradient(vs["q"], ts, axis=0))
+            ddq = low(np.gradient(dq, ts, axis=0))
         if "dq" in vs:
-            dql = filtfilt(b, a, vs["dq"], axis=0)
+            dql = low(vs["dq"])
             parts["dq_logged"].append(dql[:: spec.decimate])
             if spec.use_logged_velocity:
-                dq, ddq = dql, np.gradient(dql, ts, axis=0)
+                dq, ddq = dql, (np.gradient(dql, ts, axis=0) if resampled else low(np.gradient(dql, ts, axis=0)))
         k = slice(None, None, spec.decimate)
         for name, v in (("t", ts), ("q", qf), ("dq", dq), ("ddq", ddq), ("tau", tauf)):
             parts[name].append(v[k])
