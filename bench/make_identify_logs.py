@@ -64,8 +64,14 @@ def main() -> None:
 
     def write(name: str, t: np.ndarray, suffix: str, values: np.ndarray, fmt: str) -> None:
         head = ",".join(["timestamp", *(f"{j}_{suffix}" for j in names)])
-        np.savetxt(HERE / name, np.column_stack([t0 + t, values]), fmt=["%.4f", *[fmt] * 6], delimiter=",",
-                   header=head, comments="")
+        np.savetxt(
+            HERE / name,
+            np.column_stack([t0 + t, values]),
+            fmt=["%.4f", *[fmt] * 6],
+            delimiter=",",
+            header=head,
+            comments="",
+        )
 
     write("ur5-positions.csv", data.t[kq], "position", q, "%.5f")
     write("ur5-velocities.csv", data.t[kq], "velocity", dq, "%.4f")

@@ -126,7 +126,9 @@ def test_files_that_do_not_overlap_or_hold_a_column_twice_or_a_bad_time_are_refu
         with pytest.raises(WorkbenchError, match=message):
             read_log(_spec(log_files, files=(log_files / "pos.csv", log_files / name)), JOINTS)
     with pytest.raises(WorkbenchError, match="is in .*eff.csv and .*twice.csv"):
-        read_log(_spec(log_files, files=(log_files / "pos.csv", log_files / "eff.csv", log_files / "twice.csv")), JOINTS)
+        read_log(
+            _spec(log_files, files=(log_files / "pos.csv", log_files / "eff.csv", log_files / "twice.csv")), JOINTS
+        )
 
 
 def test_the_drive_models_regressor_is_its_closed_form(planar3r):
@@ -255,3 +257,29 @@ def test_the_shipped_ur5_log_recovers_friction_and_writes_a_physical_urdf(tmp_pa
         q, dq, ddq = rng.normal(size=(3, 6))
         got = pin.rnea(written, data, q, dq, ddq) + model.joint_torque(pi, dq, ddq)
         assert got == pytest.approx(model.with_pi(pi).inverse_dynamics(q, dq, ddq), abs=1e-9)
+
+
+@pytest.mark.e2e
+def test_a_bad_log_table_is_one_line_and_exit_2_before_any_stage_runs(log_files, capsys):
+    """Each as the table is read: one line naming the key, status 2, nothing written."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+
+    good = (
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n\n[identify]\nmethods = ["ols"]\n\n[identify.data]\n'
+        'files = ["pos.csv", "eff.csv"]\ntime = "time"\ncolumns = {{ q = "{{joint}}_pos", tau = "{{joint}}_cur" }}\n'
+        'units = {{ q = "deg", tau = "{unit}" }}\ntorque_constant = [0.5, 0.5, 0.5]\n{extra}'
+    )
+    for unit, extra, message in (
+        ("amps", "", "identify.data.units.tau: expected one of"),
+        ("A", "window = [5.0, 1.0]\n", "identify.data.window: expected [t0, t1]"),
+        ("A", "decimate = 0\n", "identify.data.decimate: expected an integer >= 1"),
+        ("A", "gear_ratio = [1, 1]\n", "identify.data.gear_ratio: expected a list of 3 numbers"),
+    ):
+        path = log_files / "bad.toml"
+        path.write_text(good.format(unit=unit, extra=extra))
+        out = log_files / "out"
+        assert main(["identify", str(path), "--out", str(out), "--no-plots"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+        assert not out.exists()

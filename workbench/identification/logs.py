@@ -135,8 +135,10 @@ def _locate(spec: LogSpec, joints: tuple[str, ...]) -> dict[str, list[tuple[int,
             raise WorkbenchError(f"{spec.files[k]} has no time column {spec.time!r}", "time")
     found: dict[str, list[tuple[int, str]]] = {}
     for quantity in QUANTITIES:
-        with_key = _keyed(quantity)
-        names = with_key(lambda: spec.columns.names(quantity, joints))
+        try:
+            names = spec.columns.names(quantity, joints)
+        except WorkbenchError as exc:
+            raise WorkbenchError(exc.message, f"columns.{quantity}") from None
         if names is None:
             continue
         found[quantity] = []
@@ -155,18 +157,6 @@ def _locate(spec: LogSpec, joints: tuple[str, ...]) -> dict[str, list[tuple[int,
                 )
             found[quantity].append((where[0], name))
     return found
-
-
-def _keyed(quantity: str):
-    def call(f):
-        try:
-            return f()
-        except WorkbenchError as exc:
-            if exc.key == quantity:
-                raise WorkbenchError(exc.message, f"columns.{quantity}") from None
-            raise
-
-    return call
 
 
 def _merge(spec: LogSpec, located, n: int) -> tuple[np.ndarray, dict[str, np.ndarray], dict]:
@@ -323,7 +313,7 @@ def read_log(spec: LogSpec, joints: tuple[str, ...]) -> LogData:
             ts = grid
         pad = min(ts.size - 1, int(np.ceil(3.0 / (spec.cutoff * step))))  # three cut-off periods of padding
 
-        def low(x):
+        def low(x, pad=pad):
             return filtfilt(b, a, x, axis=0, padlen=pad)
 
         qf, tauf = low(vs["q"]), low(vs["tau"])

@@ -13,6 +13,7 @@ written model then differs from the estimate there: the caller is told which).
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+
 import numpy as np
 
 from ..robots import Robot

@@ -166,7 +166,11 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
     )
     with dt.checking():
         data = read_log(spec, robot.joint_names)
-        held = read_log(LogSpec(**{**spec.__dict__, "files": validation, "window": None}), robot.joint_names) if validation else None
+        held = (
+            read_log(LogSpec(**{**spec.__dict__, "files": validation, "window": None}), robot.joint_names)
+            if validation
+            else None
+        )
         if held is None:
             data.split(hold_out)
     return LogIdentifySpec(spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods)
@@ -208,7 +212,9 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
         tau = filter_columns(tau[:, :, None], fit.segment, spec.log.cutoff, step)[:, :, 0]
     progress(f"identify: estimating {base.rank} base parameters from {N} samples")
     try:
-        result = identify(model, d, spec.methods, base, W=W.reshape(-1, base.rank), tau=tau, prior_weight=spec.prior_weight)
+        result = identify(
+            model, d, spec.methods, base, W=W.reshape(-1, base.rank), tau=tau, prior_weight=spec.prior_weight
+        )
     except WorkbenchError as exc:
         if exc.key != "data" or exc.file is not None:
             raise
