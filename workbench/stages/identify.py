@@ -80,7 +80,8 @@ class IdentifyStage:
     def read(self, t: Table, robot: Robot, reading: Reading) -> IdentifySpec:
         n = robot.n
         ten = robot.pi.size == 10 * robot.n and robot.name != "scara"
-        if not t.data.get("data", {}).get("files"):
+        dt = t.table("data")  # a table, or one line naming identify.data
+        if not dt.has("files"):
             methods = t.strings("methods", [m for m in METHODS if m != "pseudo_inertia"], choices=METHODS)
         else:
             methods = t.strings("methods", ["ols", "wls", *(["pseudo_inertia"] if ten else [])], choices=METHODS)
@@ -90,7 +91,6 @@ class IdentifyStage:
                 f"methods that fit {robot.name}: pseudo_inertia needs the ten standard parameters of each body (URDF robots)",
                 list(methods),
             )
-        dt = t.table("data")
         if dt.has("files"):  # a real robot's logs
             from .identify_log import read_log_table
 
