@@ -1,4 +1,5 @@
 """The test suite (run it with pytest; see README.md)."""
+
 import os
 
 # One BLAS thread per test process, set before anything imports numpy (this package is imported
