@@ -17,13 +17,14 @@ parameters (friction off).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from ..errors import SolverError, WorkbenchError
-from ..ocp.stepping import QPStep, blocking_bound, run_loop, runaway
+from ..ocp.stepping import DIVERGED, QPStep, blocking_bound, run_loop, runaway
 from ..robots import Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
@@ -146,6 +147,10 @@ class SimLog:
     xc_names: tuple[str, ...]
     step_us: float
     qp_status: dict[str, int]
+    solve_times: np.ndarray | None = None  # (N,) [s] per control step (MPC)
+    iterations: np.ndarray | None = None  # (N,) SQP iterations (RTI) or NLP iterations per step (MPC)
+    horizon: dict | None = None  # the MPC's shape, solver and mode
+    predictions: dict | None = None  # {step k: (H, n) planned torques} at a few instants (MPC)
 
 
 def state_layout(n: int, nc: int) -> Layout:
@@ -157,10 +162,10 @@ def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX,
     """What the controller step reads in the loop: (its x: the true state plus the seeded
     noise, the law's state and the force sensor's reading; its r: the reference row), and
     (q, dq, xc, parts of u, next force-filter state) of the loop."""
-    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
+    n, nc = plant.robot.n, controller.state_size()
     xs = state_layout(n, nc).split(x)
     q, dq, xc = xs["q"], xs["dq"], xs["xc"]
-    parts = input_layout(n, controller.resolver.window).split(u)
+    parts = input_layout(n, controller.window(dt)).split(u)
     noise = parts["noise"]
     f, _ = plant.contact(q, dq)
     reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
@@ -183,8 +188,8 @@ def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau)
 def _closed_form_step(
     plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep
 ) -> ca.Function:
-    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
-    u = ca.SX.sym("u", input_layout(n, controller.resolver.window).size)
+    n, nc = plant.robot.n, controller.state_size()
+    u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc).size)
     x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     u_cmd, xc_next = ctrl.function(x_c, r)
@@ -203,8 +208,8 @@ def _closed_form_step(
 
 
 def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep) -> QPStep:
-    n, nc = plant.robot.n, controller.law.state_size(controller.robot)
-    u = ca.SX.sym("u", input_layout(n, controller.resolver.window).size)
+    n, nc = plant.robot.n, controller.state_size()
+    u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc).size)
     x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
@@ -217,6 +222,69 @@ def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerSt
     log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
     advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
     return QPStep.of(terms, advance)
+
+
+@dataclass
+class MPCLoop:
+    """The closed loop of a stateful resolver, one control period a Python iteration (each
+    step timed): ``inputs(x, u) -> (x_c, r)`` the controller's inputs from the loop's state
+    and input row, ``step`` the controller's step, ``advance(x, u, tau, xc_next) -> (x_next,
+    log)`` the plant over one period."""
+
+    inputs: ca.Function
+    step: object
+    advance: ca.Function
+    n: int
+
+    def run(self, x0: np.ndarray, U: np.ndarray, instants: int = 5) -> tuple[np.ndarray, dict]:
+        from ..batch import PinnedFunction
+
+        pre, post = PinnedFunction(self.inputs), PinnedFunction(self.advance)
+        x_c, r = pre.outputs
+        x_next, row = post.outputs
+        N = len(U)
+        logs, times, its = np.empty((N, row.size)), np.empty(N), np.empty(N, dtype=int)
+        keep = set(np.linspace(0, N - 1, instants).round().astype(int).tolist())
+        predictions, status = {}, {}
+        x = np.array(x0, dtype=float)
+        t0 = time.perf_counter()
+        for k in range(N):
+            pre.inputs[0][:], pre.inputs[1][:] = x, U[k]
+            pre()
+            tau, xc_next = self.step(x_c, r, k)
+            times[k], its[k] = self.step.info["solve_s"], self.step.info["iterations"]
+            status[self.step.info["status"]] = status.get(self.step.info["status"], 0) + 1
+            if k in keep:
+                predictions[k] = self.step.planned_torques()
+            post.inputs[0][:], post.inputs[1][:], post.inputs[2][:], post.inputs[3][:] = x, U[k], tau, xc_next
+            post()
+            logs[k] = row
+            x = x_next.copy()
+            if not np.all(np.isfinite(x)) or np.abs(x[: 2 * self.n]).max() > DIVERGED:
+                logs[k + 1 :] = np.nan
+                break
+        step_us = (time.perf_counter() - t0) / N * 1e6
+        mpc = {"solve_times": times, "iterations": its, "horizon": self.step.describe(), "predictions": predictions}
+        return logs, {"step_us": step_us, "status": status, "mpc": mpc}
+
+
+def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
+    """The :class:`MPCLoop` of a controller whose resolver is stateful (MPC)."""
+    from ..compiled import compiled
+
+    ctrl = controller.step(dt, plant)
+    n, nc = plant.robot.n, controller.state_size()
+    nc_law = controller.law.state_size(controller.robot)
+    u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
+    x = ca.SX.sym("x", state_layout(n, nc).size)
+    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    inputs = ca.Function("mpc_inputs", [x, u], [ca.densify(x_c), ca.densify(r)])
+    u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
+    tau = plant.applied(u_cmd)
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
+    log = _log_row(controller, plant, q, dq, xc[:nc_law], parts, u_cmd, tau)
+    advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
+    return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance), n)
 
 
 def control_step(plant: Plant, controller: Controller, dt: float, integrator: str = "rk4") -> ca.Function | QPStep:
@@ -254,11 +322,23 @@ def simulate(
     model_pi = controller.model_pi(plant)
     q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
     xc0 = law.initial_state(robot, model_pi, q0)
-    x0 = np.concatenate([q0, np.zeros(n), xc0, np.zeros(3)])
+    memory = np.zeros(controller.memory())  # a stateful resolver's warm start (zero: none yet)
+    x0 = np.concatenate([q0, np.zeros(n), xc0, memory, np.zeros(3)])
     rows = reference.rows()  # [q_d, dq_d, ddq_d, task reference] rows
-    U = np.ascontiguousarray(np.column_stack([windows(rows, controller.resolver.window), plant.noise(N)]))
-    step = control_step(plant, controller, dt, integrator)
+    U = np.ascontiguousarray(np.column_stack([windows(rows, controller.window(dt)), plant.noise(N)]))
     layout = log_layout(n, xc0.size)
+    if getattr(controller.resolver, "stateful", False):
+        if integrator != "rk4":
+            raise WorkbenchError("the MPC resolver runs with the rk4 plant only", "integrator")
+        from .mpc import check_start
+
+        check_start(controller, q0, np.zeros(n))
+        mpc = mpc_loop(plant, controller, dt)
+        mpc.step.time_of = lambda k: float(t[k])
+        logs, extra = mpc.run(x0, U)
+        _check_diverged(robot, t, logs)
+        return _sim_log(t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], **extra["mpc"])
+    step = control_step(plant, controller, dt, integrator)
 
     def infeasible(k: int, status: str, terms) -> SolverError:
         why = f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}"
@@ -280,7 +360,11 @@ def simulate(
         compiled=compiled and integrator == "rk4",
     )
     _check_diverged(robot, t, logs)
-    parts = log_layout(n, xc0.size).split(logs)
+    return _sim_log(t, logs, layout, law.state_names(robot), step_us, status)
+
+
+def _sim_log(t, logs, layout, xc_names, step_us, status, **mpc) -> SimLog:
+    parts = layout.split(logs)
     return SimLog(
         t=t,
         q=parts["q"],
@@ -295,9 +379,10 @@ def simulate(
         f_d=parts["f_d"],
         depth=parts["depth"][:, 0],
         xc=parts["xc"],
-        xc_names=law.state_names(robot),
+        xc_names=xc_names,
         step_us=step_us,
         qp_status=status,
+        **mpc,
     )
 
 

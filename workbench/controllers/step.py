@@ -19,6 +19,7 @@ runs the simulator's composition of it: all three apply the same expressions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -61,6 +62,7 @@ class ControllerStep:
     function: ca.Function | None = None
     qp: QPStep | None = None
     decision: Layout | None = None
+    mpc: Any = None  # a stateful resolver's numeric step (x, r) -> (tau, xc_next): workbench.controllers.mpc
 
     def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
         """The name of every entry of x, r and y (codegen's layout.json)."""
@@ -90,6 +92,19 @@ class Controller:
     def __post_init__(self) -> None:
         object.__setattr__(self, "law", self.law.bind(self.robot))
 
+    def memory(self) -> int:
+        """Entries a stateful resolver (MPC: its warm start) keeps after the law's state in xc."""
+        return self.resolver.memory(self.robot.n) if getattr(self.resolver, "stateful", False) else 0
+
+    def state_size(self) -> int:
+        """The size of the controller's state xc: the law's, then the resolver's memory."""
+        return self.law.state_size(self.robot) + self.memory()
+
+    def window(self, dt: float) -> int:
+        """The reference rows the step reads at control period ``dt``."""
+        at = getattr(self.resolver, "window_at", None)
+        return at(dt) if at else self.resolver.window
+
     def model(self, plant) -> Robot:
         """The robot with the parameters the law compensates with (``plant``: the true one,
         for a law whose model is the truth)."""
@@ -109,24 +124,29 @@ class Controller:
         """The step at control period ``dt`` [s]; ``plant`` gives the true parameters (for a
         law that compensates with them) and the environment (for a QP's contact-force bound)."""
         robot, law, resolver = self.robot, self.law, self.resolver
-        n, nc = robot.n, law.state_size(robot)
+        n, nc_law, nc = robot.n, law.state_size(robot), self.state_size()
         X, R, Y = step_inputs(n, nc), reference_row(n), step_outputs(n, nc)
-        W = resolver.window
+        W = self.window(dt)
         x, r = ca.SX.sym("x", X.size), ca.SX.sym("r", R.size * W)
         xs, now = X.split(x), R.split(r[: R.size])
-        s = ControlState(
-            q=xs["q"],
-            dq=xs["dq"],
-            q_d=now["q_d"],
-            dq_d=now["dq_d"],
-            ddq_d=now["ddq_d"],
-            ref=REFERENCE.split(now["ref"]),
-            f=xs["f"],
-            xc=xs["xc"],
-        )
+
+        def state_of(q, dq, row, p) -> ControlState:  # the law's inputs at a state and a reference row (p = [xc; f])
+            ref = R.split(row)
+            return ControlState(
+                q=q,
+                dq=dq,
+                q_d=ref["q_d"],
+                dq_d=ref["dq_d"],
+                ddq_d=ref["ddq_d"],
+                ref=REFERENCE.split(ref["ref"]),
+                f=p[nc_law:],
+                xc=p[:nc_law],
+            )
+
+        s = state_of(xs["q"], xs["dq"], r[: R.size], ca.vertcat(xs["xc"][:nc_law], xs["f"]))
         model = self.model(plant)
         command = law.command(s, model)
-        xc_next = s.xc + dt * law.state_rate(s, model) if nc else s.xc
+        xc_next = s.xc + dt * law.state_rate(s, model) if nc_law else s.xc
         ctx = ResolverContext(
             q=s.q,
             dq=s.dq,
@@ -138,6 +158,11 @@ class Controller:
             environment=plant.environment,
             command=command,
         )
+        if getattr(resolver, "stateful", False):  # MPC: the warm start rides in xc after the law's state
+            from .mpc import build_step
+
+            mpc = build_step(resolver, ctx, law, x, r, X, R, xc_next, state_of)
+            return ControllerStep(X, R, W, Y, mpc=mpc)
         if not resolver.runs_as_qp:
             tau = resolver.closed_form(ctx)
             f = ca.Function(

@@ -42,12 +42,12 @@ class ControlStage:
         limits = replace(robot.limits, tau_max=tau_max)
         main = read_control_run(t, robot)
         main = replace(main, controller=replace(main.controller, limits=limits))
-        other = compared_resolver(main)  # workbench compare runs the main run with it too: its label is taken
+        others = compared_resolvers(main)  # workbench compare runs the main run with them too: their labels are taken
         compare = read_variants(
             t,
             main,
             lambda c, label: read_control_run(c, robot, main, label),
-            (f"{main.controller.law.name}/{other.name}",),
+            tuple(f"{main.controller.law.name}/{other.name}" for other in others),
         )
         compare = tuple(replace(run, controller=replace(run.controller, limits=limits)) for run in compare)
         q0_offset = t.vector("q0_offset", robot.n, [0.0] * robot.n)
@@ -72,10 +72,11 @@ class ControlStage:
         q0 = joints.q[0] + spec.q0_offset
         runs = {spec.main.label: spec.main}
         if ctx.compare:
-            other = compared_resolver(spec.main)
-            alt = replace(spec.main, controller=replace(spec.main.controller, resolver=other))
-            alt = replace(alt, label=f"{alt.controller.law.name}/{other.name}")
-            runs = {r.label: r for r in (spec.main, alt, *spec.compare)}
+            alts = []
+            for other in compared_resolvers(spec.main):
+                alt = replace(spec.main, controller=replace(spec.main.controller, resolver=other))
+                alts.append(replace(alt, label=f"{alt.controller.law.name}/{other.name}"))
+            runs = {r.label: r for r in (spec.main, *alts, *spec.compare)}
         logs: dict[str, SimLog] = {}
         for label, run in runs.items():
             ctx.progress(f"control: {label}")
@@ -102,10 +103,9 @@ class ControlStage:
             plots["control_adaptation.png"] = Plot(cp.adaptation, (robot, spec.main.controller.law, main))
         if ctx.compare:
             table = {label: control_metrics(robot, spec.plant, runs[label], log) for label, log in logs.items()}
-            cf = [lab for lab, r in runs.items() if not r.controller.resolver.runs_as_qp]
-            qp = [lab for lab, r in runs.items() if r.controller.resolver.runs_as_qp]
-            if cf and qp:
-                a, b = logs[spec.main.label], logs[alt.label]
+            pair = [r.label for r in (spec.main, *alts) if r.controller.resolver.name in ("qp", "closed_form")]
+            if len(pair) == 2:
+                a, b = logs[pair[0]], logs[pair[1]]
                 metrics["qp_vs_closed_form_max_torque_difference"] = float(np.abs(a.u - b.u).max())
             metrics["compare"] = table
             series["compare.csv"] = compare_series(table)
@@ -135,10 +135,13 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
         )
 
 
-def compared_resolver(run: ControlRun) -> TorqueResolver:
-    """The torque resolver ``workbench compare`` runs beside the main run's: the QP beside a
-    closed form, the closed form beside a QP."""
-    return TorqueQP() if not run.controller.resolver.runs_as_qp else ClosedForm()
+def compared_resolvers(run: ControlRun) -> tuple[TorqueResolver, ...]:
+    """The torque resolvers ``workbench compare`` runs beside the main run's: the QP beside a
+    closed form, the closed form beside a QP, both beside the MPC."""
+    name = run.controller.resolver.name
+    if name == "mpc":
+        return (ClosedForm(), TorqueQP())
+    return (TorqueQP(),) if not run.controller.resolver.runs_as_qp else (ClosedForm(),)
 
 
 def check_contact(law: ControlLaw, plant: Plant, task) -> None:
@@ -221,6 +224,8 @@ def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) ->
         "step_us": log.step_us,
         "solve_s": log.step_us * log.t.size * 1e-6,
     }
+    if log.solve_times is not None:
+        out["mpc"] = mpc_metrics(log)
     planes = getattr(plant.environment, "planes", ())
     if planes:
         out |= contact_metrics(planes[0], log, plant)
@@ -229,6 +234,22 @@ def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) ->
         out["pi_hat_final"] = {name: float(final[i]) for i, name in enumerate(log.xc_names)}
         out["payload_estimate_kg"] = payload_estimate(robot, final)
     return out
+
+
+def mpc_metrics(log: SimLog) -> dict:
+    """The MPC's shape and solver, its solve time per control step [ms] (median, p99, max: the
+    first step iterates from a held guess), iterations, and how long the reference is held
+    at its end (the horizon looks past it over the last ``preview_s``)."""
+    ms = log.solve_times * 1e3
+    h = log.horizon
+    its = log.iterations
+    return {
+        **h,
+        "solve_ms": {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
+        "iterations_per_step": {"median": float(np.median(its)), "max": int(its.max()), "first": int(its[0])},
+        "reference_held_s": float(min(h["preview_s"], log.t[-1] - log.t[0])),
+        "predicted_torques": {f"{log.t[k]:.3f}": v.tolist() for k, v in (log.predictions or {}).items()},
+    }
 
 
 def contact_metrics(plane: CompliantPlane, log: SimLog, plant: Plant) -> dict:

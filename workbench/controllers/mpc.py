@@ -1,0 +1,414 @@
+r"""Horizon MPC, the third torque resolver: plans the torques over H nodes, so that it brakes
+for a bound it will hit later instead of clipping the torque at the bound it hits now.
+
+The OCP (:mod:`workbench.ocp.mpc`) is multiple shooting over H nodes of the controller's
+*model* robot, the dynamics the law compensates with, ``B ddq + n + tau = u`` (the law's
+:class:`~workbench.controllers.laws.Command` at each node), integrated over the node interval
+h (``integrator``: semi-implicit Euler or RK4, u held). The cost tracks **the law's command
+y**, evaluated at each node's predicted state against the reference row of that node's time
+(the window the step reads), with the one-step QP's two terms, plus optional tracking of
+the reference itself and a terminal cost:
+
+.. math::
+    \sum_{k<H} \tfrac{W}{2} |\ddot q_k - y_k|^2 + \tfrac{r}{2} |u_k - u_{cf,k}|^2
+    + \tfrac{w_q}{2} |q_k - q_{d,k}|^2 + \tfrac{w_{dq}}{2} |\dot q_k - \dot q_{d,k}|^2
+    + \tfrac{w_T}{2} (|q_H - q_{d,H}|^2 + |\dot q_H - \dot q_{d,H}|^2),
+
+under ``|u_k| <= tau_max`` and the joint position and velocity limits on the nodes 1..H.
+With H = 1, Euler, ``w_q = w_dq = w_T = 0`` and h the control period it is the one-step QP
+exactly (``q_1 <= q_max`` is the QP's position bound at gain 1, ``|dq_1| <= dq_max`` its
+velocity bound, and ddq = B^{-1}(u - n - tau) a change of variables); with no bound active
+its first torque tends to the closed form as h shrinks.
+
+**Real-time iteration** (``mode = "rti"``): one Gauss-Newton SQP step per control period
+(``iterations``: more), its QP solved by ``solver`` (a CasADi conic plugin on the sparse QP,
+or ``proxsuite`` dense). **The warm start is the controller's state**: the step's law state
+xc is ``[law's state; w]`` with w the whole last solution shifted one period on, so the
+step contract stays ``(x, r) -> (tau, xc_next)``, pure (no solver object carries anything
+between steps that the answer depends on: rerunning a step from the same x and r gives the
+same torque) and the loop carries w as it carries an integrator's state. The first step
+iterates from a held guess until the SQP step is small. ``mode = "converged"`` solves the
+NLP to convergence each step (``nlp_solver``: ipopt or fatrop) from the same warm start,
+for checking.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SolverError, WorkbenchError
+from ..ocp import mpc as ocp
+from ..ocp.limits import PositionLimit, TorqueLimit, VelocityLimit
+from ..ocp.resolution import ResolverContext
+from .resolvers import TORQUE_RESOLVERS, TorqueResolver
+
+MODES = ("rti", "converged")
+NLP_SOLVERS = ("ipopt", "fatrop")
+QP_SOLVERS = ("hpipm", "osqp", "qrqp", "proxqp", "daqp", "proxsuite")
+
+
+@TORQUE_RESOLVERS.register
+@dataclass(frozen=True)
+class TorqueMPC(TorqueResolver):
+    """``horizon`` H nodes of ``node_interval`` [s] (0: the control period; else a multiple
+    of it), ``integrator`` "euler" | "rk4"; weights ``weight`` W (on ddq - y),
+    ``regularization`` r (towards the closed form), ``q_weight``, ``dq_weight`` (on the
+    reference), ``terminal``; ``mode`` "rti" | "converged", ``iterations`` SQP steps a
+    period (RTI), ``solver`` the QP solver, ``nlp_solver`` (converged), ``eps_abs``."""
+
+    name: ClassVar[str] = "mpc"
+    table: ClassVar[str | None] = "mpc"
+    horizon: int = 20
+    node_interval: float = 0.0
+    integrator: str = "rk4"
+    weight: float = 1.0
+    regularization: float = 1e-4
+    q_weight: float = 0.0
+    dq_weight: float = 0.0
+    terminal: float = 0.0
+    mode: str = "rti"
+    iterations: int = 1
+    solver: str = "hpipm"
+    nlp_solver: str = "ipopt"
+    eps_abs: float = 1e-9
+
+    def __post_init__(self) -> None:
+        for key in ("horizon", "iterations"):
+            v = getattr(self, key)
+            if not (float(v).is_integer() and v >= 1):
+                raise WorkbenchError(f"expected a whole number >= 1, got {v}", key)
+            object.__setattr__(self, key, int(v))
+        if not (np.isfinite(self.node_interval) and self.node_interval >= 0):
+            raise WorkbenchError(f"expected a time >= 0 [s] (0: the control period), got {self.node_interval}", "node_interval")
+        for key in ("weight", "regularization", "eps_abs"):
+            if not getattr(self, key) > 0:
+                raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", key)
+        for key in ("q_weight", "dq_weight", "terminal"):
+            if not getattr(self, key) >= 0:
+                raise WorkbenchError(f"expected a number >= 0, got {getattr(self, key)}", key)
+        for key, choices in (
+            ("integrator", ocp.INTEGRATORS),
+            ("mode", MODES),
+            ("solver", QP_SOLVERS),
+            ("nlp_solver", NLP_SOLVERS),
+        ):
+            if getattr(self, key) not in choices:
+                raise WorkbenchError(f"expected one of {', '.join(map(repr, choices))}, got {getattr(self, key)!r}", key)
+
+    @property
+    def runs_as_qp(self) -> bool:
+        return True
+
+    @property
+    def stateful(self) -> bool:
+        return True
+
+    def shape(self, dt: float) -> ocp.Shape:
+        """The OCP's shape at control period ``dt``; a node interval shorter than dt or not
+        a multiple of it is refused."""
+        h = self.node_interval or dt
+        m = h / dt
+        if m < 1 - 1e-9 or abs(m - round(m)) > 1e-6:
+            raise WorkbenchError(
+                f"expected a node interval that is a multiple of the control period {dt:g} s, got {h:g} s",
+                "control.mpc.node_interval",
+            )
+        return ocp.Shape(self.horizon, round(m) * dt, round(m), self.integrator)
+
+    def window_at(self, dt: float) -> int:
+        return self.shape(dt).window()
+
+    def memory(self, n: int) -> int:
+        """The size of the warm start the step carries in its state (the decision w)."""
+        return ocp.size(n, self.horizon)
+
+    def describe(self, dt: float) -> dict:
+        s = self.shape(dt)
+        return {
+            "horizon": s.H,
+            "node_interval_s": s.h,
+            "periods_per_node": s.m,
+            "integrator": s.integrator,
+            "mode": self.mode,
+            "solver": self.nlp_solver if self.mode == "converged" else self.solver,
+            "iterations": self.iterations if self.mode == "rti" else None,
+            "preview_s": s.H * s.h,
+        }
+
+
+def node_model(resolver: TorqueMPC, law, model, nc: int, row_layout, state_of) -> ocp.NodeModel:
+    """The OCP's node model of a law (its Command at each node) and the resolver's weights.
+    ``state_of(q, dq, row, p)`` makes the law's :class:`ControlState` at a node (p = [xc; f])."""
+    n = model.n
+
+    def command(q, dq, row, p):
+        return law.command(state_of(q, dq, row, p), model)
+
+    def acceleration(q, dq, u, row, p):
+        c = command(q, dq, row, p)
+        return ca.solve(c.B, u - c.n - c.tau)
+
+    def residual(q, dq, u, ddq, row, p):
+        c = command(q, dq, row, p)
+        parts = [np.sqrt(resolver.weight) * (ddq - c.y), np.sqrt(resolver.regularization) * (u - c.torque())]
+        r = row_layout.split(row)
+        if resolver.q_weight:
+            parts.append(np.sqrt(resolver.q_weight) * (q - r["q_d"]))
+        if resolver.dq_weight:
+            parts.append(np.sqrt(resolver.dq_weight) * (dq - r["dq_d"]))
+        return ca.vertcat(*parts)
+
+    def terminal(q, dq, row, p):
+        r = row_layout.split(row)
+        if not resolver.terminal:
+            return ca.SX.zeros(1)
+        return np.sqrt(resolver.terminal) * ca.vertcat(q - r["q_d"], dq - r["dq_d"])
+
+    return ocp.NodeModel(n, row_layout.size, nc + 3, acceleration, residual, terminal)
+
+
+def node_bounds(limits: tuple, n: int, H: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Bounds on w from the limit objects: torque limits on every u_k, position and velocity
+    limits on the states of nodes 1..H (x_0 is the measurement); the name of the limit
+    setting each entry's tighter side (for messages)."""
+    N = ocp.size(n, H)
+    lb, ub = np.full(N, -np.inf), np.full(N, np.inf)
+    Xi, Ui = ocp.layout(n, H)
+    for limit in limits:
+        if isinstance(limit, TorqueLimit):
+            lo, hi, idx = -limit.tau_max, limit.tau_max, Ui
+        elif isinstance(limit, PositionLimit):
+            lo, hi, idx = limit.q_min, limit.q_max, Xi[1:, :n]
+        elif isinstance(limit, VelocityLimit):
+            lo, hi, idx = -limit.dq_max, limit.dq_max, Xi[1:, n:]
+        else:
+            continue
+        lb[idx] = np.maximum(lb[idx], np.asarray(lo, dtype=float))
+        ub[idx] = np.minimum(ub[idx], np.asarray(hi, dtype=float))
+    return lb, ub, []
+
+
+@dataclass
+class MPCStep:
+    """The MPC controller step, numeric: ``__call__(x, r) -> (tau, xc_next)`` with x the
+    controller's input ``[q; dq; xc; f]`` (xc = [law's state; w]) and r the reference window
+    (W rows). ``info`` holds what the last call did (iterations, solve time [s])."""
+
+    resolver: TorqueMPC
+    n: int
+    nc_law: int
+    shape: ocp.Shape
+    qp_data: ca.Function
+    law_next: ca.Function  # (x, r) -> law's xc_next
+    first_guess: ca.Function  # (x, r) -> w (held state, closed-form torque clipped)
+    lbw: np.ndarray
+    ubw: np.ndarray
+    S: np.ndarray
+    solver: Any = None
+    nlp: Any = None
+    nlp_pack: Any = None
+    info: dict = field(default_factory=dict)
+    last: np.ndarray | None = None
+    _pinned: Any = None
+    _sp: Any = None
+    time_of: Any = None  # k -> t [s], for messages
+
+    @property
+    def memory(self) -> int:
+        return ocp.size(self.n, self.shape.H)
+
+    def _split(self, x: np.ndarray, r: np.ndarray):
+        n, nc = self.n, self.nc_law
+        x_hat = x[: 2 * n]
+        xc_law = x[2 * n : 2 * n + nc]
+        w = x[2 * n + nc : 2 * n + nc + self.memory]
+        f = x[2 * n + nc + self.memory :]
+        R = np.reshape(r, (self.shape.window(), -1)).T
+        return x_hat, xc_law, w, f, R
+
+    def __call__(self, x: np.ndarray, r: np.ndarray, k: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        x = np.asarray(x, dtype=float).ravel()
+        r = np.asarray(r, dtype=float).ravel()
+        x_hat, xc_law, w, f, R = self._split(x, r)
+        p = np.concatenate([xc_law, f])
+        t0 = time.perf_counter()
+        if not np.any(w):  # no guess yet: the held state and the clipped closed form
+            w = np.asarray(self.first_guess(x, r)).ravel()
+            sweeps = 20
+        else:
+            sweeps = self.resolver.iterations
+        if self.resolver.mode == "converged":
+            z, its = self._converged(x_hat, R, p, w, k)
+        else:
+            z, its = self._rti(x_hat, R, p, w, k, sweeps, first=sweeps > self.resolver.iterations)
+        status = "converged" if self.resolver.mode == "converged" else "RTI: QP solved"
+        self.info = {"iterations": its, "solve_s": time.perf_counter() - t0, "status": status}
+        self.last = z
+        n = self.n
+        tau = z[2 * n : 3 * n]
+        law = np.asarray(self.law_next(x, r)).ravel() if self.nc_law else np.zeros(0)
+        xc_next = np.concatenate([law, self.S @ z])
+        return tau, xc_next
+
+    def planned_torques(self) -> np.ndarray:
+        """(H, n) the torques the last solution plans, one row a node."""
+        _, Ui = ocp.layout(self.n, self.shape.H)
+        return self.last[Ui]
+
+    def describe(self) -> dict:
+        return self.resolver.describe(self.shape.h / self.shape.m)
+
+    def _data(self, x_hat, R, p, w):
+        """The QP at w through buffers bound once (a call with conversions costs ~10x more)."""
+        if self._pinned is None:
+            from ..batch import PinnedFunction
+
+            self._pinned = PinnedFunction(self.qp_data)
+            self._sp = [self.qp_data.sparsity_out(i) for i in range(6)]
+        f = self._pinned
+        for buf, v in zip(f.inputs, (x_hat, R.T.ravel(order="C"), p, w), strict=True):
+            buf[:] = v
+        f()
+        Hq, g, A, b, lbw, ubw = (f.outputs[i][: self._sp[i].nnz()] for i in range(6))
+        return ca.DM(self._sp[0], Hq), g.copy(), ca.DM(self._sp[2], A), b.copy(), lbw, ubw
+
+    def _rti(self, x_hat, R, p, w, k, sweeps, first):
+        its = 0
+        for its in range(1, sweeps + 1):
+            Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
+            lb = np.maximum(lbw, self.lbw)
+            ub = np.minimum(ubw, self.ubw)
+            z = self._solve_qp(Hq, g, A, b, lb, ub, w, k)
+            step = np.abs(z - w).max()
+            w = z
+            if first and step < 1e-8 * max(1.0, np.abs(z).max()):
+                break
+        return w, its
+
+    def _solve_qp(self, Hq, g, A, b, lb, ub, w, k):
+        if self.resolver.solver == "proxsuite":
+            z, ok = self.solver(np.asarray(ca.densify(Hq)), np.asarray(g).ravel(), np.asarray(ca.densify(A)), np.asarray(b).ravel(), lb, ub)
+        else:
+            sol = self.solver(h=Hq, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub, x0=w)
+            z = np.asarray(sol["x"]).ravel()
+            stats = self.solver.stats()
+            ok = stats.get("success", False)
+            if ok:  # some plugins report success loosely: check the answer
+                viol = max(np.max(lb - z, initial=0), np.max(z - ub, initial=0))
+                defect = np.abs(np.asarray(A @ ca.DM(z)).ravel() - np.asarray(b).ravel()).max()
+                ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(1.0, np.abs(z).max())
+            status = stats.get("return_status", "")
+        if not ok or not np.all(np.isfinite(z)):
+            raise self._failure(k, str(status) if self.resolver.solver != "proxsuite" else "not solved", lb, ub)
+        return z
+
+    def _failure(self, k: int, status: str, lb, ub) -> SolverError:
+        t = self.time_of(k) if self.time_of else float(k)
+        why = f"the MPC's QP ({self.resolver.solver}) has no solution at t = {t:.3f} s ({status})"
+        if np.any(lb > ub + 1e-12):
+            i = int(np.argmax(lb - ub))
+            node = i // (3 * self.n)
+            why += f": the bounds of node {node} cross"
+        else:
+            why += ": the torque bound cannot keep the joints within their limits over the horizon"
+        return SolverError("control", status or "failed", why)
+
+    def _converged(self, x_hat, R, p, w, k):
+        par = np.asarray(self.nlp_pack(x_hat, R, p)).ravel()
+        N = self.memory
+        lb, ub = self.lbw.copy(), self.ubw.copy()
+        sol = self.nlp(x0=w, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+        stats = self.nlp.stats()
+        if not stats.get("success", False):
+            t = self.time_of(k) if self.time_of else float(k)
+            raise SolverError(
+                "control",
+                str(stats.get("return_status")),
+                f"the MPC's NLP ({self.resolver.nlp_solver}) did not converge at t = {t:.3f} s ({stats.get('return_status')})",
+            )
+        z = np.asarray(sol["x"]).ravel()
+        assert z.size == N
+        return z, int(stats.get("iter_count", 0))
+
+
+def check_start(controller, q0: np.ndarray, dq0: np.ndarray) -> None:
+    """An MPC's start must meet the bounds its nodes keep: one line naming the joint and the limit."""
+    lim = controller.limits or controller.robot.limits
+    names = controller.robot.joint_names
+    for what, v, lo, hi in (("position", q0, lim.q_min, lim.q_max), ("velocity", dq0, -lim.dq_max, lim.dq_max)):
+        bad = (v < lo) | (v > hi)
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise WorkbenchError(
+                f"infeasible start for the MPC: joint {names[j]} starts at the {what} {v[j]:.4g} outside "
+                f"[{lo[j]:.4g}, {hi[j]:.4g}] at t = 0",
+                "control.q0_offset",
+            )
+
+
+def qp_solver(name: str, Hs: ca.Sparsity, As: ca.Sparsity, eps_abs: float):
+    """A solver of the MPC's QP: a CasADi conic plugin on the sparse patterns, or proxsuite dense."""
+    n = Hs.size1()
+    if name == "proxsuite":
+        from ..ocp.qp import ProxsuiteSolver
+
+        px = ProxsuiteSolver(n, As.size1(), eps_abs)
+
+        def solve(H, g, A, b, lb, ub):
+            z, status = px(H, g, A, b, lb, ub)
+            return z, z is not None
+
+        return solve
+    opts: dict = {"error_on_fail": False, "print_time": False}
+    if name == "qrqp":
+        opts |= {"print_iter": False, "print_header": False, "print_info": False}
+    elif name == "osqp":
+        opts |= {"osqp": {"eps_abs": eps_abs, "eps_rel": eps_abs, "verbose": False, "polish": True, "max_iter": 20000}, "warm_start_primal": True}
+    elif name == "proxqp":
+        opts |= {"proxqp": {"eps_abs": eps_abs, "eps_rel": 0.0, "max_iter": 1000}}
+    elif name == "hpipm":
+        opts |= {"hpipm": {"res_g_max": eps_abs, "res_b_max": eps_abs, "res_d_max": eps_abs, "res_m_max": eps_abs, "iter_max": 100, "mode": "robust"}}
+    return ca.conic("mpc_qp", name, {"h": Hs, "a": As}, opts)
+
+
+def nlp_solver(name: str, problem: dict, eps: float):
+    if name == "ipopt":
+        opts = {"print_time": False, "ipopt": {"print_level": 0, "tol": eps, "acceptable_tol": eps, "sb": "yes", "max_iter": 500}}
+    else:
+        opts = {"print_time": False, "fatrop": {"print_level": 0, "tol": eps}, "structure_detection": "auto"}
+    return ca.nlpsol("mpc_nlp", name, problem, opts)
+
+
+def build_step(resolver: TorqueMPC, ctx: ResolverContext, law, x: ca.SX, r: ca.SX, X, R, xc_law_next, state_of) -> MPCStep:
+    """The :class:`MPCStep` of ``resolver`` in a controller step: ``x``, ``r`` its symbols
+    (layouts X, R: one reference row), ``xc_law_next`` the law's next state (SX of x, r),
+    ``state_of(q, dq, row, p)`` the law's ControlState at a node."""
+    n = ctx.n
+    nc_law = X.sizes["xc"] - resolver.memory(n)
+    shape = resolver.shape(ctx.dt)
+    model = node_model(resolver, law, ctx.model, nc_law, R, state_of)
+    data = ocp.rti_qp(model, shape)
+    from ..compiled import compiled
+
+    data_c = compiled(data)
+    lbw, ubw, _ = node_bounds(ctx.limits, n, shape.H)
+    # the first guess: every node at the measured state, u the clipped closed form
+    xs = X.split(x)
+    u0 = ca.fmin(ca.fmax(ctx.command.torque(), ca.DM(np.where(np.isfinite(lbw[2 * n : 3 * n]), lbw[2 * n : 3 * n], -1e20))), ca.DM(np.where(np.isfinite(ubw[2 * n : 3 * n]), ubw[2 * n : 3 * n], 1e20)))
+    node = ca.vertcat(xs["q"], xs["dq"], u0)
+    w0 = ca.vertcat(ca.repmat(node, shape.H, 1), ca.vertcat(xs["q"], xs["dq"]))
+    first = ca.Function("mpc_first_guess", [x, r], [w0])
+    law_next = ca.Function("law_next", [x, r], [ca.densify(xc_law_next)])
+    Hs, As = data.sparsity_out(0), data.sparsity_out(2)
+    step = MPCStep(resolver, n, nc_law, shape, data_c, law_next, first, lbw, ubw, ocp.shift(n, shape.H, shape.m))
+    if resolver.mode == "converged":
+        problem, pack = ocp.nlp(model, shape)
+        step.nlp, step.nlp_pack = nlp_solver(resolver.nlp_solver, problem, 1e-10), pack
+    else:
+        step.solver = qp_solver(resolver.solver, Hs, As, resolver.eps_abs)
+    return step

@@ -1,0 +1,214 @@
+r"""The MPC transcription: multiple shooting over H nodes, its Gauss-Newton QP and its NLP.
+
+The decision is interleaved by node, ``w = [x_0, u_0, x_1, u_1, ..., x_{H-1}, u_{H-1}, x_H]``
+with ``x_k = (q_k, dq_k)`` (2n) and ``u_k`` (n) held over the node interval h. A
+:class:`NodeModel` gives, at one node, the next state ``F(x_k, u_k)`` (the integrator over
+h) and the residual vector ``rho_k(x_k, u_k)`` whose half squared norm is the node's cost,
+and at the last node the terminal residual ``rho_H(x_H)``; both may read the node's row of
+reference and held parameters p. The OCP is
+
+.. math::
+    \min_w \tfrac12 \sum_k |\rho_k(x_k, u_k)|^2 + \tfrac12 |\rho_H(x_H)|^2 \quad
+    \text{s.t.} \quad x_0 = \hat x, \quad x_{k+1} = F(x_k, u_k), \quad lb \le w \le ub.
+
+:func:`rti_qp` linearizes it at a guess ``w_bar`` (Gauss-Newton: Hessian ``J^T J`` of the
+residuals, dynamics linearized), in the absolute decision w, with sparse H (block diagonal)
+and A (the dynamics rows): one QP of the real-time iteration. The node Functions are built
+once (SX) and mapped over the nodes, so the QP data Function grows with H only by the
+assembly, and compiles to C in seconds. :func:`nlp` is the same OCP for an NLP solver
+(the converged mode). :func:`shift` is the linear map that moves a solution one control
+period on (a fraction ``1/m`` of a node interval of m periods), the next step's guess.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+INTEGRATORS = ("euler", "rk4")  # semi-implicit Euler, classical Runge-Kutta over the node interval
+
+
+@dataclass(frozen=True)
+class NodeModel:
+    """What the OCP needs of the model at one node: ``n`` joints, ``rows`` the size of a
+    reference row, ``params`` the size of the held parameters p; ``acceleration(q, dq, u,
+    row, p)`` the model's ddq (SX), ``residual(q, dq, u, ddq, row, p)`` the node's residual
+    (SX vector) and ``terminal(q, dq, row, p)`` the terminal one."""
+
+    n: int
+    rows: int
+    params: int
+    acceleration: Callable
+    residual: Callable
+    terminal: Callable
+
+
+@dataclass(frozen=True)
+class Shape:
+    """``H`` nodes of interval ``h`` [s], ``m`` control periods each, ``integrator``."""
+
+    H: int
+    h: float
+    m: int
+    integrator: str = "rk4"
+
+    def window(self) -> int:
+        """The reference rows the OCP reads: one each period up to the last node."""
+        return self.H * self.m + 1
+
+
+def node_functions(model: NodeModel, shape: Shape) -> tuple[ca.Function, ca.Function]:
+    """(node, terminal): ``node(x, u, row, p) -> (F, F_x, F_u, rho, rho_x, rho_u)`` and
+    ``terminal(x, row, p) -> (rho, rho_x)``, SX Functions of one node."""
+    n, h = model.n, shape.h
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
+    row, p = ca.SX.sym("row", model.rows), ca.SX.sym("p", model.params)
+
+    def f(s):
+        return ca.vertcat(s[n:], model.acceleration(s[:n], s[n:], u, row, p))
+
+    ddq = model.acceleration(x[:n], x[n:], u, row, p)
+    if shape.integrator == "euler":  # semi-implicit: the new velocity moves the position
+        dq_next = x[n:] + h * ddq
+        F = ca.vertcat(x[:n] + h * dq_next, dq_next)
+    else:
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        F = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    rho = model.residual(x[:n], x[n:], u, ddq, row, p)
+    node = ca.Function(
+        "mpc_node",
+        [x, u, row, p],
+        [F, ca.jacobian(F, x), ca.jacobian(F, u), rho, ca.jacobian(rho, x), ca.jacobian(rho, u)],
+        ["x", "u", "row", "p"],
+        ["F", "F_x", "F_u", "rho", "rho_x", "rho_u"],
+    )
+    rho_H = model.terminal(x[:n], x[n:], row, p)
+    terminal = ca.Function("mpc_terminal", [x, row, p], [rho_H, ca.jacobian(rho_H, x)], ["x", "row", "p"], ["rho", "rho_x"])
+    return node, terminal
+
+
+def layout(n: int, H: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into w of the states (H+1, 2n) and inputs (H, n)."""
+    b = 3 * n
+    X = np.array([[k * b + i for i in range(2 * n)] for k in range(H + 1)])
+    U = np.array([[k * b + 2 * n + i for i in range(n)] for k in range(H)])
+    return X, U
+
+
+def size(n: int, H: int) -> int:
+    return (H + 1) * 2 * n + H * n
+
+
+def _node_rows(R: ca.MX, shape: Shape) -> tuple[ca.MX, ca.MX]:
+    """The reference rows of the nodes 0..H-1 (columns) and of node H, from the window R
+    (rows x W, one column a period)."""
+    cols = [k * shape.m for k in range(shape.H)]
+    return ca.horzcat(*[R[:, c] for c in cols]), R[:, shape.H * shape.m]
+
+
+def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
+    """``(x_hat, R, p, w_bar) -> (H, g, A, b, lbw, ubw)``: the Gauss-Newton QP at ``w_bar``
+    (R: the reference window, one row a period, rows x W; bounds without the limits, which
+    the caller intersects, except ``x_0 = x_hat``). H (sparse, block diagonal) and A
+    (sparse: ``F_x dx_k + F_u du_k - dx_{k+1}``) in the absolute w."""
+    n, H = model.n, shape.H
+    node, terminal = node_functions(model, shape)
+    N = size(n, H)
+    x_hat = ca.MX.sym("x_hat", 2 * n)
+    R = ca.MX.sym("R", model.rows, shape.window())
+    p = ca.MX.sym("p", model.params)
+    w = ca.MX.sym("w_bar", N)
+    Xi, Ui = layout(n, H)
+    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
+    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
+    rows, row_H = _node_rows(R, shape)
+    mapped = node.map(H)
+    F, Fx, Fu, rho, rx, ru = mapped(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    rT, rTx = terminal(Xs[:, H], row_H, p)
+    blocks, grads, a_rows, b_rows = [], [], [], []
+    for k in range(H):
+        Jk = ca.horzcat(rx[:, k * 2 * n : (k + 1) * 2 * n], ru[:, k * n : (k + 1) * n])  # (nr, 3n)
+        wk = ca.vertcat(Xs[:, k], Us[:, k])
+        rk = rho[:, k]
+        blocks.append(Jk.T @ Jk)
+        grads.append(Jk.T @ (rk - Jk @ wk))
+        Ak = ca.horzcat(Fx[:, k * 2 * n : (k + 1) * 2 * n], Fu[:, k * n : (k + 1) * n])
+        a_rows.append(Ak)
+        b_rows.append(Ak @ wk - F[:, k])
+    blocks.append(rTx.T @ rTx)
+    grads.append(rTx.T @ (rT - rTx @ Xs[:, H]))
+    Hq = ca.diagcat(*blocks)
+    g = ca.vertcat(*grads)
+    # dynamics rows: [A_k, -I] over [x_k, u_k, x_{k+1}]; block rows shifted by 3n a node
+    rows_A = []
+    for k in range(H):
+        left = ca.MX(2 * n, k * 3 * n)
+        right = ca.MX(2 * n, N - (k + 1) * 3 * n - 2 * n)
+        rows_A.append(ca.horzcat(left, a_rows[k], -ca.MX.eye(2 * n), right))
+    A = ca.vertcat(*rows_A)
+    b = ca.vertcat(*b_rows)  # A_k w_k - x_{k+1} = A_k w_bar_k - F_k
+    lbw = ca.vertcat(x_hat, ca.MX(ca.DM.ones(N - 2 * n) * -ca.inf))
+    ubw = ca.vertcat(x_hat, ca.MX(ca.DM.ones(N - 2 * n) * ca.inf))
+    return ca.Function(
+        "mpc_qp", [x_hat, R, p, w], [Hq, ca.densify(g), A, ca.densify(b), ca.densify(lbw), ca.densify(ubw)], ["x_hat", "R", "p", "w_bar"], ["H", "g", "A", "b", "lbw", "ubw"]
+    )
+
+
+def nlp(model: NodeModel, shape: Shape) -> tuple[dict, ca.Function]:
+    """The OCP as an nlpsol problem ``{x: w, p: [x_hat; R; p], f, g}`` (g: the dynamics
+    defects then ``x_0 - x_hat``, all = 0) and the Function packing its parameter."""
+    n, H = model.n, shape.H
+    node, terminal = node_functions(model, shape)
+    N = size(n, H)
+    w = ca.MX.sym("w", N)
+    x_hat = ca.MX.sym("x_hat", 2 * n)
+    R = ca.MX.sym("R", model.rows, shape.window())
+    p = ca.MX.sym("p", model.params)
+    Xi, Ui = layout(n, H)
+    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
+    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
+    rows, row_H = _node_rows(R, shape)
+    F, _, _, rho, _, _ = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    rT, _ = terminal(Xs[:, H], row_H, p)
+    cost = 0.5 * ca.sumsqr(rho) + 0.5 * ca.sumsqr(rT)
+    defects = [Xs[:, k + 1] - F[:, k] for k in range(H)]
+    g = ca.vertcat(Xs[:, 0] - x_hat, *defects)
+    par = ca.vertcat(x_hat, ca.vec(R), p)
+    problem = {"x": w, "p": par, "f": cost, "g": g}
+    pack = ca.Function("mpc_parameters", [x_hat, R, p], [par])
+    return problem, pack
+
+
+def shift(n: int, H: int, m: int) -> np.ndarray:
+    """(N, N) map of a solution to the next period's guess: each node moved 1/m of a node
+    interval on (linear interpolation; the last state and input held)."""
+    N = size(n, H)
+    S = np.zeros((N, N))
+    Xi, Ui = layout(n, H)
+    s = 1.0 / m
+    for k in range(H + 1):
+        nxt = min(k + 1, H)
+        S[Xi[k], Xi[k]] += 1 - s
+        S[Xi[k], Xi[nxt]] += s
+    for k in range(H):
+        nxt = min(k + 1, H - 1)
+        S[Ui[k], Ui[k]] += 1 - s
+        S[Ui[k], Ui[nxt]] += s
+    return S
+
+
+def cost_of(model: NodeModel, shape: Shape) -> ca.Function:
+    """``(w, x_hat, R, p) -> J``: the OCP's cost at w (for checks and the bench)."""
+    problem, pack = nlp(model, shape)
+    x_hat = ca.MX.sym("x_hat", 2 * model.n)
+    R = ca.MX.sym("R", model.rows, shape.window())
+    p = ca.MX.sym("p", model.params)
+    f = ca.Function("f", [problem["x"], problem["p"]], [problem["f"]])
+    w = ca.MX.sym("w", size(model.n, shape.H))
+    return ca.Function("mpc_cost", [w, x_hat, R, p], [f(w, pack(x_hat, R, p))])
