@@ -75,7 +75,7 @@ class TorqueMPC(TorqueResolver):
     iterations: int = 1
     solver: str = "hpipm"
     nlp_solver: str = "ipopt"
-    eps_abs: float = 1e-9
+    eps_abs: float = 1e-6  # hpipm's residual tolerances (1e-9 stalled it at its iteration limit mid-run)
 
     def __post_init__(self) -> None:
         for key in ("horizon", "iterations"):
