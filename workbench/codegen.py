@@ -150,6 +150,12 @@ def _control_step(robot, specs) -> tuple[ca.Function, dict]:
     run, plant = spec.main, spec.plant
     controller = run.controller
     dt = 1.0 / specs["plan"].rate
+    if getattr(controller.resolver, "stateful", False):
+        raise WorkbenchError(
+            "codegen exports closed-form steps; the MPC solves a QP each step with hpipm at run time and carries "
+            "its last solution in the step's state (run it with workbench solve, or pick resolver = 'closed_form')",
+            "control.resolver",
+        )
     step = controller.step(dt, plant)
     if step.function is None:
         raise WorkbenchError(

@@ -84,7 +84,9 @@ class TorqueMPC(TorqueResolver):
                 raise WorkbenchError(f"expected a whole number >= 1, got {v}", key)
             object.__setattr__(self, key, int(v))
         if not (np.isfinite(self.node_interval) and self.node_interval >= 0):
-            raise WorkbenchError(f"expected a time >= 0 [s] (0: the control period), got {self.node_interval}", "node_interval")
+            raise WorkbenchError(
+                f"expected a time >= 0 [s] (0: the control period), got {self.node_interval}", "node_interval"
+            )
         for key in ("weight", "regularization", "eps_abs"):
             if not getattr(self, key) > 0:
                 raise WorkbenchError(f"expected a number > 0, got {getattr(self, key)}", key)
@@ -98,7 +100,9 @@ class TorqueMPC(TorqueResolver):
             ("nlp_solver", NLP_SOLVERS),
         ):
             if getattr(self, key) not in choices:
-                raise WorkbenchError(f"expected one of {', '.join(map(repr, choices))}, got {getattr(self, key)!r}", key)
+                raise WorkbenchError(
+                    f"expected one of {', '.join(map(repr, choices))}, got {getattr(self, key)!r}", key
+                )
 
     @property
     def runs_as_qp(self) -> bool:
@@ -279,7 +283,8 @@ class MPCStep:
 
     def _rti(self, x_hat, R, p, w, k, sweeps, first):
         its = 0
-        for its in range(1, sweeps + 1):
+        while its < sweeps:
+            its += 1
             Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
             lb = np.maximum(lbw, self.lbw)
             ub = np.minimum(ubw, self.ubw)
@@ -292,7 +297,14 @@ class MPCStep:
 
     def _solve_qp(self, Hq, g, A, b, lb, ub, w, k):
         if self.resolver.solver == "proxsuite":
-            z, ok = self.solver(np.asarray(ca.densify(Hq)), np.asarray(g).ravel(), np.asarray(ca.densify(A)), np.asarray(b).ravel(), lb, ub)
+            z, ok = self.solver(
+                np.asarray(ca.densify(Hq)),
+                np.asarray(g).ravel(),
+                np.asarray(ca.densify(A)),
+                np.asarray(b).ravel(),
+                lb,
+                ub,
+            )
         else:
             sol = self.solver(h=Hq, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub, x0=w)
             z = np.asarray(sol["x"]).ravel()
@@ -301,7 +313,9 @@ class MPCStep:
             if ok:  # some plugins report success loosely: check the answer
                 viol = max(np.max(lb - z, initial=0), np.max(z - ub, initial=0))
                 defect = np.abs(np.asarray(A @ ca.DM(z)).ravel() - np.asarray(b).ravel()).max()
-                ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(1.0, np.abs(z).max())
+                ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(
+                    1.0, np.abs(z).max()
+                )
             status = stats.get("return_status", "")
         if not ok or not np.all(np.isfinite(z)):
             raise self._failure(k, str(status) if self.resolver.solver != "proxsuite" else "not solved", lb, ub)
@@ -368,23 +382,40 @@ def qp_solver(name: str, Hs: ca.Sparsity, As: ca.Sparsity, eps_abs: float):
     if name == "qrqp":
         opts |= {"print_iter": False, "print_header": False, "print_info": False}
     elif name == "osqp":
-        opts |= {"osqp": {"eps_abs": eps_abs, "eps_rel": eps_abs, "verbose": False, "polish": True, "max_iter": 20000}, "warm_start_primal": True}
+        opts |= {
+            "osqp": {"eps_abs": eps_abs, "eps_rel": eps_abs, "verbose": False, "polish": True, "max_iter": 20000},
+            "warm_start_primal": True,
+        }
     elif name == "proxqp":
         opts |= {"proxqp": {"eps_abs": eps_abs, "eps_rel": 0.0, "max_iter": 1000}}
     elif name == "hpipm":
-        opts |= {"hpipm": {"res_g_max": eps_abs, "res_b_max": eps_abs, "res_d_max": eps_abs, "res_m_max": eps_abs, "iter_max": 100, "mode": "robust"}}
+        opts |= {
+            "hpipm": {
+                "res_g_max": eps_abs,
+                "res_b_max": eps_abs,
+                "res_d_max": eps_abs,
+                "res_m_max": eps_abs,
+                "iter_max": 100,
+                "mode": "robust",
+            }
+        }
     return ca.conic("mpc_qp", name, {"h": Hs, "a": As}, opts)
 
 
 def nlp_solver(name: str, problem: dict, eps: float):
     if name == "ipopt":
-        opts = {"print_time": False, "ipopt": {"print_level": 0, "tol": eps, "acceptable_tol": eps, "sb": "yes", "max_iter": 500}}
+        opts = {
+            "print_time": False,
+            "ipopt": {"print_level": 0, "tol": eps, "acceptable_tol": eps, "sb": "yes", "max_iter": 500},
+        }
     else:
         opts = {"print_time": False, "fatrop": {"print_level": 0, "tol": eps}, "structure_detection": "auto"}
     return ca.nlpsol("mpc_nlp", name, problem, opts)
 
 
-def build_step(resolver: TorqueMPC, ctx: ResolverContext, law, x: ca.SX, r: ca.SX, X, R, xc_law_next, state_of) -> MPCStep:
+def build_step(
+    resolver: TorqueMPC, ctx: ResolverContext, law, x: ca.SX, r: ca.SX, X, R, xc_law_next, state_of
+) -> MPCStep:
     """The :class:`MPCStep` of ``resolver`` in a controller step: ``x``, ``r`` its symbols
     (layouts X, R: one reference row), ``xc_law_next`` the law's next state (SX of x, r),
     ``state_of(q, dq, row, p)`` the law's ControlState at a node."""
@@ -399,7 +430,10 @@ def build_step(resolver: TorqueMPC, ctx: ResolverContext, law, x: ca.SX, r: ca.S
     lbw, ubw, _ = node_bounds(ctx.limits, n, shape.H)
     # the first guess: every node at the measured state, u the clipped closed form
     xs = X.split(x)
-    u0 = ca.fmin(ca.fmax(ctx.command.torque(), ca.DM(np.where(np.isfinite(lbw[2 * n : 3 * n]), lbw[2 * n : 3 * n], -1e20))), ca.DM(np.where(np.isfinite(ubw[2 * n : 3 * n]), ubw[2 * n : 3 * n], 1e20)))
+    u0 = ca.fmin(
+        ca.fmax(ctx.command.torque(), ca.DM(np.where(np.isfinite(lbw[2 * n : 3 * n]), lbw[2 * n : 3 * n], -1e20))),
+        ca.DM(np.where(np.isfinite(ubw[2 * n : 3 * n]), ubw[2 * n : 3 * n], 1e20)),
+    )
     node = ca.vertcat(xs["q"], xs["dq"], u0)
     w0 = ca.vertcat(ca.repmat(node, shape.H, 1), ca.vertcat(xs["q"], xs["dq"]))
     first = ca.Function("mpc_first_guess", [x, r], [w0])

@@ -128,7 +128,7 @@ class Controller:
         X, R, Y = step_inputs(n, nc), reference_row(n), step_outputs(n, nc)
         W = self.window(dt)
         x, r = ca.SX.sym("x", X.size), ca.SX.sym("r", R.size * W)
-        xs, now = X.split(x), R.split(r[: R.size])
+        xs = X.split(x)
 
         def state_of(q, dq, row, p) -> ControlState:  # the law's inputs at a state and a reference row (p = [xc; f])
             ref = R.split(row)

@@ -89,7 +89,9 @@ def node_functions(model: NodeModel, shape: Shape) -> tuple[ca.Function, ca.Func
         ["F", "F_x", "F_u", "rho", "rho_x", "rho_u"],
     )
     rho_H = model.terminal(x[:n], x[n:], row, p)
-    terminal = ca.Function("mpc_terminal", [x, row, p], [rho_H, ca.jacobian(rho_H, x)], ["x", "row", "p"], ["rho", "rho_x"])
+    terminal = ca.Function(
+        "mpc_terminal", [x, row, p], [rho_H, ca.jacobian(rho_H, x)], ["x", "row", "p"], ["rho", "rho_x"]
+    )
     return node, terminal
 
 
@@ -156,7 +158,11 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
     lbw = ca.vertcat(x_hat, ca.MX(ca.DM.ones(N - 2 * n) * -ca.inf))
     ubw = ca.vertcat(x_hat, ca.MX(ca.DM.ones(N - 2 * n) * ca.inf))
     return ca.Function(
-        "mpc_qp", [x_hat, R, p, w], [Hq, ca.densify(g), A, ca.densify(b), ca.densify(lbw), ca.densify(ubw)], ["x_hat", "R", "p", "w_bar"], ["H", "g", "A", "b", "lbw", "ubw"]
+        "mpc_qp",
+        [x_hat, R, p, w],
+        [Hq, ca.densify(g), A, ca.densify(b), ca.densify(lbw), ca.densify(ubw)],
+        ["x_hat", "R", "p", "w_bar"],
+        ["H", "g", "A", "b", "lbw", "ubw"],
     )
 
 

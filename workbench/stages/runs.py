@@ -9,8 +9,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
-from ..controllers import mpc  # noqa: F401 (registers the MPC torque resolver)
+from ..controllers import (
+    interaction,  # noqa: F401 (registers the interaction laws)
+    mpc,  # noqa: F401 (registers the MPC torque resolver)
+)
 from ..controllers.environment import CompliantPlane, NoContact, Planes
 from ..controllers.laws import CONTROL_LAWS, ControlLaw
 from ..controllers.plant import Friction, Payload, Plant

@@ -1,0 +1,156 @@
+"""The MPC torque resolver against the rest: H = 1 is the one-step QP, an unconstrained
+horizon is the closed form, RTI iterated on a held state is the converged NLP (ipopt), the
+torque bound holds in closed loop, and bad input is one line."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS, sine_joints
+from workbench.cli import main
+from workbench.controllers.laws import InverseDynamics, Model
+from workbench.controllers.mpc import TorqueMPC
+from workbench.controllers.plant import Payload, Plant
+from workbench.controllers.resolvers import TorqueQP
+from workbench.controllers.sim import Reference, simulate
+from workbench.controllers.step import Controller, reference_row
+from workbench.errors import WorkbenchError
+from workbench.ocp.qp import ProxsuiteSolver
+from workbench.robots.scara import scara
+
+DT = 2e-3
+Q = np.array([0.3, 0.8, 0.1, 0.2])
+DQ = np.array([1.0, -1.5, 0.1, 0.5])
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = scara()
+    limits = replace(robot.limits, tau_max=np.array([3.0, 2.5, 150.0, 10.0]))
+    law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
+    return robot, limits, law, Plant.with_payload(robot, Payload(mass=4.0))
+
+
+def window(W: int, acc: np.ndarray, q=Q, dq=DQ) -> np.ndarray:
+    """W reference rows a period apart: constant acceleration from (q, dq) plus a small offset."""
+    R = reference_row(4)
+    rows = []
+    for k in range(W):
+        t = k * DT
+        qd = q + dq * t + 0.5 * acc * t * t + np.array([0.01, -0.02, 0.003, 0.0])
+        rows.append(np.concatenate([qd, dq + acc * t, acc, np.zeros(R.size - 12)]))
+    return np.concatenate(rows)
+
+
+def mpc_torque(setup, acc, **options):
+    robot, limits, law, plant = setup
+    c = Controller(robot, law, TorqueMPC(**options), limits)
+    step = c.step(DT, plant).mpc
+    x = np.concatenate([Q, DQ, np.zeros(c.memory()), np.zeros(3)])
+    tau, _ = step(x, window(c.window(DT), acc))
+    return tau, step
+
+
+def test_horizon_one_is_the_one_step_qp_with_its_bound_active(setup):
+    """H = 1, Euler, h = dt and the QP's weights: the same torques, the bound on joints 1 and 2 active."""
+    robot, limits, law, plant = setup
+    acc = np.array([5.0, -8.0, 1.0, 0.0])
+    qp = Controller(robot, law, TorqueQP(regularization=1e-4, position_gain=1.0), limits).step(DT, plant).qp
+    terms = [np.asarray(v) for v in qp.terms(np.concatenate([Q, DQ, np.zeros(3)]), window(1, acc))[:6]]
+    H, g, A, b, lb, ub = terms
+    z, _ = ProxsuiteSolver(8, 4, 1e-12)(H, g.ravel(), A, b.ravel(), lb.ravel(), ub.ravel())
+    tau, _ = mpc_torque(setup, acc, horizon=1, integrator="euler", eps_abs=1e-10)
+    assert np.allclose(np.abs(z[4:6]), [3.0, 2.5])  # the bound is what decides
+    np.testing.assert_allclose(tau, z[4:], atol=1e-7 * np.abs(z[4:]).max())
+
+
+@pytest.mark.parametrize("node_interval", [DT, 3 * DT])
+def test_an_unconstrained_horizon_gives_the_closed_form(setup, node_interval):
+    """No bound active, cost on y alone: every node can meet y exactly, so the first torque is
+    u = B y + n of the law (numpy from the robot's own B, n), whatever h and H."""
+    robot, _, law, plant = setup
+    big = replace(
+        robot.limits, tau_max=np.full(4, 1e4), dq_max=np.full(4, 1e3), q_min=np.full(4, -10.0), q_max=np.full(4, 10.0)
+    )
+    acc = np.array([5.0, -8.0, 1.0, 0.0])
+    c = Controller(robot, law, TorqueMPC(horizon=4, node_interval=node_interval), big)
+    step = c.step(DT, plant).mpc
+    x = np.concatenate([Q, DQ, np.zeros(c.memory()), np.zeros(3)])
+    r = window(c.window(DT), acc)
+    tau, _ = step(x, r)
+    model = plant.robot
+    qd, dqd = r[:4], r[4:8]
+    y = acc + 100.0 * (dqd - DQ) + 2500.0 * (qd - Q)
+    u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
+    np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
+
+
+def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
+    """RTI (Gauss-Newton SQP) iterated on one state and window reaches ipopt's optimum, bounds active."""
+    acc = np.array([40.0, -40.0, 0.0, 0.0])
+    options = dict(horizon=3, node_interval=2 * DT, q_weight=1e6)
+    tau_rti, _ = mpc_torque(setup, acc, iterations=30, **options)
+    tau_nlp, _ = mpc_torque(setup, acc, mode="converged", **options)
+    assert np.isclose(abs(tau_rti[0]), 3.0)
+    np.testing.assert_allclose(tau_rti, tau_nlp, atol=1e-5)
+
+
+def test_the_torque_bound_holds_in_closed_loop(setup):
+    """A sine the motors cannot follow: |u| <= tau_max at every step (and the plant never clips)."""
+    robot, limits, law, _ = setup
+    plant = Plant.with_payload(robot, Payload(mass=4.0), tau_max=limits.tau_max)
+    joints = sine_joints(Q, [0.4, 0.4, 0.0, 0.0], 2.0, 0.2, rate=1 / DT)
+    log = simulate(plant, Controller(robot, law, TorqueMPC(horizon=5), limits), Reference.from_joints(robot, joints))
+    assert np.abs(log.u).max(axis=0)[0] == pytest.approx(3.0, rel=1e-6)  # the bound is reached
+    assert np.all(np.abs(log.u) <= limits.tau_max * (1 + 1e-7))
+    assert log.solve_times.shape == log.t.shape and log.horizon["horizon"] == 5
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"horizon": 0}, "control.mpc.horizon: expected a whole number >= 1, got 0"),
+        ({"horizon": 2.5}, "control.mpc.horizon: expected a whole number >= 1, got 2.5"),
+        ({"node_interval": 0.001}, "node interval that is a multiple of the control period 0.002 s, got 0.001 s"),
+        ({"node_interval": 0.005}, "node interval that is a multiple of the control period 0.002 s, got 0.005 s"),
+        ({"solver": "gurobi"}, "control.mpc.solver: expected one of"),
+    ],
+)
+def test_bad_mpc_options_are_one_line(tmp_path, capsys, options, message):
+    text = (PROBLEMS / "mpc-torque-limits.toml").read_text()
+    for key, value in options.items():
+        line = f"{key} = {value!r}".replace("'", '"')
+        text = (
+            re.sub(rf"^{key} = .*$", line, text, flags=re.M)
+            if f"\n{key} = " in text
+            else text.replace("[control.mpc]\n", f"[control.mpc]\n{line}\n")
+        )
+    text = text.replace('from = "', f'from = "{PROBLEMS}/')
+    path = tmp_path / "p.toml"
+    path.write_text(text.replace("t = 2.75", "t = 0.1").replace("t = 1.75", "t = 0.06").replace("t = 1.0", "t = 0.03"))
+    assert main(["solve", str(path), "--out", str(tmp_path / "out")]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]  # progress lines aside
+    assert len(errors) == 1 and message in errors[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_infeasible_start_is_one_line(setup):
+    robot, limits, law, plant = setup
+    joints = sine_joints(Q, [0.1, 0.0, 0.0, 0.0], 1.0, 0.02, rate=1 / DT)
+    q0 = Q.copy()
+    q0[1] = limits.q_max[1] + 0.1
+    with pytest.raises(
+        WorkbenchError, match=r"infeasible start for the MPC: joint \w+ starts at the position .* at t = 0"
+    ):
+        simulate(plant, Controller(robot, law, TorqueMPC(horizon=2), limits), Reference.from_joints(robot, joints), q0)
+
+
+def test_codegen_refuses_an_mpc_problem_in_one_line(tmp_path, capsys):
+    assert main(["codegen", str(PROBLEMS / "mpc-torque-limits.toml"), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "codegen exports closed-form steps; the MPC solves a QP" in err and "\n" not in err
+    assert not (tmp_path / "c").exists()
