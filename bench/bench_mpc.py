@@ -26,11 +26,16 @@ def main(H: int = 20, steps: int = 300) -> None:
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
     plant = Plant.with_payload(robot, Payload(mass=4.0))
     dt, n = 2e-3, robot.n
-    c = Controller(robot, law, TorqueMPC(horizon=H, node_interval=4 * dt, q_weight=1e8, dq_weight=1e4, weight=1e-2), limits)
+    c = Controller(
+        robot, law, TorqueMPC(horizon=H, node_interval=4 * dt, q_weight=1e8, dq_weight=1e4, weight=1e-2), limits
+    )
     step = c.step(dt, plant).mpc
     q, dq, acc = np.array([0.3, 0.8, 0.1, 0.2]), np.zeros(n), np.array([30.0, -30.0, 0.0, 0.0])
     R = reference_row(n)
-    rows = [np.concatenate([q + 0.5 * acc * (k * dt) ** 2, acc * k * dt, acc, np.zeros(R.size - 3 * n)]) for k in range(c.window(dt))]
+    rows = [
+        np.concatenate([q + 0.5 * acc * (k * dt) ** 2, acc * k * dt, acc, np.zeros(R.size - 3 * n)])
+        for k in range(c.window(dt))
+    ]
     r = np.concatenate(rows)
     x = np.concatenate([q, dq, np.zeros(c.memory()), np.zeros(3)])
     _, xc = step(x, r)  # the first step converges from the held guess
@@ -40,7 +45,9 @@ def main(H: int = 20, steps: int = 300) -> None:
         _, xc = step(np.concatenate([q, dq, xc, np.zeros(3)]), r)
         times.append(time.perf_counter() - t0)
     ms = np.array(times) * 1e3
-    print(f"SCARA MPC RTI H={H} (hpipm): median {np.median(ms):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms")
+    print(
+        f"SCARA MPC RTI H={H} (hpipm): median {np.median(ms):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms"
+    )
 
 
 if __name__ == "__main__":

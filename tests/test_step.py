@@ -89,7 +89,9 @@ def test_the_registered_resolver_runs_in_compare_and_codegen_and_an_unknown_name
     capsys.readouterr()
     assert main(["solve", str(bad), "--out", str(tmp_path / "x"), "--include", str(PROBLEMS)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "control.resolver: expected one of 'closed_form', 'qp', 'mpc', 'clipped_test'" in err[0], err
+    assert len(err) == 1 and "control.resolver: expected one of 'closed_form', 'qp', 'mpc', 'clipped_test'" in err[0], (
+        err
+    )
 
 
 @pytest.mark.e2e
