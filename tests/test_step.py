@@ -160,3 +160,53 @@ def test_sim_codegen_and_the_live_page_apply_the_same_controller_function(tmp_pa
     r_app = sim._row(state[: robot.n], sim.target)[: reference_row(robot.n).size]
     tau_app = np.array(f(x_app, r_app)[0]).ravel()
     assert np.abs(parts["u"] - tau_app).max() <= 1e-12 * max(1.0, np.abs(tau_app).max())  # the live page
+
+
+def test_the_step_names_each_input_by_what_it_feeds(scara):
+    """layout.json's names, checked on computed torque ``u = B (ddq_d + K_D (dq_d - dq) +
+    K_P (q_d - q)) + n``: a unit change of the entry named ``ddq_d_j``, ``dq_d_j``, ``q_d_j``
+    moves u by B e_j, K_D_j B e_j, K_P_j B e_j (the law is linear in them), and u is the law
+    in numpy reading x and r by those names; a window of two rows names each row's ``@w``."""
+    from workbench.controllers.laws import InverseDynamics
+    from workbench.controllers.plant import Plant
+    from workbench.controllers.step import Controller
+
+    K_P, K_D = np.array([100.0, 200.0, 300.0, 400.0]), np.array([10.0, 20.0, 30.0, 40.0])
+    controller = Controller(scara, InverseDynamics(K_P=K_P, K_D=K_D))
+    step = controller.step(1e-3, Plant(scara))
+    joints = tuple(scara.joint_names)
+    names = step.names(joints, ())
+    assert len(names["x"]) == step.x.size and len(names["r"]) == step.r.size * step.window
+    assert len(set(names["x"])) == len(names["x"]) and len(set(names["r"])) == len(names["r"])
+    assert names["tau"] == [f"tau_{j}" for j in joints] and names["xc_next"] == []
+    rng = np.random.default_rng(3)
+    q, dq = rng.uniform(-1, 1, 4), rng.uniform(-1, 1, 4)
+    x = np.concatenate([q, dq, np.zeros(3)])
+    r = rng.uniform(-1, 1, step.r.size)
+    B = scara.mass_matrix(q)
+    u0 = np.array(step.function(x, r)[0]).ravel()
+
+    def law(x, r):  # computed torque in numpy, reading x and r by name
+        at = lambda v, keys, k: np.array([v[keys.index(f"{k}_{j}")] for j in joints])  # noqa: E731
+        qm, dqm = at(x, names["x"], "q"), at(x, names["x"], "dq")
+        y = at(r, names["r"], "ddq_d") + K_D * (at(r, names["r"], "dq_d") - dqm) + K_P * (at(r, names["r"], "q_d") - qm)
+        return scara.inverse_dynamics(qm, dqm, y)
+
+    assert np.allclose(u0, law(x, r), rtol=1e-9)
+    for j, joint in enumerate(joints):
+        for name, gain in ((f"ddq_d_{joint}", 1.0), (f"dq_d_{joint}", K_D[j]), (f"q_d_{joint}", K_P[j])):
+            moved = r.copy()
+            moved[names["r"].index(name)] += 1.0
+            du = np.array(step.function(x, moved)[0]).ravel() - u0
+            assert np.allclose(du, gain * B[:, j], rtol=1e-9, atol=1e-9 * np.abs(B).max()), name
+        moved = x.copy()  # the entries named q_j and dq_j are the measured joints
+        moved[names["x"].index(f"q_{joint}")] += 0.1
+        moved[names["x"].index(f"dq_{joint}")] -= 0.2
+        assert np.allclose(np.array(step.function(moved, r)[0]).ravel(), law(moved, r), rtol=1e-9)
+    assert names["x"][-3:] == ["f_x", "f_y", "f_z"]
+    task = names["r"][3 * len(joints) :]  # the task reference: vectors indexed, scalars bare (plan.csv's phi)
+    assert task[:3] == ["p[0]", "p[1]", "p[2]"] and task[-3:] == ["phi", "dphi", "ddphi"] and "R[8]" in task
+    from dataclasses import replace
+
+    two = replace(step, window=2).names(joints, ())["r"]
+    assert two == [f"{n}@{w}" for w in (0, 1) for n in names["r"]]
