@@ -309,3 +309,24 @@ def test_force_sensor_filter_and_noise_reach_the_law_and_friction_opposes_slidin
     speed = np.linalg.norm(v[sliding, :2], axis=1)
     smoothed = speed / np.sqrt(speed**2 + plane.smoothing**2)  # Coulomb, smoothed at low speed
     assert np.linalg.norm(f_t, axis=1) == pytest.approx(0.3 * normal_force(log)[sliding] * smoothed, rel=1e-9)
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.3])
+def test_the_plane_pushes_and_never_pulls_an_end_effector_leaving_it_at_speed(scara, friction):
+    """1 mm inside the plane and leaving it at 1 m/s, K_e delta + D_e d(delta)/dt = 10 - 20 < 0:
+    the plane lets go (no force, the free plant's acceleration), where a spring-damper would
+    pull the end effector back with 10 N; entering at the same speed it pushes with 30 N."""
+    q = np.array([0.3, 0.8, 0.1, 0.2])
+    tip = scara.fk(q)[:3, 3]
+    plane = CompliantPlane(point=tip + [0, 0, 1e-3], normal=[0, 0, 1], stiffness=K_E, damping=D_E, friction=friction)
+    Jp = scara.jacobian(q)[:3]
+    tau = scara.gravity(q)
+    free = Plant(scara)
+    for speed, expected in ((1.0, 0.0), (-1.0, K_E * 1e-3 + D_E)):  # leaving (up), entering (down)
+        dq = np.linalg.lstsq(Jp, [0.0, 0.0, speed], rcond=None)[0]
+        assert np.allclose(Jp @ dq, [0, 0, speed], atol=1e-12)
+        ddq, f = (np.array(a).ravel() for a in Plant(scara, environment=plane).acceleration(q, dq, tau))
+        assert f[2] == pytest.approx(expected, abs=1e-9) and f[2] >= 0
+        if expected == 0:
+            assert np.allclose(f, 0, atol=1e-12)
+            assert np.allclose(ddq, np.array(free.acceleration(q, dq, tau)[0]).ravel(), atol=1e-9)
