@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.helpers import needs_compiler, random_states, sine_joints
+from tests.helpers import PROBLEMS, needs_compiler, random_states, sine_joints
 from workbench.controllers.laws import Adaptive, InverseDynamics, Model, OperationalInverseDynamics, Robust
 from workbench.controllers.plant import Payload, Plant, payload_pi
 from workbench.controllers.resolvers import TorqueQP
@@ -377,3 +377,34 @@ def test_robust_and_operational_laws_check_their_values(scara):
     assert exc.value.key == "task"
     law = Controller(scara, OperationalInverseDynamics(K_P=[1.0, 2.0, 3.0, 4.0])).law
     assert law.gains()["K_P"] == [1.0, 2.0, 3.0, 4.0] and law.gains()["task"] == ["x", "y", "z", "phi"]
+
+
+def test_the_thinnest_stable_boundary_layer_divides_smooth_from_chattering_torques(scara, stairway_spec, stairway_task):
+    """The robust law with an exact model on 1 s of the stairway at 1 kHz: a boundary layer
+    10 % thicker than :meth:`Robust.thinnest_layer` gives smooth torques, 10 % thinner makes
+    the discrete loop unstable inside the layer and the torques chatter (over 100x the total
+    variation); a problem that asks for such a layer is warned at read, not refused."""
+    from workbench.controllers.laws import Model, Robust
+    from workbench.controllers.plant import Plant
+    from workbench.controllers.sim import Reference, simulate
+    from workbench.controllers.step import Controller
+    from workbench.ocp.joints import task_to_joints
+    from workbench.solve import read
+
+    spec, task = stairway_spec, stairway_task.until(1.0)
+    ref = Reference(task_to_joints(scara, spec.path, task, spec.elbow, spec.limits, singular_ok=True), task)
+    law = lambda eps: Robust(model=Model("nominal"), K_P=2500.0, K_D=100.0, rho=10.0, epsilon=eps)  # noqa: E731
+    thinnest = law(1.0).bind(scara).thinnest_layer(1e-3)
+    assert thinnest == pytest.approx(0.2632, abs=1e-4)  # rho K_D dt / (2 (2 - K_D dt)): the velocity gain alone
+    variation = {}
+    for factor in (0.9, 1.1):
+        log = simulate(Plant(scara), Controller(scara, law(factor * thinnest)), ref, q0=ref.joints.q[0] + 0.01)
+        variation[factor] = np.abs(np.diff(log.u[:, 0])).sum()
+    assert variation[0.9] > 100 * variation[1.1]
+    job = read(PROBLEMS / "robust-eps-small.toml")  # epsilon = 0.1
+    assert job.notes == (
+        "control: epsilon = 0.1 is below 0.263, the thinnest boundary layer the 1 ms loop keeps stable"
+        " with an exact model (gain rho/epsilon): the torques will chatter",
+    )
+    (note,) = read(PROBLEMS / "robust-eps-large.toml").notes  # epsilon = 10; its comparison asks for 0.1
+    assert note.startswith("control: compare[0].epsilon = 0.1 is below 0.263")

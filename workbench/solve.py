@@ -122,6 +122,7 @@ class Job:
     specs: dict
     output: Output
     compare: bool = False
+    notes: tuple[str, ...] = ()  # warnings the read problem deserves (a stage's ``notes``), as "stage: ..."
 
 
 @dataclass(frozen=True)
@@ -192,7 +193,12 @@ def read(path: str | Path, include: tuple[Path, ...] = (), compare: bool = False
             raise ProblemError(str(problem.path), "control", "a [control] table (compare runs control problems)")
     except WorkbenchError as exc:
         raise exc.located(str(problem.path)) from None
-    return Job(problem.path, text, name, description, robot, specs, output, compare)
+    notes = tuple(
+        f"{stage_name}: {note}"
+        for stage_name, spec in specs.items()
+        for note in getattr(stages[stage_name], "notes", lambda spec, specs: ())(spec, specs)
+    )
+    return Job(problem.path, text, name, description, robot, specs, output, compare, notes)
 
 
 def execute(job: Job, progress: Callable[[str], None] = lambda message: None) -> Result:
@@ -230,6 +236,7 @@ def execute(job: Job, progress: Callable[[str], None] = lambda message: None) ->
         **{k: r.metrics for k, r in results.items()},
         **({"output": {"series_rate_hz": job.output.rate}} if job.output.rate else {}),
         **({"warnings": [v.as_dict() for v in violations]} if violations else {}),
+        **({"notes": list(job.notes)} if job.notes else {}),
         "timings_s": timings,
         "versions": versions(),
     }
@@ -300,6 +307,8 @@ def solve(
     out = Path(out)
     check_destination(out, force)
     job = read(path, include, compare, needs)
+    for note in job.notes:
+        progress(f"warning: {note}")
     with destination_lock(out, force):
         result = execute(job, progress)
         for kind in dict.fromkeys(v.kind for v in result.violations):

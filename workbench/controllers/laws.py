@@ -343,6 +343,33 @@ class Robust(InverseDynamics):
         Q = solve_continuous_lyapunov(H.T, -P)
         return Q[n:, :n], Q[n:, n:]
 
+    def layer_radius(self, epsilon: float, dt: float) -> float:
+        r"""The spectral radius of the error's discrete-time dynamics inside the boundary layer
+        at control period ``dt`` [s] (model exact; the acceleration held over the period):
+        there ``w = rho z / epsilon`` with ``z = (K_P e + K_D de) / 2`` scales both gains by
+        ``1 + a``, ``a = rho / (2 epsilon)``, and one period maps ``(e, de)`` by
+        ``[[1 - k_P h^2/2, h - k_D h^2/2], [-k_P h, 1 - k_D h]]``. Above 1 the loop is unstable
+        inside the layer: the torques chatter whatever the model."""
+        if epsilon <= 0:
+            return np.inf  # the discontinuous law: an unbounded gain at z = 0
+        a, worst = self.rho / (2 * epsilon), 0.0
+        for kp, kd in zip(np.ravel(self.K_P), np.ravel(self.K_D), strict=True):
+            kp, kd, h = kp * (1 + a), kd * (1 + a), dt
+            A = np.array([[1 - kp * h**2 / 2, h - kd * h**2 / 2], [-kp * h, 1 - kd * h]])
+            worst = max(worst, float(np.abs(np.linalg.eigvals(A)).max()))
+        return worst
+
+    def thinnest_layer(self, dt: float) -> float:
+        """The smallest epsilon whose boundary layer keeps the loop at period ``dt`` stable
+        (:meth:`layer_radius` <= 1), by bisection on a log scale."""
+        lo, hi = 1e-12, 1e12
+        if self.layer_radius(hi, dt) > 1:
+            return np.inf  # the PD alone is unstable at this period
+        for _ in range(200):
+            mid = np.sqrt(lo * hi)
+            lo, hi = (mid, hi) if self.layer_radius(mid, dt) > 1 else (lo, mid)
+        return hi
+
     def unit_vector(self, s: ControlState) -> tuple[ca.SX, ca.SX]:
         """(w, z) of the unit-vector term."""
         Q21, Q22 = self.lyapunov()

@@ -14,7 +14,7 @@ import numpy as np
 from ..checks import check_run
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane
-from ..controllers.laws import Adaptive, ControlLaw
+from ..controllers.laws import Adaptive, ControlLaw, Robust
 from ..controllers.plant import Plant
 from ..controllers.resolvers import ClosedForm, TorqueQP, TorqueResolver
 from ..controllers.sim import Reference, SimLog
@@ -63,6 +63,20 @@ class ControlStage:
         task = plan.path.sample(plan.rate)
         for run in (spec.main, *spec.compare):
             check_contact(run.controller.law, spec.plant, task)
+
+    def notes(self, spec: ControlSpec, specs: dict) -> list[str]:
+        """Warnings a read problem deserves before it runs: a robust law's boundary layer too
+        thin for the control period (:meth:`~workbench.controllers.laws.Robust.layer_radius`)."""
+        dt, out = 1.0 / specs["plan"].rate, []
+        for i, run in enumerate((spec.main, *spec.compare)):
+            law = run.controller.law
+            if isinstance(law, Robust) and law.layer_radius(law.epsilon, dt) > 1:
+                key = "epsilon" if i == 0 else f"compare[{i - 1}].epsilon"
+                out.append(
+                    f"{key} = {law.epsilon:g} is below {law.thinnest_layer(dt):.3g}, the thinnest boundary layer"
+                    f" the {dt * 1e3:g} ms loop keeps stable with an exact model (gain rho/epsilon): the torques will chatter"
+                )
+        return out
 
     def run(self, spec: ControlSpec, ctx: Context) -> StageResult:
         robot = ctx.robot
