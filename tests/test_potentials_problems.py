@@ -254,3 +254,32 @@ def test_a_urdf_arm_starts_by_its_numerical_ik_and_checks_its_workspace(tmp_path
     path.write_text(PLANAR3R_FIELD.format(urdf=PLANAR3R_URDF, goal=[1.5, 0.6]))
     rc = main(["solve", str(path), "--out", str(tmp_path / "out2"), "--no-plots"])
     assert rc == 2 and not (tmp_path / "out2").exists()
+
+
+@pytest.mark.e2e
+def test_an_undamped_arm_drifts_in_energy_at_first_order_and_conserves_only_at_a_fine_period(tmp_path, scara):
+    """potentials-local-minimum undamped for 5 s with a fixed goal: the energy M |dx|^2 / 2 + U
+    recomputed from ik.csv (U in numpy) drifts 4x less at 4 kHz than at 1 kHz (the joint-space
+    integration is first order for it), as the summary says; `conserved` follows the drift
+    (2.3 % of the largest kinetic energy at 1 kHz: false; 0.6 % at 4 kHz: true)."""
+    from workbench.solve import solve
+
+    text = (PROBLEMS / "potentials-local-minimum.toml").read_text()
+    drift, conserved = {}, {}
+    for rate in (1000.0, 4000.0):
+        path = tmp_path / f"p{rate:g}.toml"
+        path.write_text(
+            text.replace("damping = 3.0", "damping = 0.0").replace("duration = 10.0", f"duration = 5.0\nrate = {rate}")
+        )
+        summary = solve(path, tmp_path / f"out{rate:g}", progress=lambda m: None, plots=False)
+        pot = summary["potentials"]
+        energy = pot["runs"][pot["main"]]["energy_J"]
+        ik = read_csv(tmp_path / f"out{rate:g}" / "ik.csv")
+        x = np.column_stack([ik["x"], ik["y"]])
+        q, dq = (np.column_stack([ik[f"{k}{i}"] for i in range(1, 5)]) for k in ("q", "dq"))
+        v = np.einsum("kij,kj->ki", scara.jacobian(q)[:, :2], dq)  # the tip's x, y rates from the logged joints
+        E = 0.5 * pot["field"]["mass"] * np.sum(v**2, axis=1) + U_of(pot["field"], x)
+        assert np.abs(E - E[0]).max() == pytest.approx(energy["drift"], rel=1e-6)
+        drift[rate], conserved[rate] = energy["drift"], energy["conserved"]
+    assert 3.5 < drift[1000.0] / drift[4000.0] < 4.5
+    assert conserved == {1000.0: False, 4000.0: True}

@@ -304,13 +304,13 @@ class PotentialsStage:
             "main": spec.runs[0].label,
             "runs": {},
         }
-        _, xs, _ = simulate_point(
+        _, xs, vs = simulate_point(
             field, paths[spec.runs[0].label].x[0], spec.goal.t[1] - spec.goal.t[0], spec.goal.t.size - 1, goal=goal
         )
         minimum = field.minimum(goal[-1], goal[-1])
         metrics["goal"]["minimum"] = minimum.tolist()
         for label, path in paths.items():
-            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, xs, minimum)
+            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, (xs, vs), minimum)
             metrics["runs"][label] |= failed.get(label, {})
             if label in results:
                 r = results[label]
@@ -402,10 +402,27 @@ def position_index(field: Field) -> list[int]:
     return [k for k, c in enumerate(field.coordinates) if c != "phi"]
 
 
+CONSERVED = 0.01  # an undamped run conserves its energy if it drifts by less than 1 % of the kinetic energy it reaches
+
+
 def run_metrics(
-    field: Field, path: FieldPath, goal: np.ndarray, rest: Rest, point_mass: np.ndarray, minimum: np.ndarray
+    field: Field,
+    path: FieldPath,
+    goal: np.ndarray,
+    rest: Rest,
+    point_mass: tuple[np.ndarray, np.ndarray],
+    minimum: np.ndarray,
 ) -> dict:
-    """What the summary says of one run; fills ``path``'s U, force and distance."""
+    """What the summary says of one run; fills ``path``'s U, force and distance.
+    ``point_mass``: (x, dx) of the free point mass in the same field, at the same rate.
+
+    An undamped run's energy ``M |dx|^2 / 2 + U`` is conserved only if the goal holds still
+    (a moving goal does work) and the integration keeps it: ``drift`` is the largest
+    departure from the start, ``point_mass_drift`` the free point mass's (semi-implicit
+    Euler, the same rate), ``conserved`` whether the drift stays under :data:`CONSERVED` of
+    the largest kinetic energy. The arm's joint-space integration is not symplectic for the
+    end effector's energy: its drift is first order in the period."""
+    point_mass, point_mass_v = point_mass
     U, f = field.functions()
     N = path.t.size
     Uk = np.array(U.map(N)(path.x.T, goal[:N].T)).ravel()
@@ -453,8 +470,17 @@ def run_metrics(
     energy = 0.5 * field.mass * np.sum(path.dx**2, axis=1) + Uk
     out["energy_J"] = {"start": float(energy[0]), "end": float(energy[-1])}
     if field.damping == 0:
-        out["energy_J"]["drift"] = float(np.abs(energy - energy[0]).max())
-        out["energy_J"]["conserved"] = bool(np.ptp(goal, axis=0).max() == 0)  # a moving goal does work
+        drift, kinetic = float(np.abs(energy - energy[0]).max()), float(0.5 * field.mass * np.sum(path.dx**2, 1).max())
+        M = min(N, point_mass.shape[0])
+        U_point = np.array(U.map(M)(point_mass[:M].T, goal[:M].T)).ravel()
+        point_energy = 0.5 * field.mass * np.sum(point_mass_v[:M] ** 2, axis=1) + U_point
+        out["energy_J"] |= {
+            "drift": drift,
+            "drift_rate_J_per_s": float((energy[-1] - energy[0]) / max(path.t[-1] - path.t[0], 1e-12)),
+            "point_mass_drift": float(np.abs(point_energy - point_energy[0]).max()),
+            "max_kinetic": kinetic,
+            "conserved": bool(np.ptp(goal, axis=0).max() == 0 and drift <= CONSERVED * kinetic),
+        }
     return out
 
 
