@@ -102,8 +102,8 @@ def test_resolvers_read_their_own_table_and_refuse_another_ones():
     assert isinstance(read_resolver(_table({}), TORQUE_RESOLVERS, None, "closed_form"), ClosedForm)
     with pytest.raises(ProblemError, match="control.qp: expected no qp options unless resolver = 'qp'"):
         read_resolver(_table({"resolver": "closed_form", "qp": {}}), TORQUE_RESOLVERS, None, "closed_form")
-    with pytest.raises(ProblemError, match="control.resolver: expected one of 'closed_form', 'qp', got \"mpc\""):
-        read_resolver(_table({"resolver": "mpc"}), TORQUE_RESOLVERS, None, "closed_form")
+    with pytest.raises(ProblemError, match="control.resolver: expected one of 'closed_form', 'qp', 'mpc', got \"lqr\""):
+        read_resolver(_table({"resolver": "lqr"}), TORQUE_RESOLVERS, None, "closed_form")
     with pytest.raises(WorkbenchError, match="ik.dls.damping: expected a number >= 0") as exc:
         read_resolver(_table({"resolver": "dls", "dls": {"damping": -1.0}}, "ik"), RESOLVERS, None, "pinv")
     assert exc.value.file == "p.toml"
