@@ -12,7 +12,16 @@ logs, at about 125 Hz with uneven steps and a 0.4 s drop-out:
 * ``ur5-currents.csv``: its own timestamps, ``<joint>_current`` [A]: (torque + offset) /
   (torque constant x gear ratio 101), noise 0.02 A.
 
-Run from the repository root: ``python bench/make_identify_logs.py`` (writes problems/).
+``talos-arm``: the left arm of TALOS (example-robot-data's ``talos_reduced.urdf``, 32
+joints) logged on its first four joints, every other joint locked (the torso turned by 0.3
+rad and pitched by 0.25 rad, the wrist at 0.4, -0.3, 0.2 rad, the legs, head, other arm and
+grippers at 0): the plant is the reduced model at that configuration carrying a 1 kg
+payload at the wrist's tool frame, with viscous and Coulomb friction; one file
+``talos-arm-left.csv``, time in ns, ``<joint>/position`` [rad] (noise 1e-4 rad) and
+``<joint>/effort`` [N m] (noise 0.2 N m), 250 Hz.
+
+Run from the repository root: ``python bench/make_identify_logs.py [ur5|talos-arm]``
+(writes problems/).
 """
 
 from __future__ import annotations
@@ -38,7 +47,57 @@ Q0 = np.array([0.0, -1.4, 1.5, -1.6, -1.5, 0.0])
 AMPLITUDE = np.array([1.2, 0.6, 0.9, 1.2, 1.2, 1.5])
 
 
+TALOS = "example-robot-data:talos_data/robots/talos_reduced.urdf"
+TALOS_JOINTS = tuple(f"arm_left_{i}_joint" for i in range(1, 5))
+TALOS_LOCKED = {
+    "torso_1_joint": 0.3,
+    "torso_2_joint": 0.25,
+    "arm_left_5_joint": 0.4,
+    "arm_left_6_joint": -0.3,
+    "arm_left_7_joint": 0.2,
+}
+TALOS_VISCOUS = np.array([2.0, 2.0, 1.0, 1.0])
+TALOS_COULOMB = np.array([1.5, 2.0, 1.0, 1.0])
+
+
+def talos_arm() -> None:
+    from workbench.robots import example_robot_data
+    from workbench.robots.urdf import load_urdf
+
+    robot = load_urdf(example_robot_data(TALOS.split(":", 1)[1]), None, TALOS_JOINTS, TALOS_LOCKED)
+    plant = Plant.with_payload(
+        robot,
+        Payload(mass=1.0, offset=np.array([0.0, 0.0, 0.05])),
+        friction=Friction(TALOS_VISCOUS, TALOS_COULOMB, smoothing=0.01),
+    )
+    q0 = np.array([-0.3, 0.6, 0.0, -1.6])
+    excitation = random_excitation(q0, np.array([0.8, 0.9, 1.2, 0.8]), 2 * np.pi * 0.1, 5, seed=3)
+    joints = excitation.sample(500.0)
+    check_limits(robot, joints, robot.limits, "excitation")
+    data = simulate_data(plant, robot, joints)
+    rng = np.random.default_rng(7)
+    k = np.arange(0, data.t.size, 2)
+    q = data.q[k] + rng.normal(0, 1e-4, (k.size, 4))
+    tau = data.tau[k] + rng.normal(0, 0.2, (k.size, 4))
+    names = [f"{j}/{what}" for what in ("position", "effort") for j in robot.joint_names]
+    stamps = (1718000000.0 + data.t[k]) * 1e9
+    np.savetxt(
+        HERE / "talos-arm-left.csv",
+        np.column_stack([stamps, q, tau]),
+        fmt=["%.0f", *["%.6f"] * 4, *["%.4f"] * 4],
+        delimiter=",",
+        header=",".join(["time", *names]),
+        comments="",
+    )
+    print(f"{k.size} rows; max |tau| {np.abs(data.tau).max(axis=0).round(1)} of {robot.limits.tau_max}")
+
+
 def main() -> None:
+    import sys
+
+    which = sys.argv[1] if len(sys.argv) > 1 else "ur5"
+    if which == "talos-arm":
+        return talos_arm()
     robot = load(MODEL)
     names = robot.joint_names
     plant = Plant.with_payload(robot, PAYLOAD, friction=Friction(VISCOUS, COULOMB, smoothing=0.01))

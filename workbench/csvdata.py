@@ -11,15 +11,18 @@ import numpy as np
 from .errors import WorkbenchError
 from .problem import MAX_MAGNITUDE
 
+MAX_CLOCK = 1e20  # a time column's count: nanoseconds since 1970 are 1.7e18 today
+
 
 def read_columns(
-    path: str | Path, need: list[str], key: str = "csv", known: tuple[str, ...] = ()
+    path: str | Path, need: list[str], key: str = "csv", known: tuple[str, ...] = (), clock: str | None = None
 ) -> dict[str, np.ndarray]:
     """The columns (by header name) of a CSV of numbers with a header line, checked: the file
     exists, has a header and rows, every row has one number per name, no name is there
     twice, the columns ``need`` are there, every value is finite and of magnitude at most
     :data:`~workbench.problem.MAX_MAGNITUDE`, and the time column ``t`` (when needed)
-    increases. Errors name the file, the row, the column and ``key``; a column by its name
+    increases. ``clock``: a time column that may hold a clock's count (nanoseconds since
+    1970 pass 1e18), up to :data:`MAX_CLOCK` in magnitude. Errors name the file, the row, the column and ``key``; a column by its name
     only when it is one the caller reads (``need`` and ``known``): no message quotes the
     file, which a problem may name by mistake and may be a secret. A UTF-8 byte-order mark
     and CRLF line ends are read as any CSV writer makes them."""
@@ -72,11 +75,12 @@ def read_columns(
     if bad.any():
         k, j = np.argwhere(bad)[0]
         raise WorkbenchError(f"{path}: row {k + 2} holds a value that is not a number (in {column(j)})", key)
-    big = np.abs(values) > MAX_MAGNITUDE
+    cap = np.array([MAX_CLOCK if name == clock else MAX_MAGNITUDE for name in header])
+    big = np.abs(values) > cap
     if big.any():
         k, j = np.argwhere(big)[0]
         raise WorkbenchError(
-            f"{path}: row {k + 2} holds a number of magnitude beyond {MAX_MAGNITUDE:g} (in {column(j)}; "
+            f"{path}: row {k + 2} holds a number of magnitude beyond {cap[j]:g} (in {column(j)}; "
             "no time, position or torque comes near)",
             key,
         )

@@ -172,7 +172,7 @@ def _merge(spec: LogSpec, located, n: int) -> tuple[np.ndarray, dict[str, np.nda
     for k, names in wanted.items():
         if len(names) == 1 and k > 0:
             continue  # a file none of whose columns is used
-        cols = read_columns(spec.files[k], names, key="files")
+        cols = read_columns(spec.files[k], names, key="files", clock=spec.time)
         t = cols[spec.time] * scale
         bad = np.flatnonzero(np.diff(t) <= 0)
         if bad.size:

@@ -24,13 +24,9 @@ def _lumped_links(robot: Robot) -> dict[str, list[str]]:
     of the file, reduced as :func:`~workbench.robots.urdf.load_urdf` reduces it."""
     import pinocchio as pin
 
-    from ..robots.urdf import _quiet_stderr, _rename_clashes
+    from ..robots.urdf import reduced_model
 
-    with _quiet_stderr():
-        full = pin.buildModelFromUrdf(robot.info["urdf"])
-    locked = [full.getJointId(name) for name in robot.info.get("locked_joints", [])]
-    _rename_clashes(full, locked)
-    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    model = reduced_model(robot.info["urdf"], robot.info.get("locked_joints", []), robot.info.get("locked_at"))
     out: dict[str, list[str]] = {}
     for name in robot.joint_names:
         jid = model.getJointId(name)

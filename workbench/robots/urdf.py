@@ -122,14 +122,22 @@ def _rename_clashes(model, locked: list[int]) -> None:
             model.frames[k] = f
 
 
-def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
-    """Robot from a URDF: the joints from the base to the end-effector frame
-    (:func:`end_effector_frame`); joints off that path (grippers' fingers, mimic joints) are
-    locked at their neutral position, their bodies carried rigidly. Continuous joints are
-    revolute joints without position bounds."""
+def _mimic_table(path: Path) -> dict[str, tuple[str, float, float]]:
+    """{mimic joint: (leader, multiplier, offset)} of a URDF (already checked to be XML)."""
+    import xml.etree.ElementTree as ET
+
+    out = {}
+    for j in ET.parse(path).getroot().iter("joint"):
+        m = j.find("mimic")
+        if m is not None:
+            out[j.get("name")] = (m.get("joint"), float(m.get("multiplier", 1.0)), float(m.get("offset", 0.0)))
+    return out
+
+
+def _read_full(path: Path):
+    """pinocchio's model of the whole file (mimic joints as free DOFs) and its mimic joints."""
     import pinocchio as pin
 
-    path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"{path}: URDF file not found", "model")
     mimic = _parse_xml(path)
@@ -141,22 +149,141 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
         raise WorkbenchError(f"{path}: not a valid URDF ({first})", "model") from None
     if full.nv == 0:
         raise WorkbenchError(f"{path}: has no moving joint", "model")
-    frame = end_effector_frame(full, ee_frame, path)
-    support = set(full.supports[frame.parentJoint]) - {0}
-    for jid in sorted(support):
-        if full.names[jid] in mimic:
+    return full, mimic
+
+
+def lock_configuration(
+    path: str | Path, joints: tuple[str, ...], locked: dict[str, float] | None = None
+) -> tuple[list[str], dict[str, float]]:
+    """(the joints of the URDF at ``path`` that ``joints`` leaves out, in the file's order;
+    {each of them: the value it is locked at}): ``locked``'s value, a mimic joint its
+    leader's (``multiplier q + offset``), else 0 clipped into its limits. Raises naming
+    the joint: not in the file, named twice, both active and locked, a mimic joint given a
+    value, a value outside the joint's limits, an active joint that mimics or is mimicked
+    (the workbench's symbolic chain gives every joint a coordinate of its own: pinocchio 4's
+    ``JointModelMimic`` has no counterpart there, so an active mimic pair is refused)."""
+    path = Path(path)
+    full, _ = _read_full(path)
+    mimic = _mimic_table(path)
+    names = [full.names[j] for j in range(1, full.njoints)]
+    locked = dict(locked or {})
+    if not joints:
+        raise WorkbenchError("a non-empty list of the URDF's joints to identify", "joints")
+    for i, name in enumerate(joints):
+        if name not in names:
+            raise WorkbenchError(f"{path}: no joint {name!r}; its joints are {', '.join(names)}", f"joints[{i}]")
+        if name in joints[:i]:
+            raise WorkbenchError(f"joint {name!r} is named twice", f"joints[{i}]")
+    for name, value in locked.items():
+        if name not in names:
+            raise WorkbenchError(f"{path}: no joint {name!r} to lock; its joints are {', '.join(names)}", f"locked.{name}")
+        if name in joints:
+            raise WorkbenchError(f"joint {name!r} is both identified (in joints) and locked", f"locked.{name}")
+        if name in mimic:
             raise WorkbenchError(
-                f"{path}: joint {full.names[jid]!r} mimics {mimic[full.names[jid]]!r} on the way to the end effector "
-                f"{frame.name!r}: mimic joints are supported off that path only (grippers)",
-                "model",
+                f"joint {name!r} mimics {mimic[name][0]!r}: it follows its leader's locked value, give that one",
+                f"locked.{name}",
             )
-    locked = [jid for jid in range(1, full.njoints) if jid not in support]
-    locked_names = [full.names[j] for j in locked]
-    _rename_clashes(full, locked)
+    for i, name in enumerate(joints):
+        followers = [m for m, (lead, _, _) in mimic.items() if lead == name]
+        if name in mimic or followers:
+            pair = (name, mimic[name][0]) if name in mimic else (followers[0], name)
+            raise WorkbenchError(
+                f"joint {pair[0]!r} mimics {pair[1]!r}, and an identified joint cannot be one of a mimic pair: the "
+                "workbench's symbolic chain gives every joint its own coordinate (pinocchio's JointModelMimic has no "
+                "counterpart there); lock both (the follower takes its leader's value) or leave the pair out",
+                f"joints[{i}]",
+            )
+    values: dict[str, float] = {}
+    rest = [n for n in names if n not in joints]
+    for name in rest:
+        if name in mimic:
+            continue
+        jid = full.getJointId(name)
+        lo, hi = full.lowerPositionLimit[full.idx_qs[jid]], full.upperPositionLimit[full.idx_qs[jid]]
+        bounded = full.joints[jid].nq == 1
+        if name in locked:
+            v = float(locked[name])
+            if bounded and not lo - 1e-12 <= v <= hi + 1e-12:
+                raise WorkbenchError(f"a value within joint {name!r}'s limits [{lo:.6g}, {hi:.6g}]", f"locked.{name}")
+        else:
+            v = float(np.clip(0.0, lo, hi)) if bounded else 0.0
+        values[name] = v
+    for name in rest:
+        if name in mimic:
+            lead, k, o = mimic[name]
+            values[name] = k * values.get(lead, 0.0) + o
+    return rest, {n: values[n] for n in rest}
+
+
+def _lock_q(full, values: dict[str, float]) -> np.ndarray:
+    """pinocchio's q (nq,) of the full model: neutral, with ``values`` set (continuous
+    joints as cos, sin)."""
+    import pinocchio as pin
+
+    q = pin.neutral(full)
+    for name, v in values.items():
+        jid = full.getJointId(name)
+        i, nq = full.idx_qs[jid], full.joints[jid].nq
+        q[i : i + nq] = [v] if nq == 1 else [np.cos(v), np.sin(v)]
+    return q
+
+
+def reduced_model(path: str | Path, locked: list[str], values: dict[str, float] | None = None):
+    """pinocchio's model of the URDF at ``path`` with the joints ``locked`` fixed at ``values``
+    (default neutral), and their names made unambiguous (:func:`_rename_clashes`)."""
+    import pinocchio as pin
+
+    with _quiet_stderr():
+        full = pin.buildModelFromUrdf(str(path))
+    ids = [full.getJointId(name) for name in locked]
+    q = _lock_q(full, values or {})
+    _rename_clashes(full, ids)
+    return pin.buildReducedModel(full, ids, q) if ids else full
+
+
+def load_urdf(
+    path: str | Path,
+    ee_frame: str | None = None,
+    joints: tuple[str, ...] | None = None,
+    locked: dict[str, float] | None = None,
+) -> Robot:
+    """Robot from a URDF: the joints from the base to the end-effector frame
+    (:func:`end_effector_frame`); joints off that path (grippers' fingers, mimic joints) are
+    locked at their neutral position, their bodies carried rigidly. Continuous joints are
+    revolute joints without position bounds. ``joints``: the joints to keep instead (an arm
+    of a bigger robot), every other locked (pinocchio's reduced model) at its value in
+    ``locked`` (:func:`lock_configuration`: mimic joints follow their leader)."""
+    import pinocchio as pin
+
+    path = Path(path)
+    active = None if joints is None else tuple(joints)
+    values: dict[str, float] = {}
+    if active is not None:
+        rest, values = lock_configuration(path, active, locked)
+    full, mimic = _read_full(path)
+    if active is None:
+        frame = end_effector_frame(full, ee_frame, path)
+        support = set(full.supports[frame.parentJoint]) - {0}
+        for jid in sorted(support):
+            if full.names[jid] in mimic:
+                raise WorkbenchError(
+                    f"{path}: joint {full.names[jid]!r} mimics {mimic[full.names[jid]]!r} on the way to the end "
+                    f"effector {frame.name!r}: mimic joints are supported off that path only (grippers)",
+                    "model",
+                )
+        locked_ids = [jid for jid in range(1, full.njoints) if jid not in support]
+    else:
+        locked_ids = [full.getJointId(name) for name in rest]
+    locked_names = [full.names[j] for j in locked_ids]
+    q_lock = _lock_q(full, values)
+    _rename_clashes(full, locked_ids)
     try:
-        model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+        model = pin.buildReducedModel(full, locked_ids, q_lock) if locked_ids else full
     except (ValueError, RuntimeError) as exc:  # pinocchio's own refusal, as one line
         raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({exc})", "model") from None
+    if active is not None:
+        frame = end_effector_frame(model, ee_frame, path)
     frame = model.frames[model.getFrameId(frame.name, frame.type)]
     joints, params, bounded = [], [], []
     for jid in range(1, model.njoints):
@@ -203,6 +330,7 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
             "urdf": str(path),
             "ee_frame": frame.name,
             "locked_joints": locked_names,
+            **({"locked_at": values, "joints": list(active)} if active is not None else {}),
             "continuous_joints": [j.name for j, b in zip(joints, bounded, strict=True) if not b],
         },
     )

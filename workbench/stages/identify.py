@@ -91,6 +91,13 @@ class IdentifyStage:
                 f"methods that fit {robot.name}: pseudo_inertia needs the ten standard parameters of each body (URDF robots)",
                 list(methods),
             )
+        if t.has("joints") or t.has("locked"):
+            if not dt.has("files"):
+                raise t.error(
+                    "joints" if t.has("joints") else "locked",
+                    "joints and locked beside [identify.data] files only (the joints a robot's logs hold)",
+                )
+            robot = self._active_robot(t, robot)
         if dt.has("files"):  # a real robot's logs
             from .identify_log import read_log_table
 
@@ -164,6 +171,21 @@ class IdentifyStage:
             adaptive_runs,
         )
 
+    def _active_robot(self, t: Table, robot: Robot) -> Robot:
+        """``[identify] joints`` of the URDF, every other locked at ``locked = { joint = value }``
+        (pinocchio's reduced model; a mimic joint follows its leader, other joints default to 0
+        within their limits)."""
+        if "urdf" not in robot.info:
+            raise t.error("joints", f"a URDF robot to choose joints of ({robot.name} has no URDF)")
+        joints = t.strings("joints")
+        lt = t.table("locked")
+        values = {name: lt.number(name) for name in list(lt.data)}
+        lt.finish()
+        from ..robots.urdf import load_urdf
+
+        with t.checking():
+            return load_urdf(robot.info["urdf"], None, joints, values)
+
     def _read_csv(self, dt: Table, csv: Path, robot: Robot, cutoff: float) -> IdentificationData:
         """The samples of ``[identify.data] csv``, checked now: a bad file fails before any
         stage runs (errors under ``identify.data.csv``, never quoting the file)."""
@@ -229,7 +251,7 @@ class IdentifyStage:
         from .identify_log import LogIdentifySpec, run_log
 
         if isinstance(spec, LogIdentifySpec):
-            return run_log(spec, robot, ctx.progress)
+            return run_log(spec, spec.robot, ctx.progress)
         base = base_parameters(robot)
         excitation, design_metrics = spec.excitation, {"kind": "random"}
         if spec.data is not None:  # read with the table

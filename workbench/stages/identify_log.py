@@ -51,6 +51,7 @@ class LogIdentifySpec:
     poorly_excited_percent: float
     filter_regressor: bool
     methods: tuple[str, ...]
+    robot: Robot  # the problem's, or its [identify] joints with the others locked
 
 
 def _files(dt: Table, key: str) -> tuple[Path, ...]:
@@ -173,7 +174,9 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         )
         if held is None:
             data.split(hold_out)
-    return LogIdentifySpec(spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods)
+    return LogIdentifySpec(
+        spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot
+    )
 
 
 def _fit_quality(measured: np.ndarray, predicted: np.ndarray) -> dict:
@@ -228,6 +231,8 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
         "fit_samples": int(N),
         "validation_samples": int(hd.t.size),
         "joint_terms": list(spec.terms.names),
+        "joints": list(robot.joint_names),
+        **({"locked_at": robot.info["locked_at"]} if "locked_at" in robot.info else {}),
         "rank": base.rank,
         "base_parameters": list(base.names),
         "unidentifiable": list(base.unidentifiable),
