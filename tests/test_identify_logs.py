@@ -283,3 +283,122 @@ def test_a_bad_log_table_is_one_line_and_exit_2_before_any_stage_runs(log_files,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
         assert not out.exists()
+
+
+def _full_rnea(path, robot, values: dict, q, dq, ddq) -> np.ndarray:
+    """pinocchio's rnea on the whole file (no reduction): the locked joints at their values
+    and at rest, the active joints' torques."""
+    import pinocchio as pin
+
+    full = pin.buildModelFromUrdf(str(path))
+    data = full.createData()
+    Q, V, A = pin.neutral(full), np.zeros(full.nv), np.zeros(full.nv)
+    for name, v in values.items():
+        Q[full.idx_qs[full.getJointId(name)]] = v
+    for j, name in enumerate(robot.joint_names):
+        jid = full.getJointId(name)
+        Q[full.idx_qs[jid]], V[full.idx_vs[jid]], A[full.idx_vs[jid]] = q[j], dq[j], ddq[j]
+    tau = pin.rnea(full, data, Q, V, A)
+    return np.array([tau[full.idx_vs[full.getJointId(name)]] for name in robot.joint_names])
+
+
+def test_chosen_joints_with_the_others_locked_match_pinocchio_on_the_whole_robot():
+    """TALOS's first two left-arm joints, the torso pitched and the rest of the arm bent;
+    Baxter's left shoulder with its gripper finger locked at 1 cm, whose mimic partner
+    (multiplier -1 in the URDF) follows at -1 cm: the reduced robot's inverse dynamics equal
+    pinocchio's rnea on the whole, unreduced file at that configuration to 1e-9."""
+    from tests.helpers import example_robot_urdf
+    from workbench.robots.urdf import load_urdf
+
+    rng = np.random.default_rng(5)
+    talos = example_robot_urdf("talos_data/robots/talos_reduced.urdf")
+    baxter = example_robot_urdf("baxter_description/urdf/baxter.urdf")
+    for path, joints, locked in (
+        (talos, ("arm_left_1_joint", "arm_left_2_joint"), {"torso_2_joint": 0.25, "arm_left_4_joint": -1.0}),
+        (baxter, ("left_s0", "left_s1"), {"left_e1": 1.0, "l_gripper_l_finger_joint": 0.01}),
+    ):
+        robot = load_urdf(path, None, joints, locked)
+        values = robot.info["locked_at"]
+        assert robot.joint_names == joints and all(values[k] == v for k, v in locked.items())
+        if path == baxter:
+            assert values["l_gripper_r_finger_joint"] == -0.01
+        for _ in range(3):
+            q, dq, ddq = rng.normal(size=(3, 2))
+            want = _full_rnea(path, robot, values, q, dq, ddq)
+            assert robot.inverse_dynamics(q, dq, ddq) == pytest.approx(want, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("joints", "locked", "message"),
+    [
+        (("left_s0", "nope"), {}, r"joints\[1\]: .*no joint 'nope'"),
+        (("left_s0", "left_s0"), {}, r"joints\[1\]: joint 'left_s0' is named twice"),
+        (("left_s0",), {"left_s0": 0.1}, "locked.left_s0: joint 'left_s0' is both identified"),
+        (("left_s0",), {"left_s1": 9.0}, r"locked.left_s1: .*limits \[-2.147, 1.047\]"),
+        (("left_s0",), {"l_gripper_r_finger_joint": 0.0}, "follows its leader's locked value"),
+        (("left_s0", "l_gripper_l_finger_joint"), {}, "cannot be one of a mimic pair: the workbench's symbolic"),
+    ],
+)
+def test_bad_joint_choices_are_one_line(joints, locked, message):
+    from tests.helpers import example_robot_urdf
+    from workbench.robots.urdf import lock_configuration
+
+    with pytest.raises(WorkbenchError, match=message) as info:
+        lock_configuration(example_robot_urdf("baxter_description/urdf/baxter.urdf"), joints, locked)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.e2e
+def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(tmp_path):
+    """identify-talos-arm (four joints of 32): friction within 5 % (WLS), the pseudo-inertia
+    estimate physical and R^2 > 0.99 on the held-out 20 % per joint, the URDF prior below 0
+    on two joints; the summary records the lock."""
+    from workbench.cli import main
+    from workbench.problem import SHIPPED
+
+    out = tmp_path / "out"
+    assert main(["identify", str(SHIPPED / "identify-talos-arm.toml"), "--out", str(out), "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())["identify"]
+    assert s["joints"] == [f"arm_left_{i}_joint" for i in range(1, 5)]
+    assert s["locked_at"]["torso_2_joint"] == 0.25 and s["locked_at"]["head_1_joint"] == 0.0
+    wls = s["methods"]["wls"]["joint_terms"]
+    assert np.array(wls["viscous"]) == pytest.approx([2.0, 2.0, 1.0, 1.0], rel=0.05)
+    assert np.array(wls["coulomb"]) == pytest.approx([1.5, 2.0, 1.0, 1.0], rel=0.05)
+    nlp = s["methods"]["pseudo_inertia"]
+    assert nlp["violations"] == [] and min(nlp["validation"]["r2"]) > 0.99
+    assert sorted(s["prior"]["validation"]["r2"])[1] < 0
+    assert s["identified_urdf"]["kept_from_input"] == []
+
+
+@pytest.mark.e2e
+def test_workbench_solve_runs_on_the_written_urdf_and_its_inverse_dynamics_are_the_estimates(log_files):
+    """The planar 3R arm identified from a log (rigid bodies only); a problem whose [robot]
+    model is the written identified.urdf loads, its robot's inverse dynamics equal the
+    pseudo-inertia estimate's to 1e-9 at random states, and `workbench solve` of it predicts
+    the held-out samples exactly as the estimate did (its URDF prior = the estimate)."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+    from workbench.solve import read
+
+    table = (
+        '[robot]\nmodel = "{model}"\n\n[identify]\nmethods = ["{method}"]\n\n[identify.data]\n'
+        'files = ["pos.csv", "eff.csv"]\ntime = "time"\ncolumns = {{ q = "j{{index}}_pos", tau = "j{{index}}_cur" }}\n'
+        'units = {{ q = "deg", tau = "A" }}\ntorque_constant = [0.5, 0.5, 0.5]\ngear_ratio = [20, 20, 20]\n'
+    )
+    (log_files / "first.toml").write_text(table.format(model=PLANAR3R_URDF, method="pseudo_inertia"))
+    assert main(["identify", str(log_files / "first.toml"), "--out", str(log_files / "a"), "--no-plots"]) == 0
+    first = json.loads((log_files / "a" / "summary.json").read_text())["identify"]
+    assert first["identified_urdf"]["kept_from_input"] == []
+    pi = np.array(first["methods"]["pseudo_inertia"]["pi_hat"])
+    (log_files / "second.toml").write_text(table.format(model=log_files / "a" / "identified.urdf", method="ols"))
+    robot = read(log_files / "second.toml").robot
+    assert robot.pi == pytest.approx(pi, abs=1e-12)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, dq, ddq = rng.normal(size=(3, 3))
+        want = DriveModel.of(robot, DriveTerms()).with_pi(pi).inverse_dynamics(q, dq, ddq)
+        assert robot.inverse_dynamics(q, dq, ddq) == pytest.approx(want, abs=1e-9)
+    assert main(["solve", str(log_files / "second.toml"), "--out", str(log_files / "b"), "--no-plots"]) == 0
+    a = np.loadtxt(log_files / "a" / "validation.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(log_files / "b" / "validation.csv", delimiter=",", skiprows=1)
+    assert b[:, 4:7] == pytest.approx(a[:, 7:10], abs=1e-9)  # tau_urdf of the second = tau_pseudo_inertia of the first

@@ -174,9 +174,11 @@ def lock_configuration(
             raise WorkbenchError(f"{path}: no joint {name!r}; its joints are {', '.join(names)}", f"joints[{i}]")
         if name in joints[:i]:
             raise WorkbenchError(f"joint {name!r} is named twice", f"joints[{i}]")
-    for name, value in locked.items():
+    for name in locked:
         if name not in names:
-            raise WorkbenchError(f"{path}: no joint {name!r} to lock; its joints are {', '.join(names)}", f"locked.{name}")
+            raise WorkbenchError(
+                f"{path}: no joint {name!r} to lock; its joints are {', '.join(names)}", f"locked.{name}"
+            )
         if name in joints:
             raise WorkbenchError(f"joint {name!r} is both identified (in joints) and locked", f"locked.{name}")
         if name in mimic:

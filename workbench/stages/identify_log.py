@@ -174,9 +174,7 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         )
         if held is None:
             data.split(hold_out)
-    return LogIdentifySpec(
-        spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot
-    )
+    return LogIdentifySpec(spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot)
 
 
 def _fit_quality(measured: np.ndarray, predicted: np.ndarray) -> dict:
