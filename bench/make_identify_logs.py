@@ -20,7 +20,12 @@ payload at the wrist's tool frame, with viscous and Coulomb friction; one file
 ``talos-arm-left.csv``, time in ns, ``<joint>/position`` [rad] (noise 1e-4 rad) and
 ``<joint>/effort`` [N m] (noise 0.2 N m), 250 Hz.
 
-Run from the repository root: ``python bench/make_identify_logs.py [ur5|talos-arm]``
+``panda-poor``: the Panda (fingers locked) carrying a 1 kg payload, no friction, a poorly
+excited log (``panda-poor.csv``: 0.15 rad amplitudes of 3 harmonics of 0.1 Hz about one
+pose, 10 s) and a validation log (``panda-validation.csv``: wider and faster), 200 Hz,
+``time`` [s], ``<joint>_q`` [rad] (noise 2e-4 rad), ``<joint>_tau`` [N m] (noise 0.1 N m).
+
+Run from the repository root: ``python bench/make_identify_logs.py [ur5|talos-arm|panda-poor]``
 (writes problems/).
 """
 
@@ -92,12 +97,50 @@ def talos_arm() -> None:
     print(f"{k.size} rows; max |tau| {np.abs(data.tau).max(axis=0).round(1)} of {robot.limits.tau_max}")
 
 
+PANDA = "example-robot-data:panda_description/urdf/panda.urdf"
+PANDA_Q0 = np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8])
+
+
+def _panda_log(name: str, amplitude: np.ndarray, frequency: float, harmonics: int, seed: int) -> None:
+    """One file of the Panda following a Fourier excitation: ``time`` [s], ``<joint>_q``
+    [rad] (noise 2e-4 rad), ``<joint>_tau`` [N m] (noise 0.1 N m) at 200 Hz."""
+    robot = load(PANDA)
+    plant = Plant.with_payload(robot, Payload(mass=1.0, offset=np.array([0.0, 0.0, 0.05])))
+    excitation = random_excitation(PANDA_Q0, amplitude, 2 * np.pi * frequency, harmonics, seed=seed)
+    joints = excitation.sample(1000.0)
+    check_limits(robot, joints, robot.limits, "excitation")
+    data = simulate_data(plant, robot, joints)
+    rng = np.random.default_rng(seed + 100)
+    k = np.arange(0, data.t.size, 5)
+    q = data.q[k] + rng.normal(0, 2e-4, (k.size, 7))
+    tau = data.tau[k] + rng.normal(0, 0.1, (k.size, 7))
+    head = ["time", *(f"{j}_q" for j in robot.joint_names), *(f"{j}_tau" for j in robot.joint_names)]
+    np.savetxt(
+        HERE / name,
+        np.column_stack([data.t[k], q, tau]),
+        fmt=["%.3f", *["%.6f"] * 7, *["%.4f"] * 7],
+        delimiter=",",
+        header=",".join(head),
+        comments="",
+    )
+    print(f"{name}: {k.size} rows; max |q - q0| {np.abs(data.q - PANDA_Q0).max(axis=0).round(2)}")
+
+
+def panda_poor() -> None:
+    """The poorly excited log of identify-panda-consistent (small, slow motions about one
+    pose) and its validation log (a wider, faster excitation of the same arm)."""
+    _panda_log("panda-poor.csv", np.full(7, 0.15), 0.1, 3, seed=11)
+    _panda_log("panda-validation.csv", np.array([0.6, 0.5, 0.6, 0.4, 0.8, 0.5, 0.8]), 0.2, 5, seed=12)
+
+
 def main() -> None:
     import sys
 
     which = sys.argv[1] if len(sys.argv) > 1 else "ur5"
     if which == "talos-arm":
         return talos_arm()
+    if which == "panda-poor":
+        return panda_poor()
     robot = load(MODEL)
     names = robot.joint_names
     plant = Plant.with_payload(robot, PAYLOAD, friction=Friction(VISCOUS, COULOMB, smoothing=0.01))
