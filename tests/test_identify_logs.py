@@ -349,16 +349,12 @@ def test_bad_joint_choices_are_one_line(joints, locked, message):
 
 
 @pytest.mark.e2e
-def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(tmp_path):
+def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(shipped):
     """identify-talos-arm (four joints of 32): friction within 5 % (WLS), the pseudo-inertia
     estimate physical and R^2 > 0.99 on the held-out 20 % per joint, the URDF prior below 0
     on two joints; the summary records the lock."""
-    from workbench.cli import main
-    from workbench.problem import SHIPPED
-
-    out = tmp_path / "out"
-    assert main(["identify", str(SHIPPED / "identify-talos-arm.toml"), "--out", str(out), "--no-plots"]) == 0
-    s = json.loads((out / "summary.json").read_text())["identify"]
+    _, summary = shipped("identify-talos-arm")
+    s = summary["identify"]
     assert s["joints"] == [f"arm_left_{i}_joint" for i in range(1, 5)]
     assert s["locked_at"]["torso_2_joint"] == 0.25 and s["locked_at"]["head_1_joint"] == 0.0
     wls = s["methods"]["wls"]["joint_terms"]
@@ -368,6 +364,21 @@ def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(tm
     assert nlp["violations"] == [] and min(nlp["validation"]["r2"]) > 0.99
     assert sorted(s["prior"]["validation"]["r2"])[1] < 0
     assert s["identified_urdf"]["kept_from_input"] == []
+
+
+def test_on_a_poorly_excited_panda_log_ols_breaks_physics_and_the_consistent_estimate_does_not(shipped):
+    """identify-panda-consistent: OLS and WLS break all seven bodies' pseudo-inertias and
+    predict the other file's motion with R^2 below 0 on joints 1, 5 and 7; the pseudo-inertia
+    estimate breaks nothing, R^2 > 0.99 on joints 1 to 4 and > 0.4 on every joint."""
+    _, summary = shipped("identify-panda-consistent")
+    s = summary["identify"]
+    assert s["validated_on"].startswith("the validation files")
+    for m in ("ols", "wls"):
+        e = s["methods"][m]
+        assert len(e["violations"]) == 7 and all("pseudo-inertia" in v for v in e["violations"])
+        assert max(e["validation"]["r2"][k] for k in (0, 4, 6)) < 0
+    nlp = s["methods"]["pseudo_inertia"]
+    assert nlp["violations"] == [] and min(nlp["validation"]["r2"][:4]) > 0.99 and min(nlp["validation"]["r2"]) > 0.4
 
 
 @pytest.mark.e2e
