@@ -52,6 +52,7 @@ class LogIdentifySpec:
     filter_regressor: bool
     methods: tuple[str, ...]
     robot: Robot  # the problem's, or its [identify] joints with the others locked
+    compiled: bool = False  # the base regressor as compiled C (worth it from some 10,000 samples)
 
 
 def _files(dt: Table, key: str) -> tuple[Path, ...]:
@@ -135,6 +136,7 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         raise dt.error("use_logged_velocity", "columns.dq (there are no logged velocities to use)", True)
     hold_out = dt.number("hold_out", 0.2, min=0.0, max=0.9)
     filter_regressor = dt.boolean("filter_regressor", True)
+    compiled = t.boolean("compiled", False)
     threshold = dt.number("poorly_excited_percent", 10.0, min=0.0, strict_min=True)
     dt.finish()
     mt = t.table("model")
@@ -174,7 +176,9 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         )
         if held is None:
             data.split(hold_out)
-    return LogIdentifySpec(spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot)
+    return LogIdentifySpec(
+        spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot, compiled
+    )
 
 
 def _fit_quality(measured: np.ndarray, predicted: np.ndarray) -> dict:
@@ -205,7 +209,7 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
         validated_on = "the validation files: " + ", ".join(held.report["files"])
     d = fit.data
     N, n = d.tau.shape
-    W = base.stacked(model, d.q, d.dq, d.ddq).reshape(N, n, base.rank)
+    W = base.stacked(model, d.q, d.dq, d.ddq, spec.compiled).reshape(N, n, base.rank)
     tau = d.tau
     step = spec.data.report["sampling"]["median_step_s"] * spec.log.decimate
     if spec.filter_regressor:
