@@ -413,3 +413,46 @@ def test_workbench_solve_runs_on_the_written_urdf_and_its_inverse_dynamics_are_t
     a = np.loadtxt(log_files / "a" / "validation.csv", delimiter=",", skiprows=1)
     b = np.loadtxt(log_files / "b" / "validation.csv", delimiter=",", skiprows=1)
     assert b[:, 4:7] == pytest.approx(a[:, 7:10], abs=1e-9)  # tau_urdf of the second = tau_pseudo_inertia of the first
+
+
+@pytest.mark.e2e
+def test_an_optimized_excitation_of_a_urdf_arm_is_exported_within_its_limits(tmp_path, capsys):
+    """The planar 3R arm's excitation NLP (L-BFGS, the URDF default) lowers the condition
+    number and its export starts at q0, holds one period at the rate (both ends), and
+    stays within the URDF's position, velocity and torque limits: positions read back,
+    differentiated by central differences, torques by pinocchio's rnea. A name outside the
+    result folder is one line, exit 2, nothing written."""
+    import pinocchio as pin
+
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+
+    problem = (
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n\n[identify]\nmethods = ["ols"]\n\n[identify.excitation]\n'
+        'kind = "optimized"\nq0 = [0.0, 0.5, -0.5]\namplitude = [0.7, 1.0, 1.0]\nbase_frequency = 0.2\n'
+        'harmonics = 5\nseed = 2\nrate = 200.0\nsamples = 30\nmax_iter = 40\nexport = "{name}"\n'
+    )
+    (tmp_path / "p.toml").write_text(problem.format(name="../escape.csv"))
+    assert main(["identify", str(tmp_path / "p.toml"), "--out", str(tmp_path / "bad"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "identify.excitation.export: expected a CSV file name" in err[0]
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "escape.csv").exists()
+    (tmp_path / "p.toml").write_text(problem.format(name="arm-excitation.csv"))
+    out = tmp_path / "out"
+    assert main(["identify", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+    ex = json.loads((out / "summary.json").read_text())["identify"]["excitation"]
+    assert ex["hessian"] == "limited-memory" and ex["cond"] < ex["cond_random"] / 5
+    assert (out / "arm-excitation.csv").read_text().splitlines()[0] == "t,q1,q2,q3"
+    rows = np.loadtxt(out / "arm-excitation.csv", delimiter=",", skiprows=1)
+    t, q = rows[:, 0], rows[:, 1:]
+    assert t.size == 1001 and t[-1] == pytest.approx(5.0) and q[0] == pytest.approx([0.0, 0.5, -0.5], abs=1e-12)
+    assert q[-1] == pytest.approx(q[0], abs=1e-9)  # one period, both ends: it closes on itself
+    model = pin.buildModelFromUrdf(str(PLANAR3R_URDF))
+    data = model.createData()
+    qq = np.vstack([q[-2], q, q[1]])
+    dq = (qq[2:] - qq[:-2]) / (2 * 0.005)
+    ddq = (qq[2:] - 2 * qq[1:-1] + qq[:-2]) / 0.005**2
+    assert np.all(q >= model.lowerPositionLimit) and np.all(q <= model.upperPositionLimit)
+    assert np.all(np.abs(dq) <= model.velocityLimit * 1.001)
+    tau = np.array([pin.rnea(model, data, q[k], dq[k], ddq[k]) for k in range(t.size)])
+    assert np.all(np.abs(tau) <= model.effortLimit * 1.01)

@@ -28,6 +28,7 @@ from ..trajectory import JointTrajectory, sample_count
 from .base import BaseParameters, column_scale
 
 CRITERIA = ("cond", "logdet")
+HESSIANS = ("exact", "limited-memory")
 REACH_SAMPLES = 100_000  # at most, over the period that scales a random excitation (>= 200 a highest harmonic)
 
 
@@ -148,13 +149,18 @@ def optimal_excitation(
     max_iter: int = 150,
     rate: float = 1000.0,
     prior: np.ndarray | None = None,
+    hessian: str = "exact",
 ) -> Design:
     """Coefficients a, b (q0 fixed) from ``start``: the NLP above over ``samples`` instants of
     one period, limits tightened by ``margin``; raises where IPOPT fails or the result
     breaks a limit at ``rate``. The regressor's columns are scaled by the base parameters of
     ``prior`` (default: the robot's pi), so that the criterion weighs each parameter by the
     torque it makes: unscaled, the rotor inertias' columns (k_r^2 ddq, up to 1e5 ddq) drive
-    the design to accelerations so small that differentiated noisy positions bury them."""
+    the design to accelerations so small that differentiated noisy positions bury them.
+    ``hessian``: IPOPT's ``exact`` Hessian or its ``limited-memory`` (L-BFGS) one, which on
+    a 6-joint arm costs a tenth of the time per iteration (measured on the UR5, 40 samples:
+    60 iterations 81 s exact, 8.6 s limited-memory, condition numbers 740 and 844 from
+    49,000). Joints without position bounds (continuous) get none."""
     prior = robot.pi if prior is None else prior
     if criterion not in CRITERIA:
         raise WorkbenchError(f"expected one of {', '.join(CRITERIA)}, got {criterion!r}", "criterion")
@@ -183,7 +189,8 @@ def optimal_excitation(
     shrink = 1 - margin
     mid, half = (limits.q_min + limits.q_max) / 2, (limits.q_max - limits.q_min) / 2
     for j in range(n):
-        opti.subject_to(opti.bounded(mid[j] - shrink * half[j], q[j, :], mid[j] + shrink * half[j]))
+        if np.isfinite(half[j]):
+            opti.subject_to(opti.bounded(mid[j] - shrink * half[j], q[j, :], mid[j] + shrink * half[j]))
         opti.subject_to(opti.bounded(-shrink * limits.dq_max[j], dq[j, :], shrink * limits.dq_max[j]))
         opti.subject_to(opti.bounded(-shrink * limits.ddq_max[j], ddq[j, :], shrink * limits.ddq_max[j]))
     tau = robot.fn.inverse_dynamics.map(samples)(q, dq, ddq)
@@ -191,7 +198,10 @@ def optimal_excitation(
         opti.subject_to(opti.bounded(-shrink * limits.tau_max[j], tau[j, :], shrink * limits.tau_max[j]))
     opti.set_initial(a, start.a)
     opti.set_initial(b, start.b)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "max_iter": max_iter, "sb": "yes"})
+    if hessian not in HESSIANS:
+        raise WorkbenchError(f"expected one of {', '.join(HESSIANS)}, got {hessian!r}", "hessian")
+    options = {"print_level": 0, "max_iter": max_iter, "sb": "yes", "hessian_approximation": hessian}
+    opti.solver("ipopt", {"print_time": False}, options)
     t0 = time.perf_counter()
     try:
         sol = opti.solve()

@@ -11,6 +11,7 @@ validated on the last ``HOLD_OUT`` of its log, kept out of the fit.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from ..identification.data import IdentificationData, read_csv, simulate_data
 from ..identification.estimate import METHODS, Identification, identify, predicted, pseudo_inertia
 from ..identification.excitation import (
     CRITERIA,
+    HESSIANS,
     Excitation,
     check_limits,
     optimal_excitation,
@@ -38,6 +40,7 @@ from .base import Context, Plot, Reading, Series, StageResult, joint_columns
 
 STAIRWAY = Path(__file__).resolve().parent.parent / "problems" / "stairway.toml"
 SIMULATED_ONLY = ("noise_q", "noise_tau", "quantization", "seed")  # [identify.data] keys that make simulated data
+RESERVED_OUTPUTS = ("excitation.csv", "validation.csv", "parameters.csv", "summary.json")
 HOLD_OUT = 0.2  # the share of a CSV log, its last samples, validated on when no plan can be simulated
 
 
@@ -71,6 +74,8 @@ class ExcitationDesign:
     samples: int
     margin: float
     max_iter: int
+    hessian: str = "exact"
+    export: str | None = None  # a CSV of the excitation's joint positions, in the result folder
 
 
 class IdentifyStage:
@@ -213,6 +218,18 @@ class IdentifyStage:
         samples = ex.integer("samples", 60, min=10, max=10_000)
         margin = ex.number("margin", 0.05, min=0.0, max=0.5)
         max_iter = ex.integer("max_iter", 150, min=1, max=100_000)
+        hessian = ex.string("hessian", "exact" if robot.name == "scara" else "limited-memory", choices=HESSIANS)
+        export = ex.string("export", None) if ex.has("export") else None
+        if export is not None and (
+            not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*\.csv", export) or export in RESERVED_OUTPUTS
+        ):
+            raise ex.error(
+                "export",
+                "a CSV file name for the result folder (letters, digits, _ . -; ending in .csv; not "
+                + ", ".join(RESERVED_OUTPUTS)
+                + ")",
+                export,
+            )
         q0 = ex.vector("q0", n, (robot.limits.q_min + robot.limits.q_max) / 2)
         half = (
             np.where(
@@ -231,7 +248,7 @@ class IdentifyStage:
             text = f"{periods} period{'s' if periods != 1 else ''} of {frequency:.6g} Hz at {rate:.6g} Hz"
             sample_count(periods / frequency, rate, "base_frequency", text)
         excitation = random_excitation(q0, amplitude, 2 * np.pi * frequency, harmonics, seed)
-        design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter)
+        design = ExcitationDesign(kind == "optimized", criterion, samples, margin, max_iter, hessian, export)
         q = excitation.sample(rate).q
         outside = (q < robot.limits.q_min - 1e-9) | (q > robot.limits.q_max + 1e-9)
         if outside.any():
@@ -260,12 +277,22 @@ class IdentifyStage:
             ctx.progress("identify: optimizing the excitation (IPOPT)")
             d = spec.design
             design = optimal_excitation(
-                robot, base, spec.excitation, robot.limits, d.criterion, d.samples, d.margin, d.max_iter, spec.rate
+                robot,
+                base,
+                spec.excitation,
+                robot.limits,
+                d.criterion,
+                d.samples,
+                d.margin,
+                d.max_iter,
+                spec.rate,
+                hessian=d.hessian,
             )
             excitation = design.excitation
             design_metrics = {
                 "kind": "optimized",
                 "criterion": design.criterion,
+                "hessian": spec.design.hessian,
                 "status": design.status,
                 "solve_s": design.solve_s,
                 "cond_random": design.cond_random,
@@ -333,6 +360,9 @@ class IdentifyStage:
             "identify_parameters.png": Plot(ip.parameters, (result, spec.plant), {"online": online}),
         }
         texts = {"parameters.csv": parameter_table(robot, result, spec.plant)}
+        if excitation is not None and spec.design.export is not None:
+            texts[spec.design.export] = excitation_csv(robot, excitation.sample(spec.rate, spec.periods))
+            metrics["excitation"]["export"] = spec.design.export
         return StageResult(metrics=metrics, series=series, plots=plots, value=result, texts=texts)
 
     def _simulated_validation(self, ctx: Context, spec: IdentifySpec, data: IdentificationData):
@@ -463,3 +493,11 @@ def identification_table(ident: dict) -> str:
         r2 = ", ".join(f"{v:.3f}" for v in ident["prior"]["validation"]["r2"])
         lines.append(f"urdf prior: validation R^2 per joint {r2}")
     return "\n".join(lines)
+
+
+def excitation_csv(robot: Robot, joints) -> str:
+    """The excitation as a controller replays it: ``t`` [s] and each joint's position
+    (named by the joint; rad, or m for prismatic joints), one row a sample."""
+    head = ",".join(["t", *robot.joint_names])
+    rows = np.column_stack([joints.t, joints.q])
+    return head + "\n" + "\n".join(",".join(f"{v:.10g}" for v in row) for row in rows) + "\n"
