@@ -456,3 +456,82 @@ def test_an_optimized_excitation_of_a_urdf_arm_is_exported_within_its_limits(tmp
     assert np.all(np.abs(dq) <= model.velocityLimit * 1.001)
     tau = np.array([pin.rnea(model, data, q[k], dq[k], ddq[k]) for k in range(t.size)])
     assert np.all(np.abs(tau) <= model.effortLimit * 1.01)
+
+
+K = np.array([8.0, 5.0, 2.0])  # drive gains [N m per driver unit]
+
+
+def test_a_drive_gain_is_known_up_to_the_scale_a_payload_or_the_prior_sets(planar3r):
+    """Exact efforts u = tau / k: the gains and the parameters scale together, so a prior 1.2
+    times the truth gives 1.2 k exactly, and a known payload's log gives k itself (1e-9),
+    whatever the prior; neither: refused in one line."""
+    from workbench.controllers.plant import Payload, payload_pi
+    from workbench.identification.drive import drive_gains
+
+    base = base_parameters(planar3r)
+    rng = np.random.default_rng(4)
+    q, dq, ddq = rng.normal(size=(3, 300, 3))
+    W = base.stacked(planar3r, q, dq, ddq)
+    tau = planar3r.inverse_dynamics(q, dq, ddq)
+    beta = base.of(planar3r.pi)
+    assert drive_gains(W, tau / K, 1.2 * beta, 1e-3) == pytest.approx(1.2 * K, rel=1e-9)
+    delta = payload_pi(planar3r, Payload(2.0, np.array([0.05, 0.0, 0.0]))) - planar3r.pi
+    tau_L = planar3r.with_pi(delta).inverse_dynamics(q, dq, ddq)
+    assert drive_gains(W, tau / K, 1.2 * beta, 0.0, (W, (tau + tau_L) / K, tau_L)) == pytest.approx(K, rel=1e-9)
+    with pytest.raises(WorkbenchError, match="only with a known payload or a prior") as info:
+        drive_gains(W, tau / K, beta)
+    assert "\n" not in str(info.value)
+
+
+@pytest.fixture(scope="module")
+def gain_logs(tmp_path_factory):
+    """The planar 3R arm logged in driver units u = tau / k (k = 8, 5, 2), once bare and once
+    carrying a known 2 kg payload, simulated by the plant on two random excitations."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench import robots
+    from workbench.controllers.plant import Payload, Plant
+    from workbench.identification.data import simulate_data
+    from workbench.identification.excitation import random_excitation
+
+    folder = tmp_path_factory.mktemp("gains")
+    robot = robots.load(PLANAR3R_URDF)
+    for name, mass, seed in (("bare.csv", 0.0, 2), ("loaded.csv", 2.0, 3)):
+        plant = Plant.with_payload(robot, Payload(mass, np.array([0.05, 0.0, 0.0])))
+        joints = random_excitation([0.0, 0.5, -0.5], [0.7, 1.0, 1.0], 2 * np.pi * 0.2, 5, seed).sample(500.0)
+        d = simulate_data(plant, robot, joints)
+        _write(
+            folder / name, d.t, ["time", "j1_q", "j2_q", "j3_q", "j1_u", "j2_u", "j3_u"], np.hstack([d.q, d.tau / K])
+        )
+    return folder
+
+
+@pytest.mark.e2e
+def test_drive_gains_come_from_a_known_payload_or_the_prior_and_are_refused_otherwise(gain_logs, capsys):
+    """Efforts in driver units, drive_gain = true: with the 2 kg payload's log (no prior) the
+    gains are recovered within 1 % (measured 0.6 %) and the bare log then fits R^2 > 0.999; with the URDF as
+    a prior alone, which sets only the common scale, within 5 % (measured 1.1, 1.3, 3.3 %,
+    though the prior is the truth: the ratios come from the filtered data); with neither, one
+    line, exit 2, nothing written."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+
+    head = (
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n\n[identify]\nmethods = ["ols"]\n\n[identify.model]\ndrive_gain = true\n'
+        '{model}\n[identify.data]\nfiles = ["bare.csv"]\ntime = "time"\n'
+        'columns = {{ q = "j{{index}}_q", tau = "j{{index}}_u" }}\ncutoff = 10.0\n{data}'
+    )
+    payload = 'payload_files = ["loaded.csv"]\npayload = { mass = 2.0, offset = [0.05, 0.0, 0.0] }\n'
+    for model, data, source, rel in (("", payload, "payload", 1e-2), ("prior_weight = 1e-3\n", "", "prior", 5e-2)):
+        (gain_logs / "p.toml").write_text(head.format(model=model, data=data))
+        out = gain_logs / f"out-{source}"
+        assert main(["identify", str(gain_logs / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+        s = json.loads((out / "summary.json").read_text())["identify"]
+        assert s["drive_gain_from"] == source
+        assert np.array(s["drive_gain"]) == pytest.approx(K, rel=rel)
+        assert min(s["methods"]["ols"]["validation"]["r2"]) > 0.999
+    (gain_logs / "p.toml").write_text(head.format(model="", data=""))
+    capsys.readouterr()
+    assert main(["identify", str(gain_logs / "p.toml"), "--out", str(gain_logs / "bad"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "identify.model.drive_gain: expected a drive gain only with a known payload" in err[-1]
+    assert not (gain_logs / "bad").exists()

@@ -181,3 +181,71 @@ def body_consistent(robot: Robot, pi: np.ndarray) -> np.ndarray:
             for j in range(robot.n)
         ]
     )
+
+
+def drive_gains(
+    W: np.ndarray,
+    u: np.ndarray,
+    beta_prior: np.ndarray,
+    prior_weight: float = 0.0,
+    payload: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    r"""k (n,): the drive gains of efforts logged in driver units, ``k_j u_j = tau_j``.
+
+    ``W beta = diag(u) k`` holds for every sample, and so does it for ``s beta, s k``: one
+    log tells the gains and the parameters apart only up to one common scale. A known
+    payload fixes it (``payload`` = (W_p (M n, r), u_p (M, n), tau_L (M, n)): a log with the
+    payload on, and the torques the payload alone makes, ``W_p beta + tau_L = diag(u_p) k``),
+    or the prior does (``prior_weight`` > 0). With a payload: the least squares over
+    ``x = (beta, k)``, every block relative to the size of its torques (and ``beta`` pulled
+    towards ``beta_prior`` by ``prior_weight``, each relative to its size), by LAPACK. With
+    the prior alone: the data's direction (the least right singular vector of
+    ``[W, -diag(u)]``), scaled so that its ``beta`` matches ``beta_prior`` best in least
+    squares relative to each one's size (a penalty towards the prior would not do: the
+    homogeneous fit shrinks every unknown towards 0, and the gains with it). Raises where
+    neither fixes the scale."""
+    from ..errors import WorkbenchError
+
+    if payload is None and not prior_weight > 0:
+        raise WorkbenchError(
+            "a drive gain is identifiable only with a known payload or a prior: the log's efforts fix the gains and "
+            "the parameters up to one common scale (give payload_files and payload, or [identify.model] "
+            "prior_weight > 0)",
+            "drive_gain",
+        )
+    u = np.asarray(u, dtype=float)
+    N, n = u.shape
+    r = W.shape[1]
+
+    def block(Wb: np.ndarray, ub: np.ndarray) -> np.ndarray:
+        U = np.zeros((ub.size, n))
+        U[np.arange(ub.size), np.tile(np.arange(n), ub.shape[0])] = ub.reshape(-1)
+        return np.hstack([Wb, -U])
+
+    scale = max(float(np.linalg.norm(u)), 1e-300)
+    s = np.abs(beta_prior)
+    s = np.maximum(s, 1e-2 * s.max()) if s.max() > 0 else np.ones(r)
+    if payload is None:  # the data's fit, its scale pinned: the projection of beta on the prior's is the prior's
+        A = block(W, u) / scale
+        d = np.linalg.norm(A, axis=0)
+        d = np.where(d > 0, d, 1.0)
+        As = A / d
+        c = np.concatenate([beta_prior / s**2, np.zeros(n)]) / d  # c^T x in the scaled unknowns
+        K = np.block([[As.T @ As, c[:, None]], [c[None, :], np.zeros((1, 1))]])
+        rhs = np.concatenate([np.zeros(r + n), [float(beta_prior @ (beta_prior / s**2))]])
+        x = np.linalg.lstsq(K, rhs, rcond=None)[0][: r + n] / d
+        return x[r:]
+    rows, rhs = [block(W, u) / scale], [np.zeros(N * n)]
+    Wp, up, tau_L = payload
+    s_p = max(float(np.linalg.norm(up)), 1e-300)
+    rows.append(block(Wp, up) / s_p)
+    rhs.append(-np.asarray(tau_L, dtype=float).reshape(-1) / s_p)
+    if prior_weight > 0:
+        w = np.sqrt(prior_weight / r)
+        rows.append(np.hstack([w * np.diag(1 / s), np.zeros((r, n))]))
+        rhs.append(w * beta_prior / s)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    d = np.linalg.norm(A, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    x = np.linalg.lstsq(A / d, b, rcond=None)[0] / d
+    return x[r:]

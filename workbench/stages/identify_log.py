@@ -11,7 +11,7 @@ parameters, and the identified URDF (the consistent estimate's bodies).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,7 @@ from ..problem import Table
 from ..robots import Robot
 from .base import Plot, Series, StageResult, joint_columns
 
-LOG_KEYS = ("files", "validation_files")
+LOG_KEYS = ("files", "validation_files", "payload_files")
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,9 @@ class LogIdentifySpec:
     methods: tuple[str, ...]
     robot: Robot  # the problem's, or its [identify] joints with the others locked
     compiled: bool = False  # the base regressor as compiled C (worth it from some 10,000 samples)
+    drive_gain: bool = False  # the efforts are in driver units: k_j u_j = tau_j, k identified
+    payload: LogData | None = None  # a log with a known payload on (payload_files), for the gains
+    payload_spec: object = None  # its Payload
 
 
 def _files(dt: Table, key: str) -> tuple[Path, ...]:
@@ -138,8 +141,20 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
     filter_regressor = dt.boolean("filter_regressor", True)
     compiled = t.boolean("compiled", False)
     threshold = dt.number("poorly_excited_percent", 10.0, min=0.0, strict_min=True)
+    payload_files = _files(dt, "payload_files") if dt.has("payload_files") else None
+    payload = None
+    if dt.has("payload"):
+        from ..controllers.plant import Payload
+
+        pay = dt.table("payload")
+        with dt.checking():
+            payload = Payload(
+                mass=pay.number("mass", min=0.0, strict_min=True), offset=pay.vector("offset", 3, [0.0] * 3)
+            )
+        pay.finish()
     dt.finish()
     mt = t.table("model")
+    drive_gain = mt.boolean("drive_gain", False)
     terms = DriveTerms(
         viscous=mt.boolean("viscous", False),
         coulomb=mt.boolean("coulomb", False),
@@ -148,6 +163,22 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         smoothing=mt.number("smoothing", 0.01, min=0.0, strict_min=True),
     )
     prior_weight = mt.number("prior_weight", 0.0, min=0.0)
+    if (payload_files is None) != (payload is None):
+        key = "payload" if payload_files is not None else "payload_files"
+        raise dt.error(key, "payload_files and payload together (a log with a known payload on, and that payload)")
+    if payload_files is not None and not drive_gain:
+        raise dt.error(
+            "payload_files", "payload_files with [identify.model] drive_gain = true only (they fix the gains)"
+        )
+    if drive_gain and payload_files is None and not prior_weight > 0:
+        raise mt.error(
+            "drive_gain",
+            "a drive gain only with a known payload or a prior: the log's efforts fix the gains and the parameters up "
+            "to one common scale (give [identify.data] payload_files and payload, or prior_weight > 0)",
+            True,
+        )
+    if drive_gain and kt is None and units.get("tau") == "A":  # currents as they come: k is the whole gain
+        kt = np.ones(n)
     mt.finish()
     if validation is None and hold_out == 0:
         raise dt.error("hold_out", "a fraction in (0, 0.9] of the log to validate on, or validation_files", 0)
@@ -176,9 +207,50 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         )
         if held is None:
             data.split(hold_out)
+        loaded = (
+            read_log(LogSpec(**{**spec.__dict__, "files": payload_files, "window": None}), robot.joint_names)
+            if payload_files
+            else None
+        )
     return LogIdentifySpec(
-        spec, data, held, hold_out, terms, prior_weight, threshold, filter_regressor, methods, robot, compiled
+        spec,
+        data,
+        held,
+        hold_out,
+        terms,
+        prior_weight,
+        threshold,
+        filter_regressor,
+        methods,
+        robot,
+        compiled,
+        drive_gain,
+        loaded,
+        payload,
     )
+
+
+def _drive_gains(spec: LogIdentifySpec, model: DriveModel, base, W: np.ndarray, u: np.ndarray, step: float):
+    """k (n,) of :func:`~workbench.identification.drive.drive_gains` from the (filtered)
+    regressor and efforts of the fit, with the payload log's (filtered alike) when given."""
+    from ..controllers.plant import payload_pi
+    from ..identification.drive import drive_gains
+
+    N, n = u.shape
+    payload = None
+    if spec.payload is not None:
+        p = spec.payload.data
+        M = p.t.size
+        Wp = base.stacked(model, p.q, p.dq, p.ddq, spec.compiled).reshape(M, n, base.rank)
+        robot = model.robot
+        delta = payload_pi(robot, spec.payload_spec) - robot.pi
+        tau_L, up = robot.with_pi(delta).inverse_dynamics(p.q, p.dq, p.ddq), p.tau
+        if spec.filter_regressor:
+            Wp = filter_columns(Wp, spec.payload.segment, spec.log.cutoff, step)
+            tau_L = filter_columns(tau_L[:, :, None], spec.payload.segment, spec.log.cutoff, step)[:, :, 0]
+            up = filter_columns(up[:, :, None], spec.payload.segment, spec.log.cutoff, step)[:, :, 0]
+        payload = (Wp.reshape(-1, base.rank), up, tau_L)
+    return drive_gains(W.reshape(-1, base.rank), u, base.of(model.pi), spec.prior_weight, payload)
 
 
 def _fit_quality(measured: np.ndarray, predicted: np.ndarray) -> dict:
@@ -215,6 +287,13 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
     if spec.filter_regressor:
         W = filter_columns(W, fit.segment, spec.log.cutoff, step)
         tau = filter_columns(tau[:, :, None], fit.segment, spec.log.cutoff, step)[:, :, 0]
+    gains = None
+    if spec.drive_gain:
+        gains = _drive_gains(spec, model, base, W, tau, step)
+        tau = tau * gains
+        fit = LogData(replace(fit.data, tau=fit.data.tau * gains), fit.segment, fit.report)
+        held = LogData(replace(held.data, tau=held.data.tau * gains), held.segment, held.report)
+        d = fit.data
     progress(f"identify: estimating {base.rank} base parameters from {N} samples")
     try:
         result = identify(
@@ -239,6 +318,11 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
         "base_parameters": list(base.names),
         "unidentifiable": list(base.unidentifiable),
         "cond": result.cond,
+        **(
+            {"drive_gain": gains.tolist(), "drive_gain_from": "payload" if spec.payload else "prior"}
+            if gains is not None
+            else {}
+        ),
         "prior_base": base.of(prior).tolist(),
         "prior": {"validation": _fit_quality(hd.tau, model.inverse_dynamics(hd.q, hd.dq, hd.ddq))},
         "methods": {},
