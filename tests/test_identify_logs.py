@@ -352,8 +352,11 @@ def test_bad_joint_choices_are_one_line(joints, locked, message):
 def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(shipped):
     """identify-talos-arm (four joints of 32): friction within 5 % (WLS), the pseudo-inertia
     estimate physical and R^2 > 0.99 on the held-out 20 % per joint, the URDF prior below 0
-    on two joints; the summary records the lock."""
-    _, summary = shipped("identify-talos-arm")
+    on two joints; the summary records the lock, and the written URDF locked alike gives the
+    estimate's bodies."""
+    from workbench.robots.urdf import load_urdf
+
+    out, summary = shipped("identify-talos-arm")
     s = summary["identify"]
     assert s["joints"] == [f"arm_left_{i}_joint" for i in range(1, 5)]
     assert s["locked_at"]["torso_2_joint"] == 0.25 and s["locked_at"]["head_1_joint"] == 0.0
@@ -364,6 +367,11 @@ def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(sh
     assert nlp["violations"] == [] and min(nlp["validation"]["r2"]) > 0.99
     assert sorted(s["prior"]["validation"]["r2"])[1] < 0
     assert s["identified_urdf"]["kept_from_input"] == []
+    locked = {
+        k: s["locked_at"][k] for k in ("torso_1_joint", "torso_2_joint", *(f"arm_left_{i}_joint" for i in (5, 6, 7)))
+    }
+    written = load_urdf(out / "identified.urdf", None, tuple(s["joints"]), locked)  # locked alike: the same bodies
+    assert written.pi == pytest.approx(np.array(nlp["pi_hat"])[:40], abs=1e-12)
 
 
 def test_on_a_poorly_excited_panda_log_ols_breaks_physics_and_the_consistent_estimate_does_not(shipped):
