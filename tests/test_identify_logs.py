@@ -283,3 +283,263 @@ def test_a_bad_log_table_is_one_line_and_exit_2_before_any_stage_runs(log_files,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
         assert not out.exists()
+
+
+def _full_rnea(path, robot, values: dict, q, dq, ddq) -> np.ndarray:
+    """pinocchio's rnea on the whole file (no reduction): the locked joints at their values
+    and at rest, the active joints' torques."""
+    import pinocchio as pin
+
+    full = pin.buildModelFromUrdf(str(path))
+    data = full.createData()
+    Q, V, A = pin.neutral(full), np.zeros(full.nv), np.zeros(full.nv)
+    for name, v in values.items():
+        Q[full.idx_qs[full.getJointId(name)]] = v
+    for j, name in enumerate(robot.joint_names):
+        jid = full.getJointId(name)
+        Q[full.idx_qs[jid]], V[full.idx_vs[jid]], A[full.idx_vs[jid]] = q[j], dq[j], ddq[j]
+    tau = pin.rnea(full, data, Q, V, A)
+    return np.array([tau[full.idx_vs[full.getJointId(name)]] for name in robot.joint_names])
+
+
+def test_chosen_joints_with_the_others_locked_match_pinocchio_on_the_whole_robot():
+    """TALOS's first two left-arm joints, the torso pitched and the rest of the arm bent;
+    Baxter's left shoulder with its gripper finger locked at 1 cm, whose mimic partner
+    (multiplier -1 in the URDF) follows at -1 cm: the reduced robot's inverse dynamics equal
+    pinocchio's rnea on the whole, unreduced file at that configuration to 1e-9."""
+    from tests.helpers import example_robot_urdf
+    from workbench.robots.urdf import load_urdf
+
+    rng = np.random.default_rng(5)
+    talos = example_robot_urdf("talos_data/robots/talos_reduced.urdf")
+    baxter = example_robot_urdf("baxter_description/urdf/baxter.urdf")
+    for path, joints, locked in (
+        (talos, ("arm_left_1_joint", "arm_left_2_joint"), {"torso_2_joint": 0.25, "arm_left_4_joint": -1.0}),
+        (baxter, ("left_s0", "left_s1"), {"left_e1": 1.0, "l_gripper_l_finger_joint": 0.01}),
+    ):
+        robot = load_urdf(path, None, joints, locked)
+        values = robot.info["locked_at"]
+        assert robot.joint_names == joints and all(values[k] == v for k, v in locked.items())
+        if path == baxter:
+            assert values["l_gripper_r_finger_joint"] == -0.01
+        for _ in range(3):
+            q, dq, ddq = rng.normal(size=(3, 2))
+            want = _full_rnea(path, robot, values, q, dq, ddq)
+            assert robot.inverse_dynamics(q, dq, ddq) == pytest.approx(want, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("joints", "locked", "message"),
+    [
+        (("left_s0", "nope"), {}, r"joints\[1\]: .*no joint 'nope'"),
+        (("left_s0", "left_s0"), {}, r"joints\[1\]: joint 'left_s0' is named twice"),
+        (("left_s0",), {"left_s0": 0.1}, "locked.left_s0: joint 'left_s0' is both identified"),
+        (("left_s0",), {"left_s1": 9.0}, r"locked.left_s1: .*limits \[-2.147, 1.047\]"),
+        (("left_s0",), {"l_gripper_r_finger_joint": 0.0}, "follows its leader's locked value"),
+        (("left_s0", "l_gripper_l_finger_joint"), {}, "cannot be one of a mimic pair: the workbench's symbolic"),
+    ],
+)
+def test_bad_joint_choices_are_one_line(joints, locked, message):
+    from tests.helpers import example_robot_urdf
+    from workbench.robots.urdf import lock_configuration
+
+    with pytest.raises(WorkbenchError, match=message) as info:
+        lock_configuration(example_robot_urdf("baxter_description/urdf/baxter.urdf"), joints, locked)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.e2e
+def test_the_shipped_talos_arm_log_is_identified_with_the_other_joints_locked(shipped):
+    """identify-talos-arm (four joints of 32): friction within 5 % (WLS), the pseudo-inertia
+    estimate physical and R^2 > 0.99 on the held-out 20 % per joint, the URDF prior below 0
+    on two joints; the summary records the lock, and the written URDF locked alike gives the
+    estimate's bodies."""
+    from workbench.robots.urdf import load_urdf
+
+    out, summary = shipped("identify-talos-arm")
+    s = summary["identify"]
+    assert s["joints"] == [f"arm_left_{i}_joint" for i in range(1, 5)]
+    assert s["locked_at"]["torso_2_joint"] == 0.25 and s["locked_at"]["head_1_joint"] == 0.0
+    wls = s["methods"]["wls"]["joint_terms"]
+    assert np.array(wls["viscous"]) == pytest.approx([2.0, 2.0, 1.0, 1.0], rel=0.05)
+    assert np.array(wls["coulomb"]) == pytest.approx([1.5, 2.0, 1.0, 1.0], rel=0.05)
+    nlp = s["methods"]["pseudo_inertia"]
+    assert nlp["violations"] == [] and min(nlp["validation"]["r2"]) > 0.99
+    assert sorted(s["prior"]["validation"]["r2"])[1] < 0
+    assert s["identified_urdf"]["kept_from_input"] == []
+    locked = {
+        k: s["locked_at"][k] for k in ("torso_1_joint", "torso_2_joint", *(f"arm_left_{i}_joint" for i in (5, 6, 7)))
+    }
+    written = load_urdf(out / "identified.urdf", None, tuple(s["joints"]), locked)  # locked alike: the same bodies
+    assert written.pi == pytest.approx(np.array(nlp["pi_hat"])[:40], abs=1e-12)
+
+
+def test_on_a_poorly_excited_panda_log_ols_breaks_physics_and_the_consistent_estimate_does_not(shipped):
+    """identify-panda-consistent: OLS and WLS break all seven bodies' pseudo-inertias and
+    predict the other file's motion with R^2 below 0 on joints 1, 5 and 7; the pseudo-inertia
+    estimate breaks nothing, R^2 > 0.99 on joints 1 to 4 and > 0.4 on every joint."""
+    _, summary = shipped("identify-panda-consistent")
+    s = summary["identify"]
+    assert s["validated_on"].startswith("the validation files")
+    for m in ("ols", "wls"):
+        e = s["methods"][m]
+        assert len(e["violations"]) == 7 and all("pseudo-inertia" in v for v in e["violations"])
+        assert max(e["validation"]["r2"][k] for k in (0, 4, 6)) < 0
+    nlp = s["methods"]["pseudo_inertia"]
+    assert nlp["violations"] == [] and min(nlp["validation"]["r2"][:4]) > 0.99 and min(nlp["validation"]["r2"]) > 0.4
+
+
+@pytest.mark.e2e
+def test_workbench_solve_runs_on_the_written_urdf_and_its_inverse_dynamics_are_the_estimates(log_files):
+    """The planar 3R arm identified from a log (rigid bodies only); a problem whose [robot]
+    model is the written identified.urdf loads, its robot's inverse dynamics equal the
+    pseudo-inertia estimate's to 1e-9 at random states, and `workbench solve` of it predicts
+    the held-out samples exactly as the estimate did (its URDF prior = the estimate)."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+    from workbench.solve import read
+
+    table = (
+        '[robot]\nmodel = "{model}"\n\n[identify]\nmethods = ["{method}"]\n\n[identify.data]\n'
+        'files = ["pos.csv", "eff.csv"]\ntime = "time"\ncolumns = {{ q = "j{{index}}_pos", tau = "j{{index}}_cur" }}\n'
+        'units = {{ q = "deg", tau = "A" }}\ntorque_constant = [0.5, 0.5, 0.5]\ngear_ratio = [20, 20, 20]\n'
+    )
+    (log_files / "first.toml").write_text(table.format(model=PLANAR3R_URDF, method="pseudo_inertia"))
+    assert main(["identify", str(log_files / "first.toml"), "--out", str(log_files / "a"), "--no-plots"]) == 0
+    first = json.loads((log_files / "a" / "summary.json").read_text())["identify"]
+    assert first["identified_urdf"]["kept_from_input"] == []
+    pi = np.array(first["methods"]["pseudo_inertia"]["pi_hat"])
+    (log_files / "second.toml").write_text(table.format(model=log_files / "a" / "identified.urdf", method="ols"))
+    robot = read(log_files / "second.toml").robot
+    assert robot.pi == pytest.approx(pi, abs=1e-12)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, dq, ddq = rng.normal(size=(3, 3))
+        want = DriveModel.of(robot, DriveTerms()).with_pi(pi).inverse_dynamics(q, dq, ddq)
+        assert robot.inverse_dynamics(q, dq, ddq) == pytest.approx(want, abs=1e-9)
+    assert main(["solve", str(log_files / "second.toml"), "--out", str(log_files / "b"), "--no-plots"]) == 0
+    a = np.loadtxt(log_files / "a" / "validation.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(log_files / "b" / "validation.csv", delimiter=",", skiprows=1)
+    assert b[:, 4:7] == pytest.approx(a[:, 7:10], abs=1e-9)  # tau_urdf of the second = tau_pseudo_inertia of the first
+
+
+@pytest.mark.e2e
+def test_an_optimized_excitation_of_a_urdf_arm_is_exported_within_its_limits(tmp_path, capsys):
+    """The planar 3R arm's excitation NLP (L-BFGS, the URDF default) lowers the condition
+    number and its export starts at q0, holds one period at the rate (both ends), and
+    stays within the URDF's position, velocity and torque limits: positions read back,
+    differentiated by central differences, torques by pinocchio's rnea. A name outside the
+    result folder is one line, exit 2, nothing written."""
+    import pinocchio as pin
+
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+
+    problem = (
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n\n[identify]\nmethods = ["ols"]\n\n[identify.excitation]\n'
+        'kind = "optimized"\nq0 = [0.0, 0.5, -0.5]\namplitude = [0.7, 1.0, 1.0]\nbase_frequency = 0.2\n'
+        'harmonics = 5\nseed = 2\nrate = 200.0\nsamples = 30\nmax_iter = 40\nexport = "{name}"\n'
+    )
+    (tmp_path / "p.toml").write_text(problem.format(name="../escape.csv"))
+    assert main(["identify", str(tmp_path / "p.toml"), "--out", str(tmp_path / "bad"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "identify.excitation.export: expected a CSV file name" in err[0]
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "escape.csv").exists()
+    (tmp_path / "p.toml").write_text(problem.format(name="arm-excitation.csv"))
+    out = tmp_path / "out"
+    assert main(["identify", str(tmp_path / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+    ex = json.loads((out / "summary.json").read_text())["identify"]["excitation"]
+    assert ex["hessian"] == "limited-memory" and ex["cond"] < ex["cond_random"] / 5
+    assert (out / "arm-excitation.csv").read_text().splitlines()[0] == "t,q1,q2,q3"
+    rows = np.loadtxt(out / "arm-excitation.csv", delimiter=",", skiprows=1)
+    t, q = rows[:, 0], rows[:, 1:]
+    assert t.size == 1001 and t[-1] == pytest.approx(5.0) and q[0] == pytest.approx([0.0, 0.5, -0.5], abs=1e-12)
+    assert q[-1] == pytest.approx(q[0], abs=1e-9)  # one period, both ends: it closes on itself
+    model = pin.buildModelFromUrdf(str(PLANAR3R_URDF))
+    data = model.createData()
+    qq = np.vstack([q[-2], q, q[1]])
+    dq = (qq[2:] - qq[:-2]) / (2 * 0.005)
+    ddq = (qq[2:] - 2 * qq[1:-1] + qq[:-2]) / 0.005**2
+    assert np.all(q >= model.lowerPositionLimit) and np.all(q <= model.upperPositionLimit)
+    assert np.all(np.abs(dq) <= model.velocityLimit * 1.001)
+    tau = np.array([pin.rnea(model, data, q[k], dq[k], ddq[k]) for k in range(t.size)])
+    assert np.all(np.abs(tau) <= model.effortLimit * 1.01)
+
+
+K = np.array([8.0, 5.0, 2.0])  # drive gains [N m per driver unit]
+
+
+def test_a_drive_gain_is_known_up_to_the_scale_a_payload_or_the_prior_sets(planar3r):
+    """Exact efforts u = tau / k: the gains and the parameters scale together, so a prior 1.2
+    times the truth gives 1.2 k exactly, and a known payload's log gives k itself (1e-9),
+    whatever the prior; neither: refused in one line."""
+    from workbench.controllers.plant import Payload, payload_pi
+    from workbench.identification.drive import drive_gains
+
+    base = base_parameters(planar3r)
+    rng = np.random.default_rng(4)
+    q, dq, ddq = rng.normal(size=(3, 300, 3))
+    W = base.stacked(planar3r, q, dq, ddq)
+    tau = planar3r.inverse_dynamics(q, dq, ddq)
+    beta = base.of(planar3r.pi)
+    assert drive_gains(W, tau / K, 1.2 * beta, 1e-3) == pytest.approx(1.2 * K, rel=1e-9)
+    delta = payload_pi(planar3r, Payload(2.0, np.array([0.05, 0.0, 0.0]))) - planar3r.pi
+    tau_L = planar3r.with_pi(delta).inverse_dynamics(q, dq, ddq)
+    assert drive_gains(W, tau / K, 1.2 * beta, 0.0, (W, (tau + tau_L) / K, tau_L)) == pytest.approx(K, rel=1e-9)
+    with pytest.raises(WorkbenchError, match="only with a known payload or a prior") as info:
+        drive_gains(W, tau / K, beta)
+    assert "\n" not in str(info.value)
+
+
+@pytest.fixture(scope="module")
+def gain_logs(tmp_path_factory):
+    """The planar 3R arm logged in driver units u = tau / k (k = 8, 5, 2), once bare and once
+    carrying a known 2 kg payload, simulated by the plant on two random excitations."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench import robots
+    from workbench.controllers.plant import Payload, Plant
+    from workbench.identification.data import simulate_data
+    from workbench.identification.excitation import random_excitation
+
+    folder = tmp_path_factory.mktemp("gains")
+    robot = robots.load(PLANAR3R_URDF)
+    for name, mass, seed in (("bare.csv", 0.0, 2), ("loaded.csv", 2.0, 3)):
+        plant = Plant.with_payload(robot, Payload(mass, np.array([0.05, 0.0, 0.0])))
+        joints = random_excitation([0.0, 0.5, -0.5], [0.7, 1.0, 1.0], 2 * np.pi * 0.2, 5, seed).sample(500.0)
+        d = simulate_data(plant, robot, joints)
+        _write(
+            folder / name, d.t, ["time", "j1_q", "j2_q", "j3_q", "j1_u", "j2_u", "j3_u"], np.hstack([d.q, d.tau / K])
+        )
+    return folder
+
+
+@pytest.mark.e2e
+def test_drive_gains_come_from_a_known_payload_or_the_prior_and_are_refused_otherwise(gain_logs, capsys):
+    """Efforts in driver units, drive_gain = true: with the 2 kg payload's log (no prior) the
+    gains are recovered within 1 % (measured 0.6 %) and the bare log then fits R^2 > 0.999; with the URDF as
+    a prior alone, which sets only the common scale, within 5 % (measured 1.1, 1.3, 3.3 %,
+    though the prior is the truth: the ratios come from the filtered data); with neither, one
+    line, exit 2, nothing written."""
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.cli import main
+
+    head = (
+        f'[robot]\nmodel = "{PLANAR3R_URDF}"\n\n[identify]\nmethods = ["ols"]\n\n[identify.model]\ndrive_gain = true\n'
+        '{model}\n[identify.data]\nfiles = ["bare.csv"]\ntime = "time"\n'
+        'columns = {{ q = "j{{index}}_q", tau = "j{{index}}_u" }}\ncutoff = 10.0\n{data}'
+    )
+    payload = 'payload_files = ["loaded.csv"]\npayload = { mass = 2.0, offset = [0.05, 0.0, 0.0] }\n'
+    for model, data, source, rel in (("", payload, "payload", 1e-2), ("prior_weight = 1e-3\n", "", "prior", 5e-2)):
+        (gain_logs / "p.toml").write_text(head.format(model=model, data=data))
+        out = gain_logs / f"out-{source}"
+        assert main(["identify", str(gain_logs / "p.toml"), "--out", str(out), "--no-plots"]) == 0
+        s = json.loads((out / "summary.json").read_text())["identify"]
+        assert s["drive_gain_from"] == source
+        assert np.array(s["drive_gain"]) == pytest.approx(K, rel=rel)
+        assert min(s["methods"]["ols"]["validation"]["r2"]) > 0.999
+    (gain_logs / "p.toml").write_text(head.format(model="", data=""))
+    capsys.readouterr()
+    assert main(["identify", str(gain_logs / "p.toml"), "--out", str(gain_logs / "bad"), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "identify.model.drive_gain: expected a drive gain only with a known payload" in err[-1]
+    assert not (gain_logs / "bad").exists()
