@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -154,3 +155,32 @@ def test_codegen_refuses_an_mpc_problem_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "codegen exports closed-form steps; the MPC solves a QP" in err and "\n" not in err
     assert not (tmp_path / "c").exists()
+
+
+def test_the_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(setup):
+    """condensed_qp's (H_c, g_c, M, m) against the sparse multiple-shooting QP of rti_qp: the
+    states M u + m meet its dynamics rows, and T' H T, T' (H t + g) are H_c, g_c (T, t: the
+    map u -> w), at a guess away from the optimum; and the two solvers give the same torque."""
+    from workbench.ocp import mpc as ocp
+
+    acc = np.array([40.0, -40.0, 0.0, 0.0])
+    options = dict(horizon=3, node_interval=2 * DT, q_weight=1e6)
+    tau_px, step = mpc_torque(setup, acc, **options)
+    tau_hp, _ = mpc_torque(setup, acc, solver="hpipm", eps_abs=1e-9, **options)
+    assert np.isclose(abs(tau_px[0]), 3.0)  # the bound decides
+    np.testing.assert_allclose(tau_px, tau_hp, atol=1e-5)
+    n, H = 4, 3
+    x = np.concatenate([Q, DQ, np.zeros(step.memory), np.zeros(3)])
+    x_hat, xc_law, _, f, R = step._split(x, window(step.shape.window(), acc))
+    p = np.concatenate([xc_law, f])
+    w = np.random.default_rng(0).normal(size=step.memory)
+    Hq, g, A, b, _, _ = (np.asarray(ca.densify(v)) for v in step.qp_data(x_hat, R, p, w))
+    Hc, gc, M, m = (np.asarray(v) for v in step.condensed(x_hat, R, p, w))
+    Xi, Ui = ocp.layout(n, H)
+    T, t = np.zeros((w.size, n * H)), np.zeros(w.size)
+    T[Xi.ravel()], t[Xi.ravel()] = M, m.ravel()
+    T[Ui.ravel(), np.arange(n * H)] = 1.0
+    np.testing.assert_allclose(t[: 2 * n], x_hat)
+    assert np.abs(A @ T).max() <= 1e-12 and np.abs(A @ t - b.ravel()).max() <= 1e-9
+    np.testing.assert_allclose(Hc, T.T @ Hq @ T, rtol=1e-10, atol=1e-8 * np.abs(Hc).max())
+    np.testing.assert_allclose(gc.ravel(), T.T @ (Hq @ t + g.ravel()), rtol=1e-10, atol=1e-8 * np.abs(gc).max())

@@ -21,8 +21,11 @@ velocity bound, and ddq = B^{-1}(u - n - tau) a change of variables); with no bo
 its first torque tends to the closed form as h shrinks.
 
 **Real-time iteration** (``mode = "rti"``): one Gauss-Newton SQP step per control period
-(``iterations``: more), its QP solved by ``solver`` (a CasADi conic plugin on the sparse QP,
-or ``proxsuite`` dense). **The warm start is the controller's state**: the step's law state
+(``iterations``: more), its QP solved by ``solver``: ``proxsuite`` (the default) on the QP
+condensed onto the inputs (:func:`~workbench.ocp.mpc.condensed_qp`: nH variables, dense, the
+state bounds as rows), kept warm; or a CasADi conic plugin (``hpipm``, structured) on the
+sparse multiple-shooting QP. Measured on the SCARA at H = 20 (bench/bench_mpc.py), the
+condensed QP costs about half of hpipm's, whose IPM takes 15-35 iterations of ~80 us. **The warm start is the controller's state**: the step's law state
 xc is ``[law's state; w]`` with w the whole last solution shifted one period on, so the
 step contract stays ``(x, r) -> (tau, xc_next)``, pure (no solver object carries anything
 between steps that the answer depends on: rerunning a step from the same x and r gives the
@@ -73,7 +76,7 @@ class TorqueMPC(TorqueResolver):
     terminal: float = 0.0
     mode: str = "rti"
     iterations: int = 1
-    solver: str = "hpipm"
+    solver: str = "proxsuite"
     nlp_solver: str = "ipopt"
     eps_abs: float = 1e-6  # hpipm's residual tolerances (1e-9 stalled it at its iteration limit mid-run)
 
@@ -220,7 +223,11 @@ class MPCStep:
     last: np.ndarray | None = None
     _pinned: Any = None
     _sp: Any = None
+    condensed: Any = None  # the condensed QP's data Function (solver "proxsuite")
+    _cpinned: Any = None
+    _lpinned: Any = None
     time_of: Any = None  # k -> t [s], for messages
+    joint_names: Any = None
 
     @property
     def memory(self) -> int:
@@ -255,9 +262,21 @@ class MPCStep:
         self.last = z
         n = self.n
         tau = z[2 * n : 3 * n]
-        law = np.asarray(self.law_next(x, r)).ravel() if self.nc_law else np.zeros(0)
+        law = self._law_next(x, r) if self.nc_law else np.zeros(0)
         xc_next = np.concatenate([law, self.S @ z])
         return tau, xc_next
+
+    def _law_next(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The law's next state through buffers bound once (the window r is thousands of
+        numbers: converting it to a DM costs ~0.4 ms a call)."""
+        if self._lpinned is None:
+            from ..batch import PinnedFunction
+
+            self._lpinned = PinnedFunction(self.law_next)
+        f = self._lpinned
+        f.inputs[0][:], f.inputs[1][:] = x, r
+        f()
+        return f.outputs[0].copy()
 
     def planned_torques(self) -> np.ndarray:
         """(H, n) the torques the last solution plans, one row a node."""
@@ -285,49 +304,99 @@ class MPCStep:
         its = 0
         while its < sweeps:
             its += 1
-            Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
-            lb = np.maximum(lbw, self.lbw)
-            ub = np.minimum(ubw, self.ubw)
-            z = self._solve_qp(Hq, g, A, b, lb, ub, w, k)
+            if self.condensed is not None:
+                z = self._solve_condensed(x_hat, R, p, w, k)
+            else:
+                Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
+                lb = np.maximum(lbw, self.lbw)
+                ub = np.minimum(ubw, self.ubw)
+                z = self._solve_qp(Hq, g, A, b, lb, ub, w, k)
             step = np.abs(z - w).max()
             w = z
             if first and step < 1e-8 * max(1.0, np.abs(z).max()):
                 break
         return w, its
 
-    def _solve_qp(self, Hq, g, A, b, lb, ub, w, k):
-        if self.resolver.solver == "proxsuite":
-            z, ok = self.solver(
-                np.asarray(ca.densify(Hq)),
-                np.asarray(g).ravel(),
-                np.asarray(ca.densify(A)),
-                np.asarray(b).ravel(),
-                lb,
-                ub,
-            )
-        else:
-            sol = self.solver(h=Hq, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub, x0=w)
-            z = np.asarray(sol["x"]).ravel()
-            stats = self.solver.stats()
-            ok = stats.get("success", False)
-            if ok:  # some plugins report success loosely: check the answer
-                viol = max(np.max(lb - z, initial=0), np.max(z - ub, initial=0))
-                defect = np.abs(np.asarray(A @ ca.DM(z)).ravel() - np.asarray(b).ravel()).max()
-                ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(
-                    1.0, np.abs(z).max()
-                )
-            status = stats.get("return_status", "")
-        if not ok or not np.all(np.isfinite(z)):
-            raise self._failure(k, str(status) if self.resolver.solver != "proxsuite" else "not solved", lb, ub)
+    def _solve_condensed(self, x_hat, R, p, w, k):
+        """One RTI QP condensed onto the inputs (dense, nH variables), solved by proxsuite kept
+        warm: the input bounds and the bounded states' rows of ``X = M u + m``; w back from u."""
+        n, H = self.n, self.shape.H
+        nu = n * H
+        if self._cpinned is None:
+            from ..batch import PinnedFunction
+
+            self._cpinned = PinnedFunction(self.condensed)
+            Xi, Ui = ocp.layout(n, H)
+            self._Xi, self._Ui = Xi.ravel(), Ui.ravel()
+            bx = np.isfinite(self.lbw[self._Xi]) | np.isfinite(self.ubw[self._Xi])
+            bx[: 2 * n] = False  # x_0 is the measurement
+            self._rows = np.flatnonzero(bx)
+            self._lu, self._uu = self.lbw[self._Ui], self.ubw[self._Ui]
+            self._lx, self._ux = self.lbw[self._Xi][self._rows], self.ubw[self._Xi][self._rows]
+            self._z = np.zeros(self.memory)
+        f = self._cpinned
+        for buf, v in zip(f.inputs, (x_hat, R.T.ravel(order="C"), p, w), strict=True):
+            buf[:] = v
+        f()
+        Hc = f.outputs[0].reshape(nu, nu)  # symmetric: the column-major order does not matter
+        gc = f.outputs[1]
+        M = f.outputs[2].reshape(nu, -1).T  # (2n(H+1), nH), CasADi's column-major data
+        m = f.outputs[3]
+        C = M[self._rows]
+        mb = m[self._rows]
+        # unscaled: dividing the cost by its size (1e6 here) made proxsuite call a QP with a
+        # bound active at the start (d3 on its stop) primal infeasible
+        u, status = self.solver(Hc, gc, None, None, self._lu, self._uu, C, self._lx - mb, self._ux - mb)
+        if u is None or not np.all(np.isfinite(u)):
+            raise self._failure(k, status, self.lbw, self.ubw, self._worst_node(C, mb))
+        u = np.clip(u, self._lu, self._uu)  # proxsuite meets the box to eps_abs: the torques exactly
+        z = self._z.copy()
+        z[self._Ui] = u
+        z[self._Xi] = M @ u + m
         return z
 
-    def _failure(self, k: int, status: str, lb, ub) -> SolverError:
+    def _solve_qp(self, Hq, g, A, b, lb, ub, w, k):
+        sol = self.solver(h=Hq, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub, x0=w)
+        z = np.asarray(sol["x"]).ravel()
+        stats = self.solver.stats()
+        ok = stats.get("success", False)
+        if ok:  # some plugins report success loosely: check the answer
+            viol = max(np.max(lb - z, initial=0), np.max(z - ub, initial=0))
+            defect = np.abs(np.asarray(A @ ca.DM(z)).ravel() - np.asarray(b).ravel()).max()
+            ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(
+                1.0, np.abs(z).max()
+            )
+        status = stats.get("return_status", "")
+        if not ok or not np.all(np.isfinite(z)):
+            raise self._failure(k, str(status), lb, ub)
+        return z
+
+    def _worst_node(self, C, mb) -> str | None:
+        """Where the solver's last iterate breaks the state bounds most: 'node k (t + ...):
+        joint j's position/velocity bound', or None."""
+        x = getattr(getattr(self.solver, "qp", None), "results", None)
+        u = None if x is None else np.asarray(x.x)
+        if u is None or u.size != C.shape[1] or not np.all(np.isfinite(u)):
+            return None
+        X = C @ u + mb
+        excess = np.maximum(self._lx - X, X - self._ux)
+        if excess.max() <= 0:
+            return None
+        i = int(self._rows[int(np.argmax(excess))])
+        node, j = divmod(i, 2 * self.n)
+        what = "position" if j < self.n else "velocity"
+        names = self.joint_names or [str(a) for a in range(self.n)]
+        return f"node {node} (t + {node * self.shape.h * 1e3:.0f} ms): joint {names[j % self.n]}'s {what} bound"
+
+    def _failure(self, k: int, status: str, lb, ub, where: str | None = None) -> SolverError:
         t = self.time_of(k) if self.time_of else float(k)
         why = f"the MPC's QP ({self.resolver.solver}) has no solution at t = {t:.3f} s ({status})"
         if np.any(lb > ub + 1e-12):
             i = int(np.argmax(lb - ub))
             node = i // (3 * self.n)
             why += f": the bounds of node {node} cross"
+        elif where:
+            why += f": the torque bound cannot keep {where} over the horizon"
         else:
             why += ": the torque bound cannot keep the joints within their limits over the horizon"
         return SolverError("control", status or "failed", why)
@@ -366,18 +435,7 @@ def check_start(controller, q0: np.ndarray, dq0: np.ndarray) -> None:
 
 
 def qp_solver(name: str, Hs: ca.Sparsity, As: ca.Sparsity, eps_abs: float):
-    """A solver of the MPC's QP: a CasADi conic plugin on the sparse patterns, or proxsuite dense."""
-    n = Hs.size1()
-    if name == "proxsuite":
-        from ..ocp.qp import ProxsuiteSolver
-
-        px = ProxsuiteSolver(n, As.size1(), eps_abs)
-
-        def solve(H, g, A, b, lb, ub):
-            z, status = px(H, g, A, b, lb, ub)
-            return z, z is not None
-
-        return solve
+    """A solver of the MPC's sparse QP: a CasADi conic plugin on the sparse patterns."""
     opts: dict = {"error_on_fail": False, "print_time": False}
     if name == "qrqp":
         opts |= {"print_iter": False, "print_header": False, "print_info": False}
@@ -426,7 +484,8 @@ def build_step(
     data = ocp.rti_qp(model, shape)
     from ..compiled import compiled
 
-    data_c = compiled(data)
+    sparse = resolver.mode == "rti" and resolver.solver != "proxsuite"
+    data_c = compiled(data) if sparse else data  # compiled only where it runs each step
     lbw, ubw, _ = node_bounds(ctx.limits, n, shape.H)
     # the first guess: every node at the measured state, u the clipped closed form
     xs = X.split(x)
@@ -443,6 +502,17 @@ def build_step(
     if resolver.mode == "converged":
         problem, pack = ocp.nlp(model, shape)
         step.nlp, step.nlp_pack = nlp_solver(resolver.nlp_solver, problem, 1e-10), pack
+    elif resolver.solver == "proxsuite":  # condensed onto the inputs, dense, kept warm
+        from ..ocp.qp import ProxsuiteSolver
+
+        step.condensed = compiled(ocp.condensed_qp(model, shape))
+        Xi = ocp.layout(n, shape.H)[0].ravel()
+        bounded = np.isfinite(lbw[Xi]) | np.isfinite(ubw[Xi])
+        step.solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=int(bounded[2 * n :].sum()))
+        # proxsuite's default infeasibility threshold (1e-4) called a feasible MPC QP (d3 held on
+        # its stop, cost ~1e6) primal infeasible after one iteration; at 1e-9 it solved it
+        step.solver.qp.settings.eps_primal_inf = step.solver.qp.settings.eps_dual_inf = 1e-9
     else:
         step.solver = qp_solver(resolver.solver, Hs, As, resolver.eps_abs)
+    step.joint_names = list(getattr(ctx.model, "joint_names", []) or [])
     return step

@@ -87,6 +87,7 @@ def node_functions(model: NodeModel, shape: Shape) -> tuple[ca.Function, ca.Func
         [F, ca.jacobian(F, x), ca.jacobian(F, u), rho, ca.jacobian(rho, x), ca.jacobian(rho, u)],
         ["x", "u", "row", "p"],
         ["F", "F_x", "F_u", "rho", "rho_x", "rho_u"],
+        {"cse": True},  # the law's command is built at x by the integrator and the residual both
     )
     rho_H = model.terminal(x[:n], x[n:], row, p)
     terminal = ca.Function(
@@ -163,6 +164,83 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
         [Hq, ca.densify(g), A, ca.densify(b), ca.densify(lbw), ca.densify(ubw)],
         ["x_hat", "R", "p", "w_bar"],
         ["H", "g", "A", "b", "lbw", "ubw"],
+    )
+
+
+def condensed_qp(model: NodeModel, shape: Shape) -> ca.Function:
+    r"""``(x_hat, R, p, w_bar) -> (H_c, g_c, M, m)``: the same Gauss-Newton QP as
+    :func:`rti_qp`, condensed onto the inputs ``u = (u_0, ..., u_{H-1})`` (nH, dense): the
+    linearized dynamics ``x_{k+1} = A_k x_k + B_k u_k + c_k`` from ``x_0 = x_hat`` eliminate
+    the states, ``X = M u + m`` (X the states x_0..x_H stacked, 2n(H+1)), so the QP is
+    ``min 1/2 u' H_c u + g_c' u`` under the input bounds and the state bounds as rows of M.
+
+    Built in O(H^2) blocks (not by forming M' H M): with the node's Gauss-Newton blocks
+    ``Q_k, S_k, R_k, q_k, r_k`` (x'Qx/2 + x'Su + u'Ru/2 + q'x + r'u), ``V_H = Q_H``,
+    ``V_k = Q_k + A_k' V_{k+1} A_k`` and ``l_k = Q_k s_k + q_k + A_k' l_{k+1}`` (s_k: the
+    states at u = 0), the blocks for ``i < j`` are ``M_{j+1,i}' V_{j+1} B_j + M_{j,i}' S_j``,
+    the diagonal ``B_j' V_{j+1} B_j + R_j``, and ``g_j = r_j + S_j' s_j + B_j' l_{j+1}``.
+    """
+    n, H = model.n, shape.H
+    nx = 2 * n
+    node, terminal = node_functions(model, shape)
+    N = size(n, H)
+    x_hat = ca.MX.sym("x_hat", nx)
+    R = ca.MX.sym("R", model.rows, shape.window())
+    p = ca.MX.sym("p", model.params)
+    w = ca.MX.sym("w_bar", N)
+    Xi, Ui = layout(n, H)
+    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
+    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
+    rows, row_H = _node_rows(R, shape)
+    F, Fx, Fu, rho, rx, ru = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    rT, rTx = terminal(Xs[:, H], row_H, p)
+    A, B, c, Q, S, Rr, q, r = [], [], [], [], [], [], [], []
+    for k in range(H):
+        Ak, Bk = Fx[:, k * nx : (k + 1) * nx], Fu[:, k * n : (k + 1) * n]
+        Jx, Ju = rx[:, k * nx : (k + 1) * nx], ru[:, k * n : (k + 1) * n]
+        e = rho[:, k] - Jx @ Xs[:, k] - Ju @ Us[:, k]  # the residual's offset, affine in (x_k, u_k)
+        A.append(Ak)
+        B.append(Bk)
+        c.append(F[:, k] - Ak @ Xs[:, k] - Bk @ Us[:, k])
+        Q.append(Jx.T @ Jx)
+        S.append(Jx.T @ Ju)
+        Rr.append(Ju.T @ Ju)
+        q.append(Jx.T @ e)
+        r.append(Ju.T @ e)
+    eT = rT - rTx @ Xs[:, H]
+    Q.append(rTx.T @ rTx)
+    q.append(rTx.T @ eT)
+    # forward: s_k (the states at u = 0) and the block row M_k = [M_{k,0} ... M_{k,k-1}],
+    # M_{k+1} = [A_k M_k, B_k]: one product a node (few, larger operations compile and run faster)
+    s, Mrow = [x_hat], [ca.MX(nx, 0)]
+    for k in range(H):
+        s.append(A[k] @ s[k] + c[k])
+        Mrow.append(ca.horzcat(A[k] @ Mrow[k], B[k]) if k else B[k])
+    # backward: V_k, l_k
+    V, lam = [None] * (H + 1), [None] * (H + 1)
+    V[H], lam[H] = Q[H], Q[H] @ s[H] + q[H]
+    for k in range(H - 1, 0, -1):
+        V[k] = Q[k] + A[k].T @ V[k + 1] @ A[k]
+        lam[k] = Q[k] @ s[k] + q[k] + A[k].T @ lam[k + 1]
+    cols, diag, g = [], [], []
+    for j in range(H):
+        upper = Mrow[j + 1].T @ (V[j + 1] @ B[j])  # rows of u_0..u_j; the last block is B_j' V B_j
+        if j:
+            upper = upper + ca.vertcat(Mrow[j].T @ S[j], ca.MX(n, n))
+        last = upper[j * n :, :] + Rr[j]
+        upper = ca.vertcat(upper[: j * n, :], last) if j else last
+        diag.append(last)
+        cols.append(ca.vertcat(upper, ca.MX((H - j - 1) * n, n)))
+        g.append(r[j] + S[j].T @ s[j] + B[j].T @ lam[j + 1])
+    Hu = ca.horzcat(*cols)  # the upper triangle with the diagonal blocks
+    Hc = Hu + Hu.T - ca.diagcat(*diag)
+    M = ca.vertcat(*[ca.horzcat(Mrow[k], ca.MX(nx, (H - k) * n)) for k in range(H + 1)])
+    return ca.Function(
+        "mpc_condensed_qp",
+        [x_hat, R, p, w],
+        [ca.densify(Hc), ca.densify(ca.vertcat(*g)), ca.densify(M), ca.densify(ca.vertcat(*s))],
+        ["x_hat", "R", "p", "w_bar"],
+        ["H", "g", "M", "m"],
     )
 
 
