@@ -55,7 +55,19 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.3 * n), sharex=True)
     k = thin(log.t.size, 20000)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        ax.plot(log.t[k], log.tau[k, j], lw=0.6)
+        ax.plot(log.t[k], log.tau[k, j], lw=0.6, label="applied")
+        for i, (step, plan) in enumerate(sorted((log.predictions or {}).items())):
+            h = log.horizon["node_interval_s"]  # u held over each node: a staircase from t_k
+            t_nodes = log.t[step] + h * np.arange(plan.shape[0] + 1)
+            ax.step(
+                t_nodes,
+                np.append(plan[:, j], plan[-1, j]),
+                where="post",
+                color="C1",
+                lw=1.2,
+                alpha=0.9,
+                label="MPC's planned horizon" if i == 0 else None,
+            )
         for sign in (-1, 1):
             ax.axhline(sign * tau_max[j], color="r", lw=0.8, ls=":")
         unit = "N" if robot.joint_kinds[j] == "prismatic" else "N m"
@@ -65,7 +77,14 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
         ax.set_ylim(lo - pad, hi + pad)
     grid(np.atleast_1d(axes))
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
-    fig.suptitle("Applied joint torques (dotted: tau_max)")
+    if log.predictions:
+        np.atleast_1d(axes)[0].legend(fontsize=8, loc="upper right")
+    title = "Applied joint torques (dotted: tau_max)"
+    if log.predictions:
+        title += (
+            f"; orange: the MPC's planned torques over its {log.horizon['preview_s']:g} s horizon at a few instants"
+        )
+    fig.suptitle(title)
     save(fig, out, tight=True)
 
 
