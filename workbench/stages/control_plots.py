@@ -72,7 +72,8 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
             ax.axhline(sign * tau_max[j], color="r", lw=0.8, ls=":")
         unit = "N" if robot.joint_kinds[j] == "prismatic" else "N m"
         ax.set_ylabel(f"tau {robot.joint_names[j]} [{unit}]")
-        lo, hi = log.tau[:, j].min(), log.tau[:, j].max()
+        planned = [plan[:, j] for plan in (log.predictions or {}).values()]
+        lo, hi = (f(np.concatenate([log.tau[:, j], *planned])) for f in (np.min, np.max))
         pad = 0.1 * (hi - lo) + 1e-9
         ax.set_ylim(lo - pad, hi + pad)
     grid(np.atleast_1d(axes))
