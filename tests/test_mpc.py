@@ -184,3 +184,19 @@ def test_the_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(setup):
     assert np.abs(A @ T).max() <= 1e-12 and np.abs(A @ t - b.ravel()).max() <= 1e-9
     np.testing.assert_allclose(Hc, T.T @ Hq @ T, rtol=1e-10, atol=1e-8 * np.abs(Hc).max())
     np.testing.assert_allclose(gc.ravel(), T.T @ (Hq @ t + g.ravel()), rtol=1e-10, atol=1e-8 * np.abs(gc).max())
+
+
+def test_an_infeasible_qp_names_the_time_and_the_node(setup):
+    """Joint 1 at 2.5 rad/s 1 mm below its stop with 3 N m: no torque stops it, and the
+    message names the step's time and the node whose bound breaks."""
+    robot, limits, law, plant = setup
+    c = Controller(robot, law, TorqueMPC(horizon=3), limits)
+    step = c.step(DT, plant).mpc
+    step.time_of = lambda k: 0.5
+    q, dq = Q.copy(), np.zeros(4)
+    q[0], dq[0] = limits.q_max[0] - 1e-3, 2.5
+    x = np.concatenate([q, dq, np.zeros(c.memory()), np.zeros(3)])
+    with pytest.raises(
+        WorkbenchError, match=r"at t = 0\.500 s .*node \d \(t \+ \d+ ms\): joint theta1's position bound"
+    ):
+        step(x, window(c.window(DT), np.zeros(4), q, dq), 7)
