@@ -125,9 +125,9 @@ BAD = {
         "",
         "control.qp.solver: expected 'proxsuite'",
     ),
-    "diverges": (
+    "diverges": (  # on a plant that applies any torque (saturating motors would hold the state bounded)
         'law = "adaptive"\nK_D = 200.0\nadapt = ["m_l4"]',
-        "",
+        "saturation = false",
         "control: solver failed (diverged); the simulation diverged at t = 0.0",
     ),
     "qp-infeasible": (
@@ -167,6 +167,7 @@ def test_compare_needs_a_control_table(tmp_path, capsys):
 def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
     """Each metric recomputed from the written series (not from the solver's log)."""
     path = problem(tmp_path, plant="tau_max = [0.2, 0.2, 150, 10]\nsaturation = true")
+    path.write_text('[output]\nlimits = "report"\n' + path.read_text())  # commands past tau_max: warned, written
     out = tmp_path / "s"
     rc, _, err = run(["solve", path, "--out", out, "--no-plots"], capsys)
     assert rc == 0, err

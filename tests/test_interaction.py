@@ -148,9 +148,21 @@ def test_force_loops_are_astatic_and_a_pure_p_leaves_the_predicted_error():
 
 
 def test_the_printed_sign_of_eq_12_diverges():
+    """A plant that applies any torque diverges at t = 0.256 s on d3; the real, saturating
+    one is driven out of d3's range at t = 0.253 s by commands that grow past 1e4 N."""
+    from workbench.checks import check_run
+
     robot, plant, ref, controller, _ = problem("force-inner-position")
-    with pytest.raises(SolverError, match="diverged at t = 0.2"):
-        simulate(plant, Controller(robot, replace(controller.law, report_sign=True)), ref)
+    printed = Controller(robot, replace(controller.law, report_sign=True))
+    with pytest.raises(SolverError, match=r"diverged at t = 0.256 s \(joint d3\)"):
+        simulate(replace(plant, tau_max=None), printed, ref)
+    log = simulate(plant, printed, ref)
+    assert np.abs(log.u[:, 2]).max() > 1e4 and np.abs(log.tau).max(axis=0) == pytest.approx(plant.tau_max, rel=1e-12)
+    kinds = {
+        v.kind: v.message
+        for v in check_run("control", "printed", robot.joint_names, log.t, log.q, log.dq, robot.limits)
+    }
+    assert "joint d3 reaches 0.8001, outside its range [0.1, 0.8], at t = 0.253 s" in kinds["joint range"]
 
 
 def test_parallel_control_presses_and_tracks_while_pure_force_control_drifts():
@@ -256,16 +268,17 @@ BAD = {
         "point = [0.0, 0.0, 0.3]",
         "control: the reference does not enter the plane: the closest it gets is 0.18 m from it",
     ),
-    "printed-sign-diverges": (
-        FORCE,
+    "printed-sign-commands-past-the-motors": (  # the saturating plant holds the state bounded: the commands tell
+        FORCE.replace('limits = "report"', 'limits = "fail"'),
         "K_I = 5e-3               #",
         "K_I = 5e-3\nreport_sign = true #",
-        "control: solver failed (diverged); the simulation diverged at t = 0.2",
+        "control: run 'force_inner_position/closed_form': joint d3 is commanded -159.4 (up to 1.048e+05), beyond its"
+        " torque limit 150, at t = 0.009 s",
     ),
 }
 
 
-@pytest.mark.parametrize("case", cases(BAD, e2e=("printed-sign-diverges",)))
+@pytest.mark.parametrize("case", cases(BAD, e2e=("printed-sign-commands-past-the-motors",)))
 def test_bad_interaction_input_gives_one_line_and_no_output(case, tmp_path, capsys):
     from workbench.cli import main
 

@@ -4,8 +4,9 @@ A stage hands its :class:`Violation` s to :func:`workbench.solve.solve`, which f
 first one (one line, exit 2, nothing written) unless the problem file says
 ``[output] limits = "report"``: then the results are written, the terminal gets one
 warning line per kind and summary.json a ``warnings`` list. A run whose joints leave their
-range, rates or accelerations, or whose tracking error passes ``[output]
-max_position_error``, is not a result to hand on silently.
+range, rates or accelerations, whose controller commands a motor beyond its torque limit
+(the plant saturates it: the result is not the law's), or whose tracking error passes
+``[output] max_position_error``, is not a result to hand on silently.
 """
 
 from __future__ import annotations
@@ -83,6 +84,24 @@ def joint_violations(
     return out
 
 
+def torque_violation(
+    key: str, run: str, joint_names: tuple[str, ...], t: np.ndarray, u: np.ndarray, tau_max: np.ndarray
+) -> list[Violation]:
+    """The earliest sample where the commanded torque u (N, n) passes the motors' ``tau_max``
+    (n,) [N m, N] (relative :data:`TOLERANCE`: a QP keeps the bound to its precision)."""
+    tau_max = np.asarray(tau_max, dtype=float)
+    hit = _first((np.abs(u) > tau_max * (1 + TOLERANCE)) & np.isfinite(u))
+    if hit is None:
+        return []
+    k, j = hit
+    over = np.flatnonzero(np.abs(u[:, j]) > tau_max[j] * (1 + TOLERANCE))
+    message = (
+        f"run {run!r}: joint {joint_names[j]} is commanded {u[k, j]:.4g} (up to {np.nanmax(np.abs(u[:, j])):.4g}),"
+        f" beyond its torque limit {tau_max[j]:.4g}, at t = {t[k]:.3f} s ({over.size} steps; the plant saturates it)"
+    )
+    return [Violation("torque limit", run, key, message, float(t[k]))]
+
+
 def tracking_violation(key: str, run: str, t: np.ndarray, error: np.ndarray, bound: float | None) -> list[Violation]:
     """The earliest sample where the position error norm (N,) [m] passes ``bound``."""
     if bound is None:
@@ -109,10 +128,14 @@ def check_run(
     ddq: np.ndarray | None = None,
     error: np.ndarray | None = None,
     bound: float | None = None,
+    u: np.ndarray | None = None,
 ) -> list[Violation]:
     """Every check of one run, the one call a stage makes: its joints against ``limits``
-    (accelerations with ``ddq``), its position error (N,) [m] against ``bound``."""
+    (accelerations with ``ddq``), its commanded torques ``u`` (N, n) against the limits'
+    ``tau_max``, its position error (N,) [m] against ``bound``."""
     out = joint_violations(key, run, joint_names, t, q, dq, limits, ddq)
+    if u is not None:
+        out += torque_violation(key, run, joint_names, t, u, limits.tau_max)
     if error is not None:
         out += tracking_violation(key, run, t, error, bound)
     return out

@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..checks import check_run
+from ..checks import TOLERANCE, check_run
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane
 from ..controllers.laws import Adaptive, ControlLaw, Robust
@@ -100,7 +100,9 @@ class ControlStage:
             lim = runs[label].controller.limits or robot.limits
             error = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
             bound = ctx.max_position_error
-            violations += check_run("control", label, robot.joint_names, log.t, log.q, log.dq, lim, None, error, bound)
+            violations += check_run(
+                "control", label, robot.joint_names, log.t, log.q, log.dq, lim, None, error, bound, log.u
+            )
         main = logs[spec.main.label]
         metrics = control_metrics(robot, spec.plant, spec.main, main)
         from . import control_plots as cp
@@ -232,7 +234,7 @@ def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) ->
         "rms_position_error_last_s_m": float(np.sqrt(np.mean(p_err[last] ** 2))),
         "max_abs_tau": np.abs(log.tau).max(axis=0).tolist(),
         "tau_max": np.asarray(tau_max).tolist(),
-        "saturation_count": int(np.any(np.abs(log.u) > np.asarray(tau_max) * (1 + 1e-9), axis=1).sum()),
+        "saturation_count": int(np.any(np.abs(log.u) > np.asarray(tau_max) * (1 + TOLERANCE), axis=1).sum()),
         "chattering": float(np.abs(np.diff(log.tau, axis=0)).sum() / max(duration, 1e-12)),
         "qp_status": log.qp_status,
         "step_us": log.step_us,

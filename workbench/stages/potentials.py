@@ -331,7 +331,9 @@ class PotentialsStage:
             violations += check_run("potentials", label, robot.joint_names, j.t, j.q, j.dq, spec.limits, j.ddq)
         if sim is not None:
             lim = spec.control.controller.limits
-            violations += check_run("potentials", spec.control.label, robot.joint_names, sim.t, sim.q, sim.dq, lim)
+            violations += check_run(
+                "potentials", spec.control.label, robot.joint_names, sim.t, sim.q, sim.dq, lim, u=sim.u
+            )
         main = results[spec.runs[0].label]
         series = {"ik.csv": ik_series(robot, field, main, paths[spec.runs[0].label], goal)}
         if sim is not None:

@@ -155,7 +155,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     )
     fr.finish()
     tau_max = pt.vector("tau_max", n, robot.limits.tau_max, min=0.0, strict_min=True)
-    saturation = pt.boolean("saturation", False)
+    saturation = pt.boolean("saturation", True)  # real motors: false for a plant that applies any command
     noise = pt.table("noise")
     noise_q, noise_dq = noise.number("q", 0.0, min=0.0), noise.number("dq", 0.0, min=0.0)
     noise_f = noise.number("f", 0.0, min=0.0)
