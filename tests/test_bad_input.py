@@ -292,6 +292,57 @@ def test_codegen_destinations_that_cannot_be_written_are_one_line(tmp_path, caps
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "dangling", "folder", "link", "loop"]
 
 
+@pytest.mark.parametrize("command", ["solve", pytest.param("codegen", marks=needs_compiler), "animate"])
+def test_a_destination_under_a_dangling_symlink_is_refused_and_its_target_not_made(
+    plan_result, tmp_path, capsys, monkeypatch, command
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.toml").write_text(PLAN)
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "deeper")
+    args = {
+        "solve": ["solve", "p.toml", "--out", "dangling/out", "--no-plots"],
+        "codegen": ["codegen", str(PROBLEMS / "clik-inverse.toml"), "--out", "dangling/out"],
+        "animate": ["animate", str(plan_result), "--out", "dangling/a.gif", "--fps", "4"],
+    }[command]
+    refused(main(args), capsys, "dangling is a symbolic link to nothing", tmp_path / "nowhere")
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "expected"),
+    [
+        ("theirs.gif", [], "theirs.gif: already exists; pass --force to replace it"),
+        ("link.gif", ["--force"], "link.gif: is a symbolic link; give the file itself as --out"),
+        ("folder.gif", ["--force"], "folder.gif: exists and is not a file"),
+    ],
+    ids=["a-file", "a-symlink", "a-folder"],
+)
+def test_animate_replaces_no_file_it_did_not_write(plan_result, tmp_path, capsys, monkeypatch, name, options, expected):
+    import workbench.animate
+
+    def no_drawing(motion):
+        raise AssertionError("a frame was drawn before the destination was checked")
+
+    monkeypatch.setattr(workbench.animate, "Scene", no_drawing)
+    (tmp_path / "theirs.gif").write_text("someone's picture")
+    (tmp_path / "link.gif").symlink_to(tmp_path / "theirs.gif")
+    (tmp_path / "folder.gif").mkdir()
+    rc = main(["animate", str(plan_result), "--out", str(tmp_path / name), "--fps", "4", *options])
+    refused(rc, capsys, expected)
+    assert (tmp_path / "theirs.gif").read_text() == "someone's picture" and (tmp_path / "link.gif").is_symlink()
+
+
+@pytest.mark.e2e
+def test_animate_replaces_a_file_with_force_and_its_own_animation_without(plan_result, tmp_path, capsys):
+    gif = tmp_path / "theirs.gif"
+    gif.write_text("someone's picture")
+    assert main(["animate", str(plan_result), "--out", str(gif), "--fps", "4", "--force"]) == 0
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    for _ in range(2):  # the result folder's animation.gif is the workbench's: replaced without --force
+        assert main(["animate", str(plan_result), "--fps", "4"]) == 0
+    assert (plan_result / "animation.gif").read_bytes()[:6] == b"GIF89a"
+    (plan_result / "animation.gif").unlink()
+
+
 def test_solve_into_a_pseudo_file_system_is_one_line(tmp_path, capsys):
     (tmp_path / "p.toml").write_text(PLAN)
     rc = main(["solve", str(tmp_path / "p.toml"), "--out", "/proc/workbench-x/out", "--no-plots"])

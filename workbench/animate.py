@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import WorkbenchError
-from .results import current_umask
+from .results import current_umask, dangling_link
 from .stages.base import joint_columns
 from .tasks import yaw
 
@@ -471,6 +471,28 @@ class Scene:
         return float(px), float(self.fig.bbox.height - py)
 
 
+def check_file_destination(out: Path, folder: Path, force: bool) -> None:
+    """Refuse an ``out`` that writing would lose or misplace: a symbolic link, a folder, an
+    existing file outside the result ``folder`` without ``force`` (the animation a result
+    folder holds is the workbench's own), a path under a symbolic link to nothing."""
+    try:
+        if out.is_symlink():
+            raise WorkbenchError(f"{out}: is a symbolic link; give the file itself as --out")
+        link = dangling_link(out.parent)
+        if link is not None:
+            raise WorkbenchError(
+                f"{out}: {link} is a symbolic link to nothing; make its target first or name another --out"
+            )
+        if out.exists():
+            if not out.is_file():
+                raise WorkbenchError(f"{out}: exists and is not a file")
+            own = out.resolve().parent == folder.resolve() and out.name in ("animation.gif", "animation.mp4")
+            if not (own or force):
+                raise WorkbenchError(f"{out}: already exists; pass --force to replace it")
+    except OSError as exc:  # a name too long, a folder without access
+        raise WorkbenchError(f"{out}: cannot be written ({exc.strerror or exc})") from None
+
+
 def write(
     folder: str | Path,
     out: str | Path | None = None,
@@ -478,9 +500,11 @@ def write(
     speed: float = 1.0,
     progress: Callable[[str], None] = lambda message: None,
     ellipsoids: tuple[str, ...] | None = None,
+    force: bool = False,
 ) -> Path:
     """Write the animation of a result folder (default ``FOLDER/animation.gif``): a GIF, or
-    an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all."""
+    an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all;
+    an existing ``out`` outside the result folder is replaced only with ``force``."""
     check_rates(fps, speed)
     folder = Path(folder)
     motion = load_motion(folder, ellipsoids)
@@ -488,6 +512,7 @@ def write(
     suffix = out.suffix.lower()
     if suffix not in (".gif", ".mp4"):
         raise WorkbenchError(f"{out}: expected a .gif or .mp4 file name")
+    check_file_destination(out, folder, force)
     import matplotlib.animation as animation
 
     if suffix == ".mp4":

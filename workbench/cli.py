@@ -89,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     p_an.add_argument("--out", help="the .gif or .mp4 file (default: RESULT/animation.gif)")
     p_an.add_argument("--fps", type=float, default=20.0, help="frames per second of the video (default 20)")
     p_an.add_argument("--speed", type=float, default=1.0, help="seconds of motion per second of video (default 1)")
+    p_an.add_argument("--force", action="store_true", help="replace an existing --out file")
     p_an.add_argument(
         "--ellipsoids",
         help="manipulability ellipsoids at the tip, e.g. velocity,force,dynamic (default: all for a manipulability result)",
@@ -120,7 +121,15 @@ def main(argv: list[str] | None = None) -> int:
             kinds = (
                 None if args.ellipsoids is None else tuple(k.strip() for k in args.ellipsoids.split(",") if k.strip())
             )
-            out = animate(args.result, args.out, fps=args.fps, speed=args.speed, progress=Progress(), ellipsoids=kinds)
+            out = animate(
+                args.result,
+                args.out,
+                fps=args.fps,
+                speed=args.speed,
+                progress=Progress(),
+                ellipsoids=kinds,
+                force=args.force,
+            )
             print(f"wrote {out}")
             return 0
         if args.command == "report":

@@ -57,16 +57,32 @@ def is_result(folder: Path) -> bool:
     )
 
 
+def dangling_link(path: Path) -> Path | None:
+    """The folder above ``path`` (or ``path``) that is a symbolic link to nothing, if any:
+    making ``path`` through it would make the link's target, somewhere the user did not name."""
+    p = Path(os.path.abspath(path))
+    for q in (p, *p.parents):
+        if q.is_symlink() and not q.exists():
+            return q
+    return None
+
+
 def check_destination(
     out: Path, force: bool, mine: Callable[[Path], bool] = is_result, what: str = "a workbench result"
 ) -> None:
     """Fail before solving where the result could not be written, or would replace what it
     must not: an existing result without ``force``, a folder that ``mine`` does not
     recognise as one this workbench wrote, the current folder or one of its parents, a
-    symbolic link, a parent that is a file or not writable."""
+    symbolic link, a folder under a symbolic link to nothing (its target would be made), a
+    parent that is a file or not writable."""
     try:
         if out.is_symlink():
             raise WorkbenchError(f"{out}: is a symbolic link; give the folder itself as --out")
+        link = dangling_link(out.parent)
+        if link is not None:
+            raise WorkbenchError(
+                f"{out}: {link} is a symbolic link to nothing; make its target first or name another --out"
+            )
         resolved = out.resolve()
         cwd = Path.cwd().resolve()
         if resolved == cwd or resolved in cwd.parents:
