@@ -283,3 +283,24 @@ def test_a_bad_log_table_is_one_line_and_exit_2_before_any_stage_runs(log_files,
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
         assert not out.exists()
+
+
+@pytest.mark.e2e
+def test_a_consistent_fit_a_short_log_cannot_condition_says_so_not_that_the_bounds_conflict(tmp_path, capsys):
+    """The shipped UR5 log cut to its first 149 samples: proxqp stops at its iteration limit
+    on the bounded fit (the default bounds always hold somewhere), and the line says that,
+    with the fit's condition number, where it once asked whether the bounds were consistent."""
+    from workbench.cli import main
+    from workbench.problem import SHIPPED
+
+    for name in ("positions", "velocities", "currents"):
+        lines = (SHIPPED / f"ur5-{name}.csv").read_text().splitlines()[:150]
+        (tmp_path / f"ur5-{name}.csv").write_text("\n".join(lines) + "\n")
+    text = (SHIPPED / "identify-ur5-log.toml").read_text()
+    (tmp_path / "p.toml").write_text(text.replace('"wls", "pseudo_inertia"', '"wls", "consistent"'))
+    assert main(["identify", str(tmp_path / "p.toml"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "PROXQP_MAX_ITER_REACHED" in err and "did not converge" in err and "bounds" not in err, err
+    cond = float(err.split("fit is ")[1].split()[0])
+    assert cond > 1e10, err  # a fit that eps_abs = 1e-10 cannot resolve
+    assert not (tmp_path / "out").exists()

@@ -203,9 +203,16 @@ def _consistent(robot, base: BaseParameters, W, y, w, prior, bounds) -> np.ndarr
     G = np.array([row for row, _ in rows]) if rows else None
     h = np.array([v for _, v in rows]) if rows else None
     sol = qpsolvers.solve_problem(qpsolvers.Problem(H, g, G, h), solver="proxqp", eps_abs=1e-10, eps_rel=0.0)
-    if not sol.found:
+    if not sol.found:  # M is invertible: bounds with lb <= ub always hold somewhere; what fails is the solve
+        info = sol.extras.get("info")
+        status = str(getattr(info, "status", "not found")).rsplit(".", 1)[-1]
+        ev = np.linalg.eigvalsh(H[:r, :r])
+        cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
         raise SolverError(
-            "identification", "not found", "no parameters within the bounds fit the data (are the bounds consistent?)"
+            "identification",
+            f"consistent: {status}" + (f" after {info.iter} iterations" if hasattr(info, "iter") else ""),
+            f"the bounded fit did not converge; the condition number of its {r} base parameters' fit is {cond:.3g} "
+            f"with {A.shape[0]} equations: a longer or richer log conditions it, or leave 'consistent' out of methods",
         )
     return M @ sol.x + c
 
