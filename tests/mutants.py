@@ -256,7 +256,8 @@ def goal_csv(c: Chooser, kinds: tuple[str, ...] = ()) -> tuple[bytes, str]:
         elif kind == "rows100k":
             rows = [[1e-3 * k, 0.68, 0.01] for k in range(100_000)]
         elif kind == "late":
-            rows = [[r[0] + c.choice((1e6, 1e5, 50.0)), *r[1:]] for r in rows]
+            late = c.choice((1e6, 1e5, 50.0))
+            rows = [[r[0] + late, *r[1:]] for r in rows]
         elif kind == "columns":
             header = c.choice(("t,x", "x,y", "t,x,y,x", "t,x,y,z", "t;x;y", "T,X,Y"))
         elif kind == "names":

@@ -507,3 +507,10 @@ def test_goal_csv_files_run_or_are_refused_in_one_line(data, tmp_path_factory):
             execute(job)
 
     one_line_or_success(action)
+
+
+def test_quoted_names_in_a_csv_header_are_the_names(tmp_path):
+    from workbench.csvdata import read_columns
+
+    (tmp_path / "g.csv").write_text('"t","x"\n0,0.5\n0.2,0.55\n')  # what csv.QUOTE_ALL of the header writes
+    assert read_columns(tmp_path / "g.csv", ["t", "x"])["x"].tolist() == [0.5, 0.55]

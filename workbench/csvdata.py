@@ -35,7 +35,7 @@ def read_columns(
             raise WorkbenchError(f"{what} (the first line is empty)", key)
         if not rows:
             raise WorkbenchError(f"{path}: no rows of numbers after the header line", key)
-        header = [c.strip() for c in first.strip().split(",")]
+        header = [c.strip().removeprefix('"').removesuffix('"') for c in first.strip().split(",")]  # "t","x"
         with warnings.catch_warnings():  # numpy warns of a file of comments alone: said below, as one line
             warnings.simplefilter("ignore")
             values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
