@@ -2,7 +2,7 @@
 
 Each mutant (tests/mutants.py: a shipped problem's control, IK, potentials or compare table
 mutated, maybe with a bad goal CSV) is read; one in ``--run-every`` is also run, with the
-short plan and potentials of at most 0.3 s. Prints the counts (solved, refused with one
+short plan and potentials of at most 0.3 s; three in four read the short plan too. Prints the counts (solved, refused with one
 keyed line, crashes) and each crash class once with its first mutant, and writes them as
 JSON to ``--json``. Run it under ``nice -n 19`` with ``OPENBLAS_NUM_THREADS=1``."""
 
@@ -45,7 +45,12 @@ def main(argv: list[str] | None = None) -> int:
         for i in range(args.count):
             rng = random.Random(args.seed * 10**7 + i)
             run = bool(args.run_every) and i % args.run_every == 0
-            data, csv, what = mutant(rng, run=run)
+            try:
+                data, csv, what = mutant(rng, run=run, short=i % 4 != 0)  # the stairway plan in one of four
+            except Exception as exc:  # noqa: BLE001 (the mutator's own fault: counted, not a finding)
+                counts["mutator failed"] += 1
+                print(f"mutator failed on #{i}: {type(exc).__name__}: {exc}")
+                continue
             folder = Path(tmp) / f"m{i % 50}"
             folder.mkdir(exist_ok=True)
             (folder / "goal.csv").unlink(missing_ok=True)
@@ -58,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 signal.alarm(0)
             counts[got.kind] += 1
+            if got.kind == "refused" and any(e in got.detail for e in ("\\n", "\\r", "\\t", "\\x")):
+                counts["refused, escaped"] += 1  # a control character escaped: of the mutant's own strings?
             counts["run" if run else "read"] += 1
             if got.kind == "crash":
                 entry = classes.setdefault(got.cls, {"count": 0, "first": i, "mutant": what, "detail": got.detail})

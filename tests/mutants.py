@@ -191,7 +191,7 @@ def mutate_compare(c: Chooser, data: dict) -> str:
         runs.append(copy.deepcopy(runs[0]))
     elif op == "label":
         top.setdefault("compare", [{}])
-        if isinstance(top["compare"], list) and top["compare"]:
+        if isinstance(top["compare"], list) and top["compare"] and isinstance(top["compare"][0], dict):
             top["compare"][0]["label"] = top.get("label", c.choice(STRINGS))
     elif op == "nested":
         top["compare"] = [{"compare": [{"label": "y"}]}]
@@ -274,10 +274,13 @@ def goal_csv(c: Chooser, kinds: tuple[str, ...] = ()) -> tuple[bytes, str]:
     return raw, "+".join(kinds)
 
 
-def mutant(c: Chooser, name: str | None = None, run: bool = False) -> tuple[dict, bytes | None, str]:
+def mutant(
+    c: Chooser, name: str | None = None, run: bool = False, short: bool = False
+) -> tuple[dict, bytes | None, str]:
     """A shipped problem (``name``, else drawn) with one to three mutations: its data, the
     goal CSV's bytes (None: none), and what was done. ``run``: the plan is the short one and
-    potentials last at most 0.3 s (when their duration is a plain number)."""
+    potentials last at most 0.3 s (when their duration is a plain number); ``short``: the
+    short plan only (reading the stairway's takes most of a read)."""
     name = name or c.choice(SHIPPED)
     data = tomllib.loads((PROBLEMS / name).read_text())
     done = [name]
@@ -293,15 +296,14 @@ def mutant(c: Chooser, name: str | None = None, run: bool = False) -> tuple[dict
             csv, kinds = goal_csv(c)
             data["potentials"]["goal_csv"] = "goal.csv"
             done.append(f"csv:{kinds}")
+    if (run or short) and "plan" in data:
+        data["plan"] = copy.deepcopy(SHORT_PLAN)
     if run:
-        if "plan" in data:
-            data["plan"] = copy.deepcopy(SHORT_PLAN)
         pot = data.get("potentials")
-        if isinstance(pot, dict):
+        if isinstance(pot, dict):  # a mutated duration (a string, below 0) stays, unless a CSV sets the length
             d = pot.get("duration")
-            if not (isinstance(d, (int, float)) and not isinstance(d, bool) and d > 0.3):
-                pot["duration"] = 0.3 if d is None or "goal_csv" in pot else d
-            else:
+            number = isinstance(d, (int, float)) and not isinstance(d, bool)
+            if d is None or "goal_csv" in pot or (number and d > 0.3):
                 pot["duration"] = 0.3
     return data, csv, " ".join(done)
 

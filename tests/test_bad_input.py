@@ -377,7 +377,29 @@ def test_every_workbench_error_is_one_line_for_a_python_caller():
     for exc in [*errors, located]:
         assert "\n" not in str(exc) and "\r" not in str(exc) and str(exc).isprintable(), repr(str(exc))
         assert "\n" not in exc.message
-    assert str(errors[0]) == "/tmp/a\\nfile.toml: a\\nkey: first\\nsecond\\r\\nthird\\x00"
+    assert str(errors[0]) == "/tmp/a\\nfile.toml: a\\nkey: first\\nsecond\\r\\nthird\\x00"  # a path told apart
+
+
+def test_a_multi_line_library_text_in_a_message_reads_as_one_sentence():
+    """What casadi, toppra or pinocchio say over several lines (indented, CRLF, blank lines,
+    a trailing newline) is joined with "; " where a message quotes it; an expression's error
+    is a WorkbenchError."""
+    import casadi as ca
+
+    from workbench.errors import one_line
+    from workbench.expr import ExpressionError, evaluate
+
+    try:
+        ca.Function("f", [ca.SX.sym("x", 2)], [ca.SX.sym("x", 2) * 2])(ca.DM.ones(3))
+    except RuntimeError as exc:
+        text = str(exc)
+    assert text.strip().count("\n") >= 1  # casadi's own text is multi-line
+    line = one_line(text, "; ")
+    assert "\n" not in line and "\\n" not in line and line.count("; ") >= text.strip().count("\n"), line
+    assert one_line("a\r\n\n   b\n\tc\n", "; ") == "a; b; c" and one_line("a\tb\x00") == "a\\tb\\x00"
+    with pytest.raises(WorkbenchError, match="without division by zero") as caught:
+        evaluate("1/0")
+    assert isinstance(caught.value, ExpressionError) and isinstance(caught.value, ValueError)
 
 
 # --- the fuzzer: CSV files of every shape ------------------------------------------------------

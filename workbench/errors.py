@@ -9,11 +9,21 @@ file, :func:`workbench.solve.solve` adds the problem file to what is still unloc
 
 from __future__ import annotations
 
+import re
 
-def one_line(text: str) -> str:
+_BREAKS = re.compile(r"\s*[\r\n\v\f\x1c-\x1e\x85\u2028\u2029]+\s*")
+
+
+def one_line(text: str, breaks: str | None = None) -> str:
     """``text`` with newlines and other control characters escaped (``\\n``, ``\\x00``): an
-    error is one line even when a key, a path or a solver's message holds a newline."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+    error is one line even when a key, a path or a solver's message holds a newline.
+    ``breaks``: what a line break (with the blanks about it) becomes instead, for the lines
+    of a library's text quoted in a message (toppra's, pinocchio's, casadi's): ``"; "``
+    reads as one sentence."""
+    text = str(text)
+    if breaks is not None:
+        text = _BREAKS.sub(breaks, text.strip())
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class WorkbenchError(Exception):
@@ -21,8 +31,10 @@ class WorkbenchError(Exception):
 
     ``message``: what is wrong and what to do; ``key``: the dotted key of the problem file
     it concerns (or a stage name), if any; ``file``: the problem file, once known.
-    ``str(error)`` is one line, ``FILE: KEY: MESSAGE``, whatever the parts hold: a Python
-    caller gets the line the CLI prints.
+    ``str(error)`` is one line, ``FILE: KEY: MESSAGE``, whatever the parts hold (control
+    characters escaped, so that a path with a newline is told apart; a library's text is
+    joined with :func:`one_line` ``(text, "; ")`` where it is quoted): a Python caller gets
+    the line the CLI prints.
     """
 
     def __init__(self, message: str, key: str | None = None, file: str | None = None) -> None:

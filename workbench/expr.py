@@ -12,6 +12,8 @@ import ast
 import math
 import operator
 
+from .errors import WorkbenchError, one_line
+
 MAX_LENGTH = 500
 MAX_EXPONENT = 1000.0
 
@@ -39,7 +41,7 @@ BINARY = {
 UNARY = {ast.UAdd: operator.pos, ast.USub: operator.neg}
 
 
-class ExpressionError(ValueError):
+class ExpressionError(WorkbenchError, ValueError):
     """The text is not an allowed expression, or its value is not a finite number."""
 
 
@@ -62,7 +64,7 @@ def evaluate(text: str) -> float:
     except (ValueError, TypeError) as exc:
         if isinstance(exc, ExpressionError):
             raise
-        raise ExpressionError(f"an expression inside the functions' domains ({exc})") from None
+        raise ExpressionError(f"an expression inside the functions' domains ({one_line(exc, '; ')})") from None
     if isinstance(value, complex) or not math.isfinite(value):
         raise ExpressionError("an expression with a finite real value")
     return float(value)

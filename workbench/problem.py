@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ProblemError, WorkbenchError
+from .errors import ProblemError, WorkbenchError, one_line
 from .expr import ExpressionError, evaluate
 
 _MISSING = object()
@@ -347,9 +347,9 @@ def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
         with path.open("rb") as fh:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise ProblemError(str(path), "", f"valid TOML ({exc})") from None
+        raise ProblemError(str(path), "", f"valid TOML ({one_line(exc, '; ')})") from None
     except ValueError as exc:  # an integer of more than 4300 digits
-        raise ProblemError(str(path), "", f"valid TOML with numbers Python can read ({exc})") from None
+        raise ProblemError(str(path), "", f"valid TOML with numbers Python can read ({one_line(exc, '; ')})") from None
     except RecursionError:
         raise ProblemError(str(path), "", "TOML with arrays and tables nested less deep (hundreds of levels)") from None
     except (OSError, UnicodeDecodeError) as exc:

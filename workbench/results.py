@@ -62,8 +62,13 @@ def dangling_link(path: Path) -> Path | None:
     making ``path`` through it would make the link's target, somewhere the user did not name."""
     p = Path(os.path.abspath(path))
     for q in (p, *p.parents):
-        if q.is_symlink() and not q.exists():
-            return q
+        if q.is_symlink():
+            try:
+                os.stat(q)
+            except FileNotFoundError:
+                return q
+            except OSError:  # a loop of links: resolving it says so
+                return None
     return None
 
 

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..batch import BatchFunction
-from ..errors import SolverError
+from ..errors import SolverError, one_line
 from ..robots import Limits, Robot
 from ..tasks import REFERENCE, TaskSpace, pose_error, reference_rates
 from ..trajectory import JointTrajectory, sample_count
@@ -518,7 +518,7 @@ def toppra_retime(
             jt = instance.compute_trajectory(0, 0)
         except (ValueError, RuntimeError, ArithmeticError) as exc:
             raise SolverError(
-                "plan.time_optimal (toppra)", "failed", f"the piece from {a:g} s to {b:g} s: {exc}"
+                "plan.time_optimal (toppra)", "failed", f"the piece from {a:g} s to {b:g} s: {one_line(exc, '; ')}"
             ) from None
         if jt is None:
             raise SolverError(

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import WorkbenchError
+from ..errors import WorkbenchError, one_line
 from .chain import PRISMATIC, REVOLUTE, Chain, Joint
 from .model import Limits, Robot
 
@@ -156,7 +156,7 @@ def load_urdf(path: str | Path, ee_frame: str | None = None) -> Robot:
     try:
         model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
     except (ValueError, RuntimeError) as exc:  # pinocchio's own refusal, as one line
-        raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({exc})", "model") from None
+        raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({one_line(exc, '; ')})", "model") from None
     frame = model.frames[model.getFrameId(frame.name, frame.type)]
     joints, params, bounded = [], [], []
     for jid in range(1, model.njoints):
