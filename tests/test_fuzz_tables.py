@@ -57,3 +57,21 @@ def test_each_kind_of_bad_goal_csv_is_read_or_refused_with_the_goal_csv_key(kind
         assert "\x00" not in got.detail and "\\x00" not in got.detail
     else:  # what CSV writers make (a BOM, CRLF, spaces or quotes about names), and what is long or late
         assert kind in ("bom", "crlf", "names", "rows100k", "late"), got
+
+
+@pytest.mark.e2e
+def test_a_potentials_run_that_runs_away_is_keyed_by_its_potentials_table(tmp_path):
+    """The class the mutants found: a potentials run's IK loop diverging (a point mass of
+    1e-300 kg) was keyed "ik", a table the problem does not have."""
+    import tomllib
+
+    from tests.helpers import PROBLEMS
+    from workbench.errors import SolverError
+    from workbench.solve import execute, read
+
+    problem = tomllib.loads((PROBLEMS / "potentials-dls.toml").read_text())
+    problem["potentials"].update(mass=1e-300, duration=0.3)
+    job = read(write_mutant(tmp_path, problem, None))
+    with pytest.raises(SolverError, match="diverged") as caught:
+        execute(job)
+    assert caught.value.key == "potentials" and ": potentials: solver failed" in str(caught.value)

@@ -283,7 +283,7 @@ class PotentialsStage:
                 results[run.label] = run.solve(robot, spec.goal, spec.q0, spec.limits)
             except SolverError as exc:
                 if i == 0 or exc.partial is None:  # the main run must finish
-                    raise
+                    raise rekeyed(exc, "potentials" if i == 0 else f"potentials.compare[{i - 1}]") from None
                 paths[run.label], failed[run.label] = diverged(robot, field, exc, spec.limits)
                 continue
             j = results[run.label].joints
@@ -292,7 +292,10 @@ class PotentialsStage:
         if spec.control is not None:
             ctx.progress(f"potentials: {spec.control.label}")
             main_joints = results[spec.runs[0].label].joints
-            sim = spec.control.solve(spec.plant, Reference(main_joints, spec.goal), spec.q0)
+            try:
+                sim = spec.control.solve(spec.plant, Reference(main_joints, spec.goal), spec.q0)
+            except SolverError as exc:
+                raise rekeyed(exc, "potentials.control") from None
             paths[spec.control.label] = FieldPath.along(robot, field, sim.t, sim.q, sim.dq)
         goal = goal_coordinates(spec.goal, field)
         metrics = {
@@ -376,6 +379,14 @@ class FieldPath:
         w = np.sqrt(np.abs(np.linalg.det(J @ J.transpose(0, 2, 1))))
         x = pose[:, [COORDINATES.index(c) for c in field.coordinates]]
         return cls(t, x, np.einsum("kij,kj->ki", J, dq), dq, w)
+
+
+def rekeyed(exc: SolverError, key: str) -> SolverError:
+    """``exc`` of an IK or control run (keyed ``ik``, ``control``: the loops' own stages)
+    keyed by the table of this stage the run was read from."""
+    if exc.file is None:
+        exc.key = exc.stage = key
+    return exc
 
 
 def diverged(robot: Robot, field: Field, exc: SolverError, limits: Limits) -> tuple[FieldPath, dict]:
