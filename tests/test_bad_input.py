@@ -292,6 +292,57 @@ def test_codegen_destinations_that_cannot_be_written_are_one_line(tmp_path, caps
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "dangling", "folder", "link", "loop"]
 
 
+@pytest.mark.parametrize("command", ["solve", pytest.param("codegen", marks=needs_compiler), "animate"])
+def test_a_destination_under_a_dangling_symlink_is_refused_and_its_target_not_made(
+    plan_result, tmp_path, capsys, monkeypatch, command
+):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.toml").write_text(PLAN)
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere" / "deeper")
+    args = {
+        "solve": ["solve", "p.toml", "--out", "dangling/out", "--no-plots"],
+        "codegen": ["codegen", str(PROBLEMS / "clik-inverse.toml"), "--out", "dangling/out"],
+        "animate": ["animate", str(plan_result), "--out", "dangling/a.gif", "--fps", "4"],
+    }[command]
+    refused(main(args), capsys, "dangling is a symbolic link to nothing", tmp_path / "nowhere")
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "expected"),
+    [
+        ("theirs.gif", [], "theirs.gif: already exists; pass --force to replace it"),
+        ("link.gif", ["--force"], "link.gif: is a symbolic link; give the file itself as --out"),
+        ("folder.gif", ["--force"], "folder.gif: exists and is not a file"),
+    ],
+    ids=["a-file", "a-symlink", "a-folder"],
+)
+def test_animate_replaces_no_file_it_did_not_write(plan_result, tmp_path, capsys, monkeypatch, name, options, expected):
+    import workbench.animate
+
+    def no_drawing(motion):
+        raise AssertionError("a frame was drawn before the destination was checked")
+
+    monkeypatch.setattr(workbench.animate, "Scene", no_drawing)
+    (tmp_path / "theirs.gif").write_text("someone's picture")
+    (tmp_path / "link.gif").symlink_to(tmp_path / "theirs.gif")
+    (tmp_path / "folder.gif").mkdir()
+    rc = main(["animate", str(plan_result), "--out", str(tmp_path / name), "--fps", "4", *options])
+    refused(rc, capsys, expected)
+    assert (tmp_path / "theirs.gif").read_text() == "someone's picture" and (tmp_path / "link.gif").is_symlink()
+
+
+@pytest.mark.e2e
+def test_animate_replaces_a_file_with_force_and_its_own_animation_without(plan_result, tmp_path, capsys):
+    gif = tmp_path / "theirs.gif"
+    gif.write_text("someone's picture")
+    assert main(["animate", str(plan_result), "--out", str(gif), "--fps", "4", "--force"]) == 0
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    for _ in range(2):  # the result folder's animation.gif is the workbench's: replaced without --force
+        assert main(["animate", str(plan_result), "--fps", "4"]) == 0
+    assert (plan_result / "animation.gif").read_bytes()[:6] == b"GIF89a"
+    (plan_result / "animation.gif").unlink()
+
+
 def test_solve_into_a_pseudo_file_system_is_one_line(tmp_path, capsys):
     (tmp_path / "p.toml").write_text(PLAN)
     rc = main(["solve", str(tmp_path / "p.toml"), "--out", "/proc/workbench-x/out", "--no-plots"])
@@ -326,7 +377,29 @@ def test_every_workbench_error_is_one_line_for_a_python_caller():
     for exc in [*errors, located]:
         assert "\n" not in str(exc) and "\r" not in str(exc) and str(exc).isprintable(), repr(str(exc))
         assert "\n" not in exc.message
-    assert str(errors[0]) == "/tmp/a\\nfile.toml: a\\nkey: first\\nsecond\\r\\nthird\\x00"
+    assert str(errors[0]) == "/tmp/a\\nfile.toml: a\\nkey: first\\nsecond\\r\\nthird\\x00"  # a path told apart
+
+
+def test_a_multi_line_library_text_in_a_message_reads_as_one_sentence():
+    """What casadi, toppra or pinocchio say over several lines (indented, CRLF, blank lines,
+    a trailing newline) is joined with "; " where a message quotes it; an expression's error
+    is a WorkbenchError."""
+    import casadi as ca
+
+    from workbench.errors import one_line
+    from workbench.expr import ExpressionError, evaluate
+
+    try:
+        ca.Function("f", [ca.SX.sym("x", 2)], [ca.SX.sym("x", 2) * 2])(ca.DM.ones(3))
+    except RuntimeError as exc:
+        text = str(exc)
+    assert text.strip().count("\n") >= 1  # casadi's own text is multi-line
+    line = one_line(text, "; ")
+    assert "\n" not in line and "\\n" not in line and line.count("; ") >= text.strip().count("\n"), line
+    assert one_line("a\r\n\n   b\n\tc\n", "; ") == "a; b; c" and one_line("a\tb\x00") == "a\\tb\\x00"
+    with pytest.raises(WorkbenchError, match="without division by zero") as caught:
+        evaluate("1/0")
+    assert isinstance(caught.value, ExpressionError) and isinstance(caught.value, ValueError)
 
 
 # --- the fuzzer: CSV files of every shape ------------------------------------------------------
@@ -456,3 +529,10 @@ def test_goal_csv_files_run_or_are_refused_in_one_line(data, tmp_path_factory):
             execute(job)
 
     one_line_or_success(action)
+
+
+def test_quoted_names_in_a_csv_header_are_the_names(tmp_path):
+    from workbench.csvdata import read_columns
+
+    (tmp_path / "g.csv").write_text('"t","x"\n0,0.5\n0.2,0.55\n')  # what csv.QUOTE_ALL of the header writes
+    assert read_columns(tmp_path / "g.csv", ["t", "x"])["x"].tolist() == [0.5, 0.55]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import WorkbenchError
+from ..errors import WorkbenchError, one_line
 from .chain import PRISMATIC, REVOLUTE, Chain, Joint
 from .model import Limits, Robot
 
@@ -283,7 +283,7 @@ def load_urdf(
     try:
         model = pin.buildReducedModel(full, locked_ids, q_lock) if locked_ids else full
     except (ValueError, RuntimeError) as exc:  # pinocchio's own refusal, as one line
-        raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({exc})", "model") from None
+        raise WorkbenchError(f"{path}: pinocchio cannot lock {locked_names} ({one_line(exc, '; ')})", "model") from None
     if active is not None:
         frame = end_effector_frame(model, ee_frame, path)
     frame = model.frames[model.getFrameId(frame.name, frame.type)]
