@@ -13,8 +13,10 @@ expected. ``Table.finish()`` rejects keys that no accessor asked for.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
+import re
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -395,7 +397,20 @@ def _resolve_table(
     return base, sources
 
 
-def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> ProblemFile:
+@dataclass(frozen=True)
+class ResolvedProblem:
+    """A problem file parsed and its inclusions followed, as plain data: each table's merged
+    keys and the file each key came from, the folders its files may lie under and the file's
+    text. It pickles, so a worker process (another machine's too) reads the same problem
+    again without the included files (see :func:`problem_file`)."""
+
+    path: Path
+    tables: dict[str, tuple[dict, dict[str, Path]]]
+    roots: tuple[Path, ...]
+    text: str
+
+
+def resolve_problem(path: str | Path, include: tuple[Path, ...] = ()) -> ResolvedProblem:
     """Parse a problem file and resolve every table's ``from`` inclusion: files under the
     problem's folder, the shipped problems and the folders of ``include``."""
     path = Path(path)
@@ -408,8 +423,76 @@ def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> Probl
             raise WorkbenchError(f"--include {folder}: expected an existing folder (its problem files 'from' may name)")
     doc = _read_toml(path, "", None)
     roots = (path.resolve().parent, SHIPPED, *(Path(p).resolve() for p in include))
-    tables = {}
-    for name, data in doc.items():
-        merged, sources = _resolve_table(name, data, path, (path.resolve(),), roots)
-        tables[name] = Table(merged, path, name, sources, roots)
-    return ProblemFile(path=path, tables=tables, roots=roots)
+    tables = {name: _resolve_table(name, data, path, (path.resolve(),), roots) for name, data in doc.items()}
+    return ResolvedProblem(path, tables, roots, path.read_text(errors="replace"))
+
+
+KEY_PART = re.compile(r"(?P<name>[^.\[\]]+)(?P<index>(\[\d+\])*)")
+
+
+def key_parts(key: str) -> list[str | int]:
+    """``control.planes[0].stiffness`` as ``["control", "planes", 0, "stiffness"]``; a
+    WorkbenchError for a key that is no dotted path of names and indices."""
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        m = KEY_PART.fullmatch(piece.strip())
+        if m is None:
+            raise WorkbenchError("expected a dotted key of the problem, like control.epsilon or control.planes[0].stiffness", key)
+        parts.append(m["name"])
+        parts += [int(i) for i in re.findall(r"\d+", m["index"])]
+    return parts
+
+
+def _override(tables: dict[str, tuple[dict, dict]], key: str, value: Any, path: Path) -> None:
+    """Set ``key`` (dotted, with list indices) to ``value`` in the merged tables, making the
+    tables on its way that are missing; a key through a value that is no table or list, or
+    an index past a list's end, is a ProblemError naming the key."""
+    parts = key_parts(key)
+    if len(parts) < 2 or not isinstance(parts[0], str):
+        raise ProblemError(str(path), key, "a key inside a table (TABLE.KEY, like control.epsilon)")
+    data, sources = tables.setdefault(parts[0], ({}, {}))
+    sources[parts[1]] = path  # an overridden key is the problem's own (where its errors are told)
+    node: Any = data
+    for i, part in enumerate(parts[1:-1], 1):
+        where = ".".join(str(p) for p in parts[:i])
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise ProblemError(str(path), key, f"an index within the list {where}")
+            child = node[part]
+        elif not isinstance(node, dict):
+            raise ProblemError(str(path), key, f"a key under a table ({where} is not one)")
+        else:
+            child = node.setdefault(part, {})  # a missing table on the way is made
+        if not isinstance(child, (dict, list)):
+            raise ProblemError(str(path), key, f"a key under a table ({where}.{part} is a value, not a table)")
+        node = child
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise ProblemError(str(path), key, "an index within its list")
+        node[last] = value
+    elif not isinstance(node, dict):
+        raise ProblemError(str(path), key, "a key under a table")
+    else:
+        node[last] = value
+
+
+def problem_file(resolved: ResolvedProblem, overrides: dict[str, Any] | None = None) -> ProblemFile:
+    """The :class:`ProblemFile` of ``resolved`` with ``overrides`` (dotted key -> value, the
+    TOML value the key then holds) applied to a copy of its data: a sweep's runs."""
+    tables = {name: (copy.deepcopy(data), dict(sources)) for name, (data, sources) in resolved.tables.items()}
+    for key, value in (overrides or {}).items():
+        _override(tables, key, value, resolved.path)
+    return ProblemFile(
+        path=resolved.path,
+        tables={
+            name: Table(data, resolved.path, name, sources, resolved.roots) for name, (data, sources) in tables.items()
+        },
+        roots=resolved.roots,
+    )
+
+
+def read_problem_file(path: str | Path, include: tuple[Path, ...] = ()) -> ProblemFile:
+    """Parse a problem file and resolve every table's ``from`` inclusion: files under the
+    problem's folder, the shipped problems and the folders of ``include``."""
+    return problem_file(resolve_problem(path, include))

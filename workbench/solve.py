@@ -11,14 +11,14 @@ from pathlib import Path
 
 from . import interrupt
 from .errors import ProblemError, WorkbenchError
-from .problem import ProblemFile, Table, read_problem_file
+from .problem import ProblemFile, ResolvedProblem, Table, problem_file, read_problem_file, resolve_problem
 from .progress import Progress
 from .results import check_destination, destination_lock, versions, write_results
 from .robots import EXAMPLE_ROBOT_DATA, Robot, describe, example_robot_data, load
 from .stages import registry
 from .stages.base import Context, Reading, StageResult
 
-TOP_LEVEL = ("problem", "robot", "output")
+TOP_LEVEL = ("problem", "robot", "output", "sweep", "tune")  # the last two: workbench sweep and tune read them
 
 
 def read_robot(t: Table | None, problem: ProblemFile) -> Robot:
@@ -157,14 +157,23 @@ def read_output(problem: ProblemFile) -> Output:
     return Output(rate, on_limit, animate, report, bound)
 
 
-def read(path: str | Path, include: tuple[Path, ...] = (), compare: bool = False, needs: str | None = None) -> Job:
+def read(
+    path: str | Path | ResolvedProblem,
+    include: tuple[Path, ...] = (),
+    compare: bool = False,
+    needs: str | None = None,
+    overrides: dict | None = None,
+) -> Job:
     """Read and check the problem file ``path``: every table, every file it names and every
     rule across stages, so that a bad problem fails here, before anything runs. ``include``:
     folders besides the problem's own and the shipped problems whose files it may name;
     ``compare``: the command compares (control problems only); ``needs``: a stage the
-    command runs (``identify``)."""
-    problem = read_problem_file(path, include)
-    text = problem.path.read_text(errors="replace")
+    command runs (``identify``); ``path`` may be a problem already resolved (a sweep's
+    worker reads it again from that plain data), ``overrides`` (dotted key -> TOML value)
+    change its data before anything is read (a sweep's run)."""
+    resolved = path if isinstance(path, ResolvedProblem) else resolve_problem(path, include)
+    problem = problem_file(resolved, overrides)
+    text = resolved.text
     stages = registry()
     for name in problem.tables:
         if name not in TOP_LEVEL and name not in stages:
