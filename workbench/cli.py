@@ -101,6 +101,30 @@ def main(argv: list[str] | None = None) -> int:
     p_app.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     p_re = sub.add_parser("report", help="a result folder as one self-contained page, RESULT/index.html")
     p_re.add_argument("result", help="a result folder written by workbench solve")
+    p_sw = sub.add_parser("sweep", help="run a problem over a grid of values of its keys, on Dask (a row per run)")
+    p_sw.add_argument("problem", help="problem file (TOML), with a [sweep] table or --set, or the name of a shipped one")
+    p_sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUES",
+        help="an axis: a dotted key and its values, e.g. control.epsilon=0.01,0.1,1 or 'control.K_P=logrange(100,1e4,5)' "
+        "(also range(a,b,n), random(a,b,n), lograndom(a,b,n)); repeatable, added to the [sweep] table's keys",
+    )
+    p_sw.add_argument(
+        "--metric", action="append", default=[], metavar="PATH", help="a summary number to collect (repeatable)"
+    )
+    p_sw.add_argument("--mode", choices=("grid", "zip"), help="every combination (grid) or the i-th values (zip)")
+    p_sw.add_argument(
+        "--cluster",
+        help="none (serial, in this process), tcp://HOST:PORT, or a scheduler file; default: DASK_SCHEDULER_ADDRESS, "
+        "else a local cluster of one process per core",
+    )
+    p_sw.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
+    p_sw.add_argument("--out", help="sweep folder (default: results/<problem file name>-sweep); a rerun resumes")
+    p_sw.add_argument("--force", action="store_true", help="drop the rows already in the folder and start over")
+    p_sw.add_argument("--no-plots", action="store_true", help="write sweep.csv and summary.json only")
+    p_sw.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     from . import interrupt
@@ -133,6 +157,23 @@ def main(argv: list[str] | None = None) -> int:
         problem = Path(args.problem)
         if not problem.is_file() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
+        if args.command == "sweep":
+            from .sweep import sweep, text_summary
+
+            summary = sweep(
+                problem,
+                Path(args.out) if args.out else Path("results") / f"{problem.stem}-sweep",
+                sets=args.set,
+                metrics=args.metric,
+                mode=args.mode,
+                cluster=args.cluster,
+                workers=args.workers,
+                force=args.force,
+                plots=not args.no_plots,
+                include=tuple(Path(p) for p in args.include),
+            )
+            print(text_summary(summary))
+            return 0
         if args.command == "app":
             from .app import run
 
