@@ -240,6 +240,8 @@ def render(folder: Path) -> str:
             runs = None
         if _is_runs(runs):
             out.append("<h2>Comparison</h2>" + _runs_table(runs, "compare"))
+    if "sweep.csv" in present:
+        out.append(_sweep_rows(folder / "sweep.csv"))
     plots = [f for f in present if f.endswith(".png")]
     if plots:
         out.append("<h2>Plots</h2>")
@@ -271,6 +273,37 @@ def render(folder: Path) -> str:
         )
     out.append("</body></html>\n")
     return "\n".join(out)
+
+
+SWEEP_ROWS = 500  # rows of a sweep shown on the page; sweep.csv has them all
+
+
+def _sweep_rows(path: Path) -> str:
+    """A sweep's runs (sweep.csv) as a table, a row per run, failed runs marked."""
+    from .sweep import read_csv
+
+    try:
+        rows = read_csv(path)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return "<p class='missing'>sweep.csv could not be read</p>"
+    shown = rows[:SWEEP_ROWS]
+    more = f"<p>{len(rows) - SWEEP_ROWS} more rows in sweep.csv</p>" if len(rows) > SWEEP_ROWS else ""
+    cols = [c for c in (rows[0] if rows else {}) if c != "id"]
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    body = "".join(
+        ("<tr>" if r.get("status") == "ok" else "<tr class='missing'>")
+        + "".join(_cell(_value(_as_number(r[c])), _numeric(_as_number(r[c]))) for c in cols)
+        + "</tr>"
+        for r in shown
+    )
+    return f"<h2>Sweep ({len(rows)} runs)</h2><table id='sweep'><tr>{head}</tr>{body}</table>{more}"
+
+
+def _as_number(text: str):
+    try:
+        return float(text) if text not in ("", "nan") else text
+    except ValueError:
+        return text
 
 
 def write(folder: str | Path) -> Path:

@@ -23,9 +23,9 @@ def _numeric(values) -> bool:
 
 
 def _spans_decades(values) -> bool:
-    """Positive numbers over more than two decades: drawn on a log scale."""
+    """Positive numbers over about one and a half decades or more: drawn on a log scale."""
     v = [x for x in values if isinstance(x, (int, float)) and math.isfinite(x)]
-    return bool(v) and min(v) > 0 and max(v) / min(v) > 100
+    return bool(v) and min(v) > 0 and max(v) / min(v) >= 30
 
 
 def _label(v) -> str:
