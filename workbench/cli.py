@@ -102,7 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     p_re = sub.add_parser("report", help="a result folder as one self-contained page, RESULT/index.html")
     p_re.add_argument("result", help="a result folder written by workbench solve")
     p_sw = sub.add_parser("sweep", help="run a problem over a grid of values of its keys, on Dask (a row per run)")
-    p_sw.add_argument("problem", help="problem file (TOML), with a [sweep] table or --set, or the name of a shipped one")
+    p_sw.add_argument(
+        "problem", help="problem file (TOML), with a [sweep] table or --set, or the name of a shipped one"
+    )
     p_sw.add_argument(
         "--set",
         action="append",

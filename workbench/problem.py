@@ -437,7 +437,9 @@ def key_parts(key: str) -> list[str | int]:
     for piece in key.split("."):
         m = KEY_PART.fullmatch(piece.strip())
         if m is None:
-            raise WorkbenchError("expected a dotted key of the problem, like control.epsilon or control.planes[0].stiffness", key)
+            raise WorkbenchError(
+                "expected a dotted key of the problem, like control.epsilon or control.planes[0].stiffness", key
+            )
         parts.append(m["name"])
         parts += [int(i) for i in re.findall(r"\d+", m["index"])]
     return parts

@@ -306,7 +306,11 @@ def metric_value(summary: dict, path: str) -> float:
             value = value[part]
         else:
             if not isinstance(value, dict) or part not in value:
-                there = ", ".join(k for k, v in value.items() if not isinstance(v, (str,))) if isinstance(value, dict) else ""
+                there = (
+                    ", ".join(k for k, v in value.items() if not isinstance(v, (str,)))
+                    if isinstance(value, dict)
+                    else ""
+                )
                 raise WorkbenchError(f"metric {path}: not in the summary (there: {there[:300]})")
             value = value[part]
     if isinstance(value, list) and value and all(isinstance(v, (int, float)) for v in value):
@@ -344,8 +348,9 @@ def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[t
             if missing:
                 status, error = "failed", missing[0]
             elif not all(math.isfinite(v) for v in values.values()):
-                status, error = "diverged", "a metric is not finite: " + ", ".join(
-                    m for m, v in values.items() if not math.isfinite(v)
+                status, error = (
+                    "diverged",
+                    "a metric is not finite: " + ", ".join(m for m, v in values.items() if not math.isfinite(v)),
                 )
         except WorkbenchError as exc:
             status, error = "failed", one_line(str(exc))
@@ -405,6 +410,12 @@ def _finite(x) -> bool:
 # --- the folder ------------------------------------------------------------------------------
 
 
+def _uncut():
+    """No signal cuts the block in two (raised as it ends); once a sweep is stopping (its rows
+    are being written after a Ctrl-C), the signal already received is not raised again."""
+    return interrupt.deferred() if interrupt.received() is None else contextlib.nullcontext()
+
+
 def write_atomic(path: Path, text: str | bytes) -> None:
     """``path`` with ``text``, whole or not at all (a temporary beside it, renamed; no
     signal cuts the rename)."""
@@ -416,7 +427,7 @@ def write_atomic(path: Path, text: str | bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
-        with interrupt.deferred():
+        with _uncut():
             os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -452,7 +463,7 @@ def read_journal(folder: Path) -> dict[str, dict]:
 def append_journal(folder: Path, rows: list[dict]) -> None:
     """Append ``rows`` to runs.jsonl, one line each, written and synced at once."""
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
-    with interrupt.deferred(), open(folder / JOURNAL, "a") as f:
+    with _uncut(), open(folder / JOURNAL, "a") as f:
         f.write(text)
         f.flush()
         os.fsync(f.fileno())
@@ -515,7 +526,7 @@ class Engine:
                 self.cluster.close(timeout=5)
 
 
-CONNECT_TIMEOUT = 5.0  # [s] a scheduler that does not answer: one line well within 10 s
+CONNECT_TIMEOUT = 4.0  # [s] a scheduler that does not answer: one line, the command over well within 10 s
 
 
 def connect(cluster: str | None, workers: int | None = None) -> Engine:
@@ -633,7 +644,14 @@ def execute_runs(
     def submit() -> Any:
         n = batch_size(spec, times, len(queue), engine.threads())
         batch, queue[:] = queue[:n], queue[n:]
-        fut = client.submit(run_batch, resolved, spec.metrics, payload(batch), pure=False, key=f"workbench-run-{batch[0].id}-{len(batch)}")
+        fut = client.submit(
+            run_batch,
+            resolved,
+            spec.metrics,
+            payload(batch),
+            pure=False,
+            key=f"workbench-run-{batch[0].id}-{len(batch)}",
+        )
         in_flight[fut] = batch
         return fut
 
@@ -647,8 +665,15 @@ def execute_runs(
             except Exception as exc:  # KilledWorker, a scheduler gone: the runs are lost, not failed
                 error = one_line(f"{type(exc).__name__}: {exc}")[:300]
                 rows = [
-                    {"index": r.index, "id": r.id, "overrides": r.overrides, "metrics": dict.fromkeys(spec.metrics),
-                     "status": "lost", "error": error, "time_s": 0.0}
+                    {
+                        "index": r.index,
+                        "id": r.id,
+                        "overrides": r.overrides,
+                        "metrics": dict.fromkeys(spec.metrics),
+                        "status": "lost",
+                        "error": error,
+                        "time_s": 0.0,
+                    }
                     for r in batch
                 ]
             times += [r["time_s"] for r in rows if r["status"] == "ok"]
@@ -708,7 +733,9 @@ def sweep(
         try:
             read(resolved, overrides=run.overrides)
         except WorkbenchError as exc:
-            raise WorkbenchError(f"{exc} (in the sweep's run {run.index}: {describe_overrides(run.overrides)})") from None
+            raise WorkbenchError(
+                f"{exc} (in the sweep's run {run.index}: {describe_overrides(run.overrides)})"
+            ) from None
     keys = [a.key for a in spec.axes]
     if out.exists() and not (out.is_dir() and (is_sweep(out) or not any(out.iterdir()))):
         raise WorkbenchError(f"{out}: is not a workbench sweep folder; name a new --out (nothing there is replaced)")
@@ -776,6 +803,7 @@ def sweep(
             summary = _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions())
             summary["robot"] = describe(base.robot)
             _write_outputs(out, summary, table, keys, spec, plots and outcome == "done", shown)
+            interrupt.wrote(out)  # an interrupt says the rows so far are in place, not "nothing written"
             if outcome != "done":
                 shown(f"kept {len(table)} of {len(runs)} rows in {out}; run the same command again to resume")
     return summary
@@ -799,7 +827,10 @@ def _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions
     if spec.maximize:
         info["maximize"] = sorted(spec.maximize)
     if len(spec.metrics) >= 2:
-        info["pareto"] = {"metrics": list(spec.metrics[:2]), "runs": pareto_front(table, spec.metrics[:2], spec.maximize)}
+        info["pareto"] = {
+            "metrics": list(spec.metrics[:2]),
+            "runs": pareto_front(table, spec.metrics[:2], spec.maximize),
+        }
     return {
         "problem": {"name": base.name, "file": str(resolved.path), "description": base.description},
         "sweep": info,
@@ -807,7 +838,9 @@ def _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions
     }
 
 
-def _write_outputs(out: Path, summary: dict, table: list[dict], keys: list[str], spec: SweepSpec, plots: bool, shown) -> list[str]:
+def _write_outputs(
+    out: Path, summary: dict, table: list[dict], keys: list[str], spec: SweepSpec, plots: bool, shown
+) -> list[str]:
     """sweep.csv (and sweep.parquet with pyarrow), the plots and summary.json, each whole."""
     files = ["sweep.csv"]
     write_atomic(out / "sweep.csv", csv_text(table, keys, spec.metrics))
@@ -850,7 +883,9 @@ def text_summary(summary: dict) -> str:
     ]
     for m, best in info["best"].items():
         word = "largest" if m in info.get("maximize", ()) else "smallest"
-        lines.append(f"  {word} {m} = {best['value']:.6g} at run {best['index']}: {describe_overrides(best['overrides'])}")
+        lines.append(
+            f"  {word} {m} = {best['value']:.6g} at run {best['index']}: {describe_overrides(best['overrides'])}"
+        )
     if "pareto" in info:
         lines.append(f"  Pareto front of {' and '.join(info['pareto']['metrics'])}: {len(info['pareto']['runs'])} runs")
     return "\n".join(lines)

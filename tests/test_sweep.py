@@ -1,0 +1,304 @@
+"""workbench sweep: the values grammar, the runs, best runs and the Pareto front (against
+hand-made tables), and, end to end, the same rows serially, on a real Dask cluster of two
+worker processes (one of them killed mid-sweep) and after an interrupt."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.helpers import ROOT
+from workbench.errors import WorkbenchError
+from workbench.problem import resolve_problem
+from workbench.sweep import (
+    JOURNAL,
+    best_runs,
+    metric_value,
+    pareto_front,
+    read_csv,
+    read_journal,
+    read_sweep,
+    runs_of,
+    sweep,
+    values_of,
+)
+
+TINY = ROOT / "tests" / "data" / "sweep-tiny.toml"
+AXES = ("control.epsilon=0.01,0.1,1", "control.plant.payload.mass=0,2,4")  # 9 runs of about 0.15 s
+DASK = Path(sys.executable).parent / "dask"
+
+
+# --- the grammar and the runs -----------------------------------------------------------------
+
+
+def test_values_grammar_against_closed_forms():
+    assert values_of("range(0, 1, 5)", "k") == (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert values_of("range(0, 8, 5)", "k") == (0, 2, 4, 6, 8)  # integral bounds and steps: integers
+    np.testing.assert_allclose(values_of("logrange(0.01, 10, 4)", "k"), [0.01, 0.1, 1.0, 10.0], rtol=1e-12)
+    assert values_of('0.1, true, "robust", [1, 2], pi/4', "k") == (0.1, True, "robust", [1, 2], "pi/4")
+    assert values_of([1, 2.5], "k") == (1, 2.5)
+    a = values_of("random(2, 3, 50)", "k", seed=1)
+    assert a == values_of("random(2, 3, 50)", "k", seed=1)  # seeded: the same draws again
+    assert a != values_of("random(2, 3, 50)", "other", seed=1)  # and another key draws others
+    assert all(2 <= x < 3 for x in a) and len(set(a)) == 50
+    b = values_of("lograndom(1e-3, 1, 200)", "k")
+    assert all(1e-3 <= x < 1 for x in b) and min(b) < 1e-2 and max(b) > 1e-1  # log-uniform reaches both decades
+    for bad in ("range(0, 1)", "logrange(0, 1, 3)", "range(0, 1, 2.5)", "range(0, x, 3)"):
+        with pytest.raises(WorkbenchError):
+            values_of(bad, "k")
+
+
+def test_grid_and_zip_runs():
+    resolved = resolve_problem(TINY)
+    grid = runs_of(read_sweep(resolved, AXES), resolved)
+    assert len(grid) == 9 and [r.index for r in grid] == list(range(9))
+    assert grid[1].overrides == {"control.epsilon": 0.01, "control.plant.payload.mass": 2}  # first axis outermost
+    assert len({r.id for r in grid}) == 9
+    z = runs_of(read_sweep(resolved, AXES, mode="zip"), resolved)
+    assert [tuple(r.overrides.values()) for r in z] == [(0.01, 0), (0.1, 2), (1, 4)]
+    assert z[0].id == grid[0].id  # the same problem and overrides: the same run
+    table = runs_of(read_sweep(resolved), resolved)  # the [sweep] table of the file: 2 x 2
+    assert len(table) == 4
+    with pytest.raises(WorkbenchError, match="one length"):
+        read_sweep(resolved, ("control.epsilon=1,2", "control.K_P=1,2,3"), mode="zip")
+
+
+def test_metric_paths():
+    summary = {"control": {"rms": 0.5, "tau": [1.0, 2.0], "name": "x"}}
+    assert metric_value(summary, "control.rms") == 0.5
+    assert metric_value(summary, "control.tau[1]") == 2.0
+    for path, words in (("control.nope", "not in the summary"), ("control.tau", r"name one, like control.tau\[0\]")):
+        with pytest.raises(WorkbenchError, match=words):
+            metric_value(summary, path)
+
+
+def _row(i, a, b, status="ok"):
+    return {"index": i, "overrides": {"k": i}, "metrics": {"a": a, "b": b}, "status": status}
+
+
+def test_best_runs_and_pareto_front_against_a_hand_made_table():
+    rows = [
+        _row(0, 3.0, 1.0),
+        _row(1, 1.0, 3.0),
+        _row(2, 2.0, 2.0),
+        _row(3, 2.5, 2.5),  # dominated by run 2
+        _row(4, 0.1, 0.1, status="failed"),  # failed runs are no candidates
+        _row(5, 1.0, 3.5),  # dominated by run 1 (equal a, worse b)
+        _row(6, float("nan"), 0.5, status="diverged"),
+        _row(7, 1.0, 3.0),  # ties run 1: the lower index is kept
+    ]
+    best = best_runs(rows, ["a", "b"])
+    assert (best["a"]["index"], best["a"]["value"]) == (1, 1.0)
+    assert (best["b"]["index"], best["b"]["value"]) == (0, 1.0)
+    assert best_runs(rows, ["a"], maximize=["a"])["a"]["index"] == 0
+    assert [p["index"] for p in pareto_front(rows, ("a", "b"))] == [1, 2, 0]
+    # maximising b: run 5 (b = 3.5) is best in b, run 1 next, and nothing else is undominated
+    assert [p["index"] for p in pareto_front(rows, ("a", "b"), maximize=["b"])] == [5]
+
+
+def test_a_torn_journal_line_is_skipped(tmp_path):
+    good = {"id": "abc", "status": "ok", "metrics": {}, "index": 0}
+    (tmp_path / JOURNAL).write_text(json.dumps(good) + "\n" + '{"id": "def", "sta')
+    assert list(read_journal(tmp_path)) == ["abc"]
+
+
+def test_an_unknown_key_fails_before_anything_runs(tmp_path):
+    out = tmp_path / "s"
+    with pytest.raises(WorkbenchError, match=r"control\.epsilonn: expected a known key") as info:
+        sweep(TINY, out, sets=["control.epsilonn=1,2"], cluster="none")
+    assert "\n" not in str(info.value)
+    assert not out.exists()
+    with pytest.raises(
+        WorkbenchError, match=r"control.rho: expected a number > 0, got -1.*run 1: .*control.rho=-1"
+    ):  # a value it refuses, too
+        sweep(TINY, out, sets=["control.rho=1,-1"], cluster="none")
+    assert not out.exists()
+
+
+# --- end to end ----------------------------------------------------------------------------
+
+
+def _plain(rows):
+    """The rows without their times (what must be the same everywhere)."""
+    return [{k: v for k, v in r.items() if k != "time_s"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "serial"
+    sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+    return out
+
+
+@pytest.mark.e2e
+def test_serial_sweep_folder(serial):
+    rows = read_csv(serial / "sweep.csv")
+    assert [int(r["index"]) for r in rows] == list(range(9)) and {r["status"] for r in rows} == {"ok"}
+    summary = json.loads((serial / "summary.json").read_text())
+    info = summary["sweep"]
+    assert (info["ok"], info["runs"], info["outcome"]) == (9, 9, "done")
+    rms = [float(r["control.rms_joint_error"]) for r in rows]
+    assert info["best"]["control.rms_joint_error"]["value"] == min(rms)
+    # a boundary layer wider than |z| (epsilon = 1) makes the unit-vector term linear: the torques
+    # chatter over 100 times less than when it switches (epsilon = 0.01), whatever the payload
+    chat = np.array([float(r["control.chattering"]) for r in rows]).reshape(3, 3)
+    assert np.all(np.diff(chat, axis=0) <= 0) and np.all(chat[2] < chat[0] / 100)
+    # a rerun has nothing left to do and leaves the rows as they were
+    again = sweep(TINY, serial, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+    assert again["sweep"]["where"].startswith("nothing")
+    assert _plain(read_csv(serial / "sweep.csv")) == _plain(rows)
+
+
+@pytest.mark.e2e
+def test_a_failing_run_is_a_row(tmp_path):
+    out = tmp_path / "f"
+    summary = sweep(
+        TINY,
+        out,
+        sets=["control.epsilon=0.1", "control.plant.payload.mass=0,300"],
+        metrics=["control.rms_joint_error"],
+        cluster="none",
+    )
+    rows = read_csv(out / "sweep.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed"]
+    assert "beyond its limit" in rows[1]["error"] and rows[1]["control.rms_joint_error"] == ""
+    assert summary["sweep"]["failed"] == 1 and summary["sweep"]["best"]["control.rms_joint_error"]["index"] == 0
+    assert {"sweep-metrics.png", "sweep.csv", "summary.json"} <= set(os.listdir(out))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    """A Dask scheduler and two single-threaded workers (no nanny: a killed worker stays dead)."""
+    port = _free_port()
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    env.pop("DASK_SCHEDULER_ADDRESS", None)
+    log = open(tmp_path / "dask.log", "w")  # noqa: SIM115
+    procs = [
+        subprocess.Popen(
+            [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            stdout=log,
+            stderr=log,
+            env=env,
+        )
+    ]
+    address = f"tcp://127.0.0.1:{port}"
+    for _ in range(2):
+        procs.append(
+            subprocess.Popen(
+                [DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
+                stdout=log,
+                stderr=log,
+                env=env,
+                cwd=ROOT,
+            )
+        )
+    from distributed import Client
+
+    with Client(address, timeout=20) as client:
+        client.wait_for_workers(2, timeout=30)
+    yield address, procs[1:]
+    for p in procs:
+        p.kill()
+        p.wait()
+    log.close()
+
+
+@pytest.mark.e2e
+def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(cluster, serial, tmp_path):
+    address, workers = cluster
+    out = tmp_path / "remote"
+    sweep(TINY, out, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
+    assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))  # every digit
+
+    killed = tmp_path / "killed"
+
+    def kill_when_started():
+        for _ in range(600):
+            if (killed / JOURNAL).is_file() and (killed / JOURNAL).read_text().count("\n") >= 1:
+                break
+            time.sleep(0.01)
+        workers[0].send_signal(signal.SIGKILL)
+
+    watcher = threading.Thread(target=kill_when_started)
+    watcher.start()
+    summary = sweep(TINY, killed, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
+    watcher.join()
+    assert workers[0].poll() is not None  # the worker died while the sweep ran
+    assert summary["sweep"]["ok"] == 9
+    assert _plain(read_csv(killed / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))
+
+
+@pytest.mark.e2e
+def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
+    start = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, "-m", "workbench.cli", "sweep", str(TINY), "--out", str(tmp_path / "x")]
+        + ["--cluster", f"tcp://127.0.0.1:{_free_port()}"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and time.perf_counter() - start < 10
+    lines = [line for line in p.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "no Dask scheduler answered" in lines[0], p.stderr
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.e2e
+def test_interrupted_sweep_keeps_its_rows_and_resumes(serial, tmp_path):
+    out = tmp_path / "int"
+    cmd = [sys.executable, "-m", "workbench.cli", "sweep", str(TINY), "--out", str(out), "--cluster", "none"]
+    cmd += [f"--set={a}" for a in AXES] + ["--no-plots"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for _ in range(3000):
+        if (out / JOURNAL).is_file() and (out / JOURNAL).read_text().count("\n") >= 2:
+            break
+        time.sleep(0.01)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    kept = read_csv(out / "sweep.csv")
+    assert 2 <= len(kept) < 9
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sweep"]["outcome"] == "interrupted" and summary["sweep"]["rows"] == len(kept)
+    messages = []
+    sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=messages.append)
+    assert f"resuming: {len(kept)} of 9 runs already in {out}" in messages
+    assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))
+    lines = (out / JOURNAL).read_text().splitlines()
+    assert len(lines) == 9  # the runs done before the interrupt were not run again
+    shutil.rmtree(out)
+
+
+def test_shipped_sweeps_read(tmp_path):
+    """Every shipped sweep's runs are read (axes, keys, metrics) without running one."""
+    from workbench.solve import read
+    from workbench.sweep import validation_runs
+
+    shipped = sorted((ROOT / "workbench" / "problems").glob("sweep-*.toml"))
+    assert shipped
+    for path in shipped:
+        resolved = resolve_problem(path)
+        spec = read_sweep(resolved)
+        runs = runs_of(spec, resolved)
+        for run in validation_runs(spec, runs)[:2]:
+            read(resolved, overrides=run.overrides)
+        assert math.prod(len(a.values) for a in spec.axes) == len(runs) or spec.mode == "zip"
