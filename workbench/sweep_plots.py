@@ -120,10 +120,10 @@ def _heat_map(out: Path, rows: list[dict], spec, axes, metric: str) -> str:
     if grid.size <= 120:
         for i in range(grid.shape[0]):
             for j in range(grid.shape[1]):
-                text = "failed" if failed[i, j] else (f"{grid[i, j]:.3g}" if np.isfinite(grid[i, j]) else "")
-                ax.text(
-                    j, i, text, ha="center", va="center", fontsize=7, color="white" if not failed[i, j] else "black"
-                )
+                x = grid[i, j]
+                text = "failed" if failed[i, j] else (f"{x:.3g}" if np.isfinite(x) else "")
+                bright = failed[i, j] or (np.isfinite(x) and image.norm(x) > 0.6)  # viridis is light at the top
+                ax.text(j, i, text, ha="center", va="center", fontsize=7, color="black" if bright else "white")
     ax.set_xticks(range(len(a.values)), [_label(v) for v in a.values], fontsize=8)
     ax.set_yticks(range(len(b.values)), [_label(v) for v in b.values], fontsize=8)
     ax.set_xlabel(a.key)
