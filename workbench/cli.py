@@ -127,6 +127,36 @@ def main(argv: list[str] | None = None) -> int:
     p_sw.add_argument("--force", action="store_true", help="drop the rows already in the folder and start over")
     p_sw.add_argument("--no-plots", action="store_true", help="write sweep.csv and summary.json only")
     p_sw.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
+    p_tu = sub.add_parser(
+        "tune", help="tune a problem's keys with Optuna (minimise a metric under constraints), on Dask"
+    )
+    p_tu.add_argument("problem", help="problem file (TOML) with a [tune] table or --set, or the name of a shipped one")
+    p_tu.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=DOMAIN",
+        help="a key and its domain: 'control.K_P=logrange(100,1e4)', 'control.K_D=range(10,200)' or a list of choices",
+    )
+    p_tu.add_argument(
+        "--minimize", action="append", default=[], metavar="PATH", help="the metric to minimise (twice: a Pareto front)"
+    )
+    p_tu.add_argument(
+        "--constraint",
+        action="append",
+        default=[],
+        metavar="COND",
+        help="e.g. 'control.chattering <= 1000' (repeatable)",
+    )
+    p_tu.add_argument(
+        "--trials", type=int, help="finished trials the study should have (default: [tune] trials, or 20)"
+    )
+    p_tu.add_argument("--cluster", help="as for workbench sweep: none, tcp://HOST:PORT, a scheduler file")
+    p_tu.add_argument("--workers", type=int, help="processes of the local cluster (default: one per core)")
+    p_tu.add_argument(
+        "--out", help="tune folder (default: results/<problem file name>-tune); a rerun resumes the study"
+    )
+    p_tu.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     sub.add_parser("list", help="list the shipped problem files")
     args = parser.parse_args(argv)
     from . import interrupt
@@ -172,6 +202,22 @@ def main(argv: list[str] | None = None) -> int:
                 workers=args.workers,
                 force=args.force,
                 plots=not args.no_plots,
+                include=tuple(Path(p) for p in args.include),
+            )
+            print(text_summary(summary))
+            return 0
+        if args.command == "tune":
+            from .tune import text_summary, tune
+
+            summary = tune(
+                problem,
+                Path(args.out) if args.out else Path("results") / f"{problem.stem}-tune",
+                sets=args.set,
+                minimize=args.minimize,
+                constraints=args.constraint,
+                trials=args.trials,
+                cluster=args.cluster,
+                workers=args.workers,
                 include=tuple(Path(p) for p in args.include),
             )
             print(text_summary(summary))

@@ -50,6 +50,9 @@ def _toml(value: Any) -> str:
     return repr(value)
 
 
+toml_value = _toml  # what a TOML file holds for a value (workbench tune writes the best problem with it)
+
+
 def changed_keys(data: dict, skip: tuple[str, ...] = ()) -> list[str]:
     """``key=value`` of each key a comparison run overrides, nested tables flattened
     (``dls.damping=0.02``, not a dict repr): the words that tell runs apart in legends."""

@@ -78,7 +78,7 @@ def split_top(text: str) -> list[str]:
     return [p.strip() for p in parts]
 
 
-def _literal(item: str) -> Any:
+def literal(item: str) -> Any:
     """One value as TOML reads it (``0.1``, ``true``, ``"robust"``, ``[1, 2]``), else the bare text."""
     try:
         return tomllib.loads(f"v = {item}")["v"]
@@ -86,9 +86,10 @@ def _literal(item: str) -> Any:
         return item
 
 
-def _number(text: str, key: str) -> float:
+def number_of(text: str, key: str) -> float:
+    """A bound of the grammar: a number or an arithmetic string (``pi/4``)."""
     try:
-        return evaluate(text) if not isinstance(_literal(text), (int, float)) else float(_literal(text))
+        return evaluate(text) if not isinstance(literal(text), (int, float)) else float(literal(text))
     except (ExpressionError, TypeError) as exc:
         raise WorkbenchError(f"expected a number or an arithmetic string, got {text!r} ({exc})", key) from None
 
@@ -107,7 +108,7 @@ def values_of(spec: Any, key: str, seed: int = 0) -> tuple:
         if m and m["f"] in FUNCTIONS:
             values = _function(m["f"], split_top(m["args"]), key, seed)
         else:
-            values = tuple(_literal(item) for item in split_top(spec) if item)
+            values = tuple(literal(item) for item in split_top(spec) if item)
     else:
         raise WorkbenchError("expected a list of values or a string like 'range(a, b, n)'", key)
     if not values:
@@ -119,8 +120,8 @@ def _function(name: str, args: list[str], key: str, seed: int) -> tuple:
     usage = f"{name}(a, b, n) with n an integer >= 1"
     if len(args) != 3:
         raise WorkbenchError(f"expected {usage}, got {len(args)} arguments", key)
-    a, b = _number(args[0], key), _number(args[1], key)
-    n = _literal(args[2])
+    a, b = number_of(args[0], key), number_of(args[1], key)
+    n = literal(args[2])
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_RUNS:
         raise WorkbenchError(f"expected {usage}, got n = {args[2]}", key)
     logarithmic = name.startswith("log")
@@ -128,7 +129,7 @@ def _function(name: str, args: list[str], key: str, seed: int) -> tuple:
         raise WorkbenchError(f"expected {name} bounds > 0, got {a:g} and {b:g}", key)
     if name.endswith("range"):
         x = np.geomspace(a, b, n) if logarithmic else np.linspace(a, b, n)
-        integral = all(isinstance(_literal(s), int) for s in args[:2]) and np.all(x == np.round(x))
+        integral = all(isinstance(literal(s), int) for s in args[:2]) and np.all(x == np.round(x))
         return tuple(int(v) for v in np.round(x)) if integral and not logarithmic else tuple(float(v) for v in x)
     rng = np.random.default_rng([seed, zlib.crc32(key.encode())])
     u = rng.random(n)
@@ -179,12 +180,12 @@ class Run:
     id: str
 
 
-def _flatten(data: dict, prefix: str = "") -> Iterable[tuple[str, Any]]:
+def flatten_keys(data: dict, prefix: str = "") -> Iterable[tuple[str, Any]]:
     """``{control = {epsilon = [..]}}`` and ``"control.epsilon" = [..]`` alike: (dotted key, spec)."""
     for k, v in data.items():
         key = f"{prefix}.{k}" if prefix else k
         if isinstance(v, dict):
-            yield from _flatten(v, key)
+            yield from flatten_keys(v, key)
         else:
             yield key, v
 
@@ -210,7 +211,7 @@ def read_sweep(
     t.finish()
     axes: dict[str, Axis] = {}
     if keys is not None:
-        for key, spec in _flatten(keys.data):
+        for key, spec in flatten_keys(keys.data):
             keys.used.add(key.split(".")[0])
             try:
                 key_parts(key)
@@ -518,6 +519,19 @@ class Engine:
         return max(1, sum(self.client.nthreads().values()))
 
     def close(self) -> None:
+        import logging
+
+        quiet = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+        levels = [q.level for q in quiet]
+        for q in quiet:  # a worker's heartbeat cut by the shutdown is no news for the user
+            q.setLevel(logging.CRITICAL + 1)
+        try:
+            self._close()
+        finally:
+            for q, level in zip(quiet, levels):  # noqa: B905
+                q.setLevel(level)
+
+    def _close(self) -> None:
         with contextlib.suppress(Exception):
             if self.client is not None:
                 self.client.close(timeout=5)
