@@ -13,7 +13,8 @@ from tests.helpers import PROBLEMS
 
 pytestmark = pytest.mark.e2e  # every test here runs the command or a whole solve
 
-SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml"))
+# a sweep's or a tune's file solves as the problem it sweeps (tested there): its runs are test_sweep's
+SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml") if not p.name.startswith(("sweep-", "tune-")))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
