@@ -559,13 +559,14 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
     try:
         if address is None:
             n = workers or os.cpu_count() or 1
-            local = LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0",
-                silence_logs=logging.ERROR,
-            )
+            with _workers_ignore_ctrl_c():
+                local = LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",
+                    silence_logs=logging.ERROR,
+                )
             client = Client(local)
             return Engine(client, local, f"a local cluster of {n} processes", _dashboard(client))
         if "://" in address or re.fullmatch(r"[\w.-]+:\d+", address):
@@ -583,11 +584,29 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
     return Engine(client, None, f"the Dask scheduler at {client.scheduler.address}", _dashboard(client))
 
 
-def _dashboard(client) -> str | None:
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Start the local cluster's processes with SIGINT ignored (inherited, and kept by Python
+    and asyncio): a Ctrl-C at the terminal reaches the whole process group, and it is the
+    sweep's to stop the workers (after keeping the rows), not theirs to die with tracebacks."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        info = client.scheduler_info()
-        return client.dashboard_link if "bokeh" in str(info.get("services", {})) or info.get("services") else None
-    except Exception:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _dashboard(client) -> str | None:
+    """The scheduler's dashboard address, None where it serves none (``--no-dashboard``)."""
+    try:
+        return client.dashboard_link if "dashboard" in client.scheduler_info().get("services", {}) else None
+    except Exception:  # an old scheduler's reply without services
         return None
 
 
