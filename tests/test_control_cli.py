@@ -103,6 +103,11 @@ def test_adaptive_run_writes_pi_hat_columns_and_the_payload_estimate(tmp_path, c
     assert set(control["pi_hat_final"]) == set(control["pi_names"])
     assert control["payload_estimate_kg"] == pytest.approx(control["pi_hat_final"]["m_l4"] - 1.0, abs=1e-12)
     assert control["plant_pi"][3] == pytest.approx(5.0) and control["model_pi"][3] == pytest.approx(1.0)
+    # the time the estimate is within 2 % of the payload for good, from the series written
+    sim = np.genfromtxt(tmp_path / "a" / "sim.csv", delimiter=",", names=True)
+    off = np.abs(sim["pi_hat_m_l4"] - 1.0 - control["payload_kg"]) > 0.02 * control["payload_kg"]
+    expected = None if off[-1] else pytest.approx(sim["t"][np.flatnonzero(off)[-1] + 1], abs=1e-9)
+    assert control["payload_found_s"] == expected  # here m_l3 takes a share: the estimate ends outside, None
 
 
 BAD = {
@@ -215,3 +220,16 @@ def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
     assert m["n_steps"] == t.size == 501 and m["payload_kg"] == 4.0 and m["substeps"] == 4
     assert m["tau_max"] == [0.2, 0.2, 150.0, 10.0] and m["law"] == "inverse_dynamics" and m["resolver"] == "closed_form"
     assert m["gains"]["K_P"] == [2500.0] * 4 and m["gains"]["model"] == "nominal"
+
+
+def test_payload_found_is_when_the_estimate_stays_within_2_percent(scara):
+    from workbench.stages.control import payload_found
+
+    t = np.arange(6) * 0.1
+    e = np.zeros(len(scara.pi))
+    e[list(scara.pi_names).index("m_l4")] = 1.0  # the flange body's mass: the estimate is its excess
+    estimate = np.array([0.0, 3.0, 3.95, 4.1, 3.99, 4.05])  # within 0.08 of 4 kg at 2, out at 3, in from 4 on
+    pi_hat = scara.pi + estimate[:, None] * e
+    assert payload_found(scara, t, pi_hat, 4.0) == pytest.approx(0.4, abs=1e-15)
+    assert payload_found(scara, t, pi_hat[:4], 4.0) is None  # ends outside
+    assert payload_found(scara, t, scara.pi + 4.0 * e + 0 * t[:, None], 4.0) == 0.0  # within from the start

@@ -297,6 +297,11 @@ def validation_runs(spec: SweepSpec, runs: list[Run]) -> list[Run]:
     return [chosen[i] for i in sorted(chosen)]
 
 
+class NoValue(WorkbenchError):
+    """A metric the run's summary holds as null (a payload never found): an empty cell of an
+    ok row, not a failure."""
+
+
 def metric_value(summary: dict, path: str) -> float:
     """A summary number by its dotted path with list indices; WorkbenchError naming what is there."""
     value: Any = summary
@@ -316,6 +321,8 @@ def metric_value(summary: dict, path: str) -> float:
             value = value[part]
     if isinstance(value, list) and value and all(isinstance(v, (int, float)) for v in value):
         raise WorkbenchError(f"metric {path}: a list of {len(value)} numbers; name one, like {path}[0]")
+    if value is None:
+        raise NoValue(f"metric {path}: none in this run (null in the summary)")
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise WorkbenchError(f"metric {path}: not a number ({type(value).__name__})")
     return float(value)
@@ -340,15 +347,18 @@ def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[t
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 result = execute(read(resolved, overrides=overrides))
-            missing = []
+            missing, empty = [], []
             for m in metrics:
                 try:
                     values[m] = metric_value(result.summary, m)
+                except NoValue as exc:
+                    empty.append(exc.message)
                 except WorkbenchError as exc:
                     missing.append(exc.message)
+            error = "; ".join(empty)
             if missing:
                 status, error = "failed", missing[0]
-            elif not all(math.isfinite(v) for v in values.values()):
+            elif not all(math.isfinite(v) for v in values.values() if v is not None):
                 status, error = (
                     "diverged",
                     "a metric is not finite: " + ", ".join(m for m, v in values.items() if not math.isfinite(v)),

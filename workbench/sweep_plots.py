@@ -28,6 +28,12 @@ def _spans_decades(values) -> bool:
     return bool(v) and min(v) > 0 and max(v) / min(v) >= 30
 
 
+def _value(r: dict, metric: str) -> float:
+    """A row's metric, NaN where the run has none (not drawn)."""
+    v = r["metrics"].get(metric)
+    return float("nan") if v is None else v
+
+
 def _label(v) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
 
@@ -61,7 +67,7 @@ def _over_axis(out: Path, rows: list[dict], spec, axes) -> str:
     for ax, metric in zip(subplots[:, 0], spec.metrics):  # noqa: B905
         for g in group.values if group else [None]:
             pts = [
-                (r["overrides"][x_axis.key], r["metrics"][metric])
+                (r["overrides"][x_axis.key], _value(r, metric))
                 for r in rows
                 if r["status"] == "ok" and (g is None or r["overrides"][group.key] == g)
             ]
@@ -79,7 +85,7 @@ def _over_axis(out: Path, rows: list[dict], spec, axes) -> str:
                 label="failed or diverged",
             )
         ax.set_ylabel(metric, fontsize=8)
-        values = [r["metrics"][metric] for r in rows if r["status"] == "ok"]
+        values = [_value(r, metric) for r in rows if r["status"] == "ok"]
         if _spans_decades(values):
             ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
@@ -108,7 +114,7 @@ def _heat_map(out: Path, rows: list[dict], spec, axes, metric: str) -> str:
     for r in rows:
         i, j = b.values.index(r["overrides"][b.key]), a.values.index(r["overrides"][a.key])
         if r["status"] == "ok":
-            grid[i, j] = r["metrics"][metric]
+            grid[i, j] = _value(r, metric)
         else:
             failed[i, j] = True
     fig, ax = plt.subplots(figsize=(1.0 + 0.75 * len(a.values) + 1.6, 1.2 + 0.5 * len(b.values) + 0.6))
@@ -128,7 +134,7 @@ def _heat_map(out: Path, rows: list[dict], spec, axes, metric: str) -> str:
     ax.set_yticks(range(len(b.values)), [_label(v) for v in b.values], fontsize=8)
     ax.set_xlabel(a.key)
     ax.set_ylabel(b.key)
-    ax.set_title(f"{metric} (grey: failed or diverged)", fontsize=9)
+    ax.set_title(f"{metric} (grey: failed, diverged or none)", fontsize=9)
     fig.tight_layout()
     name = f"sweep-heatmap-{_name(metric)}.png"
     save(fig, out / name)
@@ -142,14 +148,14 @@ def _pareto(out: Path, rows: list[dict], spec, front: list[dict]) -> str:
     m1, m2 = spec.metrics[:2]
     ok = [r for r in rows if r["status"] == "ok"]
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    ax.plot([r["metrics"][m1] for r in ok], [r["metrics"][m2] for r in ok], "o", ms=4, alpha=0.5, label="runs")
+    ax.plot([_value(r, m1) for r in ok], [_value(r, m2) for r in ok], "o", ms=4, alpha=0.5, label="runs")
     ax.plot([p[m1] for p in front], [p[m2] for p in front], "o-", color="C3", ms=5, label="Pareto front")
     for p in front[:12]:
         text = ", ".join(_label(v) for v in p["overrides"].values())
         ax.annotate(text, (p[m1], p[m2]), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    if _spans_decades([r["metrics"][m1] for r in ok]):
+    if _spans_decades([_value(r, m1) for r in ok]):
         ax.set_xscale("log")
-    if _spans_decades([r["metrics"][m2] for r in ok]):
+    if _spans_decades([_value(r, m2) for r in ok]):
         ax.set_yscale("log")
     ax.set_xlabel(m1 + (" (maximised)" if m1 in spec.maximize else ""))
     ax.set_ylabel(m2 + (" (maximised)" if m2 in spec.maximize else ""))

@@ -299,6 +299,8 @@ def _optimize(study, spec: TuneSpec, resolved, digest, engine: Engine, count: in
 
     def tell(trial, row: dict) -> None:
         trial.set_user_attr("time_s", row["time_s"])
+        if row["status"] == "ok" and any(row["metrics"].get(m) is None for m in spec.metrics):
+            row = dict(row, status="failed")  # an objective or a constraint the run has no value of
         if row["status"] != "ok":
             trial.set_user_attr("error", row["error"] or row["status"])
             study.tell(trial, state=optuna.trial.TrialState.FAIL)

@@ -228,6 +228,7 @@ def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) ->
         final = log.xc[-1]
         out["pi_hat_final"] = {name: float(final[i]) for i, name in enumerate(log.xc_names)}
         out["payload_estimate_kg"] = payload_estimate(robot, final)
+        out["payload_found_s"] = payload_found(robot, log.t, log.xc, plant.payload.mass)
     return out
 
 
@@ -281,6 +282,20 @@ def payload_estimate(robot: Robot, pi_hat: np.ndarray) -> float:
     """The end-effector body's mass in ``pi_hat`` minus its nominal mass [kg]."""
     mass_row = robot.chain.body_params[robot.chain.ee_joint, 0]
     return float(mass_row @ (np.asarray(pi_hat) - robot.pi))
+
+
+PAYLOAD_TOLERANCE = 0.02  # of the payload's mass (at least 0.02 kg): "found" once within it for good
+
+
+def payload_found(robot: Robot, t: np.ndarray, pi_hat: np.ndarray, payload: float) -> float | None:
+    """The time [s] from which the payload estimate (:func:`payload_estimate` of each row of
+    ``pi_hat``, (N, p)) stays within 2 % of the true ``payload`` [kg]; None when it ends outside."""
+    mass_row = robot.chain.body_params[robot.chain.ee_joint, 0]
+    estimate = (np.asarray(pi_hat) - robot.pi) @ mass_row
+    off = np.abs(estimate - payload) > PAYLOAD_TOLERANCE * max(abs(payload), 1.0)
+    if off[-1]:
+        return None
+    return float(t[np.flatnonzero(off)[-1] + 1]) if off.any() else float(t[0])
 
 
 def compare_table(control: dict) -> str:
