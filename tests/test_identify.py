@@ -138,6 +138,7 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
     k = summary["base_parameters"].index("m_l3 + m_l4 + m_m4")
     assert summary["methods"]["wls"]["beta"][k] == pytest.approx(8.0, rel=1e-8)
     assert max(summary["methods"]["ols"]["validation_rms"]) < 1e-6  # exact data: the stairway is predicted
+    assert all(m["base_error_percent"] < 1e-6 for m in summary["methods"].values())  # and the parameters found
     # the adaptive controller (adaptive-diagonal) found the same 4 kg in the same combination online
     assert abs(summary["adaptive"]["relative_error"][k]) < 1e-6 and summary["adaptive"]["beta"][k] == pytest.approx(8.0)
     assert {p.name for p in out.iterdir()} >= {"excitation.csv", "parameters.csv", "validation.csv"}

@@ -354,6 +354,8 @@ def identification_metrics(robot: Robot, plant: Plant, result: Identification, v
             "std": e.std.tolist(),
             "rel_std_percent": e.rel_std_percent.tolist(),
             "error_in_std": ((e.beta - truth) / np.maximum(e.std, 1e-300)).tolist(),
+            # one number for a sweep: the base parameters' error, 100 |beta - beta_true| / |beta_true|
+            "base_error_percent": float(100 * np.linalg.norm(e.beta - truth) / max(np.linalg.norm(truth), 1e-300)),
             "pi_hat": e.pi_hat.tolist(),
             "residual_rms": e.residual_rms.tolist(),
             "validation_rms": np.sqrt(np.mean(err**2, axis=0)).tolist(),
