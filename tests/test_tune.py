@@ -72,3 +72,16 @@ def test_a_short_study_resumes_and_its_best_problem_solves_to_its_value(tmp_path
         best["values"]["control.rms_joint_error"], rel=1e-12
     )
     assert result.summary["control"]["chattering"] <= 2000
+
+
+def test_shipped_tunes_read():
+    """Every shipped tune's keys and objectives are read, and its problem with the domains' corners."""
+    from workbench.solve import read
+
+    shipped = sorted((ROOT / "workbench" / "problems").glob("tune-*.toml"))
+    assert shipped
+    for path in shipped:
+        resolved = resolve_problem(path)
+        spec = read_tune(resolved)
+        assert spec.objectives and spec.domains
+        read(resolved, overrides={d.key: d.high for d in spec.domains})
