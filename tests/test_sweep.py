@@ -176,6 +176,10 @@ def test_a_failing_run_is_a_row(tmp_path):
     assert "beyond its limit" in rows[1]["error"] and rows[1]["control.rms_joint_error"] == ""
     assert summary["sweep"]["failed"] == 1 and summary["sweep"]["best"]["control.rms_joint_error"]["index"] == 0
     assert {"sweep-metrics.png", "sweep.csv", "summary.json"} <= set(os.listdir(out))
+    from workbench.report import write as report
+
+    page = report(out).read_text()
+    assert "id='sweep'" in page and 'src="sweep-metrics.png"' in page and "beyond its limit" in page
 
 
 def _free_port() -> int:
@@ -248,13 +252,14 @@ def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(clus
 
 @pytest.mark.e2e
 def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
+    """DASK_SCHEDULER_ADDRESS names the scheduler (as for Dask's Client()), and nothing answers there."""
     start = time.perf_counter()
     p = subprocess.run(
-        [sys.executable, "-m", "workbench.cli", "sweep", str(TINY), "--out", str(tmp_path / "x")]
-        + ["--cluster", f"tcp://127.0.0.1:{_free_port()}"],
+        [sys.executable, "-m", "workbench.cli", "sweep", str(TINY), "--out", str(tmp_path / "x")],
         capture_output=True,
         text=True,
         timeout=60,
+        env=dict(os.environ, DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}"),
     )
     assert p.returncode == 2 and time.perf_counter() - start < 10
     lines = [line for line in p.stderr.splitlines() if line.strip()]

@@ -472,9 +472,10 @@ def read_journal(folder: Path) -> dict[str, dict]:
 
 
 def append_journal(folder: Path, rows: list[dict]) -> None:
-    """Append ``rows`` to runs.jsonl, one line each, written and synced at once."""
+    """Append ``rows`` to runs.jsonl, one line each, written and synced at once (the caller
+    keeps signals out of it and of what it records beside, :func:`_uncut`)."""
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
-    with _uncut(), open(folder / JOURNAL, "a") as f:
+    with open(folder / JOURNAL, "a") as f:
         f.write(text)
         f.flush()
         os.fsync(f.fileno())
@@ -820,12 +821,13 @@ def sweep(
             terminal = getattr(shown, "terminal", False)
 
             def record(batch: list[dict]) -> None:
-                append_journal(out, batch)
-                for r in batch:
-                    rows[r["id"]] = r
-                    tally.done += 1
-                    tally.failed += r["status"] != "ok"
-                    tally.times.append(r["time_s"])
+                with _uncut():  # a Ctrl-C finds the rows in the journal and in the table, or in neither
+                    append_journal(out, batch)
+                    for r in batch:
+                        rows[r["id"]] = r
+                        tally.done += 1
+                        tally.failed += r["status"] != "ok"
+                        tally.times.append(r["time_s"])
                 now = time.perf_counter()
                 last = tally.before + tally.done == tally.total
                 if terminal or last or now - tally.last_shown > 2.0:
