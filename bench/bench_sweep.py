@@ -5,7 +5,9 @@ The sweep is problems/sweep-robust-epsilon.toml cut to ``--epsilons`` boundary l
 payloads 0 and 4 kg (12 runs of the 30 s stairway by default, about 1.5 s each). For each engine
 it reports the wall time of the runs (the cluster's start-up apart), the simulations per
 second, the median run time (it grows where other processes share the cores), the parallel efficiency (the throughput over n times the serial one) and the overhead
-per simulation: the wall time not spent inside a run, per run, against a run's time. Each
+per simulation: the wall time not spent inside a run, per run, against a run's time, and the
+workers' busy share (their time inside runs over wall time x workers: Dask's own efficiency,
+which other processes on the cores do not change the way they change the speedup). Each
 worker's first run also builds the robot's CasADi Functions (about 1 s): that is counted, as a
 sweep pays it.
 
@@ -57,7 +59,7 @@ def main() -> None:
             f"serial (--cluster none): {n} runs in {wall:.1f} s, {serial_rate:.3f} simulations/s, run {busy / n:.2f} s"
         )
         print(
-            f"{'workers':>8} {'wall s':>8} {'sims/s':>8} {'speedup':>8} {'efficiency':>10} {'overhead/sim':>13} {'start-up s':>10}"
+            f"{'workers':>8} {'wall s':>8} {'sims/s':>8} {'speedup':>8} {'efficiency':>10} {'overhead/sim':>13} {'start-up s':>10} {'run s':>6} {'busy':>6}"
         )
         for w in args.workers:
             wall, busy, n, startup, median = run(Path(tmp) / f"w{w}", sets, None, w)
@@ -65,7 +67,7 @@ def main() -> None:
             overhead = max(0.0, wall * w - busy) / n  # worker-seconds not spent in a run, per run
             print(
                 f"{w:>8} {wall:>8.1f} {rate:>8.3f} {rate / serial_rate:>8.2f} {rate / (w * serial_rate):>10.1%}"
-                f" {overhead / (busy / n):>13.1%} {startup:>10.1f} {median:>6.2f}"
+                f" {overhead / (busy / n):>13.1%} {startup:>10.1f} {median:>6.2f} {busy / (wall * w):>6.1%}"
             )
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
