@@ -163,14 +163,13 @@ def test_serial_sweep_folder(serial):
 
 @pytest.mark.e2e
 def test_a_failing_run_is_a_row(tmp_path):
+    """On the default engine, a LocalCluster (of one process here): the failure comes back as a row."""
     out = tmp_path / "f"
-    summary = sweep(
-        TINY,
-        out,
-        sets=["control.epsilon=0.1", "control.plant.payload.mass=0,300"],
-        metrics=["control.rms_joint_error"],
-        cluster="none",
-    )
+    messages = []
+    sets = ["control.epsilon=0.1", "control.plant.payload.mass=0,300"]
+    summary = sweep(TINY, out, sets=sets, metrics=["control.rms_joint_error"], workers=1, progress=messages.append)
+    assert summary["sweep"]["where"] == "a local cluster of 1 process"
+    assert any(m.startswith("dashboard: http://127.0.0.1:") for m in messages)
     rows = read_csv(out / "sweep.csv")
     assert [r["status"] for r in rows] == ["ok", "failed"]
     assert "beyond its limit" in rows[1]["error"] and rows[1]["control.rms_joint_error"] == ""

@@ -579,7 +579,8 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
                     silence_logs=logging.ERROR,
                 )
             client = Client(local)
-            return Engine(client, local, f"a local cluster of {n} processes", _dashboard(client))
+            where = f"a local cluster of {n} process{'es' if n > 1 else ''}"
+            return Engine(client, local, where, _dashboard(client))
         if "://" in address or re.fullmatch(r"[\w.-]+:\d+", address):
             client = Client(address, timeout=CONNECT_TIMEOUT)
         elif Path(address).is_file():
