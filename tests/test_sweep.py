@@ -75,6 +75,17 @@ def test_grid_and_zip_runs():
         read_sweep(resolved, ("control.epsilon=1,2", "control.K_P=1,2,3"), mode="zip")
 
 
+def test_batches_last_at_least_100_ms_and_leave_no_worker_idle():
+    from workbench.sweep import SweepSpec, batch_size
+
+    spec = SweepSpec(axes=())
+    assert batch_size(spec, [], left=1000, threads=2) == 1  # no run timed yet
+    assert batch_size(spec, [0.01, 0.012, 0.5], left=1000, threads=2) == 9  # median 12 ms: 9 runs >= 100 ms
+    assert batch_size(spec, [0.01] * 3, left=20, threads=2) == 5  # 20 runs left: 4 tasks for 2 workers
+    assert batch_size(spec, [2.0], left=1000, threads=2) == 1  # a long run is a task
+    assert batch_size(SweepSpec(axes=(), batch=3), [0.01], left=1000, threads=2) == 3  # [sweep] batch
+
+
 def test_metric_paths():
     summary = {"control": {"rms": 0.5, "tau": [1.0, 2.0], "name": "x"}}
     assert metric_value(summary, "control.rms") == 0.5
@@ -230,6 +241,13 @@ def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(clus
     out = tmp_path / "remote"
     sweep(TINY, out, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
     assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))  # every digit
+    from workbench.tune import tune
+
+    keys = ("control.epsilon=logrange(0.01, 10)",)
+    info = tune(
+        TINY, tmp_path / "tune", keys, ["control.rms_joint_error"], trials=2, cluster=address, progress=lambda m: None
+    )
+    assert info["tune"]["complete"] == 2 and info["tune"]["where"].startswith("the Dask scheduler at tcp://127.0.0.1:")
 
     killed = tmp_path / "killed"
 
