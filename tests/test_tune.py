@@ -85,3 +85,13 @@ def test_shipped_tunes_read():
         spec = read_tune(resolved)
         assert spec.objectives and spec.domains
         read(resolved, overrides={d.key: d.high for d in spec.domains})
+
+
+def test_the_front_of_two_objectives_against_a_hand_made_table():
+    from types import SimpleNamespace
+
+    from workbench.tune import pareto_trials
+
+    trials = [SimpleNamespace(number=i, values=v) for i, v in enumerate([(1, 5), (2, 2), (3, 3), (5, 1), (2, 4)])]
+    assert sorted(t.number for t in pareto_trials(trials, ("minimize", "minimize"))) == [0, 1, 3]  # 2 and 4 beaten by 1
+    assert sorted(t.number for t in pareto_trials(trials, ("minimize", "maximize"))) == [0]  # (1, 5) beats every other

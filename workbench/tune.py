@@ -408,7 +408,7 @@ def _write(out: Path, study, spec: TuneSpec, resolved, base, engine, outcome: st
             sign = 1.0 if spec.directions[0] == "minimize" else -1.0
             chosen = [min(ok, key=lambda t: (sign * t.values[0], t.number))]
         else:
-            chosen = sorted(_front(ok, spec.directions), key=lambda t: t.values[0])
+            chosen = sorted(pareto_trials(ok, spec.directions), key=lambda t: t.values[0])
         for i, t in enumerate(chosen):
             overrides = {d.key: d.value(t.params) for d in spec.domains}
             name = "best.toml" if len(chosen) == 1 else f"best-{i}.toml"
@@ -447,7 +447,8 @@ def _write(out: Path, study, spec: TuneSpec, resolved, base, engine, outcome: st
     return summary
 
 
-def _front(trials: list, directions: tuple[str, ...]) -> list:
+def pareto_trials(trials: list, directions: tuple[str, ...]) -> list:
+    """The trials no other beats on every objective (at least as good on all, better on one)."""
     signs = [1.0 if d == "minimize" else -1.0 for d in directions]
 
     def key(t):
