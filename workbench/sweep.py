@@ -770,7 +770,7 @@ def sweep(
 
     shown = progress or Progress()
     out = Path(out)
-    resolved = resolve_problem(path, include)
+    resolved = resolve_problem(Path(path).absolute(), include)  # absolute: a worker elsewhere finds the files
     spec = read_sweep(resolved, sets, metrics, mode)
     runs = runs_of(spec, resolved)
     base = read(resolved)  # the problem itself, then one run per value of each axis

@@ -238,7 +238,7 @@ def tune(
 
     shown = progress or Progress()
     out = Path(out)
-    resolved = resolve_problem(path, include)
+    resolved = resolve_problem(Path(path).absolute(), include)  # absolute: a worker elsewhere finds the files
     spec = read_tune(resolved, sets, minimize, constraints, trials)
     base = read(resolved)
     for corner in ("low", "high"):  # every key and its bounds are read into the problem before a trial runs
