@@ -245,3 +245,165 @@ def newton_euler(chain: Chain, q: ca.SX, dq: ca.SX, ddq: ca.SX, pi: ca.SX | np.n
         p_r = ca.gradient(T_r, dq)
         tau += ca.jtimes(p_r, ca.vertcat(q, dq), ca.vertcat(dq, ddq)) - ca.gradient(T_r, q)
     return tau
+
+
+def _crm(v: tuple[ca.SX, ca.SX], m: tuple[ca.SX, ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """Spatial motion cross product v x m, vectors as (angular, linear) pairs."""
+    return ca.cross(v[0], m[0]), ca.cross(v[0], m[1]) + ca.cross(v[1], m[0])
+
+
+def _crf(v: tuple[ca.SX, ca.SX], f: tuple[ca.SX, ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """Spatial force cross product v x* f, (moment, force) pairs."""
+    return ca.cross(v[0], f[0]) + ca.cross(v[1], f[1]), ca.cross(v[0], f[1])
+
+
+def _spatial_inertia(m: ca.SX, h: ca.SX, Io: ca.SX) -> ca.SX:
+    """6x6 spatial inertia about the frame origin, (angular, linear) order: [[I_o, h^], [h^T, m 1]]."""
+    H = _skew(h)
+    return ca.vertcat(ca.horzcat(Io, H), ca.horzcat(H.T, m * ca.SX.eye(3)))
+
+
+SNAP = 1e-15  # placement entries this close to zero are zero in the articulated-body algorithm
+
+
+def articulated_body_dynamics(chain: Chain, q: ca.SX, dq: ca.SX, tau: ca.SX, pi: ca.SX | np.ndarray) -> ca.SX:
+    r"""Forward dynamics ddq (n,) by Featherstone's articulated-body algorithm (as
+    pinocchio's ``aba``), in joint-frame coordinates: O(n), no mass matrix and no solve.
+
+    Three sweeps: velocities and velocity-product accelerations c_j out from the base,
+    articulated inertias I^A_j and bias forces p^A_j in from the tips, accelerations out
+    again, gravity entering as the base's acceleration -g.
+
+    Rotors: a rotor of joint j sits on j's parent body and spins about j's axis a at
+    ``k_r dq_j`` relative to it; only its spin inertia ``I_m`` is modelled, so it is a
+    massless body of rotational inertia I_r = I_m a a^T (the same about any point of the
+    axis and in joint j's frame, where a is constant), whose spatial velocity is the
+    parent's plus ``S_r k_r dq_j`` with S_r = (a, 0). It moves with ``ddq_j`` as body j
+    does, so the articulated-body step that eliminates ddq_j holds for the pair: with
+    U = I^A S + k_r I_r S_r and D = S^T I^A S + k_r^2 I_m, the parent receives
+    I^A + I_r - U U^T / D. Thus k_r^2 I_m is the armature on the diagonal (pinocchio's
+    ``model.armature``), I_m a a^T adds to the parent's inertia, and the gyroscopic
+    coupling I_m k_r a^T omega_parent (B's off-diagonal terms between a joint and the
+    joints that carry its rotor) enters exactly through U and the rotor's bias terms:
+    the SCARA's motors are represented exactly, not approximated.
+
+    Placement entries within ``SNAP`` of zero (a URDF's ``rpy = pi/2`` gives cos = 2e-16)
+    are taken as zero here: a change at the level of rounding that lets the zeros fold
+    away (the Panda's ABA: 1,903 CasADi instructions instead of 2,601).
+    """
+    n = chain.n
+    pi = ca.SX(pi) if not isinstance(pi, ca.SX) else pi
+    rotors = {r.joint: r for r in chain.rotors if r.inertia >= 0}
+    X, S, v, c, IA, pA, vr = [], [], [], [], [], [], {}
+    for j, joint in enumerate(chain.joints):
+        placement = np.where(np.abs(joint.placement) <= SNAP, 0.0, joint.placement)
+        T = ca.SX(placement) @ _axis_motion(joint, q[j])
+        R, p = T[:3, :3], T[:3, 3]
+        X.append((R, p))
+        k = ca.SX(joint.axis / np.linalg.norm(joint.axis))
+        zero = ca.SX.zeros(3)
+        Sj = (k, zero) if joint.kind == REVOLUTE else (zero, k)
+        S.append(Sj)
+        if joint.parent < 0:
+            vp = (zero, zero)
+        else:
+            w, lin = v[joint.parent]
+            vp = (R.T @ w, R.T @ (lin - ca.cross(p, w)))
+        vj = (vp[0] + Sj[0] * dq[j], vp[1] + Sj[1] * dq[j])
+        v.append(vj)
+        c.append(_crm(vj, (Sj[0] * dq[j], Sj[1] * dq[j])))
+        m, h, Io = _std_params(chain, j, pi)
+        I = _spatial_inertia(m, h, Io)
+        IA.append(I)
+        pv = I @ ca.vertcat(*vj)
+        pA.append(ca.vertcat(*_crf(vj, (pv[:3], pv[3:]))))
+        if j in rotors:
+            vr[j] = vp
+    U, D, u = [None] * n, [None] * n, [None] * n
+    for j in reversed(range(n)):
+        Sj, cj = ca.vertcat(*S[j]), ca.vertcat(*c[j])
+        Uj = IA[j] @ Sj
+        Dj = ca.dot(Sj, Uj)
+        Ia = IA[j]
+        bias = pA[j] + IA[j] @ cj
+        uj = tau[j] - ca.dot(Sj, bias)
+        if j in rotors:
+            rotor = rotors[j]
+            k, Im, kr = S[j][0] if chain.joints[j].kind == REVOLUTE else S[j][1], pi[rotor.inertia], rotor.kr
+            w_p = vr[j][0]
+            w_r = w_p + k * kr * dq[j]
+            # the rotor's bias force I_r c_r + w_r x I_r w_r (angular: a massless rotor has no linear terms)
+            f_r = Im * k * ca.dot(k, ca.cross(w_p, k) * kr * dq[j]) + ca.cross(w_r, Im * k * ca.dot(k, w_r))
+            Uj = Uj + ca.vertcat(Im * kr * k, ca.SX.zeros(3))
+            Dj = Dj + kr**2 * Im
+            uj = uj - kr * ca.dot(k, f_r)
+            Ia = Ia + ca.diagcat(Im * (k @ k.T), ca.SX.zeros(3, 3))
+            bias = bias + ca.vertcat(f_r, ca.SX.zeros(3))
+        Ud = Uj / Dj
+        Ia = _symmetric(Ia - _outer(Uj, Ud))
+        pa = bias + Uj * (uj / Dj)
+        U[j], D[j], u[j] = Uj, Dj, uj
+        parent = chain.joints[j].parent
+        if parent >= 0:
+            R, p = X[j]
+            IA[parent] = IA[parent] + _inertia_to_parent(Ia, R, p)
+            n_, f_ = R @ pa[:3], R @ pa[3:]
+            pA[parent] = pA[parent] + ca.vertcat(n_ + ca.cross(p, f_), f_)
+    a: list[ca.SX] = [None] * n
+    ddq = [None] * n
+    g0 = -ca.SX(chain.gravity)
+    for j, joint in enumerate(chain.joints):
+        R, p = X[j]
+        if joint.parent < 0:
+            ap = ca.vertcat(ca.SX.zeros(3), R.T @ g0)
+        else:
+            w, lin = a[joint.parent][:3], a[joint.parent][3:]
+            ap = ca.vertcat(R.T @ w, R.T @ (lin - ca.cross(p, w)))
+        ddq[j] = (u[j] - ca.dot(U[j], ap)) / D[j]
+        a[j] = ap + ca.vertcat(*c[j]) + ca.vertcat(*S[j]) * ddq[j]
+    return ca.vertcat(*ddq)
+
+
+def _outer(a: ca.SX, b: ca.SX) -> ca.SX:
+    """a b^T, upper triangle only (the rest mirrored by :func:`_symmetric`)."""
+    M = ca.SX.zeros(a.numel(), b.numel())
+    for i in range(a.numel()):
+        for k in range(i, b.numel()):
+            M[i, k] = a[i] * b[k]
+    return M
+
+
+def _symmetric(M: ca.SX) -> ca.SX:
+    """M with its lower triangle taken from the upper one (no operations)."""
+    out = ca.SX(M)
+    for i in range(M.size1()):
+        for k in range(i):
+            out[i, k] = M[k, i]
+    return out
+
+
+def _rotate_sym(R: ca.SX, A: ca.SX) -> ca.SX:
+    """R A R^T of a symmetric A, each entry of the upper triangle computed once."""
+    AR = A @ R.T
+    M = ca.SX.zeros(3, 3)
+    for i in range(3):
+        for k in range(i, 3):
+            M[i, k] = ca.dot(R[i, :].T, AR[:, k])
+    return _symmetric(M)
+
+
+def _inertia_to_parent(I: ca.SX, R: ca.SX, p: ca.SX) -> ca.SX:
+    r"""X^T I X of a symmetric 6x6 spatial inertia given in a child frame (pose R, p in its
+    parent): rotated block by block, then moved by P = p^ as
+    [[A + P B^T + B P^T + P C P^T, B + P C], [., C]]."""
+    A, B, C = _rotate_sym(R, I[:3, :3]), R @ I[:3, 3:] @ R.T, _rotate_sym(R, I[3:, 3:])
+    P = _skew(p)
+    PC = P @ C
+    BPt = B @ P.T
+    top = ca.SX.zeros(3, 3)
+    for i in range(3):
+        for k in range(i, 3):
+            top[i, k] = A[i, k] + BPt[k, i] + BPt[i, k] + ca.dot(PC[i, :].T, P[k, :].T)
+    top = _symmetric(top)
+    off = B + PC
+    return ca.vertcat(ca.horzcat(top, off), ca.horzcat(off.T, C))

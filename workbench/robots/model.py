@@ -17,7 +17,15 @@ import numpy as np
 
 from ..batch import BatchFunction, FieldsOnly
 from ..errors import WorkbenchError
-from .chain import Chain, ee_pose, geometric_jacobian, joint_frames, lagrangian_dynamics, newton_euler
+from .chain import (
+    Chain,
+    articulated_body_dynamics,
+    ee_pose,
+    geometric_jacobian,
+    joint_frames,
+    lagrangian_dynamics,
+    newton_euler,
+)
 
 _NONE: dict = {}
 MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
@@ -56,7 +64,8 @@ class Functions:
     ``jacobian``: q -> J; ``jdot_dq``: q, dq -> dJ dq (6x1); ``mass_matrix``: q -> B (nxn);
     ``coriolis``: q, dq -> C (nxn); ``nonlinear_effects``: q, dq -> C dq + g (n), by
     Newton-Euler with ddq = 0 (what the control loops need); ``gravity``: q -> g (n); ``inverse_dynamics``:
-    q, dq, ddq -> tau (n); ``forward_dynamics``: q, dq, tau -> ddq (n); ``regressor``:
+    q, dq, ddq -> tau (n); ``forward_dynamics``: q, dq, tau -> ddq (n), by the
+    articulated-body algorithm; ``regressor``:
     q, dq, ddq -> Y (nxp), independent of pi; ``skeleton``: q -> 3x(2n+2) points (base,
     joint origins before and after their motion, end effector).
     """
@@ -144,8 +153,11 @@ class Functions:
 
     @cached_property
     def forward_dynamics(self) -> ca.Function:
+        # Featherstone's articulated-body algorithm, rotors included exactly: O(n) and no
+        # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 2,165 / 4,201 for
+        # ca.solve(B, tau - h), which the tests compare it with)
         q, dq, tau = self.q, self.dq, self.tau
-        ddq = ca.solve(self._B, tau - self._h)
+        ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self._robot.pi)
         return self._fun("forward_dynamics", [q, dq, tau], ddq, ["q", "dq", "tau"], "ddq")
 
     @cached_property
