@@ -83,3 +83,20 @@ def test_a_library_of_another_user_is_not_trusted(tmp_path):
     assert comp._trusted(library)
     os.chown(library, 65534, 65534)
     assert not comp._trusted(library)
+
+
+@needs_compiler
+def test_a_first_compile_says_so_and_a_cached_one_is_found_without_generating_code(fresh, monkeypatch, capsys):
+    """One line on stderr while a library compiles; the second time the key (from the
+    Function's serialization) finds the library and no C code is generated."""
+    monkeypatch.setenv("WORKBENCH_CACHE", str(fresh / "cache"))
+    assert float(comp.compiled(_square())(3.0)) == 9.0
+    assert capsys.readouterr().err.strip().splitlines() == ["workbench: compiling square_it (first run; cached after)"]
+
+    def no_codegen(*args, **kwargs):
+        raise AssertionError("C code generated for a cached library")
+
+    monkeypatch.setattr(ca, "CodeGenerator", no_codegen)
+    assert float(comp.compiled(_square())(5.0)) == 25.0  # a Function built again, the same key
+    assert capsys.readouterr().err == ""
+    assert comp.function_key(_square()) != comp.function_key(_square(), "other")

@@ -3,8 +3,13 @@
 An SX Function is evaluated by CasADi's virtual machine at some nanoseconds per operation;
 the same Function generated as C and compiled runs several times faster (a control step of
 the SCARA with its RK4 plant: about 45 us interpreted, 7 us compiled). Compiling costs a
-few seconds, so the shared library is cached, keyed by a hash of the generated code, the
-compiler and its flags: the second run of the same loop loads it at once.
+few seconds, so the shared library is cached, keyed by a hash of the Function's
+serialization (cheaper than generating its C code: 2 ms against 15 ms for the SCARA's
+control step), the compiler, its flags, CasADi's version and the workbench's: the second run
+of the same loop loads it at once. While a library compiles, one line on stderr says so.
+
+``-O1``, measured: a Panda's control step (forward dynamics as calls, 2,048 steps in one
+``mapaccum``) compiles in 2.3 s at -O1 and 3.8 s at -O2, and runs 5 % slower at -O1.
 
 The cache folder is ``$WORKBENCH_CACHE``, else ``$XDG_CACHE_HOME/workbench``, else
 ``~/.cache/workbench``. A library is compiled into a temporary file and renamed into
@@ -31,7 +36,7 @@ import casadi as ca
 
 from .errors import WorkbenchError
 
-FLAGS = ("-O2", "-fPIC", "-shared")
+FLAGS = ("-O1", "-fPIC", "-shared")
 _warned: list[bool] = []
 _warned_cache: list[bool] = []
 
@@ -65,10 +70,25 @@ def cached(name: str, key: str) -> ca.Function | None:
     return None
 
 
+def function_key(f: ca.Function, *extra: object) -> str:
+    """A cache key of ``f``: a hash of its serialization (what its code is generated from),
+    ``extra``, the compiler, its flags and the versions of CasADi and the workbench."""
+    return key_of(f.serialize().encode(), *extra)
+
+
+def key_of(data: bytes, *extra: object) -> str:
+    """A cache key of ``data`` (bytes standing for everything a library's code depends on)."""
+    from . import __version__
+
+    tail = " ".join((compiler() or "", *FLAGS, ca.__version__, __version__, *map(str, extra)))
+    return hashlib.sha256(data + tail.encode()).hexdigest()[:24]
+
+
 def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
     """``f`` as compiled C code, loaded with ``ca.external`` (cached on disk), or ``f`` itself
-    when no C compiler is found. The cache key is a hash of the generated code, or ``key``
-    (which must then stand for everything the code depends on)."""
+    when no C compiler is found. The cache key is :func:`function_key` of ``f``, or ``key``
+    (which must then stand for everything the code depends on); the C code is generated
+    only when the library is not in the cache."""
     cc = compiler()
     if cc is None:
         if not _warned:
@@ -76,20 +96,20 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
             _warned.append(True)
         return f
     name = f.name()
+    key = key or function_key(f)
+    folder = _writable(cache_folder())
+    library = folder / f"{name}-{key}.so"
+    if _trusted(library):
+        try:
+            return ca.external(name, str(library))
+        except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
+            pass
+    print(f"workbench: compiling {name} (first run; cached after)", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         cg.add(f)
         cg.generate(tmp + os.sep)
         source = Path(tmp) / f"{name}.c"
-        code = source.read_bytes()
-        key = key or hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
-        folder = _writable(cache_folder())
-        library = folder / f"{name}-{key}.so"
-        if _trusted(library):
-            try:
-                return ca.external(name, str(library))
-            except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
-                pass
         partial = Path(tmp) / "out.so"
         build = subprocess.run([cc, *FLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True)
         if build.returncode != 0:

@@ -199,21 +199,26 @@ class Plant:
         f = self.environment.force(T[:3, 3], Jp @ dq)
         return f, Jp.T @ f
 
-    def acceleration(self, q, dq, tau):
-        """ddq of the plant under the applied torque ``tau``, and the contact force f."""
+    def acceleration(self, q, dq, tau, split: bool = False):
+        """ddq of the plant under the applied torque ``tau``, and the contact force f.
+        ``split``: the forward dynamics as a call of one Function (see :meth:`rk4`)."""
         f, tau_f = self.contact(q, dq)
         rhs = tau + tau_f
         if self.friction is not None and self.friction.on:
             rhs = rhs - self.friction.torque(dq)
-        return self.robot.fn.forward_dynamics(q, dq, rhs), f
+        fd = self.robot.fn.forward_dynamics_call if split else self.robot.fn.forward_dynamics
+        return fd(q, dq, rhs), f
 
-    def rk4(self, x, tau, dt: float):
+    def rk4(self, x, tau, dt: float, split: bool = False):
         """The state [q; dq] after ``dt`` under the constant applied torque ``tau``
-        (``substeps`` classical Runge-Kutta steps)."""
+        (``substeps`` classical Runge-Kutta steps). ``split``: the 4 x ``substeps`` forward
+        dynamics stay calls of one Function instead of being expanded in place: the same
+        numbers, C code a tenth the size (a Panda's step compiles in about 1 s, not 15-30 s)
+        and a few per cent slower compiled; interpreted, the calls cost more than they save."""
         n = self.robot.n
 
         def rate(x):
-            return ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau)[0])
+            return ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau, split)[0])
 
         h = dt / self.substeps
         for _ in range(self.substeps):

@@ -186,7 +186,7 @@ def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau)
 
 
 def _closed_form_step(
-    plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep
+    plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep, split: bool = False
 ) -> ca.Function:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
@@ -197,7 +197,7 @@ def _closed_form_step(
     tau = plant.applied(u_cmd)
     log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
     if integrator == "rk4":
-        x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
+        x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt, split), xc_next)
         return ca.Function("control_step", [x, u], [x_next, log])
     loop = ca.Function("controller", [x, u], [tau, xc_next, log])
     F = plant.cvodes(dt)
@@ -207,7 +207,7 @@ def _closed_form_step(
     return ca.Function("control_step_cvodes", [X, U], [ca.vertcat(xf, xc_m), log_m])
 
 
-def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep) -> QPStep:
+def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep, split: bool = False) -> QPStep:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc).size)
@@ -218,7 +218,7 @@ def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerSt
     out = step_outputs(n, nc).split(y)
     u_cmd = out["tau"]
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), out["xc_next"], f_s_next)
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt, split), out["xc_next"], f_s_next)
     log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
     advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
     return QPStep.of(terms, advance)
@@ -281,23 +281,27 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     inputs = ca.Function("mpc_inputs", [x, u], [ca.densify(x_c), ca.densify(r)])
     u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
+    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt, split=True), xc_next, f_s_next)
     log = _log_row(controller, plant, q, dq, xc[:nc_law], parts, u_cmd, tau)
     advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
     return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance), n)
 
 
-def control_step(plant: Plant, controller: Controller, dt: float, integrator: str = "rk4") -> ca.Function | QPStep:
+def control_step(
+    plant: Plant, controller: Controller, dt: float, integrator: str = "rk4", split: bool = False
+) -> ca.Function | QPStep:
     """One control period: a Function (x, u) -> (x_next, log) for a closed-form resolver, a
-    :class:`~workbench.ocp.stepping.QPStep` for a QP resolver."""
+    :class:`~workbench.ocp.stepping.QPStep` for a QP resolver. ``split``: the plant's forward
+    dynamics as calls (:meth:`~workbench.controllers.plant.Plant.rk4`), for a step that is
+    compiled."""
     if integrator not in INTEGRATORS:
         raise WorkbenchError(f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}", "integrator")
     if controller.resolver.runs_as_qp and integrator != "rk4":
         raise WorkbenchError("the QP resolver runs with the rk4 plant only", "integrator")
     ctrl = controller.step(dt, plant)
     if ctrl.function is None:
-        return _qp_step(plant, controller, dt, ctrl)
-    return _closed_form_step(plant, controller, dt, integrator, ctrl)
+        return _qp_step(plant, controller, dt, ctrl, split)
+    return _closed_form_step(plant, controller, dt, integrator, ctrl, split)
 
 
 def simulate(
@@ -306,11 +310,13 @@ def simulate(
     reference: Reference,
     q0: np.ndarray | None = None,
     integrator: str = "rk4",
-    compiled: bool = False,
+    compiled: bool | None = None,
 ) -> SimLog:
     """Run the closed loop along ``reference`` from ``q0`` (n,) at rest (default: the
     reference's start). ``compiled``: run the step as compiled C (:mod:`workbench.compiled`;
-    the rk4 plant only). Raises :class:`~workbench.errors.SolverError` naming the time and
+    the rk4 plant only); None (the default): where a C compiler is found and the loop is long
+    enough to pay for compiling, or the library is cached
+    (:func:`~workbench.ocp.stepping.worth_compiling`). Raises :class:`~workbench.errors.SolverError` naming the time and
     the joint where the simulation diverges or the time where the QP is infeasible."""
     n, robot = plant.robot.n, controller.robot
     if robot.n != n:
@@ -338,7 +344,11 @@ def simulate(
         logs, extra = mpc.run(x0, U)
         _check_diverged(robot, t, logs)
         return _sim_log(t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], **extra["mpc"])
-    step = control_step(plant, controller, dt, integrator)
+    step = control_step(plant, controller, dt, integrator, split=integrator == "rk4")
+    fd = plant.robot.fn.forward_dynamics.n_instructions()
+    body = step if not isinstance(step, QPStep) else step.advance
+    expanded = (step.terms.n_instructions() if isinstance(step, QPStep) else 0) + body.n_instructions()
+    expanded += (4 * plant.substeps + 1) * (fd - 1)  # the forward dynamics' calls, in full
 
     def infeasible(k: int, status: str, terms) -> SolverError:
         why = f"the torque QP is infeasible at t = {t[k]:.3f} s: {_blocking(robot, terms)}"
@@ -357,7 +367,8 @@ def simulate(
         on_fail=infeasible,
         state_of=state_of,
         scale=lambda logs: np.maximum(1.0, np.abs(logs[:, layout["u"]]).max(axis=1)),
-        compiled=compiled and integrator == "rk4",
+        compiled=compiled if integrator == "rk4" else False,
+        expanded=expanded,
     )
     _check_diverged(robot, t, logs)
     return _sim_log(t, logs, layout, law.state_names(robot), step_us, status)

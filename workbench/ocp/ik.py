@@ -201,10 +201,12 @@ def solve_clik(
     q0: np.ndarray,
     limits: Limits | Sequence | None = None,
     integrator: Euler | None = None,
-    compiled: bool = False,
+    compiled: bool | None = None,
 ) -> IKResult:
     """Run ``scheme`` along ``task`` from ``q0`` (n,) at rest, one step per sample.
-    ``compiled``: a closed-form resolver's loop runs as C compiled once and cached.
+    ``compiled``: a closed-form resolver's loop runs as C compiled once and cached; None
+    (the default): where that pays (:func:`~workbench.ocp.stepping.worth_compiling`; a QP
+    resolver's loop stays interpreted).
 
     ``limits``: the joint limits a QP resolver keeps (default: the robot's), as
     :class:`~workbench.robots.Limits` or as limit objects of :mod:`workbench.ocp.limits`.
@@ -233,7 +235,7 @@ def solve_clik(
         on_fail=infeasible,
         state_of=lambda row: row[: 2 * robot.n],
         scale=lambda logs: np.maximum(1.0, np.abs(logs[:, log_layout(robot.n)["e"]]).max(axis=1)),
-        compiled=compiled,
+        compiled=False if compiled is None and resolver.runs_as_qp else compiled,
     )
     if resolver.runs_as_qp:  # a QP step is bounded by its limits
         return _result(robot, scheme, task, log, step_us, counts)

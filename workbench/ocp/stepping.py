@@ -31,22 +31,56 @@ FIRST_LIMIT = len(QP_OUTPUTS)
 
 _LOOPS: dict[tuple, BatchFunction] = {}
 
+# Measured on a 2-core machine (SCARA, UR5, Panda control steps): the CasADi virtual machine
+# runs about 7 ns an instruction, and compiling a chunk's loop costs about 0.25 s plus
+# 0.2 ms per instruction of the step at -O1 (SCARA 0.4 s, UR5 1.1 s, Panda 1.8 s CPU).
+INTERPRETED_S = 7e-9
+COMPILE_S, COMPILE_PER_INSTRUCTION_S = 0.25, 2e-4
+
+
+def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None = None) -> bool:
+    """Whether a loop of ``steps`` calls of ``step`` should run compiled by default: a C
+    compiler is there, and the libraries are cached (then they are free) or compiling them
+    costs less than interpreting the loop. ``expanded``: the step's instructions with the
+    calls it makes counted in full (a call is one instruction of ``step``)."""
+    from ..compiled import cache_folder, compiler, function_key, key_of
+
+    if compiler() is None:
+        return False
+    folder = cache_folder()
+    if isinstance(step, QPStep):
+        functions = [step.terms, step.advance]
+        libraries = [folder / f"{f.name()}-{function_key(f)}.so" for f in functions]
+    else:
+        functions = [step]
+        key = key_of(step.serialize().encode(), "mapaccum", min(CHUNK, steps))
+        libraries = [folder / f"mapaccum_{step.name()}-{key}.so"]
+    if all(lib.is_file() for lib in libraries):
+        return True
+    size = sum(f.n_instructions() for f in functions)
+    work = steps * (expanded or size) * INTERPRETED_S
+    return work > len(functions) * COMPILE_S + COMPILE_PER_INSTRUCTION_S * size
+
 
 def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
     """The ``mapaccum`` of ``size`` steps, built once per step Function (keyed by its
-    serialization): building it takes longer than running a 30 s loop compiled."""
+    serialization): building it takes longer than running a 30 s loop compiled. Compiled,
+    the library's cache key is the step's serialization and ``size``, so a cached loop is
+    found without generating its C code."""
     import hashlib
 
     from ..compiled import compiler
 
     cc = compiler() if compiled else None  # a loop compiled once is not taken where no compiler is found now
-    key = (hashlib.sha256(step.serialize().encode()).hexdigest(), size, compiled, cc)
+    serial = step.serialize().encode()
+    key = (hashlib.sha256(serial).hexdigest(), size, compiled, cc)
     if key not in _LOOPS:
         loop = step.mapaccum(size)
         if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
             from ..compiled import compiled as to_c
+            from ..compiled import key_of
 
-            loop = to_c(loop)
+            loop = to_c(loop, key_of(serial, "mapaccum", size))
         if len(_LOOPS) >= 32:
             _LOOPS.pop(next(iter(_LOOPS)))
         _LOOPS[key] = BatchFunction(loop)
@@ -257,7 +291,8 @@ def run_loop(
     on_fail: Callable[[int, str, PinnedFunction], Exception] | None = None,
     state_of: Callable[[np.ndarray], np.ndarray] | None = None,
     scale: Callable[[np.ndarray], np.ndarray] | None = None,
-    compiled: bool = False,
+    compiled: bool | None = False,
+    expanded: int | None = None,
 ) -> tuple[np.ndarray, dict[str, int], float]:
     """The one driver of IK and control loops: ``step`` over the rows of U from x0, as a
     chain of ``mapaccum`` (a closed-form Function; ``compiled``: as C), or one QP per row

@@ -161,6 +161,16 @@ class Functions:
         return self._fun("forward_dynamics", [q, dq, tau], ddq, ["q", "dq", "tau"], "ddq")
 
     @cached_property
+    def forward_dynamics_call(self) -> ca.Function:
+        """``forward_dynamics`` that stays one call node where an SX expression calls it
+        (``never_inline``): generated once in C, however often a step evaluates it."""
+        f = self.forward_dynamics
+        q, dq, tau = self.q, self.dq, self.tau
+        return ca.Function(
+            "forward_dynamics_call", [q, dq, tau], [f(q, dq, tau)], ["q", "dq", "tau"], ["ddq"], {"never_inline": True}
+        )
+
+    @cached_property
     def regressor(self) -> ca.Function:
         robot, p = self._robot, self._robot.pi.size
         pi_sym = ca.SX.sym("pi", p)

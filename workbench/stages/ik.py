@@ -59,7 +59,7 @@ def read_run(t: Table, robot: Robot, base: IKRun | None = None, label: str | Non
         scheme = Scheme(task=task, law=law, resolver=chosen, null_space=null_space)
         scheme.check(robot)
     name = label or (f"{law.name}/{resolver}" if not offline else "offline NLP")
-    fast = t.boolean("compiled", base.compiled if base else False)
+    fast = t.boolean("compiled") if t.has("compiled") else (base.compiled if base else None)
     if fast and (offline or chosen.runs_as_qp):
         raise t.error(
             "compiled", "compiled = true with a closed-form resolver only (inverse, transpose, pinv, dls)", fast

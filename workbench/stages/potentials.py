@@ -210,7 +210,7 @@ def read_control(t: Table, robot: Robot, field: Field) -> tuple[ControlRun, obje
     K_D = t.vector_or_scalar("K_D", len(task), 40.0, min=0.0, strict_min=True)
     resolver = read_torque_resolver(t, None)
     integrator = read_integrator(t, resolver)
-    compiled = t.boolean("compiled", False)
+    compiled = t.boolean("compiled") if t.has("compiled") else None
     label = t.string("label", f"control: potential/{resolver.name}")
     t.finish()
     with t.checking():

@@ -38,7 +38,7 @@ class IKRun:
     label: str
     scheme: Scheme
     offline: OfflineIK | None = None
-    compiled: bool = False  # a closed-form resolver's loop as compiled C
+    compiled: bool | None = None  # a closed-form resolver's loop as compiled C (None: where it pays)
 
     @property
     def resolver(self) -> str:
@@ -99,7 +99,7 @@ class ControlRun:
     label: str
     controller: Controller
     integrator: str = "rk4"
-    compiled: bool = False
+    compiled: bool | None = None  # None: compiled where it pays (simulate's default)
 
     def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
         return simulate(plant, self.controller, reference, q0, self.integrator, self.compiled)
@@ -133,7 +133,7 @@ def read_control_run(t: Table, robot: Robot, base: ControlRun | None = None, lab
     law = read_law(t, robot, base.controller.law if base else None)
     resolver = read_torque_resolver(t, base.controller.resolver if base else None)
     integrator = read_integrator(t, resolver, base.integrator if base else "rk4")
-    compiled = t.boolean("compiled", base.compiled if base else False)
+    compiled = t.boolean("compiled") if t.has("compiled") else (base.compiled if base else None)
     return ControlRun(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator, compiled)
 
 
