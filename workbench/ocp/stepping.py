@@ -300,8 +300,12 @@ def run_loop(
     ``casadi:<plugin>``, else a solver kept warm. Returns (log (N, nlog), status counts, time
     per step [us]). A QP without a solution at row k raises ``on_fail(k, status, terms)``
     (``terms`` holds that QP's numbers; for the in-graph path, rebuilt from the state
-    ``state_of(log row)`` and row k, the rows judged against ``scale(logs)``)."""
+    ``state_of(log row)`` and row k, the rows judged against ``scale(logs)``). ``compiled``
+    None: as :func:`worth_compiling` judges (``expanded``: the step's instructions with its
+    calls in full)."""
     N = len(U)
+    if compiled is None:
+        compiled = worth_compiling(step, N, expanded)
     if not isinstance(step, QPStep):
         logs, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
         return logs, {}, step_us
