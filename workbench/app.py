@@ -197,13 +197,18 @@ class ImpedanceSim:
 
         with self.lock:
             gains, target, x, generation = dict(self.gains), self.target.copy(), self.x.copy(), self.generation
+        from .controllers.laws import sampled_radius
+
         F = self._step_function(gains)
         n = self.robot.n
         U = np.tile(self._row(x[:n], target), (self.steps, 1)).T
         X, logs = F(x, U)
         X, logs = np.asarray(X), np.asarray(logs)
         last = log_layout(n, x.size - 2 * n - 3).split(logs[:, -1])
-        if runaway(X.T, X[: 2 * n].T).any():
+        # the sampled impedance loop unstable at these gains (the saturating motors keep the
+        # state bounded, so it does not run away: it shakes), or a state that ran away anyway
+        unstable = sampled_radius(gains["K_P"] / gains["M_d"], gains["K_D"] / gains["M_d"], self.dt) > 1
+        if unstable or runaway(X.T, X[: 2 * n].T).any():
             self.reset()
             with self.lock:
                 self.message = (

@@ -78,6 +78,20 @@ class Command:
         return self.B @ self.y + self.n + self.tau
 
 
+def sampled_radius(k_P, k_D, dt: float) -> float:
+    r"""The largest spectral radius over the axes of the error dynamics ``dde = -k_D de - k_P e``
+    [1/s^2, 1/s] sampled at period ``dt`` [s] with the acceleration held over each period:
+    one period maps ``(e, de)`` by ``[[1 - k_P h^2/2, h - k_D h^2/2], [-k_P h, 1 - k_D h]]``.
+    Above 1 the sampled loop is unstable, however stable the continuous one (``k_D dt`` past
+    about 2)."""
+    worst = 0.0
+    for kp, kd in zip(np.ravel(k_P), np.ravel(k_D), strict=True):
+        h = dt
+        A = np.array([[1 - kp * h**2 / 2, h - kd * h**2 / 2], [-kp * h, 1 - kd * h]])
+        worst = max(worst, float(np.abs(np.linalg.eigvals(A)).max()))
+    return worst
+
+
 @dataclass(frozen=True)
 class Model:
     """The model a law compensates with: ``kind`` "true" (the plant's parameters), "nominal"
@@ -352,12 +366,8 @@ class Robust(InverseDynamics):
         inside the layer: the torques chatter whatever the model."""
         if epsilon <= 0:
             return np.inf  # the discontinuous law: an unbounded gain at z = 0
-        a, worst = self.rho / (2 * epsilon), 0.0
-        for kp, kd in zip(np.ravel(self.K_P), np.ravel(self.K_D), strict=True):
-            kp, kd, h = kp * (1 + a), kd * (1 + a), dt
-            A = np.array([[1 - kp * h**2 / 2, h - kd * h**2 / 2], [-kp * h, 1 - kd * h]])
-            worst = max(worst, float(np.abs(np.linalg.eigvals(A)).max()))
-        return worst
+        a = self.rho / (2 * epsilon)
+        return sampled_radius(np.ravel(self.K_P) * (1 + a), np.ravel(self.K_D) * (1 + a), dt)
 
     def thinnest_layer(self, dt: float) -> float:
         """The smallest epsilon whose boundary layer keeps the loop at period ``dt`` stable
