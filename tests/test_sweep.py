@@ -27,7 +27,6 @@ from workbench.sweep import (
     best_runs,
     metric_value,
     pareto_front,
-    read_csv,
     read_journal,
     read_sweep,
     runs_of,
@@ -41,6 +40,14 @@ DASK = Path(sys.executable).parent / "dask"
 
 
 # --- the grammar and the runs -----------------------------------------------------------------
+
+
+def read_csv(path):
+    """sweep.csv's rows as dicts of text, by the standard library's reader."""
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
 
 
 def test_values_grammar_against_closed_forms():

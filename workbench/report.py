@@ -280,10 +280,9 @@ SWEEP_ROWS = 500  # rows of a sweep shown on the page; sweep.csv has them all
 
 def _sweep_rows(path: Path) -> str:
     """A sweep's runs (sweep.csv) as a table, a row per run, failed runs marked."""
-    from .sweep import read_csv
 
     try:
-        rows = read_csv(path)
+        rows = _csv_rows(path)
     except (OSError, ValueError, UnicodeDecodeError):
         return "<p class='missing'>sweep.csv could not be read</p>"
     shown = rows[:SWEEP_ROWS]
@@ -326,3 +325,11 @@ def write(folder: str | Path) -> Path:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return target
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    """A CSV file's rows as dicts of text (sweep.csv, as the page shows it)."""
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

@@ -506,12 +506,6 @@ def csv_text(rows: list[dict], keys: list[str], metrics: tuple[str, ...]) -> str
     return buf.getvalue()
 
 
-def read_csv(path: Path) -> list[dict[str, str]]:
-    """sweep.csv's rows as dicts of text (what the report shows)."""
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 # --- where the runs go -----------------------------------------------------------------------
 
 

@@ -128,6 +128,3 @@ class TorqueQP(TorqueResolver):
             row = -K * normal.T @ Jp
             bound = (self.f_max - K * delta) / h**2 - 2 * K * rate / h - K * drift
         return Inequality(ca.horzcat(row, ca.SX.zeros(1, n_q)), ca.SX(-ca.inf), bound, "contact force")
-
-
-from . import mpc  # noqa: E402, F401 (registers the MPC after the two above, whoever imports first)

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..batch import BatchFunction
 from ..robots import Robot
+from .bodies import pseudo_inertia
 
 TERMS = ("viscous", "coulomb", "offset", "armature")
 
@@ -150,8 +151,6 @@ def physical_violations(model, pi: np.ndarray, tol: float = 0.0) -> list[str]:
     """The physical constraints ``pi`` breaks, one phrase each: a body's mass <= 0 or its
     pseudo-inertia not positive definite (ten standard parameters a body), friction or
     armature below zero. Empty: physically consistent."""
-    from .estimate import pseudo_inertia
-
     robot = model.robot if isinstance(model, DriveModel) else model
     out = []
     rigid = robot.pi.size
@@ -173,8 +172,6 @@ def physical_violations(model, pi: np.ndarray, tol: float = 0.0) -> list[str]:
 
 def body_consistent(robot: Robot, pi: np.ndarray) -> np.ndarray:
     """(n,) True for the bodies of ``pi`` that are physical (mass > 0, pseudo-inertia PD)."""
-    from .estimate import pseudo_inertia
-
     return np.array(
         [
             pi[10 * j] > 0 and np.linalg.eigvalsh(pseudo_inertia(pi[10 * j : 10 * j + 10])).min() > 0

@@ -31,6 +31,7 @@ import numpy as np
 from ..errors import SolverError, WorkbenchError
 from ..robots import Robot
 from .base import BaseParameters, base_parameters, column_scale
+from .bodies import pseudo_inertia
 from .data import IdentificationData
 
 METHODS = ("ols", "wls", "consistent", "pseudo_inertia")
@@ -234,15 +235,6 @@ def _log_cholesky_pi(theta):
     S, h, m = J[:3, :3], J[:3, 3], J[3, 3]
     I = ca.trace(S) * ca.DM.eye(3) - S
     return ca.vertcat(m, h, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2])
-
-
-def pseudo_inertia(phi: np.ndarray) -> np.ndarray:
-    """The 4x4 pseudo-inertia of a body's ten standard parameters (positive definite for a
-    physical body)."""
-    m, h = phi[0], phi[1:4]
-    I = np.array([[phi[4], phi[5], phi[7]], [phi[5], phi[6], phi[8]], [phi[7], phi[8], phi[9]]])
-    S = 0.5 * np.trace(I) * np.eye(3) - I
-    return np.block([[S, h[:, None]], [h[None, :], np.array([[m]])]])
 
 
 def _log_cholesky_start(phi: np.ndarray) -> np.ndarray:

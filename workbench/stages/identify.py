@@ -21,8 +21,9 @@ import numpy as np
 from ..controllers.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
+from ..identification.bodies import pseudo_inertia
 from ..identification.data import IdentificationData, read_csv, simulate_data
-from ..identification.estimate import METHODS, Identification, identify, predicted, pseudo_inertia
+from ..identification.estimate import METHODS, Identification, identify, predicted
 from ..identification.excitation import (
     CRITERIA,
     HESSIANS,
