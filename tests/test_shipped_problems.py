@@ -4,6 +4,7 @@ the data they name and the URDFs (package data, for a non-editable install)."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -15,14 +16,13 @@ pytestmark = pytest.mark.e2e  # every test here runs the command or a whole solv
 
 # a sweep's or a tune's file solves as the problem it sweeps (tested there): its runs are test_sweep's
 SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml") if not p.name.startswith(("sweep-", "tune-")))
+PLOTTED = ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")  # solved with plots (shared with other tests)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
     """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    out, summary = shipped(
-        name[: -len(".toml")], plots=name in ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")
-    )
+    out, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
@@ -46,3 +46,40 @@ def test_the_wheel_ships_the_problems_and_the_urdfs(tmp_path):
     assert shipped <= names and "workbench/robots/planar3r.urdf" in names and len(shipped) >= 13
     csv = {f"workbench/problems/{p.name}" for p in PROBLEMS.glob("*.csv")}
     assert csv and csv <= names  # the goal series and identification data that problems name
+
+
+MEASURED = re.compile(
+    r"^# measured: (?P<key>[\w.\[\]]+) = (?P<value>[-+0-9.e]+) ± (?P<tol>[0-9.e+-]+)( (?P<pct>%))?\s*$"
+)
+
+
+def measured_lines(path) -> list[tuple[str, float, float, bool]]:
+    """The header's ``# measured: KEY = VALUE ± TOL [%]`` lines: what a run of the file gives."""
+    out = []
+    for line in path.read_text().splitlines():
+        if line.startswith("# measured:"):
+            m = MEASURED.match(line)
+            assert m, f"{path.name}: a measured line reads '# measured: KEY = VALUE ± TOL [%]', got {line!r}"
+            out.append((m["key"], float(m["value"]), float(m["tol"]), bool(m["pct"])))
+    return out
+
+
+WITH_MEASURED = [name for name in SHIPPED if measured_lines(PROBLEMS / name)]
+
+
+@pytest.mark.parametrize("name", WITH_MEASURED)
+def test_the_numbers_a_header_says_it_measured_are_what_the_run_gives(name, shipped):
+    """Each ``# measured:`` line of a header against the summary of a fresh solve of the file."""
+    from workbench.sweep import metric_value
+
+    _, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
+    for key, value, tol, percent in measured_lines(PROBLEMS / name):
+        got = metric_value(summary, key)
+        bound = tol * abs(value) / 100 if percent else tol
+        assert abs(got - value) <= bound, (
+            f"{name}: {key} = {got:.6g}, the header says {value:g} ± {tol:g}{' %' if percent else ''}"
+        )
+
+
+def test_headers_say_what_they_measured():
+    assert len(WITH_MEASURED) >= 8
