@@ -210,3 +210,22 @@ def test_the_step_names_each_input_by_what_it_feeds(scara):
 
     two = replace(step, window=2).names(joints, ())["r"]
     assert two == [f"{n}@{w}" for w in (0, 1) for n in names["r"]]
+
+
+def test_the_qp_resolvers_position_gain_reaches_the_limit_it_keeps_and_y_names_its_parts(scara):
+    """A torque QP's ``position_gain`` is the gain of the position limit the controller hands
+    it (the default 0.5 only without one); y's layout is the torque then the law's state, as
+    large as the step's outputs (the adaptive law carries one entry per adapted parameter)."""
+    from workbench.controllers.laws import Adaptive, InverseDynamics
+    from workbench.controllers.plant import Plant
+    from workbench.controllers.resolvers import TorqueQP
+    from workbench.controllers.step import Controller
+
+    for resolver, gain in ((TorqueQP(position_gain=0.2), 0.2), (ClosedForm(), 0.5)):
+        limits = {lim.name: lim for lim in Controller(scara, InverseDynamics(), resolver).limit_objects()}
+        assert limits["position"].gain == gain and set(limits) == {"torque", "position", "velocity"}
+        assert np.array_equal(limits["torque"].tau_max, scara.limits.tau_max)
+    adaptive = Controller(scara, Adaptive(adapt=("m_l4", "I_l4")))
+    step = adaptive.step(1e-3, Plant(scara))
+    assert step.y.sizes == {"tau": 4, "xc_next": scara.pi.size}  # the whole estimate, two entries of it adapting
+    assert [step.function.numel_out(i) for i in range(2)] == [4, scara.pi.size]
