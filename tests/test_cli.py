@@ -145,10 +145,35 @@ def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
 
 
 def test_list_and_version(capsys):
+    from workbench.cli import KINDS
+
     rc, out, _ = run(["list"], capsys)
     lines = out.splitlines()
-    assert rc == 0 and str(PROBLEMS) in lines[0] and len(lines) == 1 + len(list(PROBLEMS.glob("*.toml")))
-    assert any(line.split()[0] == "manipulability" and "Fig. 2" in line for line in lines[1:])
+    assert rc == 0 and str(PROBLEMS) in lines[0]
+    headings = [line[:-1] for line in lines[1:] if line and not line.startswith(" ")]
+    assert headings == [k for k in KINDS if k in headings] and len(headings) >= 8  # grouped, in the report's order
+    under, kind = {}, None
+    for line in lines[1:]:
+        if line and not line.startswith(" "):
+            kind = line[:-1]
+        elif line:
+            under[line.split()[0]] = kind
+    assert sorted(under) == sorted(p.stem for p in PROBLEMS.glob("*.toml"))  # each file once
+    expected = {
+        "manipulability": "manipulability",
+        "stairway": "planning",
+        "clik-inverse": "inverse kinematics",
+        "ct-joint": "control",
+        "impedance-plane": "interaction control",
+        "force-drift": "interaction control",
+        "mpc-torque-limits": "horizon MPC",
+        "identify-scara": "identification",
+        "potentials-chase": "potentials",
+        "sweep-adaptive": "sweeps and tuning",
+        "tune-ct-ur5": "sweeps and tuning",
+    }
+    assert {name: under[name] for name in expected} == expected
+    assert any(line.split()[0] == "manipulability" and "Fig. 2" in line for line in lines[1:] if line.startswith(" "))
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and __version__ in capsys.readouterr().out
@@ -260,3 +285,25 @@ def test_a_shipped_problem_by_name(tmp_path, capsys, monkeypatch):
     assert rc == 0, err
     assert (tmp_path / "results" / "manipulability" / "summary.json").exists()
     assert not (tmp_path / "results" / "manipulability" / "ellipsoids_3d.png").exists()
+
+
+def test_a_misspelled_shipped_name_gets_the_closest_and_from_names_a_shipped_problem_anywhere(tmp_path, capsys):
+    """`workbench solve ct-jiont`: one line naming ct-joint and `workbench list`; a problem
+    in a user's own folder takes a table `from = "impedance-plane.toml"` (a shipped file's
+    name) and gives the shipped problem's plan; a name that is neither stays refused."""
+    rc, _, err = run(["solve", "ct-jiont", "--out", tmp_path / "x"], capsys)
+    assert rc == 2 and err.strip().splitlines() == [
+        "workbench: error: ct-jiont: no such problem file, nor a shipped problem; did you mean ct-joint?"
+        " (workbench list shows the shipped ones)"
+    ]
+    assert not (tmp_path / "x").exists()
+    from workbench.problem import read_problem_file
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "p.toml").write_text('[robot]\nmodel = "scara"\n[plan]\nfrom = "impedance-plane"\n')
+    theirs = read_problem_file(PROBLEMS / "impedance-plane.toml").tables["plan"].data
+    assert read_problem_file(mine / "p.toml").tables["plan"].data == theirs
+    (mine / "q.toml").write_text('[robot]\nmodel = "scara"\n[plan]\nfrom = "impedance-plain.toml"\n')
+    rc, _, err = run(["solve", mine / "q.toml", "--out", tmp_path / "y"], capsys)
+    assert rc == 2 and "plan.from: expected an existing problem file" in err

@@ -29,20 +29,63 @@ INCLUDE_HELP = (
 )
 
 
-def shipped_problems() -> list[tuple[str, str]]:
-    """(path, one-line description) of each problem file shipped in problems/."""
+KINDS = (  # the headings of `workbench list`, in the report's order
+    "manipulability",
+    "planning",
+    "inverse kinematics",
+    "control",
+    "interaction control",
+    "horizon MPC",
+    "identification",
+    "potentials",
+    "sweeps and tuning",
+)
+INTERACTION = ("impedance", "force_inner_position", "force_inner_velocity", "parallel_force_position")
+
+
+def kind_of(name: str, doc: dict) -> str:
+    """The heading a problem file is listed under: its last stage, as the file's tables say."""
+    if name.startswith(("sweep-", "tune-")) or "sweep" in doc or "tune" in doc:
+        return "sweeps and tuning"
+    for table, kind in (("potentials", "potentials"), ("identify", "identification")):
+        if table in doc:
+            return kind
+    control = doc.get("control")
+    if isinstance(control, dict):
+        if control.get("resolver") == "mpc":
+            return "horizon MPC"
+        return "interaction control" if control.get("law") in INTERACTION or "planes" in control else "control"
+    for table, kind in (("ik", "inverse kinematics"), ("plan", "planning")):
+        if table in doc:
+            return kind
+    return "manipulability"
+
+
+def shipped_problems() -> list[tuple[str, str, str]]:
+    """(path, one-line description, kind) of each problem file shipped in problems/."""
     import tomllib
 
     out = []
     for path in sorted(PROBLEMS.glob("*.toml")):
         try:
             with path.open("rb") as fh:
-                meta = tomllib.load(fh).get("problem", {})
-            text = str(meta.get("description", "")).strip().splitlines()
-            out.append((str(path), text[0] if text else ""))
+                doc = tomllib.load(fh)
+            text = str(doc.get("problem", {}).get("description", "")).strip().splitlines()
+            out.append((str(path), text[0] if text else "", kind_of(path.stem, doc)))
         except (OSError, tomllib.TOMLDecodeError):
-            out.append((str(path), "(unreadable)"))
+            out.append((str(path), "(unreadable)", "manipulability"))
     return out
+
+
+def unknown_problem(name: str) -> str:
+    """The one line for a problem that is neither a file nor a shipped name: the closest
+    shipped names, and where the list is."""
+    import difflib
+
+    names = [Path(p).stem for p, _, _ in shipped_problems()]
+    close = difflib.get_close_matches(Path(name).stem, names, n=3, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+    return f"{name}: no such problem file, nor a shipped problem{hint} (workbench list shows the shipped ones)"
 
 
 def _stopped(signum: int) -> str:
@@ -167,8 +210,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "list":
             print(f"shipped problems in {PROBLEMS} (workbench solve NAME):")
-            for path, text in shipped_problems():
-                print(f"  {Path(path).stem:28s} {text}")
+            listed = shipped_problems()
+            for kind in KINDS:
+                rows = [(path, text) for path, text, k in listed if k == kind]
+                if rows:
+                    print(f"\n{kind}:")
+                    for path, text in rows:
+                        print(f"  {Path(path).stem:28s} {text}")
             return 0
         if args.command == "animate":
             from .animate import write as animate
@@ -198,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
         problem = Path(args.problem)
         if not problem.is_file() and (PROBLEMS / f"{args.problem}.toml").is_file():
             problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
+        elif not problem.exists() and problem.suffix in ("", ".toml") and len(problem.parts) == 1:
+            raise WorkbenchError(unknown_problem(args.problem))
         if args.command == "sweep":
             from .sweep import sweep, text_summary
 

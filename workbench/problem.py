@@ -340,12 +340,15 @@ class ProblemFile:
         return self.tables.get(name)
 
 
-def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
+def _is_file(path: Path) -> bool:
     try:
-        is_file = path.is_file()
+        return path.is_file()
     except (OSError, ValueError):  # a name too long, a NUL byte
-        is_file = False
-    if not is_file:
+        return False
+
+
+def _read_toml(path: Path, key: str, referrer: Path | None) -> dict:
+    if not _is_file(path):
         where = str(referrer) if referrer else str(path)
         raise ProblemError(where, key, "an existing problem file", str(path))
     try:
@@ -384,6 +387,9 @@ def _resolve_table(
         other = (path.parent / source).resolve()
     except (OSError, RuntimeError) as exc:  # a symlink loop, a name too long
         raise ProblemError(str(path), f"{name}.from", f"a path that resolves ({exc})", _describe(source)) from None
+    if Path(source).name == source and source not in (".", "..") and not _is_file(other):
+        shipped = SHIPPED / (source if source.endswith(".toml") else f"{source}.toml")
+        other = shipped.resolve() if _is_file(shipped) else other  # a shipped problem by name, from any folder
     if roots and not any(other == r or r in other.parents for r in roots):
         where = ", ".join(str(r) for r in roots)
         raise ProblemError(
