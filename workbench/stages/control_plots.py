@@ -76,6 +76,11 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
         lo, hi = (f(np.concatenate([log.tau[:, j], *planned])) for f in (np.min, np.max))
         pad = 0.1 * (hi - lo) + 1e-9
         ax.set_ylim(lo - pad, hi + pad)
+        if tau_max[j] > hi + pad or -tau_max[j] < lo - pad:  # the limit beyond this scale: said, not lost
+            ax.text(
+                0.995, 0.96, f"tau_max = {tau_max[j]:.4g} {unit}, off this scale", transform=ax.transAxes,
+                ha="right", va="top", fontsize=8, color="r",
+            )  # fmt: skip
     grid(np.atleast_1d(axes))
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
     if log.predictions:
