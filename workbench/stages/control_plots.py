@@ -163,6 +163,7 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
     touching = first.f @ plane.normal > 0
     t0 = first.t[int(np.argmax(touching))] if touching.any() else first.t[0]
     window = (first.t >= t0 - 0.1) & (first.t <= t0 + 1.0)
+    desired = False
     for label, log in logs.items():
         f_n = log.f @ plane.normal
         k = thin(log.t.size)
@@ -170,10 +171,16 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
         axes[1].plot(log.t[window], f_n[window], lw=1, color=line.get_color())
         f_d = log.f_d @ plane.normal
         if np.any(f_d):
+            desired = True
             axes[0].plot(log.t[k], f_d[k], "--", lw=1, color=line.get_color())
             axes[1].plot(log.t[window], f_d[window], "--", lw=1, color=line.get_color())
-    axes[0].set(xlabel="t [s]", ylabel="normal force on the end effector [N]", title="contact force (dashed: desired)")
-    axes[1].set(xlabel="t [s]", title=f"the first second of contact (from t = {t0:.2f} s)")
+    for ax in axes:
+        ax.axvline(t0, color="0.5", lw=0.8, ls=":")
+    title = (
+        "contact force (dashed: desired)" if desired else "contact force (no force reference: the interaction sets it)"
+    )
+    axes[0].set(xlabel="t [s]", ylabel="normal force on the end effector [N]", title=title)
+    axes[1].set(xlabel="t [s]", title=f"from 0.1 s before contact (dotted, t = {t0:.2f} s) to 1 s after")
     axes[0].legend(fontsize=8)
     grid(axes)
     save(fig, out, tight=True)
