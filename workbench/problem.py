@@ -230,6 +230,22 @@ class Table:
         self._check_range(x, name, min, None, strict_min, value)
         return np.full(size, x)
 
+    def vector_or_scalar_inf(self, name: str, size: int, default: Any = _MISSING) -> np.ndarray:
+        """A list of ``size`` numbers or one number used for all, where ``inf`` (TOML's inf, or
+        the string "inf") is allowed: a value without a finite bound (a rigid joint's stiffness)."""
+        value = self._get(name, default)
+        values = value if isinstance(value, (list, np.ndarray)) else [value] * size
+        if isinstance(value, list) and len(value) != size:
+            raise self.error(name, f"a number or a list of {size} numbers", value)
+        out = np.empty(size)
+        for i, v in enumerate(values):
+            key = f"{name}[{i}]" if isinstance(value, list) else name
+            if (isinstance(v, float) and v == math.inf) or (isinstance(v, str) and v.strip() in ("inf", "+inf")):
+                out[i] = math.inf
+            else:
+                out[i] = self._number(v, key, f"a number, inf, or a list of {size} of them")
+        return out
+
     def matrix(self, name: str, cols: int | None = None, default: Any = _MISSING) -> np.ndarray:
         """A non-empty list of rows of numbers, each of length ``cols``: shape (rows, cols)."""
         value = self._get(name, default)

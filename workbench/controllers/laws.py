@@ -17,7 +17,11 @@ and the plant's limits. Errors are desired minus actual, ``e = q_d - q``.
   inside;
 * ``adaptive`` (Slotine-Li, report Eq. 8-9): ``u = Y_r(q, dq, dq_r, ddq_r) pi_hat + K_D sigma``,
   ``dq_r = dq_d + Lambda e``, ``sigma = dq_r - dq``, ``dpi_hat/dt = K_pi^{-1} Y_r^T sigma``;
-  pi_hat is the law's state, started from the model without the payload.
+  pi_hat is the law's state, started from the model without the payload;
+* ``composite`` (elastic joints, Spong's singular-perturbation control): the rigid
+  computed torque with the rigid model ``B = B_L + B_m`` plus the fast joint damping
+  ``-K_v (dtheta - dq)`` on the motors, which damps the joints' elastic mode and vanishes
+  in the rigid limit and at rest (it needs motor and link encoders).
 
 Adding a law is one class here with a ``name``, its gains as fields and ``command``,
 registered with ``@CONTROL_LAWS.register``.
@@ -25,7 +29,7 @@ registered with ``@CONTROL_LAWS.register``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import ClassVar
 
 import casadi as ca
@@ -38,6 +42,7 @@ from ..tasks import TaskSpace, task_state
 
 CONTROL_LAWS = Registry("control law")
 MODELS = ("nominal", "true", "diagonal")
+FEEDBACK = ("link", "motor")
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,8 @@ class ControlState:
     ref: dict
     f: ca.SX
     xc: ca.SX
+    theta: ca.SX | None = None  # (n,) the motors' positions (the links' on rigid joints), when measured
+    dtheta: ca.SX | None = None
 
     @property
     def e(self) -> ca.SX:
@@ -166,6 +173,10 @@ class ControlLaw:
     def state_size(self, robot: Robot) -> int:
         return 0
 
+    def check_measurement(self, elastic) -> None:
+        """Raise where the plant's encoders (``elastic``: its elastic joints, or None) do
+        not give what this law reads."""
+
     def initial_state(self, robot: Robot, model_pi: np.ndarray, q0: np.ndarray) -> np.ndarray:
         """The law's state at the start, at rest at q0 (n,)."""
         return np.zeros(self.state_size(robot))
@@ -203,15 +214,27 @@ class ControlLaw:
 @dataclass(frozen=True)
 class InverseDynamics(ControlLaw):
     """Computed torque in joint space: the error obeys ``e'' + K_D e' + K_P e = 0`` when the
-    model is the plant."""
+    model is the plant. ``feedback``: on a plant with elastic joints read by motor and link
+    encoders, the positions the law feeds back, the links' ("link") or the motors' ("motor":
+    the collocated rigid law of an arm with motor encoders only)."""
 
     name: ClassVar[str] = "inverse_dynamics"
     K_P: float | np.ndarray = 400.0
     K_D: float | np.ndarray = 40.0
+    feedback: str = "link"
+
+    def __post_init__(self) -> None:
+        if self.feedback not in FEEDBACK:
+            raise WorkbenchError(f"expected one of {', '.join(map(repr, FEEDBACK))}, got {self.feedback!r}", "feedback")
 
     def bind(self, robot: Robot) -> InverseDynamics:
         n = robot.n
         return type(self)(**{**self.__dict__, "K_P": _vector(self.K_P, n, "K_P"), "K_D": _vector(self.K_D, n, "K_D")})
+
+    def check_measurement(self, elastic) -> None:
+        if self.feedback == "motor" and (elastic is None or elastic.encoders == "link"):
+            why = "the plant's joints are rigid" if elastic is None else "the plant has link encoders only"
+            raise WorkbenchError(f"feedback = 'motor' reads the motor encoders, but {why}", "feedback")
 
     def acceleration(self, s: ControlState) -> ca.SX:
         return s.ddq_d + ca.DM(self.K_D) * s.de + ca.DM(self.K_P) * s.e
@@ -219,6 +242,50 @@ class InverseDynamics(ControlLaw):
     def command(self, s: ControlState, model: Robot) -> Command:
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(self.acceleration(s), B, n, ca.SX.zeros(model.n))
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class Composite(InverseDynamics):
+    r"""Spong's composite control of elastic joints: the slow part is the rigid computed
+    torque (the model's B is the rigid robot's, links and rotors, which the slow subsystem
+    of the singular perturbation is), the fast part a damper ``K_v`` [N m s/rad or N s/m]
+    between each motor and its link,
+
+    .. math::
+        u = B(q) y + C(q, \dot q) \dot q + g(q) - K_v (\dot\theta - \dot q),
+
+    which adds ``K_v`` to the joints' own damping D: the elastic mode of a joint of
+    frequency omega is critically damped near ``K_v = 2 omega / (1/B_L + 1/B_m)``."""
+
+    name: ClassVar[str] = "composite"
+    K_v: float | np.ndarray = 10.0
+
+    def bind(self, robot: Robot) -> Composite:
+        law = super().bind(robot)
+        return replace(law, K_v=_vector(self.K_v, robot.n, "K_v", positive=False))
+
+    def check_measurement(self, elastic) -> None:
+        if self.feedback == "motor":
+            raise WorkbenchError("the composite law feeds back the links (feedback = 'link')", "feedback")
+        if elastic is None or not elastic.m:
+            raise WorkbenchError(
+                "the composite law controls elastic joints: set [control.plant] joint_stiffness", "law"
+            )
+        if elastic.encoders != "both":
+            raise WorkbenchError(
+                f"the composite law reads the joints' deflection rate, which {elastic.encoders} encoders alone do not "
+                "see: set [control.plant] encoders = 'both'",
+                "control.plant.encoders",
+            )
+        if np.any(self.K_v < 0):
+            raise WorkbenchError(f"expected K_v >= 0, got {np.asarray(self.K_v).tolist()}", "K_v")
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        if s.theta is None:
+            raise WorkbenchError("the composite law needs the motors' rates, which this resolver does not predict", "law")
+        B, n = self.model.terms(model, s.q, s.dq)
+        return Command(self.acceleration(s), B, n, -ca.DM(self.K_v) * (s.dtheta - s.dq))
 
 
 @CONTROL_LAWS.register
@@ -311,6 +378,7 @@ class Robust(InverseDynamics):
     epsilon: float = 0.01
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not (np.isfinite(self.rho) and self.rho > 0):
             raise WorkbenchError(f"expected a number > 0, got {self.rho}", "rho")
         if not (np.isfinite(self.epsilon) and self.epsilon >= 0):

@@ -12,7 +12,9 @@ torque saturation at ``tau_max`` and an environment force ``f`` on the end effec
         - F_c \tanh(\dot q / v_c) + J_p^T(q) f.
 
 Coulomb friction is smoothed over ``v_c`` (1e-3 by default) so that the fixed-step
-integrator meets no discontinuity.
+integrator meets no discontinuity. With ``elastic`` joints (:mod:`.elastic`) the plant's
+state gains the motor positions and rates of those joints, ``[q; dq; theta; dtheta]``, and
+the command drives the motors, which drive the links through the joints' springs.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..robots import Robot
 from ..robots.chain import Chain, newton_euler
+from .elastic import ElasticJoints
 from .environment import NoContact
 
 
@@ -137,7 +140,8 @@ class Plant:
     contact force [N], with ``seed``; ``force_filter``: the time constant [s] of a
     first-order low-pass filter on the force sensor (0: none);
     ``environment``: the end effector's surroundings (a ``force(p, v)`` in the base
-    frame); ``substeps``: RK4 steps per control period.
+    frame); ``substeps``: RK4 steps per control period; ``elastic``: the joints' springs
+    (None: a rigid robot).
     """
 
     robot: Robot
@@ -151,6 +155,7 @@ class Plant:
     seed: int = 0
     environment: object = field(default_factory=NoContact)
     substeps: int = 4
+    elastic: ElasticJoints | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.substeps, int) or self.substeps < 1:
@@ -183,7 +188,19 @@ class Plant:
             on.append("force filter")
         if not isinstance(self.environment, NoContact):
             on.append("contact")
+        if self.elastic is not None and self.elastic.m:
+            on.append("elastic joints")
         return on
+
+    @property
+    def m(self) -> int:
+        """The number of elastic joints (their motor positions and rates are states)."""
+        return self.elastic.m if self.elastic is not None else 0
+
+    @property
+    def state_size(self) -> int:
+        """The plant's state ``[q; dq]``, or ``[q; dq; theta; dtheta]`` with elastic joints."""
+        return 2 * self.robot.n + 2 * self.m
 
     def applied(self, u):
         """The torque the motors apply for a command u (saturated where the plant saturates)."""
@@ -207,13 +224,36 @@ class Plant:
             rhs = rhs - self.friction.torque(dq)
         return self.robot.fn.forward_dynamics(q, dq, rhs), f
 
-    def rk4(self, x, tau, dt: float):
-        """The state [q; dq] after ``dt`` under the constant applied torque ``tau``
-        (``substeps`` classical Runge-Kutta steps)."""
+    def dynamics(self, x, tau):
+        """(dx/dt, ddq, f) of the plant's state x (:attr:`state_size`) under the applied
+        torque ``tau`` (n,): the rigid robot's, or Spong's elastic-joint model."""
         n = self.robot.n
+        if not self.m:
+            ddq, f = self.acceleration(x[:n], x[n : 2 * n], tau)
+            return ca.vertcat(x[n : 2 * n], ddq), ddq, f
+        e, m = self.elastic, self.m
+        i = [int(j) for j in e.joints]
+        q, dq, th, dth = x[:n], x[n : 2 * n], x[2 * n : 2 * n + m], x[2 * n + m :]
+        z = ca.DM(e.stiffness[i]) * (th - q[i]) + ca.DM(e.damping[i]) * (dth - dq[i])  # the springs' torque
+        S = ca.DM(e.select())
+        f, tau_f = self.contact(q, dq)
+        tau_link = tau + S.T @ (z - S @ tau)  # the springs drive the elastic joints, the motors the others
+        motor_tau = S @ tau
+        if self.friction is not None and self.friction.on:
+            F = self.friction.torque(dq + S.T @ (dth - S @ dq))  # at the motors' rate on the elastic joints
+            tau_link = tau_link - (F - S.T @ (S @ F))
+            motor_tau = motor_tau - S @ F
+        h = self.robot.fn.nonlinear_effects(q, dq)
+        ddq = ca.solve(e.link_inertia(self.robot, q), tau_link + tau_f - h)
+        ddth = (motor_tau - z) / ca.DM(e.motor_inertia[i])
+        return ca.vertcat(dq, ddq, dth, ddth), ddq, f
+
+    def rk4(self, x, tau, dt: float):
+        """The state (:attr:`state_size`) after ``dt`` under the constant applied torque
+        ``tau`` (``substeps`` classical Runge-Kutta steps)."""
 
         def rate(x):
-            return ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau)[0])
+            return self.dynamics(x, tau)[0]
 
         h = dt / self.substeps
         for _ in range(self.substeps):
@@ -228,8 +268,8 @@ class Plant:
         """(x0, tau) -> x after ``dt``: the same plant integrated by CVODES (variable step,
         tolerance ``tol``), the reference the fixed-step result is checked against."""
         n = self.robot.n
-        x, tau = ca.SX.sym("x", 2 * n), ca.SX.sym("tau", n)
-        ode = ca.vertcat(x[n:], self.acceleration(x[:n], x[n:], tau)[0])
+        x, tau = ca.SX.sym("x", self.state_size), ca.SX.sym("tau", n)
+        ode = self.dynamics(x, tau)[0]
         opts = {"abstol": tol, "reltol": tol, "max_num_steps": 100000}
         return ca.integrator("plant", "cvodes", {"x": x, "p": tau, "ode": ode}, 0.0, dt, opts)
 

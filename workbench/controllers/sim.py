@@ -115,9 +115,11 @@ def windows(rows: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([rows[np.minimum(np.arange(N) + w, N - 1)] for w in range(window)], axis=1)
 
 
-def log_layout(n: int, k: int) -> Layout:
-    """One log row (a law state of k entries)."""
-    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k)
+def log_layout(n: int, k: int, m: int = 0) -> Layout:
+    """One log row (a law state of k entries; m elastic joints: their motor positions and rates last)."""
+    if not m:
+        return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k)
+    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k, theta=m, dtheta=m)
 
 
 @dataclass(frozen=True)
@@ -151,38 +153,64 @@ class SimLog:
     iterations: np.ndarray | None = None  # (N,) SQP iterations (RTI) or NLP iterations per step (MPC)
     horizon: dict | None = None  # the MPC's shape, solver and mode
     predictions: dict | None = None  # {step k: (H, n) planned torques} at a few instants (MPC)
+    theta: np.ndarray | None = None  # (N, m) motor positions of the elastic joints (link units)
+    dtheta: np.ndarray | None = None  # (N, m) their rates
+    elastic_joints: tuple[int, ...] = ()  # the joints theta's columns belong to
 
 
-def state_layout(n: int, nc: int) -> Layout:
-    """The loop's state: the plant's [q, dq], the law's state, the force sensor's filter."""
-    return Layout(q=n, dq=n, xc=nc, f_s=3)
+def state_layout(n: int, nc: int, m: int = 0) -> Layout:
+    """The loop's state: the plant's [q, dq] (and the motors' [theta, dtheta] of m elastic
+    joints), the law's state, the force sensor's filter."""
+    if not m:
+        return Layout(q=n, dq=n, xc=nc, f_s=3)
+    return Layout(q=n, dq=n, theta=m, dtheta=m, xc=nc, f_s=3)
+
+
+def measured(plant: Plant, q, dq, theta, dtheta, noise):
+    """What the controller's encoders read: (q, dq, motor part) with the noise on the first
+    two. A rigid plant: the joints. Elastic joints: their motors' theta, dtheta in place of
+    q, dq ("motor" encoders), the links' ("link"), or the links' with the motors' as a part
+    of their own ("both")."""
+    n = plant.robot.n
+    q_m, dq_m, motor = q, dq, ca.SX.zeros(0)
+    if plant.m:
+        e = plant.elastic
+        S = ca.DM(e.select())
+        if e.encoders == "motor":
+            q_m, dq_m = q + S.T @ (theta - S @ q), dq + S.T @ (dtheta - S @ dq)
+        elif e.encoders == "both":
+            motor = ca.vertcat(theta, dtheta)
+    return q_m + noise[:n], dq_m + noise[n : 2 * n], motor
 
 
 def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX, dt: float):
     """What the controller step reads in the loop: (its x: the true state plus the seeded
     noise, the law's state and the force sensor's reading; its r: the reference row), and
     (q, dq, xc, parts of u, next force-filter state) of the loop."""
-    n, nc = plant.robot.n, controller.state_size()
-    xs = state_layout(n, nc).split(x)
+    n, nc, m = plant.robot.n, controller.state_size(), plant.m
+    xs = state_layout(n, nc, m).split(x)
     q, dq, xc = xs["q"], xs["dq"], xs["xc"]
     parts = input_layout(n, controller.window(dt)).split(u)
     noise = parts["noise"]
     f, _ = plant.contact(q, dq)
     reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
-    x_c = ca.vertcat(q + noise[:n], dq + noise[n : 2 * n], xc, reading)
+    q_m, dq_m, motor = measured(plant, q, dq, xs.get("theta"), xs.get("dtheta"), noise)
+    x_c = ca.vertcat(q_m, dq_m, xc, reading, motor)
     r = ca.vertcat(parts["q_d"], parts["dq_d"], parts["ddq_d"], parts["ref"], parts["ahead"])
-    return x_c, r, (q, dq, xc, parts, f_s_next)
+    return x_c, r, (x[: plant.state_size], xc, parts, f_s_next)
 
 
-def _log_row(controller: Controller, plant: Plant, q, dq, xc, parts, u_cmd, tau) -> ca.SX:
-    ddq, f = plant.acceleration(q, dq, tau)
+def _log_row(controller: Controller, plant: Plant, xp, xc, parts, u_cmd, tau) -> ca.SX:
+    n = plant.robot.n
+    q, dq = xp[:n], xp[n : 2 * n]
+    _, ddq, f = plant.dynamics(xp, tau)
     T = controller.robot.fn.fk(q)
     ref = REFERENCE.split(parts["ref"])
     phi_d = ref["phi"]
     phi = phi_d - wrap(phi_d - yaw(T[:3, :3]))  # the actual yaw, unwrapped like the reference
     f_d = ca.DM(controller.law.desired_force())
     depth = plant.environment.penetration(T[:3, 3])
-    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc)
+    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc, xp[2 * n :])
 
 
 def _closed_form_step(
@@ -190,36 +218,36 @@ def _closed_form_step(
 ) -> ca.Function:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc).size)
-    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     u_cmd, xc_next = ctrl.function(x_c, r)
     xc_next = ca.vertcat(xc_next, f_s_next)
     tau = plant.applied(u_cmd)
-    log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
+    log = _log_row(controller, plant, xp, xc, parts, u_cmd, tau)
     if integrator == "rk4":
-        x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next)
+        x_next = ca.vertcat(plant.rk4(xp, tau, dt), xc_next)
         return ca.Function("control_step", [x, u], [x_next, log])
     loop = ca.Function("controller", [x, u], [tau, xc_next, log])
     F = plant.cvodes(dt)
     X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
     tau_m, xc_m, log_m = loop(X, U)
-    xf = F(x0=X[: 2 * n], p=tau_m)["xf"]
+    xf = F(x0=X[: plant.state_size], p=tau_m)["xf"]
     return ca.Function("control_step_cvodes", [X, U], [ca.vertcat(xf, xc_m), log_m])
 
 
 def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep) -> QPStep:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc).size)
-    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
     z = ca.SX.sym("z", ctrl.decision.size)
     y, _ = ctrl.qp.advance(x_c, r, z)
     out = step_outputs(n, nc).split(y)
     u_cmd = out["tau"]
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), out["xc_next"], f_s_next)
-    log = _log_row(controller, plant, q, dq, xc, parts, u_cmd, tau)
+    x_next = ca.vertcat(plant.rk4(xp, tau, dt), out["xc_next"], f_s_next)
+    log = _log_row(controller, plant, xp, xc, parts, u_cmd, tau)
     advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
     return QPStep.of(terms, advance)
 
@@ -276,13 +304,13 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     n, nc = plant.robot.n, controller.state_size()
     nc_law = controller.law.state_size(controller.robot)
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc).size)
-    x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     inputs = ca.Function("mpc_inputs", [x, u], [ca.densify(x_c), ca.densify(r)])
     u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
-    log = _log_row(controller, plant, q, dq, xc[:nc_law], parts, u_cmd, tau)
+    x_next = ca.vertcat(plant.rk4(xp, tau, dt), xc_next, f_s_next)
+    log = _log_row(controller, plant, xp, xc[:nc_law], parts, u_cmd, tau)
     advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
     return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance), n)
 
@@ -323,10 +351,15 @@ def simulate(
     q0 = reference.joints.q[0] if q0 is None else np.asarray(q0, dtype=float)
     xc0 = law.initial_state(robot, model_pi, q0)
     memory = np.zeros(controller.memory())  # a stateful resolver's warm start (zero: none yet)
-    x0 = np.concatenate([q0, np.zeros(n), xc0, memory, np.zeros(3)])
+    motors = np.zeros(0)
+    if plant.m:  # the motors where they hold the links at rest at q0, against gravity
+        plant.elastic.check_period(plant.robot, q0, dt, plant.substeps)
+        motors = np.concatenate([plant.elastic.equilibrium(plant.robot, q0), np.zeros(plant.m)])
+    x0 = np.concatenate([q0, np.zeros(n), motors, xc0, memory, np.zeros(3)])
     rows = reference.rows()  # [q_d, dq_d, ddq_d, task reference] rows
     U = np.ascontiguousarray(np.column_stack([windows(rows, controller.window(dt)), plant.noise(N)]))
-    layout = log_layout(n, xc0.size)
+    layout = log_layout(n, xc0.size, plant.m)
+    joints = tuple(int(j) for j in plant.elastic.joints) if plant.m else ()
     if getattr(controller.resolver, "stateful", False):
         if integrator != "rk4":
             raise WorkbenchError("the MPC resolver runs with the rk4 plant only", "integrator")
@@ -337,7 +370,9 @@ def simulate(
         mpc.step.time_of = lambda k: float(t[k])
         logs, extra = mpc.run(x0, U)
         _check_diverged(robot, t, logs)
-        return _sim_log(t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], **extra["mpc"])
+        return _sim_log(
+            t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], joints, **extra["mpc"]
+        )
     step = control_step(plant, controller, dt, integrator)
 
     def infeasible(k: int, status: str, terms) -> SolverError:
@@ -346,7 +381,8 @@ def simulate(
 
     def state_of(row: np.ndarray) -> np.ndarray:  # the loop's state x = [q, dq, xc, f_s] of a log row
         parts = layout.split(row)
-        return np.concatenate([parts["q"], parts["dq"], parts["xc"], parts["f"]])
+        motors = [parts["theta"], parts["dtheta"]] if plant.m else []
+        return np.concatenate([parts["q"], parts["dq"], *motors, parts["xc"], parts["f"]])
 
     logs, status, step_us = run_loop(
         step,
@@ -360,11 +396,13 @@ def simulate(
         compiled=compiled and integrator == "rk4",
     )
     _check_diverged(robot, t, logs)
-    return _sim_log(t, logs, layout, law.state_names(robot), step_us, status)
+    return _sim_log(t, logs, layout, law.state_names(robot), step_us, status, joints)
 
 
-def _sim_log(t, logs, layout, xc_names, step_us, status, **mpc) -> SimLog:
+def _sim_log(t, logs, layout, xc_names, step_us, status, joints=(), **mpc) -> SimLog:
     parts = layout.split(logs)
+    if joints:
+        mpc |= {"theta": parts["theta"], "dtheta": parts["dtheta"], "elastic_joints": joints}
     return SimLog(
         t=t,
         q=parts["q"],

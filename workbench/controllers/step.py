@@ -4,7 +4,8 @@ A :class:`Controller` (a law, a torque resolver, the model robot and its limits)
 :class:`ControllerStep` once, from
 
 * ``x``: the measured state, the law's state and the force sensor's reading, ``[q; dq; xc; f]``
-  (:func:`step_inputs`);
+  (:func:`step_inputs`), and on a plant with elastic joints read by motor and link encoders,
+  the motors' ``[theta; dtheta]`` of those joints last;
 * ``r``: the reference window, W rows of ``[q_d; dq_d; ddq_d; task reference]``
   (:func:`reference_row`; W = the resolver's ``window``, 1 for every law and resolver today),
 
@@ -18,7 +19,7 @@ runs the simulator's composition of it: all three apply the same expressions.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -33,9 +34,12 @@ from .laws import ControlLaw, ControlState
 from .resolvers import ClosedForm, TorqueResolver
 
 
-def step_inputs(n: int, nc: int) -> Layout:
-    """x of a controller step: the measured joints, the law's state, the force reading [N]."""
-    return Layout(q=n, dq=n, xc=nc, f=3)
+def step_inputs(n: int, nc: int, m: int = 0) -> Layout:
+    """x of a controller step: the measured joints, the law's state, the force reading [N]
+    (and the measured motor positions and rates of m elastic joints)."""
+    if not m:
+        return Layout(q=n, dq=n, xc=nc, f=3)
+    return Layout(q=n, dq=n, xc=nc, f=3, theta=m, dtheta=m)
 
 
 def reference_row(n: int) -> Layout:
@@ -63,6 +67,7 @@ class ControllerStep:
     qp: QPStep | None = None
     decision: Layout | None = None
     mpc: Any = None  # a stateful resolver's numeric step (x, r) -> (tau, xc_next): workbench.controllers.mpc
+    elastic_joints: tuple[int, ...] = ()  # the joints of x's theta part (motor encoders beside the links')
 
     def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
         """The name of every entry of x, r and y (codegen's layout.json)."""
@@ -70,8 +75,11 @@ class ControllerStep:
         row = [f"{k}_{j}" for k in ("q_d", "dq_d", "ddq_d") for j in joints] + ref
         window = row if self.window == 1 else [f"{name}@{w}" for w in range(self.window) for name in row]
         xc = [f"xc[{name}]" for name in xc_names]
+        m = self.x.sizes.get("theta", 0)
+        elastic = self.elastic_joints[:m]
+        motors = [f"{k}_{joints[j]}" for k in ("theta", "dtheta") for j in elastic]
         return {
-            "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc + ["f_x", "f_y", "f_z"],
+            "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc + ["f_x", "f_y", "f_z"] + motors,
             "r": window,
             "tau": [f"tau_{j}" for j in joints],
             "xc_next": xc,
@@ -125,7 +133,10 @@ class Controller:
         law that compensates with them) and the environment (for a QP's contact-force bound)."""
         robot, law, resolver = self.robot, self.law, self.resolver
         n, nc_law, nc = robot.n, law.state_size(robot), self.state_size()
-        X, R, Y = step_inputs(n, nc), reference_row(n), step_outputs(n, nc)
+        elastic = getattr(plant, "elastic", None)
+        m = elastic.measured if elastic is not None else 0
+        joints = tuple(int(j) for j in elastic.joints) if m else ()
+        X, R, Y = step_inputs(n, nc, m), reference_row(n), step_outputs(n, nc)
         W = self.window(dt)
         x, r = ca.SX.sym("x", X.size), ca.SX.sym("r", R.size * W)
         xs = X.split(x)
@@ -144,6 +155,12 @@ class Controller:
             )
 
         s = state_of(xs["q"], xs["dq"], r[: R.size], ca.vertcat(xs["xc"][:nc_law], xs["f"]))
+        if m:  # the motors' positions and rates, the links' on the rigid joints
+            S = ca.DM(elastic.select())
+            s = replace(s, theta=s.q + S.T @ (xs["theta"] - S @ s.q), dtheta=s.dq + S.T @ (xs["dtheta"] - S @ s.dq))
+            if getattr(law, "feedback", "link") == "motor":  # the law closes its loop on the motors
+                s = replace(s, q=s.theta, dq=s.dtheta)
+        law.check_measurement(elastic)
         model = self.model(plant)
         command = law.command(s, model)
         xc_next = s.xc + dt * law.state_rate(s, model) if nc_law else s.xc
@@ -162,14 +179,15 @@ class Controller:
             from .mpc import build_step
 
             mpc = build_step(resolver, ctx, law, x, r, X, R, xc_next, state_of)
-            return ControllerStep(X, R, W, Y, mpc=mpc)
+            return ControllerStep(X, R, W, Y, mpc=mpc, elastic_joints=joints)
         if not resolver.runs_as_qp:
             tau = resolver.closed_form(ctx)
             f = ca.Function(
                 "control_step", [x, r], [ca.densify(tau), ca.densify(xc_next)], ["x", "r"], ["tau", "xc_next"]
             )
-            return ControllerStep(X, R, W, Y, function=f)
+            return ControllerStep(X, R, W, Y, function=f, elastic_joints=joints)
         layout, qp = qp_terms(resolver, ctx)
         z = ca.SX.sym("z", layout.size)
         y = ca.vertcat(z[layout[resolver.output]], xc_next)
-        return ControllerStep(X, R, W, Y, qp=QPStep.build(x, r, qp, z, y, z, ("y", "decision")), decision=layout)
+        qp_step = QPStep.build(x, r, qp, z, y, z, ("y", "decision"))
+        return ControllerStep(X, R, W, Y, qp=qp_step, decision=layout, elastic_joints=joints)

@@ -13,6 +13,7 @@ from ..controllers import (
     interaction,  # noqa: F401 (registers the interaction laws)
     mpc,  # noqa: F401 (registers the MPC torque resolver)
 )
+from ..controllers.elastic import ENCODERS, ElasticJoints
 from ..controllers.environment import CompliantPlane, NoContact, Planes
 from ..controllers.laws import CONTROL_LAWS, ControlLaw
 from ..controllers.plant import Friction, Payload, Plant
@@ -163,6 +164,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     seed = noise.integer("seed", 0, min=0)
     noise.finish()
     substeps = pt.integer("substeps", 4, min=1, max=1000)
+    elastic = read_elastic(pt, robot)
     pt.finish()
     environment = read_environment(t)
     with pt.checking():
@@ -178,7 +180,30 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
             seed=seed,
             substeps=substeps,
             environment=environment,
+            elastic=elastic,
         ), tau_max
+
+
+def read_elastic(pt: Table, robot: Robot) -> ElasticJoints | None:
+    """``joint_stiffness`` (a number or one per joint, > 0; inf: a rigid joint),
+    ``joint_damping`` (>= 0) and ``encoders`` ("motor", "link", "both") of ``[control.plant]``:
+    the elastic joints (None without a stiffness, or with every joint rigid)."""
+    if not pt.has("joint_stiffness"):
+        for key in ("joint_damping", "encoders"):
+            if pt.has(key):
+                raise pt.error(key, "joint_stiffness beside it (the joints are rigid without one)", pt.data[key])
+        return None
+    K = pt.vector_or_scalar_inf("joint_stiffness", robot.n)
+    bad = np.flatnonzero(~(K > 0))
+    if bad.size:
+        i = int(bad[0])
+        raise pt.error(f"joint_stiffness[{i}]", "a stiffness > 0 [N m/rad or N/m] (inf: a rigid joint)", float(K[i]))
+    D = pt.vector_or_scalar("joint_damping", robot.n, 0.0, min=0.0)
+    encoders = pt.string("encoders", "motor", choices=ENCODERS)
+    if not np.isfinite(K).any():
+        return None
+    with pt.checking():
+        return ElasticJoints.of(robot, K, D, encoders)
 
 
 def read_environment(t: Table):

@@ -1,0 +1,190 @@
+r"""Elastic joints (Spong's model): a spring and a damper between each motor and its link.
+
+An elastic joint i has a motor position theta_i (in the link's units: the rotor angle
+divided by the gear ratio k_r) besides the link position q_i. With K, D the joints'
+stiffness and damping (diagonal) and B_m the rotors' inertias reflected to the joint side,
+
+.. math::
+    B_L(q) \ddot q + C(q, \dot q) \dot q + g(q) = K (\theta - q) + D (\dot\theta - \dot q)
+        + J_p^T f, \qquad
+    B_m \ddot\theta + K (\theta - q) + D (\dot\theta - \dot q) = \mathrm{sat}(u) - F(\dot\theta)
+
+(Spong 1987; Siciliano et al. 2009, Sec. 7.6). The rotor inertias are the model's own:
+``B_m,i = k_r,i^2 I_m,i`` (the rotor spinning at k_r times the joint rate), and the link side
+keeps everything else, ``B_L(q) = B(q) - B_m``: the links, the motor masses they carry and
+the rotors' motion with the links that carry them, their gyroscopic coupling
+``k_r I_m a_i^T omega_p(i)`` included (taken at the link rate, the model of Spong
+neglects its deflection part ``k_r I_m a_i^T omega_p(i) (dtheta_i - dq_i)``). So
+``B_L + B_m`` is the rigid robot's B exactly, C and g are the rigid robot's, and as K grows
+the plant tends to the rigid one. A joint whose stiffness is infinite stays rigid (its
+motor inertia stays in B_L and the command acts on the link). Friction acts on the motor
+side of an elastic joint. Undamped and unforced, the energy
+
+.. math::
+    E = \tfrac12 \dot q^T B_L \dot q + \tfrac12 \dot\theta^T B_m \dot\theta + U_g(q)
+        + \tfrac12 (\theta - q)^T K (\theta - q)
+
+is conserved (a Lagrangian system: B_L and B differ by a constant).
+
+What the controller measures (``encoders``): "motor" (the encoders on the motors, as on
+most industrial arms: the law's q, dq are theta, dtheta), "link" (link-side encoders only)
+or "both" (motor and link encoders: the law's q, dq are the links', and the motors' theta,
+dtheta come as a part of its input of their own, which the composite law needs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import WorkbenchError
+from ..robots import Robot
+
+ENCODERS = ("motor", "link", "both")
+
+
+def rotor_inertias(robot: Robot) -> np.ndarray:
+    """(n,) the rotor inertias reflected to the joint side, ``k_r^2 I_m`` [kg m^2 or kg]
+    (0 where the model has no rotor)."""
+    out = np.zeros(robot.n)
+    for rotor in robot.chain.rotors:
+        if rotor.inertia >= 0:
+            out[rotor.joint] += rotor.kr**2 * float(robot.pi[rotor.inertia])
+    return out
+
+
+@dataclass(frozen=True)
+class ElasticJoints:
+    """The joints' ``stiffness`` (n,) [N m/rad or N/m; inf: rigid] and ``damping`` (n,)
+    [N m s/rad or N s/m], the motor side's inertia ``motor_inertia`` (n,) (B_m, reflected to
+    the joint side) and what the controller measures, ``encoders``."""
+
+    stiffness: np.ndarray
+    damping: np.ndarray
+    motor_inertia: np.ndarray
+    encoders: str = "motor"
+    joint_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.stiffness, dtype=float)
+        D = np.asarray(self.damping, dtype=float)
+        Bm = np.asarray(self.motor_inertia, dtype=float)
+        n = K.size
+        names = self.joint_names or tuple(f"joint {i + 1}" for i in range(n))
+        object.__setattr__(self, "joint_names", tuple(names))
+        if np.any(np.isnan(K)) or np.any(K <= 0):
+            raise WorkbenchError(
+                f"expected stiffnesses > 0 (inf: a rigid joint), got {K.tolist()}", "control.plant.joint_stiffness"
+            )
+        if D.shape != (n,) or not np.all(np.isfinite(D)) or np.any(D < 0):
+            raise WorkbenchError(
+                f"expected {n} dampings >= 0, got {D.tolist()}", "control.plant.joint_damping"
+            )
+        if self.encoders not in ENCODERS:
+            raise WorkbenchError(
+                f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "control.plant.encoders"
+            )
+        for i in np.flatnonzero(np.isfinite(K)):
+            if not Bm[i] > 0:
+                raise WorkbenchError(
+                    f"joint {names[i]} has no rotor inertia in the model (k_r^2 I_m = {Bm[i]:g}): an elastic joint "
+                    "needs the motor side's inertia (a robot with motors, such as the SCARA)",
+                    "control.plant.joint_stiffness",
+                )
+        for key, v in (("stiffness", K), ("damping", D), ("motor_inertia", Bm)):
+            object.__setattr__(self, key, v)
+
+    @classmethod
+    def of(cls, robot: Robot, stiffness, damping=0.0, encoders: str = "motor") -> ElasticJoints:
+        """The elastic joints of ``robot`` with its own rotor inertias (:func:`rotor_inertias`)."""
+        n = robot.n
+        K = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
+        D = np.broadcast_to(np.asarray(damping, dtype=float), (n,)).copy()
+        D[~np.isfinite(K)] = 0.0
+        return cls(K, D, rotor_inertias(robot), encoders, robot.joint_names)
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Indices of the elastic joints (finite stiffness)."""
+        return np.flatnonzero(np.isfinite(self.stiffness))
+
+    @property
+    def m(self) -> int:
+        return int(self.joints.size)
+
+    @property
+    def measured(self) -> int:
+        """Entries of the motor state the controller reads besides q, dq (encoders = 'both')."""
+        return self.m if self.encoders == "both" else 0
+
+    def select(self) -> np.ndarray:
+        """(m, n) the rows of the identity of the elastic joints (theta_E = S theta)."""
+        return np.eye(self.stiffness.size)[self.joints]
+
+    def link_inertia(self, robot: Robot, q) -> ca.SX:
+        """``B_L(q) = B(q) - B_m`` on the elastic joints."""
+        drop = np.zeros(self.stiffness.size)
+        drop[self.joints] = self.motor_inertia[self.joints]
+        return robot.fn.mass_matrix(q) - ca.diag(ca.DM(drop))
+
+    def frequencies(self, robot: Robot, q: np.ndarray) -> np.ndarray:
+        r"""(m,) the natural frequencies [rad/s] of the elastic joints at q, each against its
+        own link inertia with the other joints held: ``sqrt(K (1/B_L,ii + 1/B_m,i))`` (exact
+        for one joint; a bound's worth for the others)."""
+        B_L = np.array(ca.DM(self.link_inertia(robot, ca.DM(q))))
+        i = self.joints
+        K, Bm = self.stiffness[i], self.motor_inertia[i]
+        return np.sqrt(K * (1.0 / np.diag(B_L)[i] + 1.0 / Bm))
+
+    def check_period(self, robot: Robot, q: np.ndarray, dt: float, substeps: int) -> None:
+        """Refuse a control period that cannot resolve the fastest joint (Nyquist: dt below
+        pi / omega, two samples per period), and RK4 substeps that cannot integrate it
+        (omega h <= 1: each step of h = dt / substeps within RK4's region of accuracy)."""
+        if not self.m:
+            return
+        w = self.frequencies(robot, q)
+        k = int(np.argmax(w))
+        name, omega = self.joint_names[self.joints[k]], float(w[k])
+        hz = omega / (2 * np.pi)
+        if dt > np.pi / omega:
+            raise WorkbenchError(
+                f"the control period {dt * 1e3:.4g} ms cannot resolve joint {name}'s elastic mode "
+                f"({hz:.4g} Hz, omega = {omega:.4g} rad/s): it needs a period below pi/omega = "
+                f"{np.pi / omega * 1e3:.4g} ms (a rate above {2 * hz:.4g} Hz), or a softer stiffness",
+                "control.plant.joint_stiffness",
+            )
+        need = int(np.ceil(dt * omega))
+        if substeps < need:
+            raise WorkbenchError(
+                f"joint {name}'s elastic mode ({hz:.4g} Hz) needs substeps >= {need} for RK4 (omega dt / substeps "
+                f"<= 1 at dt = {dt * 1e3:.4g} ms), got {substeps}",
+                "control.plant.substeps",
+            )
+
+    def equilibrium(self, robot: Robot, q: np.ndarray) -> np.ndarray:
+        """(m,) the motor positions that hold the links at rest at q: ``theta = q + K^-1 g(q)``."""
+        i = self.joints
+        g = robot.gravity(np.asarray(q, dtype=float))
+        return np.asarray(q, dtype=float)[i] + g[i] / self.stiffness[i]
+
+    def energy(self, robot: Robot, q, dq, theta, dtheta) -> float:
+        """The kinetic and elastic energy (without gravity's potential) of one state:
+        ``1/2 dq^T B_L dq + 1/2 dtheta^T B_m dtheta + 1/2 (theta - q_E)^T K (theta - q_E)``."""
+        i = self.joints
+        B_L = np.array(ca.DM(self.link_inertia(robot, ca.DM(q))))
+        d = np.asarray(theta) - np.asarray(q)[i]
+        return float(
+            0.5 * dq @ B_L @ dq + 0.5 * self.motor_inertia[i] @ np.asarray(dtheta) ** 2 + 0.5 * self.stiffness[i] @ d**2
+        )
+
+    def describe(self) -> dict:
+        i = self.joints
+        return {
+            "elastic_joints": [self.joint_names[j] for j in i],
+            "stiffness": self.stiffness[i].tolist(),
+            "damping": self.damping[i].tolist(),
+            "motor_inertia": self.motor_inertia[i].tolist(),
+            "encoders": self.encoders,
+        }
