@@ -76,22 +76,22 @@ class ElasticJoints:
         object.__setattr__(self, "joint_names", tuple(names))
         if np.any(np.isnan(K)) or np.any(K <= 0):
             raise WorkbenchError(
-                f"expected stiffnesses > 0 (inf: a rigid joint), got {K.tolist()}", "control.plant.joint_stiffness"
+                f"expected stiffnesses > 0 (inf: a rigid joint), got {K.tolist()}", "joint_stiffness"
             )
         if D.shape != (n,) or not np.all(np.isfinite(D)) or np.any(D < 0):
             raise WorkbenchError(
-                f"expected {n} dampings >= 0, got {D.tolist()}", "control.plant.joint_damping"
+                f"expected {n} dampings >= 0, got {D.tolist()}", "joint_damping"
             )
         if self.encoders not in ENCODERS:
             raise WorkbenchError(
-                f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "control.plant.encoders"
+                f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "encoders"
             )
         for i in np.flatnonzero(np.isfinite(K)):
             if not Bm[i] > 0:
                 raise WorkbenchError(
                     f"joint {names[i]} has no rotor inertia in the model (k_r^2 I_m = {Bm[i]:g}): an elastic joint "
                     "needs the motor side's inertia (a robot with motors, such as the SCARA)",
-                    "control.plant.joint_stiffness",
+                    "joint_stiffness",
                 )
         for key, v in (("stiffness", K), ("damping", D), ("motor_inertia", Bm)):
             object.__setattr__(self, key, v)
@@ -129,19 +129,34 @@ class ElasticJoints:
         drop[self.joints] = self.motor_inertia[self.joints]
         return robot.fn.mass_matrix(q) - ca.diag(ca.DM(drop))
 
+    def link_diagonal(self, robot: Robot, q: np.ndarray) -> np.ndarray:
+        """(m,) ``B_L,ii`` of the elastic joints at q (n,), or their smallest over the rows of q (N, n)."""
+        Q = np.atleast_2d(np.asarray(q, dtype=float))
+        B = robot.mass_matrix(Q) if len(Q) > 1 else robot.mass_matrix(Q[0])[None]
+        i = self.joints
+        return np.diagonal(B, axis1=1, axis2=2)[:, i].min(axis=0) - self.motor_inertia[i]
+
     def frequencies(self, robot: Robot, q: np.ndarray) -> np.ndarray:
         r"""(m,) the natural frequencies [rad/s] of the elastic joints at q, each against its
         own link inertia with the other joints held: ``sqrt(K (1/B_L,ii + 1/B_m,i))`` (exact
-        for one joint; a bound's worth for the others)."""
-        B_L = np.array(ca.DM(self.link_inertia(robot, ca.DM(q))))
+        for one joint; for a joint of a chain, its mode with the others clamped). For q (N, n),
+        the highest over the rows (the lightest link inertia)."""
         i = self.joints
-        K, Bm = self.stiffness[i], self.motor_inertia[i]
-        return np.sqrt(K * (1.0 / np.diag(B_L)[i] + 1.0 / Bm))
+        return np.sqrt(self.stiffness[i] * (1.0 / self.link_diagonal(robot, q) + 1.0 / self.motor_inertia[i]))
+
+    def critical_damping(self, robot: Robot, q: np.ndarray) -> np.ndarray:
+        """(m,) the joint damping (the joint's own D plus the composite law's K_v) that makes
+        each joint's elastic mode critically damped at q: ``2 sqrt(K M)``, ``M = (1/B_L,ii +
+        1/B_m)^-1`` the mode's reduced inertia."""
+        i = self.joints
+        M = 1.0 / (1.0 / self.link_diagonal(robot, q) + 1.0 / self.motor_inertia[i])
+        return 2.0 * np.sqrt(self.stiffness[i] * M)
 
     def check_period(self, robot: Robot, q: np.ndarray, dt: float, substeps: int) -> None:
-        """Refuse a control period that cannot resolve the fastest joint (Nyquist: dt below
-        pi / omega, two samples per period), and RK4 substeps that cannot integrate it
-        (omega h <= 1: each step of h = dt / substeps within RK4's region of accuracy)."""
+        """Refuse a control period that cannot resolve the fastest joint at the configurations
+        q (n,) or (N, n) (Nyquist: dt below pi / omega, two samples per period of the mode),
+        and RK4 substeps that cannot integrate it (omega h <= 1, h = dt / substeps: RK4's
+        amplitude error per step is below (omega h)^6 / 144)."""
         if not self.m:
             return
         w = self.frequencies(robot, q)

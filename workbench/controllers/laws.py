@@ -270,13 +270,13 @@ class Composite(InverseDynamics):
             raise WorkbenchError("the composite law feeds back the links (feedback = 'link')", "feedback")
         if elastic is None or not elastic.m:
             raise WorkbenchError(
-                "the composite law controls elastic joints: set [control.plant] joint_stiffness", "law"
+                "the composite law controls elastic joints: set [control.plant] joint_stiffness", "plant.joint_stiffness"
             )
         if elastic.encoders != "both":
             raise WorkbenchError(
                 f"the composite law reads the joints' deflection rate, which {elastic.encoders} encoders alone do not "
                 "see: set [control.plant] encoders = 'both'",
-                "control.plant.encoders",
+                "plant.encoders",
             )
         if np.any(self.K_v < 0):
             raise WorkbenchError(f"expected K_v >= 0, got {np.asarray(self.K_v).tolist()}", "K_v")

@@ -353,7 +353,8 @@ def simulate(
     memory = np.zeros(controller.memory())  # a stateful resolver's warm start (zero: none yet)
     motors = np.zeros(0)
     if plant.m:  # the motors where they hold the links at rest at q0, against gravity
-        plant.elastic.check_period(plant.robot, q0, dt, plant.substeps)
+        Q = np.vstack([q0, reference.joints.q[:: max(1, N // 200)]])  # the configurations the run passes
+        plant.elastic.check_period(plant.robot, Q, dt, plant.substeps)
         motors = np.concatenate([plant.elastic.equilibrium(plant.robot, q0), np.zeros(plant.m)])
     x0 = np.concatenate([q0, np.zeros(n), motors, xc0, memory, np.zeros(3)])
     rows = reference.rows()  # [q_d, dq_d, ddq_d, task reference] rows

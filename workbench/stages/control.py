@@ -14,7 +14,7 @@ import numpy as np
 from ..checks import TOLERANCE, check_run
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane
-from ..controllers.laws import Adaptive, ControlLaw, Robust
+from ..controllers.laws import Adaptive, Composite, ControlLaw, Robust
 from ..controllers.plant import Plant
 from ..controllers.resolvers import ClosedForm, TorqueQP, TorqueResolver
 from ..controllers.sim import Reference, SimLog
@@ -55,6 +55,7 @@ class ControlStage:
         with t.checking():
             for i, run in enumerate((main, *compare)):
                 check_force(run.controller.law, plant, "" if i == 0 else f"compare[{i - 1}].")
+                check_elastic(run, plant, "" if i == 0 else f"compare[{i - 1}].")
         return ControlSpec(main=main, compare=compare, plant=plant, q0_offset=q0_offset)
 
     def check(self, spec: ControlSpec, robot: Robot, specs: dict) -> None:
@@ -63,6 +64,8 @@ class ControlStage:
         task = plan.path.sample(plan.rate)
         for run in (spec.main, *spec.compare):
             check_contact(run.controller.law, spec.plant, task)
+        if spec.plant.m:
+            spec.plant.elastic.check_period(robot, path_joints(robot, task, plan), 1.0 / plan.rate, spec.plant.substeps)
 
     def notes(self, spec: ControlSpec, specs: dict) -> list[str]:
         """Warnings a read problem deserves before it runs: a robust law's boundary layer too
@@ -115,6 +118,9 @@ class ControlStage:
         }
         if getattr(spec.plant.environment, "planes", ()):
             plots["control_force.png"] = Plot(cp.force, (logs, spec.plant.environment.planes[0]))
+        if spec.plant.m:
+            metrics["elastic"] = elastic_metrics(robot, spec.plant, logs)
+            plots["control_deflection.png"] = Plot(cp.deflection, (robot, logs))
         if isinstance(spec.main.controller.law, Adaptive):
             plots["control_adaptation.png"] = Plot(cp.adaptation, (robot, spec.main.controller.law, main))
         if ctx.compare:
@@ -149,6 +155,64 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
             "would need a pull or a force along a plane",
             f"{prefix}f_d",
         )
+
+
+def check_elastic(run: ControlRun, plant: Plant, prefix: str) -> None:
+    """The law reads what the plant's encoders measure (the composite law: motors and links),
+    and an MPC, which predicts with the rigid model, runs no law that reads the motors."""
+    law = run.controller.law
+    try:
+        law.check_measurement(plant.elastic)
+    except WorkbenchError as exc:
+        key = exc.key or "law"
+        raise WorkbenchError(exc.message, key if key.startswith("plant.") else f"{prefix}{key}") from None
+    if isinstance(law, Composite) and getattr(run.controller.resolver, "stateful", False):
+        raise WorkbenchError(
+            "the MPC predicts with the rigid model, whose nodes have no motor rates for the composite law's fast "
+            "term: run it with resolver = 'closed_form' or 'qp'",
+            f"{prefix}resolver",
+        )
+
+
+def path_joints(robot: Robot, task, plan, points: int = 200) -> np.ndarray:
+    """(N, n) configurations along the planned path, to check the elastic joints' frequency
+    against the control period before anything runs: the closed-form IK where the robot has
+    one, else samples of the joint ranges (seeded)."""
+    k = slice(None, None, max(1, task.t.size // points))
+    if robot.analytic_ik is not None:
+        q, ok = robot.analytic_ik.solve(task.p[k], task.phi[k], getattr(plan, "elbow", 1))
+        if ok.any():
+            return q[ok]
+    lim = robot.limits
+    lo, hi = np.maximum(lim.q_min, -np.pi), np.minimum(lim.q_max, np.pi)
+    return np.random.default_rng(0).uniform(lo, hi, (points, robot.n))
+
+
+def elastic_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog]) -> dict:
+    """The elastic joints (stiffness, damping, rotor inertias, encoders), their modes' natural
+    frequency and critical damping at the start, and per run the largest deflection
+    theta - q and the rms deflection rate (the ringing) of each elastic joint."""
+    e = plant.elastic
+    first = next(iter(logs.values()))
+    q0 = first.q[0]
+    names = [robot.joint_names[j] for j in e.joints]
+    runs = {}
+    for label, log in logs.items():
+        if log.theta is None:
+            continue
+        d = log.theta - log.q[:, e.joints]
+        rate = log.dtheta - log.dq[:, e.joints]
+        runs[label] = {
+            "max_deflection": dict(zip(names, np.abs(d).max(axis=0).tolist(), strict=True)),
+            "rms_deflection_rate": dict(zip(names, np.sqrt(np.mean(rate**2, axis=0)).tolist(), strict=True)),
+        }
+    w = e.frequencies(robot, q0)
+    return {
+        **e.describe(),
+        "natural_frequency_hz_at_start": dict(zip(names, (w / (2 * np.pi)).tolist(), strict=True)),
+        "critical_damping_at_start": dict(zip(names, e.critical_damping(robot, q0).tolist(), strict=True)),
+        "runs": runs,
+    }
 
 
 def compared_resolvers(run: ControlRun) -> tuple[TorqueResolver, ...]:

@@ -172,3 +172,27 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
     axes[0].legend(fontsize=8)
     grid(axes)
     save(fig, out, tight=True)
+
+
+def deflection(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
+    """The elastic joints' deflection theta - q [mrad or mm] of each run (the joints' spring
+    at work: the torque it carries divided by K, and the ringing of the elastic mode)."""
+    import matplotlib.pyplot as plt
+
+    first = next(iter(logs.values()))
+    joints = first.elastic_joints
+    fig, axes = plt.subplots(len(joints), 1, figsize=(11, 2.4 * len(joints)), sharex=True)
+    axes = np.atleast_1d(axes)
+    k = thin(first.t.size, 20000)
+    for ax, (c, j) in zip(axes, enumerate(joints), strict=True):
+        for label, log in logs.items():
+            if log.theta is None:
+                continue
+            ax.plot(log.t[k], (log.theta[k, c] - log.q[k, j]) * 1e3, lw=0.7, label=label)
+        unit = "mm" if robot.joint_kinds[j] == "prismatic" else "mrad"
+        ax.set_ylabel(f"{robot.joint_names[j]} [{unit}]")
+    axes[0].set_title("joint deflection theta - q")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    grid(axes)
+    save(fig, out, tight=True)

@@ -224,7 +224,8 @@ def read_environment(t: Table):
     return Planes(tuple(planes)) if planes else NoContact()
 
 
-def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
+def sim_columns(robot: Robot, law: ControlLaw, elastic: tuple[int, ...] = ()) -> tuple[str, ...]:
+    """sim.csv's columns; ``elastic``: the joints whose motor positions and rates follow last."""
     n = robot.n
     return (
         "t",
@@ -245,13 +246,15 @@ def sim_columns(robot: Robot, law: ControlLaw) -> tuple[str, ...]:
         "fdz",
         "depth",
         *(f"pi_hat_{name}" for name in law.logged(robot)),
+        *(f"{k}{j + 1}" for k in ("theta", "dtheta") for j in elastic),
     )
 
 
 def sim_series(robot: Robot, run: ControlRun, log: SimLog) -> Series:
     law = run.controller.law
     idx = [log.xc_names.index(k) for k in law.logged(robot)]
+    motors = [log.theta, log.dtheta] if log.theta is not None else []
     data = np.column_stack(
-        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx]]
+        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx], *motors]
     )
-    return Series(sim_columns(robot, law), data)
+    return Series(sim_columns(robot, law, log.elastic_joints), data)
