@@ -75,17 +75,11 @@ class ElasticJoints:
         names = self.joint_names or tuple(f"joint {i + 1}" for i in range(n))
         object.__setattr__(self, "joint_names", tuple(names))
         if np.any(np.isnan(K)) or np.any(K <= 0):
-            raise WorkbenchError(
-                f"expected stiffnesses > 0 (inf: a rigid joint), got {K.tolist()}", "joint_stiffness"
-            )
+            raise WorkbenchError(f"expected stiffnesses > 0 (inf: a rigid joint), got {K.tolist()}", "joint_stiffness")
         if D.shape != (n,) or not np.all(np.isfinite(D)) or np.any(D < 0):
-            raise WorkbenchError(
-                f"expected {n} dampings >= 0, got {D.tolist()}", "joint_damping"
-            )
+            raise WorkbenchError(f"expected {n} dampings >= 0, got {D.tolist()}", "joint_damping")
         if self.encoders not in ENCODERS:
-            raise WorkbenchError(
-                f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "encoders"
-            )
+            raise WorkbenchError(f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "encoders")
         for i in np.flatnonzero(np.isfinite(K)):
             if not Bm[i] > 0:
                 raise WorkbenchError(

@@ -270,7 +270,8 @@ class Composite(InverseDynamics):
             raise WorkbenchError("the composite law feeds back the links (feedback = 'link')", "feedback")
         if elastic is None or not elastic.m:
             raise WorkbenchError(
-                "the composite law controls elastic joints: set [control.plant] joint_stiffness", "plant.joint_stiffness"
+                "the composite law controls elastic joints: set [control.plant] joint_stiffness",
+                "plant.joint_stiffness",
             )
         if elastic.encoders != "both":
             raise WorkbenchError(
@@ -283,7 +284,9 @@ class Composite(InverseDynamics):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         if s.theta is None:
-            raise WorkbenchError("the composite law needs the motors' rates, which this resolver does not predict", "law")
+            raise WorkbenchError(
+                "the composite law needs the motors' rates, which this resolver does not predict", "law"
+            )
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(self.acceleration(s), B, n, -ca.DM(self.K_v) * (s.dtheta - s.dq))
 

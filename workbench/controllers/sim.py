@@ -210,7 +210,9 @@ def _log_row(controller: Controller, plant: Plant, xp, xc, parts, u_cmd, tau) ->
     phi = phi_d - wrap(phi_d - yaw(T[:3, :3]))  # the actual yaw, unwrapped like the reference
     f_d = ca.DM(controller.law.desired_force())
     depth = plant.environment.penetration(T[:3, 3])
-    return ca.vertcat(q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc, xp[2 * n :])
+    return ca.vertcat(
+        q, dq, ddq, tau, u_cmd, parts["q_d"], T[:3, 3], phi, ref["p"], phi_d, f, f_d, depth, xc, xp[2 * n :]
+    )
 
 
 def _closed_form_step(

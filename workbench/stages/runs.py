@@ -255,6 +255,20 @@ def sim_series(robot: Robot, run: ControlRun, log: SimLog) -> Series:
     idx = [log.xc_names.index(k) for k in law.logged(robot)]
     motors = [log.theta, log.dtheta] if log.theta is not None else []
     data = np.column_stack(
-        [log.t, log.q, log.dq, log.ddq, log.tau, log.q_d, log.x, log.x_d, log.f, log.f_d, log.depth, log.xc[:, idx], *motors]
+        [
+            log.t,
+            log.q,
+            log.dq,
+            log.ddq,
+            log.tau,
+            log.q_d,
+            log.x,
+            log.x_d,
+            log.f,
+            log.f_d,
+            log.depth,
+            log.xc[:, idx],
+            *motors,
+        ]
     )
     return Series(sim_columns(robot, law, log.elastic_joints), data)

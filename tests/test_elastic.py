@@ -1,0 +1,216 @@
+"""Elastic joints (Spong's model): the rigid limit, the energy, a joint's natural frequency,
+the model identity on every logged row, the laws with both torque resolvers, bad input."""
+
+from __future__ import annotations
+
+import re
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from tests.helpers import PROBLEMS
+from workbench.cli import main
+from workbench.controllers.elastic import ElasticJoints, rotor_inertias
+from workbench.controllers.laws import Composite, InverseDynamics
+from workbench.controllers.plant import Plant
+from workbench.controllers.resolvers import TorqueQP
+from workbench.controllers.sim import simulate
+from workbench.controllers.step import Controller
+from workbench.errors import WorkbenchError
+from workbench.robots import Limits, Robot
+from workbench.robots.chain import REVOLUTE, Chain, Joint, Rotor
+
+STIFF = np.array([5000.0, 1200.0, 5.0e4, np.inf])  # problems/flexible-joint-ct.toml's
+
+
+def one_joint(I_link: float = 0.05, I_m: float = 2e-4, kr: float = 50.0) -> Robot:
+    """One revolute joint about the vertical (no gravity torque), a link of inertia I_link
+    about the axis and a rotor (I_m, k_r) on the base: B = I_link + k_r^2 I_m."""
+    A = np.zeros((1, 10, 2))
+    A[0, 9, 0] = 1.0  # I_zz of the link
+    chain = Chain(
+        joints=(Joint("q", REVOLUTE, -1, np.eye(4), np.array([0.0, 0.0, 1.0])),),
+        body_params=A,
+        rotors=(Rotor(0, kr, 1),),
+        ee_joint=0,
+    )
+    one = np.ones(1)
+    limits = Limits(-10 * one, 10 * one, 10 * one, 100 * one, 100 * one)
+    return Robot("one", chain, np.array([I_link, I_m]), ("I_l", "I_m"), ("q",), limits, np.array([kr]))
+
+
+def free_motion(plant: Plant, x0: np.ndarray, dt: float, N: int) -> np.ndarray:
+    """(N + 1, state) the plant's state every dt under u = 0 (RK4, one mapaccum)."""
+    x = ca.SX.sym("x", plant.state_size)
+    step = ca.Function("step", [x], [plant.rk4(x, ca.DM.zeros(plant.robot.n), dt)])
+    X = np.array(step.mapaccum(N)(x0)).T
+    return np.vstack([x0, X])
+
+
+def test_the_rotor_inertias_split_between_motor_and_link_and_sum_to_the_rigid_b(scara):
+    """B_m = k_r^2 I_m from the SCARA's pi (Eq. 23's I_m, the gear ratios), and B_L + B_m = B."""
+    Bm = rotor_inertias(scara)
+    I_m = scara.pi[16:20]
+    assert np.allclose(Bm, scara.kr**2 * I_m, rtol=1e-15)
+    e = ElasticJoints.of(scara, STIFF)
+    q = np.array([0.3, 1.1, 0.4, -0.2])
+    B_L = np.array(ca.DM(e.link_inertia(scara, ca.DM(q))))
+    drop = np.r_[Bm[:3], 0.0]  # theta4 is rigid: its rotor stays on the link side
+    assert np.allclose(B_L + np.diag(drop), scara.mass_matrix(q), rtol=0, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(B_L) > 0)
+
+
+def test_with_every_joint_rigid_the_plant_is_todays_exactly(scara, stairway_reference):
+    """Stiffness inf on every joint (or none): the rigid path, the same numbers to 1e-9 (here: bit for bit)."""
+    ref = stairway_reference
+    controller = Controller(scara, InverseDynamics())
+    rigid = simulate(Plant(scara), controller, ref)
+    inf = simulate(Plant(scara, elastic=ElasticJoints.of(scara, np.inf)), controller, ref)
+    assert inf.theta is None
+    assert np.array_equal(rigid.q, inf.q) and np.array_equal(rigid.tau, inf.tau)
+
+
+def test_stiff_joints_tend_to_the_rigid_robot_as_1_over_k(scara, stairway_reference):
+    r"""The rigid computed torque on the motor encoders: the motors go where the rigid robot's
+    joints go and each link lags its motor by the spring's deflection ``z / K``, z about the
+    torque tau it carries, so ``max |q - q_rigid| <= 2 max |tau| / K`` per joint (the bound
+    this derivation gives with a factor 2 for the dynamic part; measured 0.84, 1.2-1.4, 0.9993
+    times max |tau| / K on theta1, theta2, d3: d3 carries gravity's 39.3 N, its sag exactly
+    39.3 / K); and the difference shrinks as 1/K: ten times stiffer, ten times closer (to 20 %)."""
+    ref = stairway_reference
+    rigid = simulate(Plant(scara), Controller(scara, InverseDynamics()), ref)
+    tau = np.abs(rigid.tau).max(axis=0)[:3]
+    gaps = []
+    for k in (1e5, 1e6):
+        e = ElasticJoints.of(scara, [k, k, k, np.inf], 0.0, "both")
+        log = simulate(Plant(scara, elastic=e), Controller(scara, InverseDynamics(feedback="motor")), ref)
+        gap = np.abs(log.q - rigid.q).max(axis=0)[:3]
+        assert np.all(gap <= 2 * tau / k), (gap, tau / k)
+        gaps.append(gap)
+    assert np.allclose(gaps[0] / gaps[1], 10.0, rtol=0.2), gaps[0] / gaps[1]
+
+
+def test_energy_is_conserved_without_damping_and_with_no_torque(scara):
+    """All four joints elastic, D = 0, u = 0: E = 1/2 dq B_L dq + 1/2 dtheta B_m dtheta +
+    1/2 K (theta - q)^2 + U_g, U_g = g . q (the SCARA's g(q) is constant: every axis is
+    vertical). RK4 at h = 0.25 ms over 1 s: the fastest mode (d3, 27 Hz: omega h = 0.043)
+    loses (omega h)^6 / 144 = 4e-11 of its amplitude a step; measured drift 2.9e-10 (E = 16.7 J)."""
+    rng = np.random.default_rng(3)
+    g0 = scara.gravity(np.zeros(4))
+    assert np.allclose(scara.gravity(rng.uniform(-1, 1, 4)), g0, rtol=0, atol=1e-12)
+    e = ElasticJoints.of(scara, [5000.0, 1200.0, 5.0e4, 10.0], 0.0)
+    plant = Plant(scara, elastic=e, tau_max=None)
+    q0, dq0 = np.array([0.2, 1.0, 0.4, 0.3]), np.array([0.5, -0.8, 0.1, 1.0])
+    x0 = np.concatenate([q0, dq0, q0 + [2e-3, -3e-3, 1e-3, 0.05], dq0 + [0.1, 0.2, -0.05, 2.0]])
+    X = free_motion(plant, x0, 1e-3, 1000)
+
+    def energy(x):
+        return e.energy(scara, x[:4], x[4:8], x[8:12], x[12:]) + g0 @ x[:4]
+
+    E = np.array([energy(x) for x in X[::50]])
+    assert np.abs(E - E[0]).max() / E[0] < 1e-8, np.abs(E - E[0]).max() / E[0]
+    assert np.ptp(X[:, 8:12] - X[:, :4], axis=0).min() > 1e-4  # the springs did work: energy moved around
+
+
+def test_a_single_joint_oscillates_at_its_natural_frequency():
+    """One joint, u = 0, D = 0, released from a deflection: the link oscillates at
+    omega = sqrt(K (1/B_L + 1/B_m)) (B_L = 0.05 kg m^2, B_m = 50^2 2e-4 = 0.5 kg m^2,
+    K = 300 N m/rad: 12.93 Hz), by its zero crossings over 2 s, to 1e-6 (measured 4.6e-8; RK4's
+    phase error, (omega h)^4 / 120 per step, is 1e-9 here)."""
+    robot = one_joint()
+    K = 300.0
+    e = ElasticJoints.of(robot, K)
+    omega = np.sqrt(K * (1 / 0.05 + 1 / 0.5))
+    assert np.isclose(e.frequencies(robot, np.zeros(1))[0], omega, rtol=1e-12)
+    plant = Plant(robot, elastic=e, tau_max=None)
+    dt = 1e-3
+    X = free_motion(plant, np.array([0.0, 0.0, 0.01, 0.0]), dt, 2000)
+    centre = (0.05 * X[:, 0] + 0.5 * X[:, 2]) / 0.55  # the momentum is zero: the centre stays at rest
+    assert np.ptp(centre) < 1e-12
+    q = X[:, 0] - centre[0]
+    t = np.arange(q.size) * dt
+    k = np.flatnonzero(np.sign(q[:-1]) != np.sign(q[1:]))
+    crossings = t[k] - q[k] * dt / (q[k + 1] - q[k])  # linear interpolation
+    period = 2 * np.mean(np.diff(crossings))
+    assert abs(2 * np.pi / period - omega) / omega < 1e-6
+    # the FFT of the same signal peaks in the bin of omega
+    f = np.fft.rfftfreq(q.size, dt)
+    assert abs(f[np.argmax(np.abs(np.fft.rfft(q)))] - omega / (2 * np.pi)) <= f[1]
+
+
+def test_every_row_holds_the_link_and_spring_identity(scara, stairway_reference):
+    """B_L(q) ddq + C dq + g = K (theta - q) + D (dtheta - dq) on the elastic joints and = tau
+    on the rigid one, on every logged row, to 1e-9 (relative to the torques)."""
+    e = ElasticJoints.of(scara, STIFF, [1.0, 0.5, 20.0, 0.0], "both")
+    log = simulate(
+        Plant(scara, elastic=e), Controller(scara, Composite(K_v=[150.0, 38.0, 580.0, 0.0])), stairway_reference
+    )
+    k = slice(None, None, 97)
+    q, dq, ddq = log.q[k], log.dq[k], log.ddq[k]
+    lhs = scara.inverse_dynamics(q, dq, ddq) - ddq * np.r_[e.motor_inertia[:3], 0.0]
+    rhs = log.tau[k].copy()
+    i = e.joints
+    rhs[:, i] = e.stiffness[i] * (log.theta[k] - q[:, i]) + e.damping[i] * (log.dtheta[k] - dq[:, i])
+    assert np.abs(lhs - rhs).max() <= 1e-9 * max(1.0, np.abs(rhs).max())
+
+
+def test_the_composite_law_runs_with_both_torque_resolvers_and_they_agree(scara, stairway_reference):
+    """Closed form and QP (no bound active) give the same torques to the QP's tolerance, and
+    the composite law tracks the links ten times closer than the rigid law on the motors."""
+    e = ElasticJoints.of(scara, STIFF, 0.0, "both")
+    plant = Plant(scara, elastic=e)
+    law = Composite(K_v=[151.5, 38.3, 583.3, 0.0])
+    cf = simulate(plant, Controller(scara, law), stairway_reference)
+    qp = simulate(plant, Controller(scara, law, TorqueQP()), stairway_reference)
+    assert np.abs(cf.u - qp.u).max() < 1e-7
+    motor = simulate(plant, Controller(scara, InverseDynamics(feedback="motor")), stairway_reference)
+    err = {name: np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1) for name, log in (("cf", cf), ("m", motor))}
+    assert np.sqrt(np.mean(err["cf"] ** 2)) < 0.1 * np.sqrt(np.mean(err["m"] ** 2))
+
+
+def test_the_library_refuses_what_the_model_cannot_hold(scara, planar3r):
+    with pytest.raises(WorkbenchError, match="stiffnesses > 0"):
+        ElasticJoints.of(scara, [1e4, 0.0, 1e4, np.inf])
+    with pytest.raises(WorkbenchError, match="no rotor inertia"):
+        ElasticJoints.of(planar3r, 1e3)  # a URDF arm: no motor side to put the spring against
+    e = ElasticJoints.of(scara, STIFF * 1e4)
+    # d3 at 5e8 N/m: its link is 4 kg (m_l3 + m_l4 + m_m4), its screw's rotor (2 pi / 0.02)^2 3e-5 kg
+    omega = np.sqrt(5e8 * (1 / 4.0 + 1 / ((2 * np.pi / 0.02) ** 2 * 3e-5)))
+    text = f"joint d3's elastic mode ({omega / 2 / np.pi:.4g} Hz, omega = {omega:.4g} rad/s): it needs a period "
+    with pytest.raises(WorkbenchError, match=re.escape(text + f"below pi/omega = {np.pi / omega * 1e3:.4g} ms")):
+        e.check_period(scara, np.array([0.3, 1.1, 0.4, 0.0]), 1e-3, 4)
+    with pytest.raises(WorkbenchError, match=r"needs substeps >= 3 .*got 2"):  # ceil(omega dt) = ceil(0.9 pi)
+        e.check_period(scara, np.array([0.3, 1.1, 0.4, 0.0]), 0.9 * np.pi / omega, 2)
+    with pytest.raises(WorkbenchError, match="encoders = 'both'"):
+        Composite().check_measurement(ElasticJoints.of(scara, STIFF))
+
+
+def bad_problem(tmp_path, old: str, new: str):
+    text = (PROBLEMS / "flexible-joint-ct.toml").read_text()
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new).replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"'))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        ("5.0e4, inf]", "-5.0e4, inf]", "control.plant.joint_stiffness[2]: expected a stiffness > 0"),
+        ("5.0e4, inf]", "0, inf]", "control.plant.joint_stiffness[2]: expected a stiffness > 0"),
+        (
+            "[5000.0, 1200.0, 5.0e4, inf]",
+            "[5000.0, 1.2e9, 5.0e4, inf]",
+            "cannot resolve joint theta2's elastic mode (9",
+        ),
+        ('encoders = "both"', 'encoders = "motor"', "control.plant.encoders: the composite law reads the joints'"),
+        ('feedback = "motor"', 'feedback = "tip"', "control.compare[0].feedback: expected one of 'link', 'motor'"),
+    ],
+)
+def test_bad_elastic_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
+    out = tmp_path / "out"
+    rc = main(["solve", str(bad_problem(tmp_path, old, new)), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and expected in err[0], err
+    assert not out.exists()
