@@ -206,6 +206,9 @@ def bad_problem(tmp_path, old: str, new: str):
         ),
         ('encoders = "both"', 'encoders = "motor"', "control.plant.encoders: the composite law reads the joints'"),
         ('feedback = "motor"', 'feedback = "tip"', "control.compare[0].feedback: expected one of 'link', 'motor'"),
+        ('resolver = "closed_form"', 'resolver = "mpc"', "control.resolver: the MPC predicts with the rigid model"),
+        ("joint_stiffness = [", "joint_stiffnesses = [", "(did you mean 'joint_stiffness'?)"),
+        ("joint_stiffness = [5000.0, 1200.0, 5.0e4, inf]", "", "control.plant.joint_damping: expected joint_stiffness"),
     ],
 )
 def test_bad_elastic_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
@@ -214,3 +217,17 @@ def test_bad_elastic_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, ex
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and expected in err[0], err
     assert not out.exists()
+
+
+@pytest.mark.e2e
+def test_the_shipped_problem_measures_what_its_header_says(shipped):
+    """flexible-joint-ct: the composite law within 0.3 mm of the path, the deflection's
+    columns in sim.csv, its plot, the joints' frequencies (10.5, 10.0, 27.3 Hz) in the summary."""
+    out, summary = shipped("flexible-joint-ct", plots=True)
+    control = summary["control"]
+    assert control["max_position_error_m"] < 3e-4 and control["rms_position_error_m"] < 4e-5
+    hz = control["elastic"]["natural_frequency_hz_at_start"]
+    assert [round(hz[j], 1) for j in ("theta1", "theta2", "d3")] == [10.5, 10.0, 27.3]
+    header = (out / "sim.csv").read_text().splitlines()[0].split(",")
+    assert header[-6:] == ["theta1", "theta2", "theta3", "dtheta1", "dtheta2", "dtheta3"]
+    assert (out / "control_deflection.png").stat().st_size > 10_000
