@@ -182,6 +182,14 @@ def test_the_library_refuses_what_the_model_cannot_hold(scara, planar3r):
         e.check_period(scara, np.array([0.3, 1.1, 0.4, 0.0]), 1e-3, 4)
     with pytest.raises(WorkbenchError, match=r"needs substeps >= 3 .*got 2"):  # ceil(omega dt) = ceil(0.9 pi)
         e.check_period(scara, np.array([0.3, 1.1, 0.4, 0.0]), 0.9 * np.pi / omega, 2)
+    q = np.array([0.3, 1.1, 0.4, 0.0])
+    B11 = scara.mass_matrix(q)[0, 0] - 80.0**2 * 2e-4  # theta1's link side: B minus k_r1^2 I_m1
+    M = 1 / (1 / B11 + 1 / (80.0**2 * 2e-4))
+    damped = ElasticJoints.of(scara, STIFF, [1e4, 0.0, 0.0, 0.0])  # overdamped: a fast pole at D / M
+    with pytest.raises(
+        WorkbenchError, match=rf"D / M = {1e4 / M:.4g} 1/s\) needs substeps >= {int(np.ceil(1e-3 * 1e4 / M))} "
+    ):
+        damped.check_period(scara, q, 1e-3, 4)
     with pytest.raises(WorkbenchError, match="encoders = 'both'"):
         Composite().check_measurement(ElasticJoints.of(scara, STIFF))
 

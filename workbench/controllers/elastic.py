@@ -150,7 +150,8 @@ class ElasticJoints:
         """Refuse a control period that cannot resolve the fastest joint at the configurations
         q (n,) or (N, n) (Nyquist: dt below pi / omega, two samples per period of the mode),
         and RK4 substeps that cannot integrate it (omega h <= 1, h = dt / substeps: RK4's
-        amplitude error per step is below (omega h)^6 / 144)."""
+        amplitude error per step is below (omega h)^6 / 144; with a damping D, also
+        (D / M) h <= 1, M the mode's reduced inertia)."""
         if not self.m:
             return
         w = self.frequencies(robot, q)
@@ -164,11 +165,16 @@ class ElasticJoints:
                 f"{np.pi / omega * 1e3:.4g} ms (a rate above {2 * hz:.4g} Hz), or a softer stiffness",
                 "control.plant.joint_stiffness",
             )
-        need = int(np.ceil(dt * omega))
+        i = self.joints
+        M = 1.0 / (1.0 / self.link_diagonal(robot, q) + 1.0 / self.motor_inertia[i])
+        rates = np.maximum(w, self.damping[i] / M)  # an overdamped joint's fast pole: D / M
+        k = int(np.argmax(rates))
+        need = int(np.ceil(dt * rates[k]))
         if substeps < need:
             raise WorkbenchError(
-                f"joint {name}'s elastic mode ({hz:.4g} Hz) needs substeps >= {need} for RK4 (omega dt / substeps "
-                f"<= 1 at dt = {dt * 1e3:.4g} ms), got {substeps}",
+                f"joint {self.joint_names[i[k]]}'s elastic mode (omega = {w[k]:.4g} rad/s, D / M = "
+                f"{self.damping[i[k]] / M[k]:.4g} 1/s) needs substeps >= {need} for RK4 (the larger times "
+                f"dt / substeps <= 1 at dt = {dt * 1e3:.4g} ms), got {substeps}",
                 "control.plant.substeps",
             )
 
