@@ -239,3 +239,21 @@ def test_the_shipped_problem_measures_what_its_header_says(shipped):
     header = (out / "sim.csv").read_text().splitlines()[0].split(",")
     assert header[-6:] == ["theta1", "theta2", "theta3", "dtheta1", "dtheta2", "dtheta3"]
     assert (out / "control_deflection.png").stat().st_size > 10_000
+
+
+def test_rk4_and_cvodes_integrate_the_elastic_plant_alike(scara, stairway_spec, stairway_task):
+    """The composite loop over 0.5 s, the plant by RK4 (4 substeps at 1 kHz) and by CVODES
+    (tolerance 1e-12): links and motors agree to 1e-8 (measured 5e-10), a thousandth of the
+    deflection (0.78 mm on d3)."""
+    from workbench.controllers.sim import Reference
+    from workbench.ocp.joints import task_to_joints
+
+    task = stairway_task.until(0.5)
+    spec = stairway_spec
+    ref = Reference(task_to_joints(scara, spec.path, task, spec.elbow, spec.limits, singular_ok=True), task)
+    e = ElasticJoints.of(scara, STIFF, [1.0, 0.5, 20.0, 0.0], "both")
+    controller = Controller(scara, Composite(K_v=[151.5, 38.3, 583.3, 0.0]))
+    rk4 = simulate(Plant(scara, elastic=e), controller, ref)
+    cvodes = simulate(Plant(scara, elastic=e), controller, ref, integrator="cvodes")
+    assert np.abs(rk4.q - cvodes.q).max() < 1e-8 and np.abs(rk4.theta - cvodes.theta).max() < 1e-8
+    assert np.abs(rk4.theta - rk4.q[:, :3]).max() > 1e-4
