@@ -47,22 +47,30 @@ class BaseParameters(FieldsOnly):
         return Y[..., list(self.columns)]
 
     def stacked(
-        self, robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, compiled: bool = False
+        self, robot: Robot, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, compiled: bool | None = None
     ) -> np.ndarray:
         """The base regressor stacked over samples (N n, r), from one mapped CasADi Function
         of the base columns alone (half the operations of the full regressor, and no copy
         of its other columns); ``compiled``: that Function as compiled C
-        (:mod:`workbench.compiled`)."""
+        (:mod:`workbench.compiled`); None: compiled where it pays (a compiler, and the
+        library cached or cheaper to build than the samples are to interpret)."""
+        import casadi as ca
+
         cache = self.__dict__.setdefault("_function", {})
-        key = (robot.name, compiled)
-        if key not in cache:
-            import casadi as ca
-
-            from ..batch import BatchFunction
-
+        source = ("source", robot.name)
+        if source not in cache:
             x = [ca.SX.sym(name, robot.n) for name in ("q", "dq", "ddq")]
             Y = robot.fn.regressor(*x)[:, list(self.columns)]
-            f = ca.Function("base_regressor", x, [ca.densify(ca.cse(Y))])
+            cache[source] = ca.Function("base_regressor", x, [ca.densify(ca.cse(Y))])
+        if compiled is None:
+            from ..ocp.stepping import worth_compiling
+
+            compiled = worth_compiling(cache[source], len(np.atleast_2d(q)), loop=False)
+        key = (robot.name, compiled)
+        if key not in cache:
+            from ..batch import BatchFunction
+
+            f = cache[source]
             if compiled:
                 from ..compiled import compiled as compile_function
 

@@ -38,18 +38,21 @@ INTERPRETED_S = 7e-9
 COMPILE_S, COMPILE_PER_INSTRUCTION_S = 0.25, 2e-4
 
 
-def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None = None) -> bool:
+def worth_compiling(
+    step: ca.Function | QPStep, steps: int, expanded: int | None = None, loop: bool = True
+) -> bool:
     """Whether a loop of ``steps`` calls of ``step`` should run compiled by default: a C
     compiler is there, and the libraries are cached (then they are free) or compiling them
     costs less than interpreting the loop. ``expanded``: the step's instructions with the
-    calls it makes counted in full (a call is one instruction of ``step``)."""
+    calls it makes counted in full (a call is one instruction of ``step``); ``loop``: false
+    for a Function compiled alone and mapped over a batch (not a mapaccum chunk)."""
     from ..compiled import cache_folder, compiler, function_key, key_of
 
     if compiler() is None:
         return False
     folder = cache_folder()
-    if isinstance(step, QPStep):
-        functions = [step.terms, step.advance]
+    if isinstance(step, QPStep) or not loop:
+        functions = [step.terms, step.advance] if isinstance(step, QPStep) else [step]
         libraries = [folder / f"{f.name()}-{function_key(f)}.so" for f in functions]
     else:
         functions = [step]

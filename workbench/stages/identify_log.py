@@ -52,7 +52,7 @@ class LogIdentifySpec:
     filter_regressor: bool
     methods: tuple[str, ...]
     robot: Robot  # the problem's, or its [identify] joints with the others locked
-    compiled: bool = False  # the base regressor as compiled C (worth it from some 10,000 samples)
+    compiled: bool | None = None  # the base regressor as compiled C; None: where it pays (many samples)
     drive_gain: bool = False  # the efforts are in driver units: k_j u_j = tau_j, k identified
     payload: LogData | None = None  # a log with a known payload on (payload_files), for the gains
     payload_spec: object = None  # its Payload
@@ -139,7 +139,7 @@ def read_log_table(t: Table, dt: Table, robot: Robot, methods: tuple[str, ...]) 
         raise dt.error("use_logged_velocity", "columns.dq (there are no logged velocities to use)", True)
     hold_out = dt.number("hold_out", 0.2, min=0.0, max=0.9)
     filter_regressor = dt.boolean("filter_regressor", True)
-    compiled = t.boolean("compiled", False)
+    compiled = t.boolean("compiled") if t.has("compiled") else None
     threshold = dt.number("poorly_excited_percent", 10.0, min=0.0, strict_min=True)
     payload_files = _files(dt, "payload_files") if dt.has("payload_files") else None
     payload = None
