@@ -30,7 +30,13 @@ COLOURS = {"velocity": "tab:cyan", "force": "tab:orange", "dynamic": "tab:green"
 DWELL_S, MOVE_S = 0.5, 1.5  # a manipulability result: rest at each point, then move to the next
 MIN_FPS, MAX_FPS = 0.1, 120.0  # frames per second: a GIF holds a frame 655 s at most, and 1/100 s at least
 MIN_SPEED, MAX_SPEED = 1e-3, 1e3  # seconds of motion per second of video
-MAX_FRAMES = 10_000  # of one video: at 20 fps, 8 minutes (a frame takes tens of milliseconds to draw)
+MAX_FRAMES = 10_000  # of one video: at 20 fps, 8 minutes (a frame takes about 10 ms to draw)
+DPI = 100.0  # pixels per inch of the figure: 640 x 480 pixels, 1040 x 480 with the time plots
+MIN_DPI, MAX_DPI = 20.0, 600.0
+MIN_PIXELS, MAX_PIXELS = 64, 4096  # of a frame's width and height
+# |tau| / tau_max from 0 to 1: green, amber, red, each dark enough to see on white (RdYlGn's
+# middle is a pale yellow that vanished on the white background)
+LOAD_COLOURS = ("#1a9641", "#e0a000", "#d7191c")
 
 
 @dataclass(frozen=True)
@@ -239,7 +245,7 @@ class Scene:
     """One figure drawn once and updated per frame (only the moving artists change). A
     contact, a field or ellipsoids add a time plot beside the robot, with a cursor."""
 
-    def __init__(self, motion: Motion, dpi: int = 100):
+    def __init__(self, motion: Motion, dpi: float = DPI, size: tuple[int, int] | None = None):
         import matplotlib
 
         matplotlib.use("Agg")
@@ -250,8 +256,11 @@ class Scene:
         self.motion = motion
         robot = motion.robot
         self.series = self._series()
-        size = (10.4, 4.8) if self.series else (6.4, 4.8)
-        self.fig = plt.figure(figsize=size, dpi=dpi)
+        inches = (10.4, 4.8) if self.series else (6.4, 4.8)
+        if size is not None:  # pixels: the layout is the same, the text dpi / 100 times its usual size
+            inches = (size[0] / dpi, size[1] / dpi)
+        self.fig = plt.figure(figsize=inches, dpi=dpi)
+        self.background = None  # the frame without its moving artists, rendered once (blitting)
         self.ax = self.fig.add_axes([0.0, 0.02, 0.58, 0.92] if self.series else [0.0, 0.02, 1.0, 0.92], projection="3d")
         self.ax.computed_zorder = False  # drawn in the order added: the end effector on top
         every = max(1, len(motion.q) // 400)
@@ -285,7 +294,7 @@ class Scene:
         label = "tip path" if motion.source == "manipulability" else "actual"
         (self.path,) = self.ax.plot([], [], [], color="tab:blue", lw=1.2, label=label)
         (self.links,) = self.ax.plot([], [], [], color="0.25", lw=3)
-        self.joints = self.ax.scatter([], [], [], s=40, depthshade=False)
+        self.joints = self.ax.scatter([], [], [], s=55, depthshade=False, linewidths=0.8, zorder=3)  # over the links
         (self.tip,) = self.ax.plot([], [], [], "o", color="tab:red", ms=8, label="end effector", zorder=10)
         self.arrow = None
         if motion.contact is not None:
@@ -298,11 +307,22 @@ class Scene:
         if motion.ellipsoids:
             self._ellipsoid_setup()
         self.title = self.fig.suptitle("", fontsize=10)
-        self.ax.legend(loc="upper left", fontsize=7)
-        self.cmap = plt.get_cmap("RdYlGn_r")
+        self.legend = self.ax.legend(loc="upper left", fontsize=7)
+        from matplotlib.colors import LinearSegmentedColormap
+
+        self.cmap = LinearSegmentedColormap.from_list("load", LOAD_COLOURS)
         self.cursors = []
         if self.series:
             self._panels(plt)
+        for artist in (*self._moving(), self.title, *(a for cursor in self.cursors for a in cursor[:2])):
+            artist.set_animated(True)  # left out of the background, drawn over it in each frame
+
+    def _moving(self) -> list:
+        """The robot axes' artists a frame changes, in the order the axes would draw them
+        (by zorder, then as added): the legend is among them so that it stays on top."""
+        names = ("goal_marker", "path", "links", "joints", "tip", "arrow", "arrow_head")
+        artists = [getattr(self, name) for name in names if getattr(self, name, None) is not None]
+        return sorted([*artists, *self.wires, self.legend], key=lambda a: a.get_zorder())
 
     # -- the time plots beside the robot ---------------------------------------------------
     def _series(self) -> list[tuple[str, list[tuple[str, np.ndarray]]]]:
@@ -389,6 +409,7 @@ class Scene:
                 )
             ]
             self.drawn_goal = goal
+            self.background = None  # the field is still: drawn into the background, again when it moves
         coords = p.field.coordinates
         self.goal_marker.set_data_3d([goal[coords.index("x")]], [goal[coords.index("y")]], [self.field_z])
 
@@ -420,9 +441,9 @@ class Scene:
         tip = self.trail[k]
         for kind in self.motion.ellipsoids:
             s = ellipsoid_surface(getattr(result, kind), self.scales[kind], clip=0.3 * self.size, n=16) + tip
-            self.wires.append(
-                self.ax.plot_wireframe(s[..., 0], s[..., 1], s[..., 2], color=COLOURS[kind], lw=0.6, alpha=0.8)
-            )
+            wire = self.ax.plot_wireframe(s[..., 0], s[..., 1], s[..., 2], color=COLOURS[kind], lw=0.6, alpha=0.8)
+            wire.set_animated(True)
+            self.wires.append(wire)
 
     # -- one frame -------------------------------------------------------------------------
     def index(self, t: float) -> int:
@@ -455,6 +476,28 @@ class Scene:
         load = "" if m.load is None else f", joints green to red by |tau|/tau_max (max {m.load[k].max():.2f})"
         self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}")
 
+    def render(self) -> np.ndarray:
+        """The frame :meth:`draw` set up, as RGB pixels (H, W, 3): the still background
+        (axes, panes, ticks, the desired path, planes, field, time plots) is rendered once and
+        copied, and only the moving artists are drawn over it (mplot3d's full redraw of the
+        axes took about 70 ms a frame; this about 10)."""
+        canvas = self.fig.canvas
+        if self.background is None:
+            canvas.draw()
+            self.background = canvas.copy_from_bbox(self.fig.bbox)
+        else:
+            canvas.restore_region(self.background)
+        renderer = canvas.get_renderer()
+        for artist in self._moving():
+            if hasattr(artist, "do_3d_projection"):  # collections project in draw() only after this
+                artist.do_3d_projection()
+            artist.draw(renderer)
+        for cursor, dot, _ in self.cursors:
+            cursor.draw(renderer)
+            dot.draw(renderer)
+        self.title.draw(renderer)
+        return np.asarray(canvas.buffer_rgba())[..., :3]
+
     def close(self) -> None:
         """Let the figure go (pyplot keeps every figure until it is closed)."""
         import matplotlib.pyplot as plt
@@ -465,7 +508,7 @@ class Scene:
         """Where a 3-D point lands in the rendered frame (pixels from the top left)."""
         from mpl_toolkits.mplot3d import proj3d
 
-        self.fig.canvas.draw()
+        self.render()
         x, y, _ = proj3d.proj_transform(*point, self.ax.get_proj())
         px, py = self.ax.transData.transform((x, y))
         return float(px), float(self.fig.bbox.height - py)
