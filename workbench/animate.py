@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import WorkbenchError
+from .errors import WorkbenchError, one_line
 from .results import current_umask, dangling_link
 from .stages.base import joint_columns
 from .tasks import yaw
@@ -319,10 +319,10 @@ class Scene:
 
     def _moving(self) -> list:
         """The robot axes' artists a frame changes, in the order the axes would draw them
-        (by zorder, then as added): the legend is among them so that it stays on top."""
+        (by zorder, then as added)."""
         names = ("goal_marker", "path", "links", "joints", "tip", "arrow", "arrow_head")
         artists = [getattr(self, name) for name in names if getattr(self, name, None) is not None]
-        return sorted([*artists, *self.wires, self.legend], key=lambda a: a.get_zorder())
+        return sorted([*artists, *self.wires], key=lambda a: a.get_zorder())
 
     # -- the time plots beside the robot ---------------------------------------------------
     def _series(self) -> list[tuple[str, list[tuple[str, np.ndarray]]]]:
@@ -476,6 +476,15 @@ class Scene:
         load = "" if m.load is None else f", joints green to red by |tau|/tau_max (max {m.load[k].max():.2f})"
         self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}")
 
+    def swatches(self) -> np.ndarray:
+        """Colours (K, 3) a frame may show that the first may not: the joints' load colours and
+        the moving artists', each also half blended into white (their antialiased edges)."""
+        from matplotlib.colors import to_rgb
+
+        names = ["tab:red", "tab:blue", "tab:purple", "gold", "0.25", *COLOURS.values()]
+        solid = np.array([*self.cmap(np.linspace(0.0, 1.0, 12))[:, :3], *(to_rgb(c) for c in names)])
+        return np.round(255 * np.concatenate([solid, 0.5 * (solid + 1.0)])).astype(np.uint8)
+
     def render(self) -> np.ndarray:
         """The frame :meth:`draw` set up, as RGB pixels (H, W, 3): the still background
         (axes, panes, ticks, the desired path, planes, field, time plots) is rendered once and
@@ -485,13 +494,22 @@ class Scene:
         if self.background is None:
             canvas.draw()
             self.background = canvas.copy_from_bbox(self.fig.bbox)
+            # the legend as the background has it, pasted back over what moves under it (a
+            # legend drawn each frame cost 30 ms: its text is laid out again every time)
+            self.legend_pixels = canvas.copy_from_bbox(self.legend.get_window_extent(canvas.get_renderer()))
         else:
             canvas.restore_region(self.background)
         renderer = canvas.get_renderer()
+        pasted = False
         for artist in self._moving():
+            if not pasted and artist.get_zorder() > self.legend.get_zorder():
+                canvas.restore_region(self.legend_pixels)
+                pasted = True
             if hasattr(artist, "do_3d_projection"):  # collections project in draw() only after this
                 artist.do_3d_projection()
             artist.draw(renderer)
+        if not pasted:
+            canvas.restore_region(self.legend_pixels)
         for cursor, dot, _ in self.cursors:
             cursor.draw(renderer)
             dot.draw(renderer)
@@ -512,6 +530,88 @@ class Scene:
         x, y, _ = proj3d.proj_transform(*point, self.ax.get_proj())
         px, py = self.ax.transData.transform((x, y))
         return float(px), float(self.fig.bbox.height - py)
+
+
+class GifStream:
+    """A GIF written frame by frame, so that memory holds two frames, not the video (Pillow's
+    ``save_all`` keeps every frame until the end: 1 GB for 30 s at 20 fps). As Pillow writes
+    one, only the rectangle that changed is stored and a frame equal to the one before adds
+    its time to it. One palette for all frames: the first frame's 256 colours (median cut)
+    with ``swatches`` (K, 3), colours that may appear later (a joint turning red), mapped to
+    without dithering (0.6 ms a frame; a palette of each frame's own took 25 ms)."""
+
+    def __init__(self, fp, fps: float, swatches: np.ndarray | None = None):
+        self.fp, self.ms = fp, 1000.0 / fps
+        self.swatches = np.zeros((0, 3), dtype=np.uint8) if swatches is None else np.asarray(swatches, np.uint8)
+        self.palette = None  # a "P" image whose palette every frame is mapped to
+        self.pending = None  # [RGB image, its palette image, duration [ms]]: written when the next differs
+        self.previous = None  # the last RGB image written
+        self.frames = 0
+
+    def _make_palette(self, rgb: np.ndarray) -> None:
+        from PIL import Image
+
+        height, width = rgb.shape[:2]
+        source = rgb
+        if len(self.swatches):  # a band below the frame, each colour a block of it (median cut weighs by area)
+            band = np.repeat(self.swatches[None, :, :], max(8, height // 8), axis=0)
+            band = np.repeat(band, max(1, width // len(self.swatches)), axis=1)
+            source = np.concatenate([rgb, np.pad(band, ((0, 0), (0, width - band.shape[1]), (0, 0)), mode="edge")])
+        self.palette = Image.fromarray(np.ascontiguousarray(source)).convert("P", palette=Image.Palette.ADAPTIVE)
+
+    def append(self, rgb: np.ndarray) -> None:
+        from PIL import Image, ImageChops
+
+        if self.palette is None:
+            self._make_palette(rgb)
+        image = Image.fromarray(np.ascontiguousarray(rgb))
+        if self.pending is not None:
+            if ImageChops.difference(image, self.pending[0]).getbbox() is None:
+                self.pending[2] += self.ms
+                return
+            self._flush()
+        self.pending = [image, image.quantize(palette=self.palette, dither=Image.Dither.NONE), self.ms]
+
+    def _flush(self) -> None:
+        from PIL import GifImagePlugin, ImageChops
+
+        image, paletted, ms = self.pending
+        duration = int(round(ms / 10)) * 10  # GIF counts hundredths of a second
+        if self.previous is None:
+            header, _ = GifImagePlugin.getheader(paletted, info={"loop": 0, "duration": duration})
+            parts = [*header, *GifImagePlugin.getdata(paletted, (0, 0), duration=duration)]
+        else:
+            box = ImageChops.difference(image, self.previous).getbbox() or (0, 0, 1, 1)
+            part = paletted.crop(box)
+            parts = GifImagePlugin.getdata(part, box[:2], duration=duration)  # the global palette
+        for data in parts:
+            self.fp.write(data)
+        self.previous, self.pending = image, None
+        self.frames += 1
+
+    def close(self) -> None:
+        if self.pending is not None:
+            self._flush()
+        self.fp.write(b";")
+
+
+def check_size(size: str | tuple[int, int] | None, dpi: float) -> tuple[int, int] | None:
+    """``size`` as (width, height) pixels from "WxH" (None stays None); raise unless the
+    pixels and ``dpi`` are in their ranges."""
+    if not MIN_DPI <= dpi <= MAX_DPI:
+        raise WorkbenchError(f"expected a dpi from {MIN_DPI:g} to {MAX_DPI:g}, got {dpi:g}")
+    if size is None:
+        return None
+    if isinstance(size, str):
+        parts = size.lower().split("x")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise WorkbenchError(f"expected a size as WIDTHxHEIGHT in pixels, e.g. 1280x720, got {size!r}")
+        size = (int(parts[0]), int(parts[1]))
+    if not all(MIN_PIXELS <= v <= MAX_PIXELS for v in size):
+        raise WorkbenchError(
+            f"expected a width and height from {MIN_PIXELS} to {MAX_PIXELS} pixels, got {size[0]}x{size[1]}"
+        )
+    return int(size[0]), int(size[1])
 
 
 def check_file_destination(out: Path, folder: Path, force: bool) -> None:
@@ -544,11 +644,17 @@ def write(
     progress: Callable[[str], None] = lambda message: None,
     ellipsoids: tuple[str, ...] | None = None,
     force: bool = False,
+    size: str | tuple[int, int] | None = None,
+    dpi: float = DPI,
 ) -> Path:
     """Write the animation of a result folder (default ``FOLDER/animation.gif``): a GIF, or
     an MP4 when ``out`` ends in .mp4 (needs imageio-ffmpeg). Written whole or not at all;
-    an existing ``out`` outside the result folder is replaced only with ``force``."""
+    an existing ``out`` outside the result folder is replaced only with ``force``. Frames
+    go to the file as they are drawn (memory holds a frame or two); ``progress`` hears of
+    each second of video and of the last frame. ``size``: (width, height) or "WxH" pixels
+    (default 640x480, 1040x480 with time plots, times dpi / 100); ``dpi``: the text's scale."""
     check_rates(fps, speed)
+    pixels = check_size(size, dpi)
     folder = Path(folder)
     motion = load_motion(folder, ellipsoids)
     out = Path(out) if out else folder / "animation.gif"
@@ -556,21 +662,17 @@ def write(
     if suffix not in (".gif", ".mp4"):
         raise WorkbenchError(f"{out}: expected a .gif or .mp4 file name")
     check_file_destination(out, folder, force)
-    import matplotlib.animation as animation
-
     if suffix == ".mp4":
         try:
             import imageio_ffmpeg
         except ImportError:
             raise WorkbenchError("an MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or write a .gif") from None
-        import matplotlib
-
-        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-        writer = animation.FFMpegWriter(fps=fps)
-    else:
-        writer = animation.PillowWriter(fps=fps)
+        if pixels is not None and (pixels[0] % 2 or pixels[1] % 2):
+            raise WorkbenchError(f"expected an even width and height for an MP4 (H.264), got {pixels[0]}x{pixels[1]}")
     times = frame_times(motion, fps, speed)
-    scene = Scene(motion)
+    scene = Scene(motion, dpi=dpi, size=pixels)
+    width, height = (int(round(v)) for v in scene.fig.bbox.size)
+    each = max(1, int(round(fps)))  # frames per second of video: one progress line each
     parent = out.parent
     made = [p for p in (parent, *parent.parents) if not p.exists()]  # removed again unless out is written
     tmp, written = None, False
@@ -578,19 +680,36 @@ def write(
         parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{out.name}.", suffix=suffix)
         os.close(fd)
-        with writer.saving(scene.fig, tmp, dpi=scene.fig.dpi):
+
+        def frames():
             for i, t in enumerate(times):
                 scene.draw(t)
-                writer.grab_frame()
-                progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
+                yield scene.render()
+                if (i + 1) % each == 0 or i + 1 == len(times):
+                    progress(f"frame {i + 1}/{len(times)}: t = {t:.2f} s")
+
+        if suffix == ".mp4":
+            video = imageio_ffmpeg.write_frames(
+                tmp, (width, height), fps=fps, quality=7, macro_block_size=2, ffmpeg_log_level="error"
+            )
+            video.send(None)  # ffmpeg starts and waits for frames on its standard input
+            for frame in frames():
+                video.send(np.ascontiguousarray(frame))
+            video.close()
+        else:
+            with open(tmp, "wb") as fp:
+                gif = GifStream(fp, fps, scene.swatches())
+                for frame in frames():
+                    gif.append(frame)
+                gif.close()
         os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; a picture is the user's usual
         os.replace(tmp, out)
         written = True
-    except (OSError, subprocess.CalledProcessError) as exc:  # a full disk, a read-only folder, ffmpeg's failure
+    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:  # a full disk, a read-only folder, ffmpeg
         if isinstance(exc, subprocess.CalledProcessError):
             why = f"ffmpeg exited with status {exc.returncode}"
         else:
-            why = exc.strerror or exc
+            why = one_line(str(getattr(exc, "strerror", None) or exc))
         raise WorkbenchError(f"{out}: could not write the animation ({why}); nothing was replaced") from None
     finally:
         scene.close()
