@@ -278,7 +278,7 @@ def test_a_gif_has_one_frame_per_step_and_replaces_nothing_but_itself(tmp_path, 
     out = write(tmp_path / "r", fps=4, speed=2, progress=said.append)
     assert out == tmp_path / "r" / "animation.gif"
     assert Image.open(out).n_frames == 5 and Image.open(out).size == (1040, 480)
-    assert said == [f"frame {i + 1}/5: t = {t:.2f} s" for i, t in enumerate(times)]
+    assert said == ["frame 4/5: t = 1.50 s", "frame 5/5: t = 2.00 s"]  # each second of video (4 frames), the last
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["animation.gif", "sim.csv", "summary.json"]
     assert main(["animate", str(tmp_path / "r"), "--ellipsoids", " velocity, ", "--fps", "2", "--speed", "4"]) == 0
     assert Image.open(out).n_frames == 2
@@ -405,7 +405,7 @@ def test_the_defaults_write_animation_gif_at_20_fps_and_an_upper_case_suffix_is_
         out = write(tmp_path / "r", progress=said.append)
     finally:
         os.umask(old)
-    assert out == tmp_path / "r" / "animation.gif" and len(said) == 11  # 0.5 s at 20 fps
+    assert out == tmp_path / "r" / "animation.gif" and said == ["frame 11/11: t = 0.50 s"]  # 0.5 s at 20 fps
     assert out.stat().st_mode & 0o777 == 0o644  # the user's usual, not mkstemp's 0600
     gif = Image.open(out)  # Pillow merges repeated frames (the data is at 10 Hz) and adds up their time
     total = 0

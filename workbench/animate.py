@@ -261,7 +261,8 @@ class Scene:
             inches = (size[0] / dpi, size[1] / dpi)
         self.fig = plt.figure(figsize=inches, dpi=dpi)
         self.background = None  # the frame without its moving artists, rendered once (blitting)
-        self.ax = self.fig.add_axes([0.0, 0.02, 0.58, 0.92] if self.series else [0.0, 0.02, 1.0, 0.92], projection="3d")
+        # the cube a little smaller than its box, so that no axis label falls off the frame
+        self.ax = self.fig.add_axes([0.0, 0.0, 0.58, 0.93] if self.series else [0.0, 0.0, 1.0, 0.93], projection="3d")
         self.ax.computed_zorder = False  # drawn in the order added: the end effector on top
         every = max(1, len(motion.q) // 400)
         skeletons = robot.skeleton(motion.q[::every])
@@ -278,6 +279,7 @@ class Scene:
         points = np.concatenate(extent)
         self.size = float((points.max(axis=0) - points.min(axis=0)).max())
         equal_3d(self.ax, points)
+        self.ax.set_box_aspect((1, 1, 1), zoom=0.88)
         self.ax.view_init(elev=30, azim=_azimuth(self.trail))
         self.ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
         self.field_artists: list = []

@@ -133,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     p_an.add_argument("--fps", type=float, default=20.0, help="frames per second of the video (default 20)")
     p_an.add_argument("--speed", type=float, default=1.0, help="seconds of motion per second of video (default 1)")
     p_an.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p_an.add_argument("--size", metavar="WxH", help="frame size in pixels (default 640x480, 1040x480 with time plots)")
+    p_an.add_argument("--dpi", type=float, default=100.0, help="pixels per inch: the text's scale (default 100)")
     p_an.add_argument(
         "--ellipsoids",
         help="manipulability ellipsoids at the tip, e.g. velocity,force,dynamic (default: all for a manipulability result)",
@@ -233,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
                 progress=Progress(),
                 ellipsoids=kinds,
                 force=args.force,
+                size=args.size,
+                dpi=args.dpi,
             )
             print(f"wrote {out}")
             return 0
