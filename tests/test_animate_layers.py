@@ -435,3 +435,70 @@ def test_a_field_over_phi_takes_the_first_poses_yaw(tmp_path, scara):
     T = scara.fk(data["q"][0])
     assert np.allclose(scene.grid[:, 2], np.arctan2(T[1, 0], T[0, 0]))  # the yaw of the first pose
     assert np.allclose(scene.grid[:, 2], data["q"][0, 0] + data["q"][0, 1] + data["q"][0, 3])  # theta1+2+4
+
+
+def test_a_blitted_frame_is_the_figure_drawn_whole(tmp_path):
+    """The background copied and the moving artists drawn over it give the pixels of a full
+    redraw (matplotlib drawing every artist), but for the legend's box over moving lines."""
+    result(tmp_path / "r", contact=True)
+    scene = Scene(load_motion(tmp_path / "r"))
+    scene.draw(0.2)
+    scene.render()  # the background of this view
+    scene.draw(1.5)
+    blitted = scene.render().astype(int)
+    boxes = [ax.get_legend().get_window_extent() for ax in scene.fig.axes]  # where the frame has them
+    for artist in (*scene._moving(), scene.title, *(a for c in scene.cursors for a in c[:2])):
+        artist.set_animated(False)
+    scene.fig.canvas.draw()
+    whole = np.asarray(scene.fig.canvas.buffer_rgba())[..., :3].astype(int)
+    y, x = scene.fig.bbox.height - np.arange(whole.shape[0])[:, None], np.arange(whole.shape[1])[None, :]
+    outside = np.ones(whole.shape[:2], dtype=bool)
+    boxes += [ax.get_legend().get_window_extent() for ax in scene.fig.axes]  # a "best" place moves with the cursor
+    for box in boxes:
+        outside &= ~((y >= box.y0 - 2) & (y <= box.y1 + 2) & (x >= box.x0 - 2) & (x <= box.x1 + 2))
+    differ = np.abs(blitted - whole).max(axis=2) > 8
+    assert differ[~outside].any()  # the full redraw does differ there: the mask is where it should be
+    assert (differ & outside).sum() <= 5 and blitted.shape == (480, 1040, 3)
+
+
+def test_a_gif_streamed_frame_by_frame_reads_back_as_its_frames(tmp_path):
+    """Pillow's reader (not the writer) gives back each frame within the palette's error,
+    the changed rectangle pasted over the last, and a repeated frame as one of twice the time."""
+    from workbench.animate import GifStream
+
+    frames = [np.full((40, 60, 3), 250, np.uint8) for _ in range(4)]
+    frames[1][10:20, 5:15] = (214, 39, 40)  # a red block appears
+    frames[2] = frames[1].copy()  # the same again
+    frames[3][30:35, 40:58] = (148, 103, 189)  # a purple one later, the red one gone
+    with open(tmp_path / "s.gif", "wb") as fp:
+        gif = GifStream(fp, fps=10, swatches=np.array([[214, 39, 40], [148, 103, 189]]))
+        for f in frames:
+            gif.append(f)
+        gif.close()
+    im = Image.open(tmp_path / "s.gif")
+    assert im.n_frames == 3 and gif.frames == 3
+    durations = []
+    for i, k in enumerate((0, 1, 3)):
+        im.seek(i)
+        durations.append(im.info["duration"])
+        error = np.abs(np.asarray(im.convert("RGB"), dtype=int) - frames[k]).max(axis=2)
+        assert error.max() <= 3  # the palette holds the first frame's and the swatches' colours
+    assert durations == [100, 200, 100]
+
+
+def test_size_and_dpi_set_the_pixels_and_bad_ones_are_one_line(tmp_path, capsys):
+    result(tmp_path / "r", seconds=0.4)
+    out = write(tmp_path / "r", fps=5, size="320x200", dpi=50)
+    assert Image.open(out).size == (320, 200)
+    assert main(["animate", str(tmp_path / "r"), "--fps", "5", "--dpi", "50"]) == 0
+    assert Image.open(out).size == (320, 240)  # 6.4 x 4.8 inches at 50 dpi
+    assert capsys.readouterr().err.strip() == "workbench: frame 3/3: t = 0.40 s"  # 3 frames: under a second
+    for args, said in (
+        (["--size", "320"], "expected a size as WIDTHxHEIGHT"),
+        (["--size", "10x10"], "from 64 to 4096 pixels, got 10x10"),
+        (["--dpi", "1"], "expected a dpi from 20 to 600"),
+        (["--size", "321x200", "--out", str(tmp_path / "a.mp4")], "expected an even width and height"),
+    ):
+        assert main(["animate", str(tmp_path / "r"), *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0]

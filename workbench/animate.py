@@ -496,6 +496,9 @@ class Scene:
         if self.background is None:
             canvas.draw()
             self.background = canvas.copy_from_bbox(self.fig.bbox)
+            for ax in self.fig.axes[1:]:  # a time plot's legend stays where "best" put it first
+                box = ax.get_legend().get_window_extent().transformed(ax.transAxes.inverted())
+                ax.get_legend().set_loc((box.x0, box.y0))
             # the legend as the background has it, pasted back over what moves under it (a
             # legend drawn each frame cost 30 ms: its text is laid out again every time)
             self.legend_pixels = canvas.copy_from_bbox(self.legend.get_window_extent(canvas.get_renderer()))
