@@ -38,9 +38,7 @@ INTERPRETED_S = 7e-9
 COMPILE_S, COMPILE_PER_INSTRUCTION_S = 0.25, 2e-4
 
 
-def worth_compiling(
-    step: ca.Function | QPStep, steps: int, expanded: int | None = None, loop: bool = True
-) -> bool:
+def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None = None, loop: bool = True) -> bool:
     """Whether a loop of ``steps`` calls of ``step`` should run compiled by default: a C
     compiler is there, and the libraries are cached (then they are free) or compiling them
     costs less than interpreting the loop. ``expanded``: the step's instructions with the
