@@ -71,7 +71,7 @@ def panda(N: int, repeats: int) -> None:
     base = base_parameters(model)
     cols = list(base.columns)
 
-    def workbench(compiled: bool = False):
+    def workbench(compiled: bool | None = False):
         W = base.stacked(model, q, dq, ddq, compiled)
         return _least_squares(W, tau.reshape(-1), np.ones(N * n))
 
@@ -95,11 +95,12 @@ def panda(N: int, repeats: int) -> None:
         f"offset: {p} parameters, {base.rank} base), casadi {version('casadi')}, pin {version('pin')}"
     )
     t0 = time.perf_counter()
-    workbench(True)  # the compiled library: made once, then cached on disk
+    workbench(None)  # the default path (no flag): it compiles where that pays, the library then cached on disk
     first_s = time.perf_counter() - t0
     workbench()  # warm-up: the mapped buffers
     wb_s, wb_cpu, beta_wb = _wall_cpu(repeats, workbench)
     wbc_s, wbc_cpu, _ = _wall_cpu(repeats, lambda: workbench(True))
+    wbd_s, wbd_cpu, _ = _wall_cpu(repeats, lambda: workbench(None))
     pin_s, pin_cpu, beta_pin = _wall_cpu(repeats, pinocchio)
     print(
         f"  stacked regressor + OLS, wall (CPU) best of {repeats}: workbench {wb_s:.3f} s ({wb_cpu:.3f}), "
@@ -107,8 +108,9 @@ def panda(N: int, repeats: int) -> None:
         f"pinocchio loop {pin_s:.3f} s ({pin_cpu:.3f})"
     )
     print(
-        f"  ratio {pin_s / wb_s:.1f}x interpreted, {pin_s / wbc_s:.1f}x compiled "
-        f"(CPU {pin_cpu / wb_cpu:.1f}x, {pin_cpu / wbc_cpu:.1f}x)"
+        f"  ratio {pin_s / wb_s:.1f}x interpreted, {pin_s / wbc_s:.1f}x compiled, {pin_s / wbd_s:.1f}x the default "
+        f"path (CPU {pin_cpu / wb_cpu:.1f}x, {pin_cpu / wbc_cpu:.1f}x, {pin_cpu / wbd_cpu:.1f}x; the default's first "
+        f"call, compiler included on a fresh cache, {first_s:.2f} s)"
     )
     err = np.abs(beta_wb - beta_pin).max() / np.abs(beta_pin).max()
     print(
