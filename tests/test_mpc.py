@@ -56,15 +56,19 @@ def mpc_torque(setup, acc, **options):
     return tau, step
 
 
-def test_horizon_one_is_the_one_step_qp_with_its_bound_active(setup):
-    """H = 1, Euler, h = dt and the QP's weights: the same torques, the bound on joints 1 and 2 active."""
+@pytest.mark.parametrize(("weight", "regularization"), [(1.0, 1e-4), (3.0, 1e-2)])
+def test_horizon_one_is_the_one_step_qp_with_its_bound_active(setup, weight, regularization):
+    """H = 1, Euler, h = dt and the QP's weights: the same torques, the bound on joints 1 and 2
+    active (where the weights decide; they are inputs of the one compiled QP)."""
     robot, limits, law, plant = setup
     acc = np.array([5.0, -8.0, 1.0, 0.0])
-    qp = Controller(robot, law, TorqueQP(regularization=1e-4, position_gain=1.0), limits).step(DT, plant).qp
+    one_step = TorqueQP(weight=weight, regularization=regularization, position_gain=1.0)
+    qp = Controller(robot, law, one_step, limits).step(DT, plant).qp
     terms = [np.asarray(v) for v in qp.terms(np.concatenate([Q, DQ, np.zeros(3)]), window(1, acc))[:6]]
     H, g, A, b, lb, ub = terms
     z, _ = ProxsuiteSolver(8, 4, 1e-12)(H, g.ravel(), A, b.ravel(), lb.ravel(), ub.ravel())
-    tau, _ = mpc_torque(setup, acc, horizon=1, integrator="euler", eps_abs=1e-10)
+    options = dict(weight=weight, regularization=regularization)
+    tau, _ = mpc_torque(setup, acc, horizon=1, integrator="euler", eps_abs=1e-10, **options)
     assert np.allclose(np.abs(z[4:6]), [3.0, 2.5])  # the bound is what decides
     np.testing.assert_allclose(tau, z[4:], atol=1e-7 * np.abs(z[4:]).max())
 
@@ -88,6 +92,36 @@ def test_an_unconstrained_horizon_gives_the_closed_form(setup, node_interval):
     y = acc + 100.0 * (dqd - DQ) + 2500.0 * (qd - Q)
     u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
     np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
+
+
+def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch):
+    """pi, the law's gains and the weights are inputs of the condensed QP's Function: the true
+    and the nominal model with other gains and weights build the same Function (one library),
+    and each gives the closed form of its own model (numpy B and n of that robot)."""
+    import workbench.compiled
+
+    seen = []
+    monkeypatch.setattr(workbench.compiled, "compiled", lambda f, key=None, **_: seen.append(f.serialize()) or f)
+    robot, _, law, plant = setup
+    big = replace(
+        robot.limits, tau_max=np.full(4, 1e4), dq_max=np.full(4, 1e3), q_min=np.full(4, -10.0), q_max=np.full(4, 10.0)
+    )
+    acc = np.array([5.0, -8.0, 1.0, 0.0])
+    runs = [
+        (law, dict()),
+        (InverseDynamics(model=Model("nominal"), K_P=900.0, K_D=60.0), dict(weight=4.0, regularization=1e-3)),
+    ]
+    for law_i, options in runs:
+        c = Controller(robot, law_i, TorqueMPC(horizon=3, node_interval=2 * DT, **options), big)
+        step = c.step(DT, plant).mpc
+        r = window(c.window(DT), acc)
+        tau, _ = step(np.concatenate([Q, DQ, np.zeros(c.memory()), np.zeros(3)]), r)
+        model = law_i.compensation(robot, plant.robot.pi)
+        y = acc + law_i.K_D * (r[4:8] - DQ) + law_i.K_P * (r[:4] - Q)
+        u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
+        np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
+    assert not np.allclose(runs[0][0].compensation(robot, plant.robot.pi).pi, robot.pi)  # two models
+    assert len(seen) == 2 and seen[0] == seen[1]
 
 
 def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
@@ -172,7 +206,7 @@ def test_the_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(setup):
     n, H = 4, 3
     x = np.concatenate([Q, DQ, np.zeros(step.memory), np.zeros(3)])
     x_hat, xc_law, _, f, R = step._split(x, window(step.shape.window(), acc))
-    p = np.concatenate([xc_law, f])
+    p = step.held(xc_law, f)
     w = np.random.default_rng(0).normal(size=step.memory)
     Hq, g, A, b, _, _ = (np.asarray(ca.densify(v)) for v in step.qp_data(x_hat, R, p, w))
     Hc, gc, M, m = (np.asarray(v) for v in step.condensed(x_hat, R, p, w))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -65,10 +66,25 @@ def cached(name: str, key: str) -> ca.Function | None:
     return None
 
 
-def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
+def _bodies_at(code: bytes, level: str) -> bytes:
+    """The generated code with its Functions' bodies (``casadi_fN``) compiled at ``level``
+    (GCC's optimize attribute; other compilers ignore it): CasADi's small helpers
+    (casadi_mtimes, casadi_copy, ...) stay at -O2, where they are inlined and vectorized."""
+    return re.sub(
+        rb"^static int (casadi_f\d+)\(",
+        f'__attribute__((optimize("{level}"))) static int \\1('.encode(),
+        code,
+        flags=re.M,
+    )
+
+
+def compiled(f: ca.Function, key: str | None = None, bodies: str | None = None) -> ca.Function:
     """``f`` as compiled C code, loaded with ``ca.external`` (cached on disk), or ``f`` itself
     when no C compiler is found. The cache key is a hash of the generated code, or ``key``
-    (which must then stand for everything the code depends on)."""
+    (which must then stand for everything the code depends on). ``bodies`` (``"O1"``): the
+    optimization level of the Functions' bodies, for large ones: GCC's -O2 on the MPC's
+    condensed QP (680 kB of C) took 8.5 s, with its bodies at -O1 4.3 s, and the code ran as
+    fast (318 against 316 us a call; the whole file at -O1: 418 us)."""
     cc = compiler()
     if cc is None:
         if not _warned:
@@ -82,6 +98,9 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
         cg.generate(tmp + os.sep)
         source = Path(tmp) / f"{name}.c"
         code = source.read_bytes()
+        if bodies:
+            code = _bodies_at(code, bodies)
+            source.write_bytes(code)
         key = key or hashlib.sha256(code + " ".join((cc, *FLAGS, ca.__version__)).encode()).hexdigest()[:24]
         folder = _writable(cache_folder())
         library = folder / f"{name}-{key}.so"

@@ -106,6 +106,11 @@ class Model:
         return model.fn.mass_matrix(q), model.fn.inverse_dynamics(q, dq, ca.DM.zeros(model.n))
 
 
+def _gain(v) -> ca.SX | ca.DM:
+    """A gain as CasADi: numbers, or the symbols of a law whose gains are inputs (:meth:`ControlLaw.with_gains`)."""
+    return v if isinstance(v, (ca.SX, ca.MX)) else ca.DM(v)
+
+
 def _vector(value, n: int, key: str, positive: bool = True) -> np.ndarray:
     v = np.asarray(value, dtype=float)
     v = np.full(n, float(v)) if v.ndim == 0 else v
@@ -122,7 +127,16 @@ class ControlLaw:
     the robot by :meth:`bind`)."""
 
     name: ClassVar[str]
+    tunable: ClassVar[tuple[str, ...]] = ()  # gains its command reads as CasADi, so they may be symbols
     model: Model = field(default_factory=Model)
+
+    def with_gains(self, values: dict) -> ControlLaw:
+        """This law with the gains named in ``tunable`` set to ``values`` (SX of their sizes),
+        unchecked: for a Function that takes the gains as inputs (the MPC's compiled QP
+        serves every gain of a sweep)."""
+        law = object.__new__(type(self))
+        law.__dict__.update(self.__dict__ | values)
+        return law
 
     def bind(self, robot: Robot) -> ControlLaw:
         """This law with its gains as arrays of the robot's sizes (raises on a wrong shape)."""
@@ -206,6 +220,7 @@ class InverseDynamics(ControlLaw):
     model is the plant."""
 
     name: ClassVar[str] = "inverse_dynamics"
+    tunable: ClassVar[tuple[str, ...]] = ("K_P", "K_D")
     K_P: float | np.ndarray = 400.0
     K_D: float | np.ndarray = 40.0
 
@@ -214,7 +229,7 @@ class InverseDynamics(ControlLaw):
         return type(self)(**{**self.__dict__, "K_P": _vector(self.K_P, n, "K_P"), "K_D": _vector(self.K_D, n, "K_D")})
 
     def acceleration(self, s: ControlState) -> ca.SX:
-        return s.ddq_d + ca.DM(self.K_D) * s.de + ca.DM(self.K_P) * s.e
+        return s.ddq_d + _gain(self.K_D) * s.de + _gain(self.K_P) * s.e
 
     def command(self, s: ControlState, model: Robot) -> Command:
         B, n = self.model.terms(model, s.q, s.dq)
@@ -227,6 +242,7 @@ class OperationalInverseDynamics(ControlLaw):
     """Computed torque in operational space, task ``task`` (as many components as joints)."""
 
     name: ClassVar[str] = "operational_inverse_dynamics"
+    tunable: ClassVar[tuple[str, ...]] = ("K_P", "K_D")
     K_P: float | np.ndarray = 400.0
     K_D: float | np.ndarray = 40.0
     task: tuple[str, ...] = ("x", "y", "z", "phi")
@@ -242,7 +258,7 @@ class OperationalInverseDynamics(ControlLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts = task_state(model, TaskSpace(self.task), s.q, s.dq, s.ref)
-        a = ts.ddx_d + ca.DM(self.K_D) * ts.de + ca.DM(self.K_P) * ts.e - ts.Jdot_dq
+        a = ts.ddx_d + _gain(self.K_D) * ts.de + _gain(self.K_P) * ts.e - ts.Jdot_dq
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(ca.solve(ts.J, a), B, n, ca.SX.zeros(model.n))
 
@@ -306,6 +322,7 @@ class Robust(InverseDynamics):
     discontinuous law)."""
 
     name: ClassVar[str] = "robust"
+    tunable: ClassVar[tuple[str, ...]] = ()  # its Lyapunov matrix is computed from the gains in numpy
     model: Model = field(default_factory=lambda: Model("diagonal"))
     rho: float = 50.0
     epsilon: float = 0.01
@@ -395,6 +412,7 @@ class Adaptive(ControlLaw):
     others keep their model value (an infinite gain)."""
 
     name: ClassVar[str] = "adaptive"
+    tunable: ClassVar[tuple[str, ...]] = ("Lambda", "K_D")
     Lambda: float | np.ndarray = 20.0
     K_D: float | np.ndarray = 200.0
     K_pi: float | np.ndarray = 1.0
@@ -445,7 +463,7 @@ class Adaptive(ControlLaw):
         return self.adapt
 
     def _reference(self, s: ControlState) -> tuple[ca.SX, ca.SX, ca.SX]:
-        Lam = ca.DM(self.Lambda)
+        Lam = _gain(self.Lambda)
         dq_r = s.dq_d + Lam * s.e
         ddq_r = s.ddq_d + Lam * s.de
         return dq_r, ddq_r, dq_r - s.dq
@@ -455,7 +473,7 @@ class Adaptive(ControlLaw):
         a = ca.SX.sym("a", model.n)
         B = ca.jacobian(model.reference_regressor(s.q, s.dq, dq_r, a) @ s.xc, a)  # linear in a: B(q) of pi_hat
         n = model.reference_regressor(s.q, s.dq, dq_r, ca.DM.zeros(model.n)) @ s.xc  # C(q, dq) dq_r + g
-        return Command(ddq_r, B, n, ca.DM(self.K_D) * sigma)
+        return Command(ddq_r, B, n, _gain(self.K_D) * sigma)
 
     def state_rate(self, s: ControlState, model: Robot) -> ca.SX:
         dq_r, ddq_r, sigma = self._reference(s)

@@ -48,6 +48,7 @@ from ..errors import SolverError, WorkbenchError
 from ..ocp import mpc as ocp
 from ..ocp.limits import PositionLimit, TorqueLimit, VelocityLimit
 from ..ocp.resolution import ResolverContext
+from ..tasks import Layout
 from .resolvers import TORQUE_RESOLVERS, TorqueResolver
 
 MODES = ("rti", "converged")
@@ -148,35 +149,57 @@ class TorqueMPC(TorqueResolver):
         }
 
 
-def node_model(resolver: TorqueMPC, law, model, nc: int, row_layout, state_of) -> ocp.NodeModel:
+WEIGHTS = ("weight", "regularization", "q_weight", "dq_weight", "terminal")
+
+
+def parameters(resolver: TorqueMPC, law, model) -> tuple[Layout, np.ndarray]:
+    """The numbers the OCP's Functions take as an input rather than fold in, so that one
+    compiled library serves every payload, estimate and sweep value: ``pi`` of the model the
+    law compensates with, the law's ``tunable`` gains, and the square roots of the
+    resolver's weights (those > 0: a weight of 0 drops its residual rows, which changes the
+    code). Their layout and values."""
+    gains = {k: np.ravel(np.asarray(getattr(law, k), dtype=float)) for k in law.tunable}
+    weights = {k: np.sqrt([getattr(resolver, k)]) for k in WEIGHTS if getattr(resolver, k) > 0}
+    parts = {"pi": np.asarray(model.pi, dtype=float)} | gains | weights
+    return Layout(**{k: v.size for k, v in parts.items()}), np.concatenate(list(parts.values()))
+
+
+def node_model(resolver: TorqueMPC, law, model, nc: int, row_layout, state_of, theta: Layout) -> ocp.NodeModel:
     """The OCP's node model of a law (its Command at each node) and the resolver's weights.
-    ``state_of(q, dq, row, p)`` makes the law's :class:`ControlState` at a node (p = [xc; f])."""
+    ``state_of(q, dq, row, p)`` makes the law's :class:`ControlState` at a node; the held
+    parameters are ``p = [xc; f; theta]`` with ``theta`` (:func:`parameters`) read as symbols:
+    the model's pi, the law's gains, the weights."""
     n = model.n
 
+    def split(p):
+        return p[: nc + 3], theta.split(p[nc + 3 :])
+
     def command(q, dq, row, p):
-        return law.command(state_of(q, dq, row, p), model)
+        held, th = split(p)
+        bound = law.with_gains({k: th[k] for k in law.tunable})
+        return bound.command(state_of(q, dq, row, held), model.at(th["pi"]))
 
     def acceleration(q, dq, u, row, p):
         c = command(q, dq, row, p)
         return ca.solve(c.B, u - c.n - c.tau)
 
     def residual(q, dq, u, ddq, row, p):
-        c = command(q, dq, row, p)
-        parts = [np.sqrt(resolver.weight) * (ddq - c.y), np.sqrt(resolver.regularization) * (u - c.torque())]
+        c, th = command(q, dq, row, p), split(p)[1]
+        parts = [th["weight"] * (ddq - c.y), th["regularization"] * (u - c.torque())]
         r = row_layout.split(row)
-        if resolver.q_weight:
-            parts.append(np.sqrt(resolver.q_weight) * (q - r["q_d"]))
-        if resolver.dq_weight:
-            parts.append(np.sqrt(resolver.dq_weight) * (dq - r["dq_d"]))
+        if "q_weight" in th:
+            parts.append(th["q_weight"] * (q - r["q_d"]))
+        if "dq_weight" in th:
+            parts.append(th["dq_weight"] * (dq - r["dq_d"]))
         return ca.vertcat(*parts)
 
     def terminal(q, dq, row, p):
-        r = row_layout.split(row)
-        if not resolver.terminal:
+        r, th = row_layout.split(row), split(p)[1]
+        if "terminal" not in th:
             return ca.SX.zeros(1)
-        return np.sqrt(resolver.terminal) * ca.vertcat(q - r["q_d"], dq - r["dq_d"])
+        return th["terminal"] * ca.vertcat(q - r["q_d"], dq - r["dq_d"])
 
-    return ocp.NodeModel(n, row_layout.size, nc + 3, acceleration, residual, terminal)
+    return ocp.NodeModel(n, row_layout.size, nc + 3 + theta.size, acceleration, residual, terminal)
 
 
 def node_bounds(limits: tuple, n: int, H: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -226,6 +249,7 @@ class MPCStep:
     condensed: Any = None  # the condensed QP's data Function (solver "proxsuite")
     _cpinned: Any = None
     _lpinned: Any = None
+    theta: Any = None  # the values of the Functions' parameter inputs (pi, gains, weights)
     time_of: Any = None  # k -> t [s], for messages
     joint_names: Any = None
 
@@ -246,7 +270,7 @@ class MPCStep:
         x = np.asarray(x, dtype=float).ravel()
         r = np.asarray(r, dtype=float).ravel()
         x_hat, xc_law, w, f, R = self._split(x, r)
-        p = np.concatenate([xc_law, f])
+        p = self.held(xc_law, f)
         t0 = time.perf_counter()
         if not np.any(w):  # no guess yet: the held state and the clipped closed form
             w = np.asarray(self.first_guess(x, r)).ravel()
@@ -265,6 +289,11 @@ class MPCStep:
         law = self._law_next(x, r) if self.nc_law else np.zeros(0)
         xc_next = np.concatenate([law, self.S @ z])
         return tau, xc_next
+
+    def held(self, xc_law: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """The OCP's held parameters p: the law's state, the force reading, then the numbers
+        its Functions take as inputs (:func:`parameters`)."""
+        return np.concatenate([xc_law, f, self.theta])
 
     def _law_next(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
         """The law's next state through buffers bound once (the window r is thousands of
@@ -480,12 +509,13 @@ def build_step(
     n = ctx.n
     nc_law = X.sizes["xc"] - resolver.memory(n)
     shape = resolver.shape(ctx.dt)
-    model = node_model(resolver, law, ctx.model, nc_law, R, state_of)
+    theta, values = parameters(resolver, law, ctx.model)
+    model = node_model(resolver, law, ctx.model, nc_law, R, state_of, theta)
     data = ocp.rti_qp(model, shape)
     from ..compiled import compiled
 
     sparse = resolver.mode == "rti" and resolver.solver != "proxsuite"
-    data_c = compiled(data) if sparse else data  # compiled only where it runs each step
+    data_c = compiled(data, bodies="O1") if sparse else data  # compiled only where it runs each step
     lbw, ubw, _ = node_bounds(ctx.limits, n, shape.H)
     # the first guess: every node at the measured state, u the clipped closed form
     xs = X.split(x)
@@ -499,13 +529,14 @@ def build_step(
     law_next = ca.Function("law_next", [x, r], [ca.densify(xc_law_next)])
     Hs, As = data.sparsity_out(0), data.sparsity_out(2)
     step = MPCStep(resolver, n, nc_law, shape, data_c, law_next, first, lbw, ubw, ocp.shift(n, shape.H, shape.m))
+    step.theta = values
     if resolver.mode == "converged":
         problem, pack = ocp.nlp(model, shape)
         step.nlp, step.nlp_pack = nlp_solver(resolver.nlp_solver, problem, 1e-10), pack
     elif resolver.solver == "proxsuite":  # condensed onto the inputs, dense, kept warm
         from ..ocp.qp import ProxsuiteSolver
 
-        step.condensed = compiled(ocp.condensed_qp(model, shape))
+        step.condensed = compiled(ocp.condensed_qp(model, shape), bodies="O1")
         Xi = ocp.layout(n, shape.H)[0].ravel()
         bounded = np.isfinite(lbw[Xi]) | np.isfinite(ubw[Xi])
         step.solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=int(bounded[2 * n :].sum()))

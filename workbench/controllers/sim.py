@@ -278,7 +278,12 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc).size)
     x_c, r, (q, dq, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
-    inputs = ca.Function("mpc_inputs", [x, u], [ca.densify(x_c), ca.densify(r)])
+    # the window r is u's first entries (thousands): copied as one MX slice, not as SX scalars,
+    # whose C took gcc 9.5 s to compile (the SCARA at 81 rows)
+    sensed = ca.Function("mpc_sensed", [x, u], [ca.densify(x_c)])
+    X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
+    assert ca.is_equal(r, u[: r.shape[0]], 1)  # input_layout puts the window first
+    inputs = ca.Function("mpc_inputs", [X, U], [sensed(X, U), U[: r.shape[0]]])
     u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
     tau = plant.applied(u_cmd)
     x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)

@@ -61,14 +61,17 @@ class Functions:
     joint origins before and after their motion, end effector).
     """
 
-    def __init__(self, robot: Robot) -> None:
+    def __init__(self, robot: Robot, parametric: bool = False) -> None:
         self._robot = robot
         n = robot.n
         self.q, self.dq, self.ddq, self.tau = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "tau"))
+        self.parametric = parametric
+        self.pi = ca.SX.sym("pi", robot.pi.size) if parametric else robot.pi
 
-    @staticmethod
-    def _fun(name: str, inputs: list, output: ca.SX, names: list[str], out: str) -> ca.Function:
+    def _fun(self, name: str, inputs: list, output: ca.SX, names: list[str], out: str) -> ca.Function:
         # dense outputs (numpy buffers are dense) and shared subexpressions eliminated
+        if self.parametric:
+            inputs, names = [*inputs, self.pi], [*names, "pi"]
         return ca.Function(name, inputs, [ca.densify(ca.cse(output))], names, [out])
 
     # the expressions, each derived once -----------------------------------------------------
@@ -83,7 +86,7 @@ class Functions:
 
     @cached_property
     def _tau(self) -> ca.SX:
-        return newton_euler(self._robot.chain, self.q, self.dq, self.ddq, self._robot.pi)
+        return newton_euler(self._robot.chain, self.q, self.dq, self.ddq, self.pi)
 
     @cached_property
     def _h(self) -> ca.SX:  # C dq + g
@@ -213,6 +216,17 @@ class Robot(FieldsOnly):
         return Functions(self)
 
     @cached_property
+    def parametric_fn(self) -> Functions:
+        """The same Functions with the parameters an input, last (``mass_matrix(q, pi)``,
+        ``inverse_dynamics(q, dq, ddq, pi)``, ...): code built from them once serves every
+        value of pi (a payload, an estimate, a sweep). Fewer zeros fold away: larger."""
+        return Functions(self, parametric=True)
+
+    def at(self, pi: ca.SX) -> ModelAt:
+        """This robot with its dynamics at the parameters ``pi``, an expression (see :class:`ModelAt`)."""
+        return ModelAt(self, pi)
+
+    @cached_property
     def reference_regressor(self) -> ca.Function:
         r"""(q, dq, dq_r, ddq_r) -> Y_r (n, p) with ``Y_r pi = B(q) ddq_r + C(q, dq) dq_r + g(q)``.
 
@@ -338,3 +352,29 @@ class Robot(FieldsOnly):
                 return tuple(o[..., None] if i in MATRICES[name] else o for i, o in enumerate(out))
             return out[..., None]
         return out
+
+
+class _FunctionsAt:
+    """``robot.fn`` with every dynamics Function evaluated at given parameters."""
+
+    def __init__(self, functions: Functions, pi: ca.SX) -> None:
+        self._functions, self._pi = functions, pi
+
+    def __getattr__(self, name: str):
+        f = getattr(self._functions, name)
+        return lambda *args: f(*args, self._pi)
+
+
+class ModelAt:
+    """A robot whose dynamics (``fn.mass_matrix``, ``fn.inverse_dynamics``, ...) read the
+    parameters from the expression ``pi`` (SX) instead of its numbers: what a law compensates
+    with inside a Function that takes pi as an input, so that one compiled Function serves
+    every payload. Every other attribute (``n``, ``pi`` the numbers, kinematics) is the
+    robot's."""
+
+    def __init__(self, robot: Robot, pi: ca.SX) -> None:
+        self._robot = robot
+        self.fn = _FunctionsAt(robot.parametric_fn, pi)
+
+    def __getattr__(self, name: str):
+        return getattr(self._robot, name)
