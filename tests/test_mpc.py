@@ -94,6 +94,34 @@ def test_an_unconstrained_horizon_gives_the_closed_form(setup, node_interval):
     np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("options", [{}, {"solver": "hpipm", "eps_abs": 1e-8}, {"mode": "converged"}])
+def test_horizon_one_keeps_the_one_step_qps_force_barrier(setup, options):
+    """The plane's force barrier on the nodes: with H = 1 it is the one-step QP's row, so the
+    torques agree with the QP's (f_max 45 N, the tip 4.4 mm in the plane and moving in: active),
+    through the condensed QP, the sparse one (hpipm) and the NLP (ipopt)."""
+    from workbench.controllers.environment import CompliantPlane, Planes
+
+    robot, limits, law, _ = setup
+    q, dq, acc = np.array([0.3, 0.8, 0.3, 0.2]), np.array([0.5, -0.5, -0.02, 0.0]), np.array([0.0, 0.0, -40.0, 0.0])
+    plane = CompliantPlane(point=[0.0, 0.0, q[2] + 0.0044], normal=[0.0, 0.0, 1.0], stiffness=1e4, damping=20.0)
+    plant = Plant.with_payload(robot, Payload(mass=4.0), environment=Planes((plane,)))
+    bound = dict(f_max=45.0, f_horizon=0.005)
+    qp = Controller(robot, law, TorqueQP(position_gain=1.0, **bound), limits).step(DT, plant).qp
+    H, g, A, b, lb, ub, C, lC, uC = (
+        np.asarray(v) for v in qp.terms(np.concatenate([q, dq, np.zeros(3)]), window(1, acc, q, dq))[:9]
+    )
+    z, status = ProxsuiteSolver(8, 4, 1e-12, n_in=1)(
+        H, g.ravel(), A, b.ravel(), lb.ravel(), ub.ravel(), C, lC.ravel(), uC.ravel()
+    )
+    assert z is not None, (status, C, lC, uC, lb, ub)
+    assert C @ z == pytest.approx(uC.ravel(), abs=1e-8)  # the barrier decides
+    mpc = TorqueMPC(horizon=1, integrator="euler", **({"eps_abs": 1e-10} | options | bound))
+    c = Controller(robot, law, mpc, limits)
+    step = c.step(DT, plant).mpc
+    tau, _ = step(np.concatenate([q, dq, np.zeros(c.memory()), np.zeros(3)]), window(c.window(DT), acc, q, dq))
+    np.testing.assert_allclose(tau, z[4:], atol=1e-6 * np.abs(z[4:]).max())
+
+
 def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch):
     """pi, the law's gains and the weights are inputs of the condensed QP's Function: the true
     and the nominal model with other gains and weights build the same Function (one library),

@@ -49,7 +49,7 @@ from ..ocp import mpc as ocp
 from ..ocp.limits import PositionLimit, TorqueLimit, VelocityLimit
 from ..ocp.resolution import ResolverContext
 from ..tasks import Layout
-from .resolvers import TORQUE_RESOLVERS, TorqueResolver
+from .resolvers import TORQUE_RESOLVERS, TorqueQP, TorqueResolver
 
 MODES = ("rti", "converged")
 NLP_SOLVERS = ("ipopt", "fatrop")
@@ -63,7 +63,10 @@ class TorqueMPC(TorqueResolver):
     of it), ``integrator`` "euler" | "rk4"; weights ``weight`` W (on ddq - y),
     ``regularization`` r (towards the closed form), ``q_weight``, ``dq_weight`` (on the
     reference), ``terminal``; ``mode`` "rti" | "converged", ``iterations`` SQP steps a
-    period (RTI), ``solver`` the QP solver, ``nlp_solver`` (converged), ``eps_abs``."""
+    period (RTI), ``solver`` the QP solver, ``nlp_solver`` (converged), ``eps_abs``;
+    ``f_max`` [N]: the compliant planes' normal-force bound on every node, the one-step
+    QP's barrier (:meth:`TorqueQP.force_bound`) of time constant ``f_horizon`` [s] (at
+    least the node interval) on each node's state and acceleration (inf: none)."""
 
     name: ClassVar[str] = "mpc"
     table: ClassVar[str | None] = "mpc"
@@ -80,8 +83,11 @@ class TorqueMPC(TorqueResolver):
     solver: str = "proxsuite"
     nlp_solver: str = "ipopt"
     eps_abs: float = 1e-6  # hpipm's residual tolerances (1e-9 stalled it at its iteration limit mid-run)
+    f_max: float = float("inf")
+    f_horizon: float = 0.005
 
     def __post_init__(self) -> None:
+        TorqueQP(f_max=self.f_max, f_horizon=self.f_horizon)  # the same checks, the same messages
         for key in ("horizon", "iterations"):
             v = getattr(self, key)
             if not (float(v).is_integer() and v >= 1):
@@ -164,11 +170,14 @@ def parameters(resolver: TorqueMPC, law, model) -> tuple[Layout, np.ndarray]:
     return Layout(**{k: v.size for k, v in parts.items()}), np.concatenate(list(parts.values()))
 
 
-def node_model(resolver: TorqueMPC, law, model, nc: int, row_layout, state_of, theta: Layout) -> ocp.NodeModel:
+def node_model(
+    resolver: TorqueMPC, law, model, nc: int, row_layout, state_of, theta: Layout, planes: tuple = (), h: float = 0.0
+) -> ocp.NodeModel:
     """The OCP's node model of a law (its Command at each node) and the resolver's weights.
     ``state_of(q, dq, row, p)`` makes the law's :class:`ControlState` at a node; the held
     parameters are ``p = [xc; f; theta]`` with ``theta`` (:func:`parameters`) read as symbols:
-    the model's pi, the law's gains, the weights."""
+    the model's pi, the law's gains, the weights. With ``f_max`` finite, each of ``planes``
+    adds its force barrier on every node (nodes of ``h`` [s])."""
     n = model.n
 
     def split(p):
@@ -199,7 +208,19 @@ def node_model(resolver: TorqueMPC, law, model, nc: int, row_layout, state_of, t
             return ca.SX.zeros(1)
         return th["terminal"] * ca.vertcat(q - r["q_d"], dq - r["dq_d"])
 
-    return ocp.NodeModel(n, row_layout.size, nc + 3 + theta.size, acceleration, residual, terminal)
+    bounded = planes if np.isfinite(resolver.f_max) else ()
+    barrier = TorqueQP(f_max=resolver.f_max, f_horizon=resolver.f_horizon)
+    h_b = max(resolver.f_horizon, h)
+
+    def constraint(q, dq, u, ddq, row, p):  # the one-step QP's row r [ddq; u] <= b, at the node: r ddq - b <= 0
+        m = model.at(split(p)[1]["pi"])
+        rows = [(c := barrier.force_bound(plane, m, q, dq, h_b)).C[:, :n] @ ddq - c.u for plane in bounded]
+        return ca.vertcat(*rows)
+
+    size = nc + 3 + theta.size
+    if not bounded:
+        return ocp.NodeModel(n, row_layout.size, size, acceleration, residual, terminal)
+    return ocp.NodeModel(n, row_layout.size, size, acceleration, residual, terminal, constraint, len(bounded))
 
 
 def node_bounds(limits: tuple, n: int, H: int) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -250,6 +271,7 @@ class MPCStep:
     _cpinned: Any = None
     _lpinned: Any = None
     theta: Any = None  # the values of the Functions' parameter inputs (pi, gains, weights)
+    n_g: int = 0  # path-constraint rows (the force barrier on the nodes)
     time_of: Any = None  # k -> t [s], for messages
     joint_names: Any = None
 
@@ -373,11 +395,15 @@ class MPCStep:
         m = f.outputs[3]
         C = M[self._rows]
         mb = m[self._rows]
+        lo, up = self._lx - mb, self._ux - mb
+        if self.n_g:  # the force barrier's rows C_g u <= u_g
+            C = np.vstack([C, f.outputs[4].reshape(nu, -1).T])
+            lo, up = np.concatenate([lo, np.full(self.n_g, -np.inf)]), np.concatenate([up, f.outputs[5]])
         # unscaled: dividing the cost by its size (1e6 here) made proxsuite call a QP with a
         # bound active at the start (d3 on its stop) primal infeasible
-        u, status = self.solver(Hc, gc, None, None, self._lu, self._uu, C, self._lx - mb, self._ux - mb)
+        u, status = self.solver(Hc, gc, None, None, self._lu, self._uu, C, lo, up)
         if u is None or not np.all(np.isfinite(u)):
-            raise self._failure(k, status, self.lbw, self.ubw, self._worst_node(C, mb))
+            raise self._failure(k, status, self.lbw, self.ubw, self._worst_node(C[: len(mb)], mb))
         u = np.clip(u, self._lu, self._uu)  # proxsuite meets the box to eps_abs: the torques exactly
         z = self._z.copy()
         z[self._Ui] = u
@@ -385,13 +411,17 @@ class MPCStep:
         return z
 
     def _solve_qp(self, Hq, g, A, b, lb, ub, w, k):
-        sol = self.solver(h=Hq, g=g, a=A, lba=b, uba=b, lbx=lb, ubx=ub, x0=w)
+        b = np.asarray(b).ravel()
+        nd = b.size - self.n_g  # the dynamics rows (=), then the force barrier's (<=)
+        lba = np.concatenate([b[:nd], np.full(self.n_g, -np.inf)])
+        sol = self.solver(h=Hq, g=g, a=A, lba=lba, uba=b, lbx=lb, ubx=ub, x0=w)
         z = np.asarray(sol["x"]).ravel()
         stats = self.solver.stats()
         ok = stats.get("success", False)
         if ok:  # some plugins report success loosely: check the answer
             viol = max(np.max(lb - z, initial=0), np.max(z - ub, initial=0))
-            defect = np.abs(np.asarray(A @ ca.DM(z)).ravel() - np.asarray(b).ravel()).max()
+            Az = np.asarray(A @ ca.DM(z)).ravel()
+            defect = max(np.abs(Az[:nd] - b[:nd]).max(), np.max(Az[nd:] - b[nd:], initial=0.0))
             ok = viol <= 1e-6 * max(1.0, np.abs(ub[np.isfinite(ub)]).max(initial=1.0)) and defect <= 1e-6 * max(
                 1.0, np.abs(z).max()
             )
@@ -434,7 +464,9 @@ class MPCStep:
         par = np.asarray(self.nlp_pack(x_hat, R, p)).ravel()
         N = self.memory
         lb, ub = self.lbw.copy(), self.ubw.copy()
-        sol = self.nlp(x0=w, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+        ng = self.nlp.size1_out("g")
+        lbg = np.concatenate([np.zeros(ng - self.n_g), np.full(self.n_g, -np.inf)])  # = 0, then G <= 0
+        sol = self.nlp(x0=w, p=par, lbx=lb, ubx=ub, lbg=lbg, ubg=0)
         stats = self.nlp.stats()
         if not stats.get("success", False):
             t = self.time_of(k) if self.time_of else float(k)
@@ -510,7 +542,8 @@ def build_step(
     nc_law = X.sizes["xc"] - resolver.memory(n)
     shape = resolver.shape(ctx.dt)
     theta, values = parameters(resolver, law, ctx.model)
-    model = node_model(resolver, law, ctx.model, nc_law, R, state_of, theta)
+    planes = tuple(getattr(ctx.environment, "planes", ()) or ())
+    model = node_model(resolver, law, ctx.model, nc_law, R, state_of, theta, planes, shape.h)
     data = ocp.rti_qp(model, shape)
     from ..compiled import compiled
 
@@ -530,6 +563,7 @@ def build_step(
     Hs, As = data.sparsity_out(0), data.sparsity_out(2)
     step = MPCStep(resolver, n, nc_law, shape, data_c, law_next, first, lbw, ubw, ocp.shift(n, shape.H, shape.m))
     step.theta = values
+    step.n_g = model.constraints * shape.H
     if resolver.mode == "converged":
         problem, pack = ocp.nlp(model, shape)
         step.nlp, step.nlp_pack = nlp_solver(resolver.nlp_solver, problem, 1e-10), pack
@@ -539,7 +573,8 @@ def build_step(
         step.condensed = compiled(ocp.condensed_qp(model, shape), bodies="O1")
         Xi = ocp.layout(n, shape.H)[0].ravel()
         bounded = np.isfinite(lbw[Xi]) | np.isfinite(ubw[Xi])
-        step.solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=int(bounded[2 * n :].sum()))
+        n_in = int(bounded[2 * n :].sum()) + step.n_g
+        step.solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=n_in)
         # proxsuite's default infeasibility threshold (1e-4) called a feasible MPC QP (d3 held on
         # its stop, cost ~1e6) primal infeasible after one iteration; at 1e-9 it solved it
         step.solver.qp.settings.eps_primal_inf = step.solver.qp.settings.eps_dual_inf = 1e-9

@@ -4,12 +4,14 @@ The decision is interleaved by node, ``w = [x_0, u_0, x_1, u_1, ..., x_{H-1}, u_
 with ``x_k = (q_k, dq_k)`` (2n) and ``u_k`` (n) held over the node interval h. A
 :class:`NodeModel` gives, at one node, the next state ``F(x_k, u_k)`` (the integrator over
 h) and the residual vector ``rho_k(x_k, u_k)`` whose half squared norm is the node's cost,
-and at the last node the terminal residual ``rho_H(x_H)``; both may read the node's row of
-reference and held parameters p. The OCP is
+and at the last node the terminal residual ``rho_H(x_H)``, and optionally path constraints
+``G(x_k, u_k) <= 0`` (the contact-force barrier); all may read the node's row of reference
+and held parameters p. The OCP is
 
 .. math::
     \min_w \tfrac12 \sum_k |\rho_k(x_k, u_k)|^2 + \tfrac12 |\rho_H(x_H)|^2 \quad
-    \text{s.t.} \quad x_0 = \hat x, \quad x_{k+1} = F(x_k, u_k), \quad lb \le w \le ub.
+    \text{s.t.} \quad x_0 = \hat x, \quad x_{k+1} = F(x_k, u_k), \quad G(x_k, u_k) \le 0,
+    \quad lb \le w \le ub.
 
 :func:`rti_qp` linearizes it at a guess ``w_bar`` (Gauss-Newton: Hessian ``J^T J`` of the
 residuals, dynamics linearized), in the absolute decision w, with sparse H (block diagonal)
@@ -36,7 +38,8 @@ class NodeModel:
     """What the OCP needs of the model at one node: ``n`` joints, ``rows`` the size of a
     reference row, ``params`` the size of the held parameters p; ``acceleration(q, dq, u,
     row, p)`` the model's ddq (SX), ``residual(q, dq, u, ddq, row, p)`` the node's residual
-    (SX vector) and ``terminal(q, dq, row, p)`` the terminal one."""
+    (SX vector) and ``terminal(q, dq, row, p)`` the terminal one; ``constraint(q, dq, u, ddq,
+    row, p)`` the path constraints G <= 0 of nodes 0..H-1 (``constraints`` rows; None: none)."""
 
     n: int
     rows: int
@@ -44,6 +47,8 @@ class NodeModel:
     acceleration: Callable
     residual: Callable
     terminal: Callable
+    constraint: Callable | None = None
+    constraints: int = 0
 
 
 @dataclass(frozen=True)
@@ -61,8 +66,9 @@ class Shape:
 
 
 def node_functions(model: NodeModel, shape: Shape) -> tuple[ca.Function, ca.Function]:
-    """(node, terminal): ``node(x, u, row, p) -> (F, F_x, F_u, rho, rho_x, rho_u)`` and
-    ``terminal(x, row, p) -> (rho, rho_x)``, SX Functions of one node."""
+    """(node, terminal): ``node(x, u, row, p) -> (F, F_x, F_u, rho, rho_x, rho_u[, G, G_x,
+    G_u])`` (G: the path constraints, where the model has some) and ``terminal(x, row, p) ->
+    (rho, rho_x)``, SX Functions of one node."""
     n, h = model.n, shape.h
     x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
     row, p = ca.SX.sym("row", model.rows), ca.SX.sym("p", model.params)
@@ -81,12 +87,18 @@ def node_functions(model: NodeModel, shape: Shape) -> tuple[ca.Function, ca.Func
         k4 = f(x + h * k3)
         F = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     rho = model.residual(x[:n], x[n:], u, ddq, row, p)
+    outs = [F, ca.jacobian(F, x), ca.jacobian(F, u), rho, ca.jacobian(rho, x), ca.jacobian(rho, u)]
+    names = ["F", "F_x", "F_u", "rho", "rho_x", "rho_u"]
+    if model.constraints:
+        G = model.constraint(x[:n], x[n:], u, ddq, row, p)
+        outs += [ca.densify(G), ca.jacobian(G, x), ca.jacobian(G, u)]
+        names += ["G", "G_x", "G_u"]
     node = ca.Function(
         "mpc_node",
         [x, u, row, p],
-        [F, ca.jacobian(F, x), ca.jacobian(F, u), rho, ca.jacobian(rho, x), ca.jacobian(rho, u)],
+        outs,
         ["x", "u", "row", "p"],
-        ["F", "F_x", "F_u", "rho", "rho_x", "rho_u"],
+        names,
         {"cse": True},  # the law's command is built at x by the integrator and the residual both
     )
     rho_H = model.terminal(x[:n], x[n:], row, p)
@@ -119,7 +131,8 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
     """``(x_hat, R, p, w_bar) -> (H, g, A, b, lbw, ubw)``: the Gauss-Newton QP at ``w_bar``
     (R: the reference window, one row a period, rows x W; bounds without the limits, which
     the caller intersects, except ``x_0 = x_hat``). H (sparse, block diagonal) and A
-    (sparse: ``F_x dx_k + F_u du_k - dx_{k+1}``) in the absolute w."""
+    (sparse: ``F_x dx_k + F_u du_k - dx_{k+1}``) in the absolute w; ``A w = b`` on the first
+    2nH rows (the dynamics), ``A w <= b`` on the path constraints' rows after them."""
     n, H = model.n, shape.H
     node, terminal = node_functions(model, shape)
     N = size(n, H)
@@ -132,7 +145,7 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
     Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
     rows, row_H = _node_rows(R, shape)
     mapped = node.map(H)
-    F, Fx, Fu, rho, rx, ru = mapped(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    F, Fx, Fu, rho, rx, ru, *Gs = mapped(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
     rT, rTx = terminal(Xs[:, H], row_H, p)
     blocks, grads, a_rows, b_rows = [], [], [], []
     for k in range(H):
@@ -154,6 +167,14 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
         left = ca.MX(2 * n, k * 3 * n)
         right = ca.MX(2 * n, N - (k + 1) * 3 * n - 2 * n)
         rows_A.append(ca.horzcat(left, a_rows[k], -ca.MX.eye(2 * n), right))
+    if Gs:  # G + G_w (w_k - w_bar_k) <= 0
+        G, Gx, Gu = Gs
+        ng = model.constraints
+        for k in range(H):
+            Gk = ca.horzcat(Gx[:, k * 2 * n : (k + 1) * 2 * n], Gu[:, k * n : (k + 1) * n])
+            wk = ca.vertcat(Xs[:, k], Us[:, k])
+            rows_A.append(ca.horzcat(ca.MX(ng, k * 3 * n), Gk, ca.MX(ng, N - (k + 1) * 3 * n)))
+            b_rows.append(Gk @ wk - G[:, k])
     A = ca.vertcat(*rows_A)
     b = ca.vertcat(*b_rows)  # A_k w_k - x_{k+1} = A_k w_bar_k - F_k
     lbw = ca.vertcat(x_hat, ca.MX(ca.DM.ones(N - 2 * n) * -ca.inf))
@@ -168,11 +189,12 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
 
 
 def condensed_qp(model: NodeModel, shape: Shape) -> ca.Function:
-    r"""``(x_hat, R, p, w_bar) -> (H_c, g_c, M, m)``: the same Gauss-Newton QP as
+    r"""``(x_hat, R, p, w_bar) -> (H_c, g_c, M, m[, C_g, u_g])``: the same Gauss-Newton QP as
     :func:`rti_qp`, condensed onto the inputs ``u = (u_0, ..., u_{H-1})`` (nH, dense): the
     linearized dynamics ``x_{k+1} = A_k x_k + B_k u_k + c_k`` from ``x_0 = x_hat`` eliminate
     the states, ``X = M u + m`` (X the states x_0..x_H stacked, 2n(H+1)), so the QP is
-    ``min 1/2 u' H_c u + g_c' u`` under the input bounds and the state bounds as rows of M.
+    ``min 1/2 u' H_c u + g_c' u`` under the input bounds, the state bounds as rows of M and
+    the linearized path constraints ``C_g u <= u_g``.
 
     Built in O(H^2) blocks (not by forming M' H M): with the node's Gauss-Newton blocks
     ``Q_k, S_k, R_k, q_k, r_k`` (x'Qx/2 + x'Su + u'Ru/2 + q'x + r'u), ``V_H = Q_H``,
@@ -192,7 +214,7 @@ def condensed_qp(model: NodeModel, shape: Shape) -> ca.Function:
     Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
     Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
     rows, row_H = _node_rows(R, shape)
-    F, Fx, Fu, rho, rx, ru = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    F, Fx, Fu, rho, rx, ru, *Gs = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
     rT, rTx = terminal(Xs[:, H], row_H, p)
     A, B, c, Q, S, Rr, q, r = [], [], [], [], [], [], [], []
     for k in range(H):
@@ -235,18 +257,26 @@ def condensed_qp(model: NodeModel, shape: Shape) -> ca.Function:
     Hu = ca.horzcat(*cols)  # the upper triangle with the diagonal blocks
     Hc = Hu + Hu.T - ca.diagcat(*diag)
     M = ca.vertcat(*[ca.horzcat(Mrow[k], ca.MX(nx, (H - k) * n)) for k in range(H + 1)])
-    return ca.Function(
-        "mpc_condensed_qp",
-        [x_hat, R, p, w],
-        [ca.densify(Hc), ca.densify(ca.vertcat(*g)), ca.densify(M), ca.densify(ca.vertcat(*s))],
-        ["x_hat", "R", "p", "w_bar"],
-        ["H", "g", "M", "m"],
-    )
+    outs = [ca.densify(Hc), ca.densify(ca.vertcat(*g)), ca.densify(M), ca.densify(ca.vertcat(*s))]
+    names = ["H", "g", "M", "m"]
+    if Gs:  # G + G_x (x_k - x_bar_k) + G_u (u_k - u_bar_k) <= 0 with x_k = M_k u + s_k
+        G, Gx, Gu = Gs
+        ng = model.constraints
+        Cg, ug = [], []
+        for k in range(H):
+            Gxk, Guk = Gx[:, k * nx : (k + 1) * nx], Gu[:, k * n : (k + 1) * n]
+            left = ca.horzcat(Gxk @ Mrow[k], Guk) if k else Guk  # x_0 = x_hat: G_u alone
+            Cg.append(ca.horzcat(left, ca.MX(ng, (H - k - 1) * n)))
+            ug.append(Gxk @ (Xs[:, k] - s[k]) + Guk @ Us[:, k] - G[:, k])
+        outs += [ca.densify(ca.vertcat(*Cg)), ca.densify(ca.vertcat(*ug))]
+        names += ["C_g", "u_g"]
+    return ca.Function("mpc_condensed_qp", [x_hat, R, p, w], outs, ["x_hat", "R", "p", "w_bar"], names)
 
 
 def nlp(model: NodeModel, shape: Shape) -> tuple[dict, ca.Function]:
-    """The OCP as an nlpsol problem ``{x: w, p: [x_hat; R; p], f, g}`` (g: the dynamics
-    defects then ``x_0 - x_hat``, all = 0) and the Function packing its parameter."""
+    """The OCP as an nlpsol problem ``{x: w, p: [x_hat; R; p], f, g}`` (g: ``x_0 - x_hat``,
+    the dynamics defects, all = 0, then the path constraints G <= 0) and the Function packing
+    its parameter."""
     n, H = model.n, shape.H
     node, terminal = node_functions(model, shape)
     N = size(n, H)
@@ -258,11 +288,11 @@ def nlp(model: NodeModel, shape: Shape) -> tuple[dict, ca.Function]:
     Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
     Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
     rows, row_H = _node_rows(R, shape)
-    F, _, _, rho, _, _ = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    F, _, _, rho, _, _, *Gs = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
     rT, _ = terminal(Xs[:, H], row_H, p)
     cost = 0.5 * ca.sumsqr(rho) + 0.5 * ca.sumsqr(rT)
     defects = [Xs[:, k + 1] - F[:, k] for k in range(H)]
-    g = ca.vertcat(Xs[:, 0] - x_hat, *defects)
+    g = ca.vertcat(Xs[:, 0] - x_hat, *defects, *([ca.vec(Gs[0])] if Gs else []))
     par = ca.vertcat(x_hat, ca.vec(R), p)
     problem = {"x": w, "p": par, "f": cost, "g": g}
     pack = ca.Function("mpc_parameters", [x_hat, R, p], [par])

@@ -362,6 +362,8 @@ class _FunctionsAt:
 
     def __getattr__(self, name: str):
         f = getattr(self._functions, name)
+        if "pi" not in f.name_in():  # kinematics: no parameters
+            return f
         return lambda *args: f(*args, self._pi)
 
 
