@@ -289,7 +289,7 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
     log = _log_row(controller, plant, q, dq, xc[:nc_law], parts, u_cmd, tau)
     advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
-    return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance), n)
+    return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance, bodies="O1"), n)
 
 
 def control_step(plant: Plant, controller: Controller, dt: float, integrator: str = "rk4") -> ca.Function | QPStep:
