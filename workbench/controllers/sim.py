@@ -18,7 +18,7 @@ parameters (friction off).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -286,9 +286,19 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     inputs = ca.Function("mpc_inputs", [X, U], [sensed(X, U), U[: r.shape[0]]])
     u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(ca.vertcat(q, dq), tau, dt), xc_next, f_s_next)
     log = _log_row(controller, plant, q, dq, xc[:nc_law], parts, u_cmd, tau)
-    advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
+    rest = ca.Function("mpc_log", [x, u, u_cmd, xc_next], [ca.densify(tau), ca.vertcat(xc_next, f_s_next), log])
+    # the plant's RK4 substeps as one SX Function called substeps times: its C once, not
+    # unrolled (the UR5's 4 substeps: 16 forward dynamics, 7 s of gcc)
+    s, t = ca.SX.sym("x", 2 * n), ca.SX.sym("tau", n)
+    one = replace(plant, substeps=1)
+    substep = ca.Function("plant_substep", [s, t], [one.rk4(s, t, dt / plant.substeps)])
+    Uc, XC = ca.MX.sym("tau", n), ca.MX.sym("xc_next", nc)
+    tau_m, tail, log_m = rest(X, U, Uc, XC)
+    state = X[: 2 * n]
+    for _ in range(plant.substeps):
+        state = substep(state, tau_m)
+    advance = ca.Function("mpc_advance", [X, U, Uc, XC], [ca.vertcat(state, tail), log_m])
     return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance, bodies="O1"), n)
 
 
