@@ -12,17 +12,29 @@ loop on problems/mpc-torque-limits.toml (every step's solve time from the run). 
 wall clock and process CPU time: the machine is shared, so the wall clock's tail shows
 other people's work; the CPU time is this process's.
 
+Then Crocoddyl (``--crocoddyl PYTHON``: the interpreter of Crocoddyl's own environment, see
+bench/README.md; default bench/.venv-croc/bin/python where it exists): the same
+unconstrained OCP (the UR5 of example-robot-data, semi-implicit Euler nodes of 10 ms, state
+and torque costs, a terminal state cost, T = 20 and 40 nodes) solved to convergence by
+workbench's RTI iterated (the condensed Gauss-Newton QP, proxsuite) and by Crocoddyl's FDDP:
+the two models' forward dynamics, each side's cost of workbench's optimum and the two optima
+compared, then workbench's RTI step against one FDDP iteration, both from a state 0.01 rad
+off warm-started at the optimum, as in an MPC (CPU time). ``--only crocoddyl`` runs that part alone.
+
 Run: ``.venv/bin/python bench/bench_mpc.py`` (the first run compiles each case's QP data
-Function, cached afterwards). Crocoddyl is not measured here (it needs its own environment
-with pinocchio 4; see bench/README.md).
+Function, cached afterwards).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import subprocess
 import time
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from workbench.controllers.laws import InverseDynamics, Model
@@ -86,7 +98,143 @@ def line(name: str, t: dict) -> str:
     )
 
 
+CROC = {"dt": 0.01, "w_x": 10.0, "w_u": 1e-3, "w_T": 100.0}  # the unconstrained OCP of the comparison
+
+
+def unconstrained_ocp(robot, x_ref: np.ndarray, T: int):
+    """The OCP Crocoddyl solves too, as workbench's transcription: (NodeModel, Shape)."""
+    from workbench.ocp import mpc as ocp
+
+    dt, w_x, w_u, w_T = (CROC[k] for k in ("dt", "w_x", "w_u", "w_T"))
+    ref = ca.DM(x_ref)
+
+    def acceleration(q, dq, u, row, p):
+        return ca.solve(robot.fn.mass_matrix(q), u - robot.fn.nonlinear_effects(q, dq))
+
+    def residual(q, dq, u, ddq, row, p):  # Crocoddyl's running cost is dt times the differential one
+        return ca.vertcat(np.sqrt(dt * w_x) * (ca.vertcat(q, dq) - ref), np.sqrt(dt * w_u) * u)
+
+    def terminal(q, dq, row, p):
+        return np.sqrt(w_T) * (ca.vertcat(q, dq) - ref)
+
+    return ocp.NodeModel(robot.n, 1, 1, acceleration, residual, terminal), ocp.Shape(T, dt, 1, "euler")
+
+
+class RTI:
+    """workbench's RTI step on the unconstrained OCP: the condensed QP's data (compiled), its
+    solve by proxsuite kept warm, the states back from the torques."""
+
+    def __init__(self, robot, x_ref: np.ndarray, T: int) -> None:
+        from workbench.batch import PinnedFunction
+        from workbench.compiled import compiled
+        from workbench.ocp import mpc as ocp
+        from workbench.ocp.qp import ProxsuiteSolver
+
+        model, shape = unconstrained_ocp(robot, x_ref, T)
+        self.f = PinnedFunction(compiled(ocp.condensed_qp(model, shape), bodies="O1"))
+        self.cost = ocp.cost_of(model, shape)
+        self.n, self.T, self.nu = robot.n, T, robot.n * T
+        self.Xi, self.Ui = (i.ravel() for i in ocp.layout(robot.n, T))
+        self.solver = ProxsuiteSolver(self.nu, 0, 1e-12)
+        self.free = np.full(self.nu, np.inf)
+        self.size = ocp.size(robot.n, T)
+
+    def __call__(self, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
+        f = self.f
+        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], f.inputs[3][:] = x0, 0.0, 0.0, w
+        f()
+        H, g = f.outputs[0].reshape(self.nu, self.nu), f.outputs[1]
+        M, m = f.outputs[2].reshape(self.nu, -1).T, f.outputs[3]
+        u, status = self.solver(H, g, None, None, -self.free, self.free)
+        if u is None:
+            raise RuntimeError(f"proxsuite: {status}")
+        z = np.empty(self.size)
+        z[self.Ui], z[self.Xi] = u, M @ u + m
+        return z
+
+
+def crocoddyl_comparison(python: str, repeats: int = 300) -> None:
+    from workbench.robots import load
+
+    ur5 = load("example-robot-data:ur_description/urdf/ur5_robot.urdf")
+    n = ur5.n
+    q0 = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0])
+    x0 = np.concatenate([q0, np.zeros(n)])
+    x_ref = np.concatenate([q0 + np.array([0.4, -0.3, 0.3, 0.2, 0.2, 0.2]), np.zeros(n)])
+    x0_next = x0 + np.concatenate([np.full(n, 1e-2), np.zeros(n)])
+    job = {"urdf": ur5.info["urdf"], "x0": x0.tolist(), "x0_next": x0_next.tolist(), "x_ref": x_ref.tolist()}
+    job |= {"repeats": repeats, **CROC}
+    rng = np.random.default_rng(0)
+    states = [(rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-20, 20, n)) for _ in range(5)]
+    job["states"] = [[a.tolist() for a in s] for s in states]
+    ours = {}
+    job["cases"] = []
+    for T in (20, 40):
+        rti = RTI(ur5, x_ref, T)
+        w = np.concatenate([np.tile(np.concatenate([x0, np.zeros(n)]), T), x0])
+        for its in range(1, 201):  # noqa: B007 (its: how many)  RTI iterated on the held state: Gauss-Newton to convergence
+            z = rti(x0, w)
+            step, w = np.abs(z - w).max(), z
+            if step < 1e-11:
+                break
+        J = float(rti.cost(w, x0, np.zeros((1, T + 1)), 0.0))
+        times = []
+        for _ in range(repeats):  # one step as in an MPC: the next measured state, warm from the optimum
+            c0 = time.process_time()
+            rti(x0_next, w)
+            times.append(time.process_time() - c0)
+        ours[T] = {"cost": J, "iterations": its, "step_ms": np.median(times) * 1e3, "xs": w[rti.Xi].reshape(T + 1, -1)}
+        job["cases"].append(
+            {"T": T, "xs": w[rti.Xi].reshape(T + 1, -1).tolist(), "us": w[rti.Ui].reshape(T, -1).tolist()}
+        )
+    import os
+
+    env = os.environ | {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # one thread each side
+    script = str(Path(__file__).with_name("croc_fddp.py"))
+    run = subprocess.run([python, script], input=json.dumps(job), capture_output=True, text=True, env=env)
+    if run.returncode:
+        print(f"  Crocoddyl's side failed: {(run.stderr.strip().splitlines() or ['no output'])[-1]}")
+        return
+    croc = json.loads(run.stdout)
+    aba, theirs = np.array(croc["aba"]), np.array(croc["crocoddyl_ddq"])
+    mine = np.array([ur5.forward_dynamics(*s) for s in states])
+    print(
+        f"Crocoddyl {croc['crocoddyl']} (pinocchio {croc['pinocchio']}), UR5, dt = {CROC['dt']} s, no constraints; "
+        f"forward dynamics at 5 random states, workbench vs pinocchio's aba: max |diff| "
+        f"{np.abs(aba - mine).max():.1e}, vs Crocoddyl's: {np.abs(theirs - mine).max():.1e} rad/s^2"
+    )
+    for c in croc["cases"]:
+        T, o = c["T"], ours[c["T"]]
+        same = abs(c["cost_of_ours"] - o["cost"]) / o["cost"]
+        rel = abs(c["cost"] - o["cost"]) / o["cost"]
+        print(
+            f"  T = {T}: cost workbench {o['cost']:.12g} ({o['iterations']} RTI iterations), Crocoddyl FDDP "
+            f"{c['cost']:.12g} ({c['iterations']} iterations, converged {c['converged']}): relative difference "
+            f"{rel:.1e}, states max |diff| {np.abs(np.array(c['xs']) - o['xs']).max():.1e} "
+            f"(Crocoddyl's cost of workbench's optimum: {same:.1e} off)"
+        )
+        print(
+            f"         one RTI step {o['step_ms']:.3f} ms CPU, one FDDP iteration {c['iteration_ms']:.3f} ms "
+            f"(wall {c['iteration_wall_ms']:.3f}): "
+            f"ratio {o['step_ms'] / c['iteration_ms']:.2f}"
+        )
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    default = Path(__file__).with_name(".venv-croc") / "bin" / "python"
+    parser.add_argument("--crocoddyl", default=str(default) if default.exists() else None)
+    parser.add_argument("--only", choices=("crocoddyl",))
+    args = parser.parse_args()
+    if args.only != "crocoddyl":
+        solvers_and_loops()
+    if args.crocoddyl:
+        crocoddyl_comparison(args.crocoddyl)
+    else:
+        print("Crocoddyl: not measured (no --crocoddyl PYTHON, no bench/.venv-croc; see bench/README.md)")
+
+
+def solvers_and_loops() -> None:
     from workbench.robots import load
     from workbench.robots.scara import scara
 
