@@ -151,11 +151,12 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
 
 def compared_resolvers(run: ControlRun) -> tuple[TorqueResolver, ...]:
     """The torque resolvers ``workbench compare`` runs beside the main run's: the QP beside a
-    closed form, the closed form beside a QP, both beside the MPC."""
-    name = run.controller.resolver.name
-    if name == "mpc":
-        return (ClosedForm(), TorqueQP())
-    return (TorqueQP(),) if not run.controller.resolver.runs_as_qp else (ClosedForm(),)
+    closed form, the closed form beside a QP, both beside the MPC (the QP with the MPC's
+    force bound, so that the one-step and the horizon version of it are compared)."""
+    resolver = run.controller.resolver
+    if resolver.name == "mpc":
+        return (ClosedForm(), TorqueQP(f_max=resolver.f_max, f_horizon=resolver.f_horizon))
+    return (TorqueQP(),) if not resolver.runs_as_qp else (ClosedForm(),)
 
 
 def check_contact(law: ControlLaw, plant: Plant, task) -> None:
