@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -36,7 +37,7 @@ import casadi as ca
 
 from .errors import WorkbenchError
 
-FLAGS = ("-O1", "-fPIC", "-shared")
+FLAGS = ("-O2", "-fPIC", "-shared")  # big Functions ask for their bodies at -O1 (compiled(..., bodies="O1"))
 _warned: list[bool] = []
 _warned_cache: list[bool] = []
 
@@ -84,11 +85,26 @@ def key_of(data: bytes, *extra: object) -> str:
     return hashlib.sha256(data + tail.encode()).hexdigest()[:24]
 
 
-def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
+def _bodies_at(code: bytes, level: str) -> bytes:
+    """The generated code with its Functions' bodies (``casadi_fN``) compiled at ``level``
+    (GCC's optimize attribute; other compilers ignore it): CasADi's small helpers
+    (casadi_mtimes, casadi_copy, ...) stay at -O2, where they are inlined and vectorized."""
+    return re.sub(
+        rb"^static int (casadi_f\d+)\(",
+        f'__attribute__((optimize("{level}"))) static int \\1('.encode(),
+        code,
+        flags=re.M,
+    )
+
+
+def compiled(f: ca.Function, key: str | None = None, bodies: str | None = None) -> ca.Function:
     """``f`` as compiled C code, loaded with ``ca.external`` (cached on disk), or ``f`` itself
-    when no C compiler is found. The cache key is :func:`function_key` of ``f``, or ``key``
-    (which must then stand for everything the code depends on); the C code is generated
-    only when the library is not in the cache."""
+    when no C compiler is found. The cache key is :func:`function_key` of ``f`` (and
+    ``bodies``), or ``key`` (which must then stand for everything the code depends on); the
+    C code is generated only when the library is not in the cache. ``bodies`` (``"O1"``):
+    the optimization level of the Functions' bodies, for large ones: GCC's -O2 on the MPC's
+    condensed QP (680 kB of C) took 8.5 s, with its bodies at -O1 4.3 s, and the code ran as
+    fast (318 against 316 us a call; the whole file at -O1: 418 us)."""
     cc = compiler()
     if cc is None:
         if not _warned:
@@ -96,7 +112,7 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
             _warned.append(True)
         return f
     name = f.name()
-    key = key or function_key(f)
+    key = key or (function_key(f, "bodies", bodies) if bodies else function_key(f))
     folder = _writable(cache_folder())
     library = folder / f"{name}-{key}.so"
     if _trusted(library):
@@ -110,6 +126,8 @@ def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
         cg.add(f)
         cg.generate(tmp + os.sep)
         source = Path(tmp) / f"{name}.c"
+        if bodies:
+            source.write_bytes(_bodies_at(source.read_bytes(), bodies))
         partial = Path(tmp) / "out.so"
         build = subprocess.run([cc, *FLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True)
         if build.returncode != 0:

@@ -18,7 +18,7 @@ parameters (friction off).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -308,13 +308,29 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
-    inputs = ca.Function("mpc_inputs", [x, u], [ca.densify(x_c), ca.densify(r)])
+    # the window r is u's first entries (thousands): copied as one MX slice, not as SX scalars,
+    # whose C took gcc 9.5 s to compile (the SCARA at 81 rows)
+    sensed = ca.Function("mpc_sensed", [x, u], [ca.densify(x_c)])
+    X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
+    assert ca.is_equal(r, u[: r.shape[0]], 1)  # input_layout puts the window first
+    inputs = ca.Function("mpc_inputs", [X, U], [sensed(X, U), U[: r.shape[0]]])
     u_cmd, xc_next = ca.SX.sym("tau", n), ca.SX.sym("xc_next", nc)
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(xp, tau, dt, split=True), xc_next, f_s_next)
     log = _log_row(controller, plant, xp, xc[:nc_law], parts, u_cmd, tau)
-    advance = ca.Function("mpc_advance", [x, u, u_cmd, xc_next], [ca.densify(x_next), ca.densify(log)])
-    return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance), n)
+    rest = ca.Function("mpc_log", [x, u, u_cmd, xc_next], [ca.densify(tau), ca.vertcat(xc_next, f_s_next), log])
+    # the plant's RK4 substeps as one SX Function called substeps times: its C once, not
+    # unrolled (the UR5's 4 substeps: 16 forward dynamics, 7 s of gcc)
+    ns = xp.shape[0]  # the plant's state: [q; dq], and the motors' with elastic joints
+    s, t = ca.SX.sym("x", ns), ca.SX.sym("tau", n)
+    one = replace(plant, substeps=1)
+    substep = ca.Function("plant_substep", [s, t], [one.rk4(s, t, dt / plant.substeps)])
+    Uc, XC = ca.MX.sym("tau", n), ca.MX.sym("xc_next", nc)
+    tau_m, tail, log_m = rest(X, U, Uc, XC)
+    state = X[:ns]
+    for _ in range(plant.substeps):
+        state = substep(state, tau_m)
+    advance = ca.Function("mpc_advance", [X, U, Uc, XC], [ca.vertcat(state, tail), log_m])
+    return MPCLoop(compiled(inputs), ctrl.mpc, compiled(advance, bodies="O1"), n)
 
 
 def control_step(

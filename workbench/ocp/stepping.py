@@ -81,7 +81,7 @@ def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
             from ..compiled import compiled as to_c
             from ..compiled import key_of
 
-            loop = to_c(loop, key_of(serial, "mapaccum", size))
+            loop = to_c(loop, key_of(serial, "mapaccum", size, "O1"), bodies="O1")  # -O1: a fifth of -O2's gcc time
         if len(_LOOPS) >= 32:
             _LOOPS.pop(next(iter(_LOOPS)))
         _LOOPS[key] = BatchFunction(loop)
