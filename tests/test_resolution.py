@@ -137,3 +137,18 @@ def test_a_law_with_string_flag_and_number_fields_reads_itself():
             Scaled.from_table(_table({"strict": "yes"}))
     finally:
         CONTROL_LAWS.pop(Scaled.name)
+
+
+def test_a_variant_without_its_own_table_keeps_the_base_and_a_closed_form_has_no_qp():
+    """A compare run that names the main run's QP resolver and no [qp] table takes the main
+    run's options (the base), not the class defaults; asking a closed form for QP terms is
+    one error naming the resolver key."""
+    base = TorqueQP(weight=3.0, position_gain=0.25)
+    r = read_resolver(_table({"resolver": "qp"}), TORQUE_RESOLVERS, base, "closed_form")
+    assert isinstance(r, TorqueQP) and (r.weight, r.position_gain) == (3.0, 0.25)
+    assert read_resolver(_table({"resolver": "qp"}), TORQUE_RESOLVERS, None, "closed_form") == TorqueQP()
+    c = Command(y=ca.SX.zeros(N), B=ca.SX.eye(N), n=ca.SX.zeros(N), tau=ca.SX.zeros(N))
+    ctx = ResolverContext(q=ca.SX.zeros(N), dq=ca.SX.zeros(N), dt=0.1, model=None, order=2, limits=(), command=c)
+    with pytest.raises(WorkbenchError, match="'closed_form' has no QP form") as exc:
+        qp_terms(ClosedForm(), ctx)
+    assert exc.value.key == "resolver"
