@@ -89,6 +89,14 @@ def test_compare_prints_one_row_per_run_and_writes_the_table(tmp_path, capsys):
         "depth",
     ]
     assert len(header) == 1 + 5 * 4 + 8 + 7
+    # every compared run's series beside the main one's: its torques are the ones its row sums up
+    assert "series" not in table["inverse_dynamics/closed_form"]  # the main run's is sim.csv
+    for label in ("inverse_dynamics/qp", "robust"):
+        name = table[label]["series"]
+        rows = np.loadtxt(out / name, delimiter=",", skiprows=1)
+        tau = rows[:, [header.index(f"tau{i}") for i in range(1, 5)]]
+        assert np.abs(tau).max(axis=0) == pytest.approx(table[label]["max_abs_tau"], rel=1e-8)  # the CSV's 9 digits
+    assert sorted(p.name for p in out.glob("sim-*.csv")) == ["sim-1-inverse-dynamics-qp.csv", "sim-2-robust.csv"]
 
 
 @pytest.mark.e2e

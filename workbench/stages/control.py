@@ -33,6 +33,13 @@ class ControlSpec:
     q0_offset: np.ndarray
 
 
+def run_slug(label: str) -> str:
+    """A file-name part of a run's label: lower case, runs of other characters as one '-'."""
+    import re
+
+    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")[:48] or "run"
+
+
 class ControlStage:
     name = "control"
     needs = ("plan",)
@@ -131,6 +138,11 @@ class ControlStage:
                 metrics["qp_vs_closed_form_max_torque_difference"] = float(np.abs(a.u - b.u).max())
             metrics["compare"] = table
             series["compare.csv"] = compare_series(table)
+            for i, (label, log) in enumerate(logs.items()):  # every compared run's series, beside the main one's
+                if label != spec.main.label:
+                    name = f"sim-{i}-{run_slug(label)}.csv"
+                    table[label]["series"] = name
+                    series[name] = sim_series(robot, runs[label], log)
             plots["compare_torques.png"] = Plot(cp.compare_torques, (robot, logs))
         documents = {"compare.json": metrics["compare"]} if ctx.compare else {}
         return StageResult(
