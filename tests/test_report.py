@@ -98,6 +98,9 @@ def test_the_page_shows_every_plot_table_and_file_of_the_result(name, shipped, t
     page, summary = check_page(out)
     assert (out / "problem.toml").read_text() == Path(summary["problem"]["file"]).read_text()
     assert "problem" in page.ids
+    text = (out / "index.html").read_text()  # a page to send: no folder of this machine on it
+    assert str(out) not in text and str(Path(summary["problem"]["file"]).parent) not in text
+    assert Path(summary["problem"]["file"]).name in text
 
 
 def test_the_side_by_side_table_has_a_column_per_run_with_its_numbers(shipped, tmp_path):

@@ -75,7 +75,9 @@ def _number(x) -> str:
 
 
 def _value(x) -> str:
-    """A value as short text: numbers to 4 digits, short lists in full, long ones by range."""
+    """A value as short text: numbers to 4 digits, short lists in full, long ones by range,
+    an absolute path by its file name (a page is sent to others: this machine's folders stay
+    in summary.json)."""
     if isinstance(x, list):
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
             if len(x) <= 10:
@@ -86,6 +88,10 @@ def _value(x) -> str:
         if all(isinstance(v, str) for v in x):
             return ", ".join(x)
         return json.dumps(x)[:200]  # a mixed list, as JSON
+    if isinstance(x, str) and os.path.isabs(
+        x
+    ):  # a path of the machine that ran it: the file's name is what a reader needs
+        return Path(x).name
     return _number(x)  # dicts never get here: they are sections
 
 
