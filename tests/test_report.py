@@ -387,7 +387,7 @@ def test_every_part_of_the_page_is_where_it_belongs(tmp_path):
     assert side["single"] == ["", "[5]", "[6]"]
     assert '<th>rank</th><td></td><td class="num">3</td><td class="num">4</td>' in text
     assert rows_of(page, "note") == {"note": ["a top-level text", ""]}
-    assert anchor_of("summary-files") not in page.ids and page.links.count("x.png") == 1
+    assert anchor_of("summary-files") not in page.ids and page.links.count("x.png") == 2  # the image and its link
     assert unit_of("_m") == ("_m", "")
 
 
@@ -411,4 +411,17 @@ def test_a_received_result_cannot_inject_markup_or_link_files_outside(tmp_path):
     assert "<script>" not in page and 'onerror="' not in page
     assert "/etc/passwd" not in page.split("<h2>Summary</h2>")[0]  # listed in the summary table only, never linked
     hrefs = re.findall(r'(?:href|src)="([^"]*)"', page)
-    assert sorted(hrefs) == sorted([urllib.parse.quote(f"{evil}.png", safe=""), "ok.csv"]), hrefs
+    png = urllib.parse.quote(f"{evil}.png", safe="")
+    assert sorted(hrefs) == sorted([png, png, "ok.csv"]), hrefs  # a plot is its image and its link to enlarge it
+
+
+def test_the_problems_own_result_comes_first_and_plots_say_what_they_show(shipped, tmp_path):
+    """A control problem's page: the control table before the plan's, the control plots
+    before the plan's, each plot captioned by what it shows and linked to its full size."""
+    out = tmp_path / "ct"
+    shutil.copytree(shipped("impedance-plane", plots=True)[0], out)
+    text = report(out).read_text()
+    assert text.index("<h2>control</h2>") < text.index("<h2>plan</h2>") < text.index("<h2>timings_s</h2>")
+    assert text.index('src="control_force.png"') < text.index('src="path_3d.png"')
+    assert "<figcaption>Contact: the normal force on the end effector (control_force.png)</figcaption>" in text
+    assert '<a href="control_force.png"><img src="control_force.png"' in text

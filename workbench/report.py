@@ -49,7 +49,7 @@ table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.9em; displa
 td, th { border: 1px solid #ddd; padding: 2px 8px; text-align: left; vertical-align: top; }
 th { background: #f4f4f4; } td.num { font-family: monospace; text-align: right; }
 pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
-figure { display: inline-block; margin: 0.5em; vertical-align: top; } figure img { max-width: 520px; border: 1px solid #eee; }
+figure { display: block; margin: 0.8em 0; } figure img { width: 100%; border: 1px solid #eee; }
 figcaption { font-size: 0.85em; color: #555; } .missing { color: #b00; }
 """
 
@@ -248,17 +248,22 @@ def render(folder: Path) -> str:
             out.append("<h2>Comparison</h2>" + _runs_table(runs, "compare"))
     if "sweep.csv" in present:
         out.append(_sweep_rows(folder / "sweep.csv"))
+    main = _main_stage(summary)
     plots = [f for f in present if f.endswith(".png")]
+    own = ("control", "compare") if main == "control" else (main or "",)
+    plots.sort(key=lambda p: not p.startswith(own))  # the main stage's plots first, the rest as written
     if plots:
         out.append("<h2>Plots</h2>")
         out += [
-            f'<figure><img src="{_url(p)}" alt="{html.escape(p)}"><figcaption>{html.escape(p)}</figcaption></figure>'
+            f'<figure><a href="{_url(p)}"><img src="{_url(p)}" alt="{html.escape(caption(p))}"></a>'
+            f"<figcaption>{html.escape(caption(p))}</figcaption></figure>"
             for p in plots
         ]
     out.append("<h2>Summary</h2>")
-    for key, value in summary.items():
-        if key in ("files",):
-            continue
+    keys = [k for k in summary if k != "files"]
+    keys.sort(key=lambda k: k != main)  # the problem's own result first: a control run's table before the plan's
+    for key in keys:
+        value = summary[key]
         out.append(f"<h2>{html.escape(key)}</h2>")
         out.append(
             _section(key, value)
@@ -279,6 +284,50 @@ def render(folder: Path) -> str:
         )
     out.append("</body></html>\n")
     return "\n".join(out)
+
+
+CAPTIONS = {  # what each plot shows, for a reader who has not seen the code
+    "ellipsoids_3d.png": "Manipulability ellipsoids (velocity, force, dynamic) at each point, in 3-D",
+    "ellipsoids_top.png": "The same ellipsoids seen from above",
+    "path_3d.png": "The planned path in the workspace, with its points and segments",
+    "speed_profiles.png": "Speed along each segment: the trapezoidal profiles",
+    "plan_timeseries.png": "Position, velocity and acceleration of the plan over time",
+    "time_optimal.png": "Time-optimal retiming: the trapezoid NLP against TOPP-RA and Ruckig",
+    "circle_substitution.png": "Circles the planner drew where the table's plane could not hold them",
+    "ik_errors.png": "Inverse kinematics: the task error of each run over time",
+    "ik_joints.png": "Inverse kinematics: the joint motion",
+    "ik_manipulability.png": "Manipulability w along the motion",
+    "ik_path_3d.png": "The end effector's path against the desired one",
+    "control_path.png": "Closed loop: the end effector's path against the reference",
+    "control_torques.png": "Closed loop: the applied torques, with the limits",
+    "control_errors.png": "Closed loop: the tracking error of each run",
+    "control_force.png": "Contact: the normal force on the end effector",
+    "control_adaptation.png": "Adaptive control: the parameter estimates over time",
+    "control_deflection.png": "Elastic joints: the deflection theta - q of each joint",
+    "compare_torques.png": "The torques of every compared run",
+    "identify_excitation.png": "Identification: the excitation trajectory",
+    "identify_parameters.png": "Identification: the estimated parameters against the truth or the prior",
+    "identify_validation.png": "Identification: predicted against measured torques on held-out data",
+    "potentials_field.png": "Artificial potentials: the field, its terms and the paths through it",
+    "potentials_energy.png": "Artificial potentials: kinetic and potential energy",
+    "potentials_joint_rates.png": "Artificial potentials: the joint rates against their limits",
+    "potentials_path3d.png": "Artificial potentials: the paths in 3-D",
+}
+STAGE_ORDER = ("manipulability", "plan", "ik", "control", "identify", "potentials")  # the order stages run in
+
+
+def caption(name: str) -> str:
+    """A plot's caption: what it shows (the file's name where none is known)."""
+    text = CAPTIONS.get(name)
+    if text is None and name.startswith("sweep"):
+        text = "Sweep: " + name.removesuffix(".png").removeprefix("sweep-").replace("-", " ")
+    return f"{text} ({name})" if text else name
+
+
+def _main_stage(summary: dict) -> str | None:
+    """The stage whose result the problem is about: the last one that ran."""
+    ran = [s for s in STAGE_ORDER if isinstance(summary.get(s), dict)]
+    return ran[-1] if ran else None
 
 
 SWEEP_ROWS = 500  # rows of a sweep shown on the page; sweep.csv has them all
