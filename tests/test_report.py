@@ -425,3 +425,21 @@ def test_the_problems_own_result_comes_first_and_plots_say_what_they_show(shippe
     assert text.index('src="control_force.png"') < text.index('src="path_3d.png"')
     assert "<figcaption>Contact: the normal force on the end effector (control_force.png)</figcaption>" in text
     assert '<a href="control_force.png"><img src="control_force.png"' in text
+
+
+def test_a_single_file_page_carries_its_plots_and_links_to_nothing(shipped, tmp_path, capsys):
+    """--single-file: report.html whose every image is a data URL holding the PNG's own bytes,
+    no link to the folder's files (they are listed), index.html left as it was."""
+    import base64
+
+    out = tmp_path / "ct"
+    shutil.copytree(shipped("impedance-plane", plots=True)[0], out)
+    assert main(["report", str(out), "--single-file"]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {out / 'report.html'}"
+    assert not (out / "index.html").exists()
+    text = (out / "report.html").read_text()
+    images = re.findall(r'<img src="data:image/png;base64,([^"]+)" alt="[^"]*\(([^)"]+\.png)\)"', text)
+    assert sorted(name for _, name in images) == sorted(p.name for p in out.glob("*.png")) and len(images) >= 4
+    for data, name in images:
+        assert base64.b64decode(data) == (out / name).read_bytes()
+    assert "href=" not in text and "<li>sim.csv</li>" in text

@@ -147,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     p_app.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
     p_re = sub.add_parser("report", help="a result folder as one self-contained page, RESULT/index.html")
     p_re.add_argument("result", help="a result folder written by workbench solve")
+    p_re.add_argument(
+        "--single-file", action="store_true", help="RESULT/report.html with the plots inlined: one file to send"
+    )
     p_sw = sub.add_parser("sweep", help="run a problem over a grid of values of its keys, on Dask (a row per run)")
     p_sw.add_argument(
         "problem", help="problem file (TOML), with a [sweep] table or --set, or the name of a shipped one"
@@ -243,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "report":
             from .report import write as report
 
-            print(f"wrote {report(args.result)}")
+            print(f"wrote {report(args.result, single_file=args.single_file)}")
             return 0
         from .solve import solve
 

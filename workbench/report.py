@@ -215,8 +215,19 @@ def _url(name: str) -> str:
     return urllib.parse.quote(name, safe="")
 
 
-def render(folder: Path) -> str:
-    """The page of a result folder (the text of index.html)."""
+def _inline(folder: Path, name: str) -> str:
+    """A file of the folder as a data URL: the page carries it (``--single-file``)."""
+    import base64
+
+    kind = {".png": "image/png", ".gif": "image/gif", ".mp4": "video/mp4"}[Path(name).suffix.lower()]
+    return f"data:{kind};base64," + base64.b64encode((folder / name).read_bytes()).decode("ascii")
+
+
+def render(folder: Path, single_file: bool = False) -> str:
+    """The page of a result folder (the text of index.html); ``single_file``: the plots and
+    the animation inlined, so the page alone can be sent (the data files are listed, not
+    linked)."""
+    src = (lambda name: _inline(folder, name)) if single_file else _url
     summary = ResultFolder.from_folder(folder).summary
     problem = summary.get("problem")
     if not isinstance(problem, dict):
@@ -236,9 +247,9 @@ def render(folder: Path) -> str:
     moving = [m for m in MOVING if m in present]
     for m in moving:
         if m.endswith(".gif"):
-            out.append(f'<h2>Animation</h2><img id="animation" src="{_url(m)}" alt="the moving robot">')
+            out.append(f'<h2>Animation</h2><img id="animation" src="{src(m)}" alt="the moving robot">')
         else:
-            out.append(f'<h2>Animation</h2><video id="animation" src="{_url(m)}" controls></video>')
+            out.append(f'<h2>Animation</h2><video id="animation" src="{src(m)}" controls></video>')
     if "compare.json" in present:
         try:
             runs = json.loads((folder / "compare.json").read_text())
@@ -255,8 +266,12 @@ def render(folder: Path) -> str:
     if plots:
         out.append("<h2>Plots</h2>")
         out += [
-            f'<figure><a href="{_url(p)}"><img src="{_url(p)}" alt="{html.escape(caption(p))}"></a>'
-            f"<figcaption>{html.escape(caption(p))}</figcaption></figure>"
+            (
+                f'<figure><img src="{src(p)}" alt="{html.escape(caption(p))}">'
+                if single_file
+                else f'<figure><a href="{_url(p)}"><img src="{_url(p)}" alt="{html.escape(caption(p))}"></a>'
+            )
+            + f"<figcaption>{html.escape(caption(p))}</figcaption></figure>"
             for p in plots
         ]
     out.append("<h2>Summary</h2>")
@@ -275,9 +290,16 @@ def render(folder: Path) -> str:
             f"<h2>Problem file</h2><pre id='problem'>{html.escape((folder / 'problem.toml').read_text(errors='replace'))}</pre>"
         )
     data = [f for f in present if not f.endswith(".png") and f not in moving]
-    out.append(
-        "<h2>Files</h2><ul>" + "".join(f'<li><a href="{_url(f)}">{html.escape(f)}</a></li>' for f in data) + "</ul>"
-    )
+    if single_file:
+        out.append(
+            "<h2>Files</h2><p>in the result folder, beside this page:</p><ul>"
+            + "".join(f"<li>{html.escape(f)}</li>" for f in data)
+            + "</ul>"
+        )
+    else:
+        out.append(
+            "<h2>Files</h2><ul>" + "".join(f'<li><a href="{_url(f)}">{html.escape(f)}</a></li>' for f in data) + "</ul>"
+        )
     if missing:
         out.append(
             f"<p class='missing'>listed in summary.json but not in the folder: {html.escape(', '.join(missing))}</p>"
@@ -360,14 +382,15 @@ def _as_number(text: str):
         return text
 
 
-def write(folder: str | Path) -> Path:
-    """Write FOLDER/index.html (whole or not at all) and return its path."""
+def write(folder: str | Path, single_file: bool = False) -> Path:
+    """Write FOLDER/index.html (whole or not at all) and return its path; ``single_file``:
+    FOLDER/report.html, one file with the plots inlined, to send."""
     folder = Path(folder)
-    page = render(folder)
-    target = folder / "index.html"
+    page = render(folder, single_file)
+    target = folder / ("report.html" if single_file else "index.html")
     tmp = None
     try:  # a read-only or full file system: one line, and the page that was there stays
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index.html.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(page)
         os.chmod(tmp, 0o666 & ~current_umask())
