@@ -205,7 +205,8 @@ def test_the_step_names_each_input_by_what_it_feeds(scara):
         assert np.allclose(np.array(step.function(moved, r)[0]).ravel(), law(moved, r), rtol=1e-9)
     assert names["x"][-3:] == ["f_x", "f_y", "f_z"]
     task = names["r"][3 * len(joints) :]  # the task reference: vectors indexed, scalars bare (plan.csv's phi)
-    assert task[:3] == ["p[0]", "p[1]", "p[2]"] and task[-3:] == ["phi", "dphi", "ddphi"] and "R[8]" in task
+    assert task[:3] == ["p[0]", "p[1]", "p[2]"] and task[-3:] == ["phi", "dphi", "ddphi"] and "R[2,2]" in task
+    assert task.index("R[1,0]") == task.index("R[0,0]") + 1  # R column-major, as CasADi stores it
     from dataclasses import replace
 
     two = replace(step, window=2).names(joints, ())["r"]

@@ -294,8 +294,11 @@ def main(argv: list[str] | None = None) -> int:
 
             out = write(problem, Path(args.out or Path("codegen") / problem.stem), tuple(Path(p) for p in args.include))
             name = next(out.glob("*_step.c")).stem
-            print(f"wrote {out}: {name}.c, {name}.h, driver.c, Makefile, layout.json and the built driver")
-            print(f"try: {out / 'driver'} < rows.csv  (each row: the inputs x and u named in layout.json)")
+            print(
+                f"wrote {out}: {name}.c, {name}.h, driver.c, Makefile, layout.json, README.md, test_vector.csv "
+                "and the built driver (it reproduces the test vector)"
+            )
+            print(f"try: {out / 'driver'} < rows.csv  (each row: the inputs x and u named in layout.json), make test")
             return 0
         compare = args.command == "compare"
         out = Path(args.out) if args.out else Path("results") / (problem.stem + ("-compare" if compare else ""))

@@ -79,6 +79,18 @@ class Layout:
 REFERENCE = Layout(p=3, dp=3, ddp=3, R=9, omega=3, domega=3, phi=1, dphi=1, ddphi=1)
 
 
+def reference_names() -> list[str]:
+    """The name of every entry of a :data:`REFERENCE` vector: vectors indexed, scalars bare
+    (plan.csv's phi), R's entries ``R[row,col]`` in its column-major storage order."""
+    names = []
+    for name, size in REFERENCE.sizes.items():
+        if name == "R":
+            names += [f"R[{i},{j}]" for j in range(3) for i in range(3)]
+        else:
+            names += [f"{name}[{i}]" for i in range(size)] if size > 1 else [name]
+    return names
+
+
 @dataclass(frozen=True)
 class TaskSpace:
     """The controlled components of a task, checked: known, distinct, one angular vocabulary."""

@@ -29,7 +29,7 @@ from ..ocp.limits import PositionLimit, TorqueLimit, VelocityLimit
 from ..ocp.resolution import ResolverContext, qp_terms
 from ..ocp.stepping import QPStep
 from ..robots import Limits, Robot
-from ..tasks import REFERENCE, Layout
+from ..tasks import REFERENCE, Layout, reference_names
 from .laws import ControlLaw, ControlState
 from .resolvers import ClosedForm, TorqueResolver
 
@@ -71,7 +71,7 @@ class ControllerStep:
 
     def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
         """The name of every entry of x, r and y (codegen's layout.json)."""
-        ref = [f"{k}[{i}]" if m > 1 else k for k, m in REFERENCE.sizes.items() for i in range(m)]
+        ref = reference_names()
         row = [f"{k}_{j}" for k in ("q_d", "dq_d", "ddq_d") for j in joints] + ref
         window = row if self.window == 1 else [f"{name}@{w}" for w in range(self.window) for name in row]
         xc = [f"xc[{name}]" for name in xc_names]
