@@ -3,6 +3,7 @@ and run on the states the Python loop logged, gives the Python step's numbers.""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 
@@ -120,6 +121,40 @@ def test_the_controller_step_of_computed_torque_is_the_textbook_law_in_c(tmp_pat
     f, _ = step_function(PROBLEMS / "ct-joint.toml")
     py = np.column_stack([np.array(v).T for v in f.map(K)(x.T, u.T)])
     assert np.abs(got - py).max() <= 1e-12 * max(1.0, np.abs(py).max())
+    # the test vector: its tau columns are the textbook law at its inputs, its first row the start at rest
+    header = next(csv.reader(open(out / "test_vector.csv")))  # R[row,col] names are quoted
+    assert len(header) == len(layout["x"]) + len(layout["u"]) + len(layout["tau"]) + len(layout["xc_next"])
+    vector = np.loadtxt(out / "test_vector.csv", delimiter=",", skiprows=1)
+    col = {name: i for i, name in enumerate(header)}
+    joints = model.joint_names
+    for row in vector:
+        q, dq = (row[[col[f"x.{k}_{j}"] for j in joints]] for k in ("q", "dq"))
+        q_d, dq_d, ddq_d = (row[[col[f"u.{k}_{j}"] for j in joints]] for k in ("q_d", "dq_d", "ddq_d"))
+        tau = model.mass_matrix(q) @ (ddq_d + K_D * (dq_d - dq) + K_P * (q_d - q)) + model.nonlinear_effects(q, dq)
+        assert np.abs(row[[col[f"tau.tau_{j}"] for j in joints]] - tau).max() <= 1e-9 * np.abs(tau).max()
+    assert np.all(vector[0, [col[f"x.dq_{j}"] for j in joints]] == 0.0)
+    assert np.allclose(vector[0, [col[f"x.q_{j}"] for j in joints]], specs["plan"].q_start)
+    # make test passes, and fails naming the row and the output when an expected value is off by 1e-6
+    done = subprocess.run(["make", "-s", "test"], cwd=out, capture_output=True, text=True)
+    assert done.returncode == 0 and "test_vector.csv: 5 rows, 4 outputs each" in done.stdout, done.stdout + done.stderr
+    lines = (out / "test_vector.csv").read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[col["tau.tau_d3"]] = repr(float(cells[col["tau.tau_d3"]]) + 1e-6)
+    (out / "test_vector.csv").write_text("\n".join([*lines[:2], ",".join(cells), *lines[3:]]) + "\n")
+    bad = subprocess.run(["make", "-s", "test"], cwd=out, capture_output=True, text=True)
+    assert bad.returncode != 0 and "row 2, output 3:" in bad.stdout, bad.stdout
+    # the README's C snippet compiles against the generated step as it stands
+    snippet = (out / "README.md").read_text().split("```c\n", 1)[1].split("```", 1)[0].splitlines()
+    includes = [line for line in snippet if line.startswith("#include")]
+    body = [line for line in snippet if not line.startswith("#include")]
+    (out / "snippet.c").write_text("\n".join([*includes, "int main(void) {", *body, "return 0;", "}"]) + "\n")
+    cc = subprocess.run(
+        ["cc", "-std=c99", "-pedantic", "-Werror", "-o", "snippet", "snippet.c", "control_step.c", "-lm"],
+        cwd=out,
+        capture_output=True,
+        text=True,
+    )
+    assert cc.returncode == 0, cc.stderr
 
 
 @pytest.mark.e2e
@@ -169,3 +204,42 @@ def test_codegen_replaces_only_a_folder_it_wrote(tmp_path, capsys, monkeypatch):
     assert not (tmp_path / "gen" / "stale.txt").exists() and (tmp_path / "gen" / "driver").is_file()
     assert json.loads((tmp_path / "gen" / "layout.json").read_text())["generator"].startswith("workbench codegen")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gen", "link", "work"]  # no lock or temporary left
+
+
+def test_layout_names_every_entry_with_its_unit_and_meaning(scara, stairway_task):
+    """The CLIK step's layout: SCARA units by joint kind (d3 prismatic), R named R[row,col]
+    in column-major order (checked on a reference row against the trajectory's own 3x3 R),
+    and the notes say so."""
+    _, layout = step_function(PROBLEMS / "clik-inverse.toml")
+    for key in ("x", "u", "x_next", "log"):
+        assert [e["index"] for e in layout[key]] == list(range(len(layout[key])))
+        assert all(e["name"] and e["meaning"] and "unit" in e for e in layout[key])
+    units = {e["name"]: e["unit"] for key in ("x", "log") for e in layout[key]}
+    assert units["q_theta1"] == "rad" and units["q_d3"] == "m" and units["dq_d3"] == "m/s"
+    assert units["ddq_theta4"] == "rad/s^2" and units["e_x"] == "m" and units["e_phi"] == "rad"
+    names = [e["name"] for e in layout["u"]]
+    row, k = stairway_task.reference()[1234], 1234
+    for i in range(3):
+        for j in range(3):
+            assert row[names.index(f"R[{i},{j}]")] == pytest.approx(stairway_task.R[k][i, j], abs=1e-15)
+    assert any("column-major" in note for note in layout["notes"])
+    assert layout["inputs"] == ["x", "u"] and layout["outputs"] == ["x_next", "log"]
+
+
+def test_the_adaptive_laws_state_is_named_with_units_and_starts_at_the_models_parameters(scara):
+    """adaptive-payload: xc is pi_hat, one entry per parameter of the SCARA's, named and with
+    its unit, starting at the model's pi (the SCARA's nominal parameters, not the plant's
+    payload); tau in N m, on d3 in N; ddq_d stated hold-averaged."""
+    _, layout = step_function(PROBLEMS / "adaptive-payload.toml")
+    xc0 = layout["xc0"]
+    assert [e["name"] for e in xc0] == [f"xc[{n}]" for n in scara.pi_names]
+    assert np.array([e["value"] for e in xc0]) == pytest.approx(scara.pi, rel=1e-12)
+    unit = {e["name"]: e["unit"] for e in xc0}
+    assert unit["xc[m_l1]"] == "kg" and unit["xc[m_l1*l1]"] == "kg m" and unit["xc[I_l4]"] == "kg m^2"
+    assert [e["name"] for e in layout["xc_next"]] == [e["name"] for e in xc0]
+    assert {e["name"]: e["unit"] for e in layout["tau"]} == {
+        "tau_theta1": "N m", "tau_theta2": "N m", "tau_d3": "N", "tau_theta4": "N m"
+    }  # fmt: skip
+    ddq = next(e for e in layout["u"] if e["name"] == "ddq_d_theta1")
+    assert "(dq_d[k+1] - dq_d[k]) / dt" in ddq["meaning"] and ddq["unit"] == "rad/s^2"
+    assert any("hold" in note and "wrong" in note for note in layout["notes"])

@@ -378,7 +378,8 @@ def write(problem_path: str | Path, out: str | Path, include: tuple[Path, ...] =
                     (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()),
                 )
             )
-            lines = [",".join(header)] + [",".join(f"{v:.17g}" for v in row) for row in vector]
+            quoted = [f'"{h}"' if "," in h else h for h in header]  # R[row,col]: quoted as CSV quotes
+            lines = [",".join(quoted)] + [",".join(f"{v:.17g}" for v in row) for row in vector]
             (tmp / "test_vector.csv").write_text("\n".join(lines) + "\n")
             build = subprocess.run(
                 [cc, "-O2", "-o", "driver", "driver.c", f"{name}.c", "-lm"], cwd=tmp, capture_output=True, text=True

@@ -212,7 +212,7 @@ def readme(layout: dict, name: str, inputs: tuple[str, str], outputs: tuple[str,
         f"`make` builds `driver`, which reads rows of `{inputs[0]},{inputs[1]}` (comma separated, in the order above)"
         f" from stdin and writes rows of `{outputs[0]},{outputs[1]}`: `./driver < rows.csv > out.csv`.",
         "",
-        f"`test_vector.csv` holds {rows} rows: a header naming each column `part.name`, then the inputs and the"
+        f"`test_vector.csv` holds {rows} rows: a header naming each column `part.name` (R[row,col] quoted, as CSV quotes a comma), then the inputs and the"
         " outputs the Python step (workbench, CasADi) gives at them; its first row is the run's start at rest."
         f" `make test` builds the driver, runs it on the inputs and checks every output to"
         f" |got - expected| <= {atol:g} + {rtol:g} |expected| (run it after porting or changing compiler flags).",
