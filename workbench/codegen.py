@@ -14,8 +14,11 @@ for a real system. This writes into a folder, for a problem with
 CasADi's generated code with everything folded in (no dependency but libm), and
 
 * ``driver.c``: reads rows of the two inputs (comma separated) from stdin, writes rows of the two outputs;
-* ``Makefile`` and ``layout.json`` (the names of every input and output entry), and the
-  driver built with the system C compiler (a missing compiler is an error here).
+* ``Makefile`` (``make``, ``make test``), ``layout.json`` (every input and output entry's
+  name, unit and meaning, notes, the law state's start ``xc0``: :mod:`workbench.codegen_layout`),
+  ``README.md`` and ``test_vector.csv`` (inputs and the Python step's outputs), and the
+  driver built with the system C compiler (a missing compiler is an error here) and checked
+  against the test vector.
 
 A QP resolver needs a QP solver at run time and the offline NLP is no step: both are
 refused with one line.

@@ -91,8 +91,11 @@ def control_catalog(robot: Robot, law, elastic: tuple[int, ...]) -> dict[str, tu
             f"dq_d_{j}": (u["dq"], "desired joint velocity"),
             f"ddq_d_{j}": (u["ddq"], "desired joint acceleration, hold-averaged (dq_d[k+1] - dq_d[k]) / dt"),
             f"tau_{j}": (u["tau"], "commanded joint torque (force on a prismatic joint), held until the next step"),
-            f"theta_{j}": (u["q"], "measured motor position of the elastic joint (motor encoder)"),
-            f"dtheta_{j}": (u["dq"], "measured motor velocity of the elastic joint"),
+            f"theta_{j}": (
+                u["q"],
+                "measured motor position of the elastic joint, in the link's units (rotor angle / gear ratio)",
+            ),
+            f"dtheta_{j}": (u["dq"], "measured motor velocity of the elastic joint, in the link's units"),
         }
     for c in "xyz":
         out[f"f_{c}"] = ("N", f"measured force the environment exerts on the end effector, {c} (base frame)")
