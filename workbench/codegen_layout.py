@@ -12,8 +12,8 @@ from .tasks import ERRORS, REFERENCE, reference_names, yaw
 HOLD = (
     "ddq_d (and the task reference's ddp, domega, ddphi) is the mean over the hold period that starts at t_k, "
     "(dq_d[k+1] - dq_d[k]) / dt, what the simulator feeds: the torque computed at t_k acts until t_k+1. "
-    "The sampled ddq_d(t_k) of the plan is wrong here (on a trapezoidal profile's jump a joint's torque is "
-    "off by up to 100 %)."
+    "The plan's sampled ddq_d(t_k) is wrong here: it differs wherever the acceleration changes within a "
+    "period (at a trapezoidal profile's jumps by the whole jump), and the torque with it."
 )
 R_ORDER = (
     "R (the desired end-effector orientation, base frame) is stored column-major, as CasADi stores "
