@@ -506,3 +506,42 @@ def test_an_infeasibility_later_on_the_path_is_reported_at_its_time(planar3r, pl
             solve_clik(planar3r, task, replace(cfg, resolver=QP(solver=solver)), free.joints.q[k0], limits)
         times.append(float(str(exc.value).split("t = ")[1].split(" s")[0]))
     assert times[0] == times[1] and times[0] > 1.0
+
+
+@pytest.mark.parametrize("H_constant", [False, True])
+def test_a_bound_proxsuite_solver_reads_its_buffers_in_place_like_a_call(H_constant):
+    # a loop writes each QP into the same arrays; the bound call (its stacked rows [I; C] and
+    # bounds refreshed in place) gives each QP's solution: the per-call path's to 1e-12, and a
+    # cold proxsuite solve's of that QP alone to its tolerance; some bounds and rows are active
+    import proxsuite
+
+    from workbench.ocp.qp import ProxsuiteSolver
+
+    rng = np.random.default_rng(3)
+    n, n_eq, n_in = 5, 2, 3
+    M = rng.standard_normal((n, n))
+    H, A, C = M @ M.T + np.eye(n), np.empty((n_eq, n), order="F"), np.empty((n_in, n), order="F")
+    g, b, lb, ub, low, up = (np.empty(k) for k in (n, n_eq, n, n, n_in, n_in))
+    bound = ProxsuiteSolver(n, n_eq, 1e-10, H_constant, n_in)
+    solve = bound.bind(H, g, A, b, lb, ub, C, low, up)
+    per_call = ProxsuiteSolver(n, n_eq, 1e-10, H_constant, n_in)
+    g0, A0, C0 = rng.standard_normal(n) * 5, rng.standard_normal((n_eq, n)), rng.standard_normal((n_in, n))
+    active = 0
+    for k in range(30):  # a QP that drifts from step to step, as along a loop
+        z0 = 0.05 * np.sin(0.3 * k + np.arange(n))  # meets every bound and row: feasible
+        g[:], A[:] = g0 + np.cos(0.2 * k + np.arange(n)), A0 + 0.05 * np.sin(0.1 * k)
+        b[:] = A @ z0
+        lb[:], ub[:] = -1.0 - 0.1 * np.cos(0.1 * k), 1.0 + 0.1 * np.sin(0.1 * k)
+        C[:], low[:], up[:] = C0 + 0.05 * np.cos(0.1 * k), -0.5 - 0.1 * np.sin(0.2 * k), 0.5
+        if not H_constant and k:
+            H[:] = H + 0.1 * np.eye(n)
+        z, status = solve()
+        assert status == "PROXQP_SOLVED"
+        z_call, _ = per_call(H, g, A, b, lb, ub, C, low, up)
+        np.testing.assert_allclose(z, z_call, rtol=0, atol=1e-12)
+        cold = proxsuite.proxqp.dense.solve(
+            H, g, A, b, np.vstack([np.eye(n), C]), np.r_[lb, low], np.r_[ub, up], eps_abs=1e-10, eps_rel=0.0
+        )
+        np.testing.assert_allclose(z, cold.x, rtol=0, atol=1e-7)
+        active += np.sum(np.isclose(z, lb) | np.isclose(z, ub)) + np.sum(np.isclose(C @ z, low) | np.isclose(C @ z, up))
+    assert active > 10

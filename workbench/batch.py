@@ -102,10 +102,17 @@ class PinnedFunction:
     One call costs about a microsecond, against tens for a call with conversions.
     """
 
-    def __init__(self, f: ca.Function) -> None:
+    def __init__(self, f: ca.Function, shared: dict[int, np.ndarray] | None = None) -> None:
+        """``shared``: input index -> an array (float, contiguous, of the input's size) bound
+        instead of a new one, e.g. another pinned Function's input, so that a loop writes
+        it once for both."""
         self.f = f
-        self.buf, self._eval = f.buffer()
-        self.inputs = [np.zeros(f.numel_in(i)) for i in range(f.n_in())]
+        self.buf, self.evaluate = f.buffer()  # evaluate(): the call without a Python wrapper
+        shared = shared or {}
+        self.inputs = [shared.get(i, np.zeros(f.numel_in(i))) for i in range(f.n_in())]
+        for i, a in enumerate(self.inputs):
+            if a.dtype != np.float64 or a.size != f.numel_in(i) or not a.flags.c_contiguous:
+                raise ValueError(f"input {i} of {f.name()} wants {f.numel_in(i)} contiguous floats")
         self.outputs = [np.zeros(f.numel_out(i)) for i in range(f.n_out())]
         for i, a in enumerate(self.inputs):
             self.buf.set_arg(i, memoryview(a))
@@ -113,7 +120,7 @@ class PinnedFunction:
             self.buf.set_res(i, memoryview(a))
 
     def __call__(self) -> None:
-        self._eval()
+        self.evaluate()
 
     def output_matrix(self, i: int) -> np.ndarray:
         """Output ``i`` as a (rows, cols) view (CasADi stores column-major)."""

@@ -18,6 +18,7 @@ proxsuite (:class:`ProxsuiteSolver`, kept warm), to any qpsolvers backend
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -165,6 +166,36 @@ class ProxsuiteSolver:
         status = self.qp.results.info.status
         return (self.qp.results.x, "PROXQP_SOLVED") if status == self.solved else (None, status.name)
 
+    def bind(self, H, g, A, b, lb, ub, C=None, l=None, u=None) -> Callable[[], tuple[np.ndarray | None, str]]:
+        """A call without arguments that solves the QP these arrays hold when it is made (a
+        loop's pinned buffers, written in place between calls), as ``self(H, g, ...)`` would:
+        the stacked rows [I; C] and their bounds are buffers allocated here once and
+        refreshed in place, and the solver's arguments are looked up once (a loop of
+        calls runs at proxsuite's own cost)."""
+        n = self.eye.shape[0]
+        A, b = (A, b) if self.n_eq else (None, None)
+        Hs = None if self.H_constant else H
+        if self.n_in:
+            Cs, lo, up = np.vstack([self.eye, C]), np.concatenate([lb, l]), np.concatenate([ub, u])
+        else:
+            Cs, lo, up = self.eye, lb, ub
+        qp, results, solved = self.qp, self.qp.results, self.solved
+        update, solve, n_in = qp.update, qp.solve, self.n_in
+
+        def step() -> tuple[np.ndarray | None, str]:
+            if n_in:
+                Cs[n:], lo[:n], lo[n:], up[:n], up[n:] = C, lb, l, ub, u
+            if self.first:
+                qp.init(H, g, A, b, Cs, lo, up)
+                self.first = False
+            else:
+                update(Hs, g, A, b, Cs if n_in else None, lo, up)
+            solve()
+            status = results.info.status
+            return (results.x, "PROXQP_SOLVED") if status == solved else (None, status.name)
+
+        return step
+
 
 class QpsolversSolver:
     """Any qpsolvers backend, one ``solve_problem`` per call (solver-agnostic, slower)."""
@@ -185,6 +216,10 @@ class QpsolversSolver:
 
         sol = qpsolvers.solve_problem(problem(H, g, A, b, lb, ub, C, l, u), solver=self.name, **self.tol)
         return (sol.x, "SOLVED (qpsolvers: found)") if sol.found else (None, "not found (qpsolvers)")
+
+    def bind(self, H, g, A, b, lb, ub, C=None, l=None, u=None) -> Callable[[], tuple[np.ndarray | None, str]]:
+        """A call without arguments that solves the QP these arrays hold when it is made."""
+        return lambda: self(H, g, A, b, lb, ub, C, l, u)
 
 
 def check_solver(solver: str, key: str = "solver") -> None:

@@ -249,13 +249,17 @@ def run_qp_loop(
     """Run ``step`` over the rows of U from x0, one QP per row: (log (N, nlog), status
     counts, time per step [us]). ``on_fail(k, status, terms)`` makes the error raised when
     the QP of row k has no solution (``terms`` holds that QP's numbers)."""
-    terms, advance = PinnedFunction(step.terms), PinnedFunction(step.advance)
+    terms = PinnedFunction(step.terms)
     xin, uin = terms.inputs
-    ax, au, az = advance.inputs
+    advance = PinnedFunction(step.advance, {0: xin, 1: uin})  # x and u written once for both
+    az = advance.inputs[2]
     H, A, C = terms.output_matrix(0), terms.output_matrix(2), terms.output_matrix(6)
     g, b, lb, ub, low, up = (terms.outputs[i] for i in (1, 3, 4, 5, 7, 8))
     x_next, row = advance.outputs
-    solve = step_solver(solver, step.n, step.n_eq, eps_abs, step.hessian_is_constant(), step.n_in)
+    n_in = step.n_in  # a SWIG call: once, not per step
+    solver = step_solver(solver, step.n, step.n_eq, eps_abs, step.hessian_is_constant(), n_in)
+    solve = solver.bind(H, g, A, b, lb, ub, C, low, up) if n_in else solver.bind(H, g, A, b, lb, ub)
+    evaluate_terms, evaluate_advance = terms.evaluate, advance.evaluate
     N = len(U)
     log = np.empty((N, row.size))
     counts: dict[str, int] = {}
@@ -263,13 +267,13 @@ def run_qp_loop(
     t0 = time.perf_counter()
     for k in range(N):
         uin[:] = U[k]
-        terms()
-        z, status = solve(H, g, A, b, lb, ub, C, low, up) if step.n_in else solve(H, g, A, b, lb, ub)
+        evaluate_terms()
+        z, status = solve()
         if z is None:
             raise on_fail(k, status, terms)
         counts[status] = counts.get(status, 0) + 1
-        ax[:], au[:], az[:] = xin, uin, z
-        advance()
+        az[:] = z
+        evaluate_advance()
         log[k] = row
         xin[:] = x_next
     return log, counts, (time.perf_counter() - t0) / N * 1e6
