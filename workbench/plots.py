@@ -8,8 +8,37 @@ import numpy as np
 
 
 def thin(n: int, points: int = 4000) -> slice:
-    """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow)."""
+    """Every k-th sample, so that a line has about ``points`` vertices (drawing 30,000 is slow).
+    A stride drops what lies between its samples: for paths (x against y); a time series
+    is decimated by :func:`envelope`, which keeps its extremes."""
     return slice(None, None, max(1, n // points))
+
+
+COLUMNS = 1200  # pixel columns of the widest time axis (11 in at 110 dpi): what a line can show
+
+
+def envelope(t: np.ndarray, y: np.ndarray, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
+    """A time series (t (N,), y (N,) or (N, m)) cut into ``columns`` runs of samples, each
+    kept as its minimum and its maximum in their order (and the first and last samples): a
+    line through them covers the pixels the full series does, a spike or a chattering band
+    included, with about 2 ``columns`` vertices (Agg drawing 30,000 per line was most of a
+    run's plotting). For (N, m) each column of y has its own instants: t comes back
+    (2 columns + 2, m), to plot as ``ax.plot(t, y)``. Short series come back as they are."""
+    t, y = np.asarray(t), np.asarray(y)
+    N = t.size
+    if N <= 2 * columns + 2:
+        return t, y
+    Y = y.reshape(N, -1)
+    k = -(-N // columns)  # samples per run
+    runs = -(-N // k)
+    padded = np.concatenate([Y, np.repeat(Y[-1:], runs * k - N, axis=0)]).reshape(runs, k, -1)
+    lo, hi = padded.argmin(axis=1), padded.argmax(axis=1)  # (runs, m)
+    start = (np.arange(runs) * k)[:, None]
+    pairs = np.stack([start + np.minimum(lo, hi), start + np.maximum(lo, hi)], axis=1).reshape(2 * runs, -1)
+    ends = np.array([[0], [N - 1]]).repeat(Y.shape[1], axis=1)
+    index = np.minimum(np.vstack([ends[:1], pairs, ends[1:]]), N - 1)  # a padded sample is the last one
+    tt, yy = t[index], np.take_along_axis(Y, index, axis=0)
+    return (tt[:, 0], yy[:, 0]) if y.ndim == 1 else (tt, yy)
 
 
 def save(fig, path: Path, tight: bool = False, dpi: int = 110) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..controllers.laws import Adaptive
 from ..controllers.sim import SimLog
-from ..plots import grid, joint_unit, save, thin
+from ..plots import envelope, grid, joint_unit, save, thin
 from ..robots import Robot
 
 
@@ -23,7 +23,7 @@ def path(logs: dict[str, SimLog], out: Path) -> None:
     first = next(iter(logs.values()))
     k = thin(first.t.size)
     axes[0].plot(first.x_d[k, 0], first.x_d[k, 1], "k--", lw=1.5, label="desired")
-    axes[1].plot(first.t[k], first.x_d[k, 2], "k--", lw=1.5, label="desired")
+    axes[1].plot(*envelope(first.t, first.x_d[:, 2]), "k--", lw=1.5, label="desired")
     err = np.linalg.norm(first.x_d[:, :3] - first.x[:, :3], axis=1)
     i = int(np.argmax(err))
     t0 = max(first.t[0], first.t[i] - 0.5)
@@ -31,7 +31,7 @@ def path(logs: dict[str, SimLog], out: Path) -> None:
     styles = ("-", "--", ":")
     for label, log in logs.items():
         line = axes[0].plot(log.x[k, 0], log.x[k, 1], lw=1, label=label)[0]
-        axes[1].plot(log.t[k], log.x[k, 2], lw=1, color=line.get_color())
+        axes[1].plot(*envelope(log.t, log.x[:, 2]), lw=1, color=line.get_color())
         e = (log.x_d - log.x)[window] * 1e3
         for c, style in zip(range(3), styles, strict=True):
             axes[2].plot(log.t[window], e[:, c], style, lw=1, color=line.get_color())
@@ -53,9 +53,8 @@ def torques(robot: Robot, log: SimLog, tau_max: np.ndarray, out: Path) -> None:
 
     n = robot.n
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.3 * n), sharex=True)
-    k = thin(log.t.size, 20000)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        ax.plot(log.t[k], log.tau[k, j], lw=0.6, label="applied")
+        ax.plot(*envelope(log.t, log.tau[:, j]), lw=0.6, label="applied")
         for i, (step, plan) in enumerate(sorted((log.predictions or {}).items())):
             h = log.horizon["node_interval_s"]  # u held over each node: a staircase from t_k
             t_nodes = log.t[step] + h * np.arange(plan.shape[0] + 1)
@@ -99,11 +98,10 @@ def errors(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
     for label, log in logs.items():
-        k = thin(log.t.size)
         e_q = np.linalg.norm(log.q_d - log.q, axis=1)
         e_p = np.linalg.norm(log.x_d[:, :3] - log.x[:, :3], axis=1)
-        axes[0].semilogy(log.t[k], np.maximum(e_q[k], 1e-16), lw=1, label=label)
-        axes[1].semilogy(log.t[k], np.maximum(e_p[k], 1e-16), lw=1, label=label)
+        axes[0].semilogy(*envelope(log.t, np.maximum(e_q, 1e-16)), lw=1, label=label)
+        axes[1].semilogy(*envelope(log.t, np.maximum(e_p, 1e-16)), lw=1, label=label)
     axes[0].set_ylabel(f"|q_d - q| {joint_unit(robot, 'q')}")
     axes[1].set_ylabel("|p_d - p| [m]")
     axes[0].legend(fontsize=8)
@@ -120,12 +118,11 @@ def adaptation(robot: Robot, law: Adaptive, log: SimLog, out: Path) -> None:
 
     names = law.logged(robot)
     fig, axes = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [3, 1]})
-    k = thin(log.t.size)
     first = log.t <= log.t[0] + 2.0
     for name in names:
         i = log.xc_names.index(name)
         change = log.xc[:, i] - robot.pi[i]
-        line = axes[0].plot(log.t[k], change[k], lw=1, label=f"{name} ({change[-1]:+.4g})")[0]
+        line = axes[0].plot(*envelope(log.t, change), lw=1, label=f"{name} ({change[-1]:+.4g})")[0]
         axes[1].plot(log.t[first], change[first], lw=1, color=line.get_color())
     axes[0].set(xlabel="t [s]", ylabel="pi_hat - nominal", title="Adapted dynamic parameters (final change)")
     axes[1].set(xlabel="t [s]", title="the first 2 s")
@@ -141,9 +138,8 @@ def compare_torques(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
     n = robot.n
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.3 * n), sharex=True)
     for label, log in logs.items():
-        k = thin(log.t.size, 8000)
         for j, ax in enumerate(np.atleast_1d(axes)):
-            ax.plot(log.t[k], log.tau[k, j], lw=0.7, label=label)
+            ax.plot(*envelope(log.t, log.tau[:, j]), lw=0.7, label=label)
     for j, ax in enumerate(np.atleast_1d(axes)):
         ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}")
     np.atleast_1d(axes)[0].legend(fontsize=8)
@@ -166,13 +162,12 @@ def force(logs: dict[str, SimLog], plane, out: Path) -> None:
     desired = False
     for label, log in logs.items():
         f_n = log.f @ plane.normal
-        k = thin(log.t.size)
-        line = axes[0].plot(log.t[k], f_n[k], lw=1, label=label)[0]
+        line = axes[0].plot(*envelope(log.t, f_n), lw=1, label=label)[0]
         axes[1].plot(log.t[window], f_n[window], lw=1, color=line.get_color())
         f_d = log.f_d @ plane.normal
         if np.any(f_d):
             desired = True
-            axes[0].plot(log.t[k], f_d[k], "--", lw=1, color=line.get_color())
+            axes[0].plot(*envelope(log.t, f_d), "--", lw=1, color=line.get_color())
             axes[1].plot(log.t[window], f_d[window], "--", lw=1, color=line.get_color())
     for ax in axes:
         ax.axvline(t0, color="0.5", lw=0.8, ls=":")
@@ -195,12 +190,11 @@ def deflection(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
     joints = first.elastic_joints
     fig, axes = plt.subplots(len(joints), 1, figsize=(11, 2.4 * len(joints)), sharex=True)
     axes = np.atleast_1d(axes)
-    k = thin(first.t.size, 20000)
     for ax, (c, j) in zip(axes, enumerate(joints), strict=True):
         for label, log in logs.items():
             if log.theta is None:
                 continue
-            ax.plot(log.t[k], (log.theta[k, c] - log.q[k, j]) * 1e3, lw=0.7, label=label)
+            ax.plot(*envelope(log.t, (log.theta[:, c] - log.q[:, j]) * 1e3), lw=0.7, label=label)
         unit = "mm" if robot.joint_kinds[j] == "prismatic" else "mrad"
         ax.set_ylabel(f"{robot.joint_names[j]} [{unit}]")
     axes[0].set_title("joint deflection theta - q")

@@ -7,17 +7,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots import grid, joint_unit, save, thin
+from ..plots import envelope, grid, joint_unit, save
 
 
 def excitation(robot, data, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
-    k = thin(data.t.size)
     for j, name in enumerate(robot.joint_names):
         for ax, values in zip(axes, (data.q, data.dq, data.tau), strict=True):
-            ax.plot(data.t[k], values[k, j], lw=1, label=name)
+            ax.plot(*envelope(data.t, values[:, j]), lw=1, label=name)
     for ax, (label, quantity) in zip(axes, (("q", "q"), ("dq", "dq"), ("tau (measured)", "tau")), strict=True):
         ax.set_ylabel(f"{label} {joint_unit(robot, quantity)}")
     axes[0].legend(fontsize=8, ncol=robot.n)
@@ -34,11 +33,11 @@ def validation(robot, result, data, validated_on: str, out: Path) -> None:
 
     n = robot.n
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.4 * n), sharex=True)
-    k = thin(data.t.size)
+    tau_hat = {name: predicted(robot, e.pi_hat, data) for name, e in result.estimates.items()}  # once, not per joint
     for j, ax in enumerate(np.atleast_1d(axes)):
-        ax.plot(data.t[k], data.tau[k, j], "k", lw=1.5, label="measured")
-        for name, e in result.estimates.items():
-            ax.plot(data.t[k], predicted(robot, e.pi_hat, data)[k, j], "--", lw=1, label=name)
+        ax.plot(*envelope(data.t, data.tau[:, j]), "k", lw=1.5, label="measured")
+        for name, tau in tau_hat.items():
+            ax.plot(*envelope(data.t, tau[:, j]), "--", lw=1, label=name)
         ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}")
     np.atleast_1d(axes)[0].legend(fontsize=8, ncol=4)
     grid(np.atleast_1d(axes))
@@ -84,11 +83,10 @@ def log_validation(robot, data, predictions: dict, quality: dict, validated_on: 
     n = robot.n
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.2 * n), sharex=True)
     axes = np.atleast_1d(axes)
-    k = thin(data.t.size)
     for j, ax in enumerate(axes):
-        ax.plot(data.t[k], data.tau[k, j], "k", lw=1.5, label="measured")
+        ax.plot(*envelope(data.t, data.tau[:, j]), "k", lw=1.5, label="measured")
         for name, tau in predictions.items():
-            ax.plot(data.t[k], tau[k, j], "--", lw=1, label=f"{name} (R^2 {quality[name]['r2'][j]:.3f})")
+            ax.plot(*envelope(data.t, tau[:, j]), "--", lw=1, label=f"{name} (R^2 {quality[name]['r2'][j]:.3f})")
         ax.set_ylabel(f"tau {robot.joint_names[j]} {joint_unit(robot, 'tau', j)}", fontsize=8)
         ax.legend(fontsize=7, ncol=len(predictions) + 1, loc="upper right")
     grid(axes)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..manipulability import sigma_ratio
 from ..ocp.ik import IKResult
-from ..plots import figure_ref, grid, joint_unit, save, thin
+from ..plots import envelope, figure_ref, grid, joint_unit, save, thin
 from ..robots import Limits, Robot
 from ..tasks import ERRORS
 
@@ -19,12 +19,11 @@ def errors(runs: dict[str, IKResult], out: Path) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(11, 11))
     for label, r in runs.items():
         t, e = r.joints.t, r.errors
-        k = thin(t.size)
         norm = np.linalg.norm(e[:, :3], axis=1)
-        line = axes[0].plot(t[k], norm[k], lw=1, label=label)[0]
-        axes[1].semilogy(t[k], np.maximum(norm[k], 1e-16), lw=1, color=line.get_color())
+        line = axes[0].plot(*envelope(t, norm), lw=1, label=label)[0]
+        axes[1].semilogy(*envelope(t, np.maximum(norm, 1e-16)), lw=1, color=line.get_color())
         rot = [ERRORS.index(c) for c in ("rx", "ry", "rz")] if r.scheme.task.has_rotation else [ERRORS.index("phi")]
-        axes[2].plot(t[k], np.linalg.norm(e[k][:, rot], axis=1), lw=1, color=line.get_color())
+        axes[2].plot(*envelope(t, np.linalg.norm(e[:, rot], axis=1)), lw=1, color=line.get_color())
         first = t <= t[0] + 0.5  # the transient, where gains show (Fig. 5, 8, 9)
         axes[3].plot(t[first], e[first, 0], lw=1, color=line.get_color())
     axes[0].set_ylabel("|position error| [m]")
@@ -45,10 +44,9 @@ def joints(robot: Robot, runs: dict[str, IKResult], limits: Limits, out: Path) -
     fig, axes = plt.subplots(n, 2, figsize=(11, 2.2 * n + 1), sharex=True)
     axes = np.atleast_2d(axes)
     for label, r in runs.items():
-        k = thin(r.joints.t.size)
         for i in range(n):
-            line = axes[i, 0].plot(r.joints.t[k], r.joints.q[k, i], lw=1, label=label)[0]
-            axes[i, 1].plot(r.joints.t[k], r.joints.dq[k, i], lw=1, color=line.get_color())
+            line = axes[i, 0].plot(*envelope(r.joints.t, r.joints.q[:, i]), lw=1, label=label)[0]
+            axes[i, 1].plot(*envelope(r.joints.t, r.joints.dq[:, i]), lw=1, color=line.get_color())
     q_all = np.concatenate([r.joints.q for r in runs.values()])
     dq_peak = np.abs(np.concatenate([r.joints.dq for r in runs.values()])).max(axis=0)
     for i in range(n):
@@ -76,7 +74,7 @@ def manipulability(robot: Robot, runs: dict[str, IKResult], out: Path) -> None:
     for label, r in runs.items():
         k = thin(r.joints.t.size)
         axes[0].plot(r.joints.t[k], sigma_ratio(robot, r.scheme.task, r.joints.q[k]), lw=1, label=label)
-        axes[1].plot(r.joints.t[k], r.w[k], lw=1, label=label)
+        axes[1].plot(*envelope(r.joints.t, r.w), lw=1, label=label)
     axes[0].set_ylabel("sigma_min / sigma_max")
     axes[1].set_ylabel("w = sqrt(det(J J^T))")
     axes[1].set_xlabel("t [s]")

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..ocp.planner import Path
 from ..ocp.retime import Retiming
-from ..plots import figure_ref, save, thin
+from ..plots import envelope, figure_ref, save, thin
 from ..robots import Limits, Robot
 from ..trajectory import TaskTrajectory
 
@@ -41,7 +41,6 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
-    k = thin(task.t.size)
     for row, (lin, ang, name, unit) in enumerate(
         (
             (task.p, task.phi, "position", "m"),
@@ -50,10 +49,10 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
         )
     ):
         for c, label in enumerate("xyz"):
-            axes[row, 0].plot(task.t[k], lin[k, c], label=label)
+            axes[row, 0].plot(*envelope(task.t, lin[:, c]), label=label)
         axes[row, 0].set_ylabel(f"{name} [{unit}]")
         axes[row, 0].legend(loc="upper right", fontsize=8)
-        axes[row, 1].plot(task.t[k], ang[k], color="tab:purple")
+        axes[row, 1].plot(*envelope(task.t, ang), color="tab:purple")
         axes[row, 1].set_ylabel(f"phi {name} [rad{unit[1:]}]")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
@@ -122,13 +121,12 @@ def retimings(results: dict[str, Retiming], limits: Limits, robot: Robot, out: F
     for c, (name, r) in enumerate(results.items()):
         tr = r.trajectory
         tau = robot.inverse_dynamics(tr.q, tr.dq, tr.ddq)
-        k = thin(tr.t.size)
         for row, (val, lim, label) in enumerate(
             ((tr.dq, limits.dq_max, "dq"), (tr.ddq, limits.ddq_max, "ddq"), (tau, limits.tau_max, "tau"))
         ):
             ax = axes[row, c]
             for j in range(robot.n):
-                ax.plot(tr.t[k], val[k, j] / lim[j], lw=0.8, label=robot.joint_names[j])
+                ax.plot(*envelope(tr.t, val[:, j] / lim[j]), lw=0.8, label=robot.joint_names[j])
             ax.axhline(1, color="k", lw=0.6)
             ax.axhline(-1, color="k", lw=0.6)
             ax.set_ylabel(f"{label} / limit")

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..ocp.potentials import Field
-from ..plots import grid, joint_unit, save, thin
+from ..plots import envelope, grid, joint_unit, save, thin
 from ..robots import Limits, Robot
 
 
@@ -126,12 +126,11 @@ def energy(field: Field, paths: dict, out: Path) -> None:
     rows = 3 if field.damping == 0 else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 2.6 * rows), sharex=True)
     for label, p in paths.items():
-        k = thin(p.t.size)
-        axes[0].plot(p.t[k], p.U[k], lw=1, label=label)
-        axes[1].plot(p.t[k], p.distance[k], lw=1)
+        axes[0].plot(*envelope(p.t, p.U), lw=1, label=label)
+        axes[1].plot(*envelope(p.t, p.distance), lw=1)
         if rows == 3:
             E = 0.5 * field.mass * np.sum(p.dx**2, axis=1) + p.U
-            axes[2].plot(p.t[k], E[k] - E[0], lw=1)
+            axes[2].plot(*envelope(p.t, E - E[0]), lw=1)
     axes[0].set(ylabel="U [J]", title="potential at the end effector")
     axes[1].set(ylabel="distance [m]", title="distance to the goal")
     if rows == 3:
@@ -150,9 +149,8 @@ def joint_rates(robot: Robot, paths: dict, limits: Limits, out: Path) -> None:
     fig, axes = plt.subplots(n, 1, figsize=(10, 2.1 * n), sharex=True)
     axes = np.atleast_1d(axes)
     for label, p in paths.items():
-        k = thin(p.t.size)
         for j, ax in enumerate(axes):
-            ax.plot(p.t[k], p.dq[k, j], lw=0.9, label=label if j == 0 else None)
+            ax.plot(*envelope(p.t, p.dq[:, j]), lw=0.9, label=label if j == 0 else None)
     for j, ax in enumerate(axes):
         for sign in (-1, 1):
             ax.axhline(sign * limits.dq_max[j], color="r", lw=0.8, ls=":")
