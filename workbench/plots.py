@@ -14,7 +14,8 @@ def thin(n: int, points: int = 4000) -> slice:
     return slice(None, None, max(1, n // points))
 
 
-COLUMNS = 1200  # pixel columns of the widest time axis (11 in at 110 dpi): what a line can show
+COLUMNS = 2400  # two runs per pixel column of the widest time axis (11 in at 110 dpi): with one, a
+# chattering band showed white columns where two runs' extremes met at the same side
 
 
 def envelope(t: np.ndarray, y: np.ndarray, columns: int = COLUMNS) -> tuple[np.ndarray, np.ndarray]:
