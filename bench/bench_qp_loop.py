@@ -96,8 +96,10 @@ def workbench_step_us(job) -> float:
     return times[0]
 
 
-def raw_loop(rec: Recorder) -> tuple[float, np.ndarray]:
-    """A warm proxsuite loop over the recorded QPs: (time per step [us], solutions)."""
+def raw_loop(rec: Recorder, held: bool = False) -> tuple[float, np.ndarray]:
+    """A warm proxsuite loop over the recorded QPs: (time per step [us], solutions).
+    ``held``: the solution read through a view of ``results.x`` taken once (as the
+    workbench does), not ``results.x`` read anew each step (about 2 us a read)."""
     px = proxsuite.proxqp
     n, n_eq = rec.n, rec.n_eq
     first = rec.qps[0]
@@ -112,6 +114,7 @@ def raw_loop(rec: Recorder) -> tuple[float, np.ndarray]:
     qp.init(H, g, A, b, C, lo, up)
     qp.solve()
     Z[0] = qp.results.x
+    x = qp.results.x
     for k in range(1, len(rec.qps)):
         H, g, A, b, C, lo, up = rec.qps[k]
         A, b = eq(A, b)
@@ -120,7 +123,7 @@ def raw_loop(rec: Recorder) -> tuple[float, np.ndarray]:
         else:
             qp.update(H=H, g=g, A=A, b=b, C=C, l=lo, u=up)
         qp.solve()
-        Z[k] = qp.results.x
+        Z[k] = x if held else qp.results.x
     return (time.perf_counter() - t0) / len(rec.qps) * 1e6, Z
 
 
@@ -133,16 +136,17 @@ def main() -> None:
     for name in args.problems:
         job = read(PROBLEMS / f"{name}.toml")
         rec = record(job)
-        wb, raw, Z = [], [], None
+        wb, raw, held, Z = [], [], [], None
         for _ in range(args.repeats):
             wb.append(workbench_step_us(job))
             us, Z = raw_loop(rec)
             raw.append(us)
+            held.append(raw_loop(rec, held=True)[0])
         diff = max(float(np.abs(Z[k] - z).max()) for k, z in enumerate(rec.z) if z is not None)
         print(
             f"{name:14s} {len(rec.qps):6d} QPs (n {rec.n}, {rec.n_eq} equalities, {rec.qps[0][4].shape[0]} rows)  "
-            f"workbench {min(wb):6.2f} us  raw proxsuite {min(raw):6.2f} us  ratio {min(wb) / min(raw):4.2f}  "
-            f"max |z - z_raw| {diff:.1e}"
+            f"workbench {min(wb):6.2f} us  raw proxsuite {min(raw):6.2f} us (ratio {min(wb) / min(raw):4.2f}); "
+            f"x view held {min(held):6.2f} us (ratio {min(wb) / min(held):4.2f})  max |z - z_raw| {diff:.1e}"
         )
 
 

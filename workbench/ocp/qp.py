@@ -171,7 +171,8 @@ class ProxsuiteSolver:
         loop's pinned buffers, written in place between calls), as ``self(H, g, ...)`` would:
         the stacked rows [I; C] and their bounds are buffers allocated here once and
         refreshed in place, and the solver's arguments are looked up once (a loop of
-        calls runs at proxsuite's own cost)."""
+        calls runs at proxsuite's own cost). The solution it returns is the solver's own
+        array, overwritten by the next call: copy what is kept."""
         n = self.eye.shape[0]
         A, b = (A, b) if self.n_eq else (None, None)
         Hs = None if self.H_constant else H
@@ -179,10 +180,13 @@ class ProxsuiteSolver:
             Cs, lo, up = np.vstack([self.eye, C]), np.concatenate([lb, l]), np.concatenate([ub, u])
         else:
             Cs, lo, up = self.eye, lb, ub
-        qp, results, solved = self.qp, self.qp.results, self.solved
+        qp, solved = self.qp, self.solved
         update, solve, n_in = qp.update, qp.solve, self.n_in
+        info = x = None  # views of the solver's results, taken once after init: reading them
+        # anew costs about 2 us a step (x is a view of the solution, updated by each solve)
 
         def step() -> tuple[np.ndarray | None, str]:
+            nonlocal info, x
             if n_in:
                 Cs[n:], lo[:n], lo[n:], up[:n], up[n:] = C, lb, l, ub, u
             if self.first:
@@ -191,8 +195,10 @@ class ProxsuiteSolver:
             else:
                 update(Hs, g, A, b, Cs if n_in else None, lo, up)
             solve()
-            status = results.info.status
-            return (results.x, "PROXQP_SOLVED") if status == solved else (None, status.name)
+            if x is None:
+                info, x = qp.results.info, qp.results.x
+            status = info.status
+            return (x, "PROXQP_SOLVED") if status == solved else (None, status.name)
 
         return step
 
