@@ -77,18 +77,18 @@ def test_report_on_a_full_file_system_keeps_the_page_that_was_there(result, caps
     [
         (tempfile, "mkstemp", errno.EROFS),  # before the first frame
         (os, "replace", errno.ENOSPC),  # after the last
-        ("PIL.Image.Image", "save", errno.ENOSPC),  # as Pillow writes the GIF
+        ("workbench.animate.GifStream", "_flush", errno.ENOSPC),  # as a frame is streamed into the GIF
     ],
-    ids=["read-only", "full-at-rename", "full-as-pillow-writes"],
+    ids=["read-only", "full-at-rename", "full-as-the-gif-streams"],
 )
 def test_animate_on_a_read_only_or_full_file_system_is_one_line(result, capsys, monkeypatch, target, call, code):
     before = listing(result)
     capsys.readouterr()
     out = result.parent / "new" / "deeper" / "a.gif"
-    if target == "PIL.Image.Image":
-        from PIL import Image
+    if target == "workbench.animate.GifStream":
+        from workbench.animate import GifStream
 
-        target = Image.Image
+        target = GifStream
     monkeypatch.setattr(target, call, failing(code))
     rc = main(["animate", str(result), "--out", str(out), "--fps", "4"])
     one_error(rc, capsys, f"{out}: could not write the animation ({os.strerror(code)}); nothing was replaced")
