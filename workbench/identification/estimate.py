@@ -313,3 +313,28 @@ def _pseudo_inertia(robot, base: BaseParameters, W, y, w, prior, prior_weight: f
 def predicted(robot, pi: np.ndarray, data) -> np.ndarray:
     """(N, n) torques the model with parameters ``pi`` predicts on the samples of ``data``."""
     return robot.with_pi(pi).inverse_dynamics(data.q, data.dq, data.ddq)
+
+
+def estimates_csv(pi_names, result: Identification, reference: np.ndarray, column: str) -> str:
+    """The rows of parameters.csv: each base parameter (``reference``'s combination, each
+    estimate, std, relative std [%]) then each entry of pi (``reference``, each pi_hat);
+    ``column`` names the reference (the truth of a simulated run, a log's URDF prior)."""
+    methods = list(result.estimates)
+    head = ["name", "kind", "combination", column]
+    for m in methods:
+        head += [m, f"{m}_std", f"{m}_rel_std_percent"]
+    lines = [",".join(head)]
+    quote = lambda text: '"' + text.replace('"', "'") + '"'  # noqa: E731
+    beta0 = result.base.of(reference)
+    for i, name in enumerate(result.base.names):
+        cells = [f"beta{i + 1}", "base", quote(name), f"{beta0[i]:.10g}"]
+        for m in methods:
+            e = result.estimates[m]
+            cells += [f"{e.beta[i]:.10g}", f"{e.std[i]:.10g}", f"{e.rel_std_percent[i]:.6g}"]
+        lines.append(",".join(cells))
+    for j, name in enumerate(pi_names):
+        cells = [quote(name), "pi", quote(name), f"{reference[j]:.10g}"]
+        for m in methods:
+            cells += [f"{result.estimates[m].pi_hat[j]:.10g}", "", ""]
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"

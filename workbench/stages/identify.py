@@ -23,7 +23,7 @@ from ..errors import WorkbenchError
 from ..identification.base import base_parameters
 from ..identification.bodies import pseudo_inertia
 from ..identification.data import IdentificationData, read_csv, simulate_data
-from ..identification.estimate import METHODS, Identification, identify, predicted
+from ..identification.estimate import METHODS, Identification, estimates_csv, identify, predicted
 from ..identification.excitation import (
     CRITERIA,
     HESSIANS,
@@ -442,26 +442,7 @@ def parameter_table(robot: Robot, result: Identification, plant: Plant) -> str:
     """parameters.csv: one row per base parameter (kind "base", its combination of pi) and
     per entry of pi (kind "pi": pi_hat, without std), with the true value and each method's
     estimate, std and relative std [%]."""
-    truth_pi = plant.robot.pi
-    truth = result.base.of(truth_pi)
-    methods = list(result.estimates)
-    head = ["name", "kind", "combination", "true"]
-    for m in methods:
-        head += [m, f"{m}_std", f"{m}_rel_std_percent"]
-    lines = [",".join(head)]
-    quote = lambda text: '"' + text.replace('"', "'") + '"'  # noqa: E731
-    for i, name in enumerate(result.base.names):
-        cells = [f"beta{i + 1}", "base", quote(name), f"{truth[i]:.10g}"]
-        for m in methods:
-            e = result.estimates[m]
-            cells += [f"{e.beta[i]:.10g}", f"{e.std[i]:.10g}", f"{e.rel_std_percent[i]:.6g}"]
-        lines.append(",".join(cells))
-    for j, name in enumerate(robot.pi_names):
-        cells = [quote(name), "pi", quote(name), f"{truth_pi[j]:.10g}"]
-        for m in methods:
-            cells += [f"{result.estimates[m].pi_hat[j]:.10g}", "", ""]
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
+    return estimates_csv(robot.pi_names, result, plant.robot.pi, "true")
 
 
 def validation_series(robot: Robot, result: Identification, validation: IdentificationData) -> Series:

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import WorkbenchError
 from ..identification.drive import DriveModel, DriveTerms, body_consistent, physical_violations
+from ..identification.estimate import estimates_csv
 from ..identification.logs import (
     EFFORT_UNITS,
     POSITION_UNITS,
@@ -345,7 +346,7 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
             "validation": _fit_quality(hd.tau, predictions[name]),
             "solve_s": e.solve_s,
         }
-    texts = {"parameters.csv": _parameter_table(model, result, prior)}
+    texts = {"parameters.csv": estimates_csv(model.pi_names, result, prior, "prior")}
     if robot.pi.size == 10 * n and "urdf" in robot.info:
         order = ["pseudo_inertia", *(m for m in result.estimates if m != "pseudo_inertia")]
         best = next((m for m in order if m in result.estimates), None)
@@ -377,27 +378,3 @@ def run_log(spec: LogIdentifySpec, robot: Robot, progress) -> StageResult:
         "identify_validation.png": Plot(ip.log_validation, (robot, hd, predictions, quality, validated_on)),
     }
     return StageResult(metrics=metrics, series=series, plots=plots, value=result, texts=texts)
-
-
-def _parameter_table(model: DriveModel, result, prior: np.ndarray) -> str:
-    """parameters.csv of a log: the base parameters (prior, each estimate, std, rel std)
-    and every entry of pi (prior, each pi_hat)."""
-    methods = list(result.estimates)
-    head = ["name", "kind", "combination", "prior"]
-    for m in methods:
-        head += [m, f"{m}_std", f"{m}_rel_std_percent"]
-    lines = [",".join(head)]
-    quote = lambda text: '"' + text.replace('"', "'") + '"'  # noqa: E731
-    beta0 = result.base.of(prior)
-    for i, name in enumerate(result.base.names):
-        cells = [f"beta{i + 1}", "base", quote(name), f"{beta0[i]:.10g}"]
-        for m in methods:
-            e = result.estimates[m]
-            cells += [f"{e.beta[i]:.10g}", f"{e.std[i]:.10g}", f"{e.rel_std_percent[i]:.6g}"]
-        lines.append(",".join(cells))
-    for j, name in enumerate(model.pi_names):
-        cells = [quote(name), "pi", quote(name), f"{prior[j]:.10g}"]
-        for m in methods:
-            cells += [f"{result.estimates[m].pi_hat[j]:.10g}", "", ""]
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
