@@ -127,6 +127,25 @@ def _node_rows(R: ca.MX, shape: Shape) -> tuple[ca.MX, ca.MX]:
     return ca.horzcat(*[R[:, c] for c in cols]), R[:, shape.H * shape.m]
 
 
+def _node_graph(model: NodeModel, shape: Shape, w_name: str = "w_bar") -> tuple:
+    """The symbols every transcription of the OCP takes (``x_hat``, the window ``R``, the
+    parameters ``p``, the decision ``w``) with w's states and inputs as columns (``Xs``,
+    ``Us``), and the node Functions evaluated on them, mapped once over the nodes: (x_hat,
+    R, p, w, Xs, Us, (F, Fx, Fu, rho, rx, ru, *Gs), (rT, rTx))."""
+    n, H = model.n, shape.H
+    node, terminal = node_functions(model, shape)
+    x_hat = ca.MX.sym("x_hat", 2 * n)
+    R = ca.MX.sym("R", model.rows, shape.window())
+    p = ca.MX.sym("p", model.params)
+    w = ca.MX.sym(w_name, size(n, H))
+    Xi, Ui = layout(n, H)
+    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
+    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
+    rows, row_H = _node_rows(R, shape)
+    nodes = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
+    return x_hat, R, p, w, Xs, Us, nodes, terminal(Xs[:, H], row_H, p)
+
+
 def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
     """``(x_hat, R, p, w_bar) -> (H, g, A, b, lbw, ubw)``: the Gauss-Newton QP at ``w_bar``
     (R: the reference window, one row a period, rows x W; bounds without the limits, which
@@ -134,19 +153,8 @@ def rti_qp(model: NodeModel, shape: Shape) -> ca.Function:
     (sparse: ``F_x dx_k + F_u du_k - dx_{k+1}``) in the absolute w; ``A w = b`` on the first
     2nH rows (the dynamics), ``A w <= b`` on the path constraints' rows after them."""
     n, H = model.n, shape.H
-    node, terminal = node_functions(model, shape)
     N = size(n, H)
-    x_hat = ca.MX.sym("x_hat", 2 * n)
-    R = ca.MX.sym("R", model.rows, shape.window())
-    p = ca.MX.sym("p", model.params)
-    w = ca.MX.sym("w_bar", N)
-    Xi, Ui = layout(n, H)
-    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
-    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
-    rows, row_H = _node_rows(R, shape)
-    mapped = node.map(H)
-    F, Fx, Fu, rho, rx, ru, *Gs = mapped(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
-    rT, rTx = terminal(Xs[:, H], row_H, p)
+    x_hat, R, p, w, Xs, Us, (F, Fx, Fu, rho, rx, ru, *Gs), (rT, rTx) = _node_graph(model, shape)
     blocks, grads, a_rows, b_rows = [], [], [], []
     for k in range(H):
         Jk = ca.horzcat(rx[:, k * 2 * n : (k + 1) * 2 * n], ru[:, k * n : (k + 1) * n])  # (nr, 3n)
@@ -204,18 +212,7 @@ def condensed_qp(model: NodeModel, shape: Shape) -> ca.Function:
     """
     n, H = model.n, shape.H
     nx = 2 * n
-    node, terminal = node_functions(model, shape)
-    N = size(n, H)
-    x_hat = ca.MX.sym("x_hat", nx)
-    R = ca.MX.sym("R", model.rows, shape.window())
-    p = ca.MX.sym("p", model.params)
-    w = ca.MX.sym("w_bar", N)
-    Xi, Ui = layout(n, H)
-    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
-    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
-    rows, row_H = _node_rows(R, shape)
-    F, Fx, Fu, rho, rx, ru, *Gs = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
-    rT, rTx = terminal(Xs[:, H], row_H, p)
+    x_hat, R, p, w, Xs, Us, (F, Fx, Fu, rho, rx, ru, *Gs), (rT, rTx) = _node_graph(model, shape)
     A, B, c, Q, S, Rr, q, r = [], [], [], [], [], [], [], []
     for k in range(H):
         Ak, Bk = Fx[:, k * nx : (k + 1) * nx], Fu[:, k * n : (k + 1) * n]
@@ -277,19 +274,8 @@ def nlp(model: NodeModel, shape: Shape) -> tuple[dict, ca.Function]:
     """The OCP as an nlpsol problem ``{x: w, p: [x_hat; R; p], f, g}`` (g: ``x_0 - x_hat``,
     the dynamics defects, all = 0, then the path constraints G <= 0) and the Function packing
     its parameter."""
-    n, H = model.n, shape.H
-    node, terminal = node_functions(model, shape)
-    N = size(n, H)
-    w = ca.MX.sym("w", N)
-    x_hat = ca.MX.sym("x_hat", 2 * n)
-    R = ca.MX.sym("R", model.rows, shape.window())
-    p = ca.MX.sym("p", model.params)
-    Xi, Ui = layout(n, H)
-    Xs = ca.horzcat(*[w[Xi[k, 0] : Xi[k, -1] + 1] for k in range(H + 1)])
-    Us = ca.horzcat(*[w[Ui[k, 0] : Ui[k, -1] + 1] for k in range(H)])
-    rows, row_H = _node_rows(R, shape)
-    F, _, _, rho, _, _, *Gs = node.map(H)(Xs[:, :H], Us, rows, ca.repmat(p, 1, H))
-    rT, _ = terminal(Xs[:, H], row_H, p)
+    H = shape.H
+    x_hat, R, p, w, Xs, Us, (F, _, _, rho, _, _, *Gs), (rT, _) = _node_graph(model, shape, "w")
     cost = 0.5 * ca.sumsqr(rho) + 0.5 * ca.sumsqr(rT)
     defects = [Xs[:, k + 1] - F[:, k] for k in range(H)]
     g = ca.vertcat(Xs[:, 0] - x_hat, *defects, *([ca.vec(Gs[0])] if Gs else []))
