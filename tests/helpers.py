@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import pickle
@@ -167,3 +168,28 @@ def once_per_session(tmp_path_factory, key: str, make):
         partial.write_bytes(pickle.dumps(value))
         partial.replace(stored)
         return value
+
+
+# --- TOML text of a table, for the fuzzers (tests/test_fuzz.py, tests/mutants.py) ---------------
+
+
+def toml_key(k: str) -> str:
+    """A key as TOML writes it: bare where it can be, quoted otherwise."""
+    import re
+
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
+def toml_value(v) -> str:
+    """A value as TOML text (nan and inf as TOML spells them, tables inline)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }" if v else "{}"

@@ -13,9 +13,7 @@ asked, running) the mutant gave: solved, refused with one keyed line, or a crash
 from __future__ import annotations
 
 import copy
-import json
 import math
-import re
 import tomllib
 import traceback
 import warnings
@@ -24,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from tests.helpers import PROBLEMS
+from tests.helpers import PROBLEMS, toml_key, toml_value
 
 TABLES = ("control", "ik", "potentials")  # the top tables whose subtables are mutated
 SHIPPED = tuple(
@@ -308,31 +306,13 @@ def mutant(
     return data, csv, " ".join(done)
 
 
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }" if v else "{}"
-
-
-def _key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
-
-
 def dump(data: dict) -> str:
     """``data`` as TOML: a header per top table, nested tables and lists of them inline."""
-    lines = [f"{_key(k)} = {_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    lines = [f"{toml_key(k)} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for k, v in data.items():
         if isinstance(v, dict):
-            lines.append(f"[{_key(k)}]")
-            lines += [f"{_key(kk)} = {_value(vv)}" for kk, vv in v.items()]
+            lines.append(f"[{toml_key(k)}]")
+            lines += [f"{toml_key(kk)} = {toml_value(vv)}" for kk, vv in v.items()]
     return "\n".join(lines) + "\n"
 
 

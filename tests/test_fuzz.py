@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
-import math
-
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from tests.helpers import toml_value
 from workbench.errors import WorkbenchError
 from workbench.solve import solve
 
@@ -73,22 +71,6 @@ def mostly(valid, wrong=scalars):
 ik_tables = st.fixed_dictionaries({}, optional={k: mostly(v) for k, v in VALID.items()}) | st.fixed_dictionaries(
     {}, optional={k: mostly(v) for k, v in VALID.items()} | {"bogus": scalars}
 )
-
-
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    if not v:
-        return "{}"
-    return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
 
 
 def toml_lines(table: dict) -> str:
