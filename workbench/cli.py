@@ -40,12 +40,11 @@ KINDS = (  # the headings of `workbench list`, in the report's order
     "potentials",
     "sweeps and tuning",
 )
-INTERACTION = ("impedance", "force_inner_position", "force_inner_velocity", "parallel_force_position")
 
 
-def kind_of(name: str, doc: dict) -> str:
+def kind_of(doc: dict) -> str:
     """The heading a problem file is listed under: its last stage, as the file's tables say."""
-    if name.startswith(("sweep-", "tune-")) or "sweep" in doc or "tune" in doc:
+    if "sweep" in doc or "tune" in doc:
         return "sweeps and tuning"
     for table, kind in (("potentials", "potentials"), ("identify", "identification")):
         if table in doc:
@@ -54,7 +53,7 @@ def kind_of(name: str, doc: dict) -> str:
     if isinstance(control, dict):
         if control.get("resolver") == "mpc":
             return "horizon MPC"
-        return "interaction control" if control.get("law") in INTERACTION or "planes" in control else "control"
+        return "interaction control" if "planes" in control else "control"  # every interaction law needs a plane
     for table, kind in (("ik", "inverse kinematics"), ("plan", "planning")):
         if table in doc:
             return kind
@@ -71,7 +70,7 @@ def shipped_problems() -> list[tuple[str, str, str]]:
             with path.open("rb") as fh:
                 doc = tomllib.load(fh)
             text = str(doc.get("problem", {}).get("description", "")).strip().splitlines()
-            out.append((str(path), text[0] if text else "", kind_of(path.stem, doc)))
+            out.append((str(path), text[0] if text else "", kind_of(doc)))
         except (OSError, tomllib.TOMLDecodeError):
             out.append((str(path), "(unreadable)", "manipulability"))
     return out
