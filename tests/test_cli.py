@@ -307,3 +307,16 @@ def test_a_misspelled_shipped_name_gets_the_closest_and_from_names_a_shipped_pro
     (mine / "q.toml").write_text('[robot]\nmodel = "scara"\n[plan]\nfrom = "impedance-plain.toml"\n')
     rc, _, err = run(["solve", mine / "q.toml", "--out", tmp_path / "y"], capsys)
     assert rc == 2 and "plan.from: expected an existing problem file" in err
+
+
+def test_the_closest_shipped_names_are_offered_and_none_when_nothing_is_close():
+    from workbench.cli import unknown_problem
+
+    text = unknown_problem("robust-eps")  # the three closest, best first, joined by "or"
+    assert "did you mean robust-eps-small or robust-eps-large or sweep-robust-epsilon?" in text
+    assert (
+        unknown_problem("zzzz")
+        == "zzzz: no such problem file, nor a shipped problem (workbench list shows the shipped ones)"
+    )
+    many = unknown_problem("potentials-slalom")  # four close names: the three closest
+    assert many.count(" or ") == 2

@@ -408,3 +408,28 @@ def test_the_thinnest_stable_boundary_layer_divides_smooth_from_chattering_torqu
     )
     (note,) = read(PROBLEMS / "robust-eps-large.toml").notes  # epsilon = 10; its comparison asks for 0.1
     assert note.startswith("control: compare[0].epsilon = 0.1 is below 0.263")
+
+
+def test_the_sampled_loops_radius_is_the_held_acceleration_maps_and_the_layer_scales_both_gains(scara):
+    """Undamped, the held-acceleration map [[1 - k h^2/2, h], [-k h, 1]] has |lambda| =
+    sqrt(det) = sqrt(1 + k h^2 / 2) (complex pair); the shipped PD at 1 ms is stable (< 1);
+    inside a robust boundary layer the loop's gains are K + dw/d(e, de) of the law's own
+    unit-vector term, which layer_radius's scaling must equal."""
+    import casadi as ca
+
+    from workbench.controllers.laws import ControlState, Robust, sampled_radius
+
+    for k, h in ((2500.0, 1e-3), (400.0, 5e-3)):
+        assert sampled_radius([k], [0.0], h) == pytest.approx(np.sqrt(1 + k * h**2 / 2), rel=1e-12)
+    assert 0.9 < sampled_radius([2500.0] * 4, [100.0] * 4, 1e-3) < 1
+    law = Robust(K_P=2500.0, K_D=100.0, rho=10.0, epsilon=0.5).bind(scara)
+    e, de = ca.SX.sym("e", 4), ca.SX.sym("de", 4)
+    zero = ca.SX.zeros(4)
+    s = ControlState(q=zero, dq=zero, q_d=e, dq_d=de, ddq_d=zero, ref=None, f=ca.SX.zeros(3), xc=ca.SX.zeros(0))
+    w, _ = law.unit_vector(s)
+    small = [1e-5] * 4  # |z| inside the layer
+    We = np.array(ca.Function("we", [e, de], [ca.jacobian(w, e)])(small, small))
+    Wde = np.array(ca.Function("wde", [e, de], [ca.jacobian(w, de)])(small, small))
+    assert np.allclose(We, np.diag(np.diag(We))) and np.allclose(Wde, np.diag(np.diag(Wde)))
+    gains = sampled_radius(law.K_P + np.diag(We), law.K_D + np.diag(Wde), 1e-3)
+    assert law.layer_radius(0.5, 1e-3) == pytest.approx(gains, rel=1e-12)

@@ -443,3 +443,21 @@ def test_a_single_file_page_carries_its_plots_and_links_to_nothing(shipped, tmp_
     for data, name in images:
         assert base64.b64decode(data) == (out / name).read_bytes()
     assert "href=" not in text and "<li>sim.csv</li>" in text
+
+
+def test_a_single_file_page_inlines_an_animation_with_its_own_media_type(tmp_path):
+    """A GIF is inlined as image/gif and an MP4 as video/mp4, each its file's bytes."""
+    import base64
+
+    from PIL import Image
+
+    from workbench.report import _inline
+
+    Image.new("RGB", (8, 8), "red").save(tmp_path / "animation.gif")
+    (tmp_path / "animation.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    for name, kind in (("animation.gif", "image/gif"), ("animation.mp4", "video/mp4"), ("ANIM.GIF", "image/gif")):
+        if name == "ANIM.GIF":
+            (tmp_path / name).write_bytes((tmp_path / "animation.gif").read_bytes())
+        url = _inline(tmp_path, name)
+        head, data = url.split(",", 1)
+        assert head == f"data:{kind};base64" and base64.b64decode(data) == (tmp_path / name).read_bytes()
