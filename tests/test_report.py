@@ -461,3 +461,14 @@ def test_a_single_file_page_inlines_an_animation_with_its_own_media_type(tmp_pat
         url = _inline(tmp_path, name)
         head, data = url.split(",", 1)
         assert head == f"data:{kind};base64" and base64.b64decode(data) == (tmp_path / name).read_bytes()
+
+
+def test_captions_say_what_a_plot_shows_and_fall_back_to_its_name():
+    from workbench.report import caption
+
+    assert caption("control_torques.png") == "Closed loop: the applied torques, with the limits (control_torques.png)"
+    assert caption("sweep-heatmap-control.chattering.png") == (
+        "Sweep: heatmap control.chattering (sweep-heatmap-control.chattering.png)"
+    )
+    assert caption("sweep-pareto.png") == "Sweep: pareto (sweep-pareto.png)"
+    assert caption("mine.png") == "mine.png"  # a file no stage writes: its name
