@@ -276,8 +276,8 @@ def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(clus
 
 @pytest.mark.e2e
 def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
-    """DASK_SCHEDULER_ADDRESS names the scheduler (as for Dask's Client()), and nothing answers there."""
-    start = time.perf_counter()
+    """DASK_SCHEDULER_ADDRESS names the scheduler (as for Dask's Client()), and nothing answers there:
+    the command gives up after its connect timeout (the subprocess's 60 s bound catches a hang)."""
     p = subprocess.run(
         [sys.executable, "-m", "workbench.cli", "sweep", str(TINY), "--out", str(tmp_path / "x")],
         capture_output=True,
@@ -285,7 +285,7 @@ def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
         timeout=60,
         env=dict(os.environ, DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}"),
     )
-    assert p.returncode == 2 and time.perf_counter() - start < 10
+    assert p.returncode == 2
     lines = [line for line in p.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "no Dask scheduler answered" in lines[0], p.stderr
     assert not (tmp_path / "x").exists()

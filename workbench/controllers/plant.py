@@ -83,26 +83,14 @@ def payload_pi(robot: Robot, payload: Payload, seed: int = 0) -> np.ndarray:
     if own:
         delta[own] = np.linalg.lstsq(A[ee][:, own], phi, rcond=None)[0]
     pi = robot.pi + delta
-    # the same robot with the payload as ten extra parameters of the end-effector body
-    extra = np.zeros((chain.n, 10, 10))
-    extra[ee] = np.eye(10)
-    full = Chain(
-        joints=chain.joints,
-        body_params=np.concatenate([A, extra], axis=2),
-        rotors=chain.rotors,
-        ee_joint=chain.ee_joint,
-        ee_offset=chain.ee_offset,
-        gravity=chain.gravity,
-    )
-    n = robot.n
-    q, dq, ddq = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq"))
-    f = ca.Function("tau", [q, dq, ddq], [newton_euler(full, q, dq, ddq, np.concatenate([robot.pi, phi]))])
+    f = _with_payload_body(chain)
+    all_pi = np.concatenate([robot.pi, phi])
     rng = np.random.default_rng(seed)
-    lumped = robot.with_pi(pi)
+    lumped = robot.parametric_fn.inverse_dynamics  # built once per robot, unlike robot.with_pi(pi)'s
     for _ in range(5):
-        x = rng.uniform(-1.5, 1.5, (3, n))
-        want = np.array(f(*x)).ravel()
-        got = lumped.inverse_dynamics(*x)
+        x = rng.uniform(-1.5, 1.5, (3, robot.n))
+        want = np.array(f(*x, all_pi)).ravel()
+        got = np.array(lumped(*x, pi)).ravel()
         if not np.allclose(got, want, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(want).max())):
             raise WorkbenchError(
                 f"{robot.name}'s parameters pi cannot hold this payload (its offset or inertia): "
@@ -111,6 +99,30 @@ def payload_pi(robot: Robot, payload: Payload, seed: int = 0) -> np.ndarray:
                 "payload",
             )
     return pi
+
+
+_PAYLOAD_BODIES: dict[int, tuple[Chain, ca.Function]] = {}
+
+
+def _with_payload_body(chain: Chain) -> ca.Function:
+    """(q, dq, ddq, [pi; phi]) -> tau of ``chain`` with a payload as ten extra parameters phi
+    of its end-effector body: built once per chain (each build is a symbolic Newton-Euler)."""
+    if id(chain) not in _PAYLOAD_BODIES:
+        extra = np.zeros((chain.n, 10, 10))
+        extra[chain.ee_joint] = np.eye(10)
+        full = Chain(
+            joints=chain.joints,
+            body_params=np.concatenate([chain.body_params, extra], axis=2),
+            rotors=chain.rotors,
+            ee_joint=chain.ee_joint,
+            ee_offset=chain.ee_offset,
+            gravity=chain.gravity,
+        )
+        q, dq, ddq = (ca.SX.sym(s, chain.n) for s in ("q", "dq", "ddq"))
+        p = ca.SX.sym("pi", full.body_params.shape[2])
+        f = ca.Function("tau", [q, dq, ddq, p], [newton_euler(full, q, dq, ddq, p)])
+        _PAYLOAD_BODIES[id(chain)] = (chain, f)  # the chain kept alive: its id stays its own
+    return _PAYLOAD_BODIES[id(chain)][1]
 
 
 @dataclass(frozen=True)

@@ -22,11 +22,12 @@ AD, and sampling maps the Function over all instants at once.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
-from ..batch import BatchFunction
+from ..batch import BatchFunction, FieldsOnly
 from ..errors import WorkbenchError
 from ..tasks import REFERENCE
 from ..trajectory import TaskTrajectory, sample_count
@@ -129,7 +130,7 @@ def _angle_axis(R: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 @dataclass(frozen=True)
-class Path:
+class Path(FieldsOnly):
     """Planned geometry and timing; ``planar`` when every rotation is about z0."""
 
     points: tuple[PathPoint, ...]
@@ -212,10 +213,21 @@ class Path:
         for k in range(len(self.segments)):
             m = interval == k
             if m.any():
-                X[m] = BatchFunction(self.function(self.active(k)))(t[m], batch=True)
+                X[m] = self._interval_function(k)(t[m], batch=True)
         if not self.planar:
             X[:, REFERENCE["phi"]] = np.unwrap(X[:, REFERENCE["phi"]], axis=0)
         return TaskTrajectory.from_reference(t, X)
+
+    @cached_property
+    def _interval_functions(self) -> dict[int, BatchFunction]:
+        return {}
+
+    def _interval_function(self, k: int) -> BatchFunction:
+        """The reference Function of interval ``k`` (its active segments), built once per path:
+        the control stage's checks, the plan and the runs sample the same path."""
+        if k not in self._interval_functions:
+            self._interval_functions[k] = BatchFunction(self.function(self.active(k)))
+        return self._interval_functions[k]
 
     def _intervals(self, t: np.ndarray) -> np.ndarray:
         times = np.array([p.t for p in self.points])

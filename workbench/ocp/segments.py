@@ -127,8 +127,10 @@ class Spline:
 
     @property
     def length(self) -> float:
-        s = np.linspace(0, 1, 2001)
-        P = np.array([self.position(x) for x in s])
+        T = self.spline.times[self.k + 1] - self.spline.times[self.k]
+        tau = np.linspace(0, 1, 2001)[:, None] * T  # 2,000 chords, all pieces at once
+        c = self.spline.coeffs[self.k]
+        P = c[0] + c[1] * tau + c[2] * tau**2 + c[3] * tau**3
         return float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
 
     def describe(self) -> dict:

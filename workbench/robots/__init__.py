@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 from ..errors import WorkbenchError
@@ -68,9 +69,7 @@ def example_robot_data(relative: str) -> Path:
 def load(name_or_path: str | Path, ee_frame: str | None = None) -> Robot:
     """``"scara"`` for the report's SCARA, ``"example-robot-data:<path>"``, or the path of a URDF file."""
     if str(name_or_path) == "scara":
-        from .scara import scara
-
-        return scara()
+        return _loaded("scara", None, "")
     if str(name_or_path).startswith(EXAMPLE_ROBOT_DATA):
         name_or_path = example_robot_data(str(name_or_path)[len(EXAMPLE_ROBOT_DATA) :])
     path = Path(name_or_path)
@@ -78,6 +77,30 @@ def load(name_or_path: str | Path, ee_frame: str | None = None) -> Robot:
         raise WorkbenchError(
             f"unknown robot {str(name_or_path)!r}: expected one of {', '.join(BUILTIN)} or a .urdf path"
         )
-    from .urdf import load_urdf
+    try:
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:  # the loader names what is wrong with the path
+        from .urdf import load_urdf
 
-    return load_urdf(path, ee_frame)
+        return load_urdf(path, ee_frame)
+    return _loaded(str(path), ee_frame, digest)
+
+
+_LOADED: dict[tuple[str, str | None, str], Robot] = {}
+
+
+def _loaded(model: str, ee_frame: str | None, digest: str) -> Robot:
+    """A robot loaded once per process for each model, end-effector frame and URDF content:
+    a Robot is immutable and builds its CasADi Functions on first use, so the solves of a
+    test session or of a sweep's worker share them instead of deriving them again."""
+    key = (model, ee_frame, digest)
+    if key not in _LOADED:
+        if model == "scara":
+            from .scara import scara
+
+            _LOADED[key] = scara()
+        else:
+            from .urdf import load_urdf
+
+            _LOADED[key] = load_urdf(Path(model), ee_frame)
+    return _LOADED[key]

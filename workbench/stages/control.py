@@ -68,6 +68,8 @@ class ControlStage:
     def check(self, spec: ControlSpec, robot: Robot, specs: dict) -> None:
         """Contact laws against the plan's path (sampled as the plan stage samples it)."""
         plan = specs["plan"]
+        for run in (spec.main, *spec.compare):
+            run.controller.window(1.0 / plan.rate)  # a resolver's timing against the control period (MPC's nodes)
         task = plan.path.sample(plan.rate)
         for run in (spec.main, *spec.compare):
             check_contact(run.controller.law, spec.plant, task)
