@@ -104,7 +104,22 @@ class Shipped:
         self.factory = tmp_path_factory
         self.cache: dict = {}
 
+    # solved with plots whoever asks first: a test that wants the plots of one of these and
+    # another that does not share one solve (plots add files and timings, nothing else)
+    PLOTTED = frozenset(
+        (
+            "stairway",
+            "clik-inverse",
+            "potentials-dls",
+            "flexible-joint-ct",
+            "impedance-plane",
+            "manipulability",
+            "dls-singularity",
+        )
+    )
+
     def solved(self, name: str, plots: bool = False) -> tuple[Path, dict, list[str]]:
+        plots = plots or name in self.PLOTTED
         if (name, plots) not in self.cache:
 
             def make(folder: Path):

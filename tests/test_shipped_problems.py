@@ -16,13 +16,12 @@ pytestmark = pytest.mark.e2e  # every test here runs the command or a whole solv
 
 # a sweep's or a tune's file solves as the problem it sweeps (tested there): its runs are test_sweep's
 SHIPPED = sorted(p.name for p in PROBLEMS.glob("*.toml") if not p.name.startswith(("sweep-", "tune-")))
-PLOTTED = ("stairway.toml", "clik-inverse.toml", "potentials-dls.toml")  # solved with plots (shared with other tests)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_solves_and_its_summary_is_the_file(name, shipped):
     """Each problem file solves; the returned summary is summary.json, files and timings included."""
-    out, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
+    out, summary = shipped(name[: -len(".toml")])
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["files"] == sorted(p.name for p in out.iterdir())
     assert set(summary["timings_s"]) >= {"write", "total"} and summary["timings_s"]["total"] > 0
@@ -72,7 +71,7 @@ def test_the_numbers_a_header_says_it_measured_are_what_the_run_gives(name, ship
     """Each ``# measured:`` line of a header against the summary of a fresh solve of the file."""
     from workbench.sweep import metric_value
 
-    _, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
+    _, summary = shipped(name[: -len(".toml")])
     for key, value, tol, percent in measured_lines(PROBLEMS / name):
         got = metric_value(summary, key)
         bound = tol * abs(value) / 100 if percent else tol
