@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from workbench.errors import WorkbenchError
-from workbench.ocp.potentials import Field, GaussianTerm, simulate_point
+from workbench.ocp.potentials import Field, GaussianTerm, released_deviation, simulate_point
 
 GOAL = np.array([0.6, 0.3, 0.5])
 START = np.array([0.3, 0.0, 0.5])
@@ -284,3 +284,22 @@ def test_the_wells_bottom_and_the_hessian_follow_a_moved_goal():
     H = np.array([(grad(x + 1e-4 * e) - grad(x - 1e-4 * e)) / 2e-4 for e in np.eye(3)])
     assert f.hessian(x, moved) == pytest.approx(H, abs=1e-4)
     assert not np.allclose(f.hessian(x), H, atol=1e-2)
+
+
+def test_a_run_that_is_the_point_mass_does_not_deviate_and_one_at_rest_misses_the_force():
+    """The field's own point mass (its own integrator, so no integration error) leaves its
+    released copies by nothing; an end effector held at rest in a wide well (force nearly
+    constant over the horizon: |A| d / sigma^2 exp(-d^2 / 2 sigma^2)) misses that
+    acceleration, and its released point mass moves dt^2 a h (h + 1) / 2 in h steps."""
+    damped = field(damping=1.0, hill=True)
+    t, x, v = simulate_point(damped, START, 1e-3, 3000)
+    goal = np.tile(GOAL, (t.size, 1))
+    deviation, deficit = released_deviation(damped, t, x, v, goal, 0.1)
+    assert deviation < 1e-12 and deficit < 1e-9
+    wide = Field((GaussianTerm(GOAL, -2e4, 100.0),), goal=0)
+    d = np.linalg.norm(START - GOAL)
+    a = 2e4 / 100.0**2 * d * np.exp(-0.5 * (d / 100.0) ** 2)
+    held = np.tile(START, (t.size, 1))
+    deviation, deficit = released_deviation(wide, t, held, np.zeros_like(held), goal, 0.05)
+    assert deficit == pytest.approx(a, rel=1e-9)
+    assert deviation == pytest.approx(1e-6 * a * 50 * 51 / 2, rel=1e-2)

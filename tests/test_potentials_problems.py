@@ -101,6 +101,31 @@ def test_a_slalom_keeps_the_qp_inside_the_files_rate_limits_and_writes_the_contr
         assert runs[label]["rest"]["at_goal"], label
 
 
+@pytest.mark.e2e
+def test_the_deviation_from_the_point_mass_does_not_fall_with_the_rate():
+    """potentials-slalom-1's first 4 s at 1 and 4 kHz: the rate-limited QP leaves the
+    released point mass by the same 9 mm and misses the same 2.7 m/s^2 at both rates (the
+    point mass from the start gave 3.2 cm at 1 kHz and 0.82 cm at 4 kHz for J^-1, which
+    follows the field: integration error); J^-1's own figures are that error alone, a
+    hundredth of the QP's."""
+    from workbench import solve
+
+    runs = {}
+    for rate in (1000.0, 4000.0):
+        job = solve.read(
+            PROBLEMS / "potentials-slalom-1.toml", overrides={"potentials.duration": 4.0, "potentials.rate": rate}
+        )
+        runs[rate] = solve.execute(job).summary["potentials"]["runs"]
+    qp = [runs[r]["QP with joint limits"] for r in (1000.0, 4000.0)]
+    assert qp[0]["max_deviation_from_point_mass_m"] == pytest.approx(qp[1]["max_deviation_from_point_mass_m"], rel=0.05)
+    assert qp[0]["max_acceleration_deficit_m_s2"] == pytest.approx(qp[1]["max_acceleration_deficit_m_s2"], rel=0.01)
+    assert 5e-3 < qp[0]["max_deviation_from_point_mass_m"] < 2e-2
+    for r in (1000.0, 4000.0):
+        inverse = runs[r]["J^-1"]
+        assert inverse["max_deviation_from_point_mass_m"] < 0.02 * qp[0]["max_deviation_from_point_mass_m"]
+        assert inverse["max_acceleration_deficit_m_s2"] < 0.01 * qp[0]["max_acceleration_deficit_m_s2"]
+
+
 SLALOM = (PROBLEMS / "potentials-slalom-1.toml").read_text()
 
 
@@ -162,8 +187,8 @@ def test_every_number_of_a_run_in_the_summary_is_recomputed_from_ik_csv(shipped,
     field, run = pot["field"], pot["runs"]["J^-1"]
     assert set(run) == {
         "n_steps", "final_distance_m", "min_distance_m", "final_position", "min_w", "max_joint_rate",
-        "max_joint_rate_norm", "max_speed", "max_deviation_from_point_mass_m", "repulsive", "rest", "energy_J",
-        "resolver", "joint_limit_excess", "step_us",
+        "max_joint_rate_norm", "max_speed", "max_deviation_from_point_mass_m", "deviation_horizon_s",
+        "max_acceleration_deficit_m_s2", "repulsive", "rest", "energy_J", "resolver", "joint_limit_excess", "step_us",
     }  # fmt: skip
     ik = read_csv(out / "ik.csv")
     t = ik["t"]
@@ -185,16 +210,29 @@ def test_every_number_of_a_run_in_the_summary_is_recomputed_from_ik_csv(shipped,
     assert run["max_joint_rate_norm"] == pytest.approx(np.linalg.norm(dq, axis=1).max(), abs=tol)
     assert run["max_speed"] == pytest.approx(speed.max(), abs=1e-7)
     assert run["joint_limit_excess"] == [0.0] * 4
-    # the free point mass of the same field, from rest at the start (semi-implicit Euler, dt = 1 ms)
-    dt, v, p = t[1] - t[0], np.zeros(2), x[0].copy()
-    free = [p.copy()]
-    for _ in range(t.size - 1):
-        v = v + dt * (-grad_U(field, p) - field["damping"] * v) / field["mass"]
+    # point masses of the same field released from the run's state every 25 ms, stepped
+    # 0.1 s by a numpy semi-implicit Euler (dt = 1 ms), against where the run is then
+    dt, h = t[1] - t[0], 100
+    assert run["deviation_horizon_s"] == 0.1
+
+    def accel(p, v):  # (M, m) rows at once; the terms of grad_U
+        g = np.zeros_like(p)
+        for term in field["terms"]:
+            c, w = np.asarray(term["center"]), np.asarray(term["width"])
+            g += -term["amplitude"] * np.exp(-0.5 * np.sum(((p - c) / w) ** 2, axis=1))[:, None] * (p - c) / w**2
+        return (-g - field["damping"] * v) / field["mass"]
+
+    assert accel(x[:3], dx[:3]) == pytest.approx(np.array([-grad_U(field, xk) for xk in x[:3]]) - 3.0 * dx[:3])
+    starts = np.arange(0, t.size - h, h // 4)
+    p, v = x[starts].copy(), dx[starts].copy()
+    for _ in range(h):
+        v = v + dt * accel(p, v)
         p = p + dt * v
-        free.append(p.copy())
     assert run["max_deviation_from_point_mass_m"] == pytest.approx(
-        np.linalg.norm(x - np.array(free), axis=1).max(), abs=1e-6
+        np.linalg.norm(p - x[starts + h], axis=1).max(), abs=1e-6
     )
+    deficit = np.linalg.norm(dx[1:] - dx[:-1] - dt * accel(x, dx)[:-1], axis=1) / dt
+    assert run["max_acceleration_deficit_m_s2"] == pytest.approx(deficit.max(), rel=0.02, abs=1e-3)  # CSV rounding / dt
     for rep in run["repulsive"]:
         dist = np.linalg.norm(x - np.array(field["terms"][rep["term"]]["center"]), axis=1)
         assert rep["min_distance_m"] == pytest.approx(dist.min(), abs=tol) and rep["t_s"] == pytest.approx(

@@ -210,6 +210,45 @@ def simulate_point(field: Field, x0: np.ndarray, dt: float, steps: int, goal: np
     return np.arange(steps + 1) * dt, xs, vs
 
 
+def released_deviation(
+    field: Field, t: np.ndarray, x: np.ndarray, dx: np.ndarray, goal: np.ndarray, horizon: float
+) -> tuple[float, float]:
+    """How far a run's end effector (x, dx: (N, m) at times t) leaves the field's own motion:
+    (the largest distance [m] between the run and a free point mass released from the run's
+    state ``horizon`` [s] earlier, the largest field acceleration [m/s^2] the run does not
+    realise in one step). ``goal``: the goal's centre per sample (N, m).
+
+    The point mass is stepped like the arm's runs (semi-implicit Euler at the run's period)
+    from the run's own position and velocity, a release every quarter of the horizon, so that
+    the comparison measures the arm, not integration error: a free point mass released at
+    the start and integrated for the whole run differs from the arm's joint-space
+    integration by a first-order error that the field's hills amplify (3.2 cm at 1 kHz,
+    0.82 cm at 4 kHz on potentials-slalom-1, where J^-1 follows the field exactly). Over a
+    short horizon the integration's share is O(dt * horizon) and what stays is the arm's
+    own deficit (a rate limit, damping near a singularity). The acceleration deficit is
+    |dx[k+1] - dx[k] - dt f(x[k], dx[k]) / M| / dt: zero up to O(dt) for a resolver that
+    follows the field."""
+    N = t.size
+    if N < 2:
+        return 0.0, 0.0
+    dt = float(t[1] - t[0])
+    _, f = field.functions()
+    a = np.array(f.map(N)(x.T, dx.T, goal[:N].T)).T / field.mass
+    deficit = float((np.linalg.norm(dx[1:] - dx[:-1] - dt * a[:-1], axis=1) / dt).max())
+    h = min(max(int(round(horizon / dt)), 1), N - 1)
+    starts = np.arange(0, N - h, max(h // 4, 1))
+    m = field.m
+    sx, sv, sg = ca.SX.sym("x", m), ca.SX.sym("v", m), ca.SX.sym("g", m)
+    v_next = sv + dt * f(sx, sv, sg) / field.mass
+    step = ca.Function("step", [ca.vertcat(sx, sv), sg], [ca.vertcat(sx + dt * v_next, v_next)])
+    released = step.mapaccum(h).map(starts.size)  # every release's h steps in one call
+    goals = goal[starts[:, None] + np.arange(h)[None, :]]  # (M, h, m)
+    states = np.array(released(np.hstack([x[starts], dx[starts]]).T, goals.reshape(-1, m).T))
+    p = states[:m].T.reshape(starts.size, h, m)[:, -1]
+    pos = [k for k, c in enumerate(field.coordinates) if c != "phi"]
+    return float(np.linalg.norm(p[:, pos] - x[starts + h][:, pos], axis=1).max()), deficit
+
+
 def task_acceleration(field: Field, task: tuple[str, ...], s, K_P, K_D) -> ca.SX:
     r"""The desired acceleration (m,) of the task components ``task`` from a
     :class:`~workbench.tasks.TaskState` ``s``: ``f(x, dx, goal) / M`` on the field's

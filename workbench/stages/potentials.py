@@ -26,7 +26,15 @@ from ..controllers.sim import Controller, Reference
 from ..errors import SolverError, WorkbenchError
 from ..ocp.ik import IKResult, Scheme
 from ..ocp.numerical_ik import position_ik
-from ..ocp.potentials import COORDINATES, Field, GaussianTerm, goal_trajectory, potential_law, simulate_point
+from ..ocp.potentials import (
+    COORDINATES,
+    Field,
+    GaussianTerm,
+    goal_trajectory,
+    potential_law,
+    released_deviation,
+    simulate_point,
+)
 from ..ocp.resolvers import RESOLVERS
 from ..problem import Table
 from ..robots import Limits, Robot
@@ -67,6 +75,7 @@ class PotentialsSpec:
     control: ControlRun | None
     plant: object
     rest: Rest
+    horizon: float = 0.1  # [s] of the point mass released from each run's state
 
 
 def read_terms(t: Table, coordinates: tuple[str, ...]) -> tuple[tuple[GaussianTerm, ...], int]:
@@ -250,6 +259,7 @@ class PotentialsStage:
         runs = [main, *read_variants(t, main, lambda c, label: read_ik_run(c, robot, field, main, label))]
         limits = read_limits(t, robot)
         rt = t.table("rest")
+        horizon = t.number("deviation_horizon", 0.1, min=0.0, strict_min=True)
         rest = Rest(
             speed=rt.number("speed", Rest.speed, min=0.0, strict_min=True),
             force=rt.number("force", Rest.force, min=0.0, strict_min=True),
@@ -267,7 +277,7 @@ class PotentialsStage:
                 "q0" if t.has("q0") else "start",
                 f"a start inside the joint limits (joint {robot.joint_names[j]} is at {q0[j]:.4g})",
             )
-        return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest)
+        return PotentialsSpec(field, goal_task, source, q0, tuple(runs), limits, control, plant, rest, horizon)
 
     def check(self, spec: PotentialsSpec, robot: Robot, specs: dict) -> None:
         """No rule spans this stage and another."""
@@ -313,7 +323,7 @@ class PotentialsStage:
         minimum = field.minimum(goal[-1], goal[-1])
         metrics["goal"]["minimum"] = minimum.tolist()
         for label, path in paths.items():
-            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, (xs, vs), minimum)
+            metrics["runs"][label] = run_metrics(field, path, goal, spec.rest, (xs, vs), minimum, spec.horizon)
             metrics["runs"][label] |= failed.get(label, {})
             if label in results:
                 r = results[label]
@@ -425,9 +435,14 @@ def run_metrics(
     rest: Rest,
     point_mass: tuple[np.ndarray, np.ndarray],
     minimum: np.ndarray,
+    horizon: float = 0.1,
 ) -> dict:
     """What the summary says of one run; fills ``path``'s U, force and distance.
-    ``point_mass``: (x, dx) of the free point mass in the same field, at the same rate.
+    ``point_mass``: (x, dx) of the free point mass in the same field, at the same rate, from
+    rest at the start (its energy drift). ``max_deviation_from_point_mass_m`` and
+    ``max_acceleration_deficit_m_s2`` compare the run with point masses released from its
+    own state ``horizon`` [s] earlier (:func:`~workbench.ocp.potentials.released_deviation`:
+    why not with the one from the start).
 
     An undamped run's energy ``M |dx|^2 / 2 + U`` is conserved only if the goal holds still
     (a moving goal does work) and the integration keeps it: ``drift`` is the largest
@@ -445,6 +460,7 @@ def run_metrics(
     path.U, path.force, path.distance = Uk, Fk, dist
     speed = np.linalg.norm(path.dx, axis=1)
     at_rest = (speed < rest.speed) & (np.linalg.norm(Fk, axis=1) < rest.force)
+    deviation, deficit = released_deviation(field, path.t, path.x, path.dx, goal, horizon)
     out: dict = {
         "n_steps": int(N),
         "final_distance_m": float(dist[-1]),
@@ -454,7 +470,9 @@ def run_metrics(
         "max_joint_rate": np.abs(path.dq).max(axis=0).tolist(),
         "max_joint_rate_norm": float(np.linalg.norm(path.dq, axis=1).max()),
         "max_speed": float(speed.max()),
-        "max_deviation_from_point_mass_m": float(np.linalg.norm(path.x[:, pos] - point_mass[:N, pos], axis=1).max()),
+        "max_deviation_from_point_mass_m": deviation,
+        "deviation_horizon_s": horizon,
+        "max_acceleration_deficit_m_s2": deficit,
         "repulsive": [],
     }
     for i, term in enumerate(field.terms):
