@@ -12,7 +12,7 @@ from tests.helpers import random_states
 from workbench.controllers.plant import Payload, Plant
 from workbench.errors import WorkbenchError
 from workbench.identification.base import base_parameters
-from workbench.identification.data import simulate_data
+from workbench.identification.data import differentiated, simulate_data
 from workbench.identification.estimate import identify
 from workbench.identification.excitation import random_excitation
 
@@ -96,6 +96,49 @@ def test_noisy_data_std_covers_the_error_and_wls_beats_ols(scara):
         wins += err(wls) < err(ols)
     assert np.mean(covered) >= 0.9
     assert wins >= 3
+
+
+@pytest.fixture(scope="module")
+def clean_log(scara):
+    """The SCARA's exact log of excitation() (positions at the samples, torques held over
+    each 2 ms period), from which the tests below measure with their own noise."""
+    return simulate_data(Plant.with_payload(scara, Payload(0.0)), scara, excitation())
+
+
+def test_a_held_torque_goes_with_the_states_in_the_middle_of_its_period(scara, clean_log):
+    """Noise-free positions differentiated: with the states at the middle of each period the
+    torque was held over, every base parameter within 0.02 % (measured: 0.011 %, I_m2);
+    central differences at the samples are half a period late and move I_m2 by 2.6 %."""
+    log = clean_log
+    truth = base_parameters(scara).of(scara.pi)
+    held = identify(scara, differentiated(log.t, log.q, log.tau, 20.0, "held"), ("wls",))
+    sampled = identify(scara, differentiated(log.t, log.q, log.tau, 20.0, "sampled"), ("wls",))
+    assert held.estimates["wls"].beta == pytest.approx(truth, rel=2e-4)
+    k = held.base.names.index("I_m2")
+    assert abs(sampled.estimates["wls"].beta[k] / truth[k] - 1) > 0.02
+
+
+def test_the_bootstrap_std_covers_the_error_that_differentiated_noise_makes(scara, clean_log):
+    """Positions with 1e-4 rad (m) of noise, filtered and differentiated, over three seeds:
+    every OLS and WLS base parameter within 3 bootstrap std of the truth; the least
+    squares' own std (white residuals, an exact regressor) puts I_m3 beyond 10 of its std,
+    its ddq3 column attenuated by the noise differentiation carries into it."""
+    from workbench.identification.uncertainty import bootstrap_std
+
+    log = clean_log
+    truth = base_parameters(scara).of(scara.pi)
+    worst_boot, worst_residual = 0.0, 0.0
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        q = log.q + rng.normal(0.0, 1e-4, log.q.shape)
+        data = differentiated(log.t, q, log.tau + rng.normal(size=log.tau.shape) * NOISE_TAU, 20.0, "held")
+        result = identify(scara, data, ("ols", "wls"))
+        std = bootstrap_std(scara, data, result, draws=15, seed=seed)
+        for m, e in result.estimates.items():
+            worst_boot = max(worst_boot, float(np.max(np.abs(e.beta - truth) / std[m])))
+            worst_residual = max(worst_residual, float(np.max(np.abs(e.beta - truth) / e.std)))
+    assert worst_boot <= 3.0
+    assert worst_residual > 10.0
 
 
 def test_bounded_estimate_holds_its_bounds_and_bad_input_is_named(scara):
@@ -406,12 +449,13 @@ def test_a_bad_csv_fails_as_the_table_is_read(ur5_log, capsys):
 
 
 def test_the_scara_from_a_csv_is_still_validated_on_the_stairway(shipped):
-    """identify-csv (the SCARA has a closed-form IK): fitted on all of its 1251 samples and
+    """identify-csv (the SCARA has a closed-form IK): fitted on all of its 1251 samples (1250
+    rows: the states in the middle of each period its torque is held over) and
     validated on the stairway tracked by the true plant (30001 samples at 1 kHz), with the
     4 kg payload found as the problem file says (WLS: 8.00001 kg)."""
     _, summary = shipped("identify-csv")
     s = summary["identify"]
     assert s["validated_on"] == "the plan of stairway"
-    assert (s["fit_samples"], s["validation_samples"]) == (1251, 30001)
+    assert (s["fit_samples"], s["validation_samples"]) == (1250, 30001)
     k = s["base_parameters"].index("m_l3 + m_l4 + m_m4")
     assert s["methods"]["wls"]["beta"][k] == pytest.approx(8.0, abs=2e-5)

@@ -12,7 +12,7 @@ validated on the last ``HOLD_OUT`` of its log, kept out of the fit.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from ..controllers.plant import Payload, Plant
 from ..errors import WorkbenchError
 from ..identification.base import base_parameters
 from ..identification.bodies import pseudo_inertia
-from ..identification.data import IdentificationData, read_csv, simulate_data
+from ..identification.data import TORQUES, IdentificationData, read_csv, simulate_data
 from ..identification.estimate import METHODS, Identification, estimates_csv, identify, predicted
 from ..identification.excitation import (
     CRITERIA,
@@ -33,6 +33,7 @@ from ..identification.excitation import (
     random_excitation,
     regressor_cond,
 )
+from ..identification.uncertainty import bootstrap_std
 from ..ocp.joints import task_to_joints
 from ..problem import Table
 from ..robots import Robot
@@ -64,6 +65,8 @@ class IdentifySpec:
     data: IdentificationData | None = None  # the CSV's samples, read with the table
     validation_plan: Any = None  # the [plan] spec of validation, read with the table (robots with a closed-form IK)
     adaptive_runs: tuple | None = None  # the [plan] and [control] specs of adaptive, read with the table
+    torque: str = "held"  # how the torques relate to the differentiated positions (data.TORQUES)
+    bootstrap: int = 30  # draws of the bootstrap std of differentiated data (0: the least squares' own)
 
 
 @dataclass(frozen=True)
@@ -134,7 +137,9 @@ class IdentifyStage:
         quantization = dt.number("quantization", 0.0, min=0.0)
         cutoff = dt.number("cutoff", 20.0, min=0.0, strict_min=True)
         data_seed = dt.integer("seed", 0, min=0)
+        torque = dt.string("torque", "held", choices=TORQUES)
         dt.finish()
+        bootstrap = t.integer("bootstrap", 30, min=0)
         if csv is None and cutoff >= rate / 2:  # a CSV's own rate is checked where it is differentiated
             raise dt.error("cutoff", f"a cut-off below the Nyquist frequency ({rate / 2:g} Hz)", cutoff)
         vt = t.table("validation")
@@ -156,7 +161,7 @@ class IdentifyStage:
                 raise vt.error("adaptive", "a problem file whose [control] law is adaptive", str(adaptive))
         with t.checking():
             plant = Plant.with_payload(robot, payload)
-        data = None if csv is None else self._read_csv(dt, csv, robot, cutoff)
+        data = None if csv is None else self._read_csv(dt, csv, robot, cutoff, torque)
         return IdentifySpec(
             methods,
             excitation,
@@ -175,6 +180,8 @@ class IdentifyStage:
             data,
             validation_plan,
             adaptive_runs,
+            torque,
+            bootstrap,
         )
 
     def _active_robot(self, t: Table, robot: Robot) -> Robot:
@@ -192,11 +199,11 @@ class IdentifyStage:
         with t.checking():
             return load_urdf(robot.info["urdf"], None, joints, values)
 
-    def _read_csv(self, dt: Table, csv: Path, robot: Robot, cutoff: float) -> IdentificationData:
+    def _read_csv(self, dt: Table, csv: Path, robot: Robot, cutoff: float, torque: str) -> IdentificationData:
         """The samples of ``[identify.data] csv``, checked now: a bad file fails before any
         stage runs (errors under ``identify.data.csv``, never quoting the file)."""
         with dt.checking():
-            data = read_csv(csv, robot.n, cutoff)
+            data = read_csv(csv, robot.n, cutoff, torque)
         if robot.analytic_ik is None:  # validated on its held-out end (see _identify)
             try:
                 data.split(HOLD_OUT)
@@ -303,7 +310,15 @@ class IdentifyStage:
         joints = excitation.sample(spec.rate, spec.periods)
         ctx.progress("identify: simulating the excitation")
         data = simulate_data(
-            spec.plant, robot, joints, spec.noise_q, spec.noise_tau, spec.quantization, spec.cutoff, spec.seed
+            spec.plant,
+            robot,
+            joints,
+            spec.noise_q,
+            spec.noise_tau,
+            spec.quantization,
+            spec.cutoff,
+            spec.seed,
+            spec.torque,
         )
         return self._identify(ctx, spec, base, data, design_metrics, excitation)
 
@@ -323,10 +338,20 @@ class IdentifyStage:
                 raise
             part = f" (its first {100 - 100 * HOLD_OUT:g} %, {data.t.size} samples)" if held_out else ""
             raise WorkbenchError(f"{spec.csv}{part}: {exc.message}", "identify.data.csv", str(ctx.problem)) from None
+        residual_std = {m: e.std for m, e in result.estimates.items()}
+        std_method = "least squares (residuals)"
+        if data.differentiation is not None and spec.bootstrap > 0:
+            ctx.progress(f"identify: bootstrap std ({spec.bootstrap} draws)")
+            std = bootstrap_std(robot, data, result, spec.bootstrap, spec.seed)
+            result = replace(result, estimates={m: replace(e, std=std[m]) for m, e in result.estimates.items()})
+            std_method = f"bootstrap ({spec.bootstrap} draws of re-noised, re-differentiated positions and torques)"
         if not held_out:
             validation, validated_on = self._simulated_validation(ctx, spec, data)
         metrics = identification_metrics(robot, spec.plant, result, validation)
+        for m, e in metrics["methods"].items():
+            e["std_residual"] = residual_std[m].tolist()
         metrics |= {
+            "std_method": std_method,
             "validated_on": validated_on,
             "fit_samples": int(data.t.size),
             "validation_samples": int(validation.t.size),
