@@ -47,7 +47,7 @@ def main() -> None:
     fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     for (resolver, label), color in zip(RUNS.items(), ("C7", "C0", "C3"), strict=True):
         c = logs[resolver]
-        e = np.sqrt((c["xd"] - c["x"]) ** 2 + (c["yd"] - c["y"]) ** 2 + (c["zd"] - c["z"]) ** 2)
+        e = np.sqrt((c["x_ref"] - c["x"]) ** 2 + (c["y_ref"] - c["y"]) ** 2 + (c["z_ref"] - c["z"]) ** 2)
         rms = np.sqrt(np.mean(e**2))
         axes[0].plot(c["t"], e * 1e3, color=color, lw=1.1, label=f"{label}: rms {rms * 1e3:.2f} mm")
         axes[1].plot(c["t"], c["tau1"], color=color, lw=1.1, label=label)

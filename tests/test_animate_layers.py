@@ -44,8 +44,8 @@ def result(
     columns |= {f"tau{i + 1}": tau[:, i] for i in range(4)}
     summary = {"robot": {"model": "scara", "ee_frame": None}, "control": {"tau_max": TAU_MAX}}
     if contact:
-        columns |= {"fx": np.zeros(n), "fy": 1.0 * t, "fz": 20.0 * t, "fdx": np.zeros(n), "fdy": np.zeros(n)}
-        columns |= {"fdz": np.full(n, 40.0)}
+        columns |= {"fx": np.zeros(n), "fy": 1.0 * t, "fz": 20.0 * t, "fx_ref": np.zeros(n), "fy_ref": np.zeros(n)}
+        columns |= {"fz_ref": np.full(n, 40.0)}
         summary["control"]["environment"] = {"kind": "planes", "planes": [PLANE]}
     if field:
         goal = np.column_stack([0.5 + (0.1 * t if goal_moves else 0.0 * t), np.full(n, 0.2)])
@@ -154,7 +154,7 @@ def test_a_force_law_without_a_desired_force_has_one_line_in_the_panel(tmp_path)
     result(tmp_path / "r", contact=True)
     sim = (tmp_path / "r" / "sim.csv").read_text().splitlines()
     head = sim[0].split(",")
-    keep = [i for i, name in enumerate(head) if name not in ("fdz",)]
+    keep = [i for i, name in enumerate(head) if name not in ("fz_ref",)]
     rows = [",".join(line.split(",")[i] for i in keep) for line in sim]
     (tmp_path / "r" / "sim.csv").write_text("\n".join(rows) + "\n")
     motion = load_motion(tmp_path / "r")
@@ -502,3 +502,14 @@ def test_size_and_dpi_set_the_pixels_and_bad_ones_are_one_line(tmp_path, capsys)
         assert main(["animate", str(tmp_path / "r"), *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0]
+
+
+def test_a_result_written_with_the_old_column_names_reads_with_the_new_ones(tmp_path):
+    """A sim.csv of before the _ref names (qd1, xd, fdz) reads back as q_ref1, x_ref, fz_ref."""
+    from workbench.results import ResultFolder
+
+    (tmp_path / "summary.json").write_text(json.dumps({"robot": {"model": "scara"}, "versions": {"workbench": "0"}}))
+    (tmp_path / "sim.csv").write_text("t,q1,qd1,xd,fdz\n0,1,2,3,4\n1,5,6,7,8\n")
+    columns = ResultFolder.from_folder(tmp_path).series("sim.csv", ("t", "q_ref1", "fz_ref"))
+    assert set(columns) == {"t", "q1", "q_ref1", "x_ref", "fz_ref"}
+    assert columns["q_ref1"].tolist() == [2.0, 6.0] and columns["fz_ref"].tolist() == [4.0, 8.0]

@@ -83,9 +83,9 @@ def test_compare_prints_one_row_per_run_and_writes_the_table(tmp_path, capsys):
         "fx",
         "fy",
         "fz",
-        "fdx",
-        "fdy",
-        "fdz",
+        "fx_ref",
+        "fy_ref",
+        "fz_ref",
         "depth",
     ]
     assert len(header) == 1 + 5 * 4 + 8 + 7
@@ -185,7 +185,7 @@ def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
     rc, _, err = run(["solve", path, "--out", out, "--no-plots"], capsys)
     assert rc == 0, err
     header = (out / "sim.csv").read_text().splitlines()[0].split(",")
-    joints = [f"{name}{i}" for name in ("q", "dq", "ddq", "tau", "qd") for i in range(1, 5)]
+    joints = [f"{name}{i}" for name in ("q", "dq", "ddq", "tau", "q_ref") for i in range(1, 5)]
     assert header == [
         "t",
         *joints,
@@ -193,24 +193,24 @@ def test_summary_numbers_are_those_of_sim_csv(tmp_path, capsys):
         "y",
         "z",
         "phi",
-        "xd",
-        "yd",
-        "zd",
-        "phid",
+        "x_ref",
+        "y_ref",
+        "z_ref",
+        "phi_ref",
         "fx",
         "fy",
         "fz",
-        "fdx",
-        "fdy",
-        "fdz",
+        "fx_ref",
+        "fy_ref",
+        "fz_ref",
         "depth",
     ]
     data = np.loadtxt(out / "sim.csv", delimiter=",", skiprows=1)
     col = {name: data[:, i] for i, name in enumerate(header)}
     t = col["t"]
     stack = lambda names: np.column_stack([col[n] for n in names])  # noqa: E731
-    e = np.linalg.norm(stack([f"qd{i}" for i in range(1, 5)]) - stack([f"q{i}" for i in range(1, 5)]), axis=1)
-    p = np.linalg.norm(stack(["xd", "yd", "zd"]) - stack(["x", "y", "z"]), axis=1)
+    e = np.linalg.norm(stack([f"q_ref{i}" for i in range(1, 5)]) - stack([f"q{i}" for i in range(1, 5)]), axis=1)
+    p = np.linalg.norm(stack(["x_ref", "y_ref", "z_ref"]) - stack(["x", "y", "z"]), axis=1)
     tau = stack([f"tau{i}" for i in range(1, 5)])
     last = t >= t[-1] - 1.0
     m = json.loads((out / "summary.json").read_text())["control"]

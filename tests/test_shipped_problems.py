@@ -83,3 +83,28 @@ def test_the_numbers_a_header_says_it_measured_are_what_the_run_gives(name, ship
 
 def test_headers_say_what_they_measured():
     assert len(WITH_MEASURED) >= 8
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_csv_has_a_schema_that_describes_each_of_its_columns(name, shipped):
+    """Beside each CSV of a result its NAME.schema.json: the header's names in order, each
+    with a unit and a meaning (none left undescribed); joint units by the joint's kind (the
+    SCARA's d3 in m, m/s, N) and desired quantities named _ref."""
+    import csv
+
+    out, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
+    kinds = summary["robot"]["joint_kinds"]
+    for path in sorted(out.glob("*.csv")):
+        schema = json.loads((out / (path.stem + ".schema.json")).read_text())
+        with path.open() as fh:
+            header = next(csv.reader(fh))
+        assert schema["file"] == path.name and [c["name"] for c in schema["columns"]] == header
+        for column in schema["columns"]:
+            assert column["meaning"] != "(not described)" and "unit" in column, (path.name, column)
+            m = re.fullmatch(r"(q|dq|tau|q_ref)(\d+)", column["name"])
+            if m:
+                prismatic = kinds[int(m[2]) - 1] == "prismatic"
+                unit = {"q": "m", "q_ref": "m", "dq": "m/s", "tau": "N"} if prismatic else {}
+                assert column["unit"] == unit.get(m[1], column["unit"]), column
+                assert ("reference" in column["meaning"]) == m[1].endswith("_ref")
+        assert not {"qd1", "xd", "fdx"} & set(header)

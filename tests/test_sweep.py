@@ -169,6 +169,10 @@ def test_serial_sweep_folder(serial):
     assert (info["ok"], info["runs"], info["outcome"]) == (9, 9, "done")
     rms = [float(r["control.rms_joint_error"]) for r in rows]
     assert info["best"]["control.rms_joint_error"]["value"] == min(rms)
+    schema = json.loads((serial / "sweep.schema.json").read_text())  # the columns in order, each described
+    assert [c["name"] for c in schema["columns"]] == list(rows[0]) and "sweep.schema.json" in summary["files"]
+    assert all(c["meaning"] != "(not described)" for c in schema["columns"])
+    assert {c["name"]: c["unit"] for c in schema["columns"]}["time_s"] == "s"
     # a boundary layer wider than |z| (epsilon = 1) makes the unit-vector term linear: the torques
     # chatter over 100 times less than when it switches (epsilon = 0.01), whatever the payload
     chat = np.array([float(r["control.chattering"]) for r in rows]).reshape(3, 3)

@@ -64,6 +64,9 @@ def test_a_short_study_resumes_and_its_best_problem_solves_to_its_value(tmp_path
     assert "resuming: 3 of 5 trials already in " + str(out) in messages and info["trials"] == 5
     rows = (out / "trials.csv").read_text().splitlines()
     assert len(rows) == 6
+    schema = json.loads((out / "trials.schema.json").read_text())
+    assert ",".join(c["name"] for c in schema["columns"]) == rows[0]
+    assert all(c["meaning"] != "(not described)" for c in schema["columns"])
     feasible = [json.loads(r.split(",")[5].lower()) for r in rows[1:]]
     assert info["feasible"] == sum(feasible)
     best = info["best"][0]

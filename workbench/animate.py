@@ -163,8 +163,8 @@ def _contact(summary: dict, columns: dict) -> Contact | None:
         return None
     force = np.column_stack([columns["fx"], columns["fy"], columns["fz"]])
     desired = None
-    if all(k in columns for k in ("fdx", "fdy", "fdz")):
-        desired = np.column_stack([columns["fdx"], columns["fdy"], columns["fdz"]])
+    if all(k in columns for k in ("fx_ref", "fy_ref", "fz_ref")):
+        desired = np.column_stack([columns["fx_ref"], columns["fy_ref"], columns["fz_ref"]])
         desired = desired if np.any(desired) else None
     return Contact(planes, force, desired)
 

@@ -277,6 +277,22 @@ def write_series(path: Path, series: Series) -> None:
     path.write_text(",".join(series.columns) + "\n" + (row * rows) % tuple(data.ravel().tolist()))
 
 
+def write_schema(folder: Path, name: str, columns: list[str], robot: dict) -> str:
+    """The sidecar schema of the CSV ``name`` in ``folder`` (:mod:`.schema`); its file name."""
+    from .schema import csv_schema, schema_name
+
+    target = schema_name(name)
+    (folder / target).write_text(json.dumps(csv_schema(name, columns, robot), indent=2) + "\n")
+    return target
+
+
+def csv_header(text: str) -> list[str]:
+    """The column names of a CSV text's first line (quoted names as the csv module reads them)."""
+    import csv
+
+    return next(csv.reader([text.split("\n", 1)[0]]), [])
+
+
 def draw_all(drawings: list, folder: Path, progress) -> None:
     """Draw the plots into ``folder``, shared with a forked child where the machine has two
     cores or more (a figure is one core's work: matplotlib draws single-threaded). Each
@@ -391,10 +407,20 @@ class ResultFolder:
         return (self.folder / name).is_file()
 
     def series(self, name: str, need: tuple[str, ...] = (), key: str = "result") -> dict[str, np.ndarray]:
-        """The columns of the CSV series ``name`` by header name, those of ``need`` checked."""
+        """The columns of the CSV series ``name`` by header name, those of ``need`` checked;
+        a result written before the ``_ref`` names reads with today's (``qd1`` as ``q_ref1``)."""
         from .csvdata import read_columns
+        from .schema import legacy_name
 
-        return read_columns(self.folder / name, list(need), key)
+        path = self.folder / name
+        try:
+            with path.open(encoding="utf-8-sig") as fh:
+                header = fh.readline().strip().split(",")
+        except (OSError, UnicodeDecodeError):  # read_columns says what is wrong with the file
+            header = []
+        old = {legacy_name(c): c for c in header if legacy_name(c) != c and legacy_name(c) not in header}
+        columns = read_columns(path, [old.get(c, c) for c in need], key)
+        return {legacy_name(c) if legacy_name(c) in old else c: v for c, v in columns.items()}
 
     def metric(self, path: str):
         """A summary value by its dotted path (``control.max_position_error_m``); KeyError names the path."""
@@ -492,13 +518,16 @@ def write_results(
         tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
         files = []
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
+        robot = summary.get("robot") or {}
         for result in results.values():
             for name, series in result.series.items():
                 write_series(tmp / name, thinned(series, output_rate))
-                files.append(name)
+                files += [name, write_schema(tmp, name, list(series.columns), robot)]
             for name, text in result.texts.items():
                 (tmp / name).write_text(text)
                 files.append(name)
+                if name.endswith(".csv"):
+                    files.append(write_schema(tmp, name, csv_header(text), robot))
             for name, document in result.documents.items():
                 (tmp / name).write_text(json.dumps(_finite(_plain(document)), indent=2) + "\n")
                 files.append(name)

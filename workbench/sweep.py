@@ -882,8 +882,13 @@ def _write_outputs(
     out: Path, summary: dict, table: list[dict], keys: list[str], spec: SweepSpec, plots: bool, shown
 ) -> list[str]:
     """sweep.csv (and sweep.parquet with pyarrow), the plots and summary.json, each whole."""
-    files = ["sweep.csv"]
+    from .schema import runs_schema
+
+    files = ["sweep.csv", "sweep.schema.json"]
     write_atomic(out / "sweep.csv", csv_text(table, keys, spec.metrics))
+    columns = ["index", "id", *keys, *spec.metrics, "status", "error", "time_s"]
+    schema = runs_schema("sweep.csv", columns, keys, spec.metrics)
+    write_atomic(out / "sweep.schema.json", json.dumps(schema, indent=2) + "\n")
     with contextlib.suppress(ImportError):
         files += _parquet(out, table, keys, spec.metrics)
     if plots and table:

@@ -28,6 +28,7 @@ from typing import Any
 from . import interrupt
 from .errors import WorkbenchError
 from .problem import ResolvedProblem, Table, key_parts, problem_file, resolve_problem, toml_value
+from .schema import runs_schema
 from .sweep import (
     FUNCTIONS,
     Engine,
@@ -400,7 +401,10 @@ def _write(out: Path, study, spec: TuneSpec, resolved, base, engine, outcome: st
             ]
         )
     write_atomic(out / "trials.csv", buf.getvalue())
-    files = ["summary.json", "trials.csv"]
+    columns = ["trial", *keys, *spec.metrics, "feasible", "state", "error", "time_s"]
+    schema = runs_schema("trials.csv", columns, keys, tuple(spec.metrics))
+    write_atomic(out / "trials.schema.json", json.dumps(schema, indent=2) + "\n")
+    files = ["summary.json", "trials.csv", "trials.schema.json"]
     ok = [t for t in trials if feasible[t.number]]
     best: list[dict] = []
     if ok:

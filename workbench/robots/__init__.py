@@ -29,6 +29,7 @@ def describe(robot: Robot) -> dict:
         "name": robot.name,
         "n": robot.n,
         "joint_names": list(robot.joint_names),
+        "joint_kinds": list(robot.joint_kinds),
         "model": robot.info.get("urdf", "scara"),
         "ee_frame": robot.info.get("ee_frame"),
     }
