@@ -472,3 +472,52 @@ def test_captions_say_what_a_plot_shows_and_fall_back_to_its_name():
     )
     assert caption("sweep-pareto.png") == "Sweep: pareto (sweep-pareto.png)"
     assert caption("mine.png") == "mine.png"  # a file no stage writes: its name
+
+
+def test_joint_vectors_parameters_estimates_and_timings_are_tables_with_names_and_units(tmp_path):
+    """A vector of one value a joint is a row per joint, named and in the joint's unit (the
+    SCARA's d3 in N, m/s); pi is a table a parameter (plant, model, estimate, the unit by its
+    name); an identification's estimates are the rows ``workbench identify`` prints; the
+    numbers of timings_s are in s."""
+    from workbench.identification.table import identification_rows
+
+    folder = tmp_path / "r"
+    folder.mkdir()
+    robot = {"name": "scara", "n": 4, "joint_names": ["theta1", "theta2", "d3", "theta4"]}
+    robot["joint_kinds"] = ["revolute", "revolute", "prismatic", "revolute"]
+    identify = {
+        "rank": 2, "cond": 12.5, "base_parameters": ["m_l4", "I_m2"], "true_base": [5.0, 1e-4],
+        "std_method": "bootstrap (3 draws)", "pi_names": ["m_l4", "I_m2"], "plant_pi": [5.0, 1e-4],
+        "model_pi": [1.0, 1e-4],
+        "methods": {"wls": {"beta": [4.99, 1.1e-4], "rel_std_percent": [0.5, 3.0], "pi_hat": [4.99, 1.1e-4]}},
+    }  # fmt: skip
+    summary = {
+        "problem": {"name": "demo"},
+        "robot": robot,
+        "control": {
+            "max_abs_tau": [4.0, 3.5, 88.7, 0.02],
+            "dq_max": [3.0, 4.0, 1.0, 6.0],
+            "pi_names": ["m_l4", "m_l4*l4", "I_m2"],
+            "plant_pi": [5.0, -0.03, 1e-4],
+            "model_pi": [1.0, -0.03, 1e-4],
+            "pi_hat_final": {"m_l4": 4.9, "m_l4*l4": -0.03, "I_m2": 1e-4},
+        },
+        "identify": identify,
+        "timings_s": {"control": 0.5, "total": 1.25},
+        "files": ["summary.json"],
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(folder)]) == 0
+    page = Page((folder / "index.html").read_text())
+    control = rows_of(page, "control")
+    assert control["max_abs_tau · d3"] == ["88.7", "N"] and control["max_abs_tau · theta1"] == ["4", "N m"]
+    assert control["dq_max · d3"] == ["1", "m/s"] and "max_abs_tau" not in control and "plant_pi" not in control
+    pi = page.tables[anchor_of("summary-control.pi_hat_final")]
+    assert pi[0] == ["parameter", "unit", "plant", "model", "estimate"]
+    assert pi[1] == ["m_l4", "kg", "5", "1", "4.9"] and pi[2][:2] == ["m_l4*l4", "kg m"] and pi[3][1] == "kg m^2"
+    estimates = page.tables[anchor_of("summary-identify-estimates")]
+    assert [tuple(r) for r in estimates] == identification_rows(identify)
+    assert estimates[1] == ["m_l4", "5", "4.99 (0.5)"]
+    wls = page.tables[anchor_of("summary-identify.methods.wls-parameters")]
+    assert wls[1] == ["m_l4", "kg", "5", "1", "4.99"]
+    assert rows_of(page, "timings_s") == {"control": ["0.5", "s"], "total": ["1.25", "s"]}

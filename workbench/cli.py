@@ -319,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
 
             print(compare_table(summary["control"]))
         if needs:
-            from .stages.identify import identification_table
+            from .identification.table import identification_table
 
             print(identification_table(summary["identify"]))
         return 0

@@ -14,6 +14,7 @@ import os
 import re
 import tempfile
 import urllib.parse
+from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import WorkbenchError
@@ -52,6 +53,48 @@ pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.85em; 
 figure { display: block; margin: 0.8em 0; } figure img { width: 100%; border: 1px solid #eee; }
 figcaption { font-size: 0.85em; color: #555; } .missing { color: #b00; }
 """
+
+
+JOINT_UNITS = {
+    "revolute": {"q": "rad", "dq": "rad/s", "ddq": "rad/s^2", "jerk": "rad/s^3", "tau": "N m", "": ""},
+    "prismatic": {"q": "m", "dq": "m/s", "ddq": "m/s^2", "jerk": "m/s^3", "tau": "N", "": ""},
+}
+JOINT_VECTORS = (  # summary keys whose lists hold one value a joint, and the quantity of each
+    (r"max_(dq|ddq|tau)_ratio", ""),
+    (r"(max_abs_tau|tau_max|max_tau|residual_rms|validation_rms|validation_max)", "tau"),
+    (r"(dq_max|max_joint_rate|max_dq|rate_at_spike)", "dq"),
+    (r"(ddq_max|max_ddq)", "ddq"),
+    (r"peak_jerk", "jerk"),
+    (r"(q_min|q_max|q0|joint_limit_excess|(max|rms)_joint_error_per_joint)", "q"),
+    (r"(K_P|K_D|K_I|Lambda)", ""),  # joint-space gains: per joint, their units by the law
+)
+
+
+@dataclass(frozen=True)
+class Joints:
+    """The robot's joints as the summary records them: names and kinds (revolute, prismatic)."""
+
+    names: tuple[str, ...] = ()
+    kinds: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, robot: dict) -> Joints:
+        n = robot.get("n") if isinstance(robot.get("n"), int) else 0
+        names = robot.get("joint_names") if isinstance(robot.get("joint_names"), list) else None
+        kinds = robot.get("joint_kinds") if isinstance(robot.get("joint_kinds"), list) else None
+        names = tuple(str(x) for x in names) if names and len(names) == n else tuple(f"joint {i + 1}" for i in range(n))
+        return cls(names, tuple(kinds) if kinds and len(kinds) == n else ())
+
+    def rows(self, key: str, value) -> list[tuple[str, str, object]] | None:
+        """``key``'s value as one row a joint (name, unit, value), if it is a known vector
+        of one value a joint; None otherwise."""
+        if not (isinstance(value, list) and len(value) == len(self.names) and value and _numeric(value)):
+            return None
+        quantity = next((q for pattern, q in JOINT_VECTORS if re.fullmatch(pattern, key)), None)
+        if quantity is None:
+            return None
+        units = [JOINT_UNITS.get(k, {}).get(quantity, "") for k in self.kinds] or [""] * len(self.names)
+        return [(f"{key} · {name}", unit, v) for name, unit, v in zip(self.names, units, value, strict=True)]
 
 
 def unit_of(key: str) -> tuple[str, str]:
@@ -155,29 +198,104 @@ def _is_runs(v) -> bool:
     return isinstance(v, dict) and len(v) >= 1 and all(isinstance(r, dict) for r in v.values())
 
 
-def _section(name: str, data: dict, depth: int = 0) -> str:
-    """A summary section: its scalars and short lists as one table, then its parts."""
+PI_KEYS = ("pi_names", "plant_pi", "model_pi", "pi_hat_final", "pi_hat")  # shown as the parameter table
+
+
+def _section(name: str, data: dict, depth: int = 0, joints: Joints = Joints(), unit: str = "") -> str:
+    """A summary section: its scalars and short lists as one table (a joint vector a row per
+    joint, with its unit; numbers without a unit of their own take ``unit``, the section's:
+    ``timings_s``), a table per parameter where the section holds pi vectors, the estimates
+    as ``workbench identify`` prints them, then its parts."""
     anchor = anchor_of("summary-" + name)
-    rows = [(*unit_of(k), v) for k, v in data.items() if not isinstance(v, dict) and not _list_of_dicts(v)]
+    named = isinstance(data.get("pi_names"), list)
+    rows: list[tuple[str, str, object]] = []
+    for k, v in data.items():
+        if isinstance(v, dict) or _list_of_dicts(v) or (named and k in PI_KEYS):
+            continue
+        per_joint = joints.rows(k, v)
+        if per_joint is not None:
+            rows += per_joint
+            continue
+        key, own = unit_of(k)
+        rows.append((key, own or (unit if _numeric(v) else ""), v))
     parts = [_rows_table(rows, anchor)] if rows else [f'<div id="{html.escape(anchor)}"></div>']
+    if "base_parameters" in data and isinstance(data.get("methods"), dict):
+        parts.append(_identification_table(data, anchor_of("summary-" + name + "-estimates")))
+    if named and not isinstance(data.get("methods"), dict):  # an identification's: a table per method
+        parts.append(_parameter_table(name, data))
     for k, v in data.items():
         title = f"{name}.{k}"
         tag = "h3" if depth == 0 else "h4"
         side = _with_main(name, data, v) if k == "compare" and _is_runs(v) else v
+        if named and k in PI_KEYS:
+            continue
         if k in ("runs", "compare") and _is_runs(side) and len(side) > 1:
             table = _runs_table(side, anchor_of("summary-" + title))
             parts.append(f"<{tag}>{html.escape(title)}: side by side</{tag}>" + table)
             each = "".join(
                 f"<{tag}>{html.escape(title)}.{html.escape(label)}</{tag}>"
-                + _section(f"{title}.{label}", run, depth + 1)
+                + _section(f"{title}.{label}", run, depth + 1, joints)
                 for label, run in v.items()
             )
             parts.append(f"<details><summary>each run in full</summary>{each}</details>")
         elif isinstance(v, dict) and v:
-            parts.append(f"<{tag}>{html.escape(title)}</{tag}>" + _section(title, v, depth + 1))
+            methods = name.endswith("identify") and k == "methods"
+            inner = {m: _with_pi(e, data) for m, e in v.items()} if methods else v
+            parts.append(
+                f"<{tag}>{html.escape(title)}</{tag}>" + _section(title, inner, depth + 1, joints, unit_of(k)[1])
+            )
         elif _list_of_dicts(v):
             parts.append(f"<{tag}>{html.escape(title)}</{tag}>" + _records_table(v, anchor_of("summary-" + title)))
     return "".join(parts)
+
+
+def _with_pi(method: dict, ident: dict):
+    """An identify method's section with the parameter names, truth and prior of its stage,
+    so that its pi_hat shows as a table of parameters."""
+    if not isinstance(method, dict) or "pi_hat" not in method or "pi_names" not in ident:
+        return method
+    return {**method, **{k: ident[k] for k in ("pi_names", "plant_pi", "model_pi") if k in ident}}
+
+
+def _parameter_table(name: str, data: dict) -> str:
+    """pi a parameter a row: its name, unit, the plant's value, the model's and the estimate
+    (a control run's final pi_hat, an identification's pi_hat) where the section has them."""
+    from .schema import parameter_unit
+
+    names = [str(x) for x in data["pi_names"]]
+    estimate = data.get("pi_hat_final", data.get("pi_hat"))
+    if isinstance(estimate, dict):
+        estimate = [estimate.get(n) for n in names]
+    columns = [(title, data.get(k)) for title, k in (("plant", "plant_pi"), ("model", "model_pi"))]
+    columns.append(("estimate", estimate))
+    columns = [(t, c) for t, c in columns if isinstance(c, list) and len(c) == len(names)]
+    head = "<th>parameter</th><th>unit</th>" + "".join(f"<th>{t}</th>" for t, _ in columns)
+    body = "".join(
+        f"<tr><th>{html.escape(n)}</th><td>{html.escape(parameter_unit(n))}</td>"
+        + "".join(_cell(_value(c[i]), _numeric(c[i])) for _, c in columns)
+        + "</tr>"
+        for i, n in enumerate(names)
+    )
+    anchor = anchor_of("summary-" + name + (".pi_hat_final" if "pi_hat_final" in data else "-parameters"))
+    return f'<table id="{html.escape(anchor)}"><tr>{head}</tr>{body}</table>'
+
+
+def _identification_table(ident: dict, anchor: str) -> str:
+    """The estimates as ``workbench identify`` prints them: a row per base parameter."""
+    from .identification.table import identification_notes, identification_rows
+
+    try:
+        rows = identification_rows(ident)
+        notes = identification_notes(ident)
+    except (KeyError, IndexError, TypeError, ValueError):  # a summary written by hand, or older
+        return ""
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in rows[0])
+    body = "".join(
+        f"<tr><th>{html.escape(r[0])}</th>" + "".join(_cell(c, True) for c in r[1:]) + "</tr>" for r in rows[1:]
+    )
+    return f'<table id="{html.escape(anchor)}"><tr>{head}</tr>{body}</table>' + "".join(
+        f"<p>{html.escape(line)}</p>" for line in notes
+    )
 
 
 def _with_main(name: str, data: dict, runs: dict) -> dict:
@@ -275,13 +393,14 @@ def render(folder: Path, single_file: bool = False) -> str:
             for p in plots
         ]
     out.append("<h2>Summary</h2>")
+    joints = Joints.of(robot)
     keys = [k for k in summary if k != "files"]
     keys.sort(key=lambda k: k != main)  # the problem's own result first: a control run's table before the plan's
     for key in keys:
         value = summary[key]
         out.append(f"<h2>{html.escape(key)}</h2>")
         out.append(
-            _section(key, value)
+            _section(key, value, 0, joints, unit_of(key)[1])
             if isinstance(value, dict)
             else _rows_table([(key, "", value)], anchor_of("summary-" + key))
         )

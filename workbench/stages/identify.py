@@ -439,6 +439,9 @@ def identification_metrics(robot: Robot, plant: Plant, result: Identification, v
         "cond": result.cond,
         "true_base": truth.tolist(),
         "payload_kg": plant.payload.mass,
+        "pi_names": list(robot.pi_names),
+        "plant_pi": plant.robot.pi.tolist(),  # the truth the data were made with
+        "model_pi": robot.pi.tolist(),  # the prior whose split of each combination pi_hat keeps
         "methods": {},
     }
     for name, e in result.estimates.items():
@@ -478,30 +481,6 @@ def validation_series(robot: Robot, result: Identification, validation: Identifi
         cols += [f"tau{i + 1}_{name}" for i in range(n)]
         data.append(predicted(robot, e.pi_hat, validation))
     return Series(tuple(cols), np.column_stack(data))
-
-
-def identification_table(ident: dict) -> str:
-    """The terminal table of ``workbench identify`` from the summary this stage wrote: each base parameter, true and estimated."""
-    methods = list(ident["methods"])
-    reference, values = ("true", ident["true_base"]) if "true_base" in ident else ("prior (URDF)", ident["prior_base"])
-    rows = [("base parameter", reference, *(f"{m} (rel std %)" for m in methods))]
-    for i, name in enumerate(ident["base_parameters"]):
-        cells = [
-            f"{ident['methods'][m]['beta'][i]:.6g} ({ident['methods'][m]['rel_std_percent'][i]:.2g})" for m in methods
-        ]
-        rows.append((name, f"{values[i]:.6g}", *cells))
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    lines.insert(1, "-" * len(lines[0]))
-    lines.append(f"rank {ident['rank']}, condition number {ident['cond']:.4g}")
-    if ident.get("source") == "log":
-        for m, e in ident["methods"].items():
-            r2 = ", ".join(f"{v:.3f}" for v in e["validation"]["r2"])
-            broken = "; ".join(e["violations"]) or "none"
-            lines.append(f"{m}: validation R^2 per joint {r2}; physical constraints broken: {broken}")
-        r2 = ", ".join(f"{v:.3f}" for v in ident["prior"]["validation"]["r2"])
-        lines.append(f"urdf prior: validation R^2 per joint {r2}")
-    return "\n".join(lines)
 
 
 def excitation_csv(robot: Robot, joints) -> str:
