@@ -153,7 +153,10 @@ def test_a_problem_without_the_impedance_law_is_one_line(name, expected, capsys)
 
 
 @pytest.mark.e2e
-def test_the_command_serves_the_page_and_stops_cleanly_on_ctrl_c(tmp_path):
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_the_command_serves_the_page_and_stops_cleanly_on_ctrl_c_and_sigterm(tmp_path, signum, status):
+    """Served until a signal, then stopped cleanly with the status the other commands end
+    with: 130 for Ctrl-C, 143 for SIGTERM."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -169,12 +172,12 @@ def test_the_command_serves_the_page_and_stops_cleanly_on_ctrl_c(tmp_path):
         address = line.split(" at ")[1].split()[0]
         page = urllib.request.urlopen(address, timeout=10).read().decode()
         assert "<html" in page.lower()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         out, err = proc.communicate(timeout=20)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0 and out.strip().endswith("workbench app: stopped")
+    assert proc.returncode == status and out.strip().endswith("workbench app: stopped")
     assert "Traceback" not in err
 
 
@@ -397,3 +400,32 @@ def test_a_page_of_another_origin_gets_no_state_and_the_own_page_does(sim):
 def test_an_empty_host_and_an_endless_speed_are_refused(sim, host, speed, expected):
     with pytest.raises(WorkbenchError, match=expected):
         App(sim, speed).start(host, 18990, say=lambda _: None)
+
+
+def test_the_simulation_waits_for_a_browser_and_the_page_says_it_is_shared(sim):
+    """With no client the loop does not step (t stays 0); a client connected, it runs and the
+    page counts it; the page says the state is shared and draws the ground, the base frame
+    with its axes labelled, and the tip's frame where the tip is."""
+    app = App(sim)
+    address = app.start("127.0.0.1", free_port("127.0.0.1", 18970, lambda _: None), say=lambda _: None)
+    try:
+        time.sleep(0.5)
+        assert app.paused and sim.snapshot()["t"] == 0.0 and app.frames == 0
+        with _websocket(address.replace("http://", "ws://"), address) as ws:
+            ws.recv(timeout=10)
+            wait_for(lambda: sim.snapshot()["t"] > 0.1, timeout=20, what="the simulation running")
+            assert not app.paused
+            assert app.viewers == 1
+            wait_for(lambda: app.viewer_count.value == 1, timeout=10, what="one browser counted on the page")
+        wait_for(lambda: app.paused, timeout=10, what="the simulation waiting again")
+        t = sim.snapshot()["t"]
+        time.sleep(0.3)
+        assert sim.snapshot()["t"] == t
+        texts = [h.content for h in app.server.gui._container_handle_from_uuid["root"]._children.values()
+                 if hasattr(h, "content")]  # fmt: skip
+        assert any("One simulation for every browser" in x for x in texts)
+        assert [label.text for label in app.labels] == ["x", "y", "z", "base", "tip", "compliant plane"]
+        assert app.ground is not None and app.base_frame is not None
+        assert app.tip_frame.position == pytest.approx(sim.snapshot()["tip"])
+    finally:
+        app.stop()

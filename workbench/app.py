@@ -9,6 +9,11 @@ target for the tip, move the sliders for M_d, K_D, K_P (every task component ali
 plane's stiffness K_e, and watch the robot and the contact force respond. At rest, pressed
 into the plane, the force is the two springs in series, K_e K_P / (K_e + K_P) x depth,
 which the page shows beside the simulated one.
+
+There is one simulation behind the page: every browser that opens it sees and moves the
+same robot, target and sliders (the page says so, with how many are connected), and the
+simulation waits while no browser is connected. The scene has the ground (the base's
+xy-plane, a 0.1 m grid), the base frame with its axes labelled and the tip's frame.
 """
 
 from __future__ import annotations
@@ -232,6 +237,14 @@ class ImpedanceSim:
             self.message = ""
 
 
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix (scipy), as viser takes an orientation."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
 def free_port(host: str, port: int, say: Callable[[str], None]) -> int:
     """``port``, or the next free one after it (saying which is in use); one clear error
     when none of PORT_TRIES is free."""
@@ -277,6 +290,8 @@ class App:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
+        self.paused = True  # no browser connected: the simulation waits
+        self._viewers: set = set()  # the connections of this page's own origin, open now
         self.refused = 0  # websockets of a foreign origin closed
         self._top = 50.0  # [N] the force plot's upper end
 
@@ -315,8 +330,19 @@ class App:
             if origin is not None and origin.lower() not in allowed and not (origin.lower() == own and _literal(own)):
                 self.refused += 1
                 await connection.close(1008, "this page's origin is not allowed")
+            else:
+                self._viewers.add(conn.client_id)
+
+        async def gone(conn) -> None:
+            self._viewers.discard(conn.client_id)
 
         websock._client_connect_cb.insert(0, check)
+        websock.on_client_disconnect(gone)
+
+    @property
+    def viewers(self) -> int:
+        """How many pages are connected (of this page's own origin)."""
+        return len(self._viewers)
 
     def stop(self) -> None:
         self._stop.set()
@@ -335,6 +361,11 @@ class App:
             "Impedance control against a compliant plane. Drag the target (the gizmo) for the tip; "
             "the sliders set M_d, K_D, K_P on every task component and the plane's stiffness."
         )
+        gui.add_markdown(
+            "**One simulation for every browser:** whoever else opens this page sees and moves the "
+            "same robot, target and sliders. It waits while no browser is connected."
+        )
+        self.viewer_count = gui.add_number("browsers on this page", initial_value=0, step=1, disabled=True)
         self.sliders = {}
         for key, (label, lo, hi, step) in SLIDERS.items():
             value = float(np.clip(sim.gains[key], lo, hi))
@@ -371,6 +402,20 @@ class App:
             opacity=0.35,
             side="double",
         )
+        base = sim.robot.skeleton(sim.q0)[0]
+        self.ground = scene.add_grid(
+            "/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5, position=(0.0, 0.0, float(base[2]))
+        )
+        self.base_frame = scene.add_frame("/base", axes_length=0.2, axes_radius=0.006, position=tuple(base))
+        self.labels = [
+            scene.add_label(f"/base/{axis}", axis, position=tuple(0.24 * e))
+            for axis, e in zip("xyz", np.eye(3), strict=True)
+        ] + [scene.add_label("/base/name", "base", position=(0.0, 0.0, -0.05))]
+        self.tip_frame = scene.add_frame("/tip_frame", axes_length=0.08, axes_radius=0.004, position=tuple(snap["tip"]))
+        self.labels += [
+            scene.add_label("/tip_frame/name", "tip", position=(0.0, 0.0, 0.05)),
+            scene.add_label("/plane_name", "compliant plane", position=tuple(corners[0])),
+        ]
         self.links = scene.add_line_segments("/robot/links", self._segments(snap["q"]), (60, 60, 60), thickness=0.02)
         self.joints = scene.add_point_cloud(
             "/robot/joints",
@@ -410,6 +455,9 @@ class App:
         self.joints.points = self._origins(snap["q"])
         self.joints.colors = self._colours(snap["load"])
         self.tip.position = tuple(snap["tip"])
+        self.tip_frame.position = tuple(snap["tip"])
+        self.tip_frame.wxyz = tuple(_quaternion(self.sim.robot.fk(snap["q"])[:3, :3]))
+        self.viewer_count.value = self.viewers
         self.arrow.points = np.array([[snap["tip"], snap["tip"] + 0.005 * snap["f"]]], dtype=np.float32)  # 40 N = 0.2 m
         self.readout.value = round(snap["normal_force"], 2)
         self.rest.value = round(snap["rest_force"], 2)
@@ -432,6 +480,12 @@ class App:
         period = self.sim.steps * self.sim.dt / self.speed
         next_frame = time.perf_counter()
         while not self._stop.is_set():
+            if not self._viewers:  # nobody watching: the simulation waits for a browser
+                self.paused = True
+                self._stop.wait(0.1)
+                next_frame = time.perf_counter()
+                continue
+            self.paused = False
             try:
                 self.sim.advance()
                 self._draw()
@@ -451,19 +505,23 @@ class App:
 def run(
     problem: str | Path, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0, include: tuple[Path, ...] = ()
 ) -> int:
-    """The command: serve until Ctrl-C (or SIGTERM), then stop cleanly."""
+    """The command: serve until Ctrl-C (exit status 130) or SIGTERM (143), as the other
+    commands end on them, after stopping cleanly."""
     from . import interrupt
 
     app = App(ImpedanceSim(problem, include), speed)
     address = app.start(host, port, say=lambda line: print(f"workbench: {line}", file=sys.stderr))
     print(f"workbench app: {app.sim.name} at {address} (open it in a browser; Ctrl-C stops)", flush=True)
+    status = 0
     try:
         while True:
             time.sleep(0.2)
             interrupt.check()
-    except (KeyboardInterrupt, interrupt.Terminated):
-        pass
+    except KeyboardInterrupt:
+        status = 130
+    except interrupt.Terminated:
+        status = 143
     finally:
         app.stop()
     print("workbench app: stopped", flush=True)
-    return 0
+    return status
