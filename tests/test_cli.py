@@ -119,6 +119,7 @@ def test_manipulability_problem_writes_summary_csv_and_plots(tmp_path, capsys):
         "summary.json",
         "problem.toml",
         "manipulability.csv",
+        "manipulability.schema.json",
         "ellipsoids_3d.png",
         "ellipsoids_top.png",
     }

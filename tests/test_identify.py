@@ -209,6 +209,16 @@ def test_identify_command_writes_the_results_and_refuses_bad_tables(tmp_path, ca
             "seed = 1\n[identify.data]\ncutoff = 600",
             "identify.data.cutoff: expected a cut-off below the Nyquist frequency",
         ),
+        (
+            "seed = 1",
+            'seed = 1\n[identify.data]\ntorque = "zoh"',
+            "identify.data.torque: expected one of 'held', 'sampled'",
+        ),
+        (
+            'methods = ["ols", "wls", "consistent"]',
+            'methods = ["ols", "wls", "consistent"]\nbootstrap = -1',
+            "identify.bootstrap: expected",
+        ),
     ):
         assert old in text, old
         path = tmp_path / "p.toml"

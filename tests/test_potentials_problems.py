@@ -147,6 +147,7 @@ SLALOM = (PROBLEMS / "potentials-slalom-1.toml").read_text()
         ('task = ["x", "y", "z", "phi"]', 'task = ["x", "z", "phi"]', "potentials.task"),
         ('resolver = "inverse"', 'resolver = "transpose"', "potentials.resolver"),
         ("damping = 2.0", "damping = -2.0", "potentials.damping"),
+        ("damping = 2.0", "damping = 2.0\ndeviation_horizon = 0", "potentials.deviation_horizon"),
         ("[[potentials.terms]]", "[[potentials.terms]]\nsigma = 1", "potentials.terms[0].sigma"),
         ('resolver = "closed_form"', 'resolver = "closed_form"\ntask = ["x", "y", "z"]', "potentials.control.task"),
     ],
