@@ -137,8 +137,10 @@ def test_a_compare_result_gets_the_comparison_table_of_compare_json(tmp_path):
     runs = json.loads((out / "compare.json").read_text())
     table = page.tables["compare"]
     assert table[0][2:] == list(runs)
-    row = next(r for r in table if r[0] == "max_abs_tau")  # a list per run, shown whole
-    assert row[2] == "[" + ", ".join(f"{v:.4g}" for v in runs[next(iter(runs))]["max_abs_tau"]) + "]"
+    first = runs[next(iter(runs))]["max_abs_tau"]  # a row per joint, named, in its unit
+    rows = {r[0]: r for r in table}
+    assert rows["max_abs_tau · d3"][1:3] == ["N", f"{first[2]:.4g}"]
+    assert rows["max_abs_tau · theta1"][1:3] == ["N m", f"{first[0]:.4g}"]
 
 
 def test_units_come_from_the_key_suffixes():
@@ -521,3 +523,8 @@ def test_joint_vectors_parameters_estimates_and_timings_are_tables_with_names_an
     wls = page.tables[anchor_of("summary-identify.methods.wls-parameters")]
     assert wls[1] == ["m_l4", "kg", "5", "1", "4.99"]
     assert rows_of(page, "timings_s") == {"control": ["0.5", "s"], "total": ["1.25", "s"]}
+    summary["control"]["compare"] = {"b": {"max_abs_tau": [1.0, 2.0, 30.0, 0.5]}}  # side by side: a row per joint
+    (folder / "summary.json").write_text(json.dumps(summary))
+    assert main(["report", str(folder)]) == 0
+    side = Page((folder / "index.html").read_text()).tables[anchor_of("summary-control.compare")]
+    assert ["max_abs_tau · d3", "N", "88.7", "30"] in side

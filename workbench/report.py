@@ -170,17 +170,25 @@ def _records_table(items: list[dict], anchor: str) -> str:
     return f'<table id="{html.escape(anchor)}"><tr>{head}</tr>{body}</table>'
 
 
-def _runs_table(runs: dict, anchor: str) -> str:
-    """Side by side: a row per scalar metric the runs share, a column per run."""
+def _runs_table(runs: dict, anchor: str, joints: Joints | None = None) -> str:
+    """Side by side: a row per scalar metric the runs share (a joint vector a row per
+    joint, named and in its unit), a column per run."""
     labels = list(runs)
     keys = [k for k in runs[labels[0]] if k != "label" and all(_comparable(r.get(k)) for r in runs.values())]
     keys = [k for k in keys if not isinstance(runs[labels[0]][k], str) or len({r[k] for r in runs.values()}) > 1]
     head = "<th>quantity</th><th>unit</th>" + "".join(f"<th>{html.escape(str(label))}</th>" for label in labels)
+    lines: list[tuple[str, str, list]] = []
+    for k in keys:
+        split = [joints.rows(k, runs[label][k]) for label in labels] if joints is not None else [None]
+        if all(r is not None for r in split):
+            lines += [(row[0], row[1], [r[j][2] for r in split]) for j, row in enumerate(split[0])]
+        else:
+            lines.append((*unit_of(k), [runs[label][k] for label in labels]))
     body = "".join(
-        f"<tr><th>{html.escape(unit_of(k)[0])}</th><td>{html.escape(unit_of(k)[1])}</td>"
-        + "".join(_cell(_value(runs[label][k]), _numeric(runs[label][k])) for label in labels)
+        f"<tr><th>{html.escape(name)}</th><td>{html.escape(unit)}</td>"
+        + "".join(_cell(_value(v), _numeric(v)) for v in values)
         + "</tr>"
-        for k in keys
+        for name, unit, values in lines
     )
     return f'<table id="{html.escape(anchor)}" class="compare"><tr>{head}</tr>{body}</table>'
 
@@ -230,7 +238,7 @@ def _section(name: str, data: dict, depth: int = 0, joints: Joints = Joints(), u
         if named and k in PI_KEYS:
             continue
         if k in ("runs", "compare") and _is_runs(side) and len(side) > 1:
-            table = _runs_table(side, anchor_of("summary-" + title))
+            table = _runs_table(side, anchor_of("summary-" + title), joints)
             parts.append(f"<{tag}>{html.escape(title)}: side by side</{tag}>" + table)
             each = "".join(
                 f"<{tag}>{html.escape(title)}.{html.escape(label)}</{tag}>"
@@ -374,7 +382,7 @@ def render(folder: Path, single_file: bool = False) -> str:
         except ValueError:
             runs = None
         if _is_runs(runs):
-            out.append("<h2>Comparison</h2>" + _runs_table(runs, "compare"))
+            out.append("<h2>Comparison</h2>" + _runs_table(runs, "compare", Joints.of(robot)))
     if "sweep.csv" in present:
         out.append(_sweep_rows(folder / "sweep.csv"))
     main = _main_stage(summary)
