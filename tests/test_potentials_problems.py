@@ -99,6 +99,15 @@ def test_a_slalom_keeps_the_qp_inside_the_files_rate_limits_and_writes_the_contr
     assert sim["U"] == pytest.approx(U_of(summary["potentials"]["field"], x), abs=1e-8)  # CSV precision
     for label in runs:
         assert runs[label]["rest"]["at_goal"], label
+    # the header's numbers (its labels are no summary keys a "# measured:" line can name)
+    deviation = {label: r["max_deviation_from_point_mass_m"] for label, r in runs.items()}
+    deficit = {label: r["max_acceleration_deficit_m_s2"] for label, r in runs.items()}
+    assert deviation["J^-1"] == pytest.approx(0.14e-3, abs=0.005e-3) and deficit["J^-1"] == pytest.approx(
+        0.013, abs=1e-3
+    )
+    assert deviation["QP with joint limits"] == pytest.approx(9.0e-3, abs=0.05e-3)
+    assert deficit["QP with joint limits"] == pytest.approx(2.7, abs=0.05)
+    assert deviation["control: potential/closed_form"] < 0.2e-3
 
 
 @pytest.mark.e2e
