@@ -14,7 +14,9 @@ torque saturation at ``tau_max`` and an environment force ``f`` on the end effec
 Coulomb friction is smoothed over ``v_c`` (1e-3 by default) so that the fixed-step
 integrator meets no discontinuity. With ``elastic`` joints (:mod:`.elastic`) the plant's
 state gains the motor positions and rates of those joints, ``[q; dq; theta; dtheta]``, and
-the command drives the motors, which drive the links through the joints' springs.
+the command drives the motors, which drive the links through the joints' springs. With
+``flexible`` links (:mod:`.flexible`) it gains their modal coordinates and rates,
+``[q; dq; eta; deta]``, and the end effector sits at the deflected chain's end.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from ..robots import Robot
 from ..robots.chain import Chain, newton_euler
 from .elastic import ElasticJoints
 from .environment import NoContact
+from .flexible import FlexibleArm
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,8 @@ class Plant:
     first-order low-pass filter on the force sensor (0: none);
     ``environment``: the end effector's surroundings (a ``force(p, v)`` in the base
     frame); ``substeps``: RK4 steps per control period; ``elastic``: the joints' springs
-    (None: a rigid robot).
+    (None: a rigid robot); ``flexible``: the flexible links (None: rigid links), built on
+    this plant's robot (:meth:`with_flexible`).
     """
 
     robot: Robot
@@ -168,8 +172,15 @@ class Plant:
     environment: object = field(default_factory=NoContact)
     substeps: int = 4
     elastic: ElasticJoints | None = None
+    flexible: FlexibleArm | None = None
 
     def __post_init__(self) -> None:
+        if self.flexible is not None and self.m:
+            raise WorkbenchError(
+                "elastic joints and flexible links together are not modelled: pick one", "flexible_links"
+            )
+        if self.flexible is not None and self.flexible.robot is not self.robot:
+            raise WorkbenchError("the flexible links are built on another robot than the plant's", "flexible_links")
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise WorkbenchError(f"expected an integer >= 1, got {self.substeps}", "substeps")
         for key in ("noise_q", "noise_dq", "noise_f", "force_filter"):
@@ -202,7 +213,29 @@ class Plant:
             on.append("contact")
         if self.elastic is not None and self.elastic.m:
             on.append("elastic joints")
+        if self.modes:
+            on.append("flexible links")
         return on
+
+    def with_flexible(self, links) -> Plant:
+        """This plant with the flexible ``links`` (:class:`~.flexible.FlexibleLink`; none: rigid)."""
+        from dataclasses import replace
+
+        return replace(self, flexible=FlexibleArm(self.robot, tuple(links)) if links else None)
+
+    @property
+    def modes(self) -> int:
+        """The flexible links' modal coordinates (they and their rates are states)."""
+        return self.flexible.m if self.flexible is not None else 0
+
+    @property
+    def extra(self) -> dict[str, int]:
+        """The state's parts after ``[q; dq]``: the motors' (elastic joints) or the modes' (flexible links)."""
+        if self.m:
+            return {"theta": self.m, "dtheta": self.m}
+        if self.modes:
+            return {"eta": self.modes, "deta": self.modes}
+        return {}
 
     @property
     def m(self) -> int:
@@ -211,8 +244,9 @@ class Plant:
 
     @property
     def state_size(self) -> int:
-        """The plant's state ``[q; dq]``, or ``[q; dq; theta; dtheta]`` with elastic joints."""
-        return 2 * self.robot.n + 2 * self.m
+        """The plant's state ``[q; dq]``, ``[q; dq; theta; dtheta]`` with elastic joints, or
+        ``[q; dq; eta; deta]`` with flexible links."""
+        return 2 * self.robot.n + 2 * self.m + 2 * self.modes
 
     def applied(self, u):
         """The torque the motors apply for a command u (saturated where the plant saturates)."""
@@ -221,8 +255,16 @@ class Plant:
         t = ca.DM(self.tau_max)
         return ca.fmin(ca.fmax(u, -t), t)
 
-    def contact(self, q, dq):
-        """(f (3,) on the end effector in the base frame, J_p^T f (n,))."""
+    def contact(self, q, dq, eta=None, deta=None):
+        """(f (3,) on the end effector in the base frame, J_p^T f (n,), and (m,) on the
+        modes with flexible links, given eta, deta)."""
+        if eta is not None:
+            if isinstance(self.environment, NoContact):
+                return ca.DM.zeros(3), ca.DM.zeros(self.robot.n + self.modes)
+            X = ca.vertcat(q, eta)
+            p, Jp = self.flexible.functions["ee_point"](X)
+            f = self.environment.force(p, Jp @ ca.vertcat(dq, deta))
+            return f, Jp.T @ f
         T, J = self.robot.fn.kinematics(q)
         Jp = J[:3, :]
         f = self.environment.force(T[:3, 3], Jp @ dq)
@@ -243,6 +285,8 @@ class Plant:
         torque ``tau`` (n,): the rigid robot's, or Spong's elastic-joint model. ``split``:
         the rigid forward dynamics as a call of one Function (see :meth:`rk4`)."""
         n = self.robot.n
+        if self.modes:
+            return self._flexible_dynamics(x, tau, split)
         if not self.m:
             ddq, f = self.acceleration(x[:n], x[n : 2 * n], tau, split)
             return ca.vertcat(x[n : 2 * n], ddq), ddq, f
@@ -262,6 +306,23 @@ class Plant:
         ddq = ca.solve(e.link_inertia(self.robot, q), tau_link + tau_f - h)
         ddth = (motor_tau - z) / ca.DM(e.motor_inertia[i])
         return ca.vertcat(dq, ddq, dth, ddth), ddq, f
+
+    def _flexible_dynamics(self, x, tau, split: bool):
+        n, k = self.robot.n, self.modes
+        q, dq, eta, deta = x[:n], x[n : 2 * n], x[2 * n : 2 * n + k], x[2 * n + k :]
+        rhs = tau
+        if self.friction is not None and self.friction.on:
+            rhs = rhs - self.friction.torque(dq)
+        f, Qf = self.contact(q, dq, eta, deta)
+        X, dX = ca.vertcat(q, eta), ca.vertcat(dq, deta)
+        forward = self.flexible.forward_call if split else self.flexible.functions["forward"]
+        if isinstance(self.environment, NoContact):
+            ddX = forward(X, dX, rhs)
+        else:  # the contact's generalized force on the modes too: the joints' rows carry Q_f[:n]
+            fwd_q = forward(X, dX, rhs + Qf[:n])
+            M = self.flexible.functions["mass"](X)
+            ddX = fwd_q + ca.solve(M, ca.vertcat(ca.SX.zeros(n), Qf[n:]))
+        return ca.vertcat(dq, ddX[:n], deta, ddX[n:]), ddX[:n], f
 
     def rk4(self, x, tau, dt: float, split: bool = False):
         """The state (:attr:`state_size`) after ``dt`` under the constant applied torque

@@ -115,11 +115,10 @@ def windows(rows: np.ndarray, window: int) -> np.ndarray:
     return np.concatenate([rows[np.minimum(np.arange(N) + w, N - 1)] for w in range(window)], axis=1)
 
 
-def log_layout(n: int, k: int, m: int = 0) -> Layout:
-    """One log row (a law state of k entries; m elastic joints: their motor positions and rates last)."""
-    if not m:
-        return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k)
-    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k, theta=m, dtheta=m)
+def log_layout(n: int, k: int, extra: dict[str, int] | None = None) -> Layout:
+    """One log row (a law state of k entries; the plant's state past [q; dq] last, ``extra``:
+    :attr:`~workbench.controllers.plant.Plant.extra`)."""
+    return Layout(q=n, dq=n, ddq=n, tau=n, u=n, q_d=n, x=4, x_d=4, f=3, f_d=3, depth=1, xc=k, **(extra or {}))
 
 
 @dataclass(frozen=True)
@@ -156,14 +155,15 @@ class SimLog:
     theta: np.ndarray | None = None  # (N, m) motor positions of the elastic joints (link units)
     dtheta: np.ndarray | None = None  # (N, m) their rates
     elastic_joints: tuple[int, ...] = ()  # the joints theta's columns belong to
+    eta: np.ndarray | None = None  # (N, m) the flexible links' modal coordinates
+    deta: np.ndarray | None = None  # (N, m) their rates
 
 
-def state_layout(n: int, nc: int, m: int = 0) -> Layout:
-    """The loop's state: the plant's [q, dq] (and the motors' [theta, dtheta] of m elastic
-    joints), the law's state, the force sensor's filter."""
-    if not m:
-        return Layout(q=n, dq=n, xc=nc, f_s=3)
-    return Layout(q=n, dq=n, theta=m, dtheta=m, xc=nc, f_s=3)
+def state_layout(n: int, nc: int, extra: dict[str, int] | None = None) -> Layout:
+    """The loop's state: the plant's [q, dq] (and the rest of its state, ``extra``: the
+    motors' [theta, dtheta] of elastic joints, the modes' [eta, deta] of flexible links),
+    the law's state, the force sensor's filter."""
+    return Layout(q=n, dq=n, **(extra or {}), xc=nc, f_s=3)
 
 
 def measured(plant: Plant, q, dq, theta, dtheta, noise):
@@ -187,8 +187,8 @@ def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX,
     """What the controller step reads in the loop: (its x: the true state plus the seeded
     noise, the law's state and the force sensor's reading; its r: the reference row), and
     (q, dq, xc, parts of u, next force-filter state) of the loop."""
-    n, nc, m = plant.robot.n, controller.state_size(), plant.m
-    xs = state_layout(n, nc, m).split(x)
+    n, nc = plant.robot.n, controller.state_size()
+    xs = state_layout(n, nc, plant.extra).split(x)
     q, dq, xc = xs["q"], xs["dq"], xs["xc"]
     parts = input_layout(n, controller.window(dt)).split(u)
     noise = parts["noise"]
@@ -204,7 +204,10 @@ def _log_row(controller: Controller, plant: Plant, xp, xc, parts, u_cmd, tau) ->
     n = plant.robot.n
     q, dq = xp[:n], xp[n : 2 * n]
     _, ddq, f = plant.dynamics(xp, tau)
-    T = controller.robot.fn.fk(q)
+    if plant.modes:  # the true end effector: at the deflected chain's end
+        T = plant.flexible.functions["fk"](ca.vertcat(q, xp[2 * n : 2 * n + plant.modes]))
+    else:
+        T = controller.robot.fn.fk(q)
     ref = REFERENCE.split(parts["ref"])
     phi_d = ref["phi"]
     phi = phi_d - wrap(phi_d - yaw(T[:3, :3]))  # the actual yaw, unwrapped like the reference
@@ -220,7 +223,7 @@ def _closed_form_step(
 ) -> ca.Function:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.extra).size)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     u_cmd, xc_next = ctrl.function(x_c, r)
     xc_next = ca.vertcat(xc_next, f_s_next)
@@ -240,7 +243,7 @@ def _closed_form_step(
 def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerStep, split: bool = False) -> QPStep:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.extra).size)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
     z = ca.SX.sym("z", ctrl.decision.size)
@@ -306,7 +309,7 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
     n, nc = plant.robot.n, controller.state_size()
     nc_law = controller.law.state_size(controller.robot)
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
-    x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    x = ca.SX.sym("x", state_layout(n, nc, plant.extra).size)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
     # the window r is u's first entries (thousands): copied as one MX slice, not as SX scalars,
     # whose C took gcc 9.5 s to compile (the SCARA at 81 rows)
@@ -380,10 +383,14 @@ def simulate(
         Q = np.vstack([q0, reference.joints.q[:: max(1, N // 200)]])  # the configurations the run passes
         plant.elastic.check_period(plant.robot, Q, dt, plant.substeps)
         motors = np.concatenate([plant.elastic.equilibrium(plant.robot, q0), np.zeros(plant.m)])
+    if plant.modes:  # the links at rest at q0, bent by gravity (the joints held)
+        Q = np.vstack([q0, reference.joints.q[:: max(1, N // 200)]])
+        plant.flexible.check_period(Q, dt, plant.substeps)
+        motors = np.concatenate([plant.flexible.equilibrium(q0), np.zeros(plant.modes)])
     x0 = np.concatenate([q0, np.zeros(n), motors, xc0, memory, np.zeros(3)])
     rows = reference.rows()  # [q_d, dq_d, ddq_d, task reference] rows
     U = np.ascontiguousarray(np.column_stack([windows(rows, controller.window(dt)), plant.noise(N)]))
-    layout = log_layout(n, xc0.size, plant.m)
+    layout = log_layout(n, xc0.size, plant.extra)
     joints = tuple(int(j) for j in plant.elastic.joints) if plant.m else ()
     if getattr(controller.resolver, "stateful", False):
         if integrator != "rk4":
@@ -399,7 +406,7 @@ def simulate(
             t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], joints, **extra["mpc"]
         )
     step = control_step(plant, controller, dt, integrator, split=integrator == "rk4")
-    fd = plant.robot.fn.forward_dynamics.n_instructions()
+    fd = (plant.flexible.functions["forward"] if plant.modes else plant.robot.fn.forward_dynamics).n_instructions()
     body = step if not isinstance(step, QPStep) else step.advance
     expanded = (step.terms.n_instructions() if isinstance(step, QPStep) else 0) + body.n_instructions()
     expanded += (4 * plant.substeps + 1) * (fd - 1)  # the forward dynamics' calls, in full
@@ -410,7 +417,7 @@ def simulate(
 
     def state_of(row: np.ndarray) -> np.ndarray:  # the loop's state x = [q, dq, xc, f_s] of a log row
         parts = layout.split(row)
-        motors = [parts["theta"], parts["dtheta"]] if plant.m else []
+        motors = [parts[k] for k in plant.extra]
         return np.concatenate([parts["q"], parts["dq"], *motors, parts["xc"], parts["f"]])
 
     logs, status, step_us = run_loop(
@@ -433,6 +440,8 @@ def _sim_log(t, logs, layout, xc_names, step_us, status, joints=(), **mpc) -> Si
     parts = layout.split(logs)
     if joints:
         mpc |= {"theta": parts["theta"], "dtheta": parts["dtheta"], "elastic_joints": joints}
+    if "eta" in parts:
+        mpc |= {"eta": parts["eta"], "deta": parts["deta"]}
     return SimLog(
         t=t,
         q=parts["q"],
