@@ -1,0 +1,248 @@
+"""Flexible links (Euler-Bernoulli beams in the floating frame): the rigid limit, the energy,
+a clamped link's natural frequencies (bare and with a tip mass), the static tip deflection
+under gravity, bad input."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from workbench.controllers.flexible import FlexibleArm, flexible_link, moments
+from workbench.controllers.laws import InverseDynamics
+from workbench.controllers.plant import Plant
+from workbench.controllers.sim import Reference, simulate
+from workbench.controllers.step import Controller
+from workbench.errors import WorkbenchError
+from workbench.robots.beam import Beam
+from workbench.trajectory import JointTrajectory
+
+EI = 70e9 * 1.7e-8  # [N m^2] problems/flexible-link-step.toml's link 2: an aluminium tube
+RHO_A = 16.0  # [kg/m] the SCARA's link 2 (8 kg over 0.5 m)
+G = 9.81
+
+# the SCARA's pi entries outboard of link 2 (links 3, 4, motors 3, 4) and of motor 3 alone
+OUTBOARD = [2, 3, 6, 7, 10, 11, 14, 15, 18, 19]
+MOTOR3_MASS, MOTOR3_ROTOR = 14, 18
+
+
+def link2(robot, elements: int = 4, modes: int = 2, plane: str = "motion", ei: float = EI, zeta: float = 0.0):
+    return flexible_link(robot, 2, elements, modes, ei, 1.0, RHO_A, zeta, plane)
+
+
+def without(robot, idx):
+    pi = robot.pi.copy()
+    pi[idx] = 0.0
+    return robot.with_pi(pi)
+
+
+def held_motion(arm: FlexibleArm, q: np.ndarray, eta0: np.ndarray, dt: float, N: int) -> np.ndarray:
+    """(N + 1, m) the modal coordinates every dt with the joints held at q (RK4, 4 substeps):
+    ``M_eta,eta ddeta = -h_eta(q, 0, eta, deta)`` from the plant's own mass matrix and bias."""
+    n, m = arm.n, arm.m
+    z = ca.SX.sym("z", 2 * m)
+    X, dX = ca.vertcat(ca.DM(q), z[:m]), ca.vertcat(ca.DM.zeros(n), z[m:])
+    M, h = arm.functions["mass"](X)[n:, n:], arm.functions["bias"](X, dX)[n:]
+    rate = ca.Function("rate", [z], [ca.vertcat(z[m:], ca.solve(M, -h))])
+    hs, x = dt / 4, z
+    for _ in range(4):
+        k1 = rate(x)
+        k2 = rate(x + hs / 2 * k1)
+        k3 = rate(x + hs / 2 * k2)
+        k4 = rate(x + hs * k3)
+        x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Z = np.array(ca.Function("step", [z], [x]).mapaccum(N)(np.r_[eta0, np.zeros(m)])).T
+    return np.vstack([np.r_[eta0, np.zeros(m)], Z])[:, :m]
+
+
+def crossing_frequency(t: np.ndarray, y: np.ndarray) -> float:
+    """[rad/s] from the zero crossings of y (linear interpolation between samples)."""
+    k = np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) < 0)
+    tz = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
+    return float(np.pi / np.mean(np.diff(tz)))
+
+
+def test_the_beam_moments_are_the_consistent_load_and_the_first_moment_of_a_uniform_rod():
+    """``∫ rho A N`` is beam.py's consistent load of w = rho A; both, dotted with the nodal
+    field of w = x^2 (clamped at 0, exact in the cubic space), are its integrals
+    ``rho A L^3 / 3`` and ``rho A L^4 / 4``."""
+    beam = Beam(0.5, EI, RHO_A, 5)
+    a, b = moments(beam)
+    assert np.allclose(a, beam.load(w=RHO_A), rtol=1e-14, atol=1e-16)
+    x = np.arange(1, 6) * beam.h
+    parabola = np.column_stack([x**2, 2 * x]).ravel()
+    assert a @ parabola == pytest.approx(RHO_A * 0.5**3 / 3, rel=1e-13)
+    assert b @ parabola == pytest.approx(RHO_A * 0.5**4 / 4, rel=1e-13)
+
+
+def test_undeflected_the_joints_see_the_rigid_robot_exactly(scara):
+    """At eta = 0 the joints' block of M, their bias (C dq + g) and the end effector are the
+    rigid robot's (pinned by its own Newton-Euler), at random states, both links flexible."""
+    arm = FlexibleArm(scara, (flexible_link(scara, 1, 3, 2, EI, 1.0, 24.0), link2(scara, 3, 2, "axis")))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, dq = rng.uniform(-1.5, 1.5, (2, 4))
+        q[2] = 0.4
+        X, dX = np.r_[q, np.zeros(4)], np.r_[dq, np.zeros(4)]
+        M = np.array(arm.functions["mass"](X))
+        h = np.array(arm.functions["bias"](X, dX)).ravel()
+        assert np.allclose(M[:4, :4], scara.mass_matrix(q), rtol=0, atol=1e-12)
+        assert np.allclose(h[:4], scara.nonlinear_effects(q, dq), rtol=0, atol=1e-11)
+        assert np.allclose(np.array(arm.functions["fk"](X)), scara.fk(q), rtol=0, atol=1e-15)
+        assert np.all(np.linalg.eigvalsh(M) > 0)
+
+
+def point_to_point(robot, T: float = 0.4, move: float = 0.3) -> Reference:
+    """A quintic move of theta1 and theta2 in T [s] (then held 0.1 s), sampled at 1 kHz."""
+    t = np.arange(0.0, T + 0.1 + 1e-9, 1e-3)
+    s = np.clip(t / T, 0, 1)
+    p, dp, ddp = (
+        10 * s**3 - 15 * s**4 + 6 * s**5,
+        (30 * s**2 - 60 * s**3 + 30 * s**4) / T,
+        (60 * s - 180 * s**2 + 120 * s**3) / T**2,
+    )
+    dp[t > T], ddp[t > T] = 0.0, 0.0
+    q0, dq = np.array([0.0, 1.0, 0.4, 0.0]), np.array([move, -move, 0.0, 0.0])
+    return Reference.from_joints(
+        robot, JointTrajectory(t=t, q=q0 + np.outer(p, dq), dq=np.outer(dp, dq), ddq=np.outer(ddp, dq))
+    )
+
+
+def test_no_flexible_link_is_todays_plant_bit_for_bit(scara):
+    ref = point_to_point(scara, 0.1)
+    controller = Controller(scara, InverseDynamics())
+    rigid = simulate(Plant(scara), controller, ref, compiled=False)
+    none = simulate(Plant(scara).with_flexible([]), controller, ref, compiled=False)
+    assert none.eta is None and np.array_equal(rigid.q, none.q) and np.array_equal(rigid.tau, none.tau)
+
+
+def test_stiff_links_tend_to_the_rigid_robot_as_1_over_ei(scara):
+    """The computed torque on the joint encoders, link 2 flexible: four times stiffer, the
+    joints, the end effector and the tip's largest deflection at least four times closer to
+    the rigid run (the quasi-static deflection is the inertial load over the stiffness,
+    ~1/EI; the ringing a smooth move leaves falls faster as the mode moves up: measured
+    ratios 3.5 on the joints, 5.3 on the end effector)."""
+    ref = point_to_point(scara, 0.2, 0.2)
+    controller = Controller(scara, InverseDynamics())
+    rigid = simulate(Plant(scara), controller, ref, compiled=False)
+    diffs, tips = [], []
+    for k in (1.0, 4.0):
+        plant = Plant(scara, substeps=8).with_flexible([link2(scara, 2, 1, ei=40 * EI * k)])
+        log = simulate(plant, controller, ref, compiled=False)
+        diffs.append((np.abs(log.q - rigid.q).max(), np.abs(log.x[:, :3] - rigid.x[:, :3]).max()))
+        tips.append(np.abs(plant.flexible.tip_deflection(log.eta)).max())
+    ratio = np.array(diffs[0]) / np.array(diffs[1])
+    assert np.all((ratio > 3.3) & (ratio < 8)), ratio
+    assert 3.3 < tips[0] / tips[1] < 8
+    assert diffs[1][1] < 1e-4  # the stiffer link: within 0.1 mm of the rigid end effector
+
+
+def test_energy_is_conserved_without_damping_and_torque_to_rk4s_order(scara):
+    """Free motion (no torque, no damping, gravity on), both links flexible (link 1 bending
+    in the plane of motion, link 2 sagging): T + U from the plant's own Lagrangian drifts by
+    RK4's error only. On an oscillation RK4 loses ``(omega h)^6 / 144`` of the amplitude a
+    step, so over a fixed time the drift is fifth order in the step: halving it divides the
+    drift by about 32 (measured: 3.4e-7 J then 1.1e-8 J over 0.2 s, a ratio 29.9)."""
+    arm = FlexibleArm(scara, (flexible_link(scara, 1, 2, 2, EI, 1.0, 24.0), link2(scara, 2, 2, "axis")))
+    plant = Plant(scara, substeps=1, flexible=arm)
+    x0 = np.r_[0.1, 1.0, 0.4, 0.0, 1.5, -2.0, 0.0, 1.0, 1e-3, 0.0, 2e-3, 0.0, 0.0, 0.5, 0.0, -0.3]
+    x = ca.SX.sym("x", plant.state_size)
+    drifts = []
+    for dt in (2e-4, 1e-4):
+        N = int(round(0.2 / dt))
+        step = ca.Function("step", [x], [plant.rk4(x, ca.DM.zeros(4), dt)])
+        X = np.array(step.mapaccum(N)(x0)).T
+        E0 = arm.energy(np.r_[x0[:4], x0[8:12]], np.r_[x0[4:8], x0[12:]])
+        E1 = arm.energy(np.r_[X[-1, :4], X[-1, 8:12]], np.r_[X[-1, 4:8], X[-1, 12:]])
+        drifts.append(abs(E1 - E0))
+    assert drifts[0] < 1e-6 * abs(E0)
+    assert 24 < drifts[0] / drifts[1] < 40, drifts
+
+
+def test_a_clamped_link_rings_at_the_beams_frequencies(scara):
+    """Link 2 with nothing outboard (links 3, 4 and motors 3, 4 massless), the joints held:
+    the plant's own M_eta,eta is the identity and the free vibration of the tip from the first
+    mode's shape rings at beam.py's first frequency (zero crossings, to 1e-6), as
+    held_frequencies says for both kept modes (to 1e-12)."""
+    bare = without(scara, OUTBOARD)
+    link = link2(bare, 4, 2)
+    arm = FlexibleArm(bare, (link,))
+    q = np.array([0.2, 0.9, 0.4, 0.0])
+    beam_w = link.beam.frequencies()[:2]
+    assert np.allclose(arm.held_frequencies(q), beam_w, rtol=1e-12)
+    dt = 2e-4
+    eta = held_motion(arm, q, np.array([1e-3, 0.0]), dt, 2000)
+    tip = arm.tip_deflection(eta)[:, 0]
+    assert crossing_frequency(np.arange(eta.shape[0]) * dt, tip) == pytest.approx(beam_w[0], rel=1e-6)
+
+
+def tip_mass_root(mu: float) -> float:
+    """beta L of a cantilever's first mode with a tip mass mu = M / (rho A L) (Euler-Bernoulli):
+    ``1 + cos cosh + mu x (cos sinh - sin cosh) = 0``."""
+    return brentq(
+        lambda x: 1 + np.cos(x) * np.cosh(x) + mu * x * (np.cos(x) * np.sinh(x) - np.sin(x) * np.cosh(x)), 0.5, 1.9
+    )
+
+
+def test_a_motor_on_the_links_end_is_a_tip_mass(scara):
+    """Motor 3 (1.5 kg, a point mass at link 2's end in the model) rides the deflected tip:
+    with the joints held and nothing else outboard, link 2's first frequency is a cantilever's
+    with that tip mass (the exact Euler-Bernoulli root: 8 cubic elements, every mode kept,
+    agree to 6.7e-7; two clamped-free modes, a Ritz basis that the tip mass bends, stay
+    4.4e-4 above it)."""
+    robot = without(scara, [i for i in OUTBOARD if i != MOTOR3_MASS])
+    arm = FlexibleArm(robot, (link2(robot, 8, 16),))
+    L, m_tip = 0.5, robot.pi[MOTOR3_MASS]
+    x = tip_mass_root(m_tip / (RHO_A * L))
+    exact = x**2 * np.sqrt(EI / (RHO_A * L**4))
+    assert arm.held_frequencies(np.array([0.0, 0.5, 0.4, 0.0]))[0] == pytest.approx(exact, rel=2e-6)
+
+
+def test_a_sagging_link_deflects_as_the_beam_formulas_say(scara):
+    """Link 2 bending vertically (plane 'axis'), every mode kept (2n = 8), the joints held:
+    gravity's load on the link (w = rho A g) and on what hangs at its tip (P = the outboard
+    masses' weight, 53.9 N) bend it by ``w L^4 / 8EI + P L^3 / 3EI`` at the linear
+    equilibrium ``eta = -Omega^-2 dU_g/deta`` (the plant's bias at rest, to 1e-9); the
+    converged one adds the outboard bodies' P-Delta effect (their centres of mass above the
+    tip, tilted by the slope), 0.6 % here."""
+    link = link2(scara, 4, 8, "axis")
+    arm = FlexibleArm(scara, (link,))
+    q = np.array([0.3, 0.8, 0.4, 0.1])
+    outboard = scara.pi[[2, 3, 14, 15]].sum()  # links 3, 4, motors 3, 4
+    w, P, L = RHO_A * G, outboard * G, 0.5
+    want = -(w * L**4 / (8 * EI) + P * L**3 / (3 * EI))
+    load = np.array(arm.functions["bias"](np.r_[q, np.zeros(8)], np.zeros(12))).ravel()[4:]  # dU_g/deta at eta = 0
+    linear = arm.tip_deflection(-load / arm.omega() ** 2)[0, 0]
+    assert linear == pytest.approx(want, rel=1e-9)
+    full = arm.tip_deflection(arm.equilibrium(q))[0, 0]
+    assert full == pytest.approx(want, rel=1e-2) and abs(full) > abs(want) * (1 + 1e-3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"E": 0.0}, "E: expected a number > 0"),
+        ({"I": -1.0}, "I: expected a number > 0"),
+        ({"elements": 0}, "elements: expected an integer >= 1"),
+        ({"modes": 9}, "modes: expected between 1 and 8 modes"),
+        ({"link": 3}, "link d3 has no length along which to bend"),
+        ({"link": 4}, "link theta4 has no length along which to bend"),
+        ({"plane": "side"}, "plane: expected one of 'motion', 'axis'"),
+    ],
+)
+def test_bad_flexible_links_are_refused_naming_the_key(scara, kwargs, match):
+    args = {"link": 2, "elements": 4, "modes": 2, "E": 70e9, "I": 1.7e-8, "rho_A": RHO_A} | kwargs
+    with pytest.raises(WorkbenchError, match=match):
+        flexible_link(scara, **args)
+
+
+def test_a_control_period_too_long_for_the_highest_mode_is_refused(scara):
+    arm = FlexibleArm(scara, (link2(scara, 4, 2),))
+    q = np.array([0.0, 1.0, 0.4, 0.0])
+    w = arm.free_frequencies(q).max()
+    arm.check_period(q, 0.9 * np.pi / w, int(np.ceil(np.pi)))
+    with pytest.raises(WorkbenchError, match=rf"\({w / (2 * np.pi):.4g} Hz.*below pi/omega = {np.pi / w * 1e3:.4g} ms"):
+        arm.check_period(q, 1.1 * np.pi / w, 8)
+    with pytest.raises(WorkbenchError, match="needs substeps >= 3"):
+        arm.check_period(q, 0.9 * np.pi / w, 2)
