@@ -157,6 +157,9 @@ class SimLog:
     elastic_joints: tuple[int, ...] = ()  # the joints theta's columns belong to
     eta: np.ndarray | None = None  # (N, m) the flexible links' modal coordinates
     deta: np.ndarray | None = None  # (N, m) their rates
+    tip: np.ndarray | None = None  # (N, k) each flexible link's tip deflection [m]
+    flexible_links: tuple[int, ...] = ()  # the joints that move the flexible links (tip's columns)
+    modal_energy: np.ndarray | None = None  # (N, k) each flexible link's modal energy [J]
 
 
 def state_layout(n: int, nc: int, extra: dict[str, int] | None = None) -> Layout:
@@ -402,9 +405,10 @@ def simulate(
         mpc.step.time_of = lambda k: float(t[k])
         logs, extra = mpc.run(x0, U)
         _check_diverged(robot, t, logs)
-        return _sim_log(
+        log = _sim_log(
             t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], joints, **extra["mpc"]
         )
+        return _with_tips(plant, log)
     step = control_step(plant, controller, dt, integrator, split=integrator == "rk4")
     fd = (plant.flexible.functions["forward"] if plant.modes else plant.robot.fn.forward_dynamics).n_instructions()
     body = step if not isinstance(step, QPStep) else step.advance
@@ -433,7 +437,20 @@ def simulate(
         expanded=expanded,
     )
     _check_diverged(robot, t, logs)
-    return _sim_log(t, logs, layout, law.state_names(robot), step_us, status, joints)
+    return _with_tips(plant, _sim_log(t, logs, layout, law.state_names(robot), step_us, status, joints))
+
+
+def _with_tips(plant: Plant, log: SimLog) -> SimLog:
+    """The log with the flexible links' tip deflections and modal energies (none: as it is)."""
+    if not plant.modes:
+        return log
+    arm = plant.flexible
+    return replace(
+        log,
+        tip=arm.tip_deflection(log.eta),
+        flexible_links=tuple(k.joint for k in arm.links),
+        modal_energy=arm.modal_energy(log.eta, log.deta),
+    )
 
 
 def _sim_log(t, logs, layout, xc_names, step_us, status, joints=(), **mpc) -> SimLog:

@@ -75,6 +75,8 @@ class ControlStage:
             check_contact(run.controller.law, spec.plant, task)
         if spec.plant.m:
             spec.plant.elastic.check_period(robot, path_joints(robot, task, plan), 1.0 / plan.rate, spec.plant.substeps)
+        if spec.plant.modes:
+            spec.plant.flexible.check_period(path_joints(robot, task, plan), 1.0 / plan.rate, spec.plant.substeps)
 
     def notes(self, spec: ControlSpec, specs: dict) -> list[str]:
         """Warnings a read problem deserves before it runs: a robust law's boundary layer too
@@ -130,6 +132,9 @@ class ControlStage:
         if spec.plant.m:
             metrics["elastic"] = elastic_metrics(robot, spec.plant, logs)
             plots["control_deflection.png"] = Plot(cp.deflection, (robot, logs))
+        if spec.plant.modes:
+            metrics["flexible"] = flexible_metrics(robot, spec.plant, logs, spec.main)
+            plots["control_flexible.png"] = Plot(cp.flexible, (robot, logs))
         if isinstance(spec.main.controller.law, Adaptive):
             plots["control_adaptation.png"] = Plot(cp.adaptation, (robot, spec.main.controller.law, main))
         if ctx.compare:
@@ -225,6 +230,92 @@ def elastic_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog]) -> dict
         **e.describe(),
         "natural_frequency_hz_at_start": dict(zip(names, (w / (2 * np.pi)).tolist(), strict=True)),
         "critical_damping_at_start": dict(zip(names, e.critical_damping(robot, q0).tolist(), strict=True)),
+        "runs": runs,
+    }
+
+
+def moving_until(log: SimLog) -> float:
+    """The time [s] the reference stops moving (its last step above 1e-6 of its largest), the
+    run's start if it never moves."""
+    step = np.abs(np.diff(log.q_d, axis=0)).max(axis=1)
+    moving = np.flatnonzero(step > 1e-6 * step.max()) if step.size and step.max() > 0 else np.zeros(0, int)
+    return float(log.t[min(moving[-1] + 1, log.t.size - 1)]) if moving.size else float(log.t[0])
+
+
+def ringing_frequency(t: np.ndarray, y: np.ndarray) -> float | None:
+    """[Hz] of a free vibration y(t) from its zero crossings about its mean (None: fewer than 3)."""
+    y = y - y.mean()
+    k = np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) < 0)
+    if k.size < 3:
+        return None
+    tz = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
+    return float(0.5 / np.mean(np.diff(tz)))
+
+
+def closed_loop_modes(plant: Plant, run: ControlRun, log: SimLog) -> list[dict] | None:
+    """The oscillatory poles of the closed loop (plant and law) at rest at the run's last
+    configuration: the eigenvalues z of the Jacobian of one control period, s = log(z) / dt,
+    as natural frequency [Hz] and damping ratio (None for a QP or MPC resolver)."""
+    from ..controllers.sim import Reference, control_step, input_layout
+    from ..trajectory import JointTrajectory
+
+    c = run.controller
+    if c.resolver.runs_as_qp or getattr(c.resolver, "stateful", False) or c.law.state_size(c.robot):
+        return None
+    import casadi as ca
+
+    n, dt = plant.robot.n, float(log.t[1] - log.t[0])
+    q = log.q_d[-1]
+    step = control_step(plant, c, dt)
+    rest = JointTrajectory(t=np.array([0.0, dt]), q=np.vstack([q, q]), dq=np.zeros((2, n)), ddq=np.zeros((2, n)))
+    u = np.concatenate([Reference.from_joints(c.robot, rest).rows()[0], np.zeros(2 * n + 3)])
+    assert u.size == input_layout(n, c.window(dt)).size
+    x0 = np.concatenate([q, np.zeros(n), plant.flexible.equilibrium(q), np.zeros(plant.modes), np.zeros(3)])
+    x = ca.SX.sym("x", x0.size)
+    J = np.array(ca.Function("period_jacobian", [x], [ca.jacobian(step(x, u)[0], x)])(x0))
+    s = np.log(np.linalg.eigvals(J).astype(complex)) / dt
+    s = s[s.imag > 1e-6]
+    return [{"hz": float(abs(p) / (2 * np.pi)), "damping_ratio": float(-p.real / abs(p))} for p in sorted(s, key=abs)]
+
+
+def flexible_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog], main: ControlRun | None = None) -> dict:
+    """The flexible links (beam data, clamped-free frequencies), the elastic frequencies at the
+    start with the joints held and free, and per run each link's largest tip deflection, its
+    residual vibration after the reference stops (largest |tip| about its final value, the
+    end effector's largest error, the ringing frequency) and the largest modal energy (a
+    list, in the order of the runs); with ``main``, the main run's closed-loop modes at its end."""
+    arm = plant.flexible
+    first = next(iter(logs.values()))
+    q0 = first.q[0]
+    names = [k.name for k in arm.links]
+    runs = []
+    for label, log in logs.items():
+        if log.tip is None:
+            continue
+        stop = moving_until(log)
+        after = log.t >= stop
+        tail = log.tip[after]
+        p_err = np.linalg.norm(log.x_d[after, :3] - log.x[after, :3], axis=1)
+        runs.append(
+            {
+                "label": label,
+                "max_tip_deflection_mm": dict(zip(names, (np.abs(log.tip).max(axis=0) * 1e3).tolist(), strict=True)),
+                "reference_stops_s": stop,
+                "residual_tip_vibration_mm": dict(
+                    zip(names, (np.abs(tail - tail[-1]).max(axis=0) * 1e3).tolist(), strict=True)
+                ),
+                "residual_position_error_mm": float(p_err.max() * 1e3),
+                "residual_frequency_hz": {
+                    name: ringing_frequency(log.t[after], tail[:, i]) for i, name in enumerate(names)
+                },
+                "max_modal_energy_J": dict(zip(names, log.modal_energy.max(axis=0).tolist(), strict=True)),
+            }
+        )
+    out = {"closed_loop_modes_at_end": closed_loop_modes(plant, main, logs[main.label])} if main else {}
+    return out | {
+        "links": arm.describe(),
+        "held_joints_hz_at_start": (arm.held_frequencies(q0) / (2 * np.pi)).tolist(),
+        "free_joints_hz_at_start": (arm.free_frequencies(q0) / (2 * np.pi)).tolist(),
         "runs": runs,
     }
 

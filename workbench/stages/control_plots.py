@@ -202,3 +202,27 @@ def deflection(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
     axes[-1].set_xlabel("t [s]")
     grid(axes)
     save(fig, out, tight=True)
+
+
+def flexible(robot: Robot, logs: dict[str, SimLog], out: Path) -> None:
+    """The flexible links' tip deflection [mm] and modal energy [J, log scale] of each run."""
+    import matplotlib.pyplot as plt
+
+    first = next(iter(logs.values()))
+    links = first.flexible_links
+    fig, axes = plt.subplots(len(links), 2, figsize=(13, 2.8 * len(links)), sharex=True, squeeze=False)
+    for row, (c, j) in zip(axes, enumerate(links), strict=True):
+        for label, log in logs.items():
+            if log.tip is None:
+                continue
+            row[0].plot(*envelope(log.t, log.tip[:, c] * 1e3), lw=0.7, label=label)
+            row[1].semilogy(log.t, np.maximum(log.modal_energy[:, c], 1e-15), lw=0.7, label=label)
+        row[0].set_ylabel(f"link {robot.joint_names[j]} tip [mm]")
+        row[1].set_ylabel("modal energy [J]")
+    axes[0, 0].set_title("tip deflection")
+    axes[0, 1].set_title("modal energy (kinetic + strain)")
+    axes[0, 0].legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    grid(axes.ravel())
+    save(fig, out, tight=True)

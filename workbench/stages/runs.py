@@ -15,9 +15,11 @@ from ..controllers import (
 )
 from ..controllers.elastic import ENCODERS, ElasticJoints
 from ..controllers.environment import CompliantPlane, NoContact, Planes
+from ..controllers.flexible import FlexibleLink, flexible_link
 from ..controllers.laws import CONTROL_LAWS, ControlLaw
 from ..controllers.plant import Friction, Payload, Plant
 from ..controllers.resolvers import TORQUE_RESOLVERS, ClosedForm, TorqueResolver
+from ..controllers.shaping import ZVShaper
 from ..controllers.sim import INTEGRATORS, Reference, SimLog, simulate
 from ..controllers.step import Controller
 from ..ocp.ik import IKResult, Scheme, solve_clik
@@ -101,8 +103,11 @@ class ControlRun:
     controller: Controller
     integrator: str = "rk4"
     compiled: bool | None = None  # None: compiled where it pays (simulate's default)
+    shaper: ZVShaper | None = None  # the reference shaped by a ZV input shaper (None: as planned)
 
     def solve(self, plant: Plant, reference: Reference, q0: np.ndarray) -> SimLog:
+        if self.shaper is not None:
+            reference = self.shaper.shape(self.controller.robot, reference)
         return simulate(plant, self.controller, reference, q0, self.integrator, self.compiled)
 
 
@@ -135,7 +140,22 @@ def read_control_run(t: Table, robot: Robot, base: ControlRun | None = None, lab
     resolver = read_torque_resolver(t, base.controller.resolver if base else None)
     integrator = read_integrator(t, resolver, base.integrator if base else "rk4")
     compiled = t.boolean("compiled") if t.has("compiled") else (base.compiled if base else None)
-    return ControlRun(label or f"{law.name}/{resolver.name}", Controller(robot, law, resolver), integrator, compiled)
+    shaper = read_shaper(t) if t.has("shaper") else (base.shaper if base else None)
+    controller = Controller(robot, law, resolver)
+    return ControlRun(label or f"{law.name}/{resolver.name}", controller, integrator, compiled, shaper)
+
+
+def read_shaper(t: Table) -> ZVShaper | None:
+    """``shaper = { frequency_hz = ..., damping_ratio = 0 }``: a ZV input shaper on the
+    reference (``shaper = false``: none, where the main run has one)."""
+    if t.data.get("shaper") is False:
+        t.boolean("shaper")
+        return None
+    st = t.table("shaper")
+    f, zeta = st.number("frequency_hz"), st.number("damping_ratio", 0.0)
+    st.finish()
+    with st.checking():
+        return ZVShaper(f, zeta)
 
 
 def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
@@ -165,10 +185,11 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     noise.finish()
     substeps = pt.integer("substeps", 4, min=1, max=1000)
     elastic = read_elastic(pt, robot)
+    flexible = read_flexible(pt, robot)
     pt.finish()
     environment = read_environment(t)
     with pt.checking():
-        return Plant.with_payload(
+        plant = Plant.with_payload(
             robot,
             payload,
             friction=friction if friction.on else None,
@@ -181,7 +202,30 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
             substeps=substeps,
             environment=environment,
             elastic=elastic,
-        ), tau_max
+        )
+    with pt.checking():
+        return plant.with_flexible(flexible), tau_max
+
+
+def read_flexible(pt: Table, robot: Robot) -> list[FlexibleLink]:
+    """``[[control.plant.flexible_links]]``: each a link (``link``: the joint that moves it,
+    1-based, or its name) as ``elements`` Euler-Bernoulli elements (4), ``modes`` kept
+    clamped-free modes (2), ``E`` [Pa] and ``I`` [m^4] (either inf: a rigid link), ``rho_A``
+    [kg/m], the modal ``damping_ratio`` (0) and the bending ``plane`` ("motion", "axis")."""
+    links = []
+    for ft in pt.tables("flexible_links", []):
+        link = ft.string("link") if isinstance(ft.data.get("link"), str) else ft.integer("link")
+        elements, modes = ft.integer("elements", 4, max=1000), ft.integer("modes", 2, max=1000)
+        E, I = ft.vector_or_scalar_inf("E", 1)[0], ft.vector_or_scalar_inf("I", 1)[0]
+        rho_A, zeta = ft.number("rho_A"), ft.number("damping_ratio", 0.0)
+        plane = ft.string("plane", "motion")
+        ft.finish()
+        with ft.checking():
+            stiff = (E if np.isfinite(E) else 1.0, I if np.isfinite(I) else 1.0)  # inf: checked, then left rigid
+            one = flexible_link(robot, link, elements, modes, *stiff, rho_A, zeta, plane)
+        if np.isfinite(E * I):
+            links.append(one)
+    return links
 
 
 def read_elastic(pt: Table, robot: Robot) -> ElasticJoints | None:
@@ -224,8 +268,12 @@ def read_environment(t: Table):
     return Planes(tuple(planes)) if planes else NoContact()
 
 
-def sim_columns(robot: Robot, law: ControlLaw, elastic: tuple[int, ...] = ()) -> tuple[str, ...]:
-    """sim.csv's columns; ``elastic``: the joints whose motor positions and rates follow last."""
+def sim_columns(
+    robot: Robot, law: ControlLaw, elastic: tuple[int, ...] = (), modes: int = 0, flexible: tuple[int, ...] = ()
+) -> tuple[str, ...]:
+    """sim.csv's columns; ``elastic``: the joints whose motor positions and rates follow last;
+    ``modes``: the flexible links' modal coordinates and rates (eta1, ..., deta1, ...), then
+    the tip deflection [m] of each flexible link (``flexible``: the joints that move them)."""
     n = robot.n
     return (
         "t",
@@ -247,6 +295,8 @@ def sim_columns(robot: Robot, law: ControlLaw, elastic: tuple[int, ...] = ()) ->
         "depth",
         *(f"pi_hat_{name}" for name in law.logged(robot)),
         *(f"{k}{j + 1}" for k in ("theta", "dtheta") for j in elastic),
+        *(f"{k}{i + 1}" for k in ("eta", "deta") for i in range(modes)),
+        *(f"tip{j + 1}" for j in flexible),
     )
 
 
@@ -254,6 +304,7 @@ def sim_series(robot: Robot, run: ControlRun, log: SimLog) -> Series:
     law = run.controller.law
     idx = [log.xc_names.index(k) for k in law.logged(robot)]
     motors = [log.theta, log.dtheta] if log.theta is not None else []
+    modes = [log.eta, log.deta, log.tip] if log.eta is not None else []
     data = np.column_stack(
         [
             log.t,
@@ -269,6 +320,8 @@ def sim_series(robot: Robot, run: ControlRun, log: SimLog) -> Series:
             log.depth,
             log.xc[:, idx],
             *motors,
+            *modes,
         ]
     )
-    return Series(sim_columns(robot, law, log.elastic_joints), data)
+    m = log.eta.shape[1] if log.eta is not None else 0
+    return Series(sim_columns(robot, law, log.elastic_joints, m, log.flexible_links), data)
