@@ -63,7 +63,7 @@ from ..batch import FieldsOnly
 from ..errors import WorkbenchError
 from ..robots import Robot
 from ..robots.beam import Beam, ModalBeam
-from ..robots.chain import REVOLUTE, Chain, _axis_motion
+from ..robots.chain import REVOLUTE, Chain, _axis_motion, ancestors
 
 PLANES = ("motion", "axis")
 
@@ -467,7 +467,19 @@ class FlexibleArm(FieldsOnly):
                 break
         return eta
 
+    def outboard_mass(self) -> np.ndarray:
+        """(k,) the mass [kg] each link carries at its tip: every body outboard of it and the
+        point masses riding its tip (the model's, payload included)."""
+        chain, pi = self.robot.chain, self.robot.pi
+        out = []
+        for k, g in zip(self.links, self._geometry, strict=True):
+            below = [i for i in range(chain.n) if i != k.joint and k.joint in ancestors(chain, i)]
+            mass = sum(float(chain.body_params[i][0] @ pi) for i in below)
+            out.append(mass + sum(float(chain.body_params[k.joint][0, c] * pi[c]) for c in g["masses"]))
+        return np.array(out)
+
     def describe(self) -> list[dict]:
+        masses = self.outboard_mass()
         return [
             {
                 "link": k.name,
@@ -479,8 +491,11 @@ class FlexibleArm(FieldsOnly):
                 "damping_ratio": k.zeta,
                 "plane": k.plane,
                 "clamped_free_hz": (g["modal"].omega / (2 * np.pi)).tolist(),
+                "tip_mass_kg": float(M),
+                "tip_mass_exact_hz": k.beam.tip_mass_frequency(M) / (2 * np.pi),
+                "tip_mass_rayleigh_hz": k.beam.rayleigh_tip_mass(M) / (2 * np.pi),
             }
-            for k, g in zip(self.links, self._geometry, strict=True)
+            for k, g, M in zip(self.links, self._geometry, masses, strict=True)
         ]
 
 

@@ -142,6 +142,27 @@ class Beam:
         K, M = self.matrices()
         return np.sqrt(eigh(K, M, eigvals_only=True))
 
+    def tip_mass_frequency(self, mass: float) -> float:
+        r"""[rad/s] the first natural frequency of the cantilever carrying a point ``mass`` [kg]
+        at its tip, exact for Euler-Bernoulli: the first root beta L of
+        ``1 + cos cosh + mu beta L (cos sinh - sin cosh) = 0``, ``mu = mass / (rho A L)``."""
+        from scipy.optimize import brentq
+
+        mu = mass / (self.rhoA * self.length)
+
+        def f(x: float) -> float:
+            return (1 + np.cos(x) * np.cosh(x) + mu * x * (np.cos(x) * np.sinh(x) - np.sin(x) * np.cosh(x))) / np.cosh(
+                x
+            )
+
+        x = brentq(f, 1e-3, clamped_free_roots(1)[0] + 1e-9, xtol=1e-15)
+        return float(x**2 * np.sqrt(self.EI / (self.rhoA * self.length**4)))
+
+    def rayleigh_tip_mass(self, mass: float) -> float:
+        """[rad/s] Rayleigh's estimate of the same: the static tip stiffness 3EI / L^3 against
+        the tip mass plus 33/140 = 0.2357 of the beam's (its kinetic energy in the static shape)."""
+        return float(np.sqrt(3 * self.EI / (self.length**3 * (mass + 33 / 140 * self.rhoA * self.length))))
+
     def modal(self, modes: int, zeta: float = 0.0) -> ModalBeam:
         """The first ``modes`` modes (1 <= modes <= 2n), with modal damping ratio ``zeta`` >= 0."""
         from scipy.linalg import eigh
