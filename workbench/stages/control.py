@@ -282,13 +282,13 @@ def flexible_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog], main: 
     """The flexible links (beam data, clamped-free frequencies), the elastic frequencies at the
     start with the joints held and free, and per run each link's largest tip deflection, its
     residual vibration after the reference stops (largest |tip| about its final value, the
-    end effector's largest error, the ringing frequency) and the largest modal energy (a
-    list, in the order of the runs); with ``main``, the main run's closed-loop modes at its end."""
+    end effector's largest error, the ringing frequency) and the largest modal energy (by
+    the run's label in lower case, runs of other characters as one '_'); with ``main``, the main run's closed-loop modes at its end."""
     arm = plant.flexible
     first = next(iter(logs.values()))
     q0 = first.q[0]
     names = [k.name for k in arm.links]
-    runs = []
+    runs = {}
     for label, log in logs.items():
         if log.tip is None:
             continue
@@ -296,21 +296,19 @@ def flexible_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog], main: 
         after = log.t >= stop
         tail = log.tip[after]
         p_err = np.linalg.norm(log.x_d[after, :3] - log.x[after, :3], axis=1)
-        runs.append(
-            {
-                "label": label,
-                "max_tip_deflection_mm": dict(zip(names, (np.abs(log.tip).max(axis=0) * 1e3).tolist(), strict=True)),
-                "reference_stops_s": stop,
-                "residual_tip_vibration_mm": dict(
-                    zip(names, (np.abs(tail - tail[-1]).max(axis=0) * 1e3).tolist(), strict=True)
-                ),
-                "residual_position_error_mm": float(p_err.max() * 1e3),
-                "residual_frequency_hz": {
-                    name: ringing_frequency(log.t[after], tail[:, i]) for i, name in enumerate(names)
-                },
-                "max_modal_energy_J": dict(zip(names, log.modal_energy.max(axis=0).tolist(), strict=True)),
-            }
-        )
+        runs[run_slug(label).replace("-", "_")] = {
+            "label": label,
+            "max_tip_deflection_mm": dict(zip(names, (np.abs(log.tip).max(axis=0) * 1e3).tolist(), strict=True)),
+            "reference_stops_s": stop,
+            "residual_tip_vibration_mm": dict(
+                zip(names, (np.abs(tail - tail[-1]).max(axis=0) * 1e3).tolist(), strict=True)
+            ),
+            "residual_position_error_mm": float(p_err.max() * 1e3),
+            "residual_frequency_hz": {
+                name: ringing_frequency(log.t[after], tail[:, i]) for i, name in enumerate(names)
+            },
+            "max_modal_energy_J": dict(zip(names, log.modal_energy.max(axis=0).tolist(), strict=True)),
+        }
     out = {"closed_loop_modes_at_end": closed_loop_modes(plant, main, logs[main.label])} if main else {}
     return out | {
         "links": arm.describe(),
