@@ -30,7 +30,7 @@ class ZVShaper:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.frequency_hz) and self.frequency_hz > 0):
-            raise WorkbenchError(f"expected a frequency > 0 [Hz], got {self.frequency_hz}", "shaper.frequency_hz")
+            raise WorkbenchError(f"expected a frequency > 0 [Hz], got {self.frequency_hz}", "frequency_hz")
         if not (0 <= self.damping_ratio < 1):
             raise WorkbenchError(
                 f"expected a damping ratio in [0, 1), got {self.damping_ratio}", "shaper.damping_ratio"
@@ -47,11 +47,7 @@ class ZVShaper:
         """The reference convolved with the impulses (held at its start before them), same times."""
         j = reference.joints
         A, T = self.impulses()
-        if T[-1] >= j.t[-1] - j.t[0]:
-            raise WorkbenchError(
-                f"the shaper's delay {T[-1]:.4g} s is longer than the reference ({j.t[-1] - j.t[0]:.4g} s)",
-                "shaper.frequency_hz",
-            )
+        self.check_duration(float(j.t[-1] - j.t[0]))
 
         def delayed(y: np.ndarray, tau: float) -> np.ndarray:
             return np.column_stack([np.interp(j.t - tau, j.t, y[:, c]) for c in range(y.shape[1])])
@@ -65,6 +61,16 @@ class ZVShaper:
 
         shaped = JointTrajectory(t=j.t, q=conv(j.q, False), dq=conv(j.dq, True), ddq=conv(j.ddq, True))
         return Reference.from_joints(robot, shaped)
+
+    def check_duration(self, duration: float, key: str = "shaper.frequency_hz") -> None:
+        """Refuse a delay as long as the reference (``duration`` [s]): the shaped move would not end."""
+        delay = float(self.impulses()[1][-1])
+        if delay >= duration:
+            raise WorkbenchError(
+                f"the shaper's delay {delay:.4g} s (half the damped period of {self.frequency_hz:g} Hz) is not shorter "
+                f"than the reference ({duration:.4g} s)",
+                key,
+            )
 
     def describe(self) -> dict:
         A, T = self.impulses()

@@ -71,8 +71,12 @@ class ControlStage:
         for run in (spec.main, *spec.compare):
             run.controller.window(1.0 / plan.rate)  # a resolver's timing against the control period (MPC's nodes)
         task = plan.path.sample(plan.rate)
-        for run in (spec.main, *spec.compare):
+        for i, run in enumerate((spec.main, *spec.compare)):
             check_contact(run.controller.law, spec.plant, task)
+            if run.shaper is not None:
+                run.shaper.check_duration(
+                    float(task.t[-1] - task.t[0]), f"control.{'' if i == 0 else f'compare[{i - 1}].'}shaper"
+                )
         if spec.plant.m:
             spec.plant.elastic.check_period(robot, path_joints(robot, task, plan), 1.0 / plan.rate, spec.plant.substeps)
         if spec.plant.modes:
