@@ -285,3 +285,31 @@ def test_bad_flexible_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, e
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and expected in err[0], err
     assert not out.exists()
+
+
+def test_a_urdf_link_by_its_name_bends_and_carries_the_end_effector(planar3r):
+    """The planar 3R of planar3r.urdf with its links 2 and 3 flexible by their URDF names
+    (link 3 sagging, the end effector at its tip): undeflected, the rigid robot's M, bias and
+    pose; link 3 carries nothing, so with the joints held it rings at its beam's frequencies;
+    and the end effector moves with link 3's tip deflection, along the bending direction."""
+    r = planar3r
+    arm = FlexibleArm(
+        r,
+        (
+            flexible_link(r, "link2", 3, 2, 2000.0, 1.0, 7.5),
+            flexible_link(r, "link3", 3, 2, 1000.0, 1.0, 6.0, plane="axis"),
+        ),
+    )
+    q, dq = np.array([0.3, -0.5, 0.8]), np.array([1.0, -0.5, 0.3])
+    X, dX = np.r_[q, np.zeros(4)], np.r_[dq, np.zeros(4)]
+    assert np.allclose(np.array(arm.functions["mass"](X))[:3, :3], r.mass_matrix(q), rtol=0, atol=1e-12)
+    assert np.allclose(np.array(arm.functions["bias"](X, dX)).ravel()[:3], r.nonlinear_effects(q, dq), atol=1e-12)
+    assert np.allclose(np.array(arm.functions["fk"](X)), r.fk(q), atol=1e-15)
+    beam3 = arm.links[1].beam
+    assert beam3.length == pytest.approx(0.3) and arm.outboard_mass()[1] == 0.0
+    assert np.allclose(arm.held_frequencies(q)[[1, 3]], beam3.frequencies()[:2], rtol=1e-12)
+    eta = np.r_[0.0, 0.0, 1e-3, 0.0]
+    shift = np.array(arm.functions["fk"](np.r_[q, eta]))[:3, 3] - r.fk(q)[:3, 3]
+    assert np.allclose(shift, [0.0, 0.0, arm.tip_deflection(eta)[0, 1]], rtol=0, atol=1e-15)
+    with pytest.raises(WorkbenchError, match=r"or a link it moves \(q1, q2, q3, link1 \(link\)"):
+        flexible_link(r, "forearm", 3, 2, 2000.0, 1.0, 7.5)

@@ -143,13 +143,19 @@ def flexible_link(
     robot: Robot, link: int | str, elements: int, modes: int, E: float, I: float, rho_A: float,
     damping_ratio: float = 0.0, plane: str = "motion",
 ) -> FlexibleLink:  # fmt: skip
-    """The flexible link of ``robot`` moved by joint ``link`` (1-based, or the joint's name),
-    its length that of the link (to the next joint's origin). Raises naming the key."""
+    """The flexible link of ``robot`` moved by joint ``link`` (1-based, or the joint's name, or
+    a URDF robot's link name), its length that of the link (to the next joint's origin, or
+    the end effector's on the last link). Raises naming the key."""
     names = robot.joint_names
+    links = list(robot.info.get("link_names", ()))
     if isinstance(link, str):
-        if link not in names:
-            raise WorkbenchError(f"expected a joint of {robot.name} ({', '.join(names)}), got {link!r}", "link")
-        j = names.index(link)
+        if link in names:
+            j = names.index(link)
+        elif link in links:  # a URDF link by its own name
+            j = links.index(link)
+        else:
+            known = ", ".join([*names, *(f"{k} (link)" for k in links if k)])
+            raise WorkbenchError(f"expected a joint of {robot.name} or a link it moves ({known}), got {link!r}", "link")
     else:
         if not (isinstance(link, int | np.integer) and 1 <= link <= robot.n):
             raise WorkbenchError(

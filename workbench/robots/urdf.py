@@ -244,6 +244,18 @@ def reduced_model(path: str | Path, locked: list[str], values: dict[str, float] 
     return pin.buildReducedModel(full, ids, q) if ids else full
 
 
+def link_names(model) -> list[str]:
+    """The URDF link each joint moves (the body frame at the joint's origin; "" where none)."""
+    import pinocchio as pin
+
+    names = [""] * (model.njoints - 1)
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY and f.parentJoint > 0 and not names[f.parentJoint - 1]:
+            if np.allclose(f.placement.homogeneous, np.eye(4)):
+                names[f.parentJoint - 1] = f.name
+    return names
+
+
 def load_urdf(
     path: str | Path,
     ee_frame: str | None = None,
@@ -334,5 +346,6 @@ def load_urdf(
             "locked_joints": locked_names,
             **({"locked_at": values, "joints": list(active)} if active is not None else {}),
             "continuous_joints": [j.name for j, b in zip(joints, bounded, strict=True) if not b],
+            "link_names": link_names(model),
         },
     )
