@@ -313,3 +313,41 @@ def test_a_urdf_link_by_its_name_bends_and_carries_the_end_effector(planar3r):
     assert np.allclose(shift, [0.0, 0.0, arm.tip_deflection(eta)[0, 1]], rtol=0, atol=1e-15)
     with pytest.raises(WorkbenchError, match=r"or a link it moves \(q1, q2, q3, link1 \(link\)"):
         flexible_link(r, "forearm", 3, 2, 2000.0, 1.0, 7.5)
+
+
+def test_rk4_and_cvodes_integrate_the_flexible_plant_alike(scara):
+    """The computed torque over a 0.2 s move, link 2 flexible: the plant by RK4 (4 substeps at
+    1 kHz) and by CVODES (tolerance 1e-12) agree on the joints and the modes to 1e-9 (of
+    tip deflections near 1 mm)."""
+    ref = point_to_point(scara, 0.15, 0.2)
+    plant = Plant(scara).with_flexible([link2(scara, 2, 2, zeta=0.01)])
+    controller = Controller(scara, InverseDynamics(K_P=2500.0, K_D=100.0))
+    rk4 = simulate(plant, controller, ref, compiled=False)
+    cvodes = simulate(plant, controller, ref, integrator="cvodes")
+    assert np.abs(rk4.q - cvodes.q).max() < 1e-9 and np.abs(rk4.tip - cvodes.tip).max() < 1e-9
+    assert np.abs(rk4.tip).max() > 2e-4
+
+
+@pytest.mark.e2e
+def test_the_shipped_step_problem_logs_the_modes_and_the_bent_end_effector(shipped):
+    """flexible-link-step: sim.csv's eta, deta and tip columns (tip = eta @ beam.py's modal
+    tip deflections), its plot, and the logged end effector the rigid pose of the joints
+    moved by link 2's tip deflection, in the horizontal plane, on every row (to sim.csv's nine digits)."""
+    from workbench.robots import load
+
+    out, summary = shipped("flexible-link-step", plots=True)
+    lines = (out / "sim.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[-5:] == ["eta1", "eta2", "deta1", "deta2", "tip2"]
+    data = np.loadtxt(out / "sim.csv", delimiter=",", skiprows=1)
+    col = {name: data[:, i] for i, name in enumerate(header)}
+    modal = Beam(0.5, EI, RHO_A, 4).modal(2, 0.01)
+    eta = np.column_stack([col["eta1"], col["eta2"]])
+    assert np.allclose(col["tip2"], eta @ modal.tip, rtol=1e-7, atol=1e-15)  # as sim.csv rounds
+    scara = load("scara")
+    q = np.column_stack([col[f"q{i}"] for i in range(1, 5)])
+    shift = np.column_stack([col["x"], col["y"], col["z"]]) - scara.fk(q)[:, :3, 3]
+    assert np.allclose(np.linalg.norm(shift[:, :2], axis=1), np.abs(col["tip2"]), rtol=1e-6, atol=5e-9)
+    assert np.abs(shift[:, 2]).max() < 5e-9 and np.abs(col["tip2"]).max() > 5e-4
+    assert (out / "control_flexible.png").stat().st_size > 10_000
+    assert "flexible links" in summary["control"]["plant"]
