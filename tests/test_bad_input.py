@@ -536,3 +536,42 @@ def test_quoted_names_in_a_csv_header_are_the_names(tmp_path):
 
     (tmp_path / "g.csv").write_text('"t","x"\n0,0.5\n0.2,0.55\n')  # what csv.QUOTE_ALL of the header writes
     assert read_columns(tmp_path / "g.csv", ["t", "x"])["x"].tolist() == [0.5, 0.55]
+
+
+def flexible_problem(tmp_path, old: str, new: str) -> Path:
+    """flexible-link-step.toml with ``old`` replaced by ``new``."""
+    text = (PROBLEMS / "flexible-link-step.toml").read_text()
+    assert old in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        ("E = 70e9", "E = 0.0", "control.plant.flexible_links[0].E: expected a number > 0"),
+        ("I = 1.7e-8", "I = -1.7e-8", "control.plant.flexible_links[0].I: expected a number > 0"),
+        ("elements = 4", "elements = 0", "control.plant.flexible_links[0].elements: expected an integer >= 1"),
+        ("modes = 2", "modes = 9", "control.plant.flexible_links[0].modes: expected between 1 and 8 modes"),
+        ("link = 2", "link = 3", "control.plant.flexible_links[0].link: link d3 has no length along which to bend"),
+        ("link = 2", 'link = "elbow"', "control.plant.flexible_links[0].link: expected a joint of scara"),
+        ("rho_A = 16.0", "rho_A = 0.0", "control.plant.flexible_links[0].rho_A: expected a mass per length > 0"),
+        ("damping_ratio = 0.01", "damping_ratio = -0.1", "flexible_links[0].damping_ratio: expected a damping ratio"),
+        (
+            "I = 1.7e-8",
+            "I = 1.7e-4",
+            "cannot resolve the flexible links' highest kept mode (9",
+        ),
+        ("elements = 4", "element = 4", "(did you mean 'elements'?)"),
+        ("frequency_hz = 8.78", "frequency_hz = 0", "control.shaper.frequency_hz: expected a frequency > 0"),
+        ("frequency_hz = 8.78", "frequency_hz = 0.3", "control.shaper: the shaper's delay 1.725 s (half the damped"),
+    ],
+)
+def test_bad_flexible_link_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
+    """Flexible links (issue 26): non-positive E or I, elements < 1, more modes than the beam's
+    degrees of freedom, a link with no length, a period too long for the highest kept mode
+    (its frequency said), and the ZV shaper's frequency and delay."""
+    out = tmp_path / "out"
+    rc = main(["solve", str(flexible_problem(tmp_path, old, new)), "--out", str(out)])
+    refused(rc, capsys, expected, out)

@@ -9,8 +9,6 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from tests.helpers import PROBLEMS
-from workbench.cli import main
 from workbench.controllers.flexible import FlexibleArm, flexible_link, moments
 from workbench.controllers.laws import InverseDynamics
 from workbench.controllers.plant import Plant
@@ -248,43 +246,6 @@ def test_a_control_period_too_long_for_the_highest_mode_is_refused(scara):
         arm.check_period(q, 1.1 * np.pi / w, 8)
     with pytest.raises(WorkbenchError, match="needs substeps >= 3"):
         arm.check_period(q, 0.9 * np.pi / w, 2)
-
-
-def bad_problem(tmp_path, old: str, new: str):
-    text = (PROBLEMS / "flexible-link-step.toml").read_text()
-    assert old in text
-    path = tmp_path / "bad.toml"
-    path.write_text(text.replace(old, new, 1))
-    return path
-
-
-@pytest.mark.parametrize(
-    ("old", "new", "expected"),
-    [
-        ("E = 70e9", "E = 0.0", "control.plant.flexible_links[0].E: expected a number > 0"),
-        ("I = 1.7e-8", "I = -1.7e-8", "control.plant.flexible_links[0].I: expected a number > 0"),
-        ("elements = 4", "elements = 0", "control.plant.flexible_links[0].elements: expected an integer >= 1"),
-        ("modes = 2", "modes = 9", "control.plant.flexible_links[0].modes: expected between 1 and 8 modes"),
-        ("link = 2", "link = 3", "control.plant.flexible_links[0].link: link d3 has no length along which to bend"),
-        ("link = 2", 'link = "elbow"', "control.plant.flexible_links[0].link: expected a joint of scara"),
-        ("rho_A = 16.0", "rho_A = 0.0", "control.plant.flexible_links[0].rho_A: expected a mass per length > 0"),
-        ("damping_ratio = 0.01", "damping_ratio = -0.1", "flexible_links[0].damping_ratio: expected a damping ratio"),
-        (
-            "I = 1.7e-8",
-            "I = 1.7e-4",
-            "cannot resolve the flexible links' highest kept mode (9",
-        ),
-        ("elements = 4", "element = 4", "(did you mean 'elements'?)"),
-        ("frequency_hz = 8.78", "frequency_hz = 0", "control.shaper.frequency_hz: expected a frequency > 0"),
-        ("frequency_hz = 8.78", "frequency_hz = 0.3", "control.shaper: the shaper's delay 1.725 s (half the damped"),
-    ],
-)
-def test_bad_flexible_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
-    out = tmp_path / "out"
-    rc = main(["solve", str(bad_problem(tmp_path, old, new)), "--out", str(out)])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and expected in err[0], err
-    assert not out.exists()
 
 
 def test_a_urdf_link_by_its_name_bends_and_carries_the_end_effector(planar3r):
