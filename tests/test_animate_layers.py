@@ -502,3 +502,46 @@ def test_size_and_dpi_set_the_pixels_and_bad_ones_are_one_line(tmp_path, capsys)
         assert main(["animate", str(tmp_path / "r"), *args]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and said in err[0]
+
+
+def test_flexible_links_are_drawn_bent_and_the_title_says_how_much(tmp_path, scara):
+    """A result with link 2 flexible (its modal columns and the summary's link): the drawn
+    skeleton is the rigid one up to link 2's root, link 2 runs through 4 points an element,
+    its end moved by the tip deflection times the drawing's scale (the largest deflection a
+    twentieth of the link: 1 mm on 0.5 m, x25), and the title says the scale."""
+    from workbench.robots.beam import Beam
+
+    folder = tmp_path / "flex"
+    cols = result(folder)
+    modal = Beam(0.5, 1190.0, 16.0, 4).modal(2)
+    eta = np.column_stack([np.linspace(0.0, 1e-3, N), np.zeros(N)]) / modal.tip[0]  # the tip to 1 mm
+    tip = eta @ modal.tip
+    write_csv(
+        folder / "sim.csv",
+        {k: cols[k] for k in ("t", "q1", "q2", "q3", "q4")} | {"eta1": eta[:, 0], "eta2": eta[:, 1], "tip2": tip},
+    )
+    link = {
+        "link": "theta2",
+        "elements": 4,
+        "modes": 2,
+        "EI": 1190.0,
+        "rho_A": 16.0,
+        "damping_ratio": 0.0,
+        "plane": "motion",
+    }
+    summary = json.loads((folder / "summary.json").read_text())
+    summary["control"]["flexible"] = {"links": [link]}
+    (folder / "summary.json").write_text(json.dumps(summary))
+    motion = load_motion(folder)
+    bent = motion.bent
+    assert bent.scale == 25.0 and bent.points.shape == (N, 10 + 16, 3)
+    rigid = scara.skeleton(motion.q)
+    assert np.allclose(bent.points[:, :5], rigid[:, :5], atol=1e-12)  # base, joints 1 and 2
+    assert np.linalg.norm(bent.points[-1, 21:] - rigid[-1, 5:], axis=1).min() > 0.02  # outboard: moved 25 mm
+    end = bent.points[:, 20] - rigid[:, 5]  # link 2's last drawn point against the rigid end
+    assert np.allclose(np.linalg.norm(end, axis=1), 25.0 * np.abs(tip), rtol=1e-9, atol=1e-15)
+    assert np.allclose(bent.points[:, 20], bent.points[:, 21], atol=1e-15)  # the next joint hangs there
+    assert np.array_equal(bent.origins, [2, 4, 22, 24])
+    scene = Scene(motion)
+    scene.draw(motion.t[-1])
+    assert scene.title.get_text().endswith("deflection drawn x25")

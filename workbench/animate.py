@@ -74,6 +74,44 @@ class Motion:
     potential: Potential | None = None
     ellipsoids: tuple[str, ...] = ()
     scale: dict | None = None  # [m] per unit of each ellipsoid kind; None: fitted to the scene
+    bent: Bent | None = None  # the flexible links' shapes, where the result has them
+
+
+@dataclass(frozen=True)
+class Bent:
+    """A robot with flexible links drawn bent: its skeletons (N, P, 3) with the deflection
+    drawn ``scale`` times its size (so that millimetres show on a metre of arm), and which
+    of the P points are joint origins."""
+
+    points: np.ndarray
+    origins: np.ndarray
+    scale: float
+
+
+def _bent(summary: dict, columns: dict, robot, q: np.ndarray, result, source: str) -> Bent | None:
+    """The flexible links' skeletons of a control result with modal columns (eta1, ...): the
+    deflection drawn so that the largest is a twentieth of the longest flexible link."""
+    links = (
+        (summary.get("control") or {}).get("flexible", {}).get("links")
+        if isinstance(summary.get("control"), dict)
+        else None
+    )
+    if not links:
+        return None
+    from .controllers.flexible import FlexibleArm
+
+    arm = FlexibleArm.described(robot, links)
+    names = [f"eta{i + 1}" for i in range(arm.m)] + [f"tip{k.joint + 1}" for k in arm.links]
+    more = result.series(source, tuple(names), "animate")
+    eta = np.column_stack([more[f"eta{i + 1}"] for i in range(arm.m)])
+    tip = np.column_stack([more[f"tip{k.joint + 1}"] for k in arm.links])
+    reach = max(k.beam.length for k in arm.links)
+    peak = float(np.abs(tip).max())
+    scale = float(max(1.0, np.floor(0.05 * reach / peak))) if peak > 0 else 1.0
+    f = arm.skeleton.map(len(q))
+    P, J = f(np.column_stack([q, scale * eta]).T)
+    points = np.array(P).reshape(3, len(q), -1).transpose(1, 2, 0)
+    return Bent(points, np.flatnonzero(np.array(J)[0, : points.shape[1]] > 0), scale)
 
 
 def _result(folder: Path):
@@ -152,6 +190,7 @@ def load_motion(folder: str | Path, ellipsoids: tuple[str, ...] | None = None) -
         contact=_contact(summary, columns),
         potential=_potential(summary, columns, robot, q[0]),
         ellipsoids=tuple(ellipsoids or ()),
+        bent=_bent(summary, columns, robot, q, result, source) if source == "sim.csv" else None,
     )
 
 
@@ -265,7 +304,7 @@ class Scene:
         self.ax = self.fig.add_axes([0.0, 0.0, 0.58, 0.93] if self.series else [0.0, 0.0, 1.0, 0.93], projection="3d")
         self.ax.computed_zorder = False  # drawn in the order added: the end effector on top
         every = max(1, len(motion.q) // 400)
-        skeletons = robot.skeleton(motion.q[::every])
+        skeletons = motion.bent.points[::every] if motion.bent is not None else robot.skeleton(motion.q[::every])
         self.trail = robot.fk(motion.q)[:, :3, 3]
         extent = [skeletons.reshape(-1, 3), self.trail]
         if motion.desired is not None:
@@ -455,9 +494,9 @@ class Scene:
         """The scene at the result's time ``t``."""
         m = self.motion
         k = self.index(t)
-        sk = m.robot.skeleton(m.q[k])
+        sk = m.bent.points[k] if m.bent is not None else m.robot.skeleton(m.q[k])
         self.links.set_data_3d(sk[:, 0], sk[:, 1], sk[:, 2])
-        origins = sk[2:-1:2]  # each joint's origin after its own motion
+        origins = sk[m.bent.origins] if m.bent is not None else sk[2:-1:2]  # each joint's origin after its motion
         self.joints._offsets3d = (origins[:, 0], origins[:, 1], origins[:, 2])
         colours = self.cmap(m.load[k]) if m.load is not None else np.tile([0.4, 0.4, 0.4, 1.0], (len(origins), 1))
         self.joints.set_facecolor(colours)
@@ -476,7 +515,8 @@ class Scene:
             cursor.set_xdata([m.t[k], m.t[k]])
             dot.set_data([m.t[k]], [y[k]])
         load = "" if m.load is None else f", joints green to red by |tau|/tau_max (max {m.load[k].max():.2f})"
-        self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}")
+        bent = f", deflection drawn x{m.bent.scale:g}" if m.bent is not None and m.bent.scale != 1 else ""
+        self.title.set_text(f"{m.robot.name}: t = {m.t[k]:.2f} s{load}{bent}")
 
     def swatches(self) -> np.ndarray:
         """Colours (K, 3) a frame may show that the first may not: the joints' load colours and

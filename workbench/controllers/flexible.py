@@ -66,6 +66,7 @@ from ..robots.beam import Beam, ModalBeam
 from ..robots.chain import REVOLUTE, Chain, _axis_motion, ancestors
 
 PLANES = ("motion", "axis")
+SAMPLES = 4  # points of a flexible link's drawn shape per element
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -382,6 +383,40 @@ class FlexibleArm(FieldsOnly):
         }
 
     @cached_property
+    def skeleton(self) -> ca.Function:
+        """X -> (3, P) the robot as a polyline (base, each joint's origin before and after its
+        motion, the end effector), each flexible link drawn through ``SAMPLES`` points of its
+        deflected shape per element; and (P,) 1 where a point is a joint's origin after its motion."""
+        X = ca.SX.sym("X", self.n + self.m)
+        chain = self.robot.chain
+        q, eta = X[: self.n], X[self.n :]
+        frames, _, tips, T_ee = self._frames(q, eta, ca.SX.zeros(self.n), ca.SX.zeros(self.m))
+        geo = {k.joint: (k, g) for k, g in zip(self.links, self._geometry, strict=True)}
+        points, joint = [ca.SX.zeros(3)], [0.0]
+        for j, jt in enumerate(chain.joints):
+            p = jt.parent
+            pre = ca.SX.eye(4) if p < 0 else (tips[p][0] if p in tips else frames[p] @ ca.SX(jt.placement))
+            points += [pre[:3, 3], frames[j][:3, 3]]
+            joint += [0.0, 1.0]
+            if j in geo:
+                k, g = geo[j]
+                beam = k.beam
+                xi = np.arange(1, SAMPLES + 1) / SAMPLES
+                N = _hermite(xi, beam.h)
+                s = ca.SX(g["modal"].shapes) @ eta[g["slice"]]
+                nodes = ca.vertcat(ca.SX.zeros(2), s)  # the clamped node first
+                R, o = frames[j][:3, :3], frames[j][:3, 3]
+                for e in range(beam.elements):
+                    w = ca.SX(N) @ nodes[2 * e : 2 * e + 4]
+                    for i in range(SAMPLES):
+                        x = (e + xi[i]) * beam.h
+                        points.append(o + R @ (ca.SX(x * g["e"]) + w[i] * ca.SX(g["d"])))
+                        joint.append(0.0)
+        points.append(T_ee[:3, 3])
+        joint.append(0.0)
+        return ca.Function("flex_skeleton", [X], [ca.horzcat(*points), ca.DM(joint).T], ["X"], ["points", "joint"])
+
+    @cached_property
     def forward_call(self) -> ca.Function:
         """``forward`` as one call node where an SX expression calls it (``never_inline``)."""
         f = self.functions["forward"]
@@ -483,6 +518,27 @@ class FlexibleArm(FieldsOnly):
             mass = sum(float(chain.body_params[i][0] @ pi) for i in below)
             out.append(mass + sum(float(chain.body_params[k.joint][0, c] * pi[c]) for c in g["masses"]))
         return np.array(out)
+
+    @classmethod
+    def described(cls, robot: Robot, links: list[dict]) -> FlexibleArm:
+        """The arm of ``robot`` with the flexible links of a summary (:meth:`describe`)."""
+        return cls(
+            robot,
+            tuple(
+                flexible_link(
+                    robot,
+                    d["link"],
+                    d["elements"],
+                    d["modes"],
+                    d["EI"],
+                    1.0,
+                    d["rho_A"],
+                    d["damping_ratio"],
+                    d["plane"],
+                )
+                for d in links
+            ),
+        )
 
     def describe(self) -> list[dict]:
         masses = self.outboard_mass()
