@@ -53,7 +53,7 @@ is modal: ``2 zeta omega_k`` on each mode (its clamped-free frequency omega_k).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
@@ -200,8 +200,6 @@ class FlexibleArm(FieldsOnly):
 
     robot: Robot
     links: tuple[FlexibleLink, ...]
-    encoders: str = "joints"  # what the controller reads: the joint encoders (the law is the rigid law)
-    _keys: tuple = field(default=(), repr=False)
 
     def __post_init__(self) -> None:
         joints = [k.joint for k in self.links]

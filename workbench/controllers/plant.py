@@ -179,7 +179,9 @@ class Plant:
             raise WorkbenchError(
                 "elastic joints and flexible links together are not modelled: pick one", "flexible_links"
             )
-        if self.flexible is not None and self.flexible.robot is not self.robot:
+        if self.flexible is not None and not (
+            self.flexible.robot.chain is self.robot.chain and np.array_equal(self.flexible.robot.pi, self.robot.pi)
+        ):
             raise WorkbenchError("the flexible links are built on another robot than the plant's", "flexible_links")
         if not isinstance(self.substeps, int) or self.substeps < 1:
             raise WorkbenchError(f"expected an integer >= 1, got {self.substeps}", "substeps")
