@@ -312,3 +312,44 @@ def test_the_shipped_step_problem_logs_the_modes_and_the_bent_end_effector(shipp
     assert np.abs(shift[:, 2]).max() < 5e-9 and np.abs(col["tip2"]).max() > 5e-4
     assert (out / "control_flexible.png").stat().st_size > 10_000
     assert "flexible links" in summary["control"]["plant"]
+
+
+def test_the_beams_kinetic_energy_is_its_integral_in_the_moving_frame(scara):
+    r"""Link 2 flexible, both planes, nothing outboard: the plant's T minus the rigid robot's
+    ``1/2 dq^T B dq`` is the beam's elastic kinetic energy, ``1/2 ∫ rho A (|v|^2 - |v_0 +
+    omega x x e|^2) dx`` with ``v = v_0 + omega x (x e + w d) + wdot d`` from link 2's frame
+    (its velocity and angular velocity by CasADi's AD of the joint frames), integrated by
+    Gauss quadrature (4 points an element: exact for these degree-6 integrands), to 1e-12."""
+    from workbench.controllers.flexible import _hermite
+    from workbench.robots.chain import joint_frames
+
+    bare = without(scara, OUTBOARD)
+    rng = np.random.default_rng(7)
+    q_s, dq_s = ca.SX.sym("q", 4), ca.SX.sym("dq", 4)
+    F = joint_frames(bare.chain, q_s)[1]
+    Rdot = ca.jtimes(F[:3, :3], q_s, dq_s)
+    frame = ca.Function("frame", [q_s, dq_s], [F[:3, :3], ca.jtimes(F[:3, 3], q_s, dq_s), Rdot])
+    xg, wg = np.polynomial.legendre.leggauss(4)
+    for plane, d in (("motion", np.array([0.0, 1.0, 0.0])), ("axis", np.array([0.0, 0.0, 1.0]))):
+        link = link2(bare, 3, 3, plane)
+        arm = FlexibleArm(bare, (link,))
+        modal, beam = link.modal, link.beam
+        for _ in range(2):
+            q, dq = rng.uniform(-1, 1, (2, 4))
+            eta, deta = rng.uniform(-1, 1, (2, 3)) * 1e-2
+            T, _ = arm.functions["energy"](np.r_[q, eta], np.r_[dq, deta])
+            elastic = float(T) - 0.5 * dq @ bare.mass_matrix(q) @ dq
+            R, v, Rd = (np.array(a) for a in frame(q, dq))
+            W = R.T @ Rd  # skew(omega) in the link frame
+            omega, v0 = np.array([W[2, 1], W[0, 2], W[1, 0]]), R.T @ v.ravel()
+            s, ds = np.r_[0.0, 0.0, modal.shapes @ eta], np.r_[0.0, 0.0, modal.shapes @ deta]
+            want = 0.0
+            for e in range(beam.elements):
+                xi, wt = (xg + 1) / 2, wg / 2 * beam.h
+                N = _hermite(xi, beam.h)
+                w, wdot = N @ s[2 * e : 2 * e + 4], N @ ds[2 * e : 2 * e + 4]
+                for x, wi, wdi, c in zip((e + xi) * beam.h, w, wdot, wt, strict=True):
+                    rigid = v0 + np.cross(omega, [x, 0.0, 0.0])
+                    full = rigid + np.cross(omega, wi * d) + wdi * d
+                    want += 0.5 * RHO_A * c * (full @ full - rigid @ rigid)
+            assert elastic == pytest.approx(want, rel=1e-10, abs=1e-12)
