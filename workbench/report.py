@@ -326,6 +326,7 @@ CAPTIONS = {  # what each plot shows, for a reader who has not seen the code
     "control_force.png": "Contact: the normal force on the end effector",
     "control_adaptation.png": "Adaptive control: the parameter estimates over time",
     "control_deflection.png": "Elastic joints: the deflection theta - q of each joint",
+    "control_flexible.png": "Flexible links: the tip deflection and the modal energy of each run",
     "compare_torques.png": "The torques of every compared run",
     "identify_excitation.png": "Identification: the excitation trajectory",
     "identify_parameters.png": "Identification: the estimated parameters against the truth or the prior",
