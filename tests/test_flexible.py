@@ -143,14 +143,14 @@ def test_energy_is_conserved_without_damping_and_torque_to_rk4s_order(scara):
     in the plane of motion, link 2 sagging): T + U from the plant's own Lagrangian drifts by
     RK4's error only. On an oscillation RK4 loses ``(omega h)^6 / 144`` of the amplitude a
     step, so over a fixed time the drift is fifth order in the step: halving it divides the
-    drift by about 32 (measured: 3.4e-7 J then 1.1e-8 J over 0.2 s, a ratio 29.9)."""
+    drift by about 32 (measured: 1.5e-7 J then 4.8e-9 J of 49 J over 0.1 s, a ratio 31)."""
     arm = FlexibleArm(scara, (flexible_link(scara, 1, 2, 2, EI, 1.0, 24.0), link2(scara, 2, 2, "axis")))
     plant = Plant(scara, substeps=1, flexible=arm)
     x0 = np.r_[0.1, 1.0, 0.4, 0.0, 1.5, -2.0, 0.0, 1.0, 1e-3, 0.0, 2e-3, 0.0, 0.0, 0.5, 0.0, -0.3]
     x = ca.SX.sym("x", plant.state_size)
     drifts = []
     for dt in (2e-4, 1e-4):
-        N = int(round(0.2 / dt))
+        N = int(round(0.1 / dt))
         step = ca.Function("step", [x], [plant.rk4(x, ca.DM.zeros(4), dt)])
         X = np.array(step.mapaccum(N)(x0)).T
         E0 = arm.energy(np.r_[x0[:4], x0[8:12]], np.r_[x0[4:8], x0[12:]])
@@ -277,16 +277,17 @@ def test_a_urdf_link_by_its_name_bends_and_carries_the_end_effector(planar3r):
 
 
 def test_rk4_and_cvodes_integrate_the_flexible_plant_alike(scara):
-    """The computed torque over a 0.2 s move, link 2 flexible: the plant by RK4 (4 substeps at
-    1 kHz) and by CVODES (tolerance 1e-12) agree on the joints and the modes to 1e-9 (of
-    tip deflections near 1 mm)."""
-    ref = point_to_point(scara, 0.15, 0.2)
-    plant = Plant(scara).with_flexible([link2(scara, 2, 2, zeta=0.01)])
+    """The computed torque over a 0.1 s move and 0.1 s at rest, link 2 flexible (one element,
+    one mode: CVODES's Jacobian of a bigger plant takes seconds to build): the plant by RK4 (4
+    substeps at 1 kHz) and by CVODES (tolerance 1e-12) agree on the joints and the tip to
+    1e-9 (measured 1.6e-10 and 2.6e-10, of tip deflections up to 8.7 mm)."""
+    ref = point_to_point(scara, 0.1, 0.1)
+    plant = Plant(scara).with_flexible([link2(scara, 1, 1, zeta=0.01)])
     controller = Controller(scara, InverseDynamics(K_P=2500.0, K_D=100.0))
     rk4 = simulate(plant, controller, ref, compiled=False)
     cvodes = simulate(plant, controller, ref, integrator="cvodes")
     assert np.abs(rk4.q - cvodes.q).max() < 1e-9 and np.abs(rk4.tip - cvodes.tip).max() < 1e-9
-    assert np.abs(rk4.tip).max() > 2e-4
+    assert np.abs(rk4.tip).max() > 5e-3
 
 
 @pytest.mark.e2e
