@@ -564,6 +564,12 @@ def flexible_problem(tmp_path, old: str, new: str) -> Path:
             "cannot resolve the flexible links' highest kept mode (9",
         ),
         ("elements = 4", "element = 4", "(did you mean 'elements'?)"),
+        (
+            "tip_sensor = true  ",
+            "tip_sensor = false  ",
+            "control.compare[2].K_tip: K_tip damps a flexible link by its tip",
+        ),
+        ("K_tip = [0.0, 200.0", "K_tip = [5.0, 200.0", "control.compare[2].K_tip[0]: joint 1 moves no flexible link"),
         ("frequency_hz = 8.78", "frequency_hz = 0", "control.shaper.frequency_hz: expected a frequency > 0"),
         ("frequency_hz = 8.78", "frequency_hz = 0.3", "control.shaper: the shaper's delay 1.725 s (half the damped"),
     ],
@@ -571,7 +577,8 @@ def flexible_problem(tmp_path, old: str, new: str) -> Path:
 def test_bad_flexible_link_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
     """Flexible links (issue 26): non-positive E or I, elements < 1, more modes than the beam's
     degrees of freedom, a link with no length, a period too long for the highest kept mode
-    (its frequency said), and the ZV shaper's frequency and delay."""
+    (its frequency said), the ZV shaper's frequency and delay, K_tip without a tip sensor or
+    on a rigid link."""
     out = tmp_path / "out"
     rc = main(["solve", str(flexible_problem(tmp_path, old, new)), "--out", str(out)])
     refused(rc, capsys, expected, out)

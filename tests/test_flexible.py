@@ -354,3 +354,59 @@ def test_the_beams_kinetic_energy_is_its_integral_in_the_moving_frame(scara):
                     full = rigid + np.cross(omega, wi * d) + wdi * d
                     want += 0.5 * RHO_A * c * (full @ full - rigid @ rigid)
             assert elastic == pytest.approx(want, rel=1e-10, abs=1e-12)
+
+
+def test_the_tip_sensor_feeds_k_tip_a_damper_on_the_hub(scara):
+    """With a tip sensor the step's x ends in link 2's tip deflection and rate (the plant's
+    ``tip_w . eta`` and ``tip_w . deta``), and K_tip = 200 N m s/m changes the command by
+    ``-200 dw_L`` on theta2 alone (to 1e-12), at a state with the link vibrating; without the
+    sensor the law refuses K_tip."""
+    from workbench.controllers.sim import control_step, input_layout
+
+    link = link2(scara, 4, 2)
+    plant = Plant(scara).with_flexible([link], tip_sensor=True)
+    dt, n = 1e-3, 4
+    steps = {k: control_step(plant, Controller(scara, InverseDynamics(K_tip=[0, k, 0, 0])), dt) for k in (0.0, 200.0)}
+    q, dq = np.array([0.1, 1.0, 0.4, 0.0]), np.array([0.3, -0.2, 0.0, 0.1])
+    eta, deta = np.array([2e-3, -1e-4]), np.array([0.05, 0.3])
+    x = np.r_[q, dq, eta, deta, np.zeros(3)]
+    u = np.r_[q, np.zeros(2 * n), np.zeros(input_layout(n).size - 3 * n)]
+    tau = {k: np.array(f(x, u)[1]).ravel()[3 * n : 4 * n] for k, f in steps.items()}  # the log's applied torque
+    dw = link.modal.tip @ deta
+    assert np.allclose(tau[200.0] - tau[0.0], [0.0, -200.0 * dw, 0.0, 0.0], rtol=1e-12, atol=1e-12)
+    with pytest.raises(WorkbenchError, match="only a tip sensor reads"):
+        InverseDynamics(K_tip=[0, 200.0, 0, 0]).bind(scara).check_tip(Plant(scara).with_flexible([link]).flexible)
+    with pytest.raises(WorkbenchError, match=r"joint 1 moves no flexible link \(K_tip\[0\] = 5\)"):
+        InverseDynamics(K_tip=[5.0, 0, 0, 0]).bind(scara).check_tip(plant.flexible)
+
+
+def test_tip_rate_damping_raises_the_closed_loops_first_mode_damping(scara):
+    """The computed torque (K_P = 2500, K_D = 100) at rest, link 2 flexible as in
+    flexible-link-step, K_tip = 200 N m s/m on theta2: the sampled closed loop's first
+    elastic mode (one period's Jacobian) against the continuous-time linearization of the same
+    plant and law (the hold's half-period delay at 1 kHz: within 3 % in frequency and 0.03
+    in damping ratio; measured 1.9 % and 0.020); and the
+    damper doubles the mode's damping ratio, 0.26 without it (continuous linearizations; with
+    it the mode moves to 11 Hz, a second pair near 8 Hz is almost critically damped)."""
+    from workbench.robots.scara import inverse_kinematics
+    from workbench.stages.control import closed_loop_modes
+
+    link = link2(scara, 4, 2, zeta=0.01)
+    plant = Plant(scara).with_flexible([link], tip_sensor=True)
+    qf = inverse_kinematics(scara, np.array([0.75, 0.15, 0.4]))
+    law = InverseDynamics(K_P=2500.0, K_D=100.0, K_tip=[0, 200.0, 0, 0])
+    modes = closed_loop_modes(plant, Controller(scara, law), qf, 1e-3)
+    sampled = min((m for m in modes if m["hz"] < 50), key=lambda m: m["damping_ratio"])  # the first elastic mode
+    x = ca.SX.sym("x", 12)
+    q, dq, deta = x[:4], x[4:8], x[10:]
+    ct = scara.fn.mass_matrix(q) @ (-2500.0 * (q - qf) - 100.0 * dq) + scara.fn.nonlinear_effects(q, dq)
+    first = {}
+    for k in (0.0, 200.0):
+        tau = ct - ca.vertcat(0, k, 0, 0) * ca.dot(ca.DM(link.modal.tip), deta)
+        A = np.array(ca.Function("A", [x], [ca.jacobian(plant.dynamics(x, tau)[0], x)])(np.r_[qf, np.zeros(8)]))
+        poles = [p for p in np.linalg.eigvals(A) if p.imag > 1 and abs(p) < 2 * np.pi * 50]
+        s = min(poles, key=lambda p: -p.real / abs(p))  # the least damped below 50 Hz
+        first[k] = (abs(s) / (2 * np.pi), -s.real / abs(s))
+    assert sampled["hz"] == pytest.approx(first[200.0][0], rel=0.03)
+    assert sampled["damping_ratio"] == pytest.approx(first[200.0][1], abs=0.03)
+    assert first[0.0][1] == pytest.approx(0.26, abs=0.01) and first[200.0][1] > 2 * first[0.0][1]

@@ -262,7 +262,8 @@ def _control_step(robot, specs) -> tuple[ca.Function, dict, np.ndarray]:
         "outputs": ["tau", "xc_next"],
         "parts": {
             "x": "the measurements at t_k and the law's state: [q; dq; xc; f]"
-            + (" then the elastic joints' motor encoders [theta; dtheta]" if step.x.sizes.get("theta") else ""),
+            + (" then the elastic joints' motor encoders [theta; dtheta]" if step.x.sizes.get("theta") else "")
+            + (" then the flexible links' tip sensor [tip; dtip]" if step.x.sizes.get("tip") else ""),
             "u": "the reference at t_k: [q_d; dq_d; ddq_d; task reference]"
             + (f", {step.window} rows (k .. k+{step.window - 1})" if step.window > 1 else ""),
             "tau": "the torque command, applied from t_k to t_k+1",
@@ -307,7 +308,9 @@ def _control_rows(robot, plant, step, q0: np.ndarray, xc0: np.ndarray) -> np.nda
             motors = np.concatenate(
                 [theta + (0.01 * rng.normal(size=m) if k else 0.0), dq[k][list(step.elastic_joints)]]
             )
-        xs.append(np.concatenate([q[k], dq[k], xc, f, motors]))
+        tips = step.x.sizes.get("tip", 0)
+        sensed = np.concatenate([1e-3 * rng.normal(size=tips), 1e-2 * rng.normal(size=tips)]) if tips else np.zeros(0)
+        xs.append(np.concatenate([q[k], dq[k], xc, f, motors, sensed]))
     us = []
     for k in range(ROWS):
         q_d = q[k] + (0.02 * rng.normal(size=robot.n) if k else 0.0)

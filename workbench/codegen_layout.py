@@ -96,6 +96,8 @@ def control_catalog(robot: Robot, law, elastic: tuple[int, ...]) -> dict[str, tu
                 "measured motor position of the elastic joint, in the link's units (rotor angle / gear ratio)",
             ),
             f"dtheta_{j}": (u["dq"], "measured motor velocity of the elastic joint, in the link's units"),
+            f"tip_{j}": ("m", "measured tip deflection of the flexible link the joint moves (tip sensor)"),
+            f"dtip_{j}": ("m/s", "measured rate of that tip deflection (tip sensor)"),
         }
     for c in "xyz":
         out[f"f_{c}"] = ("N", f"measured force the environment exerts on the end effector, {c} (base frame)")

@@ -196,10 +196,12 @@ def flexible_link(
 class FlexibleArm(FieldsOnly):
     """A robot with flexible ``links`` (at most one per joint), its equations from one
     Lagrangian (module docstring). ``X = [q; eta]``, eta the links' modal coordinates in
-    the order of ``links``."""
+    the order of ``links``. ``tip_sensor``: the controller reads each link's tip deflection
+    w_L and its rate besides the joint encoders."""
 
     robot: Robot
     links: tuple[FlexibleLink, ...]
+    tip_sensor: bool = False  # the controller reads each link's tip deflection and its rate
 
     def __post_init__(self) -> None:
         joints = [k.joint for k in self.links]
@@ -438,6 +440,18 @@ class FlexibleArm(FieldsOnly):
             s = g["slice"]
             out.append(0.5 * ((deta[:, s] ** 2).sum(axis=1) + (eta[:, s] ** 2) @ g["modal"].omega ** 2))
         return np.column_stack(out)
+
+    def tip_matrix(self) -> np.ndarray:
+        """(k, m) the map from the modal coordinates to each link's tip deflection."""
+        out = np.zeros((len(self.links), self.m))
+        for i, g in enumerate(self._geometry):
+            out[i, g["slice"]] = g["tip_w"]
+        return out
+
+    @property
+    def joints(self) -> tuple[int, ...]:
+        """The joints that move the flexible links, in their order."""
+        return tuple(k.joint for k in self.links)
 
     def tip_deflection(self, eta: np.ndarray) -> np.ndarray:
         """(N, k) each link's tip deflection w_L [m] of modal rows eta (N, m)."""

@@ -62,6 +62,9 @@ class ControlState:
     xc: ca.SX
     theta: ca.SX | None = None  # (n,) the motors' positions (the links' on rigid joints), when measured
     dtheta: ca.SX | None = None
+    tip: ca.SX | None = None  # (k,) the flexible links' tip deflections [m], where a tip sensor reads them
+    dtip: ca.SX | None = None  # (k,) their rates [m/s]
+    tip_joints: tuple[int, ...] = ()  # the joints that move those links
 
     @property
     def e(self) -> ca.SX:
@@ -205,6 +208,10 @@ class ControlLaw:
         """Raise where the plant's encoders (``elastic``: its elastic joints, or None) do
         not give what this law reads."""
 
+    def check_tip(self, flexible) -> None:
+        """Raise where this law reads a tip sensor that the plant (``flexible``: its flexible
+        links, or None) does not have."""
+
     def initial_state(self, robot: Robot, model_pi: np.ndarray, q0: np.ndarray) -> np.ndarray:
         """The law's state at the start, at rest at q0 (n,)."""
         return np.zeros(self.state_size(robot))
@@ -244,13 +251,16 @@ class InverseDynamics(ControlLaw):
     """Computed torque in joint space: the error obeys ``e'' + K_D e' + K_P e = 0`` when the
     model is the plant. ``feedback``: on a plant with elastic joints read by motor and link
     encoders, the positions the law feeds back, the links' ("link") or the motors' ("motor":
-    the collocated rigid law of an arm with motor encoders only)."""
+    the collocated rigid law of an arm with motor encoders only). ``K_tip`` [N m s/m] (n,):
+    on a plant whose flexible links a tip sensor reads, the torque ``-K_tip,j dw_L`` added on
+    the joint j that moves each link (a damper against its tip's deflection rate)."""
 
     name: ClassVar[str] = "inverse_dynamics"
     tunable: ClassVar[tuple[str, ...]] = ("K_P", "K_D")
     K_P: float | np.ndarray = 400.0
     K_D: float | np.ndarray = 40.0
     feedback: str = "link"
+    K_tip: float | np.ndarray = 0.0
 
     def __post_init__(self) -> None:
         if self.feedback not in FEEDBACK:
@@ -258,7 +268,36 @@ class InverseDynamics(ControlLaw):
 
     def bind(self, robot: Robot) -> InverseDynamics:
         n = robot.n
-        return type(self)(**{**self.__dict__, "K_P": _vector(self.K_P, n, "K_P"), "K_D": _vector(self.K_D, n, "K_D")})
+        gains = {"K_P": _vector(self.K_P, n, "K_P"), "K_D": _vector(self.K_D, n, "K_D")}
+        return type(self)(**{**self.__dict__, **gains, "K_tip": _vector(self.K_tip, n, "K_tip", positive=False)})
+
+    def check_tip(self, flexible) -> None:
+        K = np.ravel(self.K_tip)
+        if not np.any(K):
+            return
+        if flexible is None or not flexible.tip_sensor:
+            raise WorkbenchError(
+                "K_tip damps a flexible link by its tip's rate, which only a tip sensor reads: set [control.plant] "
+                "tip_sensor = true (and [[control.plant.flexible_links]])",
+                "K_tip",
+            )
+        joints = flexible.joints
+        for i in np.flatnonzero(K):
+            if int(i) not in joints:
+                raise WorkbenchError(f"joint {i + 1} moves no flexible link (K_tip[{i}] = {K[i]:g})", f"K_tip[{i}]")
+
+    def tip_torque(self, s: ControlState, n: int) -> ca.SX:
+        r"""``-K_tip,j dw_L`` on each joint j that moves a flexible link (a damper on the hub
+        against the rate of the link's tip deflection, which a tip sensor reads), zeros elsewhere."""
+        out = ca.SX.zeros(n)
+        K = np.broadcast_to(np.asarray(self.K_tip, dtype=float), (n,))
+        if not np.any(K):
+            return out
+        if s.dtip is None:
+            raise WorkbenchError("K_tip reads the tip sensor, which this resolver does not predict", "K_tip")
+        for i, j in enumerate(s.tip_joints):
+            out[j] = -float(K[j]) * s.dtip[i]
+        return out
 
     def check_measurement(self, elastic) -> None:
         if self.feedback == "motor" and (elastic is None or elastic.encoders == "link"):
@@ -270,7 +309,7 @@ class InverseDynamics(ControlLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         B, n = self.model.terms(model, s.q, s.dq)
-        return Command(self.acceleration(s), B, n, ca.SX.zeros(model.n))
+        return Command(self.acceleration(s), B, n, self.tip_torque(s, model.n))
 
 
 @CONTROL_LAWS.register
@@ -317,7 +356,7 @@ class Composite(InverseDynamics):
                 "the composite law needs the motors' rates, which this resolver does not predict", "law"
             )
         B, n = self.model.terms(model, s.q, s.dq)
-        return Command(self.acceleration(s), B, n, -ca.DM(self.K_v) * (s.dtheta - s.dq))
+        return Command(self.acceleration(s), B, n, -ca.DM(self.K_v) * (s.dtheta - s.dq) + self.tip_torque(s, model.n))
 
 
 @CONTROL_LAWS.register
@@ -482,7 +521,7 @@ class Robust(InverseDynamics):
     def command(self, s: ControlState, model: Robot) -> Command:
         B, n = self.model.terms(model, s.q, s.dq)
         w, _ = self.unit_vector(s)
-        return Command(self.acceleration(s) + w, B, n, ca.SX.zeros(model.n))
+        return Command(self.acceleration(s) + w, B, n, self.tip_torque(s, model.n))
 
 
 @CONTROL_LAWS.register

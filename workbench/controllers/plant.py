@@ -219,11 +219,21 @@ class Plant:
             on.append("flexible links")
         return on
 
-    def with_flexible(self, links) -> Plant:
-        """This plant with the flexible ``links`` (:class:`~.flexible.FlexibleLink`; none: rigid)."""
+    def with_flexible(self, links, tip_sensor: bool = False) -> Plant:
+        """This plant with the flexible ``links`` (:class:`~.flexible.FlexibleLink`; none:
+        rigid), their tips measured for the controller where ``tip_sensor``."""
         from dataclasses import replace
 
-        return replace(self, flexible=FlexibleArm(self.robot, tuple(links)) if links else None)
+        if tip_sensor and not links:
+            raise WorkbenchError(
+                "a tip sensor measures a flexible link's tip: set [[control.plant.flexible_links]]", "tip_sensor"
+            )
+        return replace(self, flexible=FlexibleArm(self.robot, tuple(links), tip_sensor) if links else None)
+
+    @property
+    def tips(self) -> int:
+        """The tip deflections the controller reads (one per flexible link with a tip sensor)."""
+        return len(self.flexible.links) if self.flexible is not None and self.flexible.tip_sensor else 0
 
     @property
     def modes(self) -> int:

@@ -173,9 +173,13 @@ def measured(plant: Plant, q, dq, theta, dtheta, noise):
     """What the controller's encoders read: (q, dq, motor part) with the noise on the first
     two. A rigid plant: the joints. Elastic joints: their motors' theta, dtheta in place of
     q, dq ("motor" encoders), the links' ("link"), or the links' with the motors' as a part
-    of their own ("both")."""
+    of their own ("both"). Flexible links: the joints; with a tip sensor, the part is the
+    links' tip deflections and rates (theta, dtheta: the modal coordinates and rates)."""
     n = plant.robot.n
     q_m, dq_m, motor = q, dq, ca.SX.zeros(0)
+    if plant.tips:  # the tip sensor: each flexible link's tip deflection and its rate
+        T = ca.DM(plant.flexible.tip_matrix())
+        motor = ca.vertcat(T @ theta, T @ dtheta)
     if plant.m:
         e = plant.elastic
         S = ca.DM(e.select())
@@ -197,7 +201,8 @@ def _controller_inputs(plant: Plant, controller: Controller, x: ca.SX, u: ca.SX,
     noise = parts["noise"]
     f, _ = plant.contact(q, dq)
     reading, f_s_next = plant.force_sensor(f + noise[2 * n :], xs["f_s"], dt)
-    q_m, dq_m, motor = measured(plant, q, dq, xs.get("theta"), xs.get("dtheta"), noise)
+    extra = ("eta", "deta") if plant.modes else ("theta", "dtheta")
+    q_m, dq_m, motor = measured(plant, q, dq, xs.get(extra[0]), xs.get(extra[1]), noise)
     x_c = ca.vertcat(q_m, dq_m, xc, reading, motor)
     r = ca.vertcat(parts["q_d"], parts["dq_d"], parts["ddq_d"], parts["ref"], parts["ahead"])
     return x_c, r, (x[: plant.state_size], xc, parts, f_s_next)

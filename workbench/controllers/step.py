@@ -34,12 +34,13 @@ from .laws import ControlLaw, ControlState
 from .resolvers import ClosedForm, TorqueResolver
 
 
-def step_inputs(n: int, nc: int, m: int = 0) -> Layout:
+def step_inputs(n: int, nc: int, m: int = 0, tips: int = 0) -> Layout:
     """x of a controller step: the measured joints, the law's state, the force reading [N]
-    (and the measured motor positions and rates of m elastic joints)."""
-    if not m:
-        return Layout(q=n, dq=n, xc=nc, f=3)
-    return Layout(q=n, dq=n, xc=nc, f=3, theta=m, dtheta=m)
+    (and the measured motor positions and rates of m elastic joints, or the tip deflections
+    [m] and rates of the flexible links a tip sensor measures)."""
+    parts = {"theta": m, "dtheta": m} if m else {}
+    parts |= {"tip": tips, "dtip": tips} if tips else {}
+    return Layout(q=n, dq=n, xc=nc, f=3, **parts)
 
 
 def reference_row(n: int) -> Layout:
@@ -68,6 +69,7 @@ class ControllerStep:
     decision: Layout | None = None
     mpc: Any = None  # a stateful resolver's numeric step (x, r) -> (tau, xc_next): workbench.controllers.mpc
     elastic_joints: tuple[int, ...] = ()  # the joints of x's theta part (motor encoders beside the links')
+    tip_joints: tuple[int, ...] = ()  # the joints that move the links of x's tip part (a tip sensor)
 
     def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
         """The name of every entry of x, r and y (codegen's layout.json)."""
@@ -78,6 +80,7 @@ class ControllerStep:
         m = self.x.sizes.get("theta", 0)
         elastic = self.elastic_joints[:m]
         motors = [f"{k}_{joints[j]}" for k in ("theta", "dtheta") for j in elastic]
+        motors += [f"{k}_{joints[j]}" for k in ("tip", "dtip") for j in self.tip_joints]
         return {
             "x": [f"q_{j}" for j in joints] + [f"dq_{j}" for j in joints] + xc + ["f_x", "f_y", "f_z"] + motors,
             "r": window,
@@ -136,7 +139,9 @@ class Controller:
         elastic = getattr(plant, "elastic", None)
         m = elastic.measured if elastic is not None else 0
         joints = tuple(int(j) for j in elastic.joints) if m else ()
-        X, R, Y = step_inputs(n, nc, m), reference_row(n), step_outputs(n, nc)
+        flexible = getattr(plant, "flexible", None)
+        tip_joints = flexible.joints if flexible is not None and flexible.tip_sensor else ()
+        X, R, Y = step_inputs(n, nc, m, len(tip_joints)), reference_row(n), step_outputs(n, nc)
         W = self.window(dt)
         x, r = ca.SX.sym("x", X.size), ca.SX.sym("r", R.size * W)
         xs = X.split(x)
@@ -160,7 +165,10 @@ class Controller:
             s = replace(s, theta=s.q + S.T @ (xs["theta"] - S @ s.q), dtheta=s.dq + S.T @ (xs["dtheta"] - S @ s.dq))
             if getattr(law, "feedback", "link") == "motor":  # the law closes its loop on the motors
                 s = replace(s, q=s.theta, dq=s.dtheta)
+        if tip_joints:
+            s = replace(s, tip=xs["tip"], dtip=xs["dtip"], tip_joints=tip_joints)
         law.check_measurement(elastic)
+        law.check_tip(flexible)
         model = self.model(plant)
         command = law.command(s, model)
         xc_next = s.xc + dt * law.state_rate(s, model) if nc_law else s.xc
@@ -179,15 +187,15 @@ class Controller:
             from .mpc import build_step
 
             mpc = build_step(resolver, ctx, law, x, r, X, R, xc_next, state_of)
-            return ControllerStep(X, R, W, Y, mpc=mpc, elastic_joints=joints)
+            return ControllerStep(X, R, W, Y, mpc=mpc, elastic_joints=joints, tip_joints=tip_joints)
         if not resolver.runs_as_qp:
             tau = resolver.closed_form(ctx)
             f = ca.Function(
                 "control_step", [x, r], [ca.densify(tau), ca.densify(xc_next)], ["x", "r"], ["tau", "xc_next"]
             )
-            return ControllerStep(X, R, W, Y, function=f, elastic_joints=joints)
+            return ControllerStep(X, R, W, Y, function=f, elastic_joints=joints, tip_joints=tip_joints)
         layout, qp = qp_terms(resolver, ctx)
         z = ca.SX.sym("z", layout.size)
         y = ca.vertcat(z[layout[resolver.output]], xc_next)
         qp_step = QPStep.build(x, r, qp, z, y, z, ("y", "decision"))
-        return ControllerStep(X, R, W, Y, qp=qp_step, decision=layout, elastic_joints=joints)
+        return ControllerStep(X, R, W, Y, qp=qp_step, decision=layout, elastic_joints=joints, tip_joints=tip_joints)

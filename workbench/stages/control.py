@@ -137,7 +137,7 @@ class ControlStage:
             metrics["elastic"] = elastic_metrics(robot, spec.plant, logs)
             plots["control_deflection.png"] = Plot(cp.deflection, (robot, logs))
         if spec.plant.modes:
-            metrics["flexible"] = flexible_metrics(robot, spec.plant, logs, spec.main)
+            metrics["flexible"] = flexible_metrics(robot, spec.plant, logs, runs)
             plots["control_flexible.png"] = Plot(cp.flexible, (robot, logs))
         if isinstance(spec.main.controller.law, Adaptive):
             plots["control_adaptation.png"] = Plot(cp.adaptation, (robot, spec.main.controller.law, main))
@@ -181,14 +181,22 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
 
 
 def check_elastic(run: ControlRun, plant: Plant, prefix: str) -> None:
-    """The law reads what the plant's encoders measure (the composite law: motors and links),
-    and an MPC, which predicts with the rigid model, runs no law that reads the motors."""
+    """The law reads what the plant's encoders measure (the composite law: motors and links;
+    K_tip: a tip sensor), and an MPC, which predicts with the rigid model, runs no law that
+    reads the motors."""
     law = run.controller.law
     try:
         law.check_measurement(plant.elastic)
+        law.check_tip(plant.flexible)
     except WorkbenchError as exc:
         key = exc.key or "law"
         raise WorkbenchError(exc.message, key if key.startswith("plant.") else f"{prefix}{key}") from None
+    if np.any(getattr(law, "K_tip", 0.0)) and getattr(run.controller.resolver, "stateful", False):
+        raise WorkbenchError(
+            "the MPC predicts with the rigid model, whose nodes have no tip deflection for K_tip: run it with "
+            "resolver = 'closed_form' or 'qp'",
+            f"{prefix}resolver",
+        )
     if isinstance(law, Composite) and getattr(run.controller.resolver, "stateful", False):
         raise WorkbenchError(
             "the MPC predicts with the rigid model, whose nodes have no motor rates for the composite law's fast "
@@ -256,20 +264,20 @@ def ringing_frequency(t: np.ndarray, y: np.ndarray) -> float | None:
     return float(0.5 / np.mean(np.diff(tz)))
 
 
-def closed_loop_modes(plant: Plant, run: ControlRun, log: SimLog) -> list[dict] | None:
-    """The oscillatory poles of the closed loop (plant and law) at rest at the run's last
-    configuration: the eigenvalues z of the Jacobian of one control period, s = log(z) / dt,
-    as natural frequency [Hz] and damping ratio (None for a QP or MPC resolver)."""
+def closed_loop_modes(plant: Plant, controller, q: np.ndarray, dt: float) -> list[dict] | None:
+    """The oscillatory poles of the closed loop (plant and ``controller`` at period ``dt``
+    [s]) at rest at the configuration q (n,), the links bent by gravity: the eigenvalues z of
+    the Jacobian of one control period, s = log(z) / dt, as natural frequency [Hz] and
+    damping ratio (None for a QP or MPC resolver, or a law with a state)."""
     from ..controllers.sim import Reference, control_step, input_layout
     from ..trajectory import JointTrajectory
 
-    c = run.controller
+    c = controller
     if c.resolver.runs_as_qp or getattr(c.resolver, "stateful", False) or c.law.state_size(c.robot):
         return None
     import casadi as ca
 
-    n, dt = plant.robot.n, float(log.t[1] - log.t[0])
-    q = log.q_d[-1]
+    n = plant.robot.n
     step = control_step(plant, c, dt)
     rest = JointTrajectory(t=np.array([0.0, dt]), q=np.vstack([q, q]), dq=np.zeros((2, n)), ddq=np.zeros((2, n)))
     u = np.concatenate([Reference.from_joints(c.robot, rest).rows()[0], np.zeros(2 * n + 3)])
@@ -282,43 +290,64 @@ def closed_loop_modes(plant: Plant, run: ControlRun, log: SimLog) -> list[dict] 
     return [{"hz": float(abs(p) / (2 * np.pi)), "damping_ratio": float(-p.real / abs(p))} for p in sorted(s, key=abs)]
 
 
-def flexible_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog], main: ControlRun | None = None) -> dict:
-    """The flexible links (beam data, clamped-free frequencies), the elastic frequencies at the
-    start with the joints held and free, and per run each link's largest tip deflection, its
-    residual vibration after the reference stops (largest |tip| about its final value, the
-    end effector's largest error, the ringing frequency) and the largest modal energy (by
-    the run's label in lower case, runs of other characters as one '_'); with ``main``, the main run's closed-loop modes at its end."""
+SETTLED = 0.01  # of the largest tip deflection of the runs: within it for good, a tip has settled
+
+
+def flexible_metrics(robot: Robot, plant: Plant, logs: dict[str, SimLog], runs: dict[str, ControlRun]) -> dict:
+    """The flexible links (beam data, clamped-free frequencies, tip masses), the elastic
+    frequencies at the start with the joints held and free, the main (first) run's closed
+    loop modes at its end, and per run (by its label in lower case, runs of other characters
+    as one '_') each link's largest tip deflection, its residual vibration after the
+    reference stops (largest |tip| about its final value, the end effector's largest error,
+    the ringing frequency, the settling time: until the tip stays within 1 % of the largest
+    deflection of all runs of its final value), the largest modal energy, and the closed
+    loop's modes (closed-form resolvers)."""
     arm = plant.flexible
     first = next(iter(logs.values()))
     q0 = first.q[0]
     names = [k.name for k in arm.links]
-    runs = {}
+    band = SETTLED * max(float(np.abs(log.tip).max()) for log in logs.values() if log.tip is not None)
+    out_runs = {}
     for label, log in logs.items():
         if log.tip is None:
             continue
         stop = moving_until(log)
         after = log.t >= stop
-        tail = log.tip[after]
-        p_err = np.linalg.norm(log.x_d[after, :3] - log.x[after, :3], axis=1)
-        runs[run_slug(label).replace("-", "_")] = {
+        tail, t_after = log.tip[after], log.t[after]
+        p_err = np.linalg.norm(log.x_d[after, :3] - log.x[:, :3][after], axis=1)
+        settle = {}
+        for i, name in enumerate(names):
+            out = np.flatnonzero(np.abs(tail[:, i] - tail[-1, i]) > band)
+            settle[name] = (
+                None
+                if out.size and out[-1] == len(tail) - 1
+                else float(t_after[out[-1] + 1] - stop if out.size else 0.0)
+            )
+        out_runs[run_slug(label).replace("-", "_")] = {
             "label": label,
             "max_tip_deflection_mm": dict(zip(names, (np.abs(log.tip).max(axis=0) * 1e3).tolist(), strict=True)),
             "reference_stops_s": stop,
             "residual_tip_vibration_mm": dict(
                 zip(names, (np.abs(tail - tail[-1]).max(axis=0) * 1e3).tolist(), strict=True)
             ),
+            "tip_settling_s": settle,
             "residual_position_error_mm": float(p_err.max() * 1e3),
-            "residual_frequency_hz": {
-                name: ringing_frequency(log.t[after], tail[:, i]) for i, name in enumerate(names)
-            },
+            "residual_frequency_hz": {name: ringing_frequency(t_after, tail[:, i]) for i, name in enumerate(names)},
             "max_modal_energy_J": dict(zip(names, log.modal_energy.max(axis=0).tolist(), strict=True)),
+            "closed_loop_modes": (
+                closed_loop_modes(plant, runs[label].controller, log.q_d[-1], float(log.t[1] - log.t[0]))
+                if label in runs
+                else None
+            ),
         }
-    out = {"closed_loop_modes_at_end": closed_loop_modes(plant, main, logs[main.label])} if main else {}
-    return out | {
+    main = next(iter(out_runs.values()), {})
+    return {
+        "closed_loop_modes_at_end": main.get("closed_loop_modes"),
         "links": arm.describe(),
         "held_joints_hz_at_start": (arm.held_frequencies(q0) / (2 * np.pi)).tolist(),
         "free_joints_hz_at_start": (arm.free_frequencies(q0) / (2 * np.pi)).tolist(),
-        "runs": runs,
+        "settled_band_mm": band * 1e3,
+        "runs": out_runs,
     }
 
 

@@ -186,6 +186,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
     substeps = pt.integer("substeps", 4, min=1, max=1000)
     elastic = read_elastic(pt, robot)
     flexible = read_flexible(pt, robot)
+    tip_sensor = pt.boolean("tip_sensor", False)
     pt.finish()
     environment = read_environment(t)
     with pt.checking():
@@ -204,7 +205,7 @@ def read_plant(t: Table, robot: Robot) -> tuple[Plant, np.ndarray]:
             elastic=elastic,
         )
     with pt.checking():
-        return plant.with_flexible(flexible), tau_max
+        return plant.with_flexible(flexible, tip_sensor), tau_max
 
 
 def read_flexible(pt: Table, robot: Robot) -> list[FlexibleLink]:
