@@ -112,6 +112,7 @@ class Shipped:
             "clik-inverse",
             "potentials-dls",
             "flexible-joint-ct",
+            "flexible-link-step",
             "impedance-plane",
             "manipulability",
             "dls-singularity",
