@@ -410,3 +410,25 @@ def test_tip_rate_damping_raises_the_closed_loops_first_mode_damping(scara):
     assert sampled["hz"] == pytest.approx(first[200.0][0], rel=0.03)
     assert sampled["damping_ratio"] == pytest.approx(first[200.0][1], abs=0.03)
     assert first[0.0][1] == pytest.approx(0.26, abs=0.01) and first[200.0][1] > 2 * first[0.0][1]
+
+
+def test_an_infinitely_stiff_link_in_a_problem_file_is_the_rigid_plant(scara):
+    """``E = inf`` (or ``I = inf``) in [[control.plant.flexible_links]]: the link is checked
+    and left rigid, the plant today's (no modes, the same state size); a finite E is read
+    with every key as the table says."""
+    import tomllib
+
+    from tests.helpers import PROBLEMS
+    from workbench.problem import Table
+    from workbench.stages.runs import read_plant
+
+    path = PROBLEMS / "flexible-link-step.toml"
+    text = path.read_text()
+    for old, new in (("E = 70e9", "E = inf"), ("I = 1.7e-8", 'I = "inf"')):
+        data = tomllib.loads(text.replace(old, new).replace("tip_sensor = true", "tip_sensor = false"))
+        plant, _ = read_plant(Table(data["control"], path, "control"), scara)
+        assert plant.flexible is None and plant.state_size == 2 * scara.n
+    plant, _ = read_plant(Table(tomllib.loads(text)["control"], path, "control"), scara)
+    (link,) = plant.flexible.links
+    assert (link.joint, link.beam.elements, link.modes, link.zeta, link.plane) == (1, 4, 2, 0.01, "motion")
+    assert link.beam.EI == pytest.approx(1190.0) and link.beam.length == 0.5 and plant.flexible.tip_sensor
