@@ -91,7 +91,7 @@ def test_every_csv_has_a_schema_that_describes_each_of_its_columns(name, shipped
     SCARA's d3 in m, m/s, N) and desired quantities named _ref."""
     import csv
 
-    out, summary = shipped(name[: -len(".toml")], plots=name in PLOTTED)
+    out, summary = shipped(name[: -len(".toml")])
     kinds = summary["robot"]["joint_kinds"]
     for path in sorted(out.glob("*.csv")):
         schema = json.loads((out / (path.stem + ".schema.json")).read_text())
