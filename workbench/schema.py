@@ -180,7 +180,20 @@ def _joint_named(name: str, names, kinds):
     return None
 
 
-RULES: tuple[Callable, ...] = (_fixed, _joint, _pose, _goal, _pi_hat, _estimate, _joint_named)
+def _flexible(name: str, names, kinds):
+    m = re.fullmatch(r"(eta|deta|tip)(\d+)", name)
+    if not m:
+        return None
+    if m[1] == "tip":  # tip<j>: j the joint that moves the link
+        j = int(m[2]) - 1
+        link = f"{j + 1} ({names[j]})" if j < len(names) else m[2]
+        return "m", f"tip deflection of the flexible link moved by joint {link}, in the link's frame"
+    what = "coordinate" if m[1] == "eta" else "rate"
+    unit = "m kg^0.5" if m[1] == "eta" else "m kg^0.5/s"
+    return unit, f"modal {what} {m[2]} of the flexible links (mass-normalized modes, the links' modes one after the other)"
+
+
+RULES: tuple[Callable, ...] = (_fixed, _joint, _pose, _goal, _pi_hat, _estimate, _joint_named, _flexible)
 
 LEGACY = {  # names of results written before the _ref names -> today's
     **{k: f"{k[0]}_ref" if len(k) == 2 else "phi_ref" for k in ("xd", "yd", "zd", "phid")},
