@@ -441,6 +441,24 @@ def test_missing_and_invalid_urdf_give_workbench_errors(tmp_path):
         robots.load(bad)
 
 
+def test_a_robot_is_loaded_once_per_file_content_and_again_when_the_file_changes(tmp_path):
+    """The same URDF bytes (and frame) give the same Robot, its Functions built once; the file
+    edited in place (a heavier first link) gives a new Robot with pinocchio's new mass."""
+    path = tmp_path / "arm.urdf"
+    path.write_text(PLANAR3R_URDF.read_text())
+    first = robots.load(path)
+    assert robots.load(path) is first and robots.load(path, "link3") is not first
+    heavier = PLANAR3R_URDF.read_text().replace('<mass value="4.0"/>', '<mass value="6.5"/>', 1)
+    assert heavier != PLANAR3R_URDF.read_text()
+    path.write_text(heavier)
+    second = robots.load(path)
+    model = pin.buildModelFromUrdf(str(path))
+    assert second is not first and not np.array_equal(second.pi, first.pi)
+    assert sum(second.pi[k] for k, name in enumerate(second.pi_names) if name.endswith(".m")) == pytest.approx(
+        sum(inertia.mass for inertia in model.inertias)
+    )
+
+
 def test_a_urdf_called_scara_has_no_closed_form_ik(tmp_path, scara_urdf, scara):
     assert scara.analytic_ik is not None and scara_urdf.analytic_ik is None and scara_urdf.name == "scara"
 
