@@ -97,6 +97,23 @@ def test_global_spline_is_c2_at_interior_knots_and_interpolates(path):
     )
 
 
+def test_a_spline_segment_s_length_is_the_integral_of_its_speed(path):
+    """Every piece of the global spline as a spline segment: its length (2,000 chords) is
+    scipy's CubicSpline through the same knots, its speed integrated by quad."""
+    from scipy.integrate import quad
+    from scipy.interpolate import CubicSpline
+
+    from workbench.ocp.segments import Spline
+
+    sp = path.spline
+    points = np.array([sp.coeffs[k][0] for k in range(len(sp.times) - 1)] + [path.points[-1].p])
+    reference = CubicSpline(sp.times, points, bc_type="clamped").derivative()
+    for k in range(len(sp.times) - 1):
+        speed = lambda t: float(np.linalg.norm(reference(t)))  # noqa: E731
+        want = quad(speed, sp.times[k], sp.times[k + 1], limit=200, epsabs=1e-12)[0]
+        assert Spline(sp, k).length == pytest.approx(want, rel=1e-6)
+
+
 def test_via_points_blend_continuously_within_the_advance(path, task):
     f = path.function()
     for i, pt in enumerate(path.points):
