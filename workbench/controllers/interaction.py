@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..robots import Robot
 from ..tasks import ROWS, TaskSpace, task_state, wrap, yaw
-from .laws import CONTROL_LAWS, Command, ControlLaw, ControlState
+from .laws import CONTROL_LAWS, Command, ControlLaw, ControlState, as_gain
 
 PLANAR = ("x", "y", "z", "phi")
 
@@ -92,6 +92,11 @@ class OperationalLaw(ControlLaw):
     def bind(self, robot: Robot) -> OperationalLaw:
         return type(self)(**self._bind(robot))
 
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        """M_d, K_D, K_P and M_d's inverse (computed in numpy, so an input of its own)."""
+        gains = {k: np.asarray(getattr(self, k), dtype=float) for k in ("M_d", "K_D", "K_P")}
+        return gains | {"M_d_inv": np.linalg.inv(self.M_d)}
+
     def terms(self, s: ControlState, model: Robot):
         """(task state, x_e, dx_e, h_e in task components) at the measured state."""
         space = TaskSpace(self.task)
@@ -107,7 +112,8 @@ class OperationalLaw(ControlLaw):
     def command_from(self, a: ca.SX, ts, h: ca.SX, s: ControlState, model: Robot) -> Command:
         """y = J^-1 M_d^-1 a, with u = B y + n + J^T h_e."""
         B, n = self.model.terms(model, s.q, s.dq)
-        y = ca.solve(ts.J, ca.DM(np.linalg.inv(self.M_d)) @ a)
+        inverse = self.__dict__["M_d_inv"] if "M_d_inv" in self.__dict__ else np.linalg.inv(self.M_d)
+        y = ca.solve(ts.J, as_gain(inverse) @ a)
         return Command(y, B, n, ts.J.T @ h)
 
 
@@ -121,7 +127,7 @@ class Impedance(OperationalLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts, _, _, h = self.terms(s, model)
-        M_d, K_D, K_P = (ca.DM(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
+        M_d, K_D, K_P = (as_gain(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
         a = M_d @ ts.ddx_d + K_D @ ts.de + K_P @ ts.e - M_d @ ts.Jdot_dq - h
         return self.command_from(a, ts, h, s, model)
 
@@ -150,6 +156,9 @@ class ForceLaw(OperationalLaw):
             raise WorkbenchError(f"the {self.name} law's C_F is a P controller: K_I must be 0", "K_I")
         return type(self)(**{**values, "f_d": f_d, "K_F": K_F, "K_I": K_I})
 
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        return super().parameters(robot) | {k: np.asarray(getattr(self, k), dtype=float) for k in ("K_F", "K_I")}
+
     def desired_force(self) -> np.ndarray:
         return np.asarray(self.f_d, dtype=float)
 
@@ -165,11 +174,11 @@ class ForceLaw(OperationalLaw):
         return ca.vertcat(*[wrench[ROWS[c]] for c in self.task]) - h
 
     def x_F(self, s: ControlState, h: ca.SX) -> ca.SX:
-        return s.xc + ca.DM(self.K_F) * self.force_error(h)
+        return s.xc + as_gain(self.K_F) * self.force_error(h)
 
     def state_rate(self, s: ControlState, model: Robot) -> ca.SX:
         _, _, _, h = self.terms(s, model)
-        return ca.DM(self.K_I) * self.force_error(h)
+        return as_gain(self.K_I) * self.force_error(h)
 
 
 @CONTROL_LAWS.register
@@ -188,7 +197,7 @@ class ForceInnerPosition(ForceLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts, x_e, dx_e, h = self.terms(s, model)
-        M_d, K_D, K_P = (ca.DM(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
+        M_d, K_D, K_P = (as_gain(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
         sign = 1.0 if self.report_sign else -1.0
         a = sign * K_D @ dx_e + K_P @ (self.x_F(s, h) - x_e) - M_d @ ts.Jdot_dq
         return self.command_from(a, ts, h, s, model)
@@ -204,7 +213,7 @@ class ForceInnerVelocity(ForceLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts, _, dx_e, h = self.terms(s, model)
-        M_d, K_D, K_P = (ca.DM(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
+        M_d, K_D, K_P = (as_gain(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
         a = -K_D @ dx_e + K_P @ self.x_F(s, h) - M_d @ ts.Jdot_dq
         return self.command_from(a, ts, h, s, model)
 
@@ -220,6 +229,6 @@ class ParallelForcePosition(ForceLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts, _, dx_e, h = self.terms(s, model)
-        M_d, K_D, K_P = (ca.DM(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
+        M_d, K_D, K_P = (as_gain(getattr(self, k)) for k in ("M_d", "K_D", "K_P"))
         a = -K_D @ dx_e + K_P @ (ts.e + self.x_F(s, h)) - M_d @ ts.Jdot_dq
         return self.command_from(a, ts, h, s, model)

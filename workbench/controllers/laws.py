@@ -127,7 +127,7 @@ class Model:
         return model.fn.mass_matrix(q), model.fn.inverse_dynamics(q, dq, ca.DM.zeros(model.n))
 
 
-def _gain(v) -> ca.SX | ca.DM:
+def as_gain(v) -> ca.SX | ca.DM:
     """A gain as CasADi: numbers, or the symbols of a law whose gains are inputs (:meth:`ControlLaw.with_gains`)."""
     return v if isinstance(v, (ca.SX, ca.MX)) else ca.DM(v)
 
@@ -157,6 +157,20 @@ class ControlLaw:
         serves every gain of a sweep)."""
         law = object.__new__(type(self))
         law.__dict__.update(self.__dict__ | values)
+        return law
+
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        """The numbers of this law (bound to ``robot``) that its command and state rate read
+        and that may be inputs of the loop's Function (:mod:`workbench.controllers.parameters`),
+        by name: the ``tunable`` gains, and more for laws that say so. :meth:`with_parameters`
+        reads them from symbols."""
+        return {k: np.asarray(getattr(self, k), dtype=float) for k in self.tunable}
+
+    def with_parameters(self, values: dict) -> ControlLaw:
+        """This law reading the numbers of :meth:`parameters` from ``values`` (SX of their
+        shapes); what decides the expression's shape stays a number (``numbers``: this law)."""
+        law = self.with_gains(values)
+        law.__dict__["numbers"] = self
         return law
 
     def bind(self, robot: Robot) -> ControlLaw:
@@ -266,7 +280,7 @@ class InverseDynamics(ControlLaw):
             raise WorkbenchError(f"feedback = 'motor' reads the motor encoders, but {why}", "feedback")
 
     def acceleration(self, s: ControlState) -> ca.SX:
-        return s.ddq_d + _gain(self.K_D) * s.de + _gain(self.K_P) * s.e
+        return s.ddq_d + as_gain(self.K_D) * s.de + as_gain(self.K_P) * s.e
 
     def command(self, s: ControlState, model: Robot) -> Command:
         B, n = self.model.terms(model, s.q, s.dq)
@@ -289,6 +303,9 @@ class Composite(InverseDynamics):
 
     name: ClassVar[str] = "composite"
     K_v: float | np.ndarray = 10.0
+
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        return super().parameters(robot) | {"K_v": np.asarray(self.K_v, dtype=float)}
 
     def bind(self, robot: Robot) -> Composite:
         law = super().bind(robot)
@@ -317,7 +334,7 @@ class Composite(InverseDynamics):
                 "the composite law needs the motors' rates, which this resolver does not predict", "law"
             )
         B, n = self.model.terms(model, s.q, s.dq)
-        return Command(self.acceleration(s), B, n, -ca.DM(self.K_v) * (s.dtheta - s.dq))
+        return Command(self.acceleration(s), B, n, -as_gain(self.K_v) * (s.dtheta - s.dq))
 
 
 @CONTROL_LAWS.register
@@ -342,7 +359,7 @@ class OperationalInverseDynamics(ControlLaw):
 
     def command(self, s: ControlState, model: Robot) -> Command:
         ts = task_state(model, TaskSpace(self.task), s.q, s.dq, s.ref)
-        a = ts.ddx_d + _gain(self.K_D) * ts.de + _gain(self.K_P) * ts.e - ts.Jdot_dq
+        a = ts.ddx_d + as_gain(self.K_D) * ts.de + as_gain(self.K_P) * ts.e - ts.Jdot_dq
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(ca.solve(ts.J, a), B, n, ca.SX.zeros(model.n))
 
@@ -426,6 +443,13 @@ class Robust(InverseDynamics):
             )
         return law
 
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        """K_P, K_D, rho, epsilon, and the blocks Q_21, Q_22 of the Lyapunov matrix (computed
+        from the gains in numpy, so inputs of their own)."""
+        Q21, Q22 = self.lyapunov()
+        numbers = {k: np.asarray(getattr(self, k), dtype=float) for k in ("K_P", "K_D", "rho", "epsilon")}
+        return numbers | {"Q21": Q21, "Q22": Q22}
+
     def lyapunov(self) -> tuple[np.ndarray, np.ndarray]:
         r"""(Q_21, Q_22): the lower blocks of Q solving ``H^T Q + Q H = -P`` for the error
         dynamics ``H = [[0, I], [-K_P, -K_D]]``, so that ``z = D^T Q xi = Q_21 e + Q_22 de``.
@@ -470,10 +494,10 @@ class Robust(InverseDynamics):
 
     def unit_vector(self, s: ControlState) -> tuple[ca.SX, ca.SX]:
         """(w, z) of the unit-vector term."""
-        Q21, Q22 = self.lyapunov()
-        z = ca.DM(Q21) @ s.e + ca.DM(Q22) @ s.de
+        Q21, Q22 = (self.Q21, self.Q22) if "Q21" in self.__dict__ else self.lyapunov()
+        z = as_gain(Q21) @ s.e + as_gain(Q22) @ s.de
         norm = ca.norm_2(z)
-        if self.epsilon > 0:
+        if self.__dict__.get("numbers", self).epsilon > 0:  # a layer or none: two expressions
             w = ca.if_else(norm >= self.epsilon, self.rho * z / ca.fmax(norm, 1e-300), self.rho * z / self.epsilon)
         else:
             w = ca.if_else(norm > 0, self.rho * z / ca.fmax(norm, 1e-300), 0 * z)
@@ -527,6 +551,18 @@ class Adaptive(ControlLaw):
             adapt=tuple(names),
         )
 
+    def parameters(self, robot: Robot) -> dict[str, np.ndarray]:
+        """Lambda, K_D and the adaptation's gain on each parameter (1 / K_pi, 0 where it does
+        not adapt)."""
+        return super().parameters(robot) | {"pi_rate": self.rate_gain(robot)}
+
+    def rate_gain(self, robot: Robot) -> np.ndarray:
+        """(p,) the gain of d pi_hat / dt on each parameter of ``robot``: 1 / K_pi of those
+        that adapt, 0 for the others."""
+        gain = np.zeros(robot.pi.size)
+        gain[[robot.pi_names.index(k) for k in self.adapt]] = 1.0 / np.asarray(self.K_pi)
+        return gain
+
     def compensation(self, robot: Robot, plant_pi: np.ndarray) -> Robot:
         """The nominal robot: the estimate pi_hat is the law's state, started from its pi."""
         return robot
@@ -544,7 +580,7 @@ class Adaptive(ControlLaw):
         return self.adapt
 
     def _reference(self, s: ControlState) -> tuple[ca.SX, ca.SX, ca.SX]:
-        Lam = _gain(self.Lambda)
+        Lam = as_gain(self.Lambda)
         dq_r = s.dq_d + Lam * s.e
         ddq_r = s.ddq_d + Lam * s.de
         return dq_r, ddq_r, dq_r - s.dq
@@ -554,11 +590,10 @@ class Adaptive(ControlLaw):
         a = ca.SX.sym("a", model.n)
         B = ca.jacobian(model.reference_regressor(s.q, s.dq, dq_r, a) @ s.xc, a)  # linear in a: B(q) of pi_hat
         n = model.reference_regressor(s.q, s.dq, dq_r, ca.DM.zeros(model.n)) @ s.xc  # C(q, dq) dq_r + g
-        return Command(ddq_r, B, n, _gain(self.K_D) * sigma)
+        return Command(ddq_r, B, n, as_gain(self.K_D) * sigma)
 
     def state_rate(self, s: ControlState, model: Robot) -> ca.SX:
         dq_r, ddq_r, sigma = self._reference(s)
         Y = model.reference_regressor(s.q, s.dq, dq_r, ddq_r)
-        gain = np.zeros(model.pi.size)
-        gain[[model.pi_names.index(k) for k in self.adapt]] = 1.0 / np.asarray(self.K_pi)
-        return ca.DM(gain) * (Y.T @ sigma)
+        gain = self.__dict__["pi_rate"] if "pi_rate" in self.__dict__ else self.rate_gain(model)
+        return as_gain(gain) * (Y.T @ sigma)

@@ -28,6 +28,8 @@ from ..ocp.stepping import DIVERGED, QPStep, blocking_bound, run_loop, runaway
 from ..robots import Robot
 from ..tasks import REFERENCE, Layout, wrap, yaw
 from ..trajectory import JointTrajectory, TaskTrajectory
+from .parameters import Parameters
+from .parameters import of as of_loop
 from .plant import Plant
 from .step import Controller, ControllerStep, reference_row, step_outputs
 
@@ -215,20 +217,31 @@ def _log_row(controller: Controller, plant: Plant, xp, xc, parts, u_cmd, tau) ->
     )
 
 
+def _loop_symbols(plant: Plant, ctrl: ControllerStep, x: ca.SX) -> tuple[Plant, ca.SX, ca.SX]:
+    """(the plant the loop integrates, the symbol p of the step's parameters, the loop's state
+    [x; p]): where the step reads parameters, they ride at the end of the loop's state,
+    unchanged from step to step, and the plant reads its own among them."""
+    if ctrl.parameters is None:
+        return plant, ca.SX(0, 1), x
+    p = ctrl.parameters.symbol()
+    return ctrl.parameters.plant(plant, p), p, ca.vertcat(x, p)
+
+
 def _closed_form_step(
     plant: Plant, controller: Controller, dt: float, integrator: str, ctrl: ControllerStep, split: bool = False
 ) -> ca.Function:
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    plant, p, x_loop = _loop_symbols(plant, ctrl, x)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
-    u_cmd, xc_next = ctrl.function(x_c, r)
+    u_cmd, xc_next = ctrl.function(x_c, r) if ctrl.parameters is None else ctrl.function(x_c, r, p)
     xc_next = ca.vertcat(xc_next, f_s_next)
     tau = plant.applied(u_cmd)
     log = _log_row(controller, plant, xp, xc, parts, u_cmd, tau)
     if integrator == "rk4":
-        x_next = ca.vertcat(plant.rk4(xp, tau, dt, split), xc_next)
-        return ca.Function("control_step", [x, u], [x_next, log])
+        x_next = ca.vertcat(plant.rk4(xp, tau, dt, split), xc_next, p)
+        return ca.Function("control_step", [x_loop, u], [x_next, log])
     loop = ca.Function("controller", [x, u], [tau, xc_next, log])
     F = plant.cvodes(dt)
     X, U = ca.MX.sym("x", x.shape[0]), ca.MX.sym("u", u.shape[0])
@@ -241,16 +254,18 @@ def _qp_step(plant: Plant, controller: Controller, dt: float, ctrl: ControllerSt
     n, nc = plant.robot.n, controller.state_size()
     u = ca.SX.sym("u", input_layout(n, controller.window(dt)).size)
     x = ca.SX.sym("x", state_layout(n, nc, plant.m).size)
+    plant, p, x_loop = _loop_symbols(plant, ctrl, x)
     x_c, r, (xp, xc, parts, f_s_next) = _controller_inputs(plant, controller, x, u, dt)
-    terms = ca.Function("qp_terms", [x, u], ctrl.qp.terms(x_c, r), ["x", "u"], ctrl.qp.terms.name_out())
+    x_cp = ca.vertcat(x_c, p)  # the QP step's x: the controller's inputs and the parameters
+    terms = ca.Function("qp_terms", [x_loop, u], ctrl.qp.terms(x_cp, r), ["x", "u"], ctrl.qp.terms.name_out())
     z = ca.SX.sym("z", ctrl.decision.size)
-    y, _ = ctrl.qp.advance(x_c, r, z)
+    y, _ = ctrl.qp.advance(x_cp, r, z)
     out = step_outputs(n, nc).split(y)
     u_cmd = out["tau"]
     tau = plant.applied(u_cmd)
-    x_next = ca.vertcat(plant.rk4(xp, tau, dt, split), out["xc_next"], f_s_next)
+    x_next = ca.vertcat(plant.rk4(xp, tau, dt, split), out["xc_next"], f_s_next, p)
     log = _log_row(controller, plant, xp, xc, parts, u_cmd, tau)
-    advance = ca.Function("advance", [x, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
+    advance = ca.Function("advance", [x_loop, u, z], [x_next, ca.densify(log)], ["x", "u", "z"], ["x_next", "log"])
     return QPStep.of(terms, advance)
 
 
@@ -334,17 +349,26 @@ def mpc_loop(plant: Plant, controller: Controller, dt: float) -> MPCLoop:
 
 
 def control_step(
-    plant: Plant, controller: Controller, dt: float, integrator: str = "rk4", split: bool = False
+    plant: Plant,
+    controller: Controller,
+    dt: float,
+    integrator: str = "rk4",
+    split: bool = False,
+    parameters: Parameters | None = None,
 ) -> ca.Function | QPStep:
     """One control period: a Function (x, u) -> (x_next, log) for a closed-form resolver, a
     :class:`~workbench.ocp.stepping.QPStep` for a QP resolver. ``split``: the plant's forward
     dynamics as calls (:meth:`~workbench.controllers.plant.Plant.rk4`), for a step that is
-    compiled."""
+    compiled. ``parameters`` (:func:`workbench.controllers.parameters.of`; the rk4 plant):
+    the gains, the models' pi and the planes' springs are read from the end of x (the
+    state then is ``[x; p]``, p unchanged by a step), so that one step serves every value."""
     if integrator not in INTEGRATORS:
         raise WorkbenchError(f"expected one of {', '.join(INTEGRATORS)}, got {integrator!r}", "integrator")
     if controller.resolver.runs_as_qp and integrator != "rk4":
         raise WorkbenchError("the QP resolver runs with the rk4 plant only", "integrator")
-    ctrl = controller.step(dt, plant)
+    if parameters is not None and integrator != "rk4":
+        raise WorkbenchError("the parameters of a loop are inputs with the rk4 plant only", "integrator")
+    ctrl = controller.step(dt, plant, parameters)
     if ctrl.function is None:
         return _qp_step(plant, controller, dt, ctrl, split)
     return _closed_form_step(plant, controller, dt, integrator, ctrl, split)
@@ -357,12 +381,15 @@ def simulate(
     q0: np.ndarray | None = None,
     integrator: str = "rk4",
     compiled: bool | None = None,
+    parametric: bool = True,
 ) -> SimLog:
     """Run the closed loop along ``reference`` from ``q0`` (n,) at rest (default: the
     reference's start). ``compiled``: run the step as compiled C (:mod:`workbench.compiled`;
     the rk4 plant only); None (the default): where a C compiler is found and the loop is long
     enough to pay for compiling, or the library is cached
-    (:func:`~workbench.ocp.stepping.worth_compiling`). Raises :class:`~workbench.errors.SolverError` naming the time and
+    (:func:`~workbench.ocp.stepping.worth_compiling`). ``parametric`` (the rk4 plant): the
+    gains, pi and the planes' springs are inputs of the loop (:mod:`.parameters`), so a run
+    with other values of them reuses the loop built (and compiled) before. Raises :class:`~workbench.errors.SolverError` naming the time and
     the joint where the simulation diverges or the time where the QP is infeasible."""
     n, robot = plant.robot.n, controller.robot
     if robot.n != n:
@@ -398,7 +425,10 @@ def simulate(
         return _sim_log(
             t, logs, layout, law.state_names(robot), extra["step_us"], extra["status"], joints, **extra["mpc"]
         )
-    step = control_step(plant, controller, dt, integrator, split=integrator == "rk4")
+    theta = of_loop(controller, plant) if parametric and integrator == "rk4" else None  # one loop for all values
+    step = control_step(plant, controller, dt, integrator, split=integrator == "rk4", parameters=theta)
+    if theta is not None:
+        x0 = np.concatenate([x0, theta.values])
     fd = plant.robot.fn.forward_dynamics.n_instructions()
     body = step if not isinstance(step, QPStep) else step.advance
     expanded = (step.terms.n_instructions() if isinstance(step, QPStep) else 0) + body.n_instructions()
@@ -411,7 +441,8 @@ def simulate(
     def state_of(row: np.ndarray) -> np.ndarray:  # the loop's state x = [q, dq, xc, f_s] of a log row
         parts = layout.split(row)
         motors = [parts["theta"], parts["dtheta"]] if plant.m else []
-        return np.concatenate([parts["q"], parts["dq"], *motors, parts["xc"], parts["f"]])
+        p = [theta.values] if theta is not None else []
+        return np.concatenate([parts["q"], parts["dq"], *motors, parts["xc"], parts["f"], *p])
 
     logs, status, step_us = run_loop(
         step,

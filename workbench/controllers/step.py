@@ -31,6 +31,7 @@ from ..ocp.stepping import QPStep
 from ..robots import Limits, Robot
 from ..tasks import REFERENCE, Layout, reference_names
 from .laws import ControlLaw, ControlState
+from .parameters import Parameters
 from .resolvers import ClosedForm, TorqueResolver
 
 
@@ -68,6 +69,7 @@ class ControllerStep:
     decision: Layout | None = None
     mpc: Any = None  # a stateful resolver's numeric step (x, r) -> (tau, xc_next): workbench.controllers.mpc
     elastic_joints: tuple[int, ...] = ()  # the joints of x's theta part (motor encoders beside the links')
+    parameters: Parameters | None = None  # numbers read from a third input p (function (x, r, p); qp's x is [x; p])
 
     def names(self, joints: tuple[str, ...], xc_names: tuple[str, ...]) -> dict[str, list[str]]:
         """The name of every entry of x, r and y (codegen's layout.json)."""
@@ -128,9 +130,11 @@ class Controller:
         gain = getattr(self.resolver, "position_gain", 0.5)
         return (TorqueLimit(lim.tau_max), PositionLimit(lim.q_min, lim.q_max, gain), VelocityLimit(lim.dq_max))
 
-    def step(self, dt: float, plant) -> ControllerStep:
+    def step(self, dt: float, plant, parameters: Parameters | None = None) -> ControllerStep:
         """The step at control period ``dt`` [s]; ``plant`` gives the true parameters (for a
-        law that compensates with them) and the environment (for a QP's contact-force bound)."""
+        law that compensates with them) and the environment (for a QP's contact-force bound).
+        ``parameters`` (:func:`workbench.controllers.parameters.of`, a closed-form or QP
+        resolver): the law's gains and the model's pi read from an input p, not folded in."""
         robot, law, resolver = self.robot, self.law, self.resolver
         n, nc_law, nc = robot.n, law.state_size(robot), self.state_size()
         elastic = getattr(plant, "elastic", None)
@@ -162,6 +166,10 @@ class Controller:
                 s = replace(s, q=s.theta, dq=s.dtheta)
         law.check_measurement(elastic)
         model = self.model(plant)
+        stateful = getattr(resolver, "stateful", False)
+        p = parameters.symbol() if parameters is not None and not stateful else None
+        if p is not None:
+            law, model = parameters.law(law, p), parameters.model(model, p)
         command = law.command(s, model)
         xc_next = s.xc + dt * law.state_rate(s, model) if nc_law else s.xc
         ctx = ResolverContext(
@@ -175,19 +183,29 @@ class Controller:
             environment=plant.environment,
             command=command,
         )
-        if getattr(resolver, "stateful", False):  # MPC: the warm start rides in xc after the law's state
+        if stateful:  # MPC: the warm start rides in xc after the law's state (its own parameter inputs)
             from .mpc import build_step
 
             mpc = build_step(resolver, ctx, law, x, r, X, R, xc_next, state_of)
             return ControllerStep(X, R, W, Y, mpc=mpc, elastic_joints=joints)
         if not resolver.runs_as_qp:
             tau = resolver.closed_form(ctx)
-            f = ca.Function(
-                "control_step", [x, r], [ca.densify(tau), ca.densify(xc_next)], ["x", "r"], ["tau", "xc_next"]
+            ins, names = ([x, r], ["x", "r"]) if p is None else ([x, r, p], ["x", "r", "p"])
+            f = ca.Function("control_step", ins, [ca.densify(tau), ca.densify(xc_next)], names, ["tau", "xc_next"])
+            return ControllerStep(
+                X, R, W, Y, function=f, elastic_joints=joints, parameters=parameters if p is not None else None
             )
-            return ControllerStep(X, R, W, Y, function=f, elastic_joints=joints)
         layout, qp = qp_terms(resolver, ctx)
         z = ca.SX.sym("z", layout.size)
         y = ca.vertcat(z[layout[resolver.output]], xc_next)
-        qp_step = QPStep.build(x, r, qp, z, y, z, ("y", "decision"))
-        return ControllerStep(X, R, W, Y, qp=qp_step, decision=layout, elastic_joints=joints)
+        qp_step = QPStep.build(x if p is None else ca.vertcat(x, p), r, qp, z, y, z, ("y", "decision"))
+        return ControllerStep(
+            X,
+            R,
+            W,
+            Y,
+            qp=qp_step,
+            decision=layout,
+            elastic_joints=joints,
+            parameters=parameters if p is not None else None,
+        )

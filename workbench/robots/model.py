@@ -160,7 +160,7 @@ class Functions:
         # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 2,165 / 4,201 for
         # ca.solve(B, tau - h), which the tests compare it with)
         q, dq, tau = self.q, self.dq, self.tau
-        ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self._robot.pi)
+        ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self.pi)
         return self._fun("forward_dynamics", [q, dq, tau], ddq, ["q", "dq", "tau"], "ddq")
 
     @cached_property
@@ -168,10 +168,9 @@ class Functions:
         """``forward_dynamics`` that stays one call node where an SX expression calls it
         (``never_inline``): generated once in C, however often a step evaluates it."""
         f = self.forward_dynamics
-        q, dq, tau = self.q, self.dq, self.tau
-        return ca.Function(
-            "forward_dynamics_call", [q, dq, tau], [f(q, dq, tau)], ["q", "dq", "tau"], ["ddq"], {"never_inline": True}
-        )
+        inputs = [self.q, self.dq, self.tau, *([self.pi] if self.parametric else [])]
+        names = ["q", "dq", "tau", *(["pi"] if self.parametric else [])]
+        return ca.Function("forward_dynamics_call", inputs, [f(*inputs)], names, ["ddq"], {"never_inline": True})
 
     @cached_property
     def regressor(self) -> ca.Function:
