@@ -1,73 +1,113 @@
-"""Benchmark: the throughput of ``workbench sweep`` on the robust sweep, serially and on a Dask
-LocalCluster of 1 and 2 (or ``--workers``) single-threaded processes.
+"""Benchmark: the overhead and the throughput of ``workbench sweep`` on the robust sweep, serially
+and on a Dask LocalCluster of 1 and 2 (or ``--workers``) single-threaded processes.
 
 The sweep is problems/sweep-robust-epsilon.toml cut to ``--epsilons`` boundary layers x the
-payloads 0 and 4 kg (12 runs of the 30 s stairway by default, about 1.5 s each). For each engine
-it reports the wall time of the runs (the cluster's start-up apart), the simulations per
-second, the median run time (it grows where other processes share the cores), the parallel efficiency (the throughput over n times the serial one) and the overhead
-per simulation: the wall time not spent inside a run, per run, against a run's time, and the
-workers' busy share (their time inside runs over wall time x workers: Dask's own efficiency,
-which other processes on the cores do not change the way they change the speedup). Each
-worker's first run also builds the robot's CasADi Functions (about 1 s): that is counted, as a
-sweep pays it.
+payloads 0 and 4 kg (12 runs of the 30 s stairway by default). Compiled code goes to a fresh
+cache folder, as for a sweep of new values.
+
+* **The simulation's own time** t_sim: the median time of ``execute(read(problem, overrides))``
+  of each run in this process, after one run has warmed it (imports, the robot, the loop: what
+  solving that problem again costs).
+* **Overhead per simulation**: the sweep's wall time per run (its wall time, the cluster's
+  start-up apart, times the workers, over the runs) minus t_sim, over t_sim. It holds Dask's
+  cost per task, the journal, and what each worker builds once (its imports, the robot, the
+  loop; counted, as a sweep pays it).
+* **Throughput**: runs over the sweep's wall time; the busy share: the workers' time inside runs
+  over wall time x workers.
+* ``folded``: the serial sweep again with the loop's numbers folded in as constants (as before
+  :mod:`workbench.controllers.parameters`): each run builds and compiles a loop of its own.
 
 Run from the repository root::
 
-    python bench/bench_sweep.py               # ~1 min on 2 idle cores; --epsilons 6 --workers 1 2
+    python bench/bench_sweep.py               # ~1-2 min on 2 idle cores; --epsilons 6 --workers 1 2
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
-
-from workbench.sweep import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEM = ROOT / "workbench" / "problems" / "sweep-robust-epsilon.toml"
 
 
-def run(out: Path, sets: list[str], cluster: str | None, workers: int | None) -> tuple[float, float, int, float, float]:
-    """(wall time of the runs [s], their summed time [s], runs, start-up [s], median run [s]) of one sweep."""
+def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None) -> dict:
+    """The wall time of the runs [s] (the cluster's start-up apart), the runs' times [s], the start-up [s]."""
+    from workbench.sweep import read_journal, sweep
+
     t0 = time.perf_counter()
     summary = sweep(
         PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=lambda m: None
     )
-    total = time.perf_counter() - t0
     info = summary["sweep"]
-    from workbench.sweep import read_journal
-
-    times = sorted(r["time_s"] for r in read_journal(out).values())
     assert info["ok"] == info["runs"], info
-    return info["elapsed_s"], sum(times), info["runs"], total - info["elapsed_s"], times[len(times) // 2]
+    times = [r["time_s"] for r in read_journal(out).values()]
+    return {
+        "wall": info["elapsed_s"],
+        "times": times,
+        "n": info["runs"],
+        "startup": time.perf_counter() - t0 - info["elapsed_s"],
+    }
+
+
+def own_times(sets: list[str]) -> list[float]:
+    """Each run's time solved alone in this process, once a run has warmed it."""
+    from workbench.problem import resolve_problem
+    from workbench.solve import execute, read
+    from workbench.sweep import read_sweep, runs_of
+
+    resolved = resolve_problem(PROBLEM)
+    runs = runs_of(read_sweep(resolved, sets), resolved)
+    execute(read(resolved, overrides=runs[0].overrides))  # the warm-up: imports, the robot, the loop
+    out = []
+    for run in runs:
+        t0 = time.perf_counter()
+        execute(read(resolved, overrides=run.overrides))
+        out.append(time.perf_counter() - t0)
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epsilons", type=int, default=6, help="boundary layers from 1e-3 to 100 (x 2 payloads)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="local cluster sizes")
+    parser.add_argument("--no-folded", action="store_true", help="skip the serial sweep with the numbers folded in")
     args = parser.parse_args()
     sets = [f"control.epsilon=logrange(0.001, 100, {args.epsilons})", "control.plant.payload.mass=0,4"]
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
     with tempfile.TemporaryDirectory() as tmp:
-        wall, busy, n, _, median = run(Path(tmp) / "serial", sets, "none", None)
-        serial_rate = n / wall
-        print(
-            f"serial (--cluster none): {n} runs in {wall:.1f} s, {serial_rate:.3f} simulations/s, run {busy / n:.2f} s"
-        )
-        print(
-            f"{'workers':>8} {'wall s':>8} {'sims/s':>8} {'speedup':>8} {'efficiency':>10} {'overhead/sim':>13} {'start-up s':>10} {'run s':>6} {'busy':>6}"
-        )
+        os.environ["WORKBENCH_CACHE"] = str(Path(tmp) / "cache")  # a fresh cache, inherited by the workers
+        t_sim = statistics.median(own_times(sets))
+        print(f"the simulation's own time t_sim (median run solved alone, warm): {t_sim:.3f} s")
+        rows = [("serial", 1, sweep_times(Path(tmp) / "serial", sets, "none", None))]
+        if not args.no_folded:
+            import workbench.stages.runs as runs_module
+
+            simulate = runs_module.simulate
+            runs_module.simulate = functools.partial(simulate, parametric=False)
+            try:
+                rows.append(("folded", 1, sweep_times(Path(tmp) / "folded", sets, "none", None)))
+            finally:
+                runs_module.simulate = simulate
         for w in args.workers:
-            wall, busy, n, startup, median = run(Path(tmp) / f"w{w}", sets, None, w)
-            rate = n / wall
-            overhead = max(0.0, wall * w - busy) / n  # worker-seconds not spent in a run, per run
+            rows.append((f"{w} worker{'s' if w > 1 else ''}", w, sweep_times(Path(tmp) / f"w{w}", sets, None, w)))
+        serial_rate = rows[0][2]["n"] / rows[0][2]["wall"]
+        print(
+            f"{'engine':>10} {'runs':>5} {'wall s':>7} {'sims/s':>7} {'speedup':>8} {'per run s':>10} {'overhead':>9}"
+            f" {'busy':>6} {'run s':>6} {'start-up s':>10}"
+        )
+        for name, w, r in rows:
+            per_run = r["wall"] * w / r["n"]  # worker-seconds per run
+            rate = r["n"] / r["wall"]
             print(
-                f"{w:>8} {wall:>8.1f} {rate:>8.3f} {rate / serial_rate:>8.2f} {rate / (w * serial_rate):>10.1%}"
-                f" {overhead / (busy / n):>13.1%} {startup:>10.1f} {median:>6.2f} {busy / (wall * w):>6.1%}"
+                f"{name:>10} {r['n']:>5} {r['wall']:>7.2f} {rate:>7.3f} {rate / serial_rate:>8.2f} {per_run:>10.3f}"
+                f" {(per_run - t_sim) / t_sim:>9.1%} {sum(r['times']) / (r['wall'] * w):>6.1%}"
+                f" {statistics.median(r['times']):>6.3f} {r['startup']:>10.1f}"
             )
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
 

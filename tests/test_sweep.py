@@ -36,6 +36,8 @@ from workbench.sweep import (
 
 TINY = ROOT / "tests" / "data" / "sweep-tiny.toml"
 AXES = ("control.epsilon=0.01,0.1,1", "control.plant.payload.mass=0,2,4")  # 9 runs of about 0.15 s
+AXES_KEYS = ("control.epsilon", "control.plant.payload.mass")
+BUILT: dict[str, int] = {}
 DASK = Path(sys.executable).parent / "dask"
 
 
@@ -155,9 +157,56 @@ def _plain(rows):
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
+    """The tiny sweep run serially (BUILT["loops"]: the loops its runs built, stepping's cache)."""
+    from workbench.ocp import stepping
+
     out = tmp_path_factory.mktemp("sweep") / "serial"
-    sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(stepping, "_LOOPS", {})
+        sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+        BUILT["loops"] = len(stepping._LOOPS)
     return out
+
+
+@pytest.mark.e2e
+def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_with_its_numbers_folded_in(
+    serial, monkeypatch
+):
+    """The 9 runs (3 epsilons x 3 payloads) built one loop; each row is what solving that
+    run's problem alone gives with the loop of today's per-run build (the numbers folded in
+    as constants), to 1e-12."""
+    import functools
+
+    import workbench.stages.runs as runs_module
+    from workbench.solve import execute, read
+
+    assert BUILT["loops"] == 1
+    monkeypatch.setattr(runs_module, "simulate", functools.partial(runs_module.simulate, parametric=False))
+    resolved = resolve_problem(TINY)
+    spec = read_sweep(resolved, AXES)
+    rows = read_csv(serial / "sweep.csv")
+    for run in runs_of(spec, resolved)[::4]:  # runs 0, 4, 8: every epsilon and every payload
+        summary = execute(read(resolved, overrides=run.overrides)).summary
+        for m in spec.metrics:
+            alone, swept = metric_value(summary, m), float(rows[run.index][m])
+            assert swept == pytest.approx(alone, rel=1e-12, abs=1e-300), (run.overrides, m)
+
+
+def test_sweep_parquet_holds_the_rows_of_sweep_csv(serial):
+    pq = pytest.importorskip("pyarrow.parquet")
+    table = pq.read_table(serial / "sweep.parquet").to_pylist()
+    rows = read_csv(serial / "sweep.csv")
+    assert len(table) == len(rows) == 9 and list(table[0]) == list(rows[0])  # the same columns, in order
+    for got, want in zip(table, rows, strict=True):
+        assert (got["index"], got["id"], got["status"], got["error"]) == (
+            int(want["index"]),
+            want["id"],
+            want["status"],
+            want["error"],
+        )
+        for key in (*AXES_KEYS, "control.rms_joint_error", "control.chattering"):
+            assert got[key] == float(want[key])  # numbers as numbers, every bit
+        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=5e-5)  # sweep.csv rounds to 0.1 ms
 
 
 @pytest.mark.e2e
@@ -245,6 +294,13 @@ def cluster(tmp_path):
 @pytest.mark.e2e
 def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(cluster, serial, tmp_path):
     address, workers = cluster
+    from workbench.sweep import connect
+
+    engine = connect(address)  # each worker imported what a run needs as the engine started
+    try:
+        assert set(engine.client.run(lambda: "scipy.optimize" in sys.modules).values()) == {True}
+    finally:
+        engine.close()
     out = tmp_path / "remote"
     sweep(TINY, out, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
     assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))  # every digit
@@ -283,11 +339,15 @@ def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
         capture_output=True,
         text=True,
         timeout=60,
-        env=dict(os.environ, DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}"),
+        env=dict(
+            os.environ,
+            DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}",
+            DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="1s",  # Dask's connect timeout, where below 4 s
+        ),
     )
     assert p.returncode == 2 and time.perf_counter() - start < 10
     lines = [line for line in p.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "no Dask scheduler answered" in lines[0], p.stderr
+    assert len(lines) == 1 and "no Dask scheduler answered within 1 s" in lines[0], p.stderr
     assert not (tmp_path / "x").exists()
 
 

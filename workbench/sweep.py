@@ -548,6 +548,16 @@ class Engine:
 CONNECT_TIMEOUT = 4.0  # [s] a scheduler that does not answer: one line, the command over well within 10 s
 
 
+def connect_timeout() -> float:
+    """How long a scheduler has to answer [s]: Dask's ``distributed.comm.timeouts.connect``
+    (``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``) where shorter, else CONNECT_TIMEOUT."""
+    import dask
+    from dask.utils import parse_timedelta
+
+    configured = dask.config.get("distributed.comm.timeouts.connect", None)
+    return min(CONNECT_TIMEOUT, parse_timedelta(configured, "s")) if configured else CONNECT_TIMEOUT
+
+
 def connect(cluster: str | None, workers: int | None = None) -> Engine:
     """The engine of ``--cluster``: ``none`` (this process), ``tcp://HOST:PORT`` (or another
     Dask address), a scheduler file, or, when not given, ``DASK_SCHEDULER_ADDRESS`` (Dask's
@@ -574,20 +584,43 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
                 )
             client = Client(local)
             where = f"a local cluster of {n} process{'es' if n > 1 else ''}"
-            return Engine(client, local, where, _dashboard(client))
+            return _warmed(Engine(client, local, where, _dashboard(client)))
+        timeout = connect_timeout()
         if "://" in address or re.fullmatch(r"[\w.-]+:\d+", address):
-            client = Client(address, timeout=CONNECT_TIMEOUT)
+            client = Client(address, timeout=timeout)
         elif Path(address).is_file():
-            client = Client(scheduler_file=address, timeout=CONNECT_TIMEOUT)
+            client = Client(scheduler_file=address, timeout=timeout)
         else:
             raise WorkbenchError(f"--cluster {address}: expected none, tcp://HOST:PORT or an existing scheduler file")
     except (OSError, TimeoutError) as exc:
         raise WorkbenchError(
-            f"--cluster {address}: no Dask scheduler answered within {CONNECT_TIMEOUT:g} s ({one_line(str(exc))[:200]})"
+            f"--cluster {address}: no Dask scheduler answered within {connect_timeout():g} s ({one_line(str(exc))[:200]})"
         ) from None
     except ValueError as exc:  # a malformed address or scheduler file
         raise WorkbenchError(f"--cluster {address}: {one_line(str(exc))[:200]}") from None
-    return Engine(client, None, f"the Dask scheduler at {client.scheduler.address}", _dashboard(client))
+    return _warmed(Engine(client, None, f"the Dask scheduler at {client.scheduler.address}", _dashboard(client)))
+
+
+WARM = ("workbench.solve", "workbench.controllers.sim", "scipy.linalg", "scipy.optimize", "scipy.interpolate")
+
+
+def warm_up() -> list[str]:
+    """Import what a run imports (the stages, CasADi, SciPy: about a second), on a worker as
+    the engine starts rather than inside its first run; the modules imported."""
+    import importlib
+
+    from .stages import registry
+
+    registry()
+    return [importlib.import_module(name).__name__ for name in WARM]
+
+
+def _warmed(engine: Engine) -> Engine:
+    """``engine`` with :func:`warm_up` run on each of its workers (a worker that cannot, one
+    without the workbench, fails its runs with their error lines instead)."""
+    with contextlib.suppress(Exception):
+        engine.client.run(warm_up)
+    return engine
 
 
 @contextlib.contextmanager
@@ -630,6 +663,10 @@ class Tally:
     started: float = field(default_factory=time.perf_counter)
     times: list[float] = field(default_factory=list)
     last_shown: float = 0.0
+    ended: float | None = None  # when the last run came back (closing the cluster is no run's time)
+
+    def elapsed(self) -> float:
+        return (self.ended or time.perf_counter()) - self.started
 
     def line(self, threads: int) -> str:
         elapsed = time.perf_counter() - self.started
@@ -830,6 +867,7 @@ def sweep(
                     shown(tally.line(engine.threads()))
 
             execute_runs(engine, resolved, spec, todo, record)
+            tally.ended = time.perf_counter()
         except BaseException as exc:  # the rows so far are kept and written all the same
             outcome = "interrupted" if isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)) else "stopped"
             raise
@@ -860,7 +898,7 @@ def _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions
         **counts,
         "outcome": outcome,
         "where": engine.where,
-        "elapsed_s": time.perf_counter() - tally.started,
+        "elapsed_s": tally.elapsed(),
         "run_s_median": statistics.median(tally.times) if tally.times else None,
         "best": best_runs(table, spec.metrics, spec.maximize),
     }
@@ -900,9 +938,11 @@ def _parquet(out: Path, table: list[dict], keys: list[str], metrics: tuple[str, 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    columns: dict[str, list] = {"index": [r["index"] for r in table]}
-    for k in keys:
-        columns[k] = [_cell(r["overrides"].get(k)) for r in table]
+    columns: dict[str, list] = {"index": [r["index"] for r in table], "id": [r["id"] for r in table]}
+    for k in keys:  # a key of numbers is a column of numbers; else of sweep.csv's text
+        values = [r["overrides"].get(k) for r in table]
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        columns[k] = [float(v) for v in values] if numbers else [_cell(v) for v in values]
     for m in metrics:
         columns[m] = [r["metrics"].get(m) for r in table]
     for c in ("status", "error", "time_s"):
