@@ -55,21 +55,25 @@ def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | 
     }
 
 
-def own_times(sets: list[str]) -> list[float]:
-    """Each run's time solved alone in this process, once a run has warmed it."""
+def own_times(sets: list[str]) -> tuple[float, list[float]]:
+    """(the first run's time, after the imports a worker makes as it starts; each run's time
+    solved alone in this process, once a run has warmed it)."""
     from workbench.problem import resolve_problem
     from workbench.solve import execute, read
-    from workbench.sweep import read_sweep, runs_of
+    from workbench.sweep import read_sweep, runs_of, warm_up
 
+    warm_up()
     resolved = resolve_problem(PROBLEM)
     runs = runs_of(read_sweep(resolved, sets), resolved)
-    execute(read(resolved, overrides=runs[0].overrides))  # the warm-up: imports, the robot, the loop
+    t0 = time.perf_counter()
+    execute(read(resolved, overrides=runs[0].overrides))  # the first: the loop built (compiled) and loaded
+    first = time.perf_counter() - t0
     out = []
     for run in runs:
         t0 = time.perf_counter()
         execute(read(resolved, overrides=run.overrides))
         out.append(time.perf_counter() - t0)
-    return out
+    return first, out
 
 
 def main() -> None:
@@ -82,8 +86,10 @@ def main() -> None:
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["WORKBENCH_CACHE"] = str(Path(tmp) / "cache")  # a fresh cache, inherited by the workers
-        t_sim = statistics.median(own_times(sets))
+        first, own = own_times(sets)
+        t_sim = statistics.median(own)
         print(f"the simulation's own time t_sim (median run solved alone, warm): {t_sim:.3f} s")
+        print(f"the first run (its loop compiled into the fresh cache, once for the sweep): {first:.3f} s")
         rows = [("serial", 1, sweep_times(Path(tmp) / "serial", sets, "none", None))]
         if not args.no_folded:
             import workbench.stages.runs as runs_module

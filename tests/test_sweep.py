@@ -95,6 +95,16 @@ def test_batches_last_at_least_100_ms_and_leave_no_worker_idle():
     assert batch_size(SweepSpec(axes=(), batch=3), [0.01], left=1000, threads=2) == 3  # [sweep] batch
 
 
+def test_the_elapsed_time_ends_with_the_last_run():
+    """Closing the cluster after the last row is no part of the sweep's elapsed time."""
+    from workbench.sweep import Tally
+
+    tally = Tally(3, started=10.0)
+    tally.ended = 12.5
+    assert tally.elapsed() == 2.5
+    assert Tally(3, started=time.perf_counter() - 1.0).elapsed() >= 1.0  # still running: until now
+
+
 def test_metric_paths():
     summary = {"control": {"rms": 0.5, "tau": [1.0, 2.0], "name": "x"}}
     assert metric_value(summary, "control.rms") == 0.5
