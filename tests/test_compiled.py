@@ -100,3 +100,27 @@ def test_a_first_compile_says_so_and_a_cached_one_is_found_without_generating_co
     assert float(comp.compiled(_square())(5.0)) == 25.0  # a Function built again, the same key
     assert capsys.readouterr().err == ""
     assert comp.function_key(_square()) != comp.function_key(_square(), "other")
+
+
+@needs_compiler
+def test_a_loop_compiled_before_is_loaded_without_building_its_mapaccum(fresh, monkeypatch):
+    """A new process (an empty loop table) finds the chunk's library by the step's
+    serialization: the mapaccum (0.15 s for the SCARA's control loop) is not built again."""
+    import numpy as np
+
+    from workbench.ocp import stepping
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(fresh / "cache"))
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    step = ca.Function("halving_step", [x, u], [0.5 * x + u, x])
+    monkeypatch.setattr(stepping, "_LOOPS", {})
+    first = stepping.run_chunked(step, np.array([1.0]), np.ones((4, 1)), compiled=True)
+    np.testing.assert_array_equal(first.ravel(), [1.0, 1.5, 1.75, 1.875])  # x_k logged, x_k+1 = x_k / 2 + 1
+
+    def no_mapaccum(*args, **kwargs):
+        raise AssertionError("the mapaccum built again for a cached library")
+
+    monkeypatch.setattr(stepping, "_LOOPS", {})
+    monkeypatch.setattr(ca.Function, "mapaccum", no_mapaccum)
+    again = stepping.run_chunked(step, np.array([1.0]), np.ones((4, 1)), compiled=True)
+    np.testing.assert_array_equal(again, first)

@@ -76,12 +76,16 @@ def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:
     serial = step.serialize().encode()
     key = (hashlib.sha256(serial).hexdigest(), size, compiled, cc)
     if key not in _LOOPS:
-        loop = step.mapaccum(size)
-        if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
-            from ..compiled import compiled as to_c
-            from ..compiled import key_of
+        from ..compiled import cached, key_of
 
-            loop = to_c(loop, key_of(serial, "mapaccum", size, "O1"), bodies="O1")  # -O1: a fifth of -O2's gcc time
+        library = key_of(serial, "mapaccum", size, "O1")
+        loop = cached(f"mapaccum_{step.name()}", library) if compiled else None  # on disk: not built again
+        if loop is None:
+            loop = step.mapaccum(size)
+            if compiled:  # the loop as C (workbench.compiled: cached on disk, interpreted without a compiler)
+                from ..compiled import compiled as to_c
+
+                loop = to_c(loop, library, bodies="O1")  # -O1: a fifth of -O2's gcc time
         if len(_LOOPS) >= 32:
             _LOOPS.pop(next(iter(_LOOPS)))
         _LOOPS[key] = BatchFunction(loop)
