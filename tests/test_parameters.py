@@ -135,3 +135,16 @@ def test_a_boundary_layer_of_zero_is_structure_not_a_parameter(scara, short):
         for c in (Controller(scara, Robust(epsilon=e)) for e in (0.0, 0.1))
     ]
     assert _serial(steps[0]) != _serial(steps[1])
+
+
+def test_copies_with_other_parameters_share_the_parametric_functions(scara_urdf):
+    """The plant (the robot with its payload) and the controller's robot build one set of
+    Functions with pi an input, whichever asks first; those with pi as numbers stay each one's."""
+    heavy = scara_urdf.with_pi(scara_urdf.pi * 1.5)
+    heavier = heavy.with_pi(scara_urdf.pi * 2.0)
+    assert heavier.parametric_fn is scara_urdf.parametric_fn is heavy.parametric_fn
+    assert heavy.fn is not scara_urdf.fn
+    q, dq, tau = np.full(4, 0.3), np.full(4, 0.2), np.full(4, 1.0)
+    for robot in (heavy, heavier):  # and they give each copy's dynamics at its own pi
+        ddq = np.array(robot.parametric_fn.forward_dynamics(q, dq, tau, robot.pi)).ravel()
+        np.testing.assert_allclose(ddq, robot.forward_dynamics(q, dq, tau), rtol=1e-12, atol=1e-12)

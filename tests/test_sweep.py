@@ -105,6 +105,40 @@ def test_the_elapsed_time_ends_with_the_last_run():
     assert Tally(3, started=time.perf_counter() - 1.0).elapsed() >= 1.0  # still running: until now
 
 
+def test_reading_a_run_samples_its_path_only_for_a_law_that_presses_on_a_plane(monkeypatch):
+    """The control stage's read-time check needs the sampled path for a contact law on a
+    plane alone: a free-space run's read (each run of a sweep reads one) does not sample it."""
+    from workbench.ocp.planner import Path as PlanPath
+    from workbench.solve import read
+
+    sampled = []
+    sample = PlanPath.sample
+    monkeypatch.setattr(PlanPath, "sample", lambda self, *a, **k: sampled.append(1) or sample(self, *a, **k))
+    read(resolve_problem(TINY))
+    assert sampled == []
+    read(ROOT / "workbench" / "problems" / "impedance-plane.toml")
+    assert sampled  # impedance on a plane: checked against the path
+
+
+def test_a_stage_runs_again_where_its_table_or_one_before_it_changes():
+    """stage_key: a control key changes the control stage's inputs alone; a plan key both."""
+    from workbench.solve import read, stage_key
+
+    resolved = resolve_problem(TINY)
+    keys = {
+        name: {stage: stage_key(job, stage) for stage in job.specs}
+        for name, job in (
+            ("base", read(resolved)),
+            ("same", read(resolved)),
+            ("control", read(resolved, overrides={"control.epsilon": 0.3})),
+            ("plan", read(resolved, overrides={"plan.points[1].angle": 0.2})),
+        )
+    }
+    assert list(keys["base"]) == ["plan", "control"] and keys["same"] == keys["base"]
+    assert keys["control"]["plan"] == keys["base"]["plan"] and keys["control"]["control"] != keys["base"]["control"]
+    assert keys["plan"]["plan"] != keys["base"]["plan"] and keys["plan"]["control"] != keys["base"]["control"]
+
+
 def test_metric_paths():
     summary = {"control": {"rms": 0.5, "tau": [1.0, 2.0], "name": "x"}}
     assert metric_value(summary, "control.rms") == 0.5
@@ -167,14 +201,21 @@ def _plain(rows):
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
-    """The tiny sweep run serially (BUILT["loops"]: the loops its runs built, stepping's cache)."""
+    """The tiny sweep run serially (BUILT: the loops its runs built, stepping's cache, and the
+    plans they made)."""
+    from workbench import sweep as sweep_module
     from workbench.ocp import stepping
+    from workbench.stages.plan import PlanStage
 
     out = tmp_path_factory.mktemp("sweep") / "serial"
+    plans = []
+    run = PlanStage.run
     with pytest.MonkeyPatch.context() as m:
         m.setattr(stepping, "_LOOPS", {})
+        m.setattr(sweep_module, "_STAGES", {})
+        m.setattr(PlanStage, "run", lambda self, *a: plans.append(1) or run(self, *a))
         sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
-        BUILT["loops"] = len(stepping._LOOPS)
+        BUILT["loops"], BUILT["plans"] = len(stepping._LOOPS), len(plans)
     return out
 
 
@@ -182,7 +223,7 @@ def serial(tmp_path_factory):
 def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_with_its_numbers_folded_in(
     serial, monkeypatch
 ):
-    """The 9 runs (3 epsilons x 3 payloads) built one loop; each row is what solving that
+    """The 9 runs (3 epsilons x 3 payloads) built one loop and planned once; each row is what solving that
     run's problem alone gives with the loop of today's per-run build (the numbers folded in
     as constants), to 1e-12."""
     import functools
@@ -190,7 +231,7 @@ def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_wi
     import workbench.stages.runs as runs_module
     from workbench.solve import execute, read
 
-    assert BUILT["loops"] == 1
+    assert BUILT["loops"] == 1 and BUILT["plans"] == 1  # the plan too: the axes are the control table's
     monkeypatch.setattr(runs_module, "simulate", functools.partial(runs_module.simulate, parametric=False))
     resolved = resolve_problem(TINY)
     spec = read_sweep(resolved, AXES)

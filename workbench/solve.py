@@ -210,10 +210,49 @@ def read(
     return Job(problem.path, text, name, description, robot, specs, output, compare, notes)
 
 
-def execute(job: Job, progress: Callable[[str], None] = lambda message: None) -> Result:
+class StageResults:
+    """The results of the ``size`` stages run or taken last, by what they were run from
+    (:func:`stage_key`): the runs of a sweep that vary only the control table plan the same
+    path once per worker, not once per run."""
+
+    def __init__(self, size: int = 4) -> None:
+        self.size, self.results = size, {}
+
+    def get(self, key: str) -> StageResult | None:
+        """The result run from ``key``, now the last to be dropped (None: none)."""
+        result = self.results.pop(key, None)
+        if result is not None:
+            self.results[key] = result
+        return result
+
+    def put(self, key: str, result: StageResult) -> None:
+        self.results.pop(key, None)
+        if len(self.results) >= self.size:
+            self.results.pop(next(iter(self.results)))
+        self.results[key] = result
+
+
+def stage_key(job: Job, name: str) -> str:
+    """What the stage ``name`` of ``job`` runs from, as a hash: the problem's path, the robot,
+    the output table, compare, and the specs of this stage and of those before it (whose
+    results it reads). A stage's run is a function of these alone."""
+    import hashlib
+    import pickle
+
+    names = list(job.specs)
+    before = [(n, job.specs[n]) for n in names[: names.index(name) + 1]]
+    data = pickle.dumps((str(job.path), job.robot, job.output, job.compare, before), protocol=5)
+    return hashlib.sha256(data).hexdigest()
+
+
+def execute(
+    job: Job, progress: Callable[[str], None] = lambda message: None, reuse: StageResults | None = None
+) -> Result:
     """Run the stages of ``job``: pure (nothing is written; its input and its output pickle,
     so a worker process anywhere can run it). A limit excess fails the run unless the job's
-    ``[output] limits`` is "report". Errors are located in the job's problem file."""
+    ``[output] limits`` is "report". Errors are located in the job's problem file. ``reuse``:
+    stage results kept across calls (:class:`StageResults`), taken where a stage would run
+    from the same inputs (:func:`stage_key`) again."""
     stages = registry()
     results: dict[str, StageResult] = {}
     timings = {}
@@ -227,10 +266,18 @@ def execute(job: Job, progress: Callable[[str], None] = lambda message: None) ->
     )
     try:
         for stage_name, spec in job.specs.items():
+            key = stage_key(job, stage_name) if reuse is not None else None
+            kept = reuse.get(key) if key else None
+            if kept is not None:
+                results[stage_name], timings[stage_name] = kept, 0.0
+                progress(f"{stage_name}: the result of an earlier run from the same inputs")
+                continue
             progress(f"{stage_name}: running")
             t0 = time.perf_counter()
             results[stage_name] = stages[stage_name].run(spec, ctx)
             timings[stage_name] = time.perf_counter() - t0
+            if key:
+                reuse.put(key, results[stage_name])
             progress(f"{stage_name}: done in {timings[stage_name]:.2f} s")
         violations = tuple(v for r in results.values() for v in r.violations)
         if violations and job.output.limits == "fail":

@@ -330,14 +330,17 @@ def metric_value(summary: dict, path: str) -> float:
 
 # --- one batch of runs: what a worker executes ---------------------------------------------
 
+_STAGES: dict = {}  # this process's StageResults, across the batches it runs
+
 
 def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[tuple[int, str, dict]]) -> list[dict]:
     """Run each ``(index, id, overrides)`` of ``batch`` and return its row: the metrics, the
     status (``ok``, ``failed`` with the error's line, ``diverged`` when a metric is not
     finite) and the time [s]. A run's failure is its row, never the batch's: this is the
     function a Dask worker calls, with plain data in and out."""
-    from .solve import execute, read
+    from .solve import StageResults, execute, read
 
+    reuse = _STAGES.setdefault("results", StageResults())  # this worker's: the plan of a control sweep once
     rows = []
     for index, rid, overrides in batch:
         t0 = time.perf_counter()
@@ -346,7 +349,7 @@ def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[t
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                result = execute(read(resolved, overrides=overrides))
+                result = execute(read(resolved, overrides=overrides), reuse=reuse)
             missing, empty = [], []
             for m in metrics:
                 try:

@@ -229,7 +229,9 @@ class Robot(FieldsOnly):
         pi = np.array(pi, dtype=float)
         if pi.shape != self.pi.shape:
             raise WorkbenchError(f"{self.name}: pi must have shape {self.pi.shape}, got {pi.shape}")
-        return replace(self, pi=pi)
+        out = replace(self, pi=pi)
+        out.__dict__["_pi_source"] = self.__dict__.get("_pi_source", self)  # shares what pi does not change
+        return out
 
     @cached_property
     def fn(self) -> Functions:
@@ -240,8 +242,10 @@ class Robot(FieldsOnly):
     def parametric_fn(self) -> Functions:
         """The same Functions with the parameters an input, last (``mass_matrix(q, pi)``,
         ``inverse_dynamics(q, dq, ddq, pi)``, ...): code built from them once serves every
-        value of pi (a payload, an estimate, a sweep). Fewer zeros fold away: larger."""
-        return Functions(self, parametric=True)
+        value of pi (a payload, an estimate, a sweep). Fewer zeros fold away: larger. The same
+        object for this robot and every copy of it :meth:`with_pi` made (built once for both)."""
+        source = self.__dict__.get("_pi_source")
+        return source.parametric_fn if source is not None else Functions(self, parametric=True)
 
     def at(self, pi: ca.SX) -> ModelAt:
         """This robot with its dynamics at the parameters ``pi``, an expression (see :class:`ModelAt`)."""

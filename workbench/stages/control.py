@@ -68,8 +68,11 @@ class ControlStage:
     def check(self, spec: ControlSpec, robot: Robot, specs: dict) -> None:
         """Contact laws against the plan's path (sampled as the plan stage samples it)."""
         plan = specs["plan"]
+        runs = (spec.main, *spec.compare)
+        if not any(needs_contact(run.controller.law, spec.plant) for run in runs) and not spec.plant.m:
+            return  # nothing to check against the path: not sampled (0.1-0.3 s of every read)
         task = plan.path.sample(plan.rate)
-        for run in (spec.main, *spec.compare):
+        for run in runs:
             check_contact(run.controller.law, spec.plant, task)
         if spec.plant.m:
             spec.plant.elastic.check_period(robot, path_joints(robot, task, plan), 1.0 / plan.rate, spec.plant.substeps)
@@ -237,11 +240,17 @@ def compared_resolvers(run: ControlRun) -> tuple[TorqueResolver, ...]:
     return (TorqueQP(),) if not resolver.runs_as_qp else (ClosedForm(),)
 
 
+def needs_contact(law: ControlLaw, plant: Plant) -> bool:
+    """Whether :func:`check_contact` has something to check: a law that presses where the path
+    meets a plane, and a plane."""
+    return bool(getattr(plant.environment, "planes", ())) and law.name in ("impedance", "parallel_force_position")
+
+
 def check_contact(law: ControlLaw, plant: Plant, task) -> None:
     """Impedance control presses only where the reference enters the plane, parallel control
     needs the reference to reach its surface: say so, with the gap, where it does not."""
     planes = getattr(plant.environment, "planes", ())
-    if not planes or law.name not in ("impedance", "parallel_force_position"):
+    if not needs_contact(law, plant):
         return
     plane = planes[0]
     depth = (plane.point - task.p) @ plane.normal
