@@ -216,6 +216,7 @@ def serial(tmp_path_factory):
         m.setattr(PlanStage, "run", lambda self, *a: plans.append(1) or run(self, *a))
         sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
         BUILT["loops"], BUILT["plans"] = len(stepping._LOOPS), len(plans)
+        BUILT["kept"] = len(sweep_module._STAGES["results"].results)
     return out
 
 
@@ -232,6 +233,7 @@ def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_wi
     from workbench.solve import execute, read
 
     assert BUILT["loops"] == 1 and BUILT["plans"] == 1  # the plan too: the axes are the control table's
+    assert BUILT["kept"] == 1  # the plan alone: the last stage's results feed no other
     monkeypatch.setattr(runs_module, "simulate", functools.partial(runs_module.simulate, parametric=False))
     resolved = resolve_problem(TINY)
     spec = read_sweep(resolved, AXES)

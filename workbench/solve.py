@@ -265,8 +265,10 @@ def execute(
         max_position_error=job.output.max_position_error,
     )
     try:
+        last = list(job.specs)[-1] if job.specs else None
         for stage_name, spec in job.specs.items():
-            key = stage_key(job, stage_name) if reuse is not None else None
+            # the last stage's result feeds none: not kept (a run of the same inputs again is a resume's to skip)
+            key = stage_key(job, stage_name) if reuse is not None and stage_name != last else None
             kept = reuse.get(key) if key else None
             if kept is not None:
                 results[stage_name], timings[stage_name] = kept, 0.0
