@@ -148,3 +148,16 @@ def test_copies_with_other_parameters_share_the_parametric_functions(scara_urdf)
     for robot in (heavy, heavier):  # and they give each copy's dynamics at its own pi
         ddq = np.array(robot.parametric_fn.forward_dynamics(q, dq, tau, robot.pi)).ravel()
         np.testing.assert_allclose(ddq, robot.forward_dynamics(q, dq, tau), rtol=1e-12, atol=1e-12)
+
+
+def test_identification_data_come_from_the_loop_with_its_numbers_folded_in(scara):
+    """The identification's least squares would turn a loop's last-bit differences into 1e-9
+    of an estimate's error: its data are those of the folded loop, bitwise."""
+    from workbench.identification.data import simulate_data
+
+    plant = Plant.with_payload(scara, Payload(2.0))
+    joints = sine_joints([0.2, 1.0, 0.45, 0.1], [0.3, 0.4, 0.05, 0.5], 1.0, 0.1)
+    data = simulate_data(plant, scara, joints)
+    law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
+    log = simulate(plant, Controller(scara, law), Reference.from_joints(scara, joints), parametric=False)
+    assert np.array_equal(data.q, log.q) and np.array_equal(data.tau, log.tau)

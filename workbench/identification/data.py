@@ -98,7 +98,10 @@ def simulate_data(
     from ..controllers.sim import Controller, Reference, simulate
 
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
-    log = simulate(plant, Controller(robot, law), Reference.from_joints(robot, joints))
+    # the loop's numbers folded in (its gains are fixed here): the least squares on these data
+    # turn a loop's last-bit differences into 1e-9 of an estimate's error, and the data stay
+    # bitwise those of the workbench before loops took their parameters as inputs
+    log = simulate(plant, Controller(robot, law), Reference.from_joints(robot, joints), parametric=False)
     rng = np.random.default_rng(seed)
     q, tau = log.q.copy(), log.tau.copy()
     if noise_q:
