@@ -2,24 +2,25 @@
 and on a Dask LocalCluster of 1 and 2 (or ``--workers``) single-threaded processes.
 
 The sweep is problems/sweep-robust-epsilon.toml cut to ``--epsilons`` boundary layers x the
-payloads 0 and 4 kg (12 runs of the 30 s stairway by default). Compiled code goes to a fresh
-cache folder, as for a sweep of new values.
+``--payloads`` (12 runs of the 30 s stairway by default). Compiled code goes to a fresh cache
+folder, as for a sweep of new values.
 
-* **The simulation's own time** t_sim: the median time of ``execute(read(problem, overrides))``
-  of each run in this process, after one run has warmed it (imports, the robot, the loop: what
-  solving that problem again costs).
+* **The simulation's own time** t_sim: the median time of a run of the serial sweep (its runs
+  after the first: the loop built, the plan made, nothing built again; what one more
+  simulation costs). Beside it, a run solved alone (``execute(read(...))`` in a warm process,
+  which plans again) and the serial sweep's first run.
 * **Overhead per simulation**: the sweep's wall time per run (its wall time, the cluster's
-  start-up apart, times the workers, over the runs) minus t_sim, over t_sim. It holds Dask's
-  cost per task, the journal, and what each worker builds once (its imports, the robot, the
-  loop; counted, as a sweep pays it).
-* **Throughput**: runs over the sweep's wall time; the busy share: the workers' time inside runs
-  over wall time x workers.
+  start-up apart, times the workers, over the runs) minus t_sim, over t_sim. It holds what each
+  worker does once (its first run: the plan, the loop loaded), Dask's cost per task, the
+  journal; ``busy``: the workers' time inside runs over wall time x workers (1 - busy is what
+  Dask and the journal take).
+* **Throughput**: runs over the sweep's wall time.
 * ``folded``: the serial sweep again with the loop's numbers folded in as constants (as before
   :mod:`workbench.controllers.parameters`): each run builds and compiles a loop of its own.
 
 Run from the repository root::
 
-    python bench/bench_sweep.py               # ~1-2 min on 2 idle cores; --epsilons 6 --workers 1 2
+    python bench/bench_sweep.py               # ~2 min on 2 idle cores; --epsilons 6 --payloads 0,4 --workers 1 2
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ PROBLEM = ROOT / "workbench" / "problems" / "sweep-robust-epsilon.toml"
 
 
 def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None) -> dict:
-    """The wall time of the runs [s] (the cluster's start-up apart), the runs' times [s], the start-up [s]."""
+    """The wall time of the runs [s] (the cluster's start-up apart), the runs' times [s] in
+    their order, the start-up [s]."""
     from workbench.sweep import read_journal, sweep
 
     t0 = time.perf_counter()
@@ -46,7 +48,7 @@ def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | 
     )
     info = summary["sweep"]
     assert info["ok"] == info["runs"], info
-    times = [r["time_s"] for r in read_journal(out).values()]
+    times = [r["time_s"] for r in sorted(read_journal(out).values(), key=lambda r: r["index"])]
     return {
         "wall": info["elapsed_s"],
         "times": times,
@@ -79,18 +81,21 @@ def own_times(sets: list[str]) -> tuple[float, list[float]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epsilons", type=int, default=6, help="boundary layers from 1e-3 to 100 (x 2 payloads)")
+    parser.add_argument("--payloads", default="0,4", help="payload masses [kg]")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="local cluster sizes")
     parser.add_argument("--no-folded", action="store_true", help="skip the serial sweep with the numbers folded in")
     args = parser.parse_args()
-    sets = [f"control.epsilon=logrange(0.001, 100, {args.epsilons})", "control.plant.payload.mass=0,4"]
+    sets = [f"control.epsilon=logrange(0.001, 100, {args.epsilons})", f"control.plant.payload.mass={args.payloads}"]
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["WORKBENCH_CACHE"] = str(Path(tmp) / "cache")  # a fresh cache, inherited by the workers
         first, own = own_times(sets)
-        t_sim = statistics.median(own)
-        print(f"the simulation's own time t_sim (median run solved alone, warm): {t_sim:.3f} s")
-        print(f"the first run (its loop compiled into the fresh cache, once for the sweep): {first:.3f} s")
         rows = [("serial", 1, sweep_times(Path(tmp) / "serial", sets, "none", None))]
+        t_sim = statistics.median(rows[0][2]["times"][1:])
+        print(f"the simulation's own time t_sim (median run of the serial sweep, its first apart): {t_sim:.3f} s")
+        print(f"the serial sweep's first run (plans, finds the loop compiled): {rows[0][2]['times'][0]:.3f} s")
+        print(f"a run solved alone in a warm process (plans again): {statistics.median(own):.3f} s")
+        print(f"the first run solved alone (its loop compiled into the fresh cache): {first:.3f} s")
         if not args.no_folded:
             import workbench.stages.runs as runs_module
 
