@@ -208,15 +208,23 @@ def serial(tmp_path_factory):
     from workbench.stages.plan import PlanStage
 
     out = tmp_path_factory.mktemp("sweep") / "serial"
-    plans = []
-    run = PlanStage.run
+    plans, syncs = [], []
+    run, fsync = PlanStage.run, os.fsync
+
+    def counted_fsync(fd):
+        syncs.append(os.readlink(f"/proc/self/fd/{fd}").endswith(JOURNAL))
+        fsync(fd)
+
     with pytest.MonkeyPatch.context() as m:
+        m.setattr(os, "fsync", counted_fsync)
+        m.setattr(sweep_module, "JOURNAL_SYNC_S", 1e9)  # so that no run is slow enough to sync twice
         m.setattr(stepping, "_LOOPS", {})
         m.setattr(sweep_module, "_STAGES", {})
         m.setattr(PlanStage, "run", lambda self, *a: plans.append(1) or run(self, *a))
         sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
         BUILT["loops"], BUILT["plans"] = len(stepping._LOOPS), len(plans)
         BUILT["kept"] = len(sweep_module._STAGES["results"].results)
+        BUILT["journal syncs"] = sum(syncs)
     return out
 
 
@@ -243,6 +251,13 @@ def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_wi
         for m in spec.metrics:
             alone, swept = metric_value(summary, m), float(rows[run.index][m])
             assert swept == pytest.approx(alone, rel=1e-12, abs=1e-300), (run.overrides, m)
+
+
+def test_the_journal_is_synced_at_most_every_second_and_at_the_end(serial):
+    """Synced with the first row, the last and at the end (no second went by: the fixture
+    makes the interval endless), not once per row."""
+    assert BUILT["journal syncs"] == 3
+    assert len(read_journal(serial)) == 9
 
 
 def test_sweep_parquet_holds_the_rows_of_sweep_csv(serial):

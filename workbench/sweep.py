@@ -12,8 +12,9 @@ Runs go to Dask workers (a ``distributed.LocalCluster`` by default, a scheduler'
 a scheduler file, ``DASK_SCHEDULER_ADDRESS``) or run in this process (``--cluster none``).
 What crosses the wire is plain data: the resolved problem (its tables as dicts, so a worker
 needs none of the included files) and each run's overrides; what comes back is a row. The
-folder is resumable: every finished batch is appended to ``runs.jsonl`` (one fsync'd line per
-run, keyed by a hash of the problem's data and the run's overrides), and ``sweep.csv``,
+folder is resumable: every finished batch is appended to ``runs.jsonl`` (one line per run,
+synced to the disk at most every second, keyed by a hash of the problem's data and the run's
+overrides), and ``sweep.csv``,
 ``summary.json`` and the plots are written from it, each file atomically.
 """
 
@@ -474,14 +475,20 @@ def read_journal(folder: Path) -> dict[str, dict]:
     return rows
 
 
-def append_journal(folder: Path, rows: list[dict]) -> None:
-    """Append ``rows`` to runs.jsonl, one line each, written and synced at once (the caller
-    keeps signals out of it and of what it records beside, :func:`_uncut`)."""
+def append_journal(folder: Path, rows: list[dict], sync: bool = True) -> None:
+    """Append ``rows`` to runs.jsonl, one line each, written at once (in the file, a kill of
+    the process loses none) and, with ``sync``, synced to the disk (a crash of the machine
+    loses none); the caller keeps signals out of it and of what it records beside
+    (:func:`_uncut`)."""
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     with open(folder / JOURNAL, "a") as f:
         f.write(text)
         f.flush()
-        os.fsync(f.fileno())
+        if sync:
+            os.fsync(f.fileno())
+
+
+JOURNAL_SYNC_S = 1.0  # [s] the journal synced at most this often (an fsync is 4-10 ms here: 1-2 % of a 0.4 s run)
 
 
 def _cell(v: Any) -> str:
@@ -667,6 +674,7 @@ class Tally:
     times: list[float] = field(default_factory=list)
     last_shown: float = 0.0
     ended: float | None = None  # when the last run came back (closing the cluster is no run's time)
+    synced: float = -math.inf  # when the journal was last synced to the disk
 
     def elapsed(self) -> float:
         return (self.ended or time.perf_counter()) - self.started
@@ -856,8 +864,11 @@ def sweep(
             terminal = getattr(shown, "terminal", False)
 
             def record(batch: list[dict]) -> None:
+                now = time.perf_counter()
+                sync = now - tally.synced >= JOURNAL_SYNC_S or tally.before + tally.done + len(batch) == tally.total
                 with _uncut():  # a Ctrl-C finds the rows in the journal and in the table, or in neither
-                    append_journal(out, batch)
+                    append_journal(out, batch, sync)
+                    tally.synced = now if sync else tally.synced
                     for r in batch:
                         rows[r["id"]] = r
                         tally.done += 1
@@ -876,6 +887,7 @@ def sweep(
             raise
         finally:
             engine.close()
+            append_journal(out, [])  # the rows of the last second synced too
             table = []
             for run in runs:  # the sweep's rows in its order, whatever order they finished in
                 if run.id in rows:
