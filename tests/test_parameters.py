@@ -161,3 +161,16 @@ def test_identification_data_come_from_the_loop_with_its_numbers_folded_in(scara
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
     log = simulate(plant, Controller(scara, law), Reference.from_joints(scara, joints), parametric=False)
     assert np.array_equal(data.q, log.q) and np.array_equal(data.tau, log.tau)
+
+
+def test_parameters_as_inputs_need_the_rk4_plant(scara, short):
+    """CVODES integrates the plant as numbers: its loop is folded, and asked with parameters it
+    says so; simulate folds it itself."""
+    from workbench.errors import WorkbenchError
+
+    plant, controller = Plant(scara), Controller(scara, InverseDynamics())
+    with pytest.raises(WorkbenchError, match="rk4 plant only"):
+        control_step(plant, controller, short.dt, "cvodes", parameters=of(controller, plant))
+    brief = Reference.from_joints(scara, sine_joints([0.2, 1.0, 0.45, 0.1], [0.3, 0.4, 0.05, 0.5], 1.0, 0.01))
+    log = simulate(plant, controller, brief, integrator="cvodes")
+    assert np.isfinite(log.q).all()
