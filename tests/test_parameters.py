@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from tests.helpers import sine_joints
+from workbench.controllers.elastic import ElasticJoints
 from workbench.controllers.environment import CompliantPlane, Planes
 from workbench.controllers.interaction import ForceInnerPosition, Impedance
-from workbench.controllers.laws import Adaptive, InverseDynamics, Model, Robust
+from workbench.controllers.laws import Adaptive, Composite, InverseDynamics, Model, Robust
 from workbench.controllers.parameters import Parameters, of
 from workbench.controllers.plant import Payload, Plant
 from workbench.controllers.resolvers import TorqueQP
@@ -32,6 +33,8 @@ def short(scara):
 def _cases(scara):
     """(name, [(plant, controller)] with other numbers of the same structure)."""
     free = [Plant.with_payload(scara, Payload(m)) for m in (0.0, 4.0)]
+    stiff = [5000.0, 1200.0, 5.0e4, np.inf]  # problems/flexible-joint-ct.toml's
+    elastic = Plant(scara, elastic=ElasticJoints.of(scara, stiff, [1.0, 0.5, 20.0, 0.0], "both"))
     plane = [
         Plant(scara, environment=Planes((replace(PLANE, stiffness=k, damping=d),)))
         for k, d in ((1e4, 20.0), (3e3, 5.0))
@@ -79,6 +82,13 @@ def _cases(scara):
                 for p, k in zip(free, (400.0, 900.0), strict=True)
             ],
         ),
+        (
+            "composite",
+            [
+                (elastic, Controller(scara, Composite(K_v=k)))
+                for k in ([150.0, 38.0, 580.0, 0.0], [50.0, 8.0, 80.0, 1.0])
+            ],
+        ),
     ]
 
 
@@ -86,7 +96,7 @@ def _serial(step) -> str:
     return step.serialize() if isinstance(step, ca.Function) else step.terms.serialize() + step.advance.serialize()
 
 
-@pytest.mark.parametrize("name", ["robust", "true model", "adaptive", "impedance", "force", "qp"])
+@pytest.mark.parametrize("name", ["robust", "true model", "adaptive", "impedance", "force", "qp", "composite"])
 def test_one_step_serves_every_value_and_gives_the_folded_loops_numbers(name, scara, short):
     (_, runs) = next(c for c in _cases(scara) if c[0] == name)
     steps = [control_step(p, c, short.dt, split=True, parameters=of(c, p)) for p, c in runs]
