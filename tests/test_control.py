@@ -396,6 +396,7 @@ def test_the_thinnest_stable_boundary_layer_divides_smooth_from_chattering_torqu
     law = lambda eps: Robust(model=Model("nominal"), K_P=2500.0, K_D=100.0, rho=10.0, epsilon=eps)  # noqa: E731
     thinnest = law(1.0).bind(scara).thinnest_layer(1e-3)
     assert thinnest == pytest.approx(0.2632, abs=1e-4)  # rho K_D dt / (2 (2 - K_D dt)): the velocity gain alone
+    assert thinnest == pytest.approx(10.0 * 100.0 * 1e-3 / (2 * (2 - 100.0 * 1e-3)), rel=1e-11)  # found to 1e-12
     variation = {}
     for factor in (0.9, 1.1):
         log = simulate(Plant(scara), Controller(scara, law(factor * thinnest)), ref, q0=ref.joints.q[0] + 0.01)

@@ -483,11 +483,12 @@ class Robust(InverseDynamics):
 
     def thinnest_layer(self, dt: float) -> float:
         """The smallest epsilon whose boundary layer keeps the loop at period ``dt`` stable
-        (:meth:`layer_radius` <= 1), by bisection on a log scale."""
+        (:meth:`layer_radius` <= 1), by bisection on a log scale to 1e-12 relative (about 65
+        steps, not 200: each run of a sweep reads it)."""
         lo, hi = 1e-12, 1e12
         if self.layer_radius(hi, dt) > 1:
             return np.inf  # the PD alone is unstable at this period
-        for _ in range(200):
+        while hi > lo * (1 + 1e-12):
             mid = np.sqrt(lo * hi)
             lo, hi = (mid, hi) if self.layer_radius(mid, dt) > 1 else (lo, mid)
         return hi
