@@ -36,6 +36,8 @@ from workbench.sweep import (
 
 TINY = ROOT / "tests" / "data" / "sweep-tiny.toml"
 AXES = ("control.epsilon=0.01,0.1,1", "control.plant.payload.mass=0,2,4")  # 9 runs of about 0.15 s
+AXES_KEYS = ("control.epsilon", "control.plant.payload.mass")
+BUILT: dict[str, int] = {}
 DASK = Path(sys.executable).parent / "dask"
 
 
@@ -91,6 +93,50 @@ def test_batches_last_at_least_100_ms_and_leave_no_worker_idle():
     assert batch_size(spec, [0.01] * 3, left=20, threads=2) == 5  # 20 runs left: 4 tasks for 2 workers
     assert batch_size(spec, [2.0], left=1000, threads=2) == 1  # a long run is a task
     assert batch_size(SweepSpec(axes=(), batch=3), [0.01], left=1000, threads=2) == 3  # [sweep] batch
+
+
+def test_the_elapsed_time_ends_with_the_last_run():
+    """Closing the cluster after the last row is no part of the sweep's elapsed time."""
+    from workbench.sweep import Tally
+
+    tally = Tally(3, started=10.0)
+    tally.ended = 12.5
+    assert tally.elapsed() == 2.5
+    assert Tally(3, started=time.perf_counter() - 1.0).elapsed() >= 1.0  # still running: until now
+
+
+def test_reading_a_run_samples_its_path_only_for_a_law_that_presses_on_a_plane(monkeypatch):
+    """The control stage's read-time check needs the sampled path for a contact law on a
+    plane alone: a free-space run's read (each run of a sweep reads one) does not sample it."""
+    from workbench.ocp.planner import Path as PlanPath
+    from workbench.solve import read
+
+    sampled = []
+    sample = PlanPath.sample
+    monkeypatch.setattr(PlanPath, "sample", lambda self, *a, **k: sampled.append(1) or sample(self, *a, **k))
+    read(resolve_problem(TINY))
+    assert sampled == []
+    read(ROOT / "workbench" / "problems" / "impedance-plane.toml")
+    assert sampled  # impedance on a plane: checked against the path
+
+
+def test_a_stage_runs_again_where_its_table_or_one_before_it_changes():
+    """stage_key: a control key changes the control stage's inputs alone; a plan key both."""
+    from workbench.solve import read, stage_key
+
+    resolved = resolve_problem(TINY)
+    keys = {
+        name: {stage: stage_key(job, stage) for stage in job.specs}
+        for name, job in (
+            ("base", read(resolved)),
+            ("same", read(resolved)),
+            ("control", read(resolved, overrides={"control.epsilon": 0.3})),
+            ("plan", read(resolved, overrides={"plan.points[1].angle": 0.2})),
+        )
+    }
+    assert list(keys["base"]) == ["plan", "control"] and keys["same"] == keys["base"]
+    assert keys["control"]["plan"] == keys["base"]["plan"] and keys["control"]["control"] != keys["base"]["control"]
+    assert keys["plan"]["plan"] != keys["base"]["plan"] and keys["plan"]["control"] != keys["base"]["control"]
 
 
 def test_metric_paths():
@@ -155,9 +201,80 @@ def _plain(rows):
 
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
+    """The tiny sweep run serially (BUILT: the loops its runs built, stepping's cache, and the
+    plans they made)."""
+    from workbench import sweep as sweep_module
+    from workbench.ocp import stepping
+    from workbench.stages.plan import PlanStage
+
     out = tmp_path_factory.mktemp("sweep") / "serial"
-    sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+    plans, syncs = [], []
+    run, fsync = PlanStage.run, os.fsync
+
+    def counted_fsync(fd):
+        syncs.append(os.readlink(f"/proc/self/fd/{fd}").endswith(JOURNAL))
+        fsync(fd)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(os, "fsync", counted_fsync)
+        m.setattr(sweep_module, "JOURNAL_SYNC_S", 1e9)  # so that no run is slow enough to sync twice
+        m.setattr(stepping, "_LOOPS", {})
+        m.setattr(sweep_module, "_STAGES", {})
+        m.setattr(PlanStage, "run", lambda self, *a: plans.append(1) or run(self, *a))
+        sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
+        BUILT["loops"], BUILT["plans"] = len(stepping._LOOPS), len(plans)
+        BUILT["kept"] = len(sweep_module._STAGES["results"].results)
+        BUILT["journal syncs"] = sum(syncs)
     return out
+
+
+@pytest.mark.e2e
+def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_with_its_numbers_folded_in(
+    serial, monkeypatch
+):
+    """The 9 runs (3 epsilons x 3 payloads) built one loop and planned once; each row is what solving that
+    run's problem alone gives with the loop of today's per-run build (the numbers folded in
+    as constants), to 1e-12."""
+    import functools
+
+    import workbench.stages.runs as runs_module
+    from workbench.solve import execute, read
+
+    assert BUILT["loops"] == 1 and BUILT["plans"] == 1  # the plan too: the axes are the control table's
+    assert BUILT["kept"] == 1  # the plan alone: the last stage's results feed no other
+    monkeypatch.setattr(runs_module, "simulate", functools.partial(runs_module.simulate, parametric=False))
+    resolved = resolve_problem(TINY)
+    spec = read_sweep(resolved, AXES)
+    rows = read_csv(serial / "sweep.csv")
+    for run in runs_of(spec, resolved)[::4]:  # runs 0, 4, 8: every epsilon and every payload
+        summary = execute(read(resolved, overrides=run.overrides)).summary
+        for m in spec.metrics:
+            alone, swept = metric_value(summary, m), float(rows[run.index][m])
+            assert swept == pytest.approx(alone, rel=1e-12, abs=1e-300), (run.overrides, m)
+
+
+def test_the_journal_is_synced_at_most_every_second_and_at_the_end(serial):
+    """Synced with the first row, the last and at the end (no second went by: the fixture
+    makes the interval endless), not once per row."""
+    assert BUILT["journal syncs"] == 3
+    assert len(read_journal(serial)) == 9
+
+
+def test_sweep_parquet_holds_the_rows_of_sweep_csv(serial):
+    pq = pytest.importorskip("pyarrow.parquet")
+    table = pq.read_table(serial / "sweep.parquet").to_pylist()
+    rows = read_csv(serial / "sweep.csv")
+    assert len(table) == len(rows) == 9 and list(table[0]) == list(rows[0])  # the same columns, in order
+    for got, want in zip(table, rows, strict=True):
+        assert (got["index"], got["id"], got["status"], got["error"]) == (
+            int(want["index"]),
+            want["id"],
+            want["status"],
+            want["error"],
+        )
+        for key in (*AXES_KEYS, "control.rms_joint_error", "control.chattering"):
+            assert got[key] == float(want[key])  # numbers as numbers, every bit
+        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=5e-5)  # sweep.csv rounds to 0.1 ms
 
 
 @pytest.mark.e2e
@@ -249,6 +366,13 @@ def cluster(tmp_path):
 @pytest.mark.e2e
 def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(cluster, serial, tmp_path):
     address, workers = cluster
+    from workbench.sweep import connect
+
+    engine = connect(address)  # each worker imported what a run needs as the engine started
+    try:
+        assert set(engine.client.run(lambda: "scipy.optimize" in sys.modules).values()) == {True}
+    finally:
+        engine.close()
     out = tmp_path / "remote"
     sweep(TINY, out, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
     assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))  # every digit
@@ -287,11 +411,15 @@ def test_a_scheduler_that_does_not_answer_is_one_line_and_exit_2(tmp_path):
         capture_output=True,
         text=True,
         timeout=60,
-        env=dict(os.environ, DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}"),
+        env=dict(
+            os.environ,
+            DASK_SCHEDULER_ADDRESS=f"tcp://127.0.0.1:{_free_port()}",
+            DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="1s",  # Dask's connect timeout, where below 4 s
+        ),
     )
     assert p.returncode == 2
     lines = [line for line in p.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "no Dask scheduler answered" in lines[0], p.stderr
+    assert len(lines) == 1 and "no Dask scheduler answered within 1 s" in lines[0], p.stderr
     assert not (tmp_path / "x").exists()
 
 

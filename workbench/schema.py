@@ -190,7 +190,10 @@ def _flexible(name: str, names, kinds):
         return "m", f"tip deflection of the flexible link moved by joint {link}, in the link's frame"
     what = "coordinate" if m[1] == "eta" else "rate"
     unit = "m kg^0.5" if m[1] == "eta" else "m kg^0.5/s"
-    return unit, f"modal {what} {m[2]} of the flexible links (mass-normalized modes, the links' modes one after the other)"
+    return (
+        unit,
+        f"modal {what} {m[2]} of the flexible links (mass-normalized modes, the links' modes one after the other)",
+    )
 
 
 RULES: tuple[Callable, ...] = (_fixed, _joint, _pose, _goal, _pi_hat, _estimate, _joint_named, _flexible)

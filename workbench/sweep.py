@@ -12,8 +12,9 @@ Runs go to Dask workers (a ``distributed.LocalCluster`` by default, a scheduler'
 a scheduler file, ``DASK_SCHEDULER_ADDRESS``) or run in this process (``--cluster none``).
 What crosses the wire is plain data: the resolved problem (its tables as dicts, so a worker
 needs none of the included files) and each run's overrides; what comes back is a row. The
-folder is resumable: every finished batch is appended to ``runs.jsonl`` (one fsync'd line per
-run, keyed by a hash of the problem's data and the run's overrides), and ``sweep.csv``,
+folder is resumable: every finished batch is appended to ``runs.jsonl`` (one line per run,
+synced to the disk at most every second, keyed by a hash of the problem's data and the run's
+overrides), and ``sweep.csv``,
 ``summary.json`` and the plots are written from it, each file atomically.
 """
 
@@ -330,14 +331,17 @@ def metric_value(summary: dict, path: str) -> float:
 
 # --- one batch of runs: what a worker executes ---------------------------------------------
 
+_STAGES: dict = {}  # this process's StageResults, across the batches it runs
+
 
 def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[tuple[int, str, dict]]) -> list[dict]:
     """Run each ``(index, id, overrides)`` of ``batch`` and return its row: the metrics, the
     status (``ok``, ``failed`` with the error's line, ``diverged`` when a metric is not
     finite) and the time [s]. A run's failure is its row, never the batch's: this is the
     function a Dask worker calls, with plain data in and out."""
-    from .solve import execute, read
+    from .solve import StageResults, execute, read
 
+    reuse = _STAGES.setdefault("results", StageResults())  # this worker's: the plan of a control sweep once
     rows = []
     for index, rid, overrides in batch:
         t0 = time.perf_counter()
@@ -346,7 +350,7 @@ def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[t
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                result = execute(read(resolved, overrides=overrides))
+                result = execute(read(resolved, overrides=overrides), reuse=reuse)
             missing, empty = [], []
             for m in metrics:
                 try:
@@ -471,14 +475,20 @@ def read_journal(folder: Path) -> dict[str, dict]:
     return rows
 
 
-def append_journal(folder: Path, rows: list[dict]) -> None:
-    """Append ``rows`` to runs.jsonl, one line each, written and synced at once (the caller
-    keeps signals out of it and of what it records beside, :func:`_uncut`)."""
+def append_journal(folder: Path, rows: list[dict], sync: bool = True) -> None:
+    """Append ``rows`` to runs.jsonl, one line each, written at once (in the file, a kill of
+    the process loses none) and, with ``sync``, synced to the disk (a crash of the machine
+    loses none); the caller keeps signals out of it and of what it records beside
+    (:func:`_uncut`)."""
     text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
     with open(folder / JOURNAL, "a") as f:
         f.write(text)
         f.flush()
-        os.fsync(f.fileno())
+        if sync:
+            os.fsync(f.fileno())
+
+
+JOURNAL_SYNC_S = 1.0  # [s] the journal synced at most this often (an fsync is 4-10 ms here: 1-2 % of a 0.4 s run)
 
 
 def _cell(v: Any) -> str:
@@ -548,6 +558,16 @@ class Engine:
 CONNECT_TIMEOUT = 4.0  # [s] a scheduler that does not answer: one line, the command over well within 10 s
 
 
+def connect_timeout() -> float:
+    """How long a scheduler has to answer [s]: Dask's ``distributed.comm.timeouts.connect``
+    (``DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT``) where shorter, else CONNECT_TIMEOUT."""
+    import dask
+    from dask.utils import parse_timedelta
+
+    configured = dask.config.get("distributed.comm.timeouts.connect", None)
+    return min(CONNECT_TIMEOUT, parse_timedelta(configured, "s")) if configured else CONNECT_TIMEOUT
+
+
 def connect(cluster: str | None, workers: int | None = None) -> Engine:
     """The engine of ``--cluster``: ``none`` (this process), ``tcp://HOST:PORT`` (or another
     Dask address), a scheduler file, or, when not given, ``DASK_SCHEDULER_ADDRESS`` (Dask's
@@ -574,20 +594,43 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
                 )
             client = Client(local)
             where = f"a local cluster of {n} process{'es' if n > 1 else ''}"
-            return Engine(client, local, where, _dashboard(client))
+            return _warmed(Engine(client, local, where, _dashboard(client)))
+        timeout = connect_timeout()
         if "://" in address or re.fullmatch(r"[\w.-]+:\d+", address):
-            client = Client(address, timeout=CONNECT_TIMEOUT)
+            client = Client(address, timeout=timeout)
         elif Path(address).is_file():
-            client = Client(scheduler_file=address, timeout=CONNECT_TIMEOUT)
+            client = Client(scheduler_file=address, timeout=timeout)
         else:
             raise WorkbenchError(f"--cluster {address}: expected none, tcp://HOST:PORT or an existing scheduler file")
     except (OSError, TimeoutError) as exc:
         raise WorkbenchError(
-            f"--cluster {address}: no Dask scheduler answered within {CONNECT_TIMEOUT:g} s ({one_line(str(exc))[:200]})"
+            f"--cluster {address}: no Dask scheduler answered within {connect_timeout():g} s ({one_line(str(exc))[:200]})"
         ) from None
     except ValueError as exc:  # a malformed address or scheduler file
         raise WorkbenchError(f"--cluster {address}: {one_line(str(exc))[:200]}") from None
-    return Engine(client, None, f"the Dask scheduler at {client.scheduler.address}", _dashboard(client))
+    return _warmed(Engine(client, None, f"the Dask scheduler at {client.scheduler.address}", _dashboard(client)))
+
+
+WARM = ("workbench.solve", "workbench.controllers.sim", "scipy.linalg", "scipy.optimize", "scipy.interpolate")
+
+
+def warm_up() -> list[str]:
+    """Import what a run imports (the stages, CasADi, SciPy: about a second), on a worker as
+    the engine starts rather than inside its first run; the modules imported."""
+    import importlib
+
+    from .stages import registry
+
+    registry()
+    return [importlib.import_module(name).__name__ for name in WARM]
+
+
+def _warmed(engine: Engine) -> Engine:
+    """``engine`` with :func:`warm_up` run on each of its workers (a worker that cannot, one
+    without the workbench, fails its runs with their error lines instead)."""
+    with contextlib.suppress(Exception):
+        engine.client.run(warm_up)
+    return engine
 
 
 @contextlib.contextmanager
@@ -630,6 +673,11 @@ class Tally:
     started: float = field(default_factory=time.perf_counter)
     times: list[float] = field(default_factory=list)
     last_shown: float = 0.0
+    ended: float | None = None  # when the last run came back (closing the cluster is no run's time)
+    synced: float = -math.inf  # when the journal was last synced to the disk
+
+    def elapsed(self) -> float:
+        return (self.ended or time.perf_counter()) - self.started
 
     def line(self, threads: int) -> str:
         elapsed = time.perf_counter() - self.started
@@ -816,8 +864,11 @@ def sweep(
             terminal = getattr(shown, "terminal", False)
 
             def record(batch: list[dict]) -> None:
+                now = time.perf_counter()
+                sync = now - tally.synced >= JOURNAL_SYNC_S or tally.before + tally.done + len(batch) == tally.total
                 with _uncut():  # a Ctrl-C finds the rows in the journal and in the table, or in neither
-                    append_journal(out, batch)
+                    append_journal(out, batch, sync)
+                    tally.synced = now if sync else tally.synced
                     for r in batch:
                         rows[r["id"]] = r
                         tally.done += 1
@@ -830,11 +881,13 @@ def sweep(
                     shown(tally.line(engine.threads()))
 
             execute_runs(engine, resolved, spec, todo, record)
+            tally.ended = time.perf_counter()
         except BaseException as exc:  # the rows so far are kept and written all the same
             outcome = "interrupted" if isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)) else "stopped"
             raise
         finally:
             engine.close()
+            append_journal(out, [])  # the rows of the last second synced too
             table = []
             for run in runs:  # the sweep's rows in its order, whatever order they finished in
                 if run.id in rows:
@@ -860,7 +913,7 @@ def _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions
         **counts,
         "outcome": outcome,
         "where": engine.where,
-        "elapsed_s": time.perf_counter() - tally.started,
+        "elapsed_s": tally.elapsed(),
         "run_s_median": statistics.median(tally.times) if tally.times else None,
         "best": best_runs(table, spec.metrics, spec.maximize),
     }
@@ -905,9 +958,11 @@ def _parquet(out: Path, table: list[dict], keys: list[str], metrics: tuple[str, 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    columns: dict[str, list] = {"index": [r["index"] for r in table]}
-    for k in keys:
-        columns[k] = [_cell(r["overrides"].get(k)) for r in table]
+    columns: dict[str, list] = {"index": [r["index"] for r in table], "id": [r["id"] for r in table]}
+    for k in keys:  # a key of numbers is a column of numbers; else of sweep.csv's text
+        values = [r["overrides"].get(k) for r in table]
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+        columns[k] = [float(v) for v in values] if numbers else [_cell(v) for v in values]
     for m in metrics:
         columns[m] = [r["metrics"].get(m) for r in table]
     for c in ("status", "error", "time_s"):

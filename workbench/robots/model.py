@@ -160,7 +160,7 @@ class Functions:
         # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 2,165 / 4,201 for
         # ca.solve(B, tau - h), which the tests compare it with)
         q, dq, tau = self.q, self.dq, self.tau
-        ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self._robot.pi)
+        ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self.pi)
         return self._fun("forward_dynamics", [q, dq, tau], ddq, ["q", "dq", "tau"], "ddq")
 
     @cached_property
@@ -168,10 +168,9 @@ class Functions:
         """``forward_dynamics`` that stays one call node where an SX expression calls it
         (``never_inline``): generated once in C, however often a step evaluates it."""
         f = self.forward_dynamics
-        q, dq, tau = self.q, self.dq, self.tau
-        return ca.Function(
-            "forward_dynamics_call", [q, dq, tau], [f(q, dq, tau)], ["q", "dq", "tau"], ["ddq"], {"never_inline": True}
-        )
+        inputs = [self.q, self.dq, self.tau, *([self.pi] if self.parametric else [])]
+        names = ["q", "dq", "tau", *(["pi"] if self.parametric else [])]
+        return ca.Function("forward_dynamics_call", inputs, [f(*inputs)], names, ["ddq"], {"never_inline": True})
 
     @cached_property
     def regressor(self) -> ca.Function:
@@ -230,7 +229,9 @@ class Robot(FieldsOnly):
         pi = np.array(pi, dtype=float)
         if pi.shape != self.pi.shape:
             raise WorkbenchError(f"{self.name}: pi must have shape {self.pi.shape}, got {pi.shape}")
-        return replace(self, pi=pi)
+        out = replace(self, pi=pi)
+        out.__dict__["_pi_source"] = self.__dict__.get("_pi_source", self)  # shares what pi does not change
+        return out
 
     @cached_property
     def fn(self) -> Functions:
@@ -241,8 +242,10 @@ class Robot(FieldsOnly):
     def parametric_fn(self) -> Functions:
         """The same Functions with the parameters an input, last (``mass_matrix(q, pi)``,
         ``inverse_dynamics(q, dq, ddq, pi)``, ...): code built from them once serves every
-        value of pi (a payload, an estimate, a sweep). Fewer zeros fold away: larger."""
-        return Functions(self, parametric=True)
+        value of pi (a payload, an estimate, a sweep). Fewer zeros fold away: larger. The same
+        object for this robot and every copy of it :meth:`with_pi` made (built once for both)."""
+        source = self.__dict__.get("_pi_source")
+        return source.parametric_fn if source is not None else Functions(self, parametric=True)
 
     def at(self, pi: ca.SX) -> ModelAt:
         """This robot with its dynamics at the parameters ``pi``, an expression (see :class:`ModelAt`)."""

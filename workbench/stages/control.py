@@ -68,10 +68,16 @@ class ControlStage:
     def check(self, spec: ControlSpec, robot: Robot, specs: dict) -> None:
         """Contact laws against the plan's path (sampled as the plan stage samples it)."""
         plan = specs["plan"]
-        for run in (spec.main, *spec.compare):
+        runs = (spec.main, *spec.compare)
+        for run in runs:
             run.controller.window(1.0 / plan.rate)  # a resolver's timing against the control period (MPC's nodes)
+        shaped = any(run.shaper is not None for run in runs)
+        if not any(needs_contact(run.controller.law, spec.plant) for run in runs) and not (
+            spec.plant.m or spec.plant.modes or shaped
+        ):
+            return  # nothing to check against the path: not sampled (0.1-0.3 s of every read)
         task = plan.path.sample(plan.rate)
-        for i, run in enumerate((spec.main, *spec.compare)):
+        for i, run in enumerate(runs):
             check_contact(run.controller.law, spec.plant, task)
             if run.shaper is not None:
                 run.shaper.check_duration(
@@ -361,11 +367,17 @@ def compared_resolvers(run: ControlRun) -> tuple[TorqueResolver, ...]:
     return (TorqueQP(),) if not resolver.runs_as_qp else (ClosedForm(),)
 
 
+def needs_contact(law: ControlLaw, plant: Plant) -> bool:
+    """Whether :func:`check_contact` has something to check: a law that presses where the path
+    meets a plane, and a plane."""
+    return bool(getattr(plant.environment, "planes", ())) and law.name in ("impedance", "parallel_force_position")
+
+
 def check_contact(law: ControlLaw, plant: Plant, task) -> None:
     """Impedance control presses only where the reference enters the plane, parallel control
     needs the reference to reach its surface: say so, with the gap, where it does not."""
     planes = getattr(plant.environment, "planes", ())
-    if not planes or law.name not in ("impedance", "parallel_force_position"):
+    if not needs_contact(law, plant):
         return
     plane = planes[0]
     depth = (plane.point - task.p) @ plane.normal
