@@ -127,13 +127,28 @@ def _node_rows(R: ca.MX, shape: Shape) -> tuple[ca.MX, ca.MX]:
     return ca.horzcat(*[R[:, c] for c in cols]), R[:, shape.H * shape.m]
 
 
-def _node_graph(model: NodeModel, shape: Shape, w_name: str = "w_bar") -> tuple:
+def gauss_newton(node: ca.Function) -> ca.Function:
+    """The node Function with its residual replaced by the Gauss-Newton blocks of its half
+    squared norm: ``(x, u, row, p) -> (F, F_x, F_u, Q, S, R, q, r)`` with ``Q = rho_x' rho_x``,
+    ``S = rho_x' rho_u``, ``R = rho_u' rho_u``, ``q = rho_x' rho``, ``r = rho_u' rho`` (SX: the
+    products skip the residual's structural zeros)."""
+    args = [ca.SX.sym(node.name_in(i), node.sparsity_in(i)) for i in range(4)]
+    F, Fx, Fu, rho, rx, ru = node(*args)[:6]
+    outs = [F, Fx, Fu, rx.T @ rx, rx.T @ ru, ru.T @ ru, rx.T @ rho, ru.T @ rho]
+    names = ["F", "F_x", "F_u", "Q", "S", "R", "q", "r"]
+    return ca.Function("mpc_gn_node", args, [ca.densify(o) for o in outs], ["x", "u", "row", "p"], names, {"cse": True})
+
+
+def _node_graph(model: NodeModel, shape: Shape, w_name: str = "w_bar", blocks: bool = False) -> tuple:
     """The symbols every transcription of the OCP takes (``x_hat``, the window ``R``, the
     parameters ``p``, the decision ``w``) with w's states and inputs as columns (``Xs``,
     ``Us``), and the node Functions evaluated on them, mapped once over the nodes: (x_hat,
-    R, p, w, Xs, Us, (F, Fx, Fu, rho, rx, ru, *Gs), (rT, rTx))."""
+    R, p, w, Xs, Us, (F, Fx, Fu, rho, rx, ru, *Gs), (rT, rTx)); with ``blocks`` the nodes'
+    Gauss-Newton blocks (:func:`gauss_newton`) in place of (rho, rx, ru, *Gs)."""
     n, H = model.n, shape.H
     node, terminal = node_functions(model, shape)
+    if blocks:
+        node = gauss_newton(node)
     x_hat = ca.MX.sym("x_hat", 2 * n)
     R = ca.MX.sym("R", model.rows, shape.window())
     p = ca.MX.sym("p", model.params)
