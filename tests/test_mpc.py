@@ -123,8 +123,9 @@ def test_horizon_one_keeps_the_one_step_qps_force_barrier(setup, options):
 
 
 def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch):
-    """pi, the law's gains and the weights are inputs of the condensed QP's Function: the true
-    and the nominal model with other gains and weights build the same Function (one library),
+    """pi, the law's gains and the weights are inputs of the QP's Functions (the nodes' data and
+    the Riccati sweep): the true and the nominal model with other gains and weights build the
+    same Functions (one library each),
     and each gives the closed form of its own model (numpy B and n of that robot)."""
     import workbench.compiled
 
@@ -149,7 +150,7 @@ def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch
         u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
         np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
     assert not np.allclose(runs[0][0].compensation(robot, plant.robot.pi).pi, robot.pi)  # two models
-    assert len(seen) == 2 and seen[0] == seen[1]
+    assert len(seen) == 4 and seen[:2] == seen[2:]
 
 
 def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
@@ -227,10 +228,12 @@ def test_the_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(setup):
 
     acc = np.array([40.0, -40.0, 0.0, 0.0])
     options = dict(horizon=3, node_interval=2 * DT, q_weight=1e6)
-    tau_px, step = mpc_torque(setup, acc, **options)
+    tau_px, step = mpc_torque(setup, acc, solver="proxsuite", **options)
     tau_hp, _ = mpc_torque(setup, acc, solver="hpipm", eps_abs=1e-9, **options)
+    tau_rc, _ = mpc_torque(setup, acc, solver="riccati", **options)
     assert np.isclose(abs(tau_px[0]), 3.0)  # the bound decides
     np.testing.assert_allclose(tau_px, tau_hp, atol=1e-5)
+    np.testing.assert_allclose(tau_rc, tau_px, atol=1e-5)
     n, H = 4, 3
     x = np.concatenate([Q, DQ, np.zeros(step.memory), np.zeros(3)])
     x_hat, xc_law, _, f, R = step._split(x, window(step.shape.window(), acc))

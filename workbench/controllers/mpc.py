@@ -21,11 +21,16 @@ velocity bound, and ddq = B^{-1}(u - n - tau) a change of variables); with no bo
 its first torque tends to the closed form as h shrinks.
 
 **Real-time iteration** (``mode = "rti"``): one Gauss-Newton SQP step per control period
-(``iterations``: more), its QP solved by ``solver``: ``proxsuite`` (the default) on the QP
-condensed onto the inputs (:func:`~workbench.ocp.mpc.condensed_qp`: nH variables, dense, the
-state bounds as rows), kept warm; or a CasADi conic plugin (``hpipm``, structured) on the
-sparse multiple-shooting QP. Measured on the SCARA at H = 20 (bench/bench_mpc.py), the
-condensed QP costs about half of hpipm's, whose IPM takes 15-35 iterations of ~80 us. **The warm start is the controller's state**: the step's law state
+(``iterations``: more), its QP solved by ``solver``: ``riccati`` (the default) in its
+structure (:mod:`~workbench.ocp.riccati`: a compiled Riccati sweep over the nodes, the
+torque bounds by an active set), falling back to the condensed QP where a state bound is
+active or the model has path constraints; ``proxsuite`` on the QP condensed onto the inputs
+(:func:`~workbench.ocp.mpc.condensed_qp`: nH variables, dense, the state bounds as rows),
+kept warm; or a CasADi conic plugin (``hpipm``, structured) on the sparse multiple-shooting
+QP. Measured (bench/bench_mpc.py, CPU): the UR5 at H = 40, 0.8 ms a QP by Riccati against
+5.2 ms condensed (2.2 ms of it the O(H^2) condensing); on the SCARA at H = 20 the condensed
+QP costs about half of hpipm's, whose IPM takes 15-35 iterations of ~80 us.
+**The warm start is the controller's state**: the step's law state
 xc is ``[law's state; w]`` with w the whole last solution shifted one period on, so the
 step contract stays ``(x, r) -> (tau, xc_next)``, pure (no solver object carries anything
 between steps that the answer depends on: rerunning a step from the same x and r gives the
@@ -43,6 +48,7 @@ from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
 from ..errors import SolverError, WorkbenchError
 from ..ocp import mpc as ocp
@@ -53,7 +59,7 @@ from .resolvers import TORQUE_RESOLVERS, TorqueQP, TorqueResolver
 
 MODES = ("rti", "converged")
 NLP_SOLVERS = ("ipopt", "fatrop")
-QP_SOLVERS = ("hpipm", "osqp", "qrqp", "proxqp", "daqp", "proxsuite")
+QP_SOLVERS = ("riccati", "proxsuite", "hpipm", "osqp", "qrqp", "proxqp", "daqp")
 
 
 @TORQUE_RESOLVERS.register
@@ -80,7 +86,7 @@ class TorqueMPC(TorqueResolver):
     terminal: float = 0.0
     mode: str = "rti"
     iterations: int = 1
-    solver: str = "proxsuite"
+    solver: str = "riccati"
     nlp_solver: str = "ipopt"
     eps_abs: float = 1e-6  # hpipm's residual tolerances (1e-9 stalled it at its iteration limit mid-run)
     f_max: float = float("inf")
@@ -267,7 +273,10 @@ class MPCStep:
     last: np.ndarray | None = None
     _pinned: Any = None
     _sp: Any = None
-    condensed: Any = None  # the condensed QP's data Function (solver "proxsuite")
+    condensed: Any = None  # the condensed QP's data Function (solver "proxsuite"; "riccati"'s fallback)
+    make_condensed: Any = None  # () -> (condensed QP data Function, its proxsuite solver)
+    riccati: Any = None  # the Riccati solve of the QP (solver "riccati")
+    _path: str = ""  # which solved the last QP: "riccati" or "condensed"
     _cpinned: Any = None
     _lpinned: Any = None
     theta: Any = None  # the values of the Functions' parameter inputs (pi, gains, weights)
@@ -301,9 +310,10 @@ class MPCStep:
             sweeps = self.resolver.iterations
         if self.resolver.mode == "converged":
             z, its = self._converged(x_hat, R, p, w, k)
+            status = "converged"
         else:
             z, its = self._rti(x_hat, R, p, w, k, sweeps, first=sweeps > self.resolver.iterations)
-        status = "converged" if self.resolver.mode == "converged" else "RTI: QP solved"
+            status = f"RTI: QP solved ({self._path})"
         self.info = {"iterations": its, "solve_s": time.perf_counter() - t0, "status": status}
         self.last = z
         n = self.n
@@ -355,7 +365,10 @@ class MPCStep:
         its = 0
         while its < sweeps:
             its += 1
-            if self.condensed is not None:
+            z = self._solve_riccati(x_hat, R, p, w) if self.riccati is not None else None
+            if z is not None:
+                pass
+            elif self.condensed is not None or self.riccati is not None:
                 z = self._solve_condensed(x_hat, R, p, w, k)
             else:
                 Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
@@ -368,11 +381,29 @@ class MPCStep:
                 break
         return w, its
 
+    def _solve_riccati(self, x_hat, R, p, w) -> np.ndarray | None:
+        """The RTI QP by the Riccati sweep (:class:`~workbench.ocp.riccati.RiccatiQP`), or None
+        where it does not apply: a state bound active in the guess w (the last solution, shifted)
+        or broken by the answer, an active set that does not settle."""
+        qp = self.riccati
+        X = w[qp.Xi]
+        if np.any(X <= qp.lx + qp.xtol) or np.any(X >= qp.ux - qp.xtol):
+            return None
+        z, status = qp(x_hat, R, p, w)
+        if status != "optimal":
+            return None
+        self._path = "riccati"
+        return z
+
     def _solve_condensed(self, x_hat, R, p, w, k):
         """One RTI QP condensed onto the inputs (dense, nH variables), solved by proxsuite kept
-        warm: the input bounds and the bounded states' rows of ``X = M u + m``; w back from u."""
+        warm: the input bounds and the bounded states' rows of ``X = M u + m``; w back from u.
+        Built on first use where the Riccati sweep is the solver (its fallback)."""
         n, H = self.n, self.shape.H
         nu = n * H
+        self._path = "condensed"
+        if self.condensed is None:
+            self.condensed, self.solver = self.make_condensed()
         if self._cpinned is None:
             from ..batch import PinnedFunction
 
@@ -449,7 +480,8 @@ class MPCStep:
 
     def _failure(self, k: int, status: str, lb, ub, where: str | None = None) -> SolverError:
         t = self.time_of(k) if self.time_of else float(k)
-        why = f"the MPC's QP ({self.resolver.solver}) has no solution at t = {t:.3f} s ({status})"
+        name = "proxsuite" if self._path == "condensed" else self.resolver.solver
+        why = f"the MPC's QP ({name}) has no solution at t = {t:.3f} s ({status})"
         if np.any(lb > ub + 1e-12):
             i = int(np.argmax(lb - ub))
             node = i // (3 * self.n)
@@ -547,8 +579,8 @@ def build_step(
     data = ocp.rti_qp(model, shape)
     from ..compiled import compiled
 
-    sparse = resolver.mode == "rti" and resolver.solver != "proxsuite"
-    data_c = compiled(data, bodies="O1") if sparse else data  # compiled only where it runs each step
+    plugin = resolver.mode == "rti" and resolver.solver not in ("proxsuite", "riccati")
+    data_c = compiled(data, bodies="O1") if plugin else data  # compiled only where it runs each step
     lbw, ubw, _ = node_bounds(ctx.limits, n, shape.H)
     # the first guess: every node at the measured state, u the clipped closed form
     xs = X.split(x)
@@ -561,23 +593,35 @@ def build_step(
     first = ca.Function("mpc_first_guess", [x, r], [w0])
     law_next = ca.Function("law_next", [x, r], [ca.densify(xc_law_next)])
     Hs, As = data.sparsity_out(0), data.sparsity_out(2)
-    step = MPCStep(resolver, n, nc_law, shape, data_c, law_next, first, lbw, ubw, ocp.shift(n, shape.H, shape.m))
+    shift = sparse.csr_array(ocp.shift(n, shape.H, shape.m))  # dense, S @ z cost the UR5 0.2 ms a step
+    step = MPCStep(resolver, n, nc_law, shape, data_c, law_next, first, lbw, ubw, shift)
     step.theta = values
     step.n_g = model.constraints * shape.H
     if resolver.mode == "converged":
         problem, pack = ocp.nlp(model, shape)
         step.nlp, step.nlp_pack = nlp_solver(resolver.nlp_solver, problem, 1e-10), pack
-    elif resolver.solver == "proxsuite":  # condensed onto the inputs, dense, kept warm
-        from ..ocp.qp import ProxsuiteSolver
+    elif resolver.solver in ("proxsuite", "riccati"):
 
-        step.condensed = compiled(ocp.condensed_qp(model, shape), bodies="O1")
-        Xi = ocp.layout(n, shape.H)[0].ravel()
-        bounded = np.isfinite(lbw[Xi]) | np.isfinite(ubw[Xi])
-        n_in = int(bounded[2 * n :].sum()) + step.n_g
-        step.solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=n_in)
-        # proxsuite's default infeasibility threshold (1e-4) called a feasible MPC QP (d3 held on
-        # its stop, cost ~1e6) primal infeasible after one iteration; at 1e-9 it solved it
-        step.solver.qp.settings.eps_primal_inf = step.solver.qp.settings.eps_dual_inf = 1e-9
+        def make_condensed():  # condensed onto the inputs, dense, kept warm
+            from ..ocp.qp import ProxsuiteSolver
+
+            condensed = compiled(ocp.condensed_qp(model, shape), bodies="O1")
+            Xi = ocp.layout(n, shape.H)[0].ravel()
+            bounded = np.isfinite(lbw[Xi]) | np.isfinite(ubw[Xi])
+            n_in = int(bounded[2 * n :].sum()) + step.n_g
+            solver = ProxsuiteSolver(n * shape.H, 0, resolver.eps_abs, n_in=n_in)
+            # proxsuite's default infeasibility threshold (1e-4) called a feasible MPC QP (d3 held on
+            # its stop, cost ~1e6) primal infeasible after one iteration; at 1e-9 it solved it
+            solver.qp.settings.eps_primal_inf = solver.qp.settings.eps_dual_inf = 1e-9
+            return condensed, solver
+
+        step.make_condensed = make_condensed
+        if resolver.solver == "riccati" and not step.n_g:  # path constraints: the condensed QP alone
+            from ..ocp.riccati import RiccatiQP
+
+            step.riccati = RiccatiQP(model, shape, lbw, ubw)
+        else:
+            step.condensed, step.solver = make_condensed()
     else:
         step.solver = qp_solver(resolver.solver, Hs, As, resolver.eps_abs)
     step.joint_names = list(getattr(ctx.model, "joint_names", []) or [])

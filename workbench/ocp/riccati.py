@@ -168,6 +168,8 @@ class RiccatiQP:
         xl[: 2 * n] = -np.inf  # x_0 is the measurement
         xu[: 2 * n] = np.inf
         self.lx, self.ux = xl, xu
+        finite = np.where(np.isfinite(xl), np.abs(xl), 0.0), np.where(np.isfinite(xu), np.abs(xu), 0.0)
+        self.xtol = 1e-6 * np.maximum(1.0, np.maximum(*finite))  # a state this near its bound counts as held there
         bound = np.where(np.isfinite(self.uu), np.abs(self.uu), 0.0)
         self.tol = 1e-9 * np.maximum(1.0, np.maximum(bound, np.where(np.isfinite(self.lu), np.abs(self.lu), 0.0)))
         self.sets = 0  # the active sets the last call tried
