@@ -121,39 +121,53 @@ def unconstrained_ocp(robot, x_ref: np.ndarray, T: int):
 
 
 class RTI:
-    """workbench's RTI step on the unconstrained OCP: the condensed QP's data (compiled), its
-    solve by proxsuite kept warm, the states back from the torques."""
+    """workbench's RTI step on the comparison's OCP: the Riccati solve of the Gauss-Newton QP
+    (compiled; the torque box ``tau_box`` by its active set), the solver the MPC runs."""
 
-    def __init__(self, robot, x_ref: np.ndarray, T: int) -> None:
-        from workbench.batch import PinnedFunction
-        from workbench.compiled import compiled
+    def __init__(self, robot, x_ref: np.ndarray, T: int, tau_box: np.ndarray | None = None) -> None:
         from workbench.ocp import mpc as ocp
-        from workbench.ocp.qp import ProxsuiteSolver
+        from workbench.ocp.riccati import RiccatiQP
 
         model, shape = unconstrained_ocp(robot, x_ref, T)
-        self.f = PinnedFunction(compiled(ocp.condensed_qp(model, shape), bodies="O1"))
-        self.cost = ocp.cost_of(model, shape)
-        self.n, self.T, self.nu = robot.n, T, robot.n * T
+        self.n, self.T = robot.n, T
         self.Xi, self.Ui = (i.ravel() for i in ocp.layout(robot.n, T))
-        self.solver = ProxsuiteSolver(self.nu, 0, 1e-12)
-        self.free = np.full(self.nu, np.inf)
-        self.size = ocp.size(robot.n, T)
+        lb, ub = np.full(ocp.size(robot.n, T), -np.inf), np.full(ocp.size(robot.n, T), np.inf)
+        if tau_box is not None:
+            lb[self.Ui], ub[self.Ui] = -np.tile(tau_box, T), np.tile(tau_box, T)
+        self.qp = RiccatiQP(model, shape, lb, ub)
+        self.cost = ocp.cost_of(model, shape)
+        self.R, self.p = np.zeros((1, T + 1)), np.zeros(1)
 
     def __call__(self, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
-        f = self.f
-        f.inputs[0][:], f.inputs[1][:], f.inputs[2][:], f.inputs[3][:] = x0, 0.0, 0.0, w
-        f()
-        H, g = f.outputs[0].reshape(self.nu, self.nu), f.outputs[1]
-        M, m = f.outputs[2].reshape(self.nu, -1).T, f.outputs[3]
-        u, status = self.solver(H, g, None, None, -self.free, self.free)
-        if u is None:
-            raise RuntimeError(f"proxsuite: {status}")
-        z = np.empty(self.size)
-        z[self.Ui], z[self.Xi] = u, M @ u + m
+        z, status = self.qp(x0, self.R, self.p, w)
+        if status != "optimal":
+            raise RuntimeError(f"Riccati: {status}")
         return z
 
+    def converge(self, x0: np.ndarray) -> tuple[np.ndarray, int]:
+        """RTI iterated on the held state from the held guess: Gauss-Newton to convergence."""
+        n = self.n
+        w = np.concatenate([np.tile(np.concatenate([x0, np.zeros(n)]), self.T), x0])
+        for its in range(1, 201):  # noqa: B007 (its: how many)
+            z = self(x0, w)
+            step, w = np.abs(z - w).max(), z
+            if step < 1e-11:
+                break
+        return w, its
 
-def crocoddyl_comparison(python: str, repeats: int = 300) -> None:
+    def step_ms(self, x0_next: np.ndarray, w: np.ndarray, repeats: int) -> float:
+        """CPU median of one step as in an MPC: the next measured state, warm from the optimum."""
+        times = []
+        for _ in range(repeats):
+            c0 = time.process_time()
+            self(x0_next, w)
+            times.append(time.process_time() - c0)
+        return float(np.median(times) * 1e3)
+
+
+def crocoddyl_comparison(python: str, repeats: int = 300) -> dict:
+    """FDDP on the unconstrained OCP at T = 20, 40 and CSQP with the torque box at T = 40
+    against workbench's RTI; the ratios, for the summary."""
     from workbench.robots import load
 
     ur5 = load("example-robot-data:ur_description/urdf/ur5_robot.urdf")
@@ -167,26 +181,24 @@ def crocoddyl_comparison(python: str, repeats: int = 300) -> None:
     rng = np.random.default_rng(0)
     states = [(rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(-20, 20, n)) for _ in range(5)]
     job["states"] = [[a.tolist() for a in s] for s in states]
-    ours = {}
+    ours, box = [], None
     job["cases"] = []
-    for T in (20, 40):
-        rti = RTI(ur5, x_ref, T)
-        w = np.concatenate([np.tile(np.concatenate([x0, np.zeros(n)]), T), x0])
-        for its in range(1, 201):  # noqa: B007 (its: how many)  RTI iterated on the held state: Gauss-Newton to convergence
-            z = rti(x0, w)
-            step, w = np.abs(z - w).max(), z
-            if step < 1e-11:
-                break
+    for T, boxed in ((20, False), (40, False), (40, True)):
+        tau_box = box if boxed else None
+        rti = RTI(ur5, x_ref, T, tau_box)
+        w, its = rti.converge(x0)
+        if not boxed and T == 40:  # the box: 60 % of the unconstrained optimum's largest torque, per joint
+            box = 0.6 * np.abs(w[rti.Ui].reshape(T, n)).max(axis=0)
         J = float(rti.cost(w, x0, np.zeros((1, T + 1)), 0.0))
-        times = []
-        for _ in range(repeats):  # one step as in an MPC: the next measured state, warm from the optimum
-            c0 = time.process_time()
-            rti(x0_next, w)
-            times.append(time.process_time() - c0)
-        ours[T] = {"cost": J, "iterations": its, "step_ms": np.median(times) * 1e3, "xs": w[rti.Xi].reshape(T + 1, -1)}
-        job["cases"].append(
-            {"T": T, "xs": w[rti.Xi].reshape(T + 1, -1).tolist(), "us": w[rti.Ui].reshape(T, -1).tolist()}
+        held = int(np.sum(np.isclose(np.abs(w[rti.Ui]), np.tile(box, T), rtol=1e-9))) if boxed else 0
+        step_ms = rti.step_ms(x0_next, w, repeats)
+        u_step = rti(x0_next, w)[rti.Ui].reshape(T, -1)  # the torques after one step
+        ours.append(
+            {"T": T, "cost": J, "iterations": its, "step_ms": step_ms, "held": held, "u_step": u_step}
+            | {"xs": w[rti.Xi].reshape(T + 1, -1), "us": w[rti.Ui].reshape(T, -1), "sets": rti.qp.sets}
         )
+        case = {"T": T, "xs": w[rti.Xi].reshape(T + 1, -1).tolist(), "us": w[rti.Ui].reshape(T, -1).tolist()}
+        job["cases"].append(case | ({"tau_box": box.tolist()} if boxed else {}))
     import os
 
     env = os.environ | {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # one thread each side
@@ -194,30 +206,48 @@ def crocoddyl_comparison(python: str, repeats: int = 300) -> None:
     run = subprocess.run([python, script], input=json.dumps(job), capture_output=True, text=True, env=env)
     if run.returncode:
         print(f"  Crocoddyl's side failed: {(run.stderr.strip().splitlines() or ['no output'])[-1]}")
-        return
+        return {}
     croc = json.loads(run.stdout)
     aba, theirs = np.array(croc["aba"]), np.array(croc["crocoddyl_ddq"])
     mine = np.array([ur5.forward_dynamics(*s) for s in states])
     print(
-        f"Crocoddyl {croc['crocoddyl']} (pinocchio {croc['pinocchio']}), UR5, dt = {CROC['dt']} s, no constraints; "
+        f"Crocoddyl {croc['crocoddyl']} (pinocchio {croc['pinocchio']}), UR5, dt = {CROC['dt']} s; "
         f"forward dynamics at 5 random states, workbench vs pinocchio's aba: max |diff| "
         f"{np.abs(aba - mine).max():.1e}, vs Crocoddyl's: {np.abs(theirs - mine).max():.1e} rad/s^2"
     )
-    for c in croc["cases"]:
-        T, o = c["T"], ours[c["T"]]
+    ratios = {}
+    for c, o in zip(croc["cases"], ours, strict=True):
+        T = c["T"]
         same = abs(c["cost_of_ours"] - o["cost"]) / o["cost"]
         rel = abs(c["cost"] - o["cost"]) / o["cost"]
+        who = "mim_solvers CSQP" if c["box"] else "Crocoddyl FDDP"
+        what = f"torque box {np.array2string(box, precision=2)} N m" if c["box"] else "no constraints"
         print(
-            f"  T = {T}: cost workbench {o['cost']:.12g} ({o['iterations']} RTI iterations), Crocoddyl FDDP "
-            f"{c['cost']:.12g} ({c['iterations']} iterations, converged {c['converged']}): relative difference "
-            f"{rel:.1e}, states max |diff| {np.abs(np.array(c['xs']) - o['xs']).max():.1e} "
-            f"(Crocoddyl's cost of workbench's optimum: {same:.1e} off)"
+            f"  T = {T}, {what}: cost workbench {o['cost']:.12g} ({o['iterations']} RTI iterations"
+            + (f", {o['held']} torques held at the box" if c["box"] else "")
+            + f"), {who} {c['cost']:.12g} ({c['iterations']} iterations, converged {c['converged']}): relative "
+            f"difference {rel:.1e}, states max |diff| {np.abs(np.array(c['xs']) - o['xs']).max():.1e}, torques "
+            f"{np.abs(np.array(c['us']) - o['us']).max():.1e} (Crocoddyl's cost of workbench's optimum: {same:.1e} off)"
         )
-        print(
-            f"         one RTI step {o['step_ms']:.3f} ms CPU, one FDDP iteration {c['iteration_ms']:.3f} ms "
-            f"(wall {c['iteration_wall_ms']:.3f}): "
-            f"ratio {o['step_ms'] / c['iteration_ms']:.2f}"
-        )
+        name = who.split()[-1]
+        for setting, t in (("", c), ("MPC settings " + json.dumps(croc["mpc_settings"]), c["mpc"])):
+            if t is None:
+                continue
+            ratio = o["step_ms"] / t["iteration_ms"]
+            qp = f", {t['qp_iters']} ADMM iterations in its QP" if c["box"] else ""
+            du = np.abs(np.array(t["us_step"]) - o["u_step"]).max()
+            print(
+                f"         one RTI step {o['step_ms']:.3f} ms CPU ({o['sets']} active sets), one {name} iteration"
+                f"{' with ' + setting if setting else ''} {t['iteration_ms']:.3f} ms{qp} (wall "
+                f"{t['iteration_wall_ms']:.3f}): ratio {ratio:.2f}; torques after the step max |diff| {du:.1e} N m"
+            )
+            ratios[f"{name}{' (MPC settings)' if setting else ''} T={T}"] = (
+                o["step_ms"],
+                t["iteration_ms"],
+                ratio,
+                rel,
+            )
+    return ratios
 
 
 def main() -> None:
