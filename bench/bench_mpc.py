@@ -42,7 +42,7 @@ from workbench.controllers.mpc import TorqueMPC
 from workbench.controllers.plant import Payload, Plant
 from workbench.controllers.step import Controller, reference_row
 
-SOLVERS = ("proxsuite", "hpipm")
+SOLVERS = ("riccati", "proxsuite", "hpipm")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -59,18 +59,20 @@ def held(robot, limits, law, plant, resolver, q, acc, dt=2e-3, steps=300) -> dic
     r = np.concatenate(rows)
     dq, f = np.zeros(n), np.zeros(3)
     _, xc = step(np.concatenate([q, dq, np.zeros(c.memory()), f]), r)  # converges from the held guess
-    wall, cpu = [], []
+    wall, cpu, paths = [], [], {}
     for _ in range(steps):
         x = np.concatenate([q, dq, xc, f])
         t0, c0 = time.perf_counter(), time.process_time()
         _, xc = step(x, r)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return {"wall": np.array(wall) * 1e3, "cpu": np.array(cpu) * 1e3}
+        paths[step.info["status"]] = paths.get(step.info["status"], 0) + 1
+    return {"wall": np.array(wall) * 1e3, "cpu": np.array(cpu) * 1e3, "paths": paths, "u": step.planned_torques()}
 
 
-def closed_loop(solver: str) -> dict:
-    """The SCARA's closed loop on mpc-torque-limits: per-step solve times [ms], rms error."""
+def closed_loop(solver: str, resolver: str = "mpc") -> dict:
+    """The SCARA's closed loop on mpc-torque-limits (``resolver`` "qp": the one-step QP in
+    its place): per-step solve times [ms], rms error, steps commanding over tau_max."""
     import json
     import re
     import tempfile
@@ -81,20 +83,25 @@ def closed_loop(solver: str) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "p.toml"
-        path.write_text(re.sub(r'^solver = ".*"$', f'solver = "{solver}"', text, flags=re.M))
+        text = re.sub(r'^solver = ".*"$', f'solver = "{solver}"', text, flags=re.M)
+        if resolver != "mpc":  # the [control.mpc] table goes with the MPC
+            text = re.sub(r"^\[control\.mpc\]\n(?:[^\[\n].*\n|\n)*", "", text, flags=re.M)
+        path.write_text(re.sub(r'^resolver = ".*"$', f'resolver = "{resolver}"', text, flags=re.M))
         cpu0 = time.process_time()
         main(["solve", str(path), "--out", str(Path(tmp) / "out")])
         cpu = time.process_time() - cpu0
         summary = json.loads((Path(tmp) / "out" / "summary.json").read_text())
     control = summary["stages"]["control"] if "stages" in summary else summary["control"]
-    return {"solve_ms": control["mpc"]["solve_ms"], "rms_mm": control["rms_position_error_m"] * 1e3, "cpu_s": cpu}
+    out = {"rms_mm": control["rms_position_error_m"] * 1e3, "cpu_s": cpu, "over": control["saturation_count"]}
+    return out | ({"solve_ms": control["mpc"]["solve_ms"]} if "mpc" in control else {})
 
 
 def line(name: str, t: dict) -> str:
     w, c = t["wall"], t["cpu"]
+    paths = ", ".join(f"{v} {k.split('(')[-1].rstrip(')')}" for k, v in t["paths"].items())
     return (
         f"  {name:10s} wall median {np.median(w):6.3f} p99 {np.percentile(w, 99):6.3f} | "
-        f"CPU median {np.median(c):6.3f} p99 {np.percentile(c, 99):6.3f} ms"
+        f"CPU median {np.median(c):6.3f} p99 {np.percentile(c, 99):6.3f} ms ({paths})"
     )
 
 
@@ -256,50 +263,92 @@ def main() -> None:
     parser.add_argument("--crocoddyl", default=str(default) if default.exists() else None)
     parser.add_argument("--only", choices=("crocoddyl",))
     args = parser.parse_args()
-    if args.only != "crocoddyl":
-        solvers_and_loops()
+    ours = solvers_and_loops() if args.only != "crocoddyl" else {}
     if args.crocoddyl:
-        crocoddyl_comparison(args.crocoddyl)
+        theirs = crocoddyl_comparison(args.crocoddyl)
     else:
+        theirs = {}
         print("Crocoddyl: not measured (no --crocoddyl PYTHON, no bench/.venv-croc; see bench/README.md)")
+    summary(ours, theirs)
 
 
-def solvers_and_loops() -> None:
+def summary(ours: dict, theirs: dict) -> None:
+    """The figures the issue asks for, side by side, from this run (CPU time)."""
+    print("Summary (this run, CPU time of this process; targets in brackets):")
+    if "scara" in ours:
+        c = ours["scara"]["cpu"]
+        print(f"  SCARA H = 20 RTI: median {np.median(c):.3f} ms, p99 {np.percentile(c, 99):.3f} ms  [<= 1, <= 3]")
+        for arm in ("UR5", "Panda"):
+            free, boxed = (np.median(ours[f"{arm} {k}"]["cpu"]) for k in ("free", "box"))
+            print(f"  {arm} H = 40 RTI: median {free:.3f} ms, {boxed:.3f} ms with its base torque bound active  [<= 2]")
+        loop = ours["loop"]
+        print(
+            f"  mpc-torque-limits: {loop['over']} steps over tau_max, rms {loop['rms_mm']:.3f} mm against the one-step "
+            f"QP's {loop['qp_rms_mm']:.3f} mm ({100 * (1 - loop['rms_mm'] / loop['qp_rms_mm']):.0f} % lower)  [0, >= 30 %]"
+        )
+    for key, (mine, other, ratio, rel) in theirs.items():
+        print(
+            f"  RTI step / {key} iteration: {mine:.3f} / {other:.3f} ms = {ratio:.2f}"
+            f"{'  [<= 2]' if key.startswith('FDDP') else ''}; converged costs equal to {rel:.0e} relative"
+        )
+
+
+def solvers_and_loops() -> dict:
+    """The held-state steps and the closed loop; their times, for the summary."""
     from workbench.robots import load
     from workbench.robots.scara import scara
 
+    out = {}
     robot = scara()
     limits = replace(robot.limits, tau_max=np.array([45.0, 30.0, 150.0, 10.0]))
     law = InverseDynamics(model=Model("true"), K_P=2500.0, K_D=100.0)
     plant = Plant.with_payload(robot, Payload(mass=4.0))
     q, acc = np.array([0.3, 0.8, 0.1, 0.2]), np.array([30.0, -30.0, 0.0, 0.0])
     print("SCARA, H = 20, nodes of 8 ms (RK4), held state (joint 1 saturated), RTI step [ms]:")
-    scara_times = {}
     for s in SOLVERS:
         res = TorqueMPC(horizon=20, node_interval=8e-3, q_weight=1e8, dq_weight=1e4, weight=1e-2, solver=s)
-        scara_times[s] = held(robot, limits, law, plant, res, q, acc)
-        print(line(s, scara_times[s]), flush=True)
+        t = held(robot, limits, law, plant, res, q, acc)
+        out.setdefault("scara", t)
+        print(line(s, t), flush=True)
 
-    ur5 = load("example-robot-data:ur_description/urdf/ur5_robot.urdf")
-    law5 = InverseDynamics(model=Model("true"), K_P=400.0, K_D=40.0)
-    plant5 = Plant.with_payload(ur5, Payload(mass=0.0))
-    q5, acc5 = np.array([0.0, -1.57, 1.57, -1.57, -1.57, 0.0]), np.array([2.0, -2.0, 2.0, 0.0, 0.0, 0.0])
-    print("UR5, H = 40, nodes of 4 ms (semi-implicit Euler), held state, RTI step [ms]:")
-    for s in SOLVERS:
-        res = TorqueMPC(horizon=40, node_interval=4e-3, integrator="euler", q_weight=1e4, dq_weight=1e2, solver=s)
-        print(line(s, held(ur5, ur5.limits, law5, plant5, res, q5, acc5)), flush=True)
+    arms = {
+        "UR5": ("ur_description/urdf/ur5_robot.urdf", [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]),
+        "Panda": ("panda_description/urdf/panda.urdf", [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]),
+    }
+    for arm, (urdf, q0) in arms.items():
+        robot_a = load(f"example-robot-data:{urdf}")
+        n = robot_a.n
+        law_a = InverseDynamics(model=Model("true"), K_P=400.0, K_D=40.0)
+        plant_a = Plant.with_payload(robot_a, Payload(mass=0.0))
+        qa, acc_a = np.array(q0), np.r_[2.0, -2.0, 2.0, np.zeros(n - 3)]
+        print(f"{arm}, H = 40, nodes of 4 ms (semi-implicit Euler), held state, RTI step [ms]:")
+        for s in SOLVERS[:2]:
+            res = TorqueMPC(horizon=40, node_interval=4e-3, integrator="euler", q_weight=1e4, dq_weight=1e2, solver=s)
+            t = held(robot_a, robot_a.limits, law_a, plant_a, res, qa, acc_a)
+            out.setdefault(f"{arm} free", t)
+            print(line(s, t), flush=True)
+            # the base motor limited to half the torque it plans: the box active over the horizon
+            base = 0.5 * np.abs(t["u"][:, 0]).max()
+            boxed = replace(robot_a.limits, tau_max=np.r_[base, robot_a.limits.tau_max[1:]])
+            t = held(robot_a, boxed, law_a, plant_a, res, qa, acc_a)
+            held_at = int(np.isclose(np.abs(t["u"][:, 0]), base, rtol=1e-9).sum())
+            out.setdefault(f"{arm} box", t)
+            print(line(f"{s}, base torque <= {base:.3g} N m ({held_at} of 40 nodes at it)", t), flush=True)
 
     print("SCARA closed loop on mpc-torque-limits (1376 steps; solve time per step from the summary):")
     for s in SOLVERS:
         r = closed_loop(s)
+        out.setdefault("loop", r)
         ms = r["solve_ms"]
         print(
             f"  {s:10s} median {ms['median']:6.3f} p99 {ms['p99']:6.3f} max {ms['max']:6.3f} ms (wall), "
-            f"rms |e_p| {r['rms_mm']:.3f} mm, whole solve {r['cpu_s']:.1f} s CPU",
+            f"rms |e_p| {r['rms_mm']:.3f} mm, {r['over']} steps over tau_max, whole solve {r['cpu_s']:.1f} s CPU",
             flush=True,
         )
-    ratio = np.median(scara_times["hpipm"]["cpu"]) / np.median(scara_times["proxsuite"]["cpu"])
-    print(f"SCARA held: hpipm / proxsuite (CPU medians) = {ratio:.2f}")
+    qp = closed_loop("", resolver="qp")
+    out["loop"]["qp_rms_mm"] = qp["rms_mm"]
+    print(f"  one-step QP rms |e_p| {qp['rms_mm']:.3f} mm, {qp['over']} steps over tau_max")
+    return out
 
 
 if __name__ == "__main__":
