@@ -398,7 +398,7 @@ class MPCStep:
     def _solve_condensed(self, x_hat, R, p, w, k):
         """One RTI QP condensed onto the inputs (dense, nH variables), solved by proxsuite kept
         warm: the input bounds and the bounded states' rows of ``X = M u + m``; w back from u.
-        Built on first use where the Riccati sweep is the solver (its fallback)."""
+        The Riccati sweep's fallback (built with it where a state bound is finite)."""
         n, H = self.n, self.shape.H
         nu = n * H
         self._path = "condensed"
@@ -620,6 +620,12 @@ def build_step(
             from ..ocp.riccati import RiccatiQP
 
             step.riccati = RiccatiQP(model, shape, lbw, ubw)
+            if (
+                np.isfinite(lbw[ocp.layout(n, shape.H)[0][1:]]).any()
+                or np.isfinite(ubw[ocp.layout(n, shape.H)[0][1:]]).any()
+            ):
+                # its fallback built now, not in the step that first needs it (0.7 s of CasADi graph)
+                step.condensed, step.solver = make_condensed()
         else:
             step.condensed, step.solver = make_condensed()
     else:
