@@ -163,17 +163,18 @@ def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
     np.testing.assert_allclose(tau_rti, tau_nlp, atol=1e-5)
 
 
-def test_the_riccati_solve_gives_the_condensed_qps_torques_with_a_joint_limit_active(setup):
+def test_the_riccati_solve_and_its_fallback_give_the_condensed_qps_torques(setup):
     """The default solver against proxsuite on the condensed QP, the torque bound active, joint
-    1's stop 12 mm ahead: moving away from it, and moving towards it (its position bound
-    active at the last node, braking at the torque bound: a held state in the sweep)."""
+    1's stop 12 mm ahead: moving away from it, by the Riccati sweep; moving towards it (its
+    position bound active at the last node, braking at the torque bound), by the condensed QP
+    it falls back to; the status says which."""
     robot, limits, law, plant = setup
     lim = replace(limits, q_max=Q + 0.012)
     steps = []
     for solver in ("riccati", "proxsuite"):
         c = Controller(robot, law, TorqueMPC(horizon=3, node_interval=2 * DT, q_weight=1e6, solver=solver), lim)
         steps.append((c, c.step(DT, plant).mpc))
-    for sign in (-1.0, 1.0):
+    for sign, path in ((-1.0, "riccati"), (1.0, "condensed")):
         dq, acc = DQ * [sign, 1, 1, 1], np.array([40.0 * sign, -40.0, 0.0, 0.0])
         taus = []
         for c, step in steps:
@@ -182,9 +183,9 @@ def test_the_riccati_solve_gives_the_condensed_qps_torques_with_a_joint_limit_ac
             tau, _ = step(np.concatenate([Q, dq, xc, np.zeros(3)]), r)  # warm from its own shifted solution
             taus.append(tau)
             if step.resolver.solver == "riccati":
-                assert step.info["status"] == "RTI: QP solved (riccati)"
+                assert step.info["status"] == f"RTI: QP solved ({path})"
                 X = step.last[ocp_layout(step)[0][1:, 0]]
-                assert np.isclose(X, lim.q_max[0], atol=1e-9).any() == (sign > 0)
+                assert np.isclose(X, lim.q_max[0], atol=1e-9).any() == (path == "condensed")
         assert np.isclose(abs(taus[1][0]), 3.0)  # the torque bound decides
         np.testing.assert_allclose(taus[0], taus[1], atol=1e-5)
 

@@ -74,31 +74,3 @@ def test_with_input_bounds_active_it_is_proxsuites_solution(problem):
     assert qp.sets > 1  # the guess's active set was not the answer's
     np.testing.assert_allclose(z, z_ref, atol=1e-7 * np.abs(z_ref).max())
     del E0
-
-
-def test_with_state_and_input_bounds_active_it_is_proxsuites_solution(problem):
-    """Joint 3's velocity and joint 4's position bounded on the nodes (the unbounded answer
-    breaks both) beside joint 1's torque bound: the held states enter the sweep as constraints on the
-    node before, and the answer is proxsuite's on the sparse QP."""
-    model, shape, w, x_hat, (H, g, A, b, _, _) = problem
-    n, N = model.n, H.shape[0]
-    Xi, Ui = ocp.layout(n, N_NODES)
-    lb, ub = np.full(N, -np.inf), np.full(N, np.inf)
-    lb[Ui[:, 0]], ub[Ui[:, 0]] = -2.0, 2.0  # joint 1's torque (the unbounded answer: up to 3.5)
-    lb[Xi[1:, n + 2]] = -0.1  # joint 3's velocity (the unbounded answer: 0.12 to -0.17)
-    ub[Xi[1:, 3]] = 0.0975  # joint 4's position (0.096 to 0.098)
-    lo, up = lb.copy(), ub.copy()
-    lo[: 2 * n] = up[: 2 * n] = x_hat
-    z_ref, status = ProxsuiteSolver(N, A.shape[0], 1e-9)(H, g.ravel(), A, b.ravel(), lo, up)  # 1e-10: its limit
-    assert status == "PROXQP_SOLVED"
-    inf = np.full(N, np.inf)
-    free, _ = RiccatiQP(model, shape, -inf, inf, compile=False)(x_hat, np.zeros((1, shape.window())), np.zeros(1), w)
-    assert free[Xi[1:, n + 2]].min() < -0.1 - 0.05 and free[Xi[1:, 3]].max() > 0.0975 + 4e-4  # both bind
-    qp = RiccatiQP(model, shape, lb, ub, compile=False)
-    z, status = qp(x_hat, np.zeros((1, shape.window())), np.zeros(1), w)
-    assert status == "optimal"
-    assert (
-        np.isclose(z_ref[Xi[1:, n + 2]], -0.1, atol=1e-8).any()
-        and np.isclose(z_ref[Xi[1:, 3]], 0.0975, atol=1e-8).any()
-    )
-    np.testing.assert_allclose(z, z_ref, atol=1e-7 * np.abs(z_ref).max())

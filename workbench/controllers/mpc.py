@@ -23,8 +23,8 @@ its first torque tends to the closed form as h shrinks.
 **Real-time iteration** (``mode = "rti"``): one Gauss-Newton SQP step per control period
 (``iterations``: more), its QP solved by ``solver``: ``riccati`` (the default) in its
 structure (:mod:`~workbench.ocp.riccati`: a compiled Riccati sweep over the nodes, the
-torque and joint bounds by an active set), falling back to the condensed QP where that
-gives no answer or the model has path constraints; ``proxsuite`` on the QP condensed onto the inputs
+torque bounds by an active set), falling back to the condensed QP where a state bound is
+active or the model has path constraints; ``proxsuite`` on the QP condensed onto the inputs
 (:func:`~workbench.ocp.mpc.condensed_qp`: nH variables, dense, the state bounds as rows),
 kept warm; or a CasADi conic plugin (``hpipm``, structured) on the sparse multiple-shooting
 QP. Measured (bench/bench_mpc.py, CPU): the UR5 at H = 40, 0.8 ms a QP by Riccati against
@@ -383,9 +383,13 @@ class MPCStep:
 
     def _solve_riccati(self, x_hat, R, p, w) -> np.ndarray | None:
         """The RTI QP by the Riccati sweep (:class:`~workbench.ocp.riccati.RiccatiQP`), or None
-        where it gives no answer (an active set that does not settle, held states the free
-        torques cannot all keep): the caller then solves the condensed QP."""
-        z, status = self.riccati(x_hat, R, p, w)
+        where it does not apply: a state bound active in the guess w (the last solution, shifted)
+        or broken by the answer, an active set that does not settle."""
+        qp = self.riccati
+        X = w[qp.Xi]
+        if np.any(X <= qp.lx + qp.xtol) or np.any(X >= qp.ux - qp.xtol):
+            return None
+        z, status = qp(x_hat, R, p, w)
         if status != "optimal":
             return None
         self._path = "riccati"
@@ -394,7 +398,7 @@ class MPCStep:
     def _solve_condensed(self, x_hat, R, p, w, k):
         """One RTI QP condensed onto the inputs (dense, nH variables), solved by proxsuite kept
         warm: the input bounds and the bounded states' rows of ``X = M u + m``; w back from u.
-        The Riccati sweep's fallback (built with it)."""
+        The Riccati sweep's fallback (built with it where a state bound is finite)."""
         n, H = self.n, self.shape.H
         nu = n * H
         self._path = "condensed"
@@ -616,8 +620,12 @@ def build_step(
             from ..ocp.riccati import RiccatiQP
 
             step.riccati = RiccatiQP(model, shape, lbw, ubw)
-            # its fallback built now, not in the step that first needs it (0.7 s of CasADi graph)
-            step.condensed, step.solver = make_condensed()
+            if (
+                np.isfinite(lbw[ocp.layout(n, shape.H)[0][1:]]).any()
+                or np.isfinite(ubw[ocp.layout(n, shape.H)[0][1:]]).any()
+            ):
+                # its fallback built now, not in the step that first needs it (0.7 s of CasADi graph)
+                step.condensed, step.solver = make_condensed()
         else:
             step.condensed, step.solver = make_condensed()
     else:

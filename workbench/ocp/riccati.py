@@ -54,20 +54,17 @@ def _cholesky_solve(M: ca.SX, rhs: ca.SX) -> ca.SX:
 
 
 def stage_functions(nx: int, nu: int) -> tuple[ca.Function, ca.Function]:
-    """(backward, forward) of one node, SX; the node's data ``A, B, c, Q, S, R, q, r`` (its
-    cost ``1/2 [x; u]' [Q S; S' R] [x; u] + q'x + r'u``), the held inputs ``d, v`` and the held
-    states of the next node ``m, b`` (``m_i = 1``: ``dx_{k+1,i} = b_i``).
-    ``backward(P, p, ...) -> (P_k, p_k, K, k, M, l)``: the cost-to-go ``1/2 x'Px + p'x`` of node
-    k+1 to node k's, the step ``du_f = K dx + k`` of the free inputs and the held states'
-    multipliers ``M dx + l``; ``forward(dx, K, k, M, l, P', p', ...) -> (dx_next, du, grad,
-    mu)``, grad the Lagrangian's gradient in du (0 on the free inputs, the held inputs'
-    multipliers) and mu the held states' multipliers."""
+    """(backward, forward) of one node, SX. ``backward(P, p, A, B, c, Q, S, R, q, r, d, v) ->
+    (P_k, p_k, K, k)``: the cost-to-go ``1/2 x'Px + p'x`` of node k+1 to node k's (the node's
+    cost ``1/2 [x; u]' [Q S; S' R] [x; u] + q'x + r'u``), with ``du = K dx + k`` on the free
+    inputs; ``forward(dx, K, k, P', p', A, B, c, Q, S, R, q, r, d, v) -> (dx_next, du,
+    grad)``, grad the Lagrangian's gradient in du (0 on the free inputs, the held inputs'
+    multipliers)."""
     P, pv = ca.SX.sym("P", nx, nx), ca.SX.sym("p", nx)
     A, B, c = ca.SX.sym("A", nx, nx), ca.SX.sym("B", nx, nu), ca.SX.sym("c", nx)
     Q, S, R = ca.SX.sym("Q", nx, nx), ca.SX.sym("S", nx, nu), ca.SX.sym("R", nu, nu)
     q, r = ca.SX.sym("q", nx), ca.SX.sym("r", nu)
     d, v = ca.SX.sym("d", nu), ca.SX.sym("v", nu)
-    m, b = ca.SX.sym("m", nx), ca.SX.sym("b", nx)
     e = (1 - d) * v  # the held inputs' steps
     D = ca.diag(d)
     qt = q + S @ e
@@ -76,41 +73,29 @@ def stage_functions(nx: int, nu: int) -> tuple[ca.Function, ca.Function]:
     St, rt = S @ D, d * (r + R @ e)
     PA, PB, Pc = P @ A, P @ Bt, P @ ct + pv
     Huu, Hux, hu = Rt + Bt.T @ PB, St.T + Bt.T @ PA, rt + Bt.T @ Pc
-    G = ca.diag(m) @ Bt  # the held states' rows: G du_f = m (b - c~ - A dx)
-    sol = _cholesky_solve(Huu, ca.horzcat(Hux, hu, G.T))
-    Hi_x, Hi_h, Hi_G = sol[:, :nx], sol[:, nx], sol[:, nx + 1 :]
-    Sm = G @ Hi_G + ca.diag(1 - m)  # the free states' rows: mu = 0 there
-    mu = _cholesky_solve(Sm, ca.horzcat(-G @ Hi_x + ca.diag(m) @ A, -G @ Hi_h - m * (b - ct)))
-    Mu, lu = mu[:, :nx], mu[:, nx]
-    K, k = -(Hi_x + Hi_G @ Mu), -(Hi_h + Hi_G @ lu)
-    HK = Hux.T @ K
-    Pk = Q + A.T @ PA + HK + HK.T + K.T @ Huu @ K
-    pk = qt + A.T @ Pc + K.T @ (Huu @ k + hu) + Hux.T @ k
-    stage = [A, B, c, Q, S, R, q, r, d, v, m, b]
-    backward = ca.Function("riccati_backward", [P, pv, *stage], [0.5 * (Pk + Pk.T), pk, K, k, Mu, lu], {"cse": True})
+    sol = -_cholesky_solve(Huu, ca.horzcat(Hux, hu))
+    K, k = sol[:, :nx], sol[:, nx]
+    Pk = Q + A.T @ PA + Hux.T @ K
+    pk = qt + A.T @ Pc + Hux.T @ k
+    stage = [A, B, c, Q, S, R, q, r, d, v]
+    backward = ca.Function("riccati_backward", [P, pv, *stage], [0.5 * (Pk + Pk.T), pk, K, k], {"cse": True})
     dx, Pn, pn = ca.SX.sym("dx", nx), ca.SX.sym("Pn", nx, nx), ca.SX.sym("pn", nx)
     Kf, kf = ca.SX.sym("K", nu, nx), ca.SX.sym("k", nu)
-    Mf, lf = ca.SX.sym("M", nx, nx), ca.SX.sym("l", nx)
     du = d * (Kf @ dx + kf) + e
     dx_next = A @ dx + B @ du + c
-    mu_k = m * (Mf @ dx + lf)
-    grad = R @ du + S.T @ dx + r + B.T @ (Pn @ dx_next + pn + mu_k)
-    forward = ca.Function(
-        "riccati_forward", [dx, Kf, kf, Mf, lf, Pn, pn, *stage], [dx_next, du, grad, mu_k], {"cse": True}
-    )
+    grad = R @ du + S.T @ dx + r + B.T @ (Pn @ dx_next + pn)
+    forward = ca.Function("riccati_forward", [dx, Kf, kf, Pn, pn, *stage], [dx_next, du, grad], {"cse": True})
     return backward, forward
 
 
 DATA = ("dx0", "c", "A", "B", "Q", "S", "R_uu", "q", "r", "QT", "qT")
-SETS = ("D", "V", "Mx", "Bx")  # the held inputs (mask, steps), the held states (mask, steps)
 
 
 def functions(model: ocp.NodeModel, shape: ocp.Shape) -> tuple[ca.Function, ca.Function]:
     """``data(x_hat, R, p, w_bar) -> (dx0, c, A, B, Q, S, R_uu, q, r, QT, qT)`` (the nodes'
     blocks side by side, dense; the Gauss-Newton blocks built in each node's SX) and
-    ``solve(dx0, ..., qT, D, V, Mx, Bx) -> (dX, dU, G, Mu)`` (nx x H+1, n x H, n x H, nx x H:
-    the states' and inputs' steps, the gradient in du and the held states' multipliers; D, V:
-    n x H masks and held steps of the inputs, Mx, Bx: nx x H of the states of nodes 1..H)."""
+    ``solve(dx0, ..., qT, D, V) -> (dX, dU, G)`` (nx x H+1, n x H, n x H: the states' and
+    inputs' steps and the gradient in du; D, V: n x H masks and held steps)."""
     n, H = model.n, shape.H
     nx = 2 * n
     x_hat, R, p, w, Xs, Us, (F, Fx, Fu, Q, S, Rr, q, r), (rT, rTx) = ocp._node_graph(model, shape, blocks=True)
@@ -124,42 +109,38 @@ def functions(model: ocp.NodeModel, shape: ocp.Shape) -> tuple[ca.Function, ca.F
     sym = {"dx0": ca.MX.sym("dx0", nx)}
     sym |= {key: ca.MX.sym(key, rows[key], widths[key] * H) for key in widths}
     sym |= {"QT": ca.MX.sym("QT", nx, nx), "qT": ca.MX.sym("qT", nx)}
-    held = [ca.MX.sym(name, n if name in ("D", "V") else nx, H) for name in SETS]
+    Dm, Vm = ca.MX.sym("D", n, H), ca.MX.sym("V", n, H)
 
     def blocks(M, width):
         return [M[:, k * width : (k + 1) * width] for k in range(H)]
 
     keys = ("A", "B", "c", "Q", "S", "R", "q", "r")  # the stage Functions' order
-    stage = [sym[key] for key in keys] + held
+    stage = [sym[key] for key in keys] + [Dm, Vm]
     reverse = [ca.horzcat(*blocks(M, M.shape[1] // H)[::-1]) for M in stage]
     PH, pH = sym["QT"], sym["qT"]
-    Ps, ps, Ks, ks, Ms, ls = backward.mapaccum("riccati_backward_sweep", H, 2)(PH, pH, *reverse)  # node H-1 first
+    Ps, ps, Ks, ks = backward.mapaccum("riccati_backward_sweep", H, 2)(PH, pH, *reverse)  # node H-1 first
     # node k's gains sit at H-1-k; the cost-to-go of node k+1: P_{k+1} at H-2-k, P_H last
-    Pb, pb = blocks(Ps, nx), blocks(ps, 1)
+    Pb, pb, Kb, kb = blocks(Ps, nx), blocks(ps, 1), blocks(Ks, nx), blocks(ks, 1)
     P_next = ca.horzcat(*[Pb[H - 2 - k] for k in range(H - 1)], PH)
     p_next = ca.horzcat(*[pb[H - 2 - k] for k in range(H - 1)], pH)
-    gains = [ca.horzcat(*blocks(M, M.shape[1] // H)[::-1]) for M in (Ks, ks, Ms, ls)]
+    K, k_ff = ca.horzcat(*Kb[::-1]), ca.horzcat(*kb[::-1])
     sweep = forward.mapaccum("riccati_forward_sweep", H)
-    dX, dU, G, Mu = sweep(sym["dx0"], *gains, P_next, p_next, *stage)
+    dX, dU, G = sweep(sym["dx0"], K, k_ff, P_next, p_next, *stage)
     solve = ca.Function(
         "mpc_riccati_solve",
-        [*sym.values(), *held],
-        [ca.horzcat(sym["dx0"], dX), dU, G, Mu],
-        [*DATA, *SETS],
-        ["dX", "dU", "G", "Mu"],
+        [*sym.values(), Dm, Vm],
+        [ca.horzcat(sym["dx0"], dX), dU, G],
+        [*DATA, "D", "V"],
+        ["dX", "dU", "G"],
     )
     return data, solve
 
 
 class RiccatiQP:
     """The RTI QP at a guess, solved by :func:`functions` (compiled, buffers bound once) with
-    the bounds ``lbw``/``ubw`` on the inputs and the states of nodes 1..H by a primal-dual
-    active set; ``max_sets`` active sets at most (``compile``: the Functions as C, else
-    interpreted). ``__call__(x_hat, R, p, w) -> (z, status)``: z the new w and "optimal" (the
-    QP's KKT conditions met: the bounds kept, the held ones' multipliers of the right sign),
-    or None with the reason ("active set did not settle"; "not finite": held states the free
-    inputs cannot keep; "dependent holds": an answer that needs two holds on one joint at
-    one node)."""
+    the input bounds ``lbw``/``ubw`` (on w's inputs) by a primal-dual active set; ``max_sets``
+    active sets at most. ``__call__(x_hat, R, p, w) -> (z, status)``: z the new w, or None
+    with the reason ("state bound", "active set did not settle", "not finite")."""
 
     def __init__(
         self,
@@ -182,15 +163,15 @@ class RiccatiQP:
         self.n, self.H, self.max_sets = n, H, max_sets
         Xi, Ui = ocp.layout(n, H)
         self.Xi, self.Ui = Xi.ravel(), Ui.ravel()  # node by node: CasADi's column-major (n x H) data
-        self.Xn = Xi[1:].ravel()  # the states of nodes 1..H (x_0 is the measurement)
         self.lu, self.uu = lbw[self.Ui], ubw[self.Ui]
-        self.lx, self.ux = lbw[self.Xn], ubw[self.Xn]
-
-        def tol(lo, up, rel):
-            finite = np.maximum(np.where(np.isfinite(lo), np.abs(lo), 0.0), np.where(np.isfinite(up), np.abs(up), 0.0))
-            return rel * np.maximum(1.0, finite)
-
-        self.tol, self.xtol = tol(self.lu, self.uu, 1e-9), tol(self.lx, self.ux, 1e-9)
+        xl, xu = lbw[self.Xi].copy(), ubw[self.Xi].copy()
+        xl[: 2 * n] = -np.inf  # x_0 is the measurement
+        xu[: 2 * n] = np.inf
+        self.lx, self.ux = xl, xu
+        finite = np.where(np.isfinite(xl), np.abs(xl), 0.0), np.where(np.isfinite(xu), np.abs(xu), 0.0)
+        self.xtol = 1e-6 * np.maximum(1.0, np.maximum(*finite))  # a state this near its bound counts as held there
+        bound = np.where(np.isfinite(self.uu), np.abs(self.uu), 0.0)
+        self.tol = 1e-9 * np.maximum(1.0, np.maximum(bound, np.where(np.isfinite(self.lu), np.abs(self.lu), 0.0)))
         self.sets = 0  # the active sets the last call tried
 
     def __call__(self, x_hat: np.ndarray, R: np.ndarray, p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray | None, str]:
@@ -198,62 +179,33 @@ class RiccatiQP:
         for buf, v in zip(f.inputs, (x_hat, R.T.ravel(order="C"), p, w), strict=True):
             buf[:] = v
         f()
-        u_bar, x_bar = w[self.Ui], w[self.Xn]
+        u_bar = w[self.Ui]
         lo, up = self.lu - u_bar, self.uu - u_bar  # the steps' bounds
-        xlo, xup = self.lx - x_bar, self.ux - x_bar
-        # the active sets of the guess (the last solution, shifted)
-        held_up = u_bar >= self.uu - self.tol
+        held_up = u_bar >= self.uu - self.tol  # the active set of the guess (the last solution's, shifted)
         held_lo = ~held_up & (u_bar <= self.lu + self.tol)
-        x_up = x_bar >= self.ux - self.xtol
-        x_lo = ~x_up & (x_bar <= self.lx + self.xtol)
-        held_up, held_lo, x_up, x_lo = self._independent(held_up, held_lo, x_up, x_lo)
-        D, V, Mx, Bx = s.inputs[len(DATA) :]
+        D, V = s.inputs[len(DATA)], s.inputs[len(DATA) + 1]
         for sets in range(1, self.max_sets + 1):
             self.sets = sets
             D[:] = ~(held_up | held_lo)
             V[:] = np.where(held_up, up, np.where(held_lo, lo, 0.0))
-            Mx[:] = x_up | x_lo
-            Bx[:] = np.where(x_up, xup, np.where(x_lo, xlo, 0.0))
             s()
-            dX, du, grad, mu = s.outputs
-            if not (np.all(np.isfinite(du)) and np.all(np.isfinite(mu))):
+            du, grad = s.outputs[1], s.outputs[2]
+            if not np.all(np.isfinite(du)):
                 return None, "not finite"
-            dx = dX[len(x_hat) :]
-            free, x_free = ~(held_up | held_lo), ~(x_up | x_lo)
+            free = ~(held_up | held_lo)
             new_up = (free & (du > up + self.tol)) | (held_up & (grad <= 0))  # held at the upper bound: grad <= 0
             new_lo = (free & (du < lo - self.tol)) | (held_lo & (grad >= 0))
-            new_xup = (x_free & (dx > xup + self.xtol)) | (x_up & (mu >= 0))  # held at the upper bound: mu >= 0
-            new_xlo = (x_free & (dx < xlo - self.xtol)) | (x_lo & (mu <= 0))
-            new_up, new_lo, new_xup, new_xlo = self._independent(new_up, new_lo, new_xup, new_xlo)
-            if all(
-                np.array_equal(a, b)
-                for a, b in zip((new_up, new_lo, new_xup, new_xlo), (held_up, held_lo, x_up, x_lo), strict=True)
-            ):
+            if np.array_equal(new_up, held_up) and np.array_equal(new_lo, held_lo):
                 break
-            held_up, held_lo, x_up, x_lo = new_up, new_lo, new_xup, new_xlo
+            held_up, held_lo = new_up, new_lo
         else:
             return None, "active set did not settle"
-        if (
-            np.any(du > up + self.tol)
-            or np.any(du < lo - self.tol)
-            or np.any(dx > xup + self.xtol)
-            or np.any(dx < xlo - self.xtol)
-        ):
-            return None, "dependent holds"  # a bound one of two holds on a joint needed (see _independent)
         z = np.empty_like(w)
-        z[self.Xi] = w[self.Xi] + dX
+        z[self.Xi] = w[self.Xi] + s.outputs[0]
         z[self.Ui] = np.clip(u_bar + du, self.lu, self.uu)
+        X = z[self.Xi]
+        if np.any(X < self.lx - 1e-9 * np.maximum(1, np.abs(self.lx))) or np.any(
+            X > self.ux + 1e-9 * np.maximum(1, np.abs(self.ux))
+        ):
+            return z, "state bound"
         return z, "optimal"
-
-    def _independent(self, up, lo, x_up, x_lo):
-        """The sets with no two holds on one joint at one node: a held position frees that
-        joint's velocity at the node, a held state frees the joint's torque of the node before
-        (which then keeps it; with both held the sweep's constraint rows are dependent)."""
-        n, H = self.n, self.H
-        xs = (x_up | x_lo).reshape(H, 2, n)
-        drop_v = xs[:, 0, :]  # a held position: the velocity free
-        x_up, x_lo = (a.reshape(H, 2, n).copy() for a in (x_up, x_lo))
-        x_up[:, 1, :] &= ~drop_v
-        x_lo[:, 1, :] &= ~drop_v
-        held_joint = (x_up | x_lo).any(axis=1)  # (H, n): node k+1's joint j held
-        return up & ~held_joint.ravel(), lo & ~held_joint.ravel(), x_up.ravel(), x_lo.ravel()
