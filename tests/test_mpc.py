@@ -123,8 +123,8 @@ def test_horizon_one_keeps_the_one_step_qps_force_barrier(setup, options):
 
 
 def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch):
-    """pi, the law's gains and the weights are inputs of the QP's Functions (the nodes' data and
-    the Riccati sweep): the true and the nominal model with other gains and weights build the
+    """pi, the law's gains and the weights are inputs of the QP's Functions (the nodes' data, the
+    Riccati sweep, the condensed QP): the true and the nominal model with other gains and weights build the
     same Functions (one library each),
     and each gives the closed form of its own model (numpy B and n of that robot)."""
     import workbench.compiled
@@ -150,7 +150,7 @@ def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch
         u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
         np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
     assert not np.allclose(runs[0][0].compensation(robot, plant.robot.pi).pi, robot.pi)  # two models
-    assert len(seen) == 4 and seen[:2] == seen[2:]
+    assert len(seen) == 6 and seen[:3] == seen[3:]
 
 
 def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):

@@ -8,7 +8,7 @@ du_k + c_k`` (``c_k = F_k - x_bar_{k+1}``, the defect) and the bounds on w. With
 inequalities it is one backward Riccati sweep (``P_k``, ``p_k``, the gains ``K_k``, ``k_k``)
 and one forward rollout: O(H n^3), where condensing onto the inputs is O(H^2) to build and
 O((nH)^3) to factor (the UR5 at H = 40: 2.2 ms of condensing and 1.2-1.9 ms of proxsuite on
-240 dense variables, against 0.1 ms of Riccati).
+240 dense variables, against 0.25 ms of sweep; the nodes cost 0.3-0.4 ms either way).
 
 Inputs held at a bound are eliminated inside the same code: a mask ``d_k`` (1 free, 0 held)
 and the held steps ``v_k`` enter as inputs, ``du_k = D_k du_f + (I - D_k) v_k``, so one
