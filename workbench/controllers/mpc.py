@@ -366,11 +366,9 @@ class MPCStep:
         while its < sweeps:
             its += 1
             z = self._solve_riccati(x_hat, R, p, w) if self.riccati is not None else None
-            if z is not None:
-                pass
-            elif self.condensed is not None or self.riccati is not None:
+            if z is None and (self.condensed is not None or self.riccati is not None):
                 z = self._solve_condensed(x_hat, R, p, w, k)
-            else:
+            elif z is None:
                 Hq, g, A, b, lbw, ubw = self._data(x_hat, R, p, w)
                 lb = np.maximum(lbw, self.lbw)
                 ub = np.minimum(ubw, self.ubw)
@@ -620,10 +618,8 @@ def build_step(
             from ..ocp.riccati import RiccatiQP
 
             step.riccati = RiccatiQP(model, shape, lbw, ubw)
-            if (
-                np.isfinite(lbw[ocp.layout(n, shape.H)[0][1:]]).any()
-                or np.isfinite(ubw[ocp.layout(n, shape.H)[0][1:]]).any()
-            ):
+            states = ocp.layout(n, shape.H)[0][1:]
+            if np.isfinite(lbw[states]).any() or np.isfinite(ubw[states]).any():
                 # its fallback built now, not in the step that first needs it (0.7 s of CasADi graph)
                 step.condensed, step.solver = make_condensed()
         else:
