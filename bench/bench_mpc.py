@@ -1,28 +1,35 @@
 """Time per real-time-iteration step of the MPC torque resolver, each QP candidate side by
 side in one run:
 
-- ``proxsuite``: the Gauss-Newton QP condensed onto the inputs (nH variables, dense; the
-  state bounds as rows), proxsuite kept warm (the default);
-- ``hpipm``: the sparse multiple-shooting QP through CasADi's structured hpipm plugin.
+- ``riccati`` (the default): the Gauss-Newton QP solved in its structure, a compiled Riccati
+  sweep over the nodes with the torque bounds by an active set (workbench/ocp/riccati.py),
+  the condensed QP where a state bound is active;
+- ``proxsuite``: the QP condensed onto the inputs (nH variables, dense; the state bounds as
+  rows), proxsuite kept warm;
+- ``hpipm``: the sparse multiple-shooting QP through CasADi's structured hpipm plugin (SCARA).
 
-Cases: the SCARA at H = 20 (nodes of 8 ms, RK4) and the UR5 at H = 40 (nodes of 4 ms,
-semi-implicit Euler: the UR5's RK4 node is 217k SX instructions against 21k) on a held
-state and window (one step repeated from its own shifted solution), then the SCARA's closed
-loop on problems/mpc-torque-limits.toml (every step's solve time from the run). Times are
-wall clock and process CPU time: the machine is shared, so the wall clock's tail shows
-other people's work; the CPU time is this process's.
+Cases: the SCARA at H = 20 (nodes of 8 ms, RK4), the UR5 and the Panda at H = 40 (nodes of 4
+ms, semi-implicit Euler: the UR5's RK4 node is 217k SX instructions against 21k), each arm
+free and with its base motor limited to half the torque it plans, on a held state and window
+(one step repeated from its own shifted solution; each line counts the steps each path
+solved), then the SCARA's closed loop on problems/mpc-torque-limits.toml (every step's solve
+time from the run) and the one-step QP's on the same problem. Times are wall clock and
+process CPU time: the machine is shared, so the wall clock's tail shows other people's work;
+the CPU time is this process's.
 
-Then Crocoddyl (``--crocoddyl PYTHON``: the interpreter of Crocoddyl's own environment, see
-bench/README.md; default bench/.venv-croc/bin/python where it exists): the same
-unconstrained OCP (the UR5 of example-robot-data, semi-implicit Euler nodes of 10 ms, state
-and torque costs, a terminal state cost, T = 20 and 40 nodes) solved to convergence by
-workbench's RTI iterated (the condensed Gauss-Newton QP, proxsuite) and by Crocoddyl's FDDP:
-the two models' forward dynamics, each side's cost of workbench's optimum and the two optima
-compared, then workbench's RTI step against one FDDP iteration, both from a state 0.01 rad
-off warm-started at the optimum, as in an MPC (CPU time). ``--only crocoddyl`` runs that part alone.
+Then Crocoddyl and mim_solvers (``--crocoddyl PYTHON``: the interpreter of their own
+environment, see bench/README.md; default bench/.venv-croc/bin/python where it exists): the
+same OCP (the UR5 of example-robot-data, semi-implicit Euler nodes of 10 ms, state and torque
+costs, a terminal state cost) solved to convergence by workbench's RTI iterated (the Riccati
+solve) and, without constraints, by Crocoddyl's FDDP (T = 20, 40), with a torque box by
+mim_solvers' CSQP (T = 40): the two models' forward dynamics, each side's cost of
+workbench's optimum and the two optima compared, then workbench's RTI step against one
+FDDP / CSQP iteration, both from a state 0.01 rad off warm-started at the optimum, as in an
+MPC (CPU time). ``--only crocoddyl`` runs that part alone. Last, a summary of the figures
+issue 22 asks for.
 
 Run: ``.venv/bin/python bench/bench_mpc.py`` (the first run compiles each case's QP data
-Function, cached afterwards).
+Functions, cached afterwards).
 """
 
 from __future__ import annotations
