@@ -62,7 +62,6 @@ def test_with_input_bounds_active_it_is_proxsuites_solution(problem):
     lb, ub = np.full(N, -np.inf), np.full(N, np.inf)
     tau_max = np.array([2.0, 1.0, 10.8, 0.1])  # the unbounded torques: up to 3.5, 2.3, 11.2, 0.2
     lb[Ui], ub[Ui] = -tau_max, tau_max
-    E0 = np.eye(N)[: 2 * n]
     lo, up = lb.copy(), ub.copy()
     lo[: 2 * n] = up[: 2 * n] = x_hat
     z_ref, status = ProxsuiteSolver(N, A.shape[0], 1e-12)(H, g.ravel(), A, b.ravel(), lo, up)
@@ -73,4 +72,3 @@ def test_with_input_bounds_active_it_is_proxsuites_solution(problem):
     assert status == "optimal" and 3 <= active.sum() < active.size  # some held, some free
     assert qp.sets > 1  # the guess's active set was not the answer's
     np.testing.assert_allclose(z, z_ref, atol=1e-7 * np.abs(z_ref).max())
-    del E0

@@ -170,6 +170,7 @@ class RiccatiQP:
         self.lx, self.ux = xl, xu
         finite = np.where(np.isfinite(xl), np.abs(xl), 0.0), np.where(np.isfinite(xu), np.abs(xu), 0.0)
         self.xtol = 1e-6 * np.maximum(1.0, np.maximum(*finite))  # a state this near its bound counts as held there
+        self.xslack = 1e-3 * self.xtol  # how far past its bound an answer's state may be
         bound = np.where(np.isfinite(self.uu), np.abs(self.uu), 0.0)
         self.tol = 1e-9 * np.maximum(1.0, np.maximum(bound, np.where(np.isfinite(self.lu), np.abs(self.lu), 0.0)))
         self.sets = 0  # the active sets the last call tried
@@ -204,8 +205,6 @@ class RiccatiQP:
         z[self.Xi] = w[self.Xi] + s.outputs[0]
         z[self.Ui] = np.clip(u_bar + du, self.lu, self.uu)
         X = z[self.Xi]
-        if np.any(X < self.lx - 1e-9 * np.maximum(1, np.abs(self.lx))) or np.any(
-            X > self.ux + 1e-9 * np.maximum(1, np.abs(self.ux))
-        ):
+        if np.any(X < self.lx - self.xslack) or np.any(X > self.ux + self.xslack):
             return z, "state bound"
         return z, "optimal"
