@@ -10,7 +10,8 @@ side in one run:
 
 Cases: the SCARA at H = 20 (nodes of 8 ms, RK4), the UR5 and the Panda at H = 40 (nodes of 4
 ms, semi-implicit Euler: the UR5's RK4 node is 217k SX instructions against 21k), each arm
-free and with its base motor limited to half the torque it plans, on a held state and window
+free, with its base motor limited to half the torque it plans and (riccati) with every joint's
+rate limited to 0.2 rad/s (a state bound active: the condensed QP), on a held state and window
 (one step repeated from its own shifted solution; each line counts the steps each path
 solved), then the SCARA's closed loop on problems/mpc-torque-limits.toml (every step's solve
 time from the run) and the one-step QP's on the same problem. Times are wall clock and
@@ -286,8 +287,11 @@ def summary(ours: dict, theirs: dict) -> None:
         c = ours["scara"]["cpu"]
         print(f"  SCARA H = 20 RTI: median {np.median(c):.3f} ms, p99 {np.percentile(c, 99):.3f} ms  [<= 1, <= 3]")
         for arm in ("UR5", "Panda"):
-            free, boxed = (np.median(ours[f"{arm} {k}"]["cpu"]) for k in ("free", "box"))
-            print(f"  {arm} H = 40 RTI: median {free:.3f} ms, {boxed:.3f} ms with its base torque bound active  [<= 2]")
+            free, boxed, rate = (np.median(ours[f"{arm} {k}"]["cpu"]) for k in ("free", "box", "rate"))
+            print(
+                f"  {arm} H = 40 RTI: median {free:.3f} ms, {boxed:.3f} ms with its base torque bound active  [<= 2]; "
+                f"{rate:.3f} ms with a joint rate limit active (the condensed QP)"
+            )
         loop = ours["loop"]
         print(
             f"  mpc-torque-limits: {loop['over']} steps over tau_max, rms {loop['rms_mm']:.3f} mm against the one-step "
@@ -341,6 +345,11 @@ def solvers_and_loops() -> dict:
             held_at = int(np.isclose(np.abs(t["u"][:, 0]), base, rtol=1e-9).sum())
             out.setdefault(f"{arm} box", t)
             print(line(f"{s}, base torque <= {base:.3g} N m ({held_at} of 40 nodes at it)", t), flush=True)
+            if s == SOLVERS[0]:  # a joint rate limit active on the nodes: the Riccati sweep's fallback
+                slow = replace(robot_a.limits, dq_max=np.full(n, 0.2))
+                t = held(robot_a, slow, law_a, plant_a, res, qa, acc_a)
+                out[f"{arm} rate"] = t
+                print(line(f"{s}, every joint's rate <= 0.2 rad/s", t), flush=True)
 
     print("SCARA closed loop on mpc-torque-limits (1376 steps; solve time per step from the summary):")
     for s in SOLVERS:
