@@ -123,8 +123,9 @@ def test_horizon_one_keeps_the_one_step_qps_force_barrier(setup, options):
 
 
 def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch):
-    """pi, the law's gains and the weights are inputs of the condensed QP's Function: the true
-    and the nominal model with other gains and weights build the same Function (one library),
+    """pi, the law's gains and the weights are inputs of the QP's Functions (the nodes' data, the
+    Riccati sweep, the condensed QP): the true and the nominal model with other gains and weights build the
+    same Functions (one library each),
     and each gives the closed form of its own model (numpy B and n of that robot)."""
     import workbench.compiled
 
@@ -149,7 +150,7 @@ def test_one_compiled_qp_serves_every_payload_gain_and_weight(setup, monkeypatch
         u_cf = model.mass_matrix(Q) @ y + model.inverse_dynamics(Q, DQ, np.zeros(4))
         np.testing.assert_allclose(tau, u_cf, rtol=1e-6, atol=1e-6)
     assert not np.allclose(runs[0][0].compensation(robot, plant.robot.pi).pi, robot.pi)  # two models
-    assert len(seen) == 2 and seen[0] == seen[1]
+    assert len(seen) == 6 and seen[:3] == seen[3:]
 
 
 def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
@@ -160,6 +161,39 @@ def test_rti_iterated_on_a_held_state_is_the_converged_nlp(setup):
     tau_nlp, _ = mpc_torque(setup, acc, mode="converged", **options)
     assert np.isclose(abs(tau_rti[0]), 3.0)
     np.testing.assert_allclose(tau_rti, tau_nlp, atol=1e-5)
+
+
+def test_the_riccati_solve_and_its_fallback_give_the_condensed_qps_torques(setup):
+    """The default solver against proxsuite on the condensed QP, the torque bound active, joint
+    1's stop 12 mm ahead: moving away from it, by the Riccati sweep; moving towards it (its
+    position bound active at the last node, braking at the torque bound), by the condensed QP
+    it falls back to; the status says which."""
+    robot, limits, law, plant = setup
+    lim = replace(limits, q_max=Q + 0.012)
+    steps = []
+    for solver in ("riccati", "proxsuite"):
+        c = Controller(robot, law, TorqueMPC(horizon=3, node_interval=2 * DT, q_weight=1e6, solver=solver), lim)
+        steps.append((c, c.step(DT, plant).mpc))
+    for sign, path in ((-1.0, "riccati"), (1.0, "condensed")):
+        dq, acc = DQ * [sign, 1, 1, 1], np.array([40.0 * sign, -40.0, 0.0, 0.0])
+        taus = []
+        for c, step in steps:
+            r = window(c.window(DT), acc, Q, dq)
+            _, xc = step(np.concatenate([Q, dq, np.zeros(c.memory()), np.zeros(3)]), r)
+            tau, _ = step(np.concatenate([Q, dq, xc, np.zeros(3)]), r)  # warm from its own shifted solution
+            taus.append(tau)
+            if step.resolver.solver == "riccati":
+                assert step.info["status"] == f"RTI: QP solved ({path})"
+                X = step.last[ocp_layout(step)[0][1:, 0]]
+                assert np.isclose(X, lim.q_max[0], atol=1e-9).any() == (path == "condensed")
+        assert np.isclose(abs(taus[1][0]), 3.0)  # the torque bound decides
+        np.testing.assert_allclose(taus[0], taus[1], atol=1e-5)
+
+
+def ocp_layout(step):
+    from workbench.ocp import mpc as ocp
+
+    return ocp.layout(step.n, step.shape.H)
 
 
 def test_the_torque_bound_holds_in_closed_loop(setup):
@@ -227,10 +261,12 @@ def test_the_condensed_qp_is_the_sparse_qp_with_the_states_eliminated(setup):
 
     acc = np.array([40.0, -40.0, 0.0, 0.0])
     options = dict(horizon=3, node_interval=2 * DT, q_weight=1e6)
-    tau_px, step = mpc_torque(setup, acc, **options)
+    tau_px, step = mpc_torque(setup, acc, solver="proxsuite", **options)
     tau_hp, _ = mpc_torque(setup, acc, solver="hpipm", eps_abs=1e-9, **options)
+    tau_rc, _ = mpc_torque(setup, acc, solver="riccati", **options)
     assert np.isclose(abs(tau_px[0]), 3.0)  # the bound decides
     np.testing.assert_allclose(tau_px, tau_hp, atol=1e-5)
+    np.testing.assert_allclose(tau_rc, tau_px, atol=1e-5)
     n, H = 4, 3
     x = np.concatenate([Q, DQ, np.zeros(step.memory), np.zeros(3)])
     x_hat, xc_law, _, f, R = step._split(x, window(step.shape.window(), acc))
