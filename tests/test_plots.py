@@ -32,3 +32,28 @@ def test_an_envelope_of_several_series_and_of_a_short_one():
         np.testing.assert_array_equal(ye[:, j], Y[te[:, j].astype(int), j])  # samples of the series, not new values
     short, ys = envelope(t[:150], Y[:150], columns=100)
     assert short.size == 150 and ys is not None and ys.shape == (150, 2)
+
+
+def test_each_adapted_parameter_has_its_own_line_style_and_unit(scara, tmp_path, monkeypatch):
+    """Twenty adapted parameters (the SCARA's pi): twenty lines, no two of the same colour and
+    style, each label carrying the parameter's unit (kg, kg m, kg m^2 by its name)."""
+    from types import SimpleNamespace
+
+    from workbench.stages import control_plots
+
+    names = list(scara.pi_names)
+    t = np.linspace(0.0, 3.0, 301)
+    log = SimpleNamespace(t=t, xc_names=tuple(names), xc=scara.pi + np.outer(t, np.linspace(0.1, 2.0, len(names))))
+    law = SimpleNamespace(logged=lambda robot: names)
+    figures = []
+    monkeypatch.setattr(control_plots, "save", lambda fig, out, tight=False: figures.append(fig))
+    control_plots.adaptation(scara, law, log, tmp_path / "adaptation.png")
+    lines = figures[0].axes[0].get_lines()
+    assert len(lines) == len(names) == 20
+    assert len({(line.get_color(), line.get_linestyle()) for line in lines}) == 20
+    units = {"m_l1": "[kg]", "m_l1*l1": "[kg m]", "I_m3": "[kg m^2]"}
+    for line in lines:
+        name = line.get_label().split(" [")[0]
+        if name in units:
+            assert units[name] in line.get_label()
+    assert "unit" in figures[0].axes[0].get_ylabel()

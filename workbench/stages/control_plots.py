@@ -116,15 +116,25 @@ def adaptation(robot: Robot, law: Adaptive, log: SimLog, out: Path) -> None:
     payload shows as the mass it adds, shared among the parameters that carry it."""
     import matplotlib.pyplot as plt
 
+    from ..schema import parameter_unit
+
     names = law.logged(robot)
     fig, axes = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [3, 1]})
     first = log.t <= log.t[0] + 2.0
-    for name in names:
+    # a colour a parameter (tab20 has 20; the default cycle repeats after 10), dashed past 20
+    colours = plt.get_cmap("tab20" if len(names) > 10 else "tab10").colors
+    for k, name in enumerate(names):
         i = log.xc_names.index(name)
         change = log.xc[:, i] - robot.pi[i]
-        line = axes[0].plot(*envelope(log.t, change), lw=1, label=f"{name} ({change[-1]:+.4g})")[0]
-        axes[1].plot(log.t[first], change[first], lw=1, color=line.get_color())
-    axes[0].set(xlabel="t [s]", ylabel="pi_hat - nominal", title="Adapted dynamic parameters (final change)")
+        style = {"color": colours[k % len(colours)], "ls": "-" if k < len(colours) else "--", "lw": 1}
+        label = f"{name} [{parameter_unit(name)}] ({change[-1]:+.4g})"
+        axes[0].plot(*envelope(log.t, change), label=label, **style)
+        axes[1].plot(log.t[first], change[first], **style)
+    axes[0].set(
+        xlabel="t [s]",
+        ylabel="pi_hat - nominal [each parameter's unit]",
+        title="Adapted dynamic parameters (final change)",
+    )
     axes[1].set(xlabel="t [s]", title="the first 2 s")
     if len(names) <= 16:
         axes[0].legend(fontsize=7, ncol=2)
