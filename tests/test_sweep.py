@@ -463,3 +463,17 @@ def test_shipped_sweeps_read(tmp_path):
         for run in validation_runs(spec, runs)[:2]:
             read(resolved, overrides=run.overrides)
         assert math.prod(len(a.values) for a in spec.axes) == len(runs) or spec.mode == "zip"
+
+
+def test_local_workers_keep_glibc_s_dynamic_malloc_threshold_and_one_blas_thread():
+    """Dask's default worker environment sets MALLOC_TRIM_THRESHOLD_ (it turns off glibc's
+    dynamic mmap threshold: runs 8 % slower); the local cluster's drops it, keeps the rest."""
+    import dask
+
+    from workbench.sweep import worker_environ
+
+    default = dask.config.get("distributed.nanny.pre-spawn-environ")
+    assert "MALLOC_TRIM_THRESHOLD_" in default  # what Dask does, and why this exists
+    env = worker_environ()
+    assert "MALLOC_TRIM_THRESHOLD_" not in env and env["OPENBLAS_NUM_THREADS"] == default["OPENBLAS_NUM_THREADS"] == 1
+    assert {k: v for k, v in default.items() if k != "MALLOC_TRIM_THRESHOLD_"} == env

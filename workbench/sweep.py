@@ -568,6 +568,18 @@ def connect_timeout() -> float:
     return min(CONNECT_TIMEOUT, parse_timedelta(configured, "s")) if configured else CONNECT_TIMEOUT
 
 
+def worker_environ() -> dict:
+    """The environment Dask's nanny gives a local worker, without ``MALLOC_TRIM_THRESHOLD_``:
+    any explicit malloc tunable turns off glibc's dynamic mmap threshold, so every array of a
+    loop's log is mapped and unmapped afresh (measured on the robust sweep: a run 8 % slower
+    in the worker than in this process). The thread counts (one BLAS thread) stay."""
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return environ
+
+
 def connect(cluster: str | None, workers: int | None = None) -> Engine:
     """The engine of ``--cluster``: ``none`` (this process), ``tcp://HOST:PORT`` (or another
     Dask address), a scheduler file, or, when not given, ``DASK_SCHEDULER_ADDRESS`` (Dask's
@@ -584,7 +596,7 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
     try:
         if address is None:
             n = workers or os.cpu_count() or 1
-            with _workers_ignore_ctrl_c():
+            with _workers_ignore_ctrl_c(), dask.config.set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
                 local = LocalCluster(
                     n_workers=n,
                     threads_per_worker=1,
