@@ -348,6 +348,7 @@ def test_compiled_loop_gives_the_interpreted_numbers_and_is_cached(scara, payloa
     compiled = simulate(payload_plant, controller, ref, compiled=True)
     for name in ("q", "dq", "ddq", "tau", "xc"):
         assert np.abs(getattr(compiled, name) - getattr(interpreted, name)).max() < 1e-12
+    assert compiled.compiled is True and simulate(payload_plant, controller, ref, compiled=False).compiled is False
     libraries = sorted(tmp_path.glob("*.so"))
     assert len(libraries) == 1
     stamp = libraries[0].stat().st_mtime_ns
@@ -357,7 +358,7 @@ def test_compiled_loop_gives_the_interpreted_numbers_and_is_cached(scara, payloa
     monkeypatch.setattr(comp, "compiler", lambda: None)
     monkeypatch.setattr(comp, "_warned", [])
     again = simulate(payload_plant, controller, ref, compiled=True)
-    assert np.array_equal(again.q, interpreted.q)
+    assert np.array_equal(again.q, interpreted.q) and again.compiled is False  # the log says what ran
     assert capsys.readouterr().err.count("no C compiler found") == 1
 
 

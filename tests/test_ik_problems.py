@@ -594,7 +594,10 @@ def test_compiled_clik_from_a_problem_file_and_refused_for_a_qp(tmp_path, shippe
     (tmp_path / "c.toml").write_text(text.replace('resolver = "inverse"', 'resolver = "inverse"\ncompiled = true', 1))
     summary = solve(tmp_path / "c.toml", tmp_path / "out", progress=lambda m: None, plots=False)
     _, interpreted = shipped("clik-inverse")
-    assert summary["ik"]["compiled"] is True and "compiled" not in interpreted["ik"]
+    assert summary["ik"]["compiled"] is True and isinstance(interpreted["ik"]["compiled"], bool)  # what paid
+    (tmp_path / "i.toml").write_text(text.replace('resolver = "inverse"', 'resolver = "inverse"\ncompiled = false', 1))
+    off = solve(tmp_path / "i.toml", tmp_path / "out-i", progress=lambda m: None, plots=False)
+    assert off["ik"]["compiled"] is False
     assert summary["ik"]["max_position_error_m"] == pytest.approx(interpreted["ik"]["max_position_error_m"], rel=1e-9)
     qp = (
         (PROBLEMS / "qp-limits.toml")

@@ -157,6 +157,7 @@ class SimLog:
     theta: np.ndarray | None = None  # (N, m) motor positions of the elastic joints (link units)
     dtheta: np.ndarray | None = None  # (N, m) their rates
     elastic_joints: tuple[int, ...] = ()  # the joints theta's columns belong to
+    compiled: bool = False  # the loop ran as compiled C (the file's choice, or where it pays)
     eta: np.ndarray | None = None  # (N, m) the flexible links' modal coordinates
     deta: np.ndarray | None = None  # (N, m) their rates
     tip: np.ndarray | None = None  # (N, k) each flexible link's tip deflection [m]
@@ -461,7 +462,7 @@ def simulate(
         p = [theta.values] if theta is not None else []
         return np.concatenate([parts["q"], parts["dq"], *motors, parts["xc"], parts["f"], *p])
 
-    logs, status, step_us = run_loop(
+    logs, status, step_us, ran_compiled = run_loop(
         step,
         x0,
         U,
@@ -474,7 +475,8 @@ def simulate(
         expanded=expanded,
     )
     _check_diverged(robot, t, logs)
-    return _with_tips(plant, _sim_log(t, logs, layout, law.state_names(robot), step_us, status, joints))
+    log = _sim_log(t, logs, layout, law.state_names(robot), step_us, status, joints, compiled=ran_compiled)
+    return _with_tips(plant, log)
 
 
 def _with_tips(plant: Plant, log: SimLog) -> SimLog:

@@ -96,6 +96,7 @@ class IKResult:
     w: np.ndarray
     step_us: float
     qp_status: dict[str, int]
+    compiled: bool = False  # the loop ran as compiled C (the file's choice, or where it pays)
 
 
 def log_layout(n: int) -> Layout:
@@ -226,7 +227,7 @@ def solve_clik(
         why = _target_cause(robot, scheme, terms, U[k]) or _blocking_limit(robot, terms, lims, scheme.order)
         return SolverError("ik", status, f"the QP is infeasible at t = {task.t[k]:.3f} s: {why}")
 
-    log, counts, step_us = run_loop(
+    log, counts, step_us, ran_compiled = run_loop(
         step(robot, scheme, dt, lims, integrator),
         x0,
         U,
@@ -238,7 +239,7 @@ def solve_clik(
         compiled=False if compiled is None and resolver.runs_as_qp else compiled,
     )
     if resolver.runs_as_qp:  # a QP step is bounded by its limits
-        return _result(robot, scheme, task, log, step_us, counts)
+        return _result(robot, scheme, task, log, step_us, counts, ran_compiled)
     n = robot.n
     away = runaway(log, log[:, :n])
     if away.any():
@@ -256,18 +257,21 @@ def solve_clik(
             "diverged",
             f"the {scheme.resolver.name} scheme ran away at t = {task.t[k]:.3f} s (|q| > {DIVERGED:g}); {why}",
         )
-        err.partial = _result(robot, scheme, task.until(task.t[k - 1]), log[:k], step_us, {}) if k > 1 else None
+        partial = task.until(task.t[k - 1])
+        err.partial = _result(robot, scheme, partial, log[:k], step_us, {}, ran_compiled) if k > 1 else None
         raise err
-    return _result(robot, scheme, task, log, step_us, {})
+    return _result(robot, scheme, task, log, step_us, {}, ran_compiled)
 
 
-def _result(robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray, step_us: float, status) -> IKResult:
+def _result(
+    robot: Robot, scheme: Scheme, task: TaskTrajectory, log: np.ndarray, step_us: float, status, compiled: bool = False
+) -> IKResult:
     parts = log_layout(robot.n).split(log)
     ddq = parts["ddq"]
     if scheme.order == 1:  # the rate applied from step k: accelerations by differences
         ddq = np.vstack([np.zeros((1, robot.n)), np.diff(parts["dq"], axis=0) / np.diff(task.t)[:, None]])
     joints = JointTrajectory(t=task.t, q=parts["q"], dq=parts["dq"], ddq=ddq)
-    return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status)
+    return IKResult(scheme, joints, parts["e"], parts["w"][:, 0], step_us, status, compiled)
 
 
 def _target_cause(robot: Robot, scheme: Scheme, fn: PinnedFunction, reference: np.ndarray) -> str | None:

@@ -302,12 +302,12 @@ def run_loop(
     scale: Callable[[np.ndarray], np.ndarray] | None = None,
     compiled: bool | None = False,
     expanded: int | None = None,
-) -> tuple[np.ndarray, dict[str, int], float]:
+) -> tuple[np.ndarray, dict[str, int], float, bool]:
     """The one driver of IK and control loops: ``step`` over the rows of U from x0, as a
     chain of ``mapaccum`` (a closed-form Function; ``compiled``: as C), or one QP per row
     (a :class:`QPStep`): through a CasADi conic plugin inside the graph where ``solver`` is
     ``casadi:<plugin>``, else a solver kept warm. Returns (log (N, nlog), status counts, time
-    per step [us]). A QP without a solution at row k raises ``on_fail(k, status, terms)``
+    per step [us], whether the step ran as compiled C: what ``compiled=None`` chose). A QP without a solution at row k raises ``on_fail(k, status, terms)``
     (``terms`` holds that QP's numbers; for the in-graph path, rebuilt from the state
     ``state_of(log row)`` and row k, the rows judged against ``scale(logs)``). ``compiled``
     None: as :func:`worth_compiling` judges (``expanded``: the step's instructions with its
@@ -315,14 +315,17 @@ def run_loop(
     N = len(U)
     if compiled is None:
         compiled = worth_compiling(step, N, expanded)
+    from ..compiled import compiler
+
+    ran = bool(compiled) and compiler() is not None  # asked for without a compiler: interpreted (one line says so)
     if not isinstance(step, QPStep):
         logs, step_us = timed(lambda: run_chunked(step, x0, U, compiled=compiled), N)
-        return logs, {}, step_us
+        return logs, {}, step_us, ran
     if compiled:
         step = step.compiled()
     plugin = qpmod.casadi_plugin(solver)
     if not plugin:
-        return run_qp_loop(step, x0, U, solver, eps_abs, on_fail)
+        return (*run_qp_loop(step, x0, U, solver, eps_abs, on_fail), ran)
     logs, step_us = timed(lambda: run_chunked(step.in_graph(plugin, eps_abs), x0, U), N)
     bad = in_graph_failures(logs, scale(logs[:, :-2]) if scale else np.ones(N))
     if bad.any():
@@ -332,4 +335,4 @@ def run_loop(
         terms.inputs[1][:] = U[k]
         terms()
         raise on_fail(k, f"{plugin} infeasible", terms)
-    return logs[:, :-2], {qpmod.IN_GRAPH_SOLVED: N}, step_us
+    return logs[:, :-2], {qpmod.IN_GRAPH_SOLVED: N}, step_us, ran

@@ -455,6 +455,8 @@ def control_metrics(robot: Robot, plant: Plant, run: ControlRun, log: SimLog) ->
     }
     if log.solve_times is not None:
         out["mpc"] = mpc_metrics(log)
+    else:  # the closed loop as compiled C or interpreted: [control] compiled, or where it pays
+        out["compiled"] = log.compiled
     planes = getattr(plant.environment, "planes", ())
     if planes:
         out |= contact_metrics(planes[0], log, plant)

@@ -195,6 +195,5 @@ def ik_metrics(robot: Robot, run: IKRun, r: IKResult, limits: Limits, task: Task
         out["resolver_options"] = options
     if run.scheme.null_space.k0:
         out["k0"] = run.scheme.null_space.k0
-    if run.compiled:
-        out["compiled"] = True
+    out["compiled"] = r.compiled  # the loop as compiled C or interpreted: [ik] compiled, or where it pays
     return out
