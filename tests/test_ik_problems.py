@@ -114,8 +114,9 @@ def test_metrics_of_a_synthetic_run_are_the_closed_forms(scara):
         "method", "law", "resolver", "task", "n_steps", "max_position_error_m", "rms_position_error_m",
         "max_position_error_after_1s_m", "final_position_error_m", "max_orientation_error_rad",
         "orientation_controlled", "min_w", "min_sigma_ratio", "max_joint_rate", "joint_limit_excess", "qp_status",
-        "step_us", "solve_s", "gain_K",
+        "step_us", "solve_s", "compiled", "gain_K",
     }  # fmt: skip
+    assert m["compiled"] is False  # the result says it ran interpreted
     assert (m["method"], m["law"], m["resolver"], m["task"]) == (
         "synthetic",
         "first_order",

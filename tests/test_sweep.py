@@ -469,6 +469,7 @@ def test_local_workers_keep_glibc_s_dynamic_malloc_threshold_and_one_blas_thread
     """Dask's default worker environment sets MALLOC_TRIM_THRESHOLD_ (it turns off glibc's
     dynamic mmap threshold: runs 8 % slower); the local cluster's drops it, keeps the rest."""
     import dask
+    import distributed  # noqa: F401  (its defaults join dask's configuration when it is imported)
 
     from workbench.sweep import worker_environ
 

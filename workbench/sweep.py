@@ -574,6 +574,7 @@ def worker_environ() -> dict:
     loop's log is mapped and unmapped afresh (measured on the robust sweep: a run 8 % slower
     in the worker than in this process). The thread counts (one BLAS thread) stay."""
     import dask
+    import distributed  # noqa: F401  (its defaults join dask's configuration when it is imported)
 
     environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
     environ.pop("MALLOC_TRIM_THRESHOLD_", None)
