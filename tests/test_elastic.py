@@ -12,7 +12,7 @@ import pytest
 from tests.helpers import PROBLEMS
 from workbench.cli import main
 from workbench.controllers.elastic import ElasticJoints, rotor_inertias
-from workbench.controllers.laws import Composite, InverseDynamics
+from workbench.controllers.laws import Composite, FeedbackLinearization, InverseDynamics, Model
 from workbench.controllers.plant import Plant
 from workbench.controllers.resolvers import TorqueQP
 from workbench.controllers.sim import simulate
@@ -194,6 +194,9 @@ def test_the_library_refuses_what_the_model_cannot_hold(scara, planar3r):
         Composite().check_measurement(ElasticJoints.of(scara, STIFF))
 
 
+FL_LAW = 'law = "composite"\nK_P = 400.0                       # [1/s^2]\nK_D = 40.0                        # [1/s]\nK_v = [151.5, 38.3, 583.3, 0.0]   # the critical damping of each joint\'s mode at the start'  # flexible-joint-ct's law, gains and K_v
+
+
 def bad_problem(tmp_path, old: str, new: str):
     text = (PROBLEMS / "flexible-joint-ct.toml").read_text()
     assert old in text
@@ -217,6 +220,8 @@ def bad_problem(tmp_path, old: str, new: str):
         ('resolver = "closed_form"', 'resolver = "mpc"', "control.resolver: the MPC predicts with the rigid model"),
         ("joint_stiffness = [", "joint_stiffnesses = [", "(did you mean 'joint_stiffness'?)"),
         ("joint_stiffness = [5000.0, 1200.0, 5.0e4, inf]", "", "control.plant.joint_damping: expected joint_stiffness"),
+        (FL_LAW, 'law = "feedback_linearization"', "control.plant.joint_stiffness: feedback linearization needs every"),
+        (FL_LAW, 'law = "feedback_linearization"\nbandwidth = -1.0', "control.bandwidth: expected a bandwidth > 0"),
     ],
 )
 def test_bad_elastic_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):
@@ -257,3 +262,30 @@ def test_rk4_and_cvodes_integrate_the_elastic_plant_alike(scara, stairway_spec, 
     cvodes = simulate(Plant(scara, elastic=e), controller, ref, integrator="cvodes")
     assert np.abs(rk4.q - cvodes.q).max() < 1e-8 and np.abs(rk4.theta - cvodes.theta).max() < 1e-8
     assert np.abs(rk4.theta - rk4.q[:, :3]).max() > 1e-4
+
+
+def test_feedback_linearization_makes_each_link_s_error_the_four_fold_pole_s_response(scara):
+    """A held target 0.1 rad (m) away, the start at rest, an exact model, every joint elastic
+    and undamped: each link's error is the response of four poles at -omega,
+    e(t) = e0 (1 + w t + (w t)^2/2 + (w t)^3/6) exp(-w t), up to the zero-order hold's error,
+    first order in the period: halving it halves the deviation (measured at 1 ms: 0.45 % of e0
+    on the single joint, 0.2-2.2 % on the SCARA's joints, the most on theta4's 32 Hz mode)."""
+    from workbench.controllers.sim import Reference
+    from workbench.trajectory import JointTrajectory
+
+    omega = 20.0
+    for robot, K, bound in ((one_joint(), np.array([300.0]), 0.006), (scara, np.r_[STIFF[:3], 40.0], 0.03)):
+        plant = Plant(robot, elastic=ElasticJoints.of(robot, K, 0.0, "both"), tau_max=None)
+        start = np.zeros(robot.n) if robot.n == 1 else np.array([0.3, 1.2, 0.1, 0.2])
+        law = FeedbackLinearization(bandwidth=omega, model=Model("true"))
+        deviation = []
+        for dt in (1e-3, 5e-4):
+            t = np.arange(round(1.0 / dt) + 1) * dt
+            zero = np.zeros((t.size, robot.n))
+            hold = JointTrajectory(t=t, q=zero + start + 0.1, dq=zero, ddq=zero)
+            log = simulate(plant, Controller(robot, law), Reference.from_joints(robot, hold), start)
+            wt = omega * t
+            want = 0.1 * (1 + wt + wt**2 / 2 + wt**3 / 6) * np.exp(-wt)
+            deviation.append(np.abs(start + 0.1 - log.q - want[:, None]).max(axis=0) / 0.1)
+        assert np.all(deviation[0] < bound), deviation[0]
+        assert np.all((deviation[1] / deviation[0] > 0.45) & (deviation[1] / deviation[0] < 0.55)), deviation

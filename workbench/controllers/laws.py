@@ -222,6 +222,11 @@ class ControlLaw:
         """Raise where the plant's encoders (``elastic``: its elastic joints, or None) do
         not give what this law reads."""
 
+    def for_joints(self, elastic) -> ControlLaw:
+        """This law for the plant's elastic joints (``elastic``, or None): a law whose command
+        reads their stiffness and motor inertias takes them here; the others stay as they are."""
+        return self
+
     def check_tip(self, flexible) -> None:
         """Raise where this law reads a tip sensor that the plant (``flexible``: its flexible
         links, or None) does not have."""
@@ -374,6 +379,90 @@ class Composite(InverseDynamics):
             )
         B, n = self.model.terms(model, s.q, s.dq)
         return Command(self.acceleration(s), B, n, -as_gain(self.K_v) * (s.dtheta - s.dq) + self.tip_torque(s, model.n))
+
+
+@CONTROL_LAWS.register
+@dataclass(frozen=True)
+class FeedbackLinearization(ControlLaw):
+    r"""Spong's feedback linearization of elastic joints (1987): the link positions are flat
+    outputs of relative degree four. From the link dynamics ``B_L(q) ddq + n(q, dq) =
+    K (theta - q)`` (no joint damping) the links' acceleration ``f_2(q, dq, theta)``, jerk
+    ``f_3 = d f_2 / dt`` (through dtheta) and snap ``q^(4) = a(x) + B_L^-1 K B_m^-1 u``
+    (through the motors' ``B_m ddtheta + K (theta - q) = u``) follow by CasADi's
+    differentiation of the model, for any number of joints; the command
+
+    .. math::
+        u = B_m K^{-1} B_L (v - a), \quad v = \sum_i k_i (q_d^{(i)} - q^{(i)}),
+        \quad (s + \omega)^4 = s^4 + k_3 s^3 + k_2 s^2 + k_1 s + k_0
+
+    makes every link's error obey ``e^(4) + k_3 e^(3) + k_2 e^(2) + k_1 e' + k_0 e = 0``, four
+    poles at ``-bandwidth`` [rad/s], with an exact model. The reference's jerk and snap are
+    taken as zero (a plan gives positions, rates and accelerations): exact for a held target,
+    a small forcing along a path. Every joint must be elastic, undamped and read by motor and
+    link encoders; a compliant plane is outside the model it inverts."""
+
+    name: ClassVar[str] = "feedback_linearization"
+    bandwidth: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.bandwidth) and self.bandwidth > 0):
+            raise WorkbenchError(f"expected a bandwidth > 0 [rad/s], got {self.bandwidth}", "bandwidth")
+
+    def check_measurement(self, elastic) -> None:
+        if elastic is None or not elastic.m:
+            raise WorkbenchError(
+                "feedback linearization controls elastic joints: set [control.plant] joint_stiffness",
+                "plant.joint_stiffness",
+            )
+        if elastic.m != elastic.stiffness.size:
+            rigid = [elastic.joint_names[j] for j in np.flatnonzero(~np.isfinite(elastic.stiffness))]
+            raise WorkbenchError(
+                f"feedback linearization needs every joint elastic (relative degree four): {', '.join(rigid)} is rigid",
+                "plant.joint_stiffness",
+            )
+        if np.any(elastic.damping > 0):
+            raise WorkbenchError(
+                "feedback linearization inverts undamped joints (damping lowers the relative degree to three): "
+                "set [control.plant] joint_damping = 0",
+                "plant.joint_damping",
+            )
+        if elastic.encoders != "both":
+            raise WorkbenchError(
+                f"feedback linearization reads the links and the motors, which {elastic.encoders} encoders alone "
+                "do not: set [control.plant] encoders = 'both'",
+                "plant.encoders",
+            )
+
+    def for_joints(self, elastic) -> FeedbackLinearization:
+        law = object.__new__(type(self))
+        law.__dict__.update(self.__dict__ | {"joints": elastic})
+        return law
+
+    def gains(self) -> dict:
+        return {k: v for k, v in super().gains().items() if k != "joints"}
+
+    def command(self, s: ControlState, model: Robot) -> Command:
+        elastic = self.__dict__.get("joints")
+        if elastic is None or s.theta is None:
+            raise WorkbenchError("feedback linearization needs the motors' positions and rates", "law")
+        n = model.n
+        K, Bm = ca.DM(elastic.stiffness), ca.DM(elastic.motor_inertia)
+        q, dq, theta, dtheta = (ca.SX.sym(k, n) for k in ("q", "dq", "theta", "dtheta"))
+        B_L = model.fn.mass_matrix(q) - ca.diag(Bm)
+        f2 = ca.solve(B_L, K * (theta - q) - model.fn.nonlinear_effects(q, dq))
+        x = ca.vertcat(q, dq, theta, dtheta)
+        f3 = ca.jtimes(f2, x, ca.vertcat(dq, f2, dtheta, ca.DM.zeros(n)))
+        a = ca.jtimes(f3, x, ca.vertcat(dq, f2, dtheta, -(K * (theta - q)) / Bm))
+        w = self.bandwidth
+        k0, k1, k2, k3 = w**4, 4 * w**3, 6 * w**2, 4 * w
+        q_d, dq_d, ddq_d = (ca.SX.sym(k, n) for k in ("q_d", "dq_d", "ddq_d"))
+        v = -k3 * f3 + k2 * (ddq_d - f2) + k1 * (dq_d - dq) + k0 * (q_d - q)
+        u = Bm * ca.mtimes(B_L, v - a) / K
+        # differentiated in symbols of its own, then put in terms of the step's inputs (the
+        # model's pi may be symbols of the loop's parameters: they stay)
+        ins = [q, dq, theta, dtheta, q_d, dq_d, ddq_d]
+        tau = ca.substitute([u], ins, [s.q, s.dq, s.theta, s.dtheta, s.q_d, s.dq_d, s.ddq_d])[0]
+        return Command(ca.SX.zeros(n), ca.SX.zeros(n, n), tau, ca.SX.zeros(n))
 
 
 @CONTROL_LAWS.register

@@ -173,6 +173,7 @@ class Controller:
             s = replace(s, tip=xs["tip"], dtip=xs["dtip"], tip_joints=tip_joints)
         law.check_measurement(elastic)
         law.check_tip(flexible)
+        law = law.for_joints(elastic)
         model = self.model(plant)
         stateful = getattr(resolver, "stateful", False)
         p = parameters.symbol() if parameters is not None and not stateful else None
