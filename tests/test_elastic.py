@@ -221,6 +221,11 @@ def bad_problem(tmp_path, old: str, new: str):
         ("joint_stiffness = [", "joint_stiffnesses = [", "(did you mean 'joint_stiffness'?)"),
         ("joint_stiffness = [5000.0, 1200.0, 5.0e4, inf]", "", "control.plant.joint_damping: expected joint_stiffness"),
         (FL_LAW, 'law = "feedback_linearization"', "control.plant.joint_stiffness: feedback linearization needs every"),
+        (
+            "joint_damping = 0.0",
+            "joint_damping = 0.0\nmotor_inertia = 1.0",
+            "control.plant.motor_inertia: joint theta1 has",
+        ),
         (FL_LAW, 'law = "feedback_linearization"\nbandwidth = -1.0', "control.bandwidth: expected a bandwidth > 0"),
     ],
 )
@@ -264,19 +269,30 @@ def test_rk4_and_cvodes_integrate_the_elastic_plant_alike(scara, stairway_spec, 
     assert np.abs(rk4.theta - rk4.q[:, :3]).max() > 1e-4
 
 
-def test_feedback_linearization_makes_each_link_s_error_the_four_fold_pole_s_response(scara):
+def test_feedback_linearization_makes_each_link_s_error_the_four_fold_pole_s_response(scara, planar3r):
     """A held target 0.1 rad (m) away, the start at rest, an exact model, every joint elastic
     and undamped: each link's error is the response of four poles at -omega,
     e(t) = e0 (1 + w t + (w t)^2/2 + (w t)^3/6) exp(-w t), up to the zero-order hold's error,
     first order in the period: halving it halves the deviation (measured at 1 ms: 0.45 % of e0
-    on the single joint, 0.2-2.2 % on the SCARA's joints, the most on theta4's 32 Hz mode)."""
+    on the single joint, 0.2-2.2 % on the SCARA's joints, the most on theta4's 32 Hz mode,
+    0.9-5.1 % on the planar 3R URDF with its motors given beside the model)."""
     from workbench.controllers.sim import Reference
     from workbench.trajectory import JointTrajectory
 
     omega = 20.0
-    for robot, K, bound in ((one_joint(), np.array([300.0]), 0.006), (scara, np.r_[STIFF[:3], 40.0], 0.03)):
-        plant = Plant(robot, elastic=ElasticJoints.of(robot, K, 0.0, "both"), tau_max=None)
-        start = np.zeros(robot.n) if robot.n == 1 else np.array([0.3, 1.2, 0.1, 0.2])
+    cases = (
+        (one_joint(), ElasticJoints.of(one_joint(), 300.0, 0.0, "both"), np.zeros(1), 0.006),
+        (scara, ElasticJoints.of(scara, np.r_[STIFF[:3], 40.0], 0.0, "both"), np.array([0.3, 1.2, 0.1, 0.2]), 0.03),
+        # a URDF arm, its motors given beside the model (motor_inertia): B_L is the URDF's B
+        (
+            planar3r,
+            ElasticJoints.of(planar3r, [2000.0, 1000.0, 500.0], 0.0, "both", [0.5, 0.3, 0.1]),
+            np.full(3, 0.4),
+            0.06,
+        ),
+    )
+    for robot, elastic, start, bound in cases:
+        plant = Plant(robot, elastic=elastic, tau_max=None)
         law = FeedbackLinearization(bandwidth=omega, model=Model("true"))
         deviation = []
         for dt in (1e-3, 5e-4):
@@ -289,3 +305,33 @@ def test_feedback_linearization_makes_each_link_s_error_the_four_fold_pole_s_res
             deviation.append(np.abs(start + 0.1 - log.q - want[:, None]).max(axis=0) / 0.1)
         assert np.all(deviation[0] < bound), deviation[0]
         assert np.all((deviation[1] / deviation[0] > 0.45) & (deviation[1] / deviation[0] < 0.55)), deviation
+
+
+def test_a_urdf_arm_with_its_motors_beside_the_model_keeps_the_urdf_s_link_inertia(planar3r):
+    """motor_inertia for a URDF (its model has no rotors): on every logged row the links obey
+    the URDF's own inverse dynamics, B(q) ddq + C dq + g = K (theta - q) (pinocchio's RNEA, no
+    motor inertia taken off), to 1e-9."""
+    import pinocchio as pin
+
+    from tests.helpers import PLANAR3R_URDF
+    from workbench.controllers.sim import Reference
+    from workbench.trajectory import JointTrajectory
+
+    K, Bm = np.array([2000.0, 1000.0, 500.0]), np.array([0.5, 0.3, 0.1])
+    e = ElasticJoints.of(planar3r, K, 0.0, "both", Bm)
+    t = np.arange(501) * 1e-3
+    z = np.zeros((t.size, 3))
+    hold = JointTrajectory(t=t, q=z + 0.5, dq=z, ddq=z)
+    law = FeedbackLinearization(bandwidth=20.0, model=Model("true"))
+    log = simulate(
+        Plant(planar3r, elastic=e, tau_max=None),
+        Controller(planar3r, law),
+        Reference.from_joints(planar3r, hold),
+        np.full(3, 0.4),
+    )
+    model = pin.buildModelFromUrdf(str(PLANAR3R_URDF))
+    data = model.createData()
+    for k in range(0, t.size, 50):
+        link = pin.rnea(model, data, log.q[k], log.dq[k], log.ddq[k])
+        spring = K * (log.theta[k] - log.q[k])
+        assert np.abs(link - spring).max() <= 1e-9 * max(1.0, np.abs(spring).max()), k

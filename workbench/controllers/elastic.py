@@ -66,6 +66,7 @@ class ElasticJoints:
     motor_inertia: np.ndarray
     encoders: str = "motor"
     joint_names: tuple[str, ...] = ()
+    in_model: np.ndarray | None = None  # the part of B_m the model's B holds (its rotors); None: all of it
 
     def __post_init__(self) -> None:
         K = np.asarray(self.stiffness, dtype=float)
@@ -81,23 +82,39 @@ class ElasticJoints:
         if self.encoders not in ENCODERS:
             raise WorkbenchError(f"expected one of {', '.join(map(repr, ENCODERS))}, got {self.encoders!r}", "encoders")
         for i in np.flatnonzero(np.isfinite(K)):
-            if not Bm[i] > 0:
+            if not (np.isfinite(Bm[i]) and Bm[i] > 0):
                 raise WorkbenchError(
                     f"joint {names[i]} has no rotor inertia in the model (k_r^2 I_m = {Bm[i]:g}): an elastic joint "
-                    "needs the motor side's inertia (a robot with motors, such as the SCARA)",
+                    "needs the motor side's inertia (a robot with motors, such as the SCARA, or [control.plant] "
+                    "motor_inertia for a URDF's)",
                     "joint_stiffness",
                 )
-        for key, v in (("stiffness", K), ("damping", D), ("motor_inertia", Bm)):
+        held = Bm.copy() if self.in_model is None else np.asarray(self.in_model, dtype=float)
+        for key, v in (("stiffness", K), ("damping", D), ("motor_inertia", Bm), ("in_model", held)):
             object.__setattr__(self, key, v)
 
     @classmethod
-    def of(cls, robot: Robot, stiffness, damping=0.0, encoders: str = "motor") -> ElasticJoints:
-        """The elastic joints of ``robot`` with its own rotor inertias (:func:`rotor_inertias`)."""
+    def of(cls, robot: Robot, stiffness, damping=0.0, encoders: str = "motor", motor_inertia=None) -> ElasticJoints:
+        """The elastic joints of ``robot`` with its own rotor inertias (:func:`rotor_inertias`),
+        or, for a robot whose model has no rotors (a URDF's), ``motor_inertia`` (n,) [kg m^2 or
+        kg, reflected to the joint side]: motors outside the model's B, which the links keep
+        whole (``B_L = B``; the rigid robot with those motors would have ``B + B_m``)."""
         n = robot.n
         K = np.broadcast_to(np.asarray(stiffness, dtype=float), (n,)).copy()
         D = np.broadcast_to(np.asarray(damping, dtype=float), (n,)).copy()
         D[~np.isfinite(K)] = 0.0
-        return cls(K, D, rotor_inertias(robot), encoders, robot.joint_names)
+        own = rotor_inertias(robot)
+        if motor_inertia is None:
+            return cls(K, D, own, encoders, robot.joint_names)
+        Bm = np.broadcast_to(np.asarray(motor_inertia, dtype=float), (n,)).copy()
+        clash = np.flatnonzero(np.isfinite(K) & (own > 0))
+        if clash.size:
+            raise WorkbenchError(
+                f"joint {robot.joint_names[clash[0]]} has its rotor in the model (k_r^2 I_m = {own[clash[0]]:g}): "
+                "motor_inertia is for a robot without motors in its model (a URDF's)",
+                "motor_inertia",
+            )
+        return cls(K, D, Bm, encoders, robot.joint_names, in_model=np.zeros(n))
 
     @property
     def joints(self) -> np.ndarray:
@@ -118,9 +135,10 @@ class ElasticJoints:
         return np.eye(self.stiffness.size)[self.joints]
 
     def link_inertia(self, robot: Robot, q) -> ca.SX:
-        """``B_L(q) = B(q) - B_m`` on the elastic joints."""
+        """``B_L(q) = B(q) - B_m`` on the elastic joints (less only what the model's B holds
+        of B_m: nothing for motors given beside a URDF's model)."""
         drop = np.zeros(self.stiffness.size)
-        drop[self.joints] = self.motor_inertia[self.joints]
+        drop[self.joints] = self.in_model[self.joints]
         return robot.fn.mass_matrix(q) - ca.diag(ca.DM(drop))
 
     def link_diagonal(self, robot: Robot, q: np.ndarray) -> np.ndarray:
@@ -128,7 +146,7 @@ class ElasticJoints:
         Q = np.atleast_2d(np.asarray(q, dtype=float))
         B = robot.mass_matrix(Q) if len(Q) > 1 else robot.mass_matrix(Q[0])[None]
         i = self.joints
-        return np.diagonal(B, axis1=1, axis2=2)[:, i].min(axis=0) - self.motor_inertia[i]
+        return np.diagonal(B, axis1=1, axis2=2)[:, i].min(axis=0) - self.in_model[i]
 
     def frequencies(self, robot: Robot, q: np.ndarray) -> np.ndarray:
         r"""(m,) the natural frequencies [rad/s] of the elastic joints at q, each against its

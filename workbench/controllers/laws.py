@@ -448,7 +448,7 @@ class FeedbackLinearization(ControlLaw):
         n = model.n
         K, Bm = ca.DM(elastic.stiffness), ca.DM(elastic.motor_inertia)
         q, dq, theta, dtheta = (ca.SX.sym(k, n) for k in ("q", "dq", "theta", "dtheta"))
-        B_L = model.fn.mass_matrix(q) - ca.diag(Bm)
+        B_L = elastic.link_inertia(model, q)
         f2 = ca.solve(B_L, K * (theta - q) - model.fn.nonlinear_effects(q, dq))
         x = ca.vertcat(q, dq, theta, dtheta)
         f3 = ca.jtimes(f2, x, ca.vertcat(dq, f2, dtheta, ca.DM.zeros(n)))

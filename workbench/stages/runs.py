@@ -231,10 +231,11 @@ def read_flexible(pt: Table, robot: Robot) -> list[FlexibleLink]:
 
 def read_elastic(pt: Table, robot: Robot) -> ElasticJoints | None:
     """``joint_stiffness`` (a number or one per joint, > 0; inf: a rigid joint),
-    ``joint_damping`` (>= 0) and ``encoders`` ("motor", "link", "both") of ``[control.plant]``:
+    ``joint_damping`` (>= 0), ``encoders`` ("motor", "link", "both") and, for a robot without
+    rotors in its model (a URDF's), ``motor_inertia`` (> 0 on the elastic joints) of ``[control.plant]``:
     the elastic joints (None without a stiffness, or with every joint rigid)."""
     if not pt.has("joint_stiffness"):
-        for key in ("joint_damping", "encoders"):
+        for key in ("joint_damping", "encoders", "motor_inertia"):
             if pt.has(key):
                 raise pt.error(key, "joint_stiffness beside it (the joints are rigid without one)", pt.data[key])
         return None
@@ -245,10 +246,11 @@ def read_elastic(pt: Table, robot: Robot) -> ElasticJoints | None:
         raise pt.error(f"joint_stiffness[{i}]", "a stiffness > 0 [N m/rad or N/m] (inf: a rigid joint)", float(K[i]))
     D = pt.vector_or_scalar("joint_damping", robot.n, 0.0, min=0.0)
     encoders = pt.string("encoders", "motor", choices=ENCODERS)
+    Bm = pt.vector_or_scalar("motor_inertia", robot.n, 0.0, min=0.0) if pt.has("motor_inertia") else None
     if not np.isfinite(K).any():
         return None
     with pt.checking():
-        return ElasticJoints.of(robot, K, D, encoders)
+        return ElasticJoints.of(robot, K, D, encoders, Bm)
 
 
 def read_environment(t: Table):
