@@ -227,6 +227,11 @@ def bad_problem(tmp_path, old: str, new: str):
             "control.plant.motor_inertia: joint theta1 has",
         ),
         (FL_LAW, 'law = "feedback_linearization"\nbandwidth = -1.0', "control.bandwidth: expected a bandwidth > 0"),
+        (  # the rigid law on the motors through the MPC: its loop has no motor states (was a traceback)
+            FL_LAW + '\nresolver = "closed_form"',
+            'law = "inverse_dynamics"\nfeedback = "motor"\nresolver = "mpc"',
+            "control.resolver: the MPC predicts with the rigid model",
+        ),
     ],
 )
 def test_bad_elastic_input_is_one_line_and_exit_2(tmp_path, capsys, old, new, expected):

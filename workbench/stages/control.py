@@ -14,7 +14,7 @@ import numpy as np
 from ..checks import TOLERANCE, check_run
 from ..controllers import interaction  # noqa: F401 (registers the interaction laws)
 from ..controllers.environment import CompliantPlane
-from ..controllers.laws import Adaptive, Composite, ControlLaw, Robust
+from ..controllers.laws import Adaptive, ControlLaw, Robust
 from ..controllers.plant import Plant
 from ..controllers.resolvers import ClosedForm, TorqueQP, TorqueResolver
 from ..controllers.sim import Reference, SimLog
@@ -203,10 +203,11 @@ def check_elastic(run: ControlRun, plant: Plant, prefix: str) -> None:
             "resolver = 'closed_form' or 'qp'",
             f"{prefix}resolver",
         )
-    if isinstance(law, Composite) and getattr(run.controller.resolver, "stateful", False):
+    if plant.m and getattr(run.controller.resolver, "stateful", False):
         raise WorkbenchError(
-            "the MPC predicts with the rigid model, whose nodes have no motor rates for the composite law's fast "
-            "term: run it with resolver = 'closed_form' or 'qp'",
+            "the MPC predicts with the rigid model, whose nodes have no motor positions or rates of elastic joints "
+            "(the composite law and the feedback linearization read them, and its loop does not carry them): run it "
+            "with resolver = 'closed_form' or 'qp'",
             f"{prefix}resolver",
         )
 
