@@ -340,3 +340,28 @@ def test_a_urdf_arm_with_its_motors_beside_the_model_keeps_the_urdf_s_link_inert
         link = pin.rnea(model, data, log.q[k], log.dq[k], log.ddq[k])
         spring = K * (log.theta[k] - log.q[k])
         assert np.abs(link - spring).max() <= 1e-9 * max(1.0, np.abs(spring).max()), k
+
+
+def test_the_mpc_runs_an_elastic_plant_on_one_set_of_encoders(scara):
+    """The MPC predicts with the rigid model from the motor encoders (the rigid law on the
+    motors, as an arm's controller does): it holds a step 0.05 away within its torque bounds,
+    the motors end at the target, and d3's spring holds its link's weight (K (theta - q) = g)."""
+    from workbench.controllers.mpc import TorqueMPC
+    from workbench.controllers.sim import Reference
+    from workbench.trajectory import JointTrajectory
+
+    e = ElasticJoints.of(scara, STIFF, 0.0, "motor")
+    t = np.arange(501) * 2e-3
+    z = np.zeros((t.size, 4))
+    start = np.array([0.3, 1.2, 0.1, 0.2])
+    ref = Reference.from_joints(scara, JointTrajectory(t=t, q=z + start + 0.05, dq=z, ddq=z))
+    controller = Controller(scara, InverseDynamics(feedback="motor"), TorqueMPC(horizon=5), scara.limits)
+    log = simulate(Plant(scara, elastic=e), controller, ref, start)
+    assert np.all(np.abs(log.u) <= scara.limits.tau_max * (1 + 1e-7))
+    theta = log.q[-1].copy()
+    theta[e.joints] = log.theta[-1]
+    assert np.abs(theta - (start + 0.05)).max() < 2e-3  # the motors at the target (what the law feeds back)
+    # d3's spring carries the link's weight (39.24 N); theta1 and theta2 still ring (no fast damping)
+    d3 = list(e.joints).index(2)
+    sag = (log.theta[-1, d3] - log.q[-1, 2]) * e.stiffness[2]
+    assert sag == pytest.approx(scara.gravity(log.q[-1])[2], rel=1e-2)

@@ -293,7 +293,8 @@ class MPCStep:
         x_hat = x[: 2 * n]
         xc_law = x[2 * n : 2 * n + nc]
         w = x[2 * n + nc : 2 * n + nc + self.memory]
-        f = x[2 * n + nc + self.memory :]
+        f0 = 2 * n + nc + self.memory
+        f = x[f0 : f0 + 3]  # the force reading; after it, measured motors or tips the rigid model does not predict
         R = np.reshape(r, (self.shape.window(), -1)).T
         return x_hat, xc_law, w, f, R
 

@@ -188,8 +188,8 @@ def check_force(law: ControlLaw, plant: Plant, prefix: str) -> None:
 
 def check_elastic(run: ControlRun, plant: Plant, prefix: str) -> None:
     """The law reads what the plant's encoders measure (the composite law: motors and links;
-    K_tip: a tip sensor), and an MPC, which predicts with the rigid model, runs no law that
-    reads the motors."""
+    K_tip: a tip sensor), and an MPC, which predicts with the rigid model from one set of
+    encoders (motor or link), reads no motors beside the links."""
     law = run.controller.law
     try:
         law.check_measurement(plant.elastic)
@@ -203,11 +203,11 @@ def check_elastic(run: ControlRun, plant: Plant, prefix: str) -> None:
             "resolver = 'closed_form' or 'qp'",
             f"{prefix}resolver",
         )
-    if plant.m and getattr(run.controller.resolver, "stateful", False):
+    if plant.m and plant.elastic.measured and getattr(run.controller.resolver, "stateful", False):
         raise WorkbenchError(
-            "the MPC predicts with the rigid model, whose nodes have no motor positions or rates of elastic joints "
-            "(the composite law and the feedback linearization read them, and its loop does not carry them): run it "
-            "with resolver = 'closed_form' or 'qp'",
+            "the MPC predicts with the rigid model from one set of encoders, whose nodes have no motor positions or "
+            "rates (what encoders = 'both' adds for the composite law and the feedback linearization): run it with "
+            "resolver = 'closed_form' or 'qp', or with motor or link encoders",
             f"{prefix}resolver",
         )
 
