@@ -365,3 +365,31 @@ def test_the_mpc_runs_an_elastic_plant_on_one_set_of_encoders(scara):
     d3 = list(e.joints).index(2)
     sag = (log.theta[-1, d3] - log.q[-1, 2]) * e.stiffness[2]
     assert sag == pytest.approx(scara.gravity(log.q[-1])[2], rel=1e-2)
+
+
+def test_feedback_linearization_refuses_what_it_cannot_invert(scara):
+    """Its bandwidth > 0; a plant with no elastic joint, a rigid joint among them (named), joint
+    damping (relative degree three) or one set of encoders: each refused with its key."""
+    with pytest.raises(WorkbenchError, match="expected a bandwidth > 0") as exc:
+        FeedbackLinearization(bandwidth=0.0)
+    assert exc.value.key == "bandwidth"
+    law = FeedbackLinearization()
+    cases = (
+        (None, "plant.joint_stiffness", "controls elastic joints"),
+        (
+            ElasticJoints.of(scara, [5000.0, 1200.0, np.inf, np.inf], 0.0, "both"),
+            "plant.joint_stiffness",
+            "d3, theta4 is",
+        ),
+        (ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], [0.0, 1.0, 0.0, 0.0], "both"), "plant.joint_damping", ""),
+        (ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], 0.0, "motor"), "plant.encoders", "which motor encoders"),
+    )
+    for elastic, key, said in cases:
+        with pytest.raises(WorkbenchError, match=re.escape(said)) as exc:
+            law.check_measurement(elastic)
+        assert exc.value.key == key
+    elastic = ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], 0.0, "both")
+    law.check_measurement(elastic)  # all it needs
+    bound = law.for_joints(elastic)  # the joints ride with the law, not in its summary's gains
+    assert bound.__dict__["joints"] is elastic and "joints" not in law.__dict__
+    assert bound.gains() == {"model": "nominal", "model_scale": 1.0, "bandwidth": 30.0}
