@@ -381,7 +381,11 @@ def test_feedback_linearization_refuses_what_it_cannot_invert(scara):
             "plant.joint_stiffness",
             "d3, theta4 is",
         ),
-        (ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], [0.0, 1.0, 0.0, 0.0], "both"), "plant.joint_damping", ""),
+        (
+            ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], [0.0, 1.0, 0.0, 0.0], "both"),
+            "plant.joint_damping",
+            "relative degree to three",
+        ),
         (ElasticJoints.of(scara, [5000.0, 1200.0, 5e4, 40.0], 0.0, "motor"), "plant.encoders", "which motor encoders"),
     )
     for elastic, key, said in cases:
