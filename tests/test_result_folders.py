@@ -148,6 +148,17 @@ def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(
     # one report per plot, the child's too, counted up in the order they finished
     assert [m.split(": ")[0] for m in seen] == [f"plot {k}/5" for k in range(1, 6)]
     assert sorted(m.split(": ")[1] for m in seen) == [f"p{i}.txt" for i in range(5)]
+    # the CSV files beside them: written by either process, and not counted as plots
+    seen.clear()
+    tables = [(f"t{i}.csv", writer(f"t{i}")) for i in range(3)]
+    draw_all(drawings[:2], tmp_path, seen.append, tables)
+    assert [(tmp_path / f"t{i}.csv").read_text() for i in range(3)] == ["t0", "t1", "t2"]
+    assert [m.split(": ")[0] for m in seen] == ["plot 1/2", "plot 2/2"]
+    assert sorted(m.split(": ")[1] for m in seen) == ["p0.txt", "p1.txt"]
+    for f in tmp_path.glob("t*.csv"):
+        f.unlink()
+    draw_all([], tmp_path, seen.append, tables)  # no plots (--no-plots): the tables still written
+    assert sorted(p.name for p in tmp_path.glob("t*.csv")) == ["t0.csv", "t1.csv", "t2.csv"]
 
     def broken(path):
         raise ValueError("no")

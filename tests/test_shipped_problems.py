@@ -84,7 +84,7 @@ def test_headers_say_what_they_measured():
     assert len(WITH_MEASURED) >= 8
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED[::-1])  # the other end of the list: no xdist worker waits on another's solve
 def test_every_csv_has_a_schema_that_describes_each_of_its_columns(name, shipped):
     """Beside each CSV of a result its NAME.schema.json: the header's names in order, each
     with a unit and a meaning (none left undescribed); joint units by the joint's kind (the

@@ -49,7 +49,9 @@ def save(fig, path: Path, tight: bool = False, dpi: int = 110) -> None:
     fig.set_dpi(dpi)  # lay out at the saving resolution: the text extents are then measured once
     if tight:
         margins(fig)
-    fig.savefig(path, dpi=dpi)
+    # zlib's fastest level: PNG compression was 40 % of a figure's saving at the default 6,
+    # and level 1 makes the file about 15 % larger, not slower to read
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 

@@ -18,6 +18,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
 from importlib import metadata
 from pathlib import Path
 
@@ -293,21 +294,27 @@ def csv_header(text: str) -> list[str]:
     return next(csv.reader([text.split("\n", 1)[0]]), [])
 
 
-def draw_all(drawings: list, folder: Path, progress) -> None:
+def draw_all(drawings: list, folder: Path, progress, files: list = ()) -> None:
     """Draw the plots into ``folder``, shared with a forked child where the machine has two
     cores or more (a figure is one core's work: matplotlib draws single-threaded). Each
     process claims the next plot from a shared counter when it is free, so a few slow
     figures do not leave one process idle. The parent reports each finished plot, its own
-    and the child's (sent through a pipe), as ``plot k/N: name`` in the order they finish."""
+    and the child's (sent through a pipe), as ``plot k/N: name`` in the order they finish.
+    ``files``: (name, writer) of other files, written first and shared the same way, not
+    reported (a 30,000-row CSV is about as much formatting work as a figure's drawing)."""
     total = len(drawings)
+    quiet = {name for name, _ in files}
+    drawings = [*files, *drawings]
     done = 0
 
     def finished(name: str) -> None:
         nonlocal done
+        if name in quiet:
+            return
         done += 1
         progress(f"plot {done}/{total}: {name}")
 
-    if total < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
+    if len(drawings) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
         for name, fn in drawings:
             fn(folder / name)
             finished(name)
@@ -326,7 +333,7 @@ def draw_all(drawings: list, folder: Path, progress) -> None:
             with counter.get_lock():
                 i = counter.value
                 counter.value += 1
-            if i >= total:
+            if i >= len(drawings):
                 return
             yield drawings[i]
 
@@ -516,12 +523,12 @@ def write_results(
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
-        files = []
+        files, tables = [], []  # tables: the CSV files, written beside the plots (draw_all)
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
         robot = summary.get("robot") or {}
         for result in results.values():
             for name, series in result.series.items():
-                write_series(tmp / name, thinned(series, output_rate))
+                tables.append((name, partial(write_series, series=thinned(series, output_rate))))
                 files += [name, write_schema(tmp, name, list(series.columns), robot)]
             for name, text in result.texts.items():
                 (tmp / name).write_text(text)
@@ -534,7 +541,7 @@ def write_results(
         if problem_text is not None:
             (tmp / "problem.toml").write_text(problem_text)
             files.append("problem.toml")
-        draw_all(drawings, tmp, progress)
+        draw_all(drawings, tmp, progress, tables)
         files.extend(name for name, _ in drawings)
         files.append("summary.json")
         now = time.perf_counter()
