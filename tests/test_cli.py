@@ -321,3 +321,45 @@ def test_the_closest_shipped_names_are_offered_and_none_when_nothing_is_close():
     )
     many = unknown_problem("potentials-slalom")  # four close names: the three closest
     assert many.count(" or ") == 2
+
+
+@pytest.mark.e2e
+def test_several_problems_in_one_run_plan_once_and_write_what_each_alone_writes(shipped, tmp_path, capsys):
+    """Two problems whose plan is impedance-plane.toml's: the second takes the first's plan
+    (its progress says so) and copies its plots, and each folder holds the bytes solving it
+    alone writes (impedance-plane's plan figures drawn afresh by the shared solve)."""
+    alone, summary = shipped("impedance-plane", plots=True)
+    rc, _, err = run(["solve", "force-inner-velocity", "impedance-plane", "--out", tmp_path / "r"], capsys)
+    assert rc == 0, err
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["force-inner-velocity", "impedance-plane"]
+    both = tmp_path / "r" / "impedance-plane"
+    assert "impedance-plane: plan: the result of an earlier run from the same inputs" in err
+    assert "force-inner-velocity: plan: running" in err
+    mine = json.loads((both / "summary.json").read_text())
+    def untimed(metrics: dict) -> dict:
+        return {k: v for k, v in metrics.items() if k not in ("step_us", "solve_s")}
+
+    assert mine["files"] == summary["files"] and untimed(mine["control"]) == untimed(summary["control"])
+    plan_plots = [name for name in summary["files"] if name.endswith(".png") and not name.startswith("control")]
+    assert plan_plots and all((both / n).read_bytes() == (alone / n).read_bytes() for n in plan_plots)
+    for name in ("plan.csv", "sim.csv"):
+        assert (both / name).read_bytes() == (alone / name).read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("second", "expected"),
+    [
+        ("[plan\n", "expected valid TOML"),  # the second file is bad: the first is not solved either
+        (None, "two of the problems would write this folder"),
+    ],
+)
+def test_several_problems_are_all_read_before_any_runs(second, expected, tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "m.toml").write_text(GOOD)
+    (tmp_path / "b").mkdir()
+    other = tmp_path / "b" / ("m.toml" if second is None else "n.toml")  # m: the same folder under r
+    other.write_text(GOOD if second is None else second)
+    rc, out, err = run(["solve", tmp_path / "a" / "m.toml", other, "--out", tmp_path / "r"], capsys)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and expected in lines[0] and "Traceback" not in err
+    assert not (tmp_path / "r").exists()

@@ -96,13 +96,32 @@ def _stopped(signum: int) -> str:
     return f"{how} after {written} was written" if written is not None else f"{how}; nothing was written"
 
 
+def problem_path(name: str) -> Path:
+    """The problem file a command names: a path, or the name of a shipped problem."""
+    problem = Path(name)
+    if not problem.is_file() and (PROBLEMS / f"{name}.toml").is_file():
+        return PROBLEMS / f"{name}.toml"  # a shipped problem by name
+    if not problem.exists() and problem.suffix in ("", ".toml") and len(problem.parts) == 1:
+        raise WorkbenchError(unknown_problem(name))
+    return problem
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="workbench", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"workbench {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p_solve = sub.add_parser("solve", help="solve a problem file and write its results")
-    p_solve.add_argument("problem", help="problem file (TOML), or the name of a shipped problem (see 'workbench list')")
-    p_solve.add_argument("--out", help="result folder (default: results/<problem file name>)")
+    p_solve.add_argument(
+        "problem",
+        nargs="+",
+        help="problem file (TOML), or the name of a shipped problem (see 'workbench list'); several are solved "
+        "in one run (a plan they share is computed once)",
+    )
+    p_solve.add_argument(
+        "--out",
+        help="result folder (default: results/<problem file name>); with several problems, the folder their "
+        "results go into, each under its file name",
+    )
     p_solve.add_argument("--force", action="store_true", help="replace an existing result folder")
     p_solve.add_argument("--no-plots", action="store_true", help="write summary.json and CSV files only (faster)")
     p_solve.add_argument("--include", action="append", default=[], metavar="DIR", help=INCLUDE_HELP)
@@ -249,11 +268,19 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .solve import solve
 
-        problem = Path(args.problem)
-        if not problem.is_file() and (PROBLEMS / f"{args.problem}.toml").is_file():
-            problem = PROBLEMS / f"{args.problem}.toml"  # a shipped problem by name
-        elif not problem.exists() and problem.suffix in ("", ".toml") and len(problem.parts) == 1:
-            raise WorkbenchError(unknown_problem(args.problem))
+        if args.command == "solve":
+            from .solve import solve_many
+
+            problems = [problem_path(name) for name in args.problem]
+            if len(problems) == 1:
+                outs = [Path(args.out) if args.out else Path("results") / problems[0].stem]
+            else:
+                outs = [Path(args.out or "results") / p.stem for p in problems]
+            solve_many(
+                problems, outs, args.force, plots=not args.no_plots, include=tuple(Path(p) for p in args.include)
+            )
+            return 0
+        problem = problem_path(args.problem)
         if args.command == "sweep":
             from .sweep import sweep, text_summary
 

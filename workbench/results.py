@@ -267,6 +267,10 @@ def replace_folder(new: Path, out: Path) -> None:
         interrupt.wrote(out)
 
 
+def _copy(source: Path, path: Path) -> None:
+    shutil.copyfile(source, path)
+
+
 def write_series(path: Path, series: Series) -> None:
     """A CSV file: a header of column names, then one row per sample with 9 significant
     digits (what a double's sensor-level data need; 17 would double the size for noise).
@@ -506,13 +510,15 @@ def write_results(
     output_rate: float | None = None,
     problem_text: str | None = None,
     extras: list[tuple[str, Callable[[Path], None]]] = (),
+    drawn: dict[str, Path] | None = None,
 ) -> dict:
     """Write every stage's series and plots (unless ``plots`` is False) and summary.json.
     ``output_rate`` [Hz] thins the time series (their first column ``t``) to that rate; the
     summary keeps the full-rate numbers. ``progress`` hears of each plot. ``problem_text``:
     kept as problem.toml. ``extras``: (file name, writer) of files made from the folder's
     other files once they are written (the animation, the report), in order, before the
-    folder is put in place.
+    folder is put in place. ``drawn``: plots already drawn from the same stage result (a
+    plan several problems of one command share), by file name: copied, not drawn again.
 
     Returns the summary as written: with ``files`` and the timings of writing and in total
     (from ``started``, a ``time.perf_counter()`` value) added.
@@ -525,6 +531,7 @@ def write_results(
         tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
         files, tables = [], []  # tables: the CSV files, written beside the plots (draw_all)
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
+        drawings = [(name, partial(_copy, drawn[name]) if name in (drawn or {}) else draw) for name, draw in drawings]
         robot = summary.get("robot") or {}
         for result in results.values():
             for name, series in result.series.items():

@@ -233,15 +233,16 @@ class StageResults:
 
 
 def stage_key(job: Job, name: str) -> str:
-    """What the stage ``name`` of ``job`` runs from, as a hash: the problem's path, the robot,
-    the output table, compare, and the specs of this stage and of those before it (whose
-    results it reads). A stage's run is a function of these alone."""
+    """What the stage ``name`` of ``job`` runs from, as a hash: the robot, the output table,
+    compare, and the specs of this stage and of those before it (whose results it reads). A
+    stage's run is a function of these alone, not of the file they were read from: problems
+    whose plans are the same file's (``from = "stairway.toml"``) plan once in one command."""
     import hashlib
     import pickle
 
     names = list(job.specs)
     before = [(n, job.specs[n]) for n in names[: names.index(name) + 1]]
-    data = pickle.dumps((str(job.path), job.robot, job.output, job.compare, before), protocol=5)
+    data = pickle.dumps((job.robot, job.output, job.compare, before), protocol=5)
     return hashlib.sha256(data).hexdigest()
 
 
@@ -309,11 +310,13 @@ def write(
     plots: bool = True,
     progress: Callable[[str], None] = lambda message: None,
     started: float | None = None,
+    drawn: dict[str, Path] | None = None,
 ) -> dict:
     """Write ``result`` into the folder ``out`` (whole or not at all; an existing result is
     replaced only with ``force``): series, documents, the problem file, plots (unless
     ``plots`` is False), summary.json, and the animation and report the job's ``[output]``
-    asks for. Returns the summary as written."""
+    asks for. ``drawn``: plots of a stage result another folder has, copied from there.
+    Returns the summary as written."""
     extras = []
     if job.output.animate and plots:  # [output] animate: the moving robot, from the files just written
         from .animate import write as write_animation
@@ -337,6 +340,7 @@ def write(
         output_rate=job.output.rate,
         problem_text=job.text,
         extras=extras,
+        drawn=drawn,
     )
 
 
@@ -355,25 +359,69 @@ def solve(
     locked from the stages to the rename (a second run writing the same folder fails at
     once). ``plots=False`` skips the PNG files (they take most of a solve's time). Returns
     the summary, the same as summary.json."""
-    start = time.perf_counter()
+    return solve_many([path], [Path(out)], force, progress, plots, include, compare, needs)[0]
+
+
+def solve_many(
+    paths: list[str | Path],
+    outs: list[Path],
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+    plots: bool = True,
+    include: tuple[Path, ...] = (),
+    compare: bool = False,
+    needs: str | None = None,
+) -> list[dict]:
+    """:func:`solve` for several problem files in one process, each into its own folder
+    (``outs``, one per path, all different): every destination is checked and every file
+    read before the first runs, so a bad one fails the command with nothing written. A
+    stage that runs from the same inputs as in an earlier problem (a plan read from the same
+    file) is taken from it, its plots copied. Stops at the first problem that fails; the
+    folders written before it are whole results. Progress lines start with the problem's
+    name where there are several. Returns the summaries in order."""
     shown = progress or Progress()  # a bar on a terminal, lines otherwise
+    outs = [Path(out) for out in outs]
+    folders = [out.resolve() for out in outs]
+    for k, folder in enumerate(folders):
+        if folder in folders[:k]:
+            raise WorkbenchError(f"{outs[k]}: two of the problems would write this folder; give each its own")
+    for out in outs:
+        check_destination(out, force)
+    jobs = [read(path, include, compare, needs) for path in paths]
+    reuse = StageResults() if len(jobs) > 1 else None
+    written: dict[int, tuple[StageResult, Path]] = {}  # a kept stage result by id: the folder of its plots
+    summaries = []
+    for job, out in zip(jobs, outs, strict=True):
+        start = time.perf_counter()
+        prefix = f"{job.name}: " if len(jobs) > 1 else ""
 
-    def progress(message: str) -> None:  # every step is a point where an interrupt ends the run
-        interrupt.check()
-        shown(message)
+        def progress(
+            message: str, prefix: str = prefix
+        ) -> None:  # every step is a point where an interrupt ends the run
+            interrupt.check()
+            shown(prefix + message)
 
-    out = Path(out)
-    check_destination(out, force)
-    job = read(path, include, compare, needs)
-    for note in job.notes:
-        progress(f"warning: {note}")
-    with destination_lock(out, force):
-        result = execute(job, progress)
-        for kind in dict.fromkeys(v.kind for v in result.violations):
-            of_kind = [v for v in result.violations if v.kind == kind]
-            more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
-            progress(f"warning: {kind}: {of_kind[0].message}{more}")
-        progress("writing results")
-        summary = write(result, job, out, force, plots, progress, start)
-    progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
-    return summary
+        for note in job.notes:
+            progress(f"warning: {note}")
+        with destination_lock(out, force):
+            result = execute(job, progress, reuse)
+            for kind in dict.fromkeys(v.kind for v in result.violations):
+                of_kind = [v for v in result.violations if v.kind == kind]
+                more = f" (and {len(of_kind) - 1} more runs)" if len(of_kind) > 1 else ""
+                progress(f"warning: {kind}: {of_kind[0].message}{more}")
+            drawn = {
+                name: written[id(r)][1] / name
+                for r in result.stages.values()
+                if written.get(id(r), (None,))[0] is r
+                for name in r.plots
+                if (written[id(r)][1] / name).is_file()
+            }
+            progress("writing results")
+            summary = write(result, job, out, force, plots, progress, start, drawn)
+        if reuse is not None:  # only what can be taken again is held: the series of the others are freed
+            kept = {id(r) for r in reuse.results.values()}
+            written = {i: w for i, w in written.items() if i in kept}
+            written.update({id(r): (r, out) for r in result.stages.values() if id(r) in kept and id(r) not in written})
+        progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
+        summaries.append(summary)
+    return summaries
