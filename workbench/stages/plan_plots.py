@@ -59,8 +59,7 @@ def timeseries(task: TaskTrajectory, out: FilePath) -> None:
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle("Operational-space trajectory")
-    fig.tight_layout()
-    save(fig, out)
+    save(fig, out, tight=True)
 
 
 def speed_profiles(path: Path, t: np.ndarray, rates: np.ndarray, out: FilePath) -> None:
@@ -71,8 +70,7 @@ def speed_profiles(path: Path, t: np.ndarray, rates: np.ndarray, out: FilePath) 
     for k, seg in enumerate(path.segments):
         advanced = path.points[k].advance > 0
         ax.plot(
-            t,
-            rates[:, k],
+            *envelope(t, rates[:, k]),
             color="tab:red" if advanced else KIND_COLORS[seg.geometry.kind],
             ls="--" if advanced else "-",
             lw=1.5,
@@ -134,5 +132,4 @@ def retimings(results: dict[str, Retiming], limits: Limits, robot: Robot, out: F
         axes[0, c].set_title(f"{name}: {r.duration:.3f} s")
         axes[-1, c].set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    save(fig, out)
+    save(fig, out, tight=True)
