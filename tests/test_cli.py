@@ -336,6 +336,7 @@ def test_several_problems_in_one_run_plan_once_and_write_what_each_alone_writes(
     assert "impedance-plane: plan: the result of an earlier run from the same inputs" in err
     assert "force-inner-velocity: plan: running" in err
     mine = json.loads((both / "summary.json").read_text())
+
     def untimed(metrics: dict) -> dict:
         return {k: v for k, v in metrics.items() if k not in ("step_us", "solve_s")}
 

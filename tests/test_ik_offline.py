@@ -98,3 +98,25 @@ def test_the_offline_result_holds_every_error_w_and_rates_by_central_differences
     low = replace(scara.limits, q_min=np.where(np.arange(4) == j, bound, scara.limits.q_min))
     held = solve_offline_ik(scara, task, Scheme(), q0, low)
     assert held.joints.q[:, j].min() >= bound - 1e-8 and held.joints.q[:, j].min() < bound + 1e-4
+
+
+def test_the_derivatives_handed_to_ipopt_are_casadi_s_ad_of_the_nlp(scara, stairway_task):
+    """grad_f and hess_lag (each sample's blocks and the smoothness band) against CasADi's
+    gradient and Hessian of the NLP's f, at a random point of 13 samples with a large weight."""
+    import casadi as ca
+
+    from workbench.ocp.ik_offline import err_parts, offline_nlp
+
+    task = stairway_task.until(3.0).every(250)
+    space = TaskSpace(("x", "y", "z", "phi"))
+    nlp, d = offline_nlp(ca.Function("err", *err_parts(scara, space)), task, smoothness=0.3)
+    x = nlp["x"]
+    H, g = ca.hessian(nlp["f"], x)
+    ad = ca.Function("ad", [x], [nlp["f"], g, ca.triu(H)])
+    point = np.random.default_rng(5).uniform(-1.0, 1.0, x.numel())
+    f0, g0, H0 = (np.array(v) for v in ad(point))
+    f1, g1 = (np.array(v) for v in d["grad_f"](point, []))
+    H1 = np.array(ca.densify(d["hess_lag"](point, [], 2.0, [])))
+    assert task.t.size == 13 and np.abs(f1 - f0).max() <= 1e-12 * abs(f0).max()
+    assert np.abs(g1 - g0).max() <= 1e-10 * np.abs(g0).max()
+    assert np.abs(H1 - 2.0 * np.array(ca.densify(H0))).max() <= 1e-10 * np.abs(H0).max()  # lam_f scales it

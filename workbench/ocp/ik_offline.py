@@ -66,19 +66,12 @@ def solve_offline_ik(
         raise WorkbenchError(f"{space.m} components for {robot.n} joints", "task")
     limits = limits or robot.limits
     n, N = robot.n, task.t.size
-    q, u = ca.SX.sym("q", n), ca.SX.sym("u", REFERENCE.size)
-    s = task_state(robot, space, q, ca.SX.zeros(n), REFERENCE.split(u))
-    err = ca.Function("err", [q, u], [s.e, ca.vertcat(s.errors, s.w)])
-    Q = ca.MX.sym("Q", n, N)
-    U = ca.DM(task.reference().T)
-    E, _ = err.map(N)(Q, U)
-    dQ = Q[:, 1:] - Q[:, :-1]
-    f = ca.sumsqr(E) + smoothness * ca.sumsqr(dQ)
-    nlp = {"x": ca.vec(Q), "f": f}
+    err = ca.Function("err", *err_parts(robot, space))
+    nlp, derivatives = offline_nlp(err, task, smoothness)
     opts = {
-        "expand": True,
         "print_time": False,
         "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-14, "acceptable_tol": 1e-12},
+        **derivatives,
     }
     solver = ca.nlpsol("offline_ik", "ipopt", nlp, opts)
     lbx = np.tile(limits.q_min, N)
@@ -94,7 +87,40 @@ def solve_offline_ik(
     Qv = np.array(sol["x"]).reshape(N, n)
     dq = np.gradient(Qv, task.t, axis=0)
     ddq = np.gradient(dq, task.t, axis=0)
-    _, extra = err.map(N)(Qv.T, U)
+    _, extra = err.map(N)(Qv.T, ca.DM(task.reference().T))
     extra = np.array(extra).T
     joints = JointTrajectory(t=task.t, q=Qv, dq=dq, ddq=ddq)
     return IKResult(scheme, joints, extra[:, :-1], extra[:, -1], solve_s / N * 1e6, {status: 1})
+
+
+def err_parts(robot: Robot, space: TaskSpace) -> tuple[list, list]:
+    """Inputs (q, the reference row u) and outputs (the task error e; the errors and w) of a sample."""
+    q, u = ca.SX.sym("q", robot.n), ca.SX.sym("u", REFERENCE.size)
+    s = task_state(robot, space, q, ca.SX.zeros(robot.n), REFERENCE.split(u))
+    return [q, u], [s.e, ca.vertcat(s.errors, s.w)]
+
+
+def offline_nlp(err: ca.Function, task: TaskTrajectory, smoothness: float) -> tuple[dict, dict]:
+    """The NLP over the samples of ``task`` ({x, f}) and IPOPT's derivative Functions for it
+    (``grad_f``, ``hess_lag``): each sample's |e_k|^2 with its gradient and Hessian, mapped
+    over the samples, and the smoothness term's constant Hessian, instead of CasADi's AD of
+    the whole NLP expanded (4.4 s to build on the stairway's 3,001 samples; the solve the same)."""
+    q, u = ca.SX.sym("q", err.size1_in(0)), ca.SX.sym("u", err.size1_in(1))
+    n, N = q.numel(), task.t.size
+    cost = ca.sumsqr(err(q, u)[0])
+    H_k, g_k = ca.hessian(cost, q)
+    Q = ca.MX.sym("Q", n, N)
+    U = ca.DM(task.reference().T)
+    costs, grads = ca.Function("gradient", [q, u], [cost, g_k]).map(N)(Q, U)  # each Function computes
+    hessians = ca.Function("hessian", [q, u], [H_k]).map(N)(Q, U)  # only what its caller asks for
+    x = ca.vec(Q)
+    step = ca.sumsqr(Q[:, 1:] - Q[:, :-1])
+    f = ca.sum2(ca.Function("cost", [q, u], [cost]).map(N)(Q, U)) + smoothness * step
+    smooth = ca.evalf(ca.hessian(smoothness * step, x)[0])  # constant, banded
+    blocks = ca.MX(ca.diagcat(*[ca.Sparsity.dense(n, n)] * N), ca.vec(hessians))
+    p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 0)
+    derivatives = {
+        "grad_f": ca.Function("grad_f", [x, p], [ca.sum2(costs) + smoothness * step, ca.vec(grads) + smooth @ x]),
+        "hess_lag": ca.Function("hess_lag", [x, p, lam_f, lam_g], [ca.triu(lam_f * (blocks + smooth))]),
+    }
+    return {"x": x, "f": f}, derivatives
