@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 import numpy as np
 import pinocchio as pin
@@ -612,6 +613,62 @@ def test_one_state_calls_take_the_short_path_and_return_their_own_arrays(ur5):
     assert not np.array_equal(T, T2)  # the first result was not overwritten by the second call
     g = ur5.gravity(q)
     assert ur5.gravity(q).shape == (6,) and np.array_equal(ur5.gravity(q), g)
+
+
+def test_every_one_state_call_equals_its_batch_row_and_other_inputs_take_the_general_path(scara):
+    """The short calls of one, two and three inputs give the batch's numbers exactly; a list,
+    an int array, and a (1, n) batch take the checked path and give the same numbers."""
+    q, dq, ddq = random_states(scara, 3, seed=11)
+    for name, args in (
+        ("mass_matrix", (q,)),
+        ("coriolis", (q, dq)),
+        ("nonlinear_effects", (q, dq)),
+        ("inverse_dynamics", (q, dq, ddq)),
+        ("forward_dynamics", (q, dq, ddq)),
+    ):
+        f = getattr(scara, name)
+        batch = f(*args)
+        for k in range(3):
+            f(*(a[k] for a in args))
+            assert np.array_equal(f(*(a[k] for a in args)), batch[k]), name
+        assert np.array_equal(f(*(list(a[0]) for a in args)), batch[0]), name
+        assert np.array_equal(f(*(a[:1] for a in args))[0], batch[0]), name
+    qi = np.array([1, 0, 0, 2])
+    assert np.array_equal(scara.fk(qi), scara.fk(qi.astype(float)))
+    with pytest.raises(WorkbenchError, match=r"inputs must all be \(4,\) or \(N, 4\)"):
+        scara.inverse_dynamics(q[0], dq[0], ddq[0, :3])
+
+
+def test_threads_calling_one_robot_at_once_get_their_own_results(scara):
+    """Each thread evaluates in buffers of its own: four threads calling the same robot's
+    one-state fk and inverse dynamics, interleaved by the interpreter, each get the numbers
+    of their own inputs (the batch's, computed before)."""
+    import threading
+
+    q, dq, ddq = random_states(scara, 4, seed=5)
+    T, tau = scara.fk(q), scara.inverse_dynamics(q, dq, ddq)
+    scara.fk(q[0]), scara.inverse_dynamics(q[0], dq[0], ddq[0])  # the short path built
+    wrong = []
+
+    def work(k: int) -> None:
+        for _ in range(1500):
+            if not np.array_equal(scara.fk(q[k]), T[k]) or not np.array_equal(
+                scara.inverse_dynamics(q[k], dq[k], ddq[k]), tau[k]
+            ):
+                wrong.append(k)
+                return
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)  # switch threads often: a shared buffer would be caught
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert wrong == []
 
 
 def test_the_c_compiler_is_cc_from_the_environment_first(monkeypatch, tmp_path):

@@ -27,7 +27,6 @@ from .chain import (
     newton_euler,
 )
 
-_NONE: dict = {}
 MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
 
 
@@ -282,47 +281,58 @@ class Robot(FieldsOnly):
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-effector pose in the base frame: (4, 4), or (N, 4, 4) for q of shape (N, n)."""
-        return self._call("fk", q)
+        out = self._one["fk"](q)
+        return self._call("fk", q) if out is None else out
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Geometric Jacobian (6, n), linear rows first, base frame; (N, 6, n) in batch."""
-        return self._call("jacobian", q)
+        out = self._one["jacobian"](q)
+        return self._call("jacobian", q) if out is None else out
 
     def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(fk(q), jacobian(q))`` from one evaluation (they share their trigonometry)."""
-        return self._call("kinematics", q)
+        out = self._one["kinematics"](q)
+        return self._call("kinematics", q) if out is None else out
 
     def jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """dJ/dt dq (6,), the velocity-product term of the end-effector acceleration."""
-        return self._call("jdot_dq", q, dq)
+        out = self._one["jdot_dq"](q, dq)
+        return self._call("jdot_dq", q, dq) if out is None else out
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix B(q), (n, n), motors included."""
-        return self._call("mass_matrix", q)
+        out = self._one["mass_matrix"](q)
+        return self._call("mass_matrix", q) if out is None else out
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Christoffel-symbol matrix C(q, dq), (n, n): dB/dt - 2C is skew-symmetric."""
-        return self._call("coriolis", q, dq)
+        out = self._one["coriolis"](q, dq)
+        return self._call("coriolis", q, dq) if out is None else out
 
     def nonlinear_effects(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """C(q, dq) dq + g(q), (n,): Newton-Euler with ddq = 0, without forming C."""
-        return self._call("nonlinear_effects", q, dq)
+        out = self._one["nonlinear_effects"](q, dq)
+        return self._call("nonlinear_effects", q, dq) if out is None else out
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques g(q), (n,)."""
-        return self._call("gravity", q)
+        out = self._one["gravity"](q)
+        return self._call("gravity", q) if out is None else out
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """tau = B ddq + C dq + g, (n,)."""
-        return self._call("inverse_dynamics", q, dq, ddq)
+        out = self._one["inverse_dynamics"](q, dq, ddq)
+        return self._call("inverse_dynamics", q, dq, ddq) if out is None else out
 
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ddq = B^-1 (tau - C dq - g), (n,)."""
-        return self._call("forward_dynamics", q, dq, tau)
+        out = self._one["forward_dynamics"](q, dq, tau)
+        return self._call("forward_dynamics", q, dq, tau) if out is None else out
 
     def regressor(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Y with Y pi = B ddq + C dq + g, (n, p)."""
-        return self._call("regressor", q, dq, ddq)
+        out = self._one["regressor"](q, dq, ddq)
+        return self._call("regressor", q, dq, ddq) if out is None else out
 
     def skeleton(self, q: np.ndarray) -> np.ndarray:
         """Points to draw the arm as a polyline, (2n+2, 3): base, each joint's origin
@@ -348,16 +358,16 @@ class Robot(FieldsOnly):
             self.__dict__["_library_base"] = base
         return hashlib.sha256(f"{base}:{name}".encode()).hexdigest()[:24]
 
+    @cached_property
+    def _one(self) -> _Singles:
+        """name -> the one-state call of a built Function (:meth:`BatchFunction.single`),
+        which returns None for anything but (n,) arrays: each numpy method tries it first,
+        so one state costs a dict lookup and a call over the evaluation."""
+        return _Singles()
+
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
-        one = self.__dict__.get("_batch", _NONE).get(name)
-        if one is not None and shape == (self.n,) and self.n > 1:  # one state, the Function built: the short path
-            for a in arrays[1:]:
-                if a.shape != shape:
-                    break
-            else:
-                return one.one(*arrays)
         if any(a.shape != shape for a in arrays) or len(shape) not in (1, 2) or shape[-1] != self.n:
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
@@ -371,12 +381,25 @@ class Robot(FieldsOnly):
             else:
                 f = getattr(self.fn, name)
             cache[name] = BatchFunction(f)
+            if self.n > 1:  # a one-joint arm's outputs are reshaped below
+                self._one[name] = cache[name].single(((self.n,),) * len(arrays))
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
         if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
             if isinstance(out, tuple):
                 return tuple(o[..., None] if i in MATRICES[name] else o for i, o in enumerate(out))
             return out[..., None]
         return out
+
+
+def _not_built(*args: object) -> None:
+    return None
+
+
+class _Singles(dict):
+    """The one-state calls built so far; a name without one gives a call that returns None."""
+
+    def __missing__(self, name: str):
+        return _not_built
 
 
 class _FunctionsAt:
