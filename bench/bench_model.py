@@ -12,7 +12,9 @@ the mass matrix and the inverse dynamics with
 
 Then the same for the UR5 and the Franka Panda of example-robot-data (workbench interpreted
 and compiled against pinocchio on the same URDF, the Panda's fingers locked), with the
-Coriolis matrix C (pinocchio's computeCoriolisMatrix), and one call of fk + J from Python.
+Coriolis matrix C (pinocchio's computeCoriolisMatrix). For each robot, one state's fk + J,
+B and tau from Python: the robot's methods (default and compiled) against pinocchio's
+calls, side by side (``bench_single``).
 The models are cross-checked on a few states before anything is timed.
 
 Run from the repository root (needs the ``bench`` extra: roboticstoolbox-python, pin-pink)::
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import timeit
 from collections.abc import Callable
 from importlib.metadata import version
 
@@ -87,15 +90,15 @@ def wb_kin(r: Robot, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def pin_kin(model: pin.Model, data: pin.Data, fid: int, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """pinocchio pose and Jacobian (LOCAL_WORLD_ALIGNED), one state at a time."""
+    """pinocchio pose and Jacobian (LOCAL_WORLD_ALIGNED), one state at a time, the lean way:
+    ``computeFrameJacobian`` runs the forward kinematics and places that one frame, whose
+    pose is then read (no ``updateFramePlacements`` over all frames, no second pass)."""
     N = Q.shape[0]
     T, J = np.empty((N, 4, 4)), np.empty((N, 6, model.nv))
+    oMf, lwa = data.oMf, pin.LOCAL_WORLD_ALIGNED
     for k in range(N):
-        q = Q[k]
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
-        T[k] = data.oMf[fid].homogeneous
-        J[k] = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        J[k] = pin.computeFrameJacobian(model, data, Q[k], fid, lwa)
+        T[k] = oMf[fid].homogeneous
     return T, J
 
 
@@ -165,6 +168,55 @@ def cross_check(results: dict[str, tuple], ref: str = "workbench") -> bool:
         ok &= good
         print(f"  {name:<10} {cells}  (tol {tol:.0e}: {'ok' if good else 'FAIL'})")
     return ok
+
+
+# one state ------------------------------------------------------------------------------
+
+
+def bench_single(
+    r: Robot, c: Robot, model: pin.Model, data: pin.Data, fid: int, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray
+) -> dict[str, list[float]]:
+    """One state's fk + J, B and tau from Python: the robot's numpy methods as a user calls
+    them (default: interpreted; ``with_compiled()``) against pinocchio called as a good user
+    would (one ``computeFrameJacobian``, which runs the kinematics and places that frame,
+    and its pose read; ``crba``, which fills the upper triangle only; ``rnea``), on the same
+    preallocated arrays. Every call returns arrays of its own. Min over interleaved rounds:
+    the machine is shared, and each contender meets the same load."""
+    oMf, lwa = data.oMf, pin.LOCAL_WORLD_ALIGNED
+
+    def pin_kin_one():
+        J = pin.computeFrameJacobian(model, data, q, fid, lwa)
+        return oMf[fid].homogeneous, J
+
+    calls = {
+        "fk + J": (lambda: r.kinematics(q), lambda: c.kinematics(q), pin_kin_one),
+        "mass matrix": (lambda: r.mass_matrix(q), lambda: c.mass_matrix(q), lambda: pin.crba(model, data, q)),
+        "inverse dynamics": (
+            lambda: r.inverse_dynamics(q, dq, ddq),
+            lambda: c.inverse_dynamics(q, dq, ddq),
+            lambda: pin.rnea(model, data, q, dq, ddq),
+        ),
+    }
+    for name, fns in calls.items():  # built, bound, and the same numbers
+        out = [f() for f in fns] + [fns[0](), fns[1]()]
+        flat = [np.concatenate([np.ravel(x) for x in (o if isinstance(o, tuple) else (o,))]) for o in out]
+        if name == "mass matrix":
+            flat[2] = upper_to_full(out[2]).ravel()
+        worst = max(float(np.abs(f - flat[0]).max()) for f in flat[1:])
+        if worst > TOL_PIN:
+            raise SystemExit(f"one-state {name} disagrees with pinocchio by {worst:.1e}: not timing")
+    rounds, n = 15, 2000
+    us = {name: [np.inf] * 3 for name in calls}
+    for _ in range(rounds):
+        for name, fns in calls.items():
+            for i, f in enumerate(fns):
+                us[name][i] = min(us[name][i], timeit.timeit(f, number=n) / n * 1e6)
+    print(f"  one state from Python [us], min of {rounds} interleaved rounds of {n:,} calls")
+    head = f"{'quantity':<18}{'default':>9}{'compiled':>10}{'pinocchio':>11}{'default/pin':>13}{'compiled/pin':>14}"
+    print("  " + head)
+    for name, (wb, cp, pn) in us.items():
+        print(f"  {name:<18}{wb:>9.2f}{cp:>10.2f}{pn:>11.2f}{wb / pn:>13.2f}{cp / pn:>14.2f}")
+    return us
 
 
 # main ----------------------------------------------------------------------------------
@@ -256,6 +308,7 @@ def main() -> None:
         print(f"{q_name:<18}{wb:>11.4f}{cp:>10.4f}{pn:>16.4f}{rt:>10.4f}{pn / wb:>9.1f}{pn / cp:>10.1f}{rt / wb:>9.1f}")
     us = {k: sum(v) / N * 1e6 for k, v in times.items()}
     print("per state, total [us]: " + ", ".join(f"{k} {v:.2f}" for k, v in us.items()))
+    bench_single(r, c, model, data, fid, Q[0], DQ[0], DDQ[0])
     for arm in args.arms:
         bench_arm(arm, N, R, args.seed)
 
@@ -339,28 +392,7 @@ def bench_arm(arm: str, N: int, R: int, seed: int) -> None:
     for i, q_name in enumerate([*QUANTITIES, "Coriolis matrix", "C dq + g", "fk + J, B, tau"]):
         wb, cp, pn = (sum(times[k][:3]) if i == 5 else times[k][i] for k in ("workbench", "compiled", "pinocchio"))
         print(f"  {q_name:<18}{wb:>11.4f}{cp:>10.4f}{pn:>16.4f}{pn / wb:>9.2f}{pn / cp:>10.2f}")
-    q = Q[0]
-    one = {
-        "workbench": lambda: r.kinematics(q),
-        "compiled": lambda: c.kinematics(q),
-        "pinocchio": lambda: (
-            pin.framesForwardKinematics(model, data, q),
-            pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED),
-        ),
-    }
-    calls = 5000
-    us = {}
-    for name, f in one.items():
-        f()
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            f()
-        us[name] = (time.perf_counter() - t0) / calls * 1e6
-    print(
-        "  one call of fk + J from Python [us]: "
-        + ", ".join(f"{k} {v:.1f}" for k, v in us.items())
-        + f"; compiled / pinocchio {us['compiled'] / us['pinocchio']:.2f}"
-    )
+    bench_single(r, c, model, data, fid, Q[0], DQ[0], DDQ[0])
 
 
 if __name__ == "__main__":

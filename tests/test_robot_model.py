@@ -619,6 +619,7 @@ def test_every_one_state_call_equals_its_batch_row_and_other_inputs_take_the_gen
     """The short calls of one, two and three inputs give the batch's numbers exactly; a list,
     an int array, and a (1, n) batch take the checked path and give the same numbers."""
     q, dq, ddq = random_states(scara, 3, seed=11)
+    batch_B = scara.mass_matrix(q)
     for name, args in (
         ("mass_matrix", (q,)),
         ("coriolis", (q, dq)),
@@ -635,6 +636,10 @@ def test_every_one_state_call_equals_its_batch_row_and_other_inputs_take_the_gen
         assert np.array_equal(f(*(a[:1] for a in args))[0], batch[0]), name
     qi = np.array([1, 0, 0, 2])
     assert np.array_equal(scara.fk(qi), scara.fk(qi.astype(float)))
+    fresh = scara.with_pi(scara.pi)  # a new object: nothing built yet
+    early = fresh.mass_matrix  # looked up before the first call: the method, not the short call
+    assert np.array_equal(early(q[0]), scara.mass_matrix(q[0])) and np.array_equal(early(q[1]), batch_B[1])
+    assert fresh.mass_matrix is not early and fresh.mass_matrix.__doc__ == early.__doc__
     with pytest.raises(WorkbenchError, match=r"inputs must all be \(4,\) or \(N, 4\)"):
         scara.inverse_dynamics(q[0], dq[0], ddq[0, :3])
 

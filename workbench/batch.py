@@ -55,11 +55,12 @@ class BatchFunction:
             buffers[N] = (buf, evaluate, ins, outs)
         return buffers[N]
 
-    def single(self, shapes: tuple[tuple[int, ...], ...]) -> Callable[..., object]:
+    def single(self, shapes: tuple[tuple[int, ...], ...], otherwise: Callable[..., object]) -> Callable[..., object]:
         """The shortest call from Python for one sample: ``call(*arrays)`` for numpy arrays of
         exactly ``shapes`` (one per input, each of its input's size) returns the outputs as
-        fresh arrays, ``(rows,)`` for a column, else ``(rows, cols)``, a tuple for several,
-        and None for anything else (another type or shape: the caller's general path).
+        fresh arrays, ``(rows,)`` for a column, else ``(rows, cols)``, a tuple for several;
+        anything else (another type or shape) goes to ``otherwise(*arrays)``, the caller's
+        general path.
 
         Measured on a UR5's compiled mass matrix (min over many calls): 1.9 us a call, of which
         the copy of q into the bound input 0.3, the trigger of CasADi's buffer 0.45 (0.2 of it
@@ -73,14 +74,14 @@ class BatchFunction:
             raise ValueError(f"{self.f.name()}: shapes {shapes} do not hold inputs of sizes {self.in_sizes}")
         local, ndarray, bind = self._local, np.ndarray, self._bind_single
         if any(len(s) > 1 for s in shapes) or (len(shapes), len(self.shapes)) not in _ARITIES:
-            return self._single_general(shapes)
+            return self._single_general(shapes, otherwise)
         if len(shapes) == 1:  # fk, jacobian, mass_matrix, gravity, skeleton; kinematics
             (s0,) = shapes
             if len(self.shapes) == 1:
 
                 def call(a):
                     if type(a) is not ndarray or a.shape != s0:
-                        return None
+                        return otherwise(a)
                     try:
                         evaluate, i0, v0 = local.flat
                     except AttributeError:
@@ -93,7 +94,7 @@ class BatchFunction:
 
             def call(a):
                 if type(a) is not ndarray or a.shape != s0:
-                    return None
+                    return otherwise(a)
                 try:
                     evaluate, i0, v0, v1 = local.flat
                 except AttributeError:
@@ -108,7 +109,7 @@ class BatchFunction:
 
             def call(a, b):
                 if type(a) is not ndarray or type(b) is not ndarray or a.shape != s0 or b.shape != s1:
-                    return None
+                    return otherwise(a, b)
                 try:
                     evaluate, i0, i1, v0 = local.flat
                 except AttributeError:
@@ -130,7 +131,7 @@ class BatchFunction:
                 or b.shape != s1
                 or c.shape != s2
             ):
-                return None
+                return otherwise(a, b, c)
             try:
                 evaluate, i0, i1, i2, v0 = local.flat
             except AttributeError:
@@ -143,16 +144,18 @@ class BatchFunction:
 
         return call
 
-    def _single_general(self, shapes: tuple[tuple[int, ...], ...]) -> Callable[..., object]:
+    def _single_general(
+        self, shapes: tuple[tuple[int, ...], ...], otherwise: Callable[..., object]
+    ) -> Callable[..., object]:
         """:meth:`single` for any number of inputs and outputs and inputs of any shape."""
         local, ndarray, bind = self._local, np.ndarray, self._bind_single
 
         def call(*arrays):
             if len(arrays) != len(shapes):
-                return None
+                return otherwise(*arrays)
             for a, s in zip(arrays, shapes):  # noqa: B905 (same lengths)
                 if type(a) is not ndarray or a.shape != s:
-                    return None
+                    return otherwise(*arrays)
             try:
                 evaluate, ins, views = local.single
             except AttributeError:

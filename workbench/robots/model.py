@@ -4,12 +4,15 @@ Every quantity exists twice: as a CasADi ``Function`` in ``robot.fn`` (for use i
 optimization problems) and as a numpy method. A method takes ``(n,)`` inputs for one
 state or ``(N, n)`` inputs for N states; batches go through ``Function.map`` and the
 zero-copy buffers of :mod:`workbench.batch`, so no Python loop runs over the samples.
+One state, after the first call of a method, goes straight to a buffer bound to that
+Function (:meth:`BatchFunction.single`, set as the method of the object): a compiled UR5's
+mass matrix in 1.8 us from Python, pinocchio's ``crba`` 1.4 us.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, partial, update_wrapper
 from typing import Protocol
 
 import casadi as ca
@@ -27,6 +30,9 @@ from .chain import (
     newton_euler,
 )
 
+_NONE: dict = {}
+SHORT = {"fk", "jacobian", "kinematics", "jdot_dq", "mass_matrix", "coriolis", "nonlinear_effects", "gravity"}
+SHORT |= {"inverse_dynamics", "forward_dynamics", "regressor"}  # the methods that return _call's result as it is
 MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
 
 
@@ -281,58 +287,47 @@ class Robot(FieldsOnly):
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """End-effector pose in the base frame: (4, 4), or (N, 4, 4) for q of shape (N, n)."""
-        out = self._one["fk"](q)
-        return self._call("fk", q) if out is None else out
+        return self._call("fk", q)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Geometric Jacobian (6, n), linear rows first, base frame; (N, 6, n) in batch."""
-        out = self._one["jacobian"](q)
-        return self._call("jacobian", q) if out is None else out
+        return self._call("jacobian", q)
 
     def kinematics(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(fk(q), jacobian(q))`` from one evaluation (they share their trigonometry)."""
-        out = self._one["kinematics"](q)
-        return self._call("kinematics", q) if out is None else out
+        return self._call("kinematics", q)
 
     def jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """dJ/dt dq (6,), the velocity-product term of the end-effector acceleration."""
-        out = self._one["jdot_dq"](q, dq)
-        return self._call("jdot_dq", q, dq) if out is None else out
+        return self._call("jdot_dq", q, dq)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Inertia matrix B(q), (n, n), motors included."""
-        out = self._one["mass_matrix"](q)
-        return self._call("mass_matrix", q) if out is None else out
+        return self._call("mass_matrix", q)
 
     def coriolis(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Christoffel-symbol matrix C(q, dq), (n, n): dB/dt - 2C is skew-symmetric."""
-        out = self._one["coriolis"](q, dq)
-        return self._call("coriolis", q, dq) if out is None else out
+        return self._call("coriolis", q, dq)
 
     def nonlinear_effects(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """C(q, dq) dq + g(q), (n,): Newton-Euler with ddq = 0, without forming C."""
-        out = self._one["nonlinear_effects"](q, dq)
-        return self._call("nonlinear_effects", q, dq) if out is None else out
+        return self._call("nonlinear_effects", q, dq)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques g(q), (n,)."""
-        out = self._one["gravity"](q)
-        return self._call("gravity", q) if out is None else out
+        return self._call("gravity", q)
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """tau = B ddq + C dq + g, (n,)."""
-        out = self._one["inverse_dynamics"](q, dq, ddq)
-        return self._call("inverse_dynamics", q, dq, ddq) if out is None else out
+        return self._call("inverse_dynamics", q, dq, ddq)
 
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """ddq = B^-1 (tau - C dq - g), (n,)."""
-        out = self._one["forward_dynamics"](q, dq, tau)
-        return self._call("forward_dynamics", q, dq, tau) if out is None else out
+        return self._call("forward_dynamics", q, dq, tau)
 
     def regressor(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Y with Y pi = B ddq + C dq + g, (n, p)."""
-        out = self._one["regressor"](q, dq, ddq)
-        return self._call("regressor", q, dq, ddq) if out is None else out
+        return self._call("regressor", q, dq, ddq)
 
     def skeleton(self, q: np.ndarray) -> np.ndarray:
         """Points to draw the arm as a polyline, (2n+2, 3): base, each joint's origin
@@ -358,14 +353,13 @@ class Robot(FieldsOnly):
             self.__dict__["_library_base"] = base
         return hashlib.sha256(f"{base}:{name}".encode()).hexdigest()[:24]
 
-    @cached_property
-    def _one(self) -> _Singles:
-        """name -> the one-state call of a built Function (:meth:`BatchFunction.single`),
-        which returns None for anything but (n,) arrays: each numpy method tries it first,
-        so one state costs a dict lookup and a call over the evaluation."""
-        return _Singles()
-
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
+        short = self.__dict__.get("_short", _NONE).get(name)
+        if short is not None:  # one state's bound buffer, the general path for anything else
+            return short(*args)
+        return self._general(name, *args)
+
+    def _general(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
         if any(a.shape != shape for a in arrays) or len(shape) not in (1, 2) or shape[-1] != self.n:
@@ -382,24 +376,20 @@ class Robot(FieldsOnly):
                 f = getattr(self.fn, name)
             cache[name] = BatchFunction(f)
             if self.n > 1:  # a one-joint arm's outputs are reshaped below
-                self._one[name] = cache[name].single(((self.n,),) * len(arrays))
+                short = cache[name].single(((self.n,),) * len(arrays), partial(self._general, name))
+                self.__dict__.setdefault("_short", {})[name] = short
+                if name in SHORT:
+                    # the method of this object from now on: (n,) arrays go straight to
+                    # this thread's bound buffer, anything else here
+                    self.__dict__[name] = update_wrapper(short, getattr(type(self), name))
+        if shape == (self.n,) and self.n > 1:  # one state (a method looked up before the first call)
+            return self.__dict__["_short"][name](*arrays)
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
         if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
             if isinstance(out, tuple):
                 return tuple(o[..., None] if i in MATRICES[name] else o for i, o in enumerate(out))
             return out[..., None]
         return out
-
-
-def _not_built(*args: object) -> None:
-    return None
-
-
-class _Singles(dict):
-    """The one-state calls built so far; a name without one gives a call that returns None."""
-
-    def __missing__(self, name: str):
-        return _not_built
 
 
 class _FunctionsAt:
