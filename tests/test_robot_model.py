@@ -49,8 +49,11 @@ def test_mass_matrix_symmetric_positive_definite_and_equal_to_kinetic_energy_hes
     assert np.min(np.linalg.eigvalsh(B)) > 0
     qs, dqs = ca.SX.sym("q", robot.n), ca.SX.sym("dq", robot.n)
     hessian = ca.Function("B", [qs], [lagrangian_dynamics(robot.chain, qs, dqs, robot.pi).B])
+    fn = robot.fn  # the composite-rigid-body B against the Jacobian of Newton-Euler in ddq too
+    newton_euler = ca.Function("B_ne", [fn.q], [ca.jacobian(fn._tau, fn.ddq)])
     for k in range(5):
         assert rel(B[k], np.array(hessian(q[k]))) <= 1e-12
+        assert rel(B[k], np.array(newton_euler(q[k]))) <= 1e-12
 
 
 @pytest.mark.parametrize("make", ALL, ids=IDS)

@@ -375,6 +375,58 @@ def articulated_body_dynamics(chain: Chain, q: ca.SX, dq: ca.SX, tau: ca.SX, pi:
     return ca.vertcat(*ddq)
 
 
+def composite_rigid_body_inertia(chain: Chain, q: ca.SX, pi: ca.SX | np.ndarray) -> ca.SX:
+    r"""The mass matrix B(q) (n, n) by the composite-rigid-body algorithm (as pinocchio's
+    ``crba``), in joint-frame coordinates like :func:`articulated_body_dynamics`.
+
+    One sweep in from the tips: the composite inertia Ic_j of the bodies j carries,
+    F = Ic_j S_j, b_jj = S_j^T F, and F carried to each ancestor i for b_ij = S_i^T F.
+    A rotor of joint j (on j's parent, spinning at ``k_r dq_j`` about j's axis a, spin
+    inertia I_m) is the massless body I_r = I_m a a^T moving with the parent and with
+    k_r S_r dq_j, S_r = (a, 0): it adds to the parent's composite inertia, k_r^2 I_m to
+    b_jj, and k_r I_r S_r = (k_r I_m a, 0) to the F carried up (its coupling with the
+    joints that carry it), as in the Hessian of the kinetic energy. Fewer operations than
+    the Jacobian of Newton-Euler in ddq: UR5 / Panda 638 / 997 CasADi instructions, not
+    1,038 / 2,521.
+    """
+    n = chain.n
+    pi = ca.SX(pi) if not isinstance(pi, ca.SX) else pi
+    rotors = {r.joint: r for r in chain.rotors if r.inertia >= 0}
+    zero = ca.SX.zeros(3)
+    X, S, Ic = [], [], []
+    for j, joint in enumerate(chain.joints):
+        placement = np.where(np.abs(joint.placement) <= SNAP, 0.0, joint.placement)
+        T = ca.SX(placement) @ _axis_motion(joint, q[j])
+        X.append((T[:3, :3], T[:3, 3]))
+        k = ca.SX(joint.axis / np.linalg.norm(joint.axis))
+        S.append(ca.vertcat(k, zero) if joint.kind == REVOLUTE else ca.vertcat(zero, k))
+        Ic.append(_spatial_inertia(*_std_params(chain, j, pi)))
+    B = ca.SX.zeros(n, n)
+    for j in reversed(range(n)):  # a parent precedes its children: Ic_j is whole here
+        joint = chain.joints[j]
+        F = Ic[j] @ S[j]
+        B[j, j] = ca.dot(S[j], F)
+        carried = Ic[j]
+        if j in rotors:
+            rotor = rotors[j]
+            a, Im, kr = ca.SX(joint.axis / np.linalg.norm(joint.axis)), pi[rotor.inertia], rotor.kr
+            B[j, j] = B[j, j] + kr**2 * Im
+            F = F + ca.vertcat(kr * Im * a, zero)
+            carried = carried + ca.diagcat(Im * (a @ a.T), ca.SX.zeros(3, 3))
+        i = j
+        while chain.joints[i].parent >= 0:
+            R, p = X[i]
+            moment, force = R @ F[:3], R @ F[3:]
+            F = ca.vertcat(moment + ca.cross(p, force), force)
+            i = chain.joints[i].parent
+            B[i, j] = ca.dot(S[i], F)
+            B[j, i] = B[i, j]
+        if joint.parent >= 0:
+            R, p = X[j]
+            Ic[joint.parent] = Ic[joint.parent] + _inertia_to_parent(carried, R, p)
+    return B
+
+
 def _outer(a: ca.SX, b: ca.SX) -> ca.SX:
     """a b^T, upper triangle only (the rest mirrored by :func:`_symmetric`)."""
     M = ca.SX.zeros(a.numel(), b.numel())

@@ -23,6 +23,7 @@ from ..errors import WorkbenchError
 from .chain import (
     Chain,
     articulated_body_dynamics,
+    composite_rigid_body_inertia,
     ee_pose,
     geometric_jacobian,
     joint_frames,
@@ -112,7 +113,9 @@ class Functions:
 
     @cached_property
     def _B(self) -> ca.SX:
-        return ca.jacobian(self._tau, self.ddq)  # fewer operations than the Hessian of T; tests compare both
+        # the composite-rigid-body algorithm: fewer operations than the Jacobian of Newton-Euler
+        # in ddq or the Hessian of T (tests compare all three)
+        return composite_rigid_body_inertia(self._robot.chain, self.q, self.pi)
 
     # the Functions ----------------------------------------------------------------------------
 
