@@ -206,53 +206,60 @@ def _rotor_energy(chain: Chain, axes: list[ca.SX], dq: ca.SX, pi: ca.SX) -> ca.S
 
 
 def newton_euler(chain: Chain, q: ca.SX, dq: ca.SX, ddq: ca.SX, pi: ca.SX | np.ndarray) -> ca.SX:
-    """Inverse dynamics tau (n,) by the recursive Newton-Euler algorithm in the base frame.
+    """Inverse dynamics tau (n,) by the recursive Newton-Euler algorithm (as pinocchio's
+    ``rnea``), in joint-frame coordinates like :func:`articulated_body_dynamics`.
 
-    Far fewer operations than B ddq + C dq + g from the Lagrangian, and an independent
-    derivation of the same torques. Rotor torques come from the rotors' kinetic energy
-    (Lagrange): d/dt dT_r/d dq - dT_r/dq.
+    Spatial velocities and accelerations out from the base (gravity as the base's
+    acceleration -g), each body's force I a + v x* I v, forces carried in to the parents;
+    tau_j = S_j^T f_j. Far fewer operations than B ddq + C dq + g from the Lagrangian, and an
+    independent derivation of the same torques: UR5 / Panda 633 / 1,094 instructions (in
+    base-frame coordinates, with 4x4 poses and R I R^T per body: 1,051 / 1,814). Rotor
+    torques come from the rotors' kinetic energy (Lagrange): d/dt dT_r/d dq - dT_r/dq, the
+    spin of joint j's rotor a^T omega_parent + k_r dq_j.
     """
     n = chain.n
     pi = ca.SX(pi) if not isinstance(pi, ca.SX) else pi
-    frames = joint_frames(chain, q)
-    axes = world_axes(chain, frames)
     zero = ca.SX.zeros(3)
-    w, dw, a, f, m_o = [], [], [], [], []
+    g0 = -ca.SX(chain.gravity)
+    rotors = {r.joint: r for r in chain.rotors if r.inertia >= 0}
+    T_r = ca.SX(0)  # the rotors' kinetic energy
+    X, S, v, a, f = [], [], [], [], []
     for j, joint in enumerate(chain.joints):
-        k, pj = axes[j], frames[j][:3, 3]
+        placement = np.where(np.abs(joint.placement) <= SNAP, 0.0, joint.placement)
+        T = ca.SX(placement) @ _axis_motion(joint, q[j])
+        R, p = T[:3, :3], T[:3, 3]
+        X.append((R, p))
+        k = ca.SX(joint.axis / np.linalg.norm(joint.axis))
+        Sj = (k, zero) if joint.kind == REVOLUTE else (zero, k)
+        S.append(Sj)
         if joint.parent < 0:
-            wp, dwp, ap, pp = zero, zero, -ca.SX(chain.gravity), zero
+            vp, ap = (zero, zero), (zero, R.T @ g0)
         else:
-            i = joint.parent
-            wp, dwp, ap, pp = w[i], dw[i], a[i], frames[i][:3, 3]
-        r = pj - pp
-        aj = ap + ca.cross(dwp, r) + ca.cross(wp, ca.cross(wp, r))
-        if joint.kind == REVOLUTE:
-            wj = wp + k * dq[j]
-            dwj = dwp + k * ddq[j] + ca.cross(wp, k) * dq[j]
-        else:
-            wj, dwj = wp, dwp
-            aj = aj + k * ddq[j] + 2 * ca.cross(wp, k) * dq[j]
-        w.append(wj)
-        dw.append(dwj)
+            w, lin = v[joint.parent]
+            vp = (R.T @ w, R.T @ (lin - ca.cross(p, w)))
+            w, lin = a[joint.parent]
+            ap = (R.T @ w, R.T @ (lin - ca.cross(p, w)))
+        if j in rotors:  # the parent's angular velocity in j's frame, which its rotor spins on
+            T_r = T_r + 0.5 * pi[rotors[j].inertia] * (ca.dot(k, vp[0]) + rotors[j].kr * dq[j]) ** 2
+        motion = (Sj[0] * dq[j], Sj[1] * dq[j])
+        vj = (vp[0] + motion[0], vp[1] + motion[1])
+        cj = _crm(vj, motion)
+        aj = (ap[0] + Sj[0] * ddq[j] + cj[0], ap[1] + Sj[1] * ddq[j] + cj[1])
+        v.append(vj)
         a.append(aj)
-        m, h, Io = _std_params(chain, j, pi)
-        R = frames[j][:3, :3]
-        hw, Iw = R @ h, R @ Io @ R.T
-        f.append(m * aj + ca.cross(dwj, hw) + ca.cross(wj, ca.cross(wj, hw)))
-        m_o.append(Iw @ dwj + ca.cross(wj, Iw @ wj) + ca.cross(hw, aj))
+        I = _spatial_inertia(*_std_params(chain, j, pi))
+        pv = I @ ca.vertcat(*vj)
+        f.append(I @ ca.vertcat(*aj) + ca.vertcat(*_crf(vj, (pv[:3], pv[3:]))))
     tau = [ca.SX(0)] * n
-    for j in reversed(range(n)):
+    for j in reversed(range(n)):  # a parent precedes its children: f_j is whole here
         joint = chain.joints[j]
-        tau[j] = ca.dot(axes[j], m_o[j] if joint.kind == REVOLUTE else f[j])
+        tau[j] = ca.dot(ca.vertcat(*S[j]), f[j])
         if joint.parent >= 0:
-            i = joint.parent
-            r = frames[j][:3, 3] - frames[i][:3, 3]
-            f[i] = f[i] + f[j]
-            m_o[i] = m_o[i] + m_o[j] + ca.cross(r, f[j])
+            R, p = X[j]
+            moment, force = R @ f[j][:3], R @ f[j][3:]
+            f[joint.parent] = f[joint.parent] + ca.vertcat(moment + ca.cross(p, force), force)
     tau = ca.vertcat(*tau)
-    T_r = _rotor_energy(chain, axes, dq, pi)
-    if chain.rotors:
+    if rotors:
         p_r = ca.gradient(T_r, dq)
         tau += ca.jtimes(p_r, ca.vertcat(q, dq), ca.vertcat(dq, ddq)) - ca.gradient(T_r, q)
     return tau

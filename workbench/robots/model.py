@@ -165,7 +165,7 @@ class Functions:
     @cached_property
     def forward_dynamics(self) -> ca.Function:
         # Featherstone's articulated-body algorithm, rotors included exactly: O(n) and no
-        # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 2,165 / 4,201 for
+        # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 1,740 / 3,555 for
         # ca.solve(B, tau - h), which the tests compare it with)
         q, dq, tau = self.q, self.dq, self.tau
         ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self.pi)
