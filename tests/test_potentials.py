@@ -195,15 +195,23 @@ def test_an_undamped_kinematic_run_keeps_its_energy_to_the_integrators_order(sca
 
 def test_dls_is_bounded_where_the_jacobian_inverse_blows_up_and_equal_far_from_it(scara):
     """A goal beyond reach pulls the arm straight (w -> 0): J^-1 needs joint rates 20 times
-    DLS's (measured: 813 against 37 rad/s). A goal well inside leaves w above DLS's threshold: the two runs are the same."""
+    DLS's (measured: 813 against 37 rad/s) or runs away (how close a step comes to the
+    singularity turns on rounding: with the Jacobian from the joint axes it runs away at
+    3.24 s, w 0.0012). A goal well inside leaves w above DLS's threshold: the two runs are the same."""
+    from workbench.errors import SolverError
     from workbench.ocp.resolvers import DLS, Inverse
 
     dls = DLS(damping_max=0.1, w_threshold=0.03)
     beyond = Field((GaussianTerm([1.3, 0.2], -3.0, 0.6),), goal=0, damping=2.0, coordinates=("x", "y"))
-    a, b = planar_run(scara, beyond, Inverse(), [0.5, 0.0]), planar_run(scara, beyond, dls, [0.5, 0.0])
-    assert a.w.min() < 1e-2 and b.w.min() < 1e-2  # both reach the outstretched arm
-    peak_inverse, peak_dls = np.abs(a.joints.dq).max(), np.abs(b.joints.dq).max()
-    assert peak_inverse > 20 * peak_dls and peak_dls < 50.0
+    b = planar_run(scara, beyond, dls, [0.5, 0.0])
+    peak_dls = np.abs(b.joints.dq).max()
+    assert b.w.min() < 1e-2 and peak_dls < 50.0  # DLS reaches the outstretched arm, bounded
+    try:
+        a = planar_run(scara, beyond, Inverse(), [0.5, 0.0])
+    except SolverError as e:
+        assert "passed a singularity" in str(e)
+        a = e.partial  # the run up to the step before it ran away
+    assert a.w.min() < 1e-2 and np.abs(a.joints.dq).max() > 20 * peak_dls
     inside = Field((GaussianTerm([0.3, 0.5], -3.0, 0.6),), goal=0, damping=2.0, coordinates=("x", "y"))
     a, b = planar_run(scara, inside, Inverse(), [0.5, -0.3]), planar_run(scara, inside, dls, [0.5, -0.3])
     assert a.w.min() > 0.03
