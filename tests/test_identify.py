@@ -42,7 +42,7 @@ def test_base_parameters_follow_from_the_scara_structure(scara):
     q, dq, ddq = random_states(scara, 20, seed=9)
     Y = scara.regressor(q, dq, ddq)
     pi = np.random.default_rng(3).uniform(0.1, 2.0, scara.pi.size)
-    assert base.regressor(Y) @ base.of(pi) == pytest.approx(Y @ pi, abs=1e-10)
+    assert base.regressor(Y) @ base.of(pi) == pytest.approx(Y @ pi, rel=1e-12, abs=1e-10)  # entries up to 3e5
 
 
 def test_urdf_regressor_is_pinocchios_joint_torque_regressor(scara_urdf, planar3r):
