@@ -205,7 +205,7 @@ def bench_single(
         worst = max(float(np.abs(f - flat[0]).max()) for f in flat[1:])
         if worst > TOL_PIN:
             raise SystemExit(f"one-state {name} disagrees with pinocchio by {worst:.1e}: not timing")
-    rounds, n = 15, 2000
+    rounds, n = 40, 1000  # short blocks, many rounds: the min finds the quiet moments of a shared machine
     us = {name: [np.inf] * 3 for name in calls}
     for _ in range(rounds):
         for name, fns in calls.items():
