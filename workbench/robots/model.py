@@ -12,7 +12,7 @@ mass matrix in 1.8 us from Python, pinocchio's ``crba`` 1.4 us.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property, partial, update_wrapper
+from functools import cached_property, partial
 from typing import Protocol
 
 import casadi as ca
@@ -384,7 +384,8 @@ class Robot(FieldsOnly):
                 if name in SHORT:
                     # the method of this object from now on: (n,) arrays go straight to
                     # this thread's bound buffer, anything else here
-                    self.__dict__[name] = update_wrapper(short, getattr(type(self), name))
+                    short.__name__, short.__doc__ = name, getattr(type(self), name).__doc__
+                    self.__dict__[name] = short
         if shape == (self.n,) and self.n > 1:  # one state (a method looked up before the first call)
             return self.__dict__["_short"][name](*arrays)
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
