@@ -4,12 +4,15 @@ Every quantity exists twice: as a CasADi ``Function`` in ``robot.fn`` (for use i
 optimization problems) and as a numpy method. A method takes ``(n,)`` inputs for one
 state or ``(N, n)`` inputs for N states; batches go through ``Function.map`` and the
 zero-copy buffers of :mod:`workbench.batch`, so no Python loop runs over the samples.
+One state, after the first call of a method, goes straight to a buffer bound to that
+Function (:meth:`BatchFunction.single`, set as the method of the object): a compiled UR5's
+mass matrix in 1.8 us from Python, pinocchio's ``crba`` 1.4 us.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Protocol
 
 import casadi as ca
@@ -20,6 +23,7 @@ from ..errors import WorkbenchError
 from .chain import (
     Chain,
     articulated_body_dynamics,
+    composite_rigid_body_inertia,
     ee_pose,
     geometric_jacobian,
     joint_frames,
@@ -28,6 +32,8 @@ from .chain import (
 )
 
 _NONE: dict = {}
+SHORT = {"fk", "jacobian", "kinematics", "jdot_dq", "mass_matrix", "coriolis", "nonlinear_effects", "gravity"}
+SHORT |= {"inverse_dynamics", "forward_dynamics", "regressor"}  # the methods that return _call's result as it is
 MATRICES = {"jacobian": (0,), "kinematics": (1,), "mass_matrix": (0,), "coriolis": (0,)}  # outputs with n columns
 
 
@@ -107,7 +113,9 @@ class Functions:
 
     @cached_property
     def _B(self) -> ca.SX:
-        return ca.jacobian(self._tau, self.ddq)  # fewer operations than the Hessian of T; tests compare both
+        # the composite-rigid-body algorithm: fewer operations than the Jacobian of Newton-Euler
+        # in ddq or the Hessian of T (tests compare all three)
+        return composite_rigid_body_inertia(self._robot.chain, self.q, self.pi)
 
     # the Functions ----------------------------------------------------------------------------
 
@@ -157,7 +165,7 @@ class Functions:
     @cached_property
     def forward_dynamics(self) -> ca.Function:
         # Featherstone's articulated-body algorithm, rotors included exactly: O(n) and no
-        # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 2,165 / 4,201 for
+        # symbolic solve (UR5 / Panda: 1,271 / 1,903 instructions, not 1,740 / 3,555 for
         # ca.solve(B, tau - h), which the tests compare it with)
         q, dq, tau = self.q, self.dq, self.tau
         ddq = articulated_body_dynamics(self._robot.chain, q, dq, tau, self.pi)
@@ -349,15 +357,14 @@ class Robot(FieldsOnly):
         return hashlib.sha256(f"{base}:{name}".encode()).hexdigest()[:24]
 
     def _call(self, name: str, *args: np.ndarray) -> np.ndarray:
+        short = self.__dict__.get("_short", _NONE).get(name)
+        if short is not None:  # one state's bound buffer, the general path for anything else
+            return short(*args)
+        return self._general(name, *args)
+
+    def _general(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
-        one = self.__dict__.get("_batch", _NONE).get(name)
-        if one is not None and shape == (self.n,) and self.n > 1:  # one state, the Function built: the short path
-            for a in arrays[1:]:
-                if a.shape != shape:
-                    break
-            else:
-                return one.one(*arrays)
         if any(a.shape != shape for a in arrays) or len(shape) not in (1, 2) or shape[-1] != self.n:
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
@@ -371,6 +378,16 @@ class Robot(FieldsOnly):
             else:
                 f = getattr(self.fn, name)
             cache[name] = BatchFunction(f)
+            if self.n > 1:  # a one-joint arm's outputs are reshaped below
+                short = cache[name].single(((self.n,),) * len(arrays), partial(self._general, name))
+                self.__dict__.setdefault("_short", {})[name] = short
+                if name in SHORT:
+                    # the method of this object from now on: (n,) arrays go straight to
+                    # this thread's bound buffer, anything else here
+                    short.__name__, short.__doc__ = name, getattr(type(self), name).__doc__
+                    self.__dict__[name] = short
+        if shape == (self.n,) and self.n > 1:  # one state (a method looked up before the first call)
+            return self.__dict__["_short"][name](*arrays)
         out = cache[name](*arrays, batch=arrays[0].ndim == 2)
         if self.n == 1 and name in MATRICES:  # a one-joint arm's (6, 1) Jacobian is no column vector
             if isinstance(out, tuple):
