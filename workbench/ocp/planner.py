@@ -142,12 +142,13 @@ class Path(FieldsOnly):
     def duration(self) -> float:
         return self.points[-1].t - self.points[0].t
 
-    def state(self, t, near: list[int] | None = None, windows=None):
+    def state(self, t, near: list[int] | None = None, windows=None, sigmas=None):
         """p (3,), phi and R (3x3) at time ``t`` (SX) from the consecutive segments ``near``.
 
         Segments before ``near`` are complete and those after it not started, so the sum
         starts from the first near segment's point. ``windows``: (start, D, pa, pd) per near
-        segment, symbolic allowed (the timing NLP), default the plan's own.
+        segment, symbolic allowed (the timing NLP), default the plan's own; ``sigmas``: each
+        near segment's sigma as an expression of ``t`` instead of its trapezoid.
         """
         near = list(range(len(self.segments))) if near is None else near
         if windows is None:
@@ -156,9 +157,10 @@ class Path(FieldsOnly):
         p = ca.DM(base.p)
         phi = base.yaw
         R = ca.DM(rotation(base.axis, base.angle))
-        for j, (start, D, pa, pd) in zip(near, windows, strict=True):
+        if sigmas is None:
+            sigmas = [trapezoid(t - start, D, pa, pd) for start, D, pa, pd in windows]
+        for j, sigma in zip(near, sigmas, strict=True):
             seg = self.segments[j]
-            sigma = trapezoid(t - start, D, pa, pd)
             p = p + seg.geometry.position(sigma) - ca.DM(self.points[j].p)
             phi = phi + sigma * seg.rot_angle * float(seg.rot_axis @ Z)
             R = R @ rotation(seg.rot_axis, sigma * seg.rot_angle)
@@ -174,10 +176,10 @@ class Path(FieldsOnly):
         t = ca.SX.sym("t")
         return ca.Function("trajectory", [t], [ca.densify(ca.cse(self.reference(t, near)))], ["t"], ["x"])
 
-    def reference(self, t: ca.SX, near: list[int] | None = None, windows=None) -> ca.SX:
+    def reference(self, t: ca.SX, near: list[int] | None = None, windows=None, sigmas=None) -> ca.SX:
         """The task reference (REFERENCE layout) at ``t`` as an expression of ``t`` and of
-        the segments' ``windows`` (see :meth:`state`; symbolic for the timing NLP)."""
-        p, phi, R = self.state(t, near, windows)
+        the segments' ``windows`` or ``sigmas`` (see :meth:`state`; symbolic for the timing NLP)."""
+        p, phi, R = self.state(t, near, windows, sigmas)
         dp = ca.jacobian(p, t)
         ddp = ca.jacobian(dp, t)
         if self.planar:

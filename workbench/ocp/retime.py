@@ -23,6 +23,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -134,6 +135,7 @@ def time_optimal_trapezoids(
     space: TaskSpace | None = None,
     q_guess: Callable[[np.ndarray], np.ndarray] | None = None,
     derivatives: str = "windows",
+    compiled: bool = True,
 ) -> Retiming:
     """Minimize sum T_k over segment durations (and phase fractions) subject to the limits.
 
@@ -145,7 +147,9 @@ def time_optimal_trapezoids(
     the samples are variables, started from ``q_guess(t)`` (the plan's joints at times t).
     ``derivatives``: "windows" (the constraint Jacobian and the Lagrangian's Hessian from
     the samples' own, see :func:`window_derivatives`; about half the time) or "ad" (CasADi's
-    AD of the whole NLP). The NLP itself is :func:`build_trapezoid_nlp`'s.
+    AD of the whole NLP). ``compiled``: with "windows", the robot's part of the samples'
+    derivatives runs as C compiled once per robot and IK (:func:`joint_limits`). The NLP itself
+    is :func:`build_trapezoid_nlp`'s.
     """
     nlp = build_trapezoid_nlp(
         robot,
@@ -160,6 +164,7 @@ def time_optimal_trapezoids(
         space=space,
         q_guess=q_guess,
         derivatives=derivatives,
+        compiled=compiled,
     )
     opti = nlp.opti
     t0 = time.perf_counter()
@@ -208,22 +213,37 @@ def sample_times(start: Sym, D: Sym, pa: Sym, pd: Sym, c: Sym | list, f: Sym | c
     return start + (c[0] * ta + c[1] * (D - td)) + f * (c[2] * ta + c[3] * (D - ta - td) + c[4] * td)
 
 
+WIDTH = 9  # columns of y_s handed to the robot's chain Functions: sigma and its two rates, 3 windows
+
+
 @dataclass(frozen=True)
 class JointLimits:
     r"""The limit quantities h(q, y) at a sample, [dq; ddq; tau] from the task value y = (x, dx,
     ddx) there (closed-form IK, q empty), or [e; dq; ddq; tau] from its joints q and the reference
     y (implicit IK); ``jacobian``: (q, y) -> (h, h_q, h_y); ``hessian``: (q, y, lambda) ->
-    \nabla^2_y lambda^T h (closed-form IK only)."""
+    \nabla^2_y lambda^T h (closed-form IK only).
+
+    ``chain_jacobian``: (q, y, y_s) -> (h, h_q, (h_y y_s)^T) and ``chain_hessian``: (q, y, y_s,
+    lambda) -> (y_s^T (\nabla^2_y lambda^T h) y_s, h_y^T lambda), y_s = dy/ds of :data:`WIDTH`
+    columns (s: the sigmas of the sample's windows and their rates, :func:`trapezoid_samples`):
+    the robot's part of a sample's derivatives, the same for every path, so compiled once per
+    robot and IK (:func:`workbench.compiled.compiled`, cached on disk by the code's hash) when
+    ``compiled``; none without derivatives."""
 
     q: ca.SX
     value: ca.Function
     jacobian: ca.Function | None
     hessian: ca.Function | None
+    chain_jacobian: ca.Function | None = None
+    chain_hessian: ca.Function | None = None
 
 
-def joint_limits(robot: Robot, ik: IK | None, space: TaskSpace | None, derivatives: bool = True) -> JointLimits:
+def joint_limits(
+    robot: Robot, ik: IK | None, space: TaskSpace | None, derivatives: bool = True, compiled: bool = False
+) -> JointLimits:
     """The :class:`JointLimits` of ``robot`` through its closed-form ``ik``, or (``ik=None``) held
-    on the square task ``space`` by its joints (without ``derivatives``: ``value`` only)."""
+    on the square task ``space`` by its joints (without ``derivatives``: ``value`` only);
+    ``compiled``: the chain Functions as compiled C (interpreted where no compiler is found)."""
     if ik is None:
         q, y = ca.SX.sym("q", robot.n), ca.SX.sym("u", REFERENCE.size)
         h = ca.vertcat(*implicit_joint_state(robot, space)(q, y))
@@ -235,17 +255,30 @@ def joint_limits(robot: Robot, ik: IK | None, space: TaskSpace | None, derivativ
     value = ca.Function("joint_limits", [q, y], [h])
     if not derivatives:
         return JointLimits(q, value, None, None)
-    jacobian = ca.Function("joint_limits_jac", [q, y], [h, ca.jacobian(h, q), ca.jacobian(h, y)])
-    hessian = None
+    h_q, h_y = ca.jacobian(h, q), ca.jacobian(h, y)
+    jacobian = ca.Function("joint_limits_jac", [q, y], [h, h_q, h_y])
+    y_W = ca.SX.sym("y_s", y.numel(), WIDTH)
+    tag = f"{robot.n}_{'closed' if ik is not None else 'implicit'}"
+    chain_jacobian = ca.Function(f"joint_chain_jac_{tag}", [q, y, y_W], [h, h_q, ca.mtimes(h_y, y_W).T])
+    hessian = chain_hessian = None
     if ik is not None:
         lam = ca.SX.sym("lam", h.numel())
-        hessian = ca.Function("joint_limits_hess", [q, y, lam], [ca.hessian(ca.dot(lam, h), y)[0]])
-    return JointLimits(q, value, jacobian, hessian)
+        H = ca.hessian(ca.dot(lam, h), y)[0]
+        hessian = ca.Function("joint_limits_hess", [q, y, lam], [H])
+        chain_hessian = ca.Function(
+            f"joint_chain_hess_{tag}", [q, y, y_W, lam], [ca.mtimes([y_W.T, H, y_W]), ca.mtimes(h_y.T, lam)]
+        )
+    if compiled:
+        from ..compiled import compiled as compile_function
+
+        chain_jacobian = compile_function(chain_jacobian)
+        chain_hessian = compile_function(chain_hessian) if chain_hessian is not None else None
+    return JointLimits(q, value, jacobian, hessian, chain_jacobian, chain_hessian)
 
 
 @dataclass(frozen=True)
 class SegmentLimits:
-    r"""The limit quantities h at the samples of one segment as SX Functions of (c, f, q, W): a
+    r"""The limit quantities h at the samples of one segment as Functions of (c, f, q, W): a
     sample's phase row c and fraction f (:data:`PHASES`), its joints q (implicit IK; else empty)
     and the window W = (start, D, pa, pd) of each segment of ``near`` (k-1, k, k+1).
 
@@ -253,7 +286,8 @@ class SegmentLimits:
     lambda) -> \nabla^2_W lambda^T h. The derivatives go through the task value y(W) at the
     sample: h_W = h_y y_W and \nabla^2_W lambda^T h = y_W^T (\nabla^2_y lambda^T h) y_W +
     \nabla^2_W mu^T y with mu = h_y^T lambda fixed, which takes half the operations of
-    differentiating h(W) as one expression.
+    differentiating h(W) as one expression. ``value`` is SX (CasADi's AD of the NLP goes through
+    it); the derivatives are MX, calling the robot's chain Functions (:class:`JointLimits`).
     """
 
     near: list[int]
@@ -263,26 +297,85 @@ class SegmentLimits:
 
 
 def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = True) -> SegmentLimits:
-    """The :class:`SegmentLimits` of segment ``k`` of ``path`` (without ``derivatives``: ``value`` only)."""
+    """The :class:`SegmentLimits` of segment ``k`` of ``path`` (without ``derivatives``: ``value`` only).
+
+    The derivatives chain three parts through s, the sigmas of the windows k-1, k, k+1 and their
+    two rates at the sample (9): s(W) (:func:`trapezoid_samples`, the same for every path: compiled
+    once), the path's y(s) (SX, small: the geometry at given sigmas) and the robot's h(q, y) (the
+    chain Functions of ``joint``, compiled once per robot where it has them so). So h_W = h_y y_s
+    s_W and \nabla^2_W lambda^T h = s_W^T (y_s^T H_y y_s + \nabla^2_s mu^T y) s_W + \nabla^2_W
+    nu^T s, with H_y = \nabla^2_y lambda^T h, mu = h_y^T lambda and nu = y_s^T mu.
+    """
     implicit = joint.q.numel() > 0
     task, near = (_local_reference if implicit else _local_task)(path, k)
     c, f, W = ca.SX.sym("c", 5), ca.SX.sym("f"), ca.SX.sym("w", 4 * len(near))
     t = sample_times(*(W[4 * near.index(k) + i] for i in range(4)), c, f)
     y = ca.vertcat(*task.call([t, W]))
     q = joint.q
-    inputs = [c, f, q, W]
-    value = ca.Function(f"limits{k}", inputs, [joint.value(q, y)])
+    value = ca.Function(f"limits{k}", [c, f, q, W], [joint.value(q, y)])
     if not derivatives:
         return SegmentLimits(near, value, None, None)
-    h, h_q, h_y = joint.jacobian(q, y)
-    y_W = ca.jacobian(y, W)
+    # the sigmas of k-1, k, k+1 as quadratics in a local time tt about the sample (tt = 0 there):
+    # the geometry's time derivatives at tt = 0 are then those through the sigmas' rates
+    sv, tt = ca.SX.sym("s", WIDTH), ca.SX.sym("tt")
+    first = 1 - near.index(k)  # the place of near[0] among k-1, k, k+1
+    sigmas = [sv[3 * i] + sv[3 * i + 1] * tt + 0.5 * sv[3 * i + 2] * tt**2 for i in range(first, first + len(near))]
+    if implicit:
+        ys = path.reference(tt, near, sigmas=sigmas)
+    else:
+        p, phi, _ = path.state(tt, near, sigmas=sigmas)
+        xs = ca.vertcat(p, phi)
+        dxs = ca.jacobian(xs, tt)
+        ys = ca.vertcat(xs, dxs, ca.jacobian(dxs, tt))
+    ys = ca.substitute(ys, tt, 0)
+    y_s = ca.jacobian(ys, sv)
+    geometry = ca.Function(f"geometry{k}", [sv], [ys, y_s])
+    s_jac, s_hess = trapezoid_samples(joint.chain_jacobian.class_name() == "External")
+    nW = W.numel()
+    cm, fm, qm, Wm = ca.MX.sym("c", 5), ca.MX.sym("f"), ca.MX.sym("q", q.numel()), ca.MX.sym("w", nW)
+    pad = ca.DM([0.0, 1.0, 0.25, 0.25])  # a window of no segment (its sigmas are not used)
+    Wp = ca.vertcat(*([pad] * first), Wm, *([pad] * (3 - first - len(near))))
+    rows = slice(4 * first, 4 * first + nW)
+    sm, s_W = s_jac(cm, fm, Wp)
+    ym, y_sm = geometry(sm)
+    h, h_q, h_st = joint.chain_jacobian(qm, ym, y_sm)
+    inputs = [cm, fm, qm, Wm]
+    jacobian = ca.Function(f"limits{k}_jac", inputs, [h, h_q, ca.mtimes(s_W.T, h_st)[rows, :]])
     hessian = None
-    if joint.hessian is not None:
-        lam, mu = ca.SX.sym("lam", h.numel()), ca.SX.sym("mu", y.numel())
-        task_hessian = ca.Function("task_hessian", [c, f, W, mu], [ca.hessian(ca.dot(mu, y), W)[0]])
-        H = ca.mtimes([y_W.T, joint.hessian(q, y, lam), y_W]) + task_hessian(c, f, W, ca.mtimes(h_y.T, lam))
-        hessian = ca.Function(f"limits{k}_hess", [*inputs, lam], [H])
-    return SegmentLimits(near, value, ca.Function(f"limits{k}_jac", inputs, [h, h_q, ca.mtimes(h_y, y_W).T]), hessian)
+    if joint.chain_hessian is not None:
+        mu = ca.SX.sym("mu", ys.numel())
+        geometry_hessian = ca.Function(
+            f"geometry{k}_hess", [sv, mu], [ca.hessian(ca.dot(mu, ys), sv)[0], ca.mtimes(y_s.T, mu)]
+        )
+        lam = ca.MX.sym("lam", h.numel())
+        H_s, mu_m = joint.chain_hessian(qm, ym, y_sm, lam)
+        G_ss, nu = geometry_hessian(sm, mu_m)
+        H = ca.mtimes([s_W.T, H_s + G_ss, s_W]) + s_hess(cm, fm, Wp, nu)
+        hessian = ca.Function(f"limits{k}_hess", [*inputs, lam], [H[rows, rows]])
+    return SegmentLimits(near, value, jacobian, hessian)
+
+
+@lru_cache(maxsize=2)
+def trapezoid_samples(compiled: bool) -> tuple[ca.Function, ca.Function]:
+    r"""s(c, f, W) at a sample of the middle one of three windows W (12: start, D, pa, pd each; c
+    and f as in :func:`sample_times`): s (9) the three windows' sigma, its rate and its second
+    rate at the sample's time. Returns (c, f, W) -> (s, s_W) and (c, f, W, nu) -> \nabla^2_W nu^T
+    s, the same for every path and robot (``compiled``: as C, compiled once)."""
+    c, f, W, ts = ca.SX.sym("c", 5), ca.SX.sym("f"), ca.SX.sym("w", 12), ca.SX.sym("t")
+    rates = []
+    for j in range(3):
+        sigma = trapezoid(ts - W[4 * j], W[4 * j + 1], W[4 * j + 2], W[4 * j + 3])
+        rate = ca.jacobian(sigma, ts)
+        rates += [sigma, rate, ca.jacobian(rate, ts)]
+    s = ca.substitute(ca.vertcat(*rates), ts, sample_times(*(W[4 + i] for i in range(4)), c, f))
+    nu = ca.SX.sym("nu", WIDTH)
+    jac = ca.Function("trapezoid_samples_jac", [c, f, W], [s, ca.jacobian(s, W)])
+    hess = ca.Function("trapezoid_samples_hess", [c, f, W, nu], [ca.hessian(ca.dot(nu, s), W)[0]])
+    if compiled:
+        from ..compiled import compiled as compile_function
+
+        jac, hess = compile_function(jac), compile_function(hess)
+    return jac, hess
 
 
 @dataclass(frozen=True)
@@ -315,6 +408,7 @@ def build_trapezoid_nlp(
     space: TaskSpace | None = None,
     q_guess: Callable[[np.ndarray], np.ndarray] | None = None,
     derivatives: str = "windows",
+    compiled: bool = True,
 ) -> TrapezoidNLP:
     """The NLP of :func:`time_optimal_trapezoids` (same arguments), ready to solve."""
     implicit = ik is None
@@ -338,7 +432,7 @@ def build_trapezoid_nlp(
         t_k = t_k + T[k]
     if derivatives not in ("windows", "ad"):
         raise ValueError(f"derivatives: 'windows' or 'ad', not {derivatives!r}")
-    joint = joint_limits(robot, ik, space, derivatives == "windows")
+    joint = joint_limits(robot, ik, space, derivatives == "windows", compiled)
     fr = np.linspace(0.002, 0.998, samples_per_phase)
     C = np.repeat(PHASES, samples_per_phase, axis=0).T  # (5, 3S): each sample's phase row, phase after phase
     F = np.tile(fr, 3)[None, :]  # (1, 3S): its place in its phase
@@ -627,7 +721,8 @@ def sigma_rates(path: Path, t: np.ndarray) -> np.ndarray:
 class TimeOptimal:
     """Options of the three timings: NLP samples per phase, whether the NLP chooses the phase
     fractions, its limit margin and IPOPT iteration cap, and Ruckig's jerk limits (n,);
-    ``derivatives``: how IPOPT gets the NLP's derivatives (see :func:`time_optimal_trapezoids`)."""
+    ``derivatives``: how IPOPT gets the NLP's derivatives, ``compiled``: whether the robot's part
+    of them runs compiled (see :func:`time_optimal_trapezoids`)."""
 
     enabled: bool = True
     samples_per_phase: int = 12
@@ -636,6 +731,7 @@ class TimeOptimal:
     jerk_max: np.ndarray | None = None
     max_iter: int = 1000
     derivatives: str = "windows"
+    compiled: bool = True
 
 
 def retime_all(
@@ -681,6 +777,7 @@ def retime_all(
             space=None if analytic else ik.space,
             q_guess=q_guess,
             derivatives=options.derivatives,
+            compiled=options.compiled,
         )
         progress(f"plan: trapezoids {out['trapezoid'].duration:.3f} s")
     progress("plan: TOPP-RA on the path")
