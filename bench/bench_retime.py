@@ -1,22 +1,27 @@
 """Benchmark: the time-optimal plans of problems/stairway.toml and problems/ur5-pose.toml, the trapezoid
-NLP's derivatives through the segments' windows (workbench's default) vs CasADi's AD of the whole NLP
-(how IPOPT got them before), in one run.
+NLP's derivatives three ways in one run: CasADi's AD of the whole NLP, the samples' derivatives chained
+through the sigmas interpreted (``compiled = false``), and the same with the robot's and the
+trapezoid's parts compiled (workbench's default), from a fresh compile cache and from a warm one.
 
 For each problem it reads the plan stage of the shipped file and
 
 1. runs the whole plan stage (``execute`` of the plan alone: sampling, the joint motion, the
-   trapezoid NLP, TOPP-RA, Ruckig, limit checks), ``derivatives = "ad"`` and ``"windows"`` in
-   turn, best of ``--repeats`` wall times (and CPU times, steadier on a busy machine), after one
-   untimed run of each (which imports TOPP-RA and matplotlib), and checks that both timings
-   agree: the sum of the durations to 1e-6 relative, every duration to 1e-6 s, the same IPOPT
-   status and the same worst limit ratio;
-2. solves the NLP once more each way (``build_trapezoid_nlp`` and ``Opti.solve``) and prints
+   trapezoid NLP, TOPP-RA, Ruckig, limit checks) once with the compiled default and an empty
+   cache folder (``XDG_CACHE_HOME`` a new temporary folder: what a fresh clone pays, gcc
+   included: its CPU time is the compiler's children's too);
+2. then ``ad``, ``interpreted`` and ``compiled`` (warm cache) in turn, best of ``--repeats`` wall
+   times (and CPU times, steadier on a busy machine), after one untimed run of each (which
+   imports TOPP-RA and matplotlib), and checks that the three agree: the sum of the durations to
+   1e-6 relative, every duration to 1e-6 s, the same IPOPT status and the same worst limit ratio;
+   and prints the NLP's optimum against TOPP-RA's;
+3. solves the NLP once more each way (``build_trapezoid_nlp`` and ``Opti.solve``) and prints
    IPOPT's accounting: iterations, the building of the NLP, and the calls and seconds of the
    constraints, their Jacobian and the Lagrangian's Hessian (the closed form's; the UR5's
    implicit IK runs L-BFGS, so it has none), and what IPOPT itself took.
 
 The stairway runs the closed-form IK of the SCARA (exact Hessian); ur5-pose holds the UR5's joints
-on the path by equalities (an implicit IK, L-BFGS). Ratios are before / after.
+on the path by equalities (an implicit IK, L-BFGS). Ratios are ad / compiled and interpreted /
+compiled.
 
 Run from the repository root (ur5-pose needs the ``arms`` extra: example-robot-data)::
 
@@ -27,6 +32,9 @@ Run from the repository root (ur5-pose needs the ``arms`` extra: example-robot-d
 from __future__ import annotations
 
 import argparse
+import os
+import resource
+import tempfile
 import time
 from dataclasses import replace
 from importlib.metadata import version
@@ -36,19 +44,26 @@ import numpy as np
 from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
 from workbench.ocp.joints import task_to_joints
-from workbench.ocp.retime import build_trapezoid_nlp
+from workbench.ocp.retime import build_trapezoid_nlp, trapezoid_samples
 from workbench.solve import execute, read
 
 PROBLEMS = FsPath(__file__).resolve().parent.parent / "problems"
-MODES = ("ad", "windows")  # before, after
+MODES = {"ad": ("ad", False), "interpreted": ("windows", False), "compiled": ("windows", True)}
 
 
-def plan_job(name: str, derivatives: str):
-    """The shipped problem ``name`` with its plan stage alone, the NLP's derivatives by ``derivatives``."""
+def plan_job(name: str, mode: str):
+    """The shipped problem ``name`` with its plan stage alone, the NLP's derivatives as ``mode`` has them."""
+    derivatives, compiled = MODES[mode]
     job = read(PROBLEMS / f"{name}.toml")
     spec = job.specs["plan"]
-    spec = replace(spec, time_optimal=replace(spec.time_optimal, derivatives=derivatives))
+    spec = replace(spec, time_optimal=replace(spec.time_optimal, derivatives=derivatives, compiled=compiled))
     return replace(job, specs={"plan": spec})
+
+
+def cpu_with_children() -> float:
+    """CPU seconds of this process and of its finished children (gcc)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def accounting(job) -> dict:
@@ -74,6 +89,7 @@ def accounting(job) -> dict:
         space=None if analytic else spec.ik.space,
         q_guess=q_guess,
         derivatives=to.derivatives,
+        compiled=to.compiled,
     )
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -91,66 +107,98 @@ def accounting(job) -> dict:
     }
 
 
-def row(label: str, before: float, after: float, note: str = "") -> None:
-    print(f"  {label:<32}{before:>10.3f}{after:>10.3f}{before / after:>8.2f}  {note}".rstrip())
+def row(label: str, values: list[float], note: str = "") -> None:
+    ad, interpreted, compiled = values
+    print(
+        f"  {label:<30}{ad:>9.3f}{interpreted:>13.3f}{compiled:>10.3f}"
+        f"{ad / compiled:>8.2f}{interpreted / compiled:>8.2f}  {note}".rstrip()
+    )
 
 
 def main() -> None:
-    """Time the plan stages both ways and print the tables."""
+    """Time the plan stages three ways and print the tables."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3, help="best of this many plan stages each way")
     ap.add_argument("--problems", nargs="+", default=["stairway", "ur5-pose"], help="shipped problems to time")
     args = ap.parse_args()
     print(f"versions: workbench {version('workbench')}, casadi {version('casadi')}; best of {args.repeats}")
+    os.environ.pop("WORKBENCH_CACHE", None)
 
     summary = []
     for name in args.problems:
         jobs = {mode: plan_job(name, mode) for mode in MODES}
+        # 1. a fresh cache: the compiled default pays its compiles (the robot's, the trapezoid's)
+        os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-retime-cache-")
+        trapezoid_samples.cache_clear()
+        c0, t0 = cpu_with_children(), time.perf_counter()
+        result = execute(jobs["compiled"])
+        cold = (time.perf_counter() - t0, cpu_with_children() - c0)
+        cold_nlp = result.summary["plan"]["time_optimal"]["methods"]["trapezoid"]["solve_s"]
+        # 2. warm: the three in turn
         for mode in MODES:  # warm-up: imports, the robot's own Functions
             execute(jobs[mode])
         runs, cpu, nlp = {m: [] for m in MODES}, {m: [] for m in MODES}, {}
-        for _ in range(args.repeats):  # in turn, so that a change in the machine's load hits both
+        for _ in range(args.repeats):  # in turn, so that a change in the machine's load hits all
             for mode in MODES:
                 c0 = time.process_time()
                 wall, _, result = best_of(1, lambda job=jobs[mode]: execute(job))
                 runs[mode].append(wall)
                 cpu[mode].append(time.process_time() - c0)
-                nlp[mode] = result.summary["plan"]["time_optimal"]["methods"]["trapezoid"]
-        best = {m: min(runs[m]) for m in MODES}
-        before, after = nlp["ad"], nlp["windows"]
-        rel = abs(after["duration_s"] - before["duration_s"]) / before["duration_s"]
-        dT = float(np.max(np.abs(np.subtract(after["durations_s"], before["durations_s"]))))
-        dw = abs(after["worst_ratio"] - before["worst_ratio"])
-        if rel > 1e-6 or dT > 1e-6 or dw > 1e-6 or after["status"] != before["status"]:
-            raise SystemExit(f"{name}: the two ways found different timings: {before} vs {after}")
+                nlp[mode] = result.summary["plan"]["time_optimal"]["methods"]
+        first = nlp["ad"]["trapezoid"]
+        for mode in MODES:
+            other = nlp[mode]["trapezoid"]
+            rel = abs(other["duration_s"] - first["duration_s"]) / first["duration_s"]
+            dT = float(np.max(np.abs(np.subtract(other["durations_s"], first["durations_s"]))))
+            dw = abs(other["worst_ratio"] - first["worst_ratio"])
+            if rel > 1e-6 or dT > 1e-6 or dw > 1e-6 or other["status"] != first["status"]:
+                raise SystemExit(f"{name}: ad and {mode} found different timings: {first} vs {other}")
+        after, toppra = nlp["compiled"]["trapezoid"], nlp["compiled"]["toppra"]
         path = jobs["ad"].specs["plan"].path
         print(
             f"\n{name}: {jobs['ad'].robot.name}, {len(path.segments)} segments, {after['samples']} constraint samples"
         )
         print(
-            f"  optimum: sum of durations {before['duration_s']:.10f} s (ad), {after['duration_s']:.10f} s (windows): "
-            f"relative difference {rel:.1e}, largest duration difference {dT:.1e} s; worst limit ratio "
-            f"{after['worst_ratio']:.6f} / {before['worst_ratio']:.6f}; {after['status']}"
+            f"  optimum: sum of durations {first['duration_s']:.10f} s (ad), {after['duration_s']:.10f} s (compiled); "
+            f"worst limit ratio {after['worst_ratio']:.6f}; {after['status']}; TOPP-RA {toppra['duration_s']:.4f} s: "
+            f"the NLP {100 * (after['duration_s'] / toppra['duration_s'] - 1):+.1f} %"
+        )
+        print(
+            f"  fresh cache (compiled, gcc included): plan stage {cold[0]:.3f} s wall, {cold[1]:.3f} s CPU; "
+            f"its NLP solve {cold_nlp:.3f} s"
         )
         print("  plan stage runs [s]: " + "; ".join(f"{m} " + ", ".join(f"{t:.3f}" for t in runs[m]) for m in MODES))
-        print(f"  {'seconds':<32}{'ad':>10}{'windows':>10}{'ratio':>8}")
-        row("plan stage (best)", best["ad"], best["windows"])
-        row("  its CPU time (best)", min(cpu["ad"]), min(cpu["windows"]))
-        row("  NLP solve (its last run)", before["solve_s"], after["solve_s"])
+        print(f"  {'seconds':<30}{'ad':>9}{'interpreted':>13}{'compiled':>10}{'ad/c':>8}{'int/c':>8}")
+        best = {m: min(runs[m]) for m in MODES}
+        row("plan stage (best)", [best[m] for m in MODES])
+        row("  its CPU time (best)", [min(cpu[m]) for m in MODES])
+        row("  NLP solve (its last run)", [nlp[m]["trapezoid"]["solve_s"] for m in MODES])
         acc = {mode: accounting(jobs[mode]) for mode in MODES}
         print(
-            f"  one more solve each way, IPOPT's accounting ({acc['ad']['iterations']}, {acc['windows']['iterations']} iterations)"
+            "  one more solve each way, IPOPT's accounting ("
+            + ", ".join(str(acc[m]["iterations"]) for m in MODES)
+            + " iterations)"
         )
-        row("  build the NLP", acc["ad"]["build"], acc["windows"]["build"])
+        row("  build the NLP", [acc[m]["build"] for m in MODES])
         for key, label in (("g", "constraints"), ("jac_g", "constraint Jacobian"), ("hess_l", "Lagrangian's Hessian")):
-            (n0, s0), (n1, s1) = acc["ad"]["calls"][key], acc["windows"]["calls"][key]
-            if n0 and n1:
-                row(f"  {label}", s0, s1, f"{n0}, {n1} calls: {1e3 * s0 / n0:.1f}, {1e3 * s1 / n1:.1f} ms a call")
-        row("  IPOPT itself (and set-up)", acc["ad"]["ipopt"], acc["windows"]["ipopt"])
-        row("  solve", acc["ad"]["solve"], acc["windows"]["solve"])
-        summary.append((name, best["ad"], best["windows"]))
+            counts = [acc[m]["calls"][key] for m in MODES]
+            if all(n for n, _ in counts):
+                per = ", ".join(f"{1e3 * s / n:.1f}" for n, s in counts)
+                row(
+                    f"  {label}",
+                    [s for _, s in counts],
+                    f"{'/'.join(str(n) for n, _ in counts)} calls: {per} ms a call",
+                )
+        row("  IPOPT itself (and set-up)", [acc[m]["ipopt"] for m in MODES])
+        row("  solve", [acc[m]["solve"] for m in MODES])
+        summary.append((name, best, cold, nlp["compiled"]["trapezoid"]["solve_s"], acc["compiled"]))
 
-    print("\nplan stage, best [s]: " + "; ".join(f"{n} {a:.3f} -> {w:.3f} ({a / w:.2f}x)" for n, a, w in summary))
+    print("\nplan stage, best [s]:")
+    for name, best, cold, solve, acc in summary:
+        print(
+            f"  {name}: ad {best['ad']:.3f}, interpreted {best['interpreted']:.3f}, compiled {best['compiled']:.3f} "
+            f"(fresh cache {cold[0]:.3f}); the compiled NLP: build {acc['build']:.3f} + solve {solve:.3f}"
+        )
 
 
 if __name__ == "__main__":

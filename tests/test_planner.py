@@ -454,6 +454,7 @@ def test_a_urdf_plan_maps_its_joints_by_the_numerical_ik_and_retimes(tmp_path, p
         ("time_optimal = { enabled = false, margin = 0.6 }", "plan.time_optimal.margin: expected a number <= 0.5"),
         ("time_optimal = { enabled = false, max_iter = 0 }", "plan.time_optimal.max_iter: expected an integer >= 1"),
         ("time_optimal = { enabled = false, samples_per_phase = 0 }", "plan.time_optimal.samples_per_phase"),
+        ("time_optimal = { enabled = false, compiled = 1 }", "plan.time_optimal.compiled: expected true or false"),
     ],
 )
 def test_bad_plan_options_name_their_key(table, message, tmp_path):
@@ -523,7 +524,7 @@ def test_the_nlp_s_derivatives_through_the_windows_are_casadi_s_ad_of_it(scara, 
     """The constraint Jacobian and the Lagrangian's Hessian that IPOPT is handed (each segment's
     samples differentiated in its window, carried to the variables by the window's constant
     Jacobian) are CasADi's AD of the same NLP, away from the plan's timing, for the closed form
-    and for the implicit IK (its joints as variables; L-BFGS, so no Hessian); and both ways of
+    (the robot's and the trapezoid's parts compiled, and interpreted) and for the implicit IK (its joints as variables; L-BFGS, so no Hessian); and both ways of
     differentiating reach the same optimum in the same iterations."""
     import casadi as ca
 
@@ -538,12 +539,13 @@ def test_the_nlp_s_derivatives_through_the_windows_are_casadi_s_ad_of_it(scara, 
 
     ik = lambda p, phi: scara.analytic_ik.expression(p, phi, 1)  # noqa: E731
     closed = build_trapezoid_nlp(scara, path, ik, limits, samples_per_phase=2, margin=0.01)
+    interpreted = build_trapezoid_nlp(scara, path, ik, limits, samples_per_phase=2, margin=0.01, compiled=False)
     implicit = build_trapezoid_nlp(
         scara, path, None, limits, samples_per_phase=2, space=TaskSpace(("x", "y", "z", "phi")), q_guess=q_guess
     )
     assert set(closed.derivatives) == {"jac_g", "hess_lag"} and set(implicit.derivatives) == {"jac_g"}
     rng = np.random.default_rng(7)
-    for nlp in (closed, implicit):
+    for nlp in (closed, interpreted, implicit):
         opti = nlp.opti
         ad = ca.nlpsol("ad", "ipopt", {"x": opti.x, "f": opti.f, "g": opti.g}, {"ipopt": {"sb": "yes"}})
         x = opti.debug.value(opti.x, opti.initial()) * (1 + 0.05 * rng.standard_normal(opti.nx))

@@ -142,6 +142,18 @@ def compiled(f: ca.Function, key: str | None = None, bodies: str | None = None) 
     return ca.external(name, str(library))
 
 
+def compiled_many(functions: list[ca.Function], bodies: list[str | None] | None = None) -> list[ca.Function]:
+    """:func:`compiled` of each of ``functions`` (with its ``bodies``), the compilers run side by
+    side (a thread each waits for its gcc, up to one per core): the wall time of the largest."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    bodies = bodies or [None] * len(functions)
+    if len(functions) < 2:
+        return [compiled(f, bodies=b) for f, b in zip(functions, bodies, strict=True)]
+    with ThreadPoolExecutor(max_workers=min(len(functions), os.cpu_count() or 1)) as pool:
+        return list(pool.map(lambda fb: compiled(fb[0], bodies=fb[1]), zip(functions, bodies, strict=True)))
+
+
 def _private(path: Path) -> bool:
     """Owned by this user, not a symbolic link, and writable by no one else."""
     try:

@@ -218,22 +218,19 @@ WIDTH = 9  # columns of y_s handed to the robot's chain Functions: sigma and its
 
 @dataclass(frozen=True)
 class JointLimits:
-    r"""The limit quantities h(q, y) at a sample, [dq; ddq; tau] from the task value y = (x, dx,
-    ddx) there (closed-form IK, q empty), or [e; dq; ddq; tau] from its joints q and the reference
-    y (implicit IK); ``jacobian``: (q, y) -> (h, h_q, h_y); ``hessian``: (q, y, lambda) ->
-    \nabla^2_y lambda^T h (closed-form IK only).
+    r"""The limit quantities h(q, y) at a sample (``value``), [dq; ddq; tau] from the task value
+    y = (x, dx, ddx) there (closed-form IK, q empty), or [e; dq; ddq; tau] from its joints q and
+    the reference y (implicit IK).
 
     ``chain_jacobian``: (q, y, y_s) -> (h, h_q, (h_y y_s)^T) and ``chain_hessian``: (q, y, y_s,
     lambda) -> (y_s^T (\nabla^2_y lambda^T h) y_s, h_y^T lambda), y_s = dy/ds of :data:`WIDTH`
     columns (s: the sigmas of the sample's windows and their rates, :func:`trapezoid_samples`):
     the robot's part of a sample's derivatives, the same for every path, so compiled once per
     robot and IK (:func:`workbench.compiled.compiled`, cached on disk by the code's hash) when
-    ``compiled``; none without derivatives."""
+    ``compiled``; none without derivatives, and no Hessian for the implicit IK (L-BFGS)."""
 
     q: ca.SX
     value: ca.Function
-    jacobian: ca.Function | None
-    hessian: ca.Function | None
     chain_jacobian: ca.Function | None = None
     chain_hessian: ca.Function | None = None
 
@@ -254,26 +251,30 @@ def joint_limits(
         h = ca.vertcat(*joint(y[:m], y[m : 2 * m], y[2 * m :])[1:])
     value = ca.Function("joint_limits", [q, y], [h])
     if not derivatives:
-        return JointLimits(q, value, None, None)
+        return JointLimits(q, value)
     h_q, h_y = ca.jacobian(h, q), ca.jacobian(h, y)
-    jacobian = ca.Function("joint_limits_jac", [q, y], [h, h_q, h_y])
-    y_W = ca.SX.sym("y_s", y.numel(), WIDTH)
+    y_s = ca.SX.sym("y_s", y.numel(), WIDTH)
     tag = f"{robot.n}_{'closed' if ik is not None else 'implicit'}"
-    chain_jacobian = ca.Function(f"joint_chain_jac_{tag}", [q, y, y_W], [h, h_q, ca.mtimes(h_y, y_W).T])
-    hessian = chain_hessian = None
+    # the Jacobian in two Functions (in q; in y along y_s), which compile side by side
+    parts = [
+        ca.Function(f"joint_chain_q_{tag}", [q, y], [h, h_q]),
+        ca.Function(f"joint_chain_y_{tag}", [q, y, y_s], [ca.mtimes(h_y, y_s).T]),
+    ]
     if ik is not None:
         lam = ca.SX.sym("lam", h.numel())
         H = ca.hessian(ca.dot(lam, h), y)[0]
-        hessian = ca.Function("joint_limits_hess", [q, y, lam], [H])
-        chain_hessian = ca.Function(
-            f"joint_chain_hess_{tag}", [q, y, y_W, lam], [ca.mtimes([y_W.T, H, y_W]), ca.mtimes(h_y.T, lam)]
+        parts.append(
+            ca.Function(
+                f"joint_chain_hess_{tag}", [q, y, y_s, lam], [ca.mtimes([y_s.T, H, y_s]), ca.mtimes(h_y.T, lam)]
+            )
         )
-    if compiled:
-        from ..compiled import compiled as compile_function
+    if compiled:  # their bodies at -O1: the UR5's (45k operations) compile in half the time, run 1.4x slower
+        from ..compiled import compiled_many
 
-        chain_jacobian = compile_function(chain_jacobian)
-        chain_hessian = compile_function(chain_hessian) if chain_hessian is not None else None
-    return JointLimits(q, value, jacobian, hessian, chain_jacobian, chain_hessian)
+        parts = compiled_many(parts, ["O1"] * len(parts))
+    qm, ym, y_sm = ca.MX.sym("q", q.numel()), ca.MX.sym("y", y.numel()), ca.MX.sym("y_s", y.numel(), WIDTH)
+    chain_jacobian = ca.Function(f"joint_chain_jac_{tag}", [qm, ym, y_sm], [*parts[0](qm, ym), parts[1](qm, ym, y_sm)])
+    return JointLimits(q, value, chain_jacobian, parts[2] if len(parts) > 2 else None)
 
 
 @dataclass(frozen=True)
@@ -290,14 +291,18 @@ class SegmentLimits:
     it); the derivatives are MX, calling the robot's chain Functions (:class:`JointLimits`).
     """
 
+    k: int
     near: list[int]
     value: ca.Function
     jacobian: ca.Function | None
     hessian: ca.Function | None
 
 
-def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = True) -> SegmentLimits:
-    """The :class:`SegmentLimits` of segment ``k`` of ``path`` (without ``derivatives``: ``value`` only).
+def segment_limits(
+    path: Path, k: int, joint: JointLimits, derivatives: bool = True, compiled: bool = False
+) -> SegmentLimits:
+    """The :class:`SegmentLimits` of segment ``k`` of ``path`` (without ``derivatives``: ``value`` only;
+    ``compiled``: the trapezoid's part as compiled C).
 
     The derivatives chain three parts through s, the sigmas of the windows k-1, k, k+1 and their
     two rates at the sample (9): s(W) (:func:`trapezoid_samples`, the same for every path: compiled
@@ -314,7 +319,7 @@ def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = T
     q = joint.q
     value = ca.Function(f"limits{k}", [c, f, q, W], [joint.value(q, y)])
     if not derivatives:
-        return SegmentLimits(near, value, None, None)
+        return SegmentLimits(k, near, value, None, None)
     # the sigmas of k-1, k, k+1 as quadratics in a local time tt about the sample (tt = 0 there):
     # the geometry's time derivatives at tt = 0 are then those through the sigmas' rates
     sv, tt = ca.SX.sym("s", WIDTH), ca.SX.sym("tt")
@@ -330,7 +335,7 @@ def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = T
     ys = ca.substitute(ys, tt, 0)
     y_s = ca.jacobian(ys, sv)
     geometry = ca.Function(f"geometry{k}", [sv], [ys, y_s])
-    s_jac, s_hess = trapezoid_samples(joint.chain_jacobian.class_name() == "External")
+    s_jac, s_hess = trapezoid_samples(compiled)
     nW = W.numel()
     cm, fm, qm, Wm = ca.MX.sym("c", 5), ca.MX.sym("f"), ca.MX.sym("q", q.numel()), ca.MX.sym("w", nW)
     pad = ca.DM([0.0, 1.0, 0.25, 0.25])  # a window of no segment (its sigmas are not used)
@@ -352,7 +357,7 @@ def segment_limits(path: Path, k: int, joint: JointLimits, derivatives: bool = T
         G_ss, nu = geometry_hessian(sm, mu_m)
         H = ca.mtimes([s_W.T, H_s + G_ss, s_W]) + s_hess(cm, fm, Wp, nu)
         hessian = ca.Function(f"limits{k}_hess", [*inputs, lam], [H[rows, rows]])
-    return SegmentLimits(near, value, jacobian, hessian)
+    return SegmentLimits(k, near, value, jacobian, hessian)
 
 
 @lru_cache(maxsize=2)
@@ -372,10 +377,27 @@ def trapezoid_samples(compiled: bool) -> tuple[ca.Function, ca.Function]:
     jac = ca.Function("trapezoid_samples_jac", [c, f, W], [s, ca.jacobian(s, W)])
     hess = ca.Function("trapezoid_samples_hess", [c, f, W, nu], [ca.hessian(ca.dot(nu, s), W)[0]])
     if compiled:
-        from ..compiled import compiled as compile_function
+        from ..compiled import compiled_many
 
-        jac, hess = compile_function(jac), compile_function(hess)
+        jac, hess = compiled_many([jac, hess])
     return jac, hess
+
+
+def sample_rows(samples_per_phase: int) -> tuple[np.ndarray, np.ndarray]:
+    """The phase rows C (5, 3S) and fractions F (1, 3S) of a segment's samples, phase after phase."""
+    fr = np.linspace(0.002, 0.998, samples_per_phase)
+    return np.repeat(PHASES, samples_per_phase, axis=0).T, np.tile(fr, 3)[None, :]
+
+
+def nlp_parts(
+    robot: Robot, path: Path, ik: IK | None, space: TaskSpace | None, derivatives: str, compiled: bool
+) -> tuple[JointLimits, list[SegmentLimits]]:
+    """The :class:`JointLimits` and every segment's :class:`SegmentLimits` of the timing NLP."""
+    if derivatives not in ("windows", "ad"):
+        raise ValueError(f"derivatives: 'windows' or 'ad', not {derivatives!r}")
+    joint = joint_limits(robot, ik, space, derivatives == "windows", compiled)
+    segments = [segment_limits(path, k, joint, derivatives == "windows", compiled) for k in range(len(path.segments))]
+    return joint, segments
 
 
 @dataclass(frozen=True)
@@ -430,22 +452,18 @@ def build_trapezoid_nlp(
         starts.append(t_k - adv[k] * T[k])
         D.append(T[k] * (1 + adv[k]))
         t_k = t_k + T[k]
-    if derivatives not in ("windows", "ad"):
-        raise ValueError(f"derivatives: 'windows' or 'ad', not {derivatives!r}")
-    joint = joint_limits(robot, ik, space, derivatives == "windows", compiled)
-    fr = np.linspace(0.002, 0.998, samples_per_phase)
-    C = np.repeat(PHASES, samples_per_phase, axis=0).T  # (5, 3S): each sample's phase row, phase after phase
-    F = np.tile(fr, 3)[None, :]  # (1, 3S): its place in its phase
+    joint, segments = nlp_parts(robot, path, ik, space, derivatives, compiled)
+    C, F = sample_rows(samples_per_phase)
     S = C.shape[1]
-    segments, windows, joints, values = [], [], [], []
-    for k in range(K):
+    windows, joints, values = [], [], []
+    for seg in segments:
         # a sample in segment k's window sees only segments k-1, k, k+1 move (the others
-        # are done or not started: build_path and the constraints below keep it so)
-        seg = segment_limits(path, k, joint, derivatives == "windows")
-        W = ca.vertcat(*[ca.vertcat(starts[j], D[j], pa[j], pd[j]) for j in seg.near])
+        # are done or not started: build_path and the constraints below keep it so);
+        # the samples see only the starts' differences (the path is the same shifted in time): from
+        # segment k's own start, W depends on the durations of k-1, k, k+1 alone (a sparser Jacobian)
+        W = ca.vertcat(*[ca.vertcat(starts[j] - starts[seg.k], D[j], pa[j], pd[j]) for j in seg.near])
         Q = opti.variable(robot.n, S) if implicit else ca.DM(0, S)
-        values.append(seg.value.map(f"limits{k}_map", "serial", S, [3], [])(C, F, Q, W))  # W: one for all
-        segments.append(seg)
+        values.append(seg.value.map(f"limits{seg.k}_map", "serial", S, [3], [])(C, F, Q, W))  # W: one for all
         windows.append(W)
         joints.append(Q)
     Y = ca.horzcat(*values)  # the limit quantities at every sample, a column each
@@ -476,14 +494,21 @@ def build_trapezoid_nlp(
         for k, Q in enumerate(joints):
             ts = opti.value(sample_times(starts[k], D[k], pa[k], pd[k], rows, ca.DM(F)), opti.initial())
             opti.set_initial(Q, q_guess(np.array(ts).ravel()).T)
-    options = {"hessian_approximation": "limited-memory"} if implicit else {}
     # the implicit IK's exact Hessian (second derivatives of the dynamics at every joint
     # variable) costs 1 s an iteration on the UR5; L-BFGS reaches the same optimum 5x sooner.
     # The closed form's exact Hessian stays: L-BFGS found other local optima of some of its NLPs.
+    # Measured on stairway / ur5-pose (same optima): the closed form from mu = 1e-3 takes 34
+    # iterations (39 from 0.1), the implicit IK with the adaptive barrier 23 (35); one iterative
+    # refinement less a step saves 10 % of IPOPT's own time.
+    options = {"min_refinement_steps": 0}
+    if implicit:
+        options |= {"hessian_approximation": "limited-memory", "mu_strategy": "adaptive", "mu_oracle": "probing"}
+    else:
+        options |= {"mu_init": 1e-3}
     options |= {"print_level": 0, "max_iter": 1000, "tol": 1e-8, "sb": "yes"} | (ipopt or {})
     found = {}
     if derivatives == "windows":
-        exact = options.get("hessian_approximation", "exact") == "exact" and joint.hessian is not None
+        exact = options.get("hessian_approximation", "exact") == "exact" and joint.chain_hessian is not None
         found = window_derivatives(opti, segments, windows, joints, values, C, F, exact)
     opti.solver("ipopt", {"expand": expand, "print_time": False} | found, options)
     return TrapezoidNLP(opti, T, pa, pd, pa0, pd0, M, found)

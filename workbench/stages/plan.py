@@ -114,6 +114,7 @@ class PlanStage:
             margin=to.number("margin", 0.01, min=0.0, max=0.5),
             jerk_max=to.vector("jerk_max", robot.n, 10.0 * limits.ddq_max, min=0.0, strict_min=True),
             max_iter=to.integer("max_iter", 1000, min=1, max=100_000),
+            compiled=to.boolean("compiled", True),
         )
         to.finish()
         t.finish()
