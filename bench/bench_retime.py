@@ -32,8 +32,11 @@ Run from the repository root (ur5-pose needs the ``arms`` extra: example-robot-d
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -43,8 +46,9 @@ from pathlib import Path as FsPath
 import numpy as np
 from timing import best_of  # noqa: E402 (bench/ is on sys.path when a script runs)
 
+from workbench.ocp import retime
 from workbench.ocp.joints import task_to_joints
-from workbench.ocp.retime import build_trapezoid_nlp, trapezoid_samples
+from workbench.ocp.retime import build_trapezoid_nlp
 from workbench.solve import execute, read
 
 PROBLEMS = FsPath(__file__).resolve().parent.parent / "problems"
@@ -52,12 +56,48 @@ MODES = {"ad": ("ad", False), "interpreted": ("windows", False), "compiled": ("w
 
 
 def plan_job(name: str, mode: str):
-    """The shipped problem ``name`` with its plan stage alone, the NLP's derivatives as ``mode`` has them."""
-    derivatives, compiled = MODES[mode]
+    """The shipped problem ``name`` with its plan stage alone, the NLP's derivatives as ``mode`` has them
+    ("before": the default of an earlier source tree, see ``--before``)."""
     job = read(PROBLEMS / f"{name}.toml")
     spec = job.specs["plan"]
-    spec = replace(spec, time_optimal=replace(spec.time_optimal, derivatives=derivatives, compiled=compiled))
+    if mode != "before":
+        derivatives, compiled = MODES[mode]
+        spec = replace(spec, time_optimal=replace(spec.time_optimal, derivatives=derivatives, compiled=compiled))
     return replace(job, specs={"plan": spec})
+
+
+def before_child(name: str, repeats: int) -> None:
+    """In a process whose ``workbench`` is an earlier tree's: its default plan stage of ``name``, best of
+    ``repeats`` after one untimed run, and one more NLP solve, as one JSON line."""
+    job = plan_job(name, "before")
+    execute(job)
+    walls, cpus = [], []
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        result = execute(job)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    nlp = result.summary["plan"]["time_optimal"]["methods"]["trapezoid"]
+    acc = accounting(job)
+    print(
+        json.dumps(
+            {"wall": min(walls), "cpu": min(cpus), "solve_s": nlp["solve_s"], "duration_s": nlp["duration_s"]} | acc
+        )
+    )
+
+
+def run_before(tree: str, name: str, repeats: int) -> dict:
+    """:func:`before_child` of ``name`` with ``tree``'s ``workbench`` (first on PYTHONPATH)."""
+    env = os.environ | {"PYTHONPATH": tree}
+    out = subprocess.run(
+        [sys.executable, __file__, "--child-before", name, "--repeats", str(repeats)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tree,
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def cpu_with_children() -> float:
@@ -89,18 +129,19 @@ def accounting(job) -> dict:
         space=None if analytic else spec.ik.space,
         q_guess=q_guess,
         derivatives=to.derivatives,
-        compiled=to.compiled,
+        **({"compiled": to.compiled} if hasattr(to, "compiled") else {}),
     )
     build = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     nlp.opti.solve()
-    solve = time.perf_counter() - t0
+    solve, solve_cpu = time.perf_counter() - t0, time.process_time() - c0
     stats = nlp.opti.stats()
     calls = {k: (stats.get(f"n_call_nlp_{k}", 0), stats.get(f"t_wall_nlp_{k}", 0.0)) for k in ("g", "jac_g", "hess_l")}
     evaluations = sum(stats[k] for k in stats if k.startswith("t_wall_nlp"))
     return {
         "build": build,
         "solve": solve,
+        "solve_cpu": solve_cpu,
         "iterations": stats["iter_count"],
         "calls": calls,
         "ipopt": solve - evaluations,
@@ -120,16 +161,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3, help="best of this many plan stages each way")
     ap.add_argument("--problems", nargs="+", default=["stairway", "ur5-pose"], help="shipped problems to time")
+    ap.add_argument(
+        "--before", help="an earlier source tree (git archive of a commit) whose default is timed first, as before"
+    )
+    ap.add_argument("--child-before", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child_before:
+        before_child(args.child_before, args.repeats)
+        return
     print(f"versions: workbench {version('workbench')}, casadi {version('casadi')}; best of {args.repeats}")
     os.environ.pop("WORKBENCH_CACHE", None)
 
     summary = []
     for name in args.problems:
         jobs = {mode: plan_job(name, mode) for mode in MODES}
+        before = run_before(args.before, name, args.repeats) if args.before else None
         # 1. a fresh cache: the compiled default pays its compiles (the robot's, the trapezoid's)
         os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-retime-cache-")
-        trapezoid_samples.cache_clear()
+        retime.trapezoid_samples.cache_clear()
         c0, t0 = cpu_with_children(), time.perf_counter()
         result = execute(jobs["compiled"])
         cold = (time.perf_counter() - t0, cpu_with_children() - c0)
@@ -191,13 +240,27 @@ def main() -> None:
                 )
         row("  IPOPT itself (and set-up)", [acc[m]["ipopt"] for m in MODES])
         row("  solve", [acc[m]["solve"] for m in MODES])
+        row("  its CPU time", [acc[m]["solve_cpu"] for m in MODES])
+        if before:
+            c = acc["compiled"]
+            print(
+                f"  before ({args.before}, its default, in a process of its own just before): plan stage "
+                f"{before['wall']:.3f} s (CPU {before['cpu']:.3f}), its NLP solve {before['solve_s']:.3f} s; one more: "
+                f"build {before['build']:.3f} + solve {before['solve']:.3f} s (CPU {before['solve_cpu']:.3f}), "
+                f"{before['iterations']} iterations, optimum {before['duration_s']:.10f} s\n"
+                f"  before / compiled: plan stage {before['wall'] / best['compiled']:.2f}x (CPU "
+                f"{before['cpu'] / min(cpu['compiled']):.2f}x), NLP solve {before['solve'] / c['solve']:.2f}x "
+                f"(CPU {before['solve_cpu'] / c['solve_cpu']:.2f}x), build + solve "
+                f"{(before['build'] + before['solve']) / (c['build'] + c['solve']):.2f}x"
+            )
         summary.append((name, best, cold, nlp["compiled"]["trapezoid"]["solve_s"], acc["compiled"]))
 
     print("\nplan stage, best [s]:")
     for name, best, cold, solve, acc in summary:
         print(
             f"  {name}: ad {best['ad']:.3f}, interpreted {best['interpreted']:.3f}, compiled {best['compiled']:.3f} "
-            f"(fresh cache {cold[0]:.3f}); the compiled NLP: build {acc['build']:.3f} + solve {solve:.3f}"
+            f"(fresh cache {cold[0]:.3f}); the compiled NLP: build {acc['build']:.3f} + solve {solve:.3f} "
+            f"(accounting run: {acc['solve']:.3f}, CPU {acc['solve_cpu']:.3f})"
         )
 
 

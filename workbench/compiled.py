@@ -105,53 +105,74 @@ def compiled(f: ca.Function, key: str | None = None, bodies: str | None = None) 
     the optimization level of the Functions' bodies, for large ones: GCC's -O2 on the MPC's
     condensed QP (680 kB of C) took 8.5 s, with its bodies at -O1 4.3 s, and the code ran as
     fast (318 against 316 us a call; the whole file at -O1: 418 us)."""
+    return compiled_many([f], [bodies], [key])[0]
+
+
+def compiled_many(
+    functions: list[ca.Function], bodies: list[str | None] | None = None, keys: list[str | None] | None = None
+) -> list[ca.Function]:
+    """:func:`compiled` of each of ``functions`` (with its ``bodies`` and ``key``): the code is
+    generated one Function after another, and the compilers of those not in the cache run side
+    by side (up to one per core), so that the wall time is about that of the largest."""
     cc = compiler()
     if cc is None:
         if not _warned:
             print("workbench: no C compiler found: CasADi Functions run interpreted", file=sys.stderr)
             _warned.append(True)
-        return f
-    name = f.name()
-    key = key or (function_key(f, "bodies", bodies) if bodies else function_key(f))
+        return list(functions)
+    n = len(functions)
+    bodies, keys = bodies or [None] * n, keys or [None] * n
     folder = _writable(cache_folder())
-    library = folder / f"{name}-{key}.so"
-    if _trusted(library):
-        try:
-            return ca.external(name, str(library))
-        except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
-            pass
-    print(f"workbench: compiling {name} (first run; cached after)", file=sys.stderr, flush=True)
+    out: list[ca.Function | None] = [None] * n
+    pending = []  # (index, name, library, source) of the libraries to build
     with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(f)
-        cg.generate(tmp + os.sep)
-        source = Path(tmp) / f"{name}.c"
-        if bodies:
-            source.write_bytes(_bodies_at(source.read_bytes(), bodies))
-        partial = Path(tmp) / "out.so"
-        build = subprocess.run([cc, *FLAGS, str(source), "-o", str(partial), "-lm"], capture_output=True, text=True)
-        if build.returncode != 0:
-            first = (build.stderr.strip().splitlines() or ["no output"])[0]
-            raise WorkbenchError(f"compiling the CasADi Function {name!r} with {cc} failed: {first}")
-        fd, staged = tempfile.mkstemp(dir=folder, suffix=".so.part")
-        os.close(fd)
-        shutil.copyfile(partial, staged)
-        os.replace(staged, library)  # atomic: a concurrent run loads the old file or this one, whole
-    if not _trusted(library):  # replaced meanwhile by someone else: not loaded
-        raise WorkbenchError(f"{library}: changed by another user while it was written; not loaded")
-    return ca.external(name, str(library))
+        for i, (f, level, key) in enumerate(zip(functions, bodies, keys, strict=True)):
+            name = f.name()
+            key = key or (function_key(f, "bodies", level) if level else function_key(f))
+            library = folder / f"{name}-{key}.so"
+            if _trusted(library):
+                try:
+                    out[i] = ca.external(name, str(library))
+                    continue
+                except RuntimeError:  # a corrupted or foreign file under the library's name: build it again
+                    pass
+            print(f"workbench: compiling {name} (first run; cached after)", file=sys.stderr, flush=True)
+            here = Path(tmp) / str(i)
+            here.mkdir()
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            cg.add(f)
+            cg.generate(str(here) + os.sep)
+            source = here / f"{name}.c"
+            if level:
+                source.write_bytes(_bodies_at(source.read_bytes(), level))
+            pending.append((i, name, library, source))
+        running: list = []
+        for job in pending:  # at most one compiler per core at a time
+            while len(running) >= (os.cpu_count() or 1):
+                _finish(running.pop(0), cc, folder)
+            i, name, library, source = job
+            command = [cc, *FLAGS, str(source), "-o", str(source.with_suffix(".so")), "-lm"]
+            running.append((job, subprocess.Popen(command, stderr=subprocess.PIPE, text=True)))
+        while running:
+            _finish(running.pop(0), cc, folder)
+    for i, name, library, _ in pending:
+        if not _trusted(library):  # replaced meanwhile by someone else: not loaded
+            raise WorkbenchError(f"{library}: changed by another user while it was written; not loaded")
+        out[i] = ca.external(name, str(library))
+    return out
 
 
-def compiled_many(functions: list[ca.Function], bodies: list[str | None] | None = None) -> list[ca.Function]:
-    """:func:`compiled` of each of ``functions`` (with its ``bodies``), the compilers run side by
-    side (a thread each waits for its gcc, up to one per core): the wall time of the largest."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    bodies = bodies or [None] * len(functions)
-    if len(functions) < 2:
-        return [compiled(f, bodies=b) for f, b in zip(functions, bodies, strict=True)]
-    with ThreadPoolExecutor(max_workers=min(len(functions), os.cpu_count() or 1)) as pool:
-        return list(pool.map(lambda fb: compiled(fb[0], bodies=fb[1]), zip(functions, bodies, strict=True)))
+def _finish(entry: tuple, cc: str, folder: Path) -> None:
+    """Wait for one compiler run of :func:`compiled_many` and move its library into the cache."""
+    (_, name, library, source), process = entry
+    _, errors = process.communicate()
+    if process.returncode != 0:
+        first = (errors.strip().splitlines() or ["no output"])[0]
+        raise WorkbenchError(f"compiling the CasADi Function {name!r} with {cc} failed: {first}")
+    fd, staged = tempfile.mkstemp(dir=folder, suffix=".so.part")
+    os.close(fd)
+    shutil.copyfile(source.with_suffix(".so"), staged)
+    os.replace(staged, library)  # atomic: a concurrent run loads the old file or this one, whole
 
 
 def _private(path: Path) -> bool:

@@ -268,7 +268,7 @@ def joint_limits(
                 f"joint_chain_hess_{tag}", [q, y, y_s, lam], [ca.mtimes([y_s.T, H, y_s]), ca.mtimes(h_y.T, lam)]
             )
         )
-    if compiled:  # their bodies at -O1: the UR5's (45k operations) compile in half the time, run 1.4x slower
+    if compiled:  # their bodies at -O1: the UR5's (45k operations) compile in about half the time
         from ..compiled import compiled_many
 
         parts = compiled_many(parts, ["O1"] * len(parts))
@@ -284,11 +284,9 @@ class SegmentLimits:
     and the window W = (start, D, pa, pd) of each segment of ``near`` (k-1, k, k+1).
 
     ``value`` -> h; ``jacobian`` -> (h, h_q, h_W^T); ``hessian`` (closed-form IK; one more input,
-    lambda) -> \nabla^2_W lambda^T h. The derivatives go through the task value y(W) at the
-    sample: h_W = h_y y_W and \nabla^2_W lambda^T h = y_W^T (\nabla^2_y lambda^T h) y_W +
-    \nabla^2_W mu^T y with mu = h_y^T lambda fixed, which takes half the operations of
-    differentiating h(W) as one expression. ``value`` is SX (CasADi's AD of the NLP goes through
-    it); the derivatives are MX, calling the robot's chain Functions (:class:`JointLimits`).
+    lambda) -> \nabla^2_W lambda^T h, chained as :func:`segment_limits` says. ``value`` is SX
+    (CasADi's AD of the NLP goes through it); the derivatives are MX, calling the trapezoid's and
+    the robot's Functions (:func:`trapezoid_samples`, :class:`JointLimits`).
     """
 
     k: int
