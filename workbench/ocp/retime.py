@@ -268,10 +268,14 @@ def joint_limits(
                 f"joint_chain_hess_{tag}", [q, y, y_s, lam], [ca.mtimes([y_s.T, H, y_s]), ca.mtimes(h_y.T, lam)]
             )
         )
-    if compiled:  # their bodies at -O1: the UR5's (45k operations) compile in about half the time
+    if compiled:
+        # bodies at -O1 (the SCARA's, up to 10k operations), the big ones at -O0: the UR5's two
+        # (26k and 19k) compile in 2.4 s of CPU at -O0, 10 s at -O1, 16 s at -O2, and run 144
+        # samples in 12.3, 7.5 and 6.4 ms (interpreted ~50 ms): 0.1 s more in an NLP of 25
+        # Jacobians, 8 s less once
         from ..compiled import compiled_many
 
-        parts = compiled_many(parts, ["O1"] * len(parts))
+        parts = compiled_many(parts, ["O1" if f.n_instructions() < 15_000 else "O0" for f in parts])
     qm, ym, y_sm = ca.MX.sym("q", q.numel()), ca.MX.sym("y", y.numel()), ca.MX.sym("y_s", y.numel(), WIDTH)
     chain_jacobian = ca.Function(f"joint_chain_jac_{tag}", [qm, ym, y_sm], [*parts[0](qm, ym), parts[1](qm, ym, y_sm)])
     return JointLimits(q, value, chain_jacobian, parts[2] if len(parts) > 2 else None)
