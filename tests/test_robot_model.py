@@ -541,10 +541,10 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
 
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
     q, dq, ddq = random_states(ur5, 50, seed=31)
-    fast = ur5.with_compiled()
-    assert fast.compiled and not ur5.compiled
+    fast, slow = ur5.with_compiled(), ur5.with_compiled(False)
+    assert fast.compiled and slow.compiled is False and ur5.compiled is None
     for name, args in (("kinematics", (q,)), ("inverse_dynamics", (q, dq, ddq)), ("coriolis", (q[0], dq[0]))):
-        a, b = getattr(fast, name)(*args), getattr(ur5, name)(*args)
+        a, b = getattr(fast, name)(*args), getattr(slow, name)(*args)
         for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,), strict=True):
             assert x.shape == y.shape and np.abs(x - y).max() <= 1e-12
     assert len(list(tmp_path.glob("*.so"))) == 3  # one library per Function, in the cache
@@ -562,6 +562,28 @@ def test_a_compiled_robot_gives_the_interpreted_numbers_and_falls_back_without_a
     plain = ur5.with_compiled()
     assert np.array_equal(plain.gravity(q[0]), ur5.gravity(q[0]))
     assert capsys.readouterr().err.count("no C compiler found") == 1
+
+
+@needs_compiler
+def test_a_default_robot_compiles_a_batch_that_pays_and_finds_the_library_for_one_state(ur5, monkeypatch, tmp_path):
+    """compiled = None (the default): one state and a short batch run interpreted and build
+    no library; a batch whose interpreting would outlast its compiling (90,000 states of B)
+    compiles it, with the interpreted numbers; a robot made afterwards finds that library
+    for one state without building its SX Functions."""
+    from workbench.compiled import pays
+
+    monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path))
+    robot = ur5.with_compiled(None)
+    q, _, _ = random_states(ur5, 90_000, seed=4)
+    robot.mass_matrix(q[0])
+    robot.mass_matrix(q[:100])
+    assert not list(tmp_path.glob("*.so"))
+    assert pays(ur5.fn.mass_matrix.n_instructions(), len(q)) and not pays(ur5.fn.mass_matrix.n_instructions(), 100)
+    B = robot.mass_matrix(q)
+    assert [p.name.split("-")[0] for p in tmp_path.glob("*.so")] == ["mass_matrix"]
+    assert np.abs(B[::997] - ur5.with_compiled(False).mass_matrix(q[::997])).max() <= 1e-12
+    fresh = robots.load(ur5.info["urdf"]).with_compiled(None)
+    assert np.abs(fresh.mass_matrix(q[1]) - B[1]).max() <= 1e-12 and "fn" not in fresh.__dict__
 
 
 @pytest.mark.e2e

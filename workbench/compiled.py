@@ -57,6 +57,21 @@ def compiler() -> str | None:
     return None
 
 
+# Measured on a 2-core machine (SCARA, UR5, Panda control steps): the CasADi virtual machine
+# runs about 7 ns an instruction, and compiling a chunk's loop costs about 0.25 s plus
+# 0.2 ms per instruction of the step at -O1 (SCARA 0.4 s, UR5 1.1 s, Panda 1.8 s CPU).
+INTERPRETED_S = 7e-9
+COMPILE_S, COMPILE_PER_INSTRUCTION_S = 0.25, 2e-4
+
+
+def pays(instructions: int, calls: int, functions: int = 1, expanded: int | None = None) -> bool:
+    """Whether compiling ``functions`` Functions of ``instructions`` in all costs less than
+    interpreting ``calls`` calls of them (``expanded``: the instructions a call runs, where
+    it calls other Functions)."""
+    work = calls * (expanded or instructions) * INTERPRETED_S
+    return work > functions * COMPILE_S + COMPILE_PER_INSTRUCTION_S * instructions
+
+
 def cached(name: str, key: str) -> ca.Function | None:
     """The library ``name`` compiled before under ``key`` (see :func:`compiled`), or None:
     a caller that can name what it compiles finds it without building the Function."""

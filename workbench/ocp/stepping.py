@@ -31,12 +31,6 @@ FIRST_LIMIT = len(QP_OUTPUTS)
 
 _LOOPS: dict[tuple, BatchFunction] = {}
 
-# Measured on a 2-core machine (SCARA, UR5, Panda control steps): the CasADi virtual machine
-# runs about 7 ns an instruction, and compiling a chunk's loop costs about 0.25 s plus
-# 0.2 ms per instruction of the step at -O1 (SCARA 0.4 s, UR5 1.1 s, Panda 1.8 s CPU).
-INTERPRETED_S = 7e-9
-COMPILE_S, COMPILE_PER_INSTRUCTION_S = 0.25, 2e-4
-
 
 def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None = None, loop: bool = True) -> bool:
     """Whether a loop of ``steps`` calls of ``step`` should run compiled by default: a C
@@ -44,7 +38,7 @@ def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None
     costs less than interpreting the loop. ``expanded``: the step's instructions with the
     calls it makes counted in full (a call is one instruction of ``step``); ``loop``: false
     for a Function compiled alone and mapped over a batch (not a mapaccum chunk)."""
-    from ..compiled import cache_folder, compiler, function_key, key_of
+    from ..compiled import cache_folder, compiler, function_key, key_of, pays
 
     if compiler() is None:
         return False
@@ -59,8 +53,7 @@ def worth_compiling(step: ca.Function | QPStep, steps: int, expanded: int | None
     if all(lib.is_file() for lib in libraries):
         return True
     size = sum(f.n_instructions() for f in functions)
-    work = steps * (expanded or size) * INTERPRETED_S
-    return work > len(functions) * COMPILE_S + COMPILE_PER_INSTRUCTION_S * size
+    return pays(size, steps, len(functions), expanded)
 
 
 def _chunk_loop(step: ca.Function, size: int, compiled: bool) -> BatchFunction:

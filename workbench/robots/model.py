@@ -211,7 +211,10 @@ class Robot(FieldsOnly):
     kr: np.ndarray
     analytic_ik: AnalyticIK | None = None
     info: dict = field(default_factory=dict)
-    compiled: bool = False  # the numpy calls run the Functions as compiled C (cached on disk)
+    # the numpy calls run the Functions as compiled C (cached on disk): True, or None (the
+    # default) where it pays (a library already cached, or a batch that outlasts its
+    # compiling); False: interpreted
+    compiled: bool | None = None
 
     @property
     def n(self) -> int:
@@ -226,10 +229,11 @@ class Robot(FieldsOnly):
         """Link lengths [m] where the model has them (the SCARA's a1, a2)."""
         return self.info.get("link_lengths")
 
-    def with_compiled(self, compiled: bool = True) -> Robot:
+    def with_compiled(self, compiled: bool | None = True) -> Robot:
         """The same robot whose numpy calls (fk, jacobian, mass_matrix, ...) evaluate the
         Functions as C code compiled once and cached (:mod:`workbench.compiled`); the
-        symbolic ``fn`` stays SX for building other expressions."""
+        symbolic ``fn`` stays SX for building other expressions. False: interpreted always;
+        None: compiled where it pays (the default)."""
         return replace(self, compiled=compiled)
 
     def with_pi(self, pi: np.ndarray) -> Robot:
@@ -362,6 +366,40 @@ class Robot(FieldsOnly):
             return short(*args)
         return self._general(name, *args)
 
+    def _evaluator(self, name: str, states: int) -> ca.Function:
+        """The Function the numpy call ``name`` of ``states`` states runs: compiled where
+        :attr:`compiled` says so (a library in the cache is found by the model's key, without
+        building the SX Function), else interpreted."""
+        from ..compiled import cached, compiled, pays
+
+        marks = self.__dict__.setdefault("_compiled", {})
+        if self.compiled is not False:
+            key = self._library_key(name)
+            f = cached(name, key)
+            if f is None and (self.compiled or pays(getattr(self.fn, name).n_instructions(), states)):
+                symbolic = getattr(self.fn, name)
+                f = compiled(symbolic, key)
+                f = None if f is symbolic else f  # no compiler: interpreted, as compiled() said
+            if f is not None:
+                marks[name] = True
+                return f
+        marks[name] = False
+        marks[name, "states"] = max(states, marks.get((name, "states"), 0))
+        return getattr(self.fn, name)
+
+    def _compile_now(self, name: str, states: int) -> bool:
+        """Whether a default robot interpreting ``name`` so far should compile it for a batch of
+        ``states`` (larger than any it interpreted: the cost is measured once per size)."""
+        marks = self.__dict__.get("_compiled", {})
+        if self.compiled is not None or marks.get(name, True) or states <= marks.get((name, "states"), 0):
+            return False
+        from ..compiled import compiler, pays
+
+        if compiler() is None or not pays(getattr(self.fn, name).n_instructions(), states):
+            marks[name, "states"] = states
+            return False
+        return True
+
     def _general(self, name: str, *args: np.ndarray) -> np.ndarray:
         arrays = [np.asarray(a, dtype=float) for a in args]
         shape = arrays[0].shape
@@ -369,15 +407,9 @@ class Robot(FieldsOnly):
             got = ", ".join(str(a.shape) for a in arrays)
             raise WorkbenchError(f"{self.name}.{name}: inputs must all be ({self.n},) or (N, {self.n}), got {got}")
         cache = self.__dict__.setdefault("_batch", {})
-        if name not in cache:
-            if self.compiled:
-                from ..compiled import cached, compiled
-
-                key = self._library_key(name)  # found on disk without building the SX Function
-                f = cached(name, key) or compiled(getattr(self.fn, name), key)
-            else:
-                f = getattr(self.fn, name)
-            cache[name] = BatchFunction(f)
+        states = shape[0] if len(shape) == 2 else 1
+        if name not in cache or self._compile_now(name, states):
+            cache[name] = BatchFunction(self._evaluator(name, states))
             if self.n > 1:  # a one-joint arm's outputs are reshaped below
                 short = cache[name].single(((self.n,),) * len(arrays), partial(self._general, name))
                 self.__dict__.setdefault("_short", {})[name] = short
