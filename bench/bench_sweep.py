@@ -1,32 +1,43 @@
 """Benchmark: the overhead and the throughput of ``workbench sweep`` on the robust sweep, serially
-and on a Dask LocalCluster of 1 and 2 (or ``--workers``) single-threaded processes.
+and on a Dask LocalCluster of 1 and 2 (or ``--workers``) single-threaded processes, against
+the hardware's own ceiling for that many processes.
 
 The sweep is problems/sweep-robust-epsilon.toml cut to ``--epsilons`` boundary layers x the
-``--payloads`` (12 runs of the 30 s stairway by default). Compiled code goes to a fresh cache
-folder, as for a sweep of new values.
+``--payloads`` (100 runs of the 30 s stairway by default: enough that each worker's first run,
+the plan and the loop loaded, weighs on the overhead as in a sweep of hundreds, not of a
+dozen). Compiled code goes to a fresh cache folder, as for a sweep of new values.
 
 * **The simulation's own time** t_sim: the median time of a run of the serial sweep (its runs
   after the first: the loop built, the plan made, nothing built again; what one more
   simulation costs). Beside it, a run solved alone (``execute(read(...))`` in a warm process,
   which plans again) and the serial sweep's first run.
-* **Overhead per simulation**: the sweep's wall time per run (its wall time, the cluster's
-  start-up apart, times the workers, over the runs) minus t_sim, over t_sim. It holds what each
-  worker does once (its first run: the plan, the loop loaded), Dask's cost per task, the
-  journal; ``busy``: the workers' time inside runs over wall time x workers (1 - busy is what
-  Dask and the journal take).
+* **The ceiling**: the same runs (``run_batch``, a run at a time, no Dask, no journal) in one
+  plain OS process, then split among w processes at once (``multiprocessing``, spawned; each
+  warmed by a run of its own first, then all start at a barrier; one clock,
+  ``time.perf_counter``, CLOCK_MONOTONIC, shared by the processes): the speedup the machine
+  gives w processes of this work (on a shared VM's vCPUs, less than w).
+* **Efficiency**: a sweep's throughput over the serial sweep's, over w (the ideal) and over
+  the ceiling's speedup.
+* **Overhead per simulation**: the sweep's wall time (the cluster's start-up apart) times the
+  workers, minus the runs x t_sim, over the runs x t_sim; split into (a) outside the runs:
+  wall time x workers not inside a run (Dask's scheduling, the journal, a worker idle at the
+  end), (b) the first runs: the w longest runs' excess over the sweep's median run (each
+  worker's first: the plan, the loop loaded), (c) slower runs: the rest (the median run
+  inside the workers against t_sim, and the spread).
 * **Throughput**: runs over the sweep's wall time.
-* ``folded``: the serial sweep again with the loop's numbers folded in as constants (as before
+* ``--folded``: the serial sweep again with the loop's numbers folded in as constants (as before
   :mod:`workbench.controllers.parameters`): each run builds and compiles a loop of its own.
 
 Run from the repository root::
 
-    python bench/bench_sweep.py               # ~2 min on 2 idle cores; --epsilons 6 --payloads 0,4 --workers 1 2
+    python bench/bench_sweep.py               # ~2.5 min on 2 idle cores; --epsilons 6 --workers 1 2
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import multiprocessing
 import os
 import statistics
 import tempfile
@@ -71,19 +82,70 @@ def own_times(sets: list[str]) -> tuple[float, list[float]]:
     execute(read(resolved, overrides=runs[0].overrides))  # the first: the loop built (compiled) and loaded
     first = time.perf_counter() - t0
     out = []
-    for run in runs:
+    for run in runs[:6]:
         t0 = time.perf_counter()
         execute(read(resolved, overrides=run.overrides))
         out.append(time.perf_counter() - t0)
     return first, out
 
 
+def plain_runs(sets: list[str], share: list[int], barrier, results) -> None:
+    """One plain process of the ceiling: warmed by a run, then (after ``barrier``) the runs
+    ``share`` one at a time as the serial sweep runs them; puts (start, end, run times)."""
+    from workbench.problem import resolve_problem
+    from workbench.sweep import read_sweep, run_batch, runs_of, warm_up
+
+    warm_up()
+    resolved = resolve_problem(PROBLEM)
+    spec = read_sweep(resolved, sets)
+    runs = runs_of(spec, resolved)
+    run_batch(resolved, spec.metrics, [(runs[share[0]].index, "warm", runs[share[0]].overrides)])
+    barrier.wait()
+    start, times = time.perf_counter(), []
+    for i in share:
+        (row,) = run_batch(resolved, spec.metrics, [(runs[i].index, runs[i].id, runs[i].overrides)])
+        assert row["status"] == "ok", row
+        times.append(row["time_s"])
+    results.put((start, time.perf_counter(), times))
+
+
+def ceiling(sets: list[str], n: int, processes: int) -> dict:
+    """The n runs split among ``processes`` plain processes at once: their wall time [s]
+    (the first start to the last end) and the runs' times."""
+    ctx = multiprocessing.get_context("spawn")
+    barrier, results = ctx.Barrier(processes), ctx.Queue()
+    shares = [list(range(n))[k::processes] for k in range(processes)]
+    procs = [ctx.Process(target=plain_runs, args=(sets, s, barrier, results)) for s in shares]
+    for p in procs:
+        p.start()
+    got = [results.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return {
+        "wall": max(g[1] for g in got) - min(g[0] for g in got),
+        "times": [t for g in got for t in g[2]],
+        "n": n,
+    }
+
+
+def split(r: dict, w: int, t_sim: float) -> tuple[float, float, float, float]:
+    """The overhead per simulation over t_sim: its total and (a) outside the runs, (b) the
+    first runs, (c) slower runs (see the module's docstring)."""
+    ideal = r["n"] * t_sim
+    inside = sum(r["times"])
+    median = statistics.median(r["times"])
+    first = sum(sorted((max(0.0, t - median) for t in r["times"]), reverse=True)[:w])
+    total = r["wall"] * w - ideal
+    outside = r["wall"] * w - inside
+    return total / ideal, outside / ideal, first / ideal, (inside - ideal - first) / ideal
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--epsilons", type=int, default=6, help="boundary layers from 1e-3 to 100 (x 2 payloads)")
+    parser.add_argument("--epsilons", type=int, default=50, help="boundary layers from 1e-3 to 100 (x the payloads)")
     parser.add_argument("--payloads", default="0,4", help="payload masses [kg]")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="local cluster sizes")
-    parser.add_argument("--no-folded", action="store_true", help="skip the serial sweep with the numbers folded in")
+    parser.add_argument("--folded", action="store_true", help="the serial sweep with the numbers folded in too")
     args = parser.parse_args()
     sets = [f"control.epsilon=logrange(0.001, 100, {args.epsilons})", f"control.plant.payload.mass={args.payloads}"]
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at the start")
@@ -91,12 +153,13 @@ def main() -> None:
         os.environ["WORKBENCH_CACHE"] = str(Path(tmp) / "cache")  # a fresh cache, inherited by the workers
         first, own = own_times(sets)
         rows = [("serial", 1, sweep_times(Path(tmp) / "serial", sets, "none", None))]
+        n = rows[0][2]["n"]
         t_sim = statistics.median(rows[0][2]["times"][1:])
-        print(f"the simulation's own time t_sim (median run of the serial sweep, its first apart): {t_sim:.3f} s")
+        print(f"{n} runs; the simulation's own time t_sim (median run of the serial sweep): {t_sim:.3f} s")
         print(f"the serial sweep's first run (plans, finds the loop compiled): {rows[0][2]['times'][0]:.3f} s")
         print(f"a run solved alone in a warm process (plans again): {statistics.median(own):.3f} s")
         print(f"the first run solved alone (its loop compiled into the fresh cache): {first:.3f} s")
-        if not args.no_folded:
+        if args.folded:
             import workbench.stages.runs as runs_module
 
             simulate = runs_module.simulate
@@ -105,19 +168,32 @@ def main() -> None:
                 rows.append(("folded", 1, sweep_times(Path(tmp) / "folded", sets, "none", None)))
             finally:
                 runs_module.simulate = simulate
+        ceilings = {1: ceiling(sets, n, 1)}
+        for w in sorted(set(args.workers) - {1}):
+            ceilings[w] = ceiling(sets, n, w)
         for w in args.workers:
             rows.append((f"{w} worker{'s' if w > 1 else ''}", w, sweep_times(Path(tmp) / f"w{w}", sets, None, w)))
-        serial_rate = rows[0][2]["n"] / rows[0][2]["wall"]
+        one = ceilings[1]["wall"]
+        print("the ceiling (the same runs in plain processes at once, no Dask):")
+        for w, c in ceilings.items():
+            print(
+                f"  {w} process{'es' if w > 1 else ''}: {c['wall']:.2f} s, {n / c['wall']:.3f} sims/s,"
+                f" speedup {one / c['wall']:.2f} ({one / c['wall'] / w:.1%} of ideal), median run"
+                f" {statistics.median(c['times']):.3f} s"
+            )
+        serial_rate = n / rows[0][2]["wall"]
         print(
-            f"{'engine':>10} {'runs':>5} {'wall s':>7} {'sims/s':>7} {'speedup':>8} {'per run s':>10} {'overhead':>9}"
-            f" {'busy':>6} {'run s':>6} {'start-up s':>10}"
+            f"{'engine':>10} {'runs':>5} {'wall s':>7} {'sims/s':>7} {'speedup':>8} {'vs ideal':>8} {'vs ceil':>8}"
+            f" {'overhead':>9} {'(a) out':>8} {'(b) 1st':>8} {'(c) slow':>8} {'run s':>6} {'start-up s':>10}"
         )
         for name, w, r in rows:
-            per_run = r["wall"] * w / r["n"]  # worker-seconds per run
             rate = r["n"] / r["wall"]
+            speedup = rate / serial_rate
+            ceil = one / ceilings[w]["wall"] if w in ceilings else float("nan")
+            total, a, b, c = split(r, w, t_sim)
             print(
-                f"{name:>10} {r['n']:>5} {r['wall']:>7.2f} {rate:>7.3f} {rate / serial_rate:>8.2f} {per_run:>10.3f}"
-                f" {(per_run - t_sim) / t_sim:>9.1%} {sum(r['times']) / (r['wall'] * w):>6.1%}"
+                f"{name:>10} {r['n']:>5} {r['wall']:>7.2f} {rate:>7.3f} {speedup:>8.2f} {speedup / w:>8.1%}"
+                f" {speedup / ceil:>8.1%} {total:>9.1%} {a:>8.1%} {b:>8.1%} {c:>8.1%}"
                 f" {statistics.median(r['times']):>6.3f} {r['startup']:>10.1f}"
             )
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
