@@ -25,6 +25,8 @@ dozen). Compiled code goes to a fresh cache folder, as for a sweep of new values
   worker's first: the plan, the loop loaded), (c) slower runs: the rest (the median run
   inside the workers against t_sim, and the spread).
 * **Throughput**: runs over the sweep's wall time.
+* ``own plan``: the largest cluster again with each worker planning in its first run (no
+  run in the main process while the cluster starts, nothing sent to the workers).
 * ``--folded``: the serial sweep again with the loop's numbers folded in as constants (as before
   :mod:`workbench.controllers.parameters`): each run builds and compiles a loop of its own.
 
@@ -48,22 +50,31 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEM = ROOT / "workbench" / "problems" / "sweep-robust-epsilon.toml"
 
 
-def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None) -> dict:
+def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None, own_plan: bool = False) -> dict:
     """The wall time of the runs [s] (the cluster's start-up apart), the runs' times [s] in
-    their order, the start-up [s]."""
-    from workbench.sweep import read_journal, sweep
+    their order and how many (the run the main process makes while the cluster starts left
+    out: it is not in the wall time), the start-up [s]. ``own_plan``: as before the main
+    process's first run, each worker plans (and loads the loop) in its first run."""
+    import workbench.sweep as sweep_module
 
-    t0 = time.perf_counter()
-    summary = sweep(
-        PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=lambda m: None
-    )
+    first_run = sweep_module._FirstRun
+    if own_plan:
+        sweep_module._FirstRun = lambda *args: None
+    try:
+        t0 = time.perf_counter()
+        summary = sweep_module.sweep(
+            PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=lambda m: None
+        )
+    finally:
+        sweep_module._FirstRun = first_run
     info = summary["sweep"]
     assert info["ok"] == info["runs"], info
-    times = [r["time_s"] for r in sorted(read_journal(out).values(), key=lambda r: r["index"])]
+    here = info.get("runs_while_starting", 0)  # the first (force: the runs all run, in their order)
+    times = [r["time_s"] for r in sorted(sweep_module.read_journal(out).values(), key=lambda r: r["index"])][here:]
     return {
         "wall": info["elapsed_s"],
         "times": times,
-        "n": info["runs"],
+        "n": info["runs"] - here,
         "startup": time.perf_counter() - t0 - info["elapsed_s"],
     }
 
@@ -173,6 +184,8 @@ def main() -> None:
             ceilings[w] = ceiling(sets, n, w)
         for w in args.workers:
             rows.append((f"{w} worker{'s' if w > 1 else ''}", w, sweep_times(Path(tmp) / f"w{w}", sets, None, w)))
+        w = max(args.workers)
+        rows.append((f"{w} own plan", w, sweep_times(Path(tmp) / "own", sets, None, w, own_plan=True)))
         one = ceilings[1]["wall"]
         print("the ceiling (the same runs in plain processes at once, no Dask):")
         for w, c in ceilings.items():
@@ -182,6 +195,7 @@ def main() -> None:
                 f" {statistics.median(c['times']):.3f} s"
             )
         serial_rate = n / rows[0][2]["wall"]
+        print("(a sweep on the cluster: its first run in the main process while the cluster starts, left out)")
         print(
             f"{'engine':>10} {'runs':>5} {'wall s':>7} {'sims/s':>7} {'speedup':>8} {'vs ideal':>8} {'vs ceil':>8}"
             f" {'overhead':>9} {'(a) out':>8} {'(b) 1st':>8} {'(c) slow':>8} {'run s':>6} {'start-up s':>10}"

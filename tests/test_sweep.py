@@ -38,6 +38,7 @@ TINY = ROOT / "tests" / "data" / "sweep-tiny.toml"
 AXES = ("control.epsilon=0.01,0.1,1", "control.plant.payload.mass=0,2,4")  # 9 runs of about 0.15 s
 AXES_KEYS = ("control.epsilon", "control.plant.payload.mass")
 BUILT: dict[str, int] = {}
+KEPT: dict = {}  # the serial sweep's StageResults
 DASK = Path(sys.executable).parent / "dask"
 
 
@@ -224,6 +225,7 @@ def serial(tmp_path_factory):
         sweep(TINY, out, sets=AXES, cluster="none", plots=False, progress=lambda m: None)
         BUILT["loops"], BUILT["plans"] = len(stepping._LOOPS), len(plans)
         BUILT["kept"] = len(sweep_module._STAGES["results"].results)
+        KEPT["results"] = sweep_module._STAGES["results"]
         BUILT["journal syncs"] = sum(syncs)
     return out
 
@@ -251,6 +253,28 @@ def test_a_sweeps_runs_share_one_loop_and_give_the_rows_of_solving_each_alone_wi
         for m in spec.metrics:
             alone, swept = metric_value(summary, m), float(rows[run.index][m])
             assert swept == pytest.approx(alone, rel=1e-12, abs=1e-300), (run.overrides, m)
+
+
+def test_the_plan_sent_to_the_workers_is_the_first_runs_and_keyed_again_where_it_lands(serial, monkeypatch):
+    """shared_stages: the plan of a control sweep's first run (its value that very object, its
+    plots and series left out), none where a run read beforehand plans another path; install:
+    under the keys of a read of its own, where a run of other control values finds it."""
+    from workbench import sweep as sweep_module
+    from workbench.solve import StageResults, read, stage_key
+
+    resolved = resolve_problem(TINY)
+    runs = runs_of(read_sweep(resolved, AXES), resolved)
+    jobs = [read(resolved, overrides=r.overrides) for r in runs[::4]]
+    shared = sweep_module.shared_stages(jobs[0], jobs, KEPT["results"], runs[0].overrides)
+    plan = KEPT["results"].get(stage_key(jobs[0], "plan"))
+    assert list(shared.results) == ["plan"] and shared.results["plan"].value is plan.value
+    assert plan.plots and not shared.results["plan"].plots and not shared.results["plan"].series
+    other = read(resolved, overrides={"plan.points[1].angle": 0.2})
+    assert sweep_module.shared_stages(jobs[0], [*jobs, other], KEPT["results"], runs[0].overrides) is None
+    monkeypatch.setattr(sweep_module, "_STAGES", {})
+    reuse = StageResults()
+    sweep_module.install(resolved, shared, reuse)
+    assert reuse.get(stage_key(jobs[-1], "plan")) is shared.results["plan"]
 
 
 def test_the_journal_is_synced_at_most_every_second_and_at_the_end(serial):
@@ -376,6 +400,13 @@ def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(clus
     out = tmp_path / "remote"
     sweep(TINY, out, sets=AXES, cluster=address, plots=False, progress=lambda m: None)
     assert _plain(read_csv(out / "sweep.csv")) == _plain(read_csv(serial / "sweep.csv"))  # every digit
+    from distributed import Client
+
+    with Client(address, timeout=20) as client:  # the workers planned nothing: the plan they kept came without plots
+        kept = client.run(
+            lambda: [len(r.plots) for r in sys.modules["workbench.sweep"]._STAGES["results"].results.values()]
+        )
+    assert list(kept.values()) == [[0], [0]]
     from workbench.tune import tune
 
     keys = ("control.epsilon=logrange(0.01, 10)",)
@@ -388,7 +419,7 @@ def test_remote_cluster_rows_match_serial_and_a_killed_worker_loses_nothing(clus
 
     def kill_when_started():
         for _ in range(600):
-            if (killed / JOURNAL).is_file() and (killed / JOURNAL).read_text().count("\n") >= 1:
+            if (killed / JOURNAL).is_file() and (killed / JOURNAL).read_text().count("\n") >= 2:  # a worker's row
                 break
             time.sleep(0.01)
         workers[0].send_signal(signal.SIGKILL)

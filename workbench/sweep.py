@@ -334,11 +334,92 @@ def metric_value(summary: dict, path: str) -> float:
 _STAGES: dict = {}  # this process's StageResults, across the batches it runs
 
 
+@dataclass(frozen=True)
+class Shared:
+    """Stage results the runs of a sweep share (the plan of a control sweep), computed once
+    in the main process from the run of ``overrides`` and sent to the workers, which take
+    them instead of running those stages (:func:`install`). Their series and plots are left
+    out: a row needs a stage's metrics and the value later stages read."""
+
+    overrides: dict
+    results: dict  # stage name -> workbench.stages.base.StageResult
+    token: str  # one per sweep: installed once per process
+
+
+def shared_stages(job, others: Iterable, reuse, overrides: dict) -> Shared | None:
+    """The stages of ``job`` (its last apart) that its run took or put in ``reuse``, in their
+    order, as long as each of the jobs ``others`` (the sweep's runs read before anything
+    ran: every value of each axis) runs it from the same inputs; None where there is none."""
+    from dataclasses import replace
+
+    from .solve import stage_key
+
+    results = {}
+    for name in list(job.specs)[:-1]:
+        key = stage_key(job, name)
+        kept = reuse.get(key)
+        if kept is None or any(stage_key(o, name) != key for o in others):
+            break
+        results[name] = replace(kept, series={}, plots={})
+    if not results:
+        return None
+    return Shared(
+        overrides, results, hashlib.sha256(f"{time.time_ns()} {os.getpid()} {id(results)}".encode()).hexdigest()
+    )
+
+
+def install(resolved: ResolvedProblem, shared: Shared, reuse) -> None:
+    """Put ``shared``'s results in ``reuse`` under this process's own keys of them (the run
+    they came from read here: a key hashes pickled specs, which need not be the same bytes
+    in another process), once per process."""
+    from .solve import read, stage_key
+
+    if _STAGES.get("installed") == shared.token:
+        return
+    job = read(resolved, overrides=shared.overrides)
+    for name, result in shared.results.items():
+        reuse.put(stage_key(job, name), result)
+    _STAGES["installed"] = shared.token
+
+
+FIRST_RUN = "workbench-sweep-first-run"  # the thread of the main process that runs a sweep's first run
+
+
+@contextlib.contextmanager
+def _quiet():
+    """No RuntimeWarning of a run printed: ``warnings``' filters, or NumPy's (kept per
+    thread) in the main process's thread of the first run (:data:`FIRST_RUN`), where changing
+    the process's filters would race with the main thread's."""
+    import threading
+
+    if threading.current_thread().name == FIRST_RUN:
+        with np.errstate(all="ignore"):
+            yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
+def take_shared(resolved: ResolvedProblem, shared: Shared) -> bool:
+    """On a worker: keep ``shared`` for the runs of this process (:func:`install`); whether
+    it was kept (not where the run it came from does not read here)."""
+    from .solve import StageResults
+
+    try:
+        install(resolved, shared, _STAGES.setdefault("results", StageResults()))
+    except WorkbenchError:
+        return False
+    return True
+
+
 def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[tuple[int, str, dict]]) -> list[dict]:
     """Run each ``(index, id, overrides)`` of ``batch`` and return its row: the metrics, the
     status (``ok``, ``failed`` with the error's line, ``diverged`` when a metric is not
     finite) and the time [s]. A run's failure is its row, never the batch's: this is the
-    function a Dask worker calls, with plain data in and out."""
+    function a Dask worker calls, with plain data in and out; the stage results a run would
+    make from the same inputs as an earlier run's of this process (or those sent to it:
+    :func:`take_shared`) are taken, not made again."""
     from .solve import StageResults, execute, read
 
     reuse = _STAGES.setdefault("results", StageResults())  # this worker's: the plan of a control sweep once
@@ -348,8 +429,7 @@ def run_batch(resolved: ResolvedProblem, metrics: tuple[str, ...], batch: list[t
         values: dict[str, float | None] = dict.fromkeys(metrics)
         status, error = "ok", ""
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
+            with _quiet():
                 result = execute(read(resolved, overrides=overrides), reuse=reuse)
             missing, empty = [], []
             for m in metrics:
@@ -688,6 +768,7 @@ class Tally:
     last_shown: float = 0.0
     ended: float | None = None  # when the last run came back (closing the cluster is no run's time)
     synced: float = -math.inf  # when the journal was last synced to the disk
+    here: int = 0  # runs of the main process while the cluster started (not in elapsed())
 
     def elapsed(self) -> float:
         return (self.ended or time.perf_counter()) - self.started
@@ -721,11 +802,14 @@ def execute_runs(
     spec: SweepSpec,
     todo: list[Run],
     record: Callable[[list[dict]], None],
+    shared: Shared | None = None,
 ) -> None:
     """Run ``todo`` on ``engine``, handing each finished batch's rows to ``record`` as they
     come (in any order). On Dask a batch the cluster loses (its workers all died, the
     scheduler went away) comes back as ``lost`` rows; Dask itself reruns the tasks of a
-    worker that died elsewhere."""
+    worker that died elsewhere. ``shared`` (:func:`shared_stages`) is sent to the workers
+    there before the first task (:func:`take_shared`); a worker that starts later, or that
+    it did not reach, makes those stages in its first run."""
     payload = lambda runs: [(r.index, r.id, r.overrides) for r in runs]  # noqa: E731
     if engine.client is None:
         for run in todo:  # in this process a batch saves nothing: a run at a time, recorded at once
@@ -737,6 +821,9 @@ def execute_runs(
     from distributed import as_completed
 
     client = engine.client
+    if shared is not None:  # not scattered: a broadcast to a worker dying meanwhile never returns
+        with contextlib.suppress(Exception):
+            client.run(take_shared, resolved, shared, on_error="return")
     queue = list(todo)
     times = []
     in_flight: dict[Any, list[Run]] = {}
@@ -786,6 +873,32 @@ def execute_runs(
                 client.cancel(list(in_flight))
 
 
+class _FirstRun:
+    """The sweep's first run, in a thread of the main process while the cluster starts: it
+    plans (the stages the runs share, then sent to the workers: :func:`shared_stages`) and
+    compiles the loop once, instead of every worker's first run doing both; its row is the
+    sweep's. A daemon thread: a cluster that does not answer ends the command at once."""
+
+    def __init__(self, resolved: ResolvedProblem, spec: SweepSpec, run: Run) -> None:
+        import threading
+
+        from .solve import read
+
+        self.run, self.job, self._rows = run, read(resolved, overrides=run.overrides), None
+        args = (resolved, spec.metrics, [(run.index, run.id, run.overrides)])
+        self._thread = threading.Thread(target=self._go, args=args, name=FIRST_RUN, daemon=True)
+        self._thread.start()
+
+    def _go(self, *args) -> None:
+        with contextlib.suppress(Exception):  # run_batch makes a failure a row; anything else: the workers run it
+            self._rows = run_batch(*args)
+
+    def rows(self) -> list[dict] | None:
+        """Its row (waiting for it), or None when it did not end with one."""
+        self._thread.join()
+        return self._rows
+
+
 def _prepare(out: Path, force: bool, marker: dict) -> None:
     """Make the sweep folder, or check the one there: a sweep folder (resumed; with
     ``force`` its rows are dropped and it starts over), an empty folder, or nothing."""
@@ -829,9 +942,10 @@ def sweep(
     spec = read_sweep(resolved, sets, metrics, mode)
     runs = runs_of(spec, resolved)
     base = read(resolved)  # the problem itself, then one run per value of each axis
+    checked = []
     for run in validation_runs(spec, runs):
         try:
-            read(resolved, overrides=run.overrides)
+            checked.append(read(resolved, overrides=run.overrides))
         except WorkbenchError as exc:
             raise WorkbenchError(
                 f"{exc} (in the sweep's run {run.index}: {describe_overrides(run.overrides)})"
@@ -849,6 +963,7 @@ def sweep(
         and (done[r.id]["status"] != "ok" or wanted <= set(done[r.id]["metrics"]))
     }
     todo = [r for r in runs if r.id not in finished]
+    first = _FirstRun(resolved, spec, todo[0]) if len(todo) > 1 and cluster != "none" else None
     engine = connect(cluster, workers) if todo else Engine(where="nothing (every run was done)")
     mine = lambda f: is_sweep(f) or not any(f.iterdir())  # noqa: E731
     with contextlib.ExitStack() as stack:
@@ -893,7 +1008,14 @@ def sweep(
                     tally.last_shown = now
                     shown(tally.line(engine.threads()))
 
-            execute_runs(engine, resolved, spec, todo, record)
+            shared = None
+            if first is not None and engine.client is not None:
+                rows0 = first.rows()
+                if rows0 is not None:
+                    record(rows0)
+                    todo, tally.here = todo[1:], 1
+                    shared = shared_stages(first.job, checked, _STAGES["results"], first.run.overrides)
+            execute_runs(engine, resolved, spec, todo, record, shared)
             tally.ended = time.perf_counter()
         except BaseException as exc:  # the rows so far are kept and written all the same
             outcome = "interrupted" if isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)) else "stopped"
@@ -927,6 +1049,7 @@ def _summary(resolved, base, spec, runs, table, engine, tally, outcome, versions
         "outcome": outcome,
         "where": engine.where,
         "elapsed_s": tally.elapsed(),
+        "runs_while_starting": tally.here,
         "run_s_median": statistics.median(tally.times) if tally.times else None,
         "best": best_runs(table, spec.metrics, spec.maximize),
     }
