@@ -25,8 +25,9 @@ dozen). Compiled code goes to a fresh cache folder, as for a sweep of new values
   worker's first: the plan, the loop loaded), (c) slower runs: the rest (the median run
   inside the workers against t_sim, and the spread).
 * **Throughput**: runs over the sweep's wall time.
-* ``own plan``: the largest cluster again with each worker planning in its first run (no
-  run in the main process while the cluster starts, nothing sent to the workers).
+* ``before``: each cluster size first as before this change: each worker planning in its first
+  run (no run in the main process while the cluster starts, nothing sent to the workers) and
+  Dask's default intervals (``workbench.sweep.QUIET`` empty).
 * ``--folded``: the serial sweep again with the loop's numbers folded in as constants (as before
   :mod:`workbench.controllers.parameters`): each run builds and compiles a loop of its own.
 
@@ -50,23 +51,24 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEM = ROOT / "workbench" / "problems" / "sweep-robust-epsilon.toml"
 
 
-def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None, own_plan: bool = False) -> dict:
+def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | None, before: bool = False) -> dict:
     """The wall time of the runs [s] (the cluster's start-up apart), the runs' times [s] in
     their order and how many (the run the main process makes while the cluster starts left
-    out: it is not in the wall time), the start-up [s]. ``own_plan``: as before the main
-    process's first run, each worker plans (and loads the loop) in its first run."""
+    out: it is not in the wall time), the start-up [s]. ``before``: as before the sweep's
+    first run in the main process and sweep.QUIET: each worker plans (and loads the loop) in
+    its first run, the local cluster keeps Dask's default intervals."""
     import workbench.sweep as sweep_module
 
-    first_run = sweep_module._FirstRun
-    if own_plan:
-        sweep_module._FirstRun = lambda *args: None
+    first_run, quiet = sweep_module._FirstRun, sweep_module.QUIET
+    if before:
+        sweep_module._FirstRun, sweep_module.QUIET = (lambda *args: None), {}
     try:
         t0 = time.perf_counter()
         summary = sweep_module.sweep(
             PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=lambda m: None
         )
     finally:
-        sweep_module._FirstRun = first_run
+        sweep_module._FirstRun, sweep_module.QUIET = first_run, quiet
     info = summary["sweep"]
     assert info["ok"] == info["runs"], info
     here = info.get("runs_while_starting", 0)  # the first (force: the runs all run, in their order)
@@ -182,10 +184,9 @@ def main() -> None:
         ceilings = {1: ceiling(sets, n, 1)}
         for w in sorted(set(args.workers) - {1}):
             ceilings[w] = ceiling(sets, n, w)
-        for w in args.workers:
+        for w in args.workers:  # as before, then as now, one after the other
+            rows.append((f"{w} before", w, sweep_times(Path(tmp) / f"b{w}", sets, None, w, before=True)))
             rows.append((f"{w} worker{'s' if w > 1 else ''}", w, sweep_times(Path(tmp) / f"w{w}", sets, None, w)))
-        w = max(args.workers)
-        rows.append((f"{w} own plan", w, sweep_times(Path(tmp) / "own", sets, None, w, own_plan=True)))
         one = ceilings[1]["wall"]
         print("the ceiling (the same runs in plain processes at once, no Dask):")
         for w, c in ceilings.items():

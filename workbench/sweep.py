@@ -607,11 +607,17 @@ class Engine:
     cluster: Any = None
     where: str = "this process (serial)"
     dashboard: str | None = None
+    _threads: tuple[float, int] = (-math.inf, 1)  # (when asked, the answer): one question a second at most
 
     def threads(self) -> int:
+        """The worker threads of the cluster (1 in this process), asked of the scheduler at
+        most once a second (a round trip to it; the sweep asks at every task it submits)."""
         if self.client is None:
             return 1
-        return max(1, sum(self.client.nthreads().values()))
+        now = time.monotonic()
+        if now - self._threads[0] >= 1.0:
+            self._threads = (now, max(1, sum(self.client.nthreads().values())))
+        return self._threads[1]
 
     def close(self) -> None:
         import logging
@@ -661,6 +667,15 @@ def worker_environ() -> dict:
     return environ
 
 
+QUIET = {  # a local cluster's own periodic work, on the cores its workers run on
+    "distributed.worker.profile.enabled": False,  # a stack sample of the running task every 10 ms
+    "distributed.admin.tick.interval": "1s",  # each process's event-loop tick (20 ms), to warn of a blocked loop
+    "distributed.worker.memory.monitor-interval": "1s",  # the nannies' look at their worker's memory (100 ms)
+    "distributed.admin.system-monitor.interval": "2s",  # CPU, memory, disk and network counters (500 ms)
+    "distributed.scheduler.work-stealing": False,  # the sweep keeps two tasks a worker thread queued: none to steal
+}
+
+
 def connect(cluster: str | None, workers: int | None = None) -> Engine:
     """The engine of ``--cluster``: ``none`` (this process), ``tcp://HOST:PORT`` (or another
     Dask address), a scheduler file, or, when not given, ``DASK_SCHEDULER_ADDRESS`` (Dask's
@@ -677,7 +692,8 @@ def connect(cluster: str | None, workers: int | None = None) -> Engine:
     try:
         if address is None:
             n = workers or os.cpu_count() or 1
-            with _workers_ignore_ctrl_c(), dask.config.set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
+            quiet = {"distributed.nanny.pre-spawn-environ": worker_environ(), **QUIET}
+            with _workers_ignore_ctrl_c(), dask.config.set(quiet):
                 local = LocalCluster(
                     n_workers=n,
                     threads_per_worker=1,
