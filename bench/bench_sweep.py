@@ -25,6 +25,10 @@ dozen). Compiled code goes to a fresh cache folder, as for a sweep of new values
   worker's first: the plan, the loop loaded), (c) slower runs: the rest (the median run
   inside the workers against t_sim, and the spread).
 * **Throughput**: runs over the sweep's wall time.
+* **CPU a run**: the CPU seconds (psutil, user + system) of the workers and of this process
+  (a local cluster's scheduler, nannies and client live here) from the runs' start to the
+  last row, over the runs, against a run's CPU in the plain process: on a machine other
+  sessions load, the wall-time ratios drift with their load, the CPU much less.
 * ``before``: each cluster size first as before this change: each worker planning in its first
   run (no run in the main process while the cluster starts, nothing sent to the workers) and
   Dask's default intervals (``workbench.sweep.QUIET`` empty).
@@ -39,6 +43,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import multiprocessing
 import os
@@ -62,10 +67,17 @@ def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | 
     first_run, quiet = sweep_module._FirstRun, sweep_module.QUIET
     if before:
         sweep_module._FirstRun, sweep_module.QUIET = (lambda *args: None), {}
+    marks = {}
+
+    def progress(message: str) -> None:  # CPU times as the runs start and as the last row is recorded
+        if " runs on " in message or message.startswith("sweep "):
+            marks.setdefault("start", cpu_times())
+            marks["end"] = cpu_times()
+
     try:
         t0 = time.perf_counter()
         summary = sweep_module.sweep(
-            PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=lambda m: None
+            PROBLEM, out, sets=sets, cluster=cluster, workers=workers, force=True, plots=False, progress=progress
         )
     finally:
         sweep_module._FirstRun, sweep_module.QUIET = first_run, quiet
@@ -78,7 +90,21 @@ def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | 
         "times": times,
         "n": info["runs"] - here,
         "startup": time.perf_counter() - t0 - info["elapsed_s"],
+        "cpu": {k: marks["end"].get(k, 0.0) - marks["start"].get(k, 0.0) for k in marks["end"]},
     }
+
+
+def cpu_times() -> dict[str, float]:
+    """CPU seconds (user + system) of this process (with a local cluster's scheduler, nannies
+    and client) and of its child processes (the workers)."""
+    import psutil
+
+    me = psutil.Process()
+    out = {"main": sum(me.cpu_times()[:2]), "workers": 0.0}
+    for child in me.children(recursive=True):
+        with contextlib.suppress(psutil.Error):
+            out["workers"] += sum(child.cpu_times()[:2])
+    return out
 
 
 def own_times(sets: list[str]) -> tuple[float, list[float]]:
@@ -114,12 +140,12 @@ def plain_runs(sets: list[str], share: list[int], barrier, results) -> None:
     runs = runs_of(spec, resolved)
     run_batch(resolved, spec.metrics, [(runs[share[0]].index, "warm", runs[share[0]].overrides)])
     barrier.wait()
-    start, times = time.perf_counter(), []
+    start, cpu, times = time.perf_counter(), time.process_time(), []
     for i in share:
         (row,) = run_batch(resolved, spec.metrics, [(runs[i].index, runs[i].id, runs[i].overrides)])
         assert row["status"] == "ok", row
         times.append(row["time_s"])
-    results.put((start, time.perf_counter(), times))
+    results.put((start, time.perf_counter(), times, time.process_time() - cpu))
 
 
 def ceiling(sets: list[str], n: int, processes: int) -> dict:
@@ -138,6 +164,7 @@ def ceiling(sets: list[str], n: int, processes: int) -> dict:
         "wall": max(g[1] for g in got) - min(g[0] for g in got),
         "times": [t for g in got for t in g[2]],
         "n": n,
+        "cpu": sum(g[3] for g in got),
     }
 
 
@@ -193,7 +220,7 @@ def main() -> None:
             print(
                 f"  {w} process{'es' if w > 1 else ''}: {c['wall']:.2f} s, {n / c['wall']:.3f} sims/s,"
                 f" speedup {one / c['wall']:.2f} ({one / c['wall'] / w:.1%} of ideal), median run"
-                f" {statistics.median(c['times']):.3f} s"
+                f" {statistics.median(c['times']):.3f} s, {c['cpu'] / n * 1e3:.0f} ms CPU a run"
             )
         serial_rate = n / rows[0][2]["wall"]
         print("(a sweep on the cluster: its first run in the main process while the cluster starts, left out)")
@@ -210,6 +237,20 @@ def main() -> None:
                 f"{name:>10} {r['n']:>5} {r['wall']:>7.2f} {rate:>7.3f} {speedup:>8.2f} {speedup / w:>8.1%}"
                 f" {speedup / ceil:>8.1%} {total:>9.1%} {a:>8.1%} {b:>8.1%} {c:>8.1%}"
                 f" {statistics.median(r['times']):>6.3f} {r['startup']:>10.1f}"
+            )
+        print(
+            "CPU a run [ms] (user + system; what other sessions' load changes least): the workers'"
+            " (this process's in a serial sweep), this process's (scheduler, nannies, client) and"
+            " the total over the plain process's"
+        )
+        plain = ceilings[1]["cpu"] / n
+        for name, w, r in rows:
+            workers, main = r["cpu"].get("workers", 0.0) / r["n"], r["cpu"]["main"] / r["n"]
+            if w == 1 and name == "serial":
+                workers, main = main, 0.0
+            print(
+                f"{name:>10}  workers {workers * 1e3:6.1f}  main {main * 1e3:6.1f}"
+                f"  total {(workers + main) / plain:7.1%} of a plain run's {plain * 1e3:.1f}"
             )
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
 

@@ -12,6 +12,8 @@ Runs go to Dask workers (a ``distributed.LocalCluster`` by default, a scheduler'
 a scheduler file, ``DASK_SCHEDULER_ADDRESS``) or run in this process (``--cluster none``).
 What crosses the wire is plain data: the resolved problem (its tables as dicts, so a worker
 needs none of the included files) and each run's overrides; what comes back is a row. The
+first run is made in this process while the cluster starts, and the stages the runs share
+(the plan of a control sweep) go to each worker from it (:func:`shared_stages`). The
 folder is resumable: every finished batch is appended to ``runs.jsonl`` (one line per run,
 synced to the disk at most every second, keyed by a hash of the problem's data and the run's
 overrides), and ``sweep.csv``,
@@ -818,14 +820,11 @@ def execute_runs(
     spec: SweepSpec,
     todo: list[Run],
     record: Callable[[list[dict]], None],
-    shared: Shared | None = None,
 ) -> None:
     """Run ``todo`` on ``engine``, handing each finished batch's rows to ``record`` as they
     come (in any order). On Dask a batch the cluster loses (its workers all died, the
     scheduler went away) comes back as ``lost`` rows; Dask itself reruns the tasks of a
-    worker that died elsewhere. ``shared`` (:func:`shared_stages`) is sent to the workers
-    there before the first task (:func:`take_shared`); a worker that starts later, or that
-    it did not reach, makes those stages in its first run."""
+    worker that died elsewhere."""
     payload = lambda runs: [(r.index, r.id, r.overrides) for r in runs]  # noqa: E731
     if engine.client is None:
         for run in todo:  # in this process a batch saves nothing: a run at a time, recorded at once
@@ -837,9 +836,6 @@ def execute_runs(
     from distributed import as_completed
 
     client = engine.client
-    if shared is not None:  # not scattered: a broadcast to a worker dying meanwhile never returns
-        with contextlib.suppress(Exception):
-            client.run(take_shared, resolved, shared, on_error="return")
     queue = list(todo)
     times = []
     in_flight: dict[Any, list[Run]] = {}
@@ -900,19 +896,32 @@ class _FirstRun:
 
         from .solve import read
 
-        self.run, self.job, self._rows = run, read(resolved, overrides=run.overrides), None
+        self.run, self._rows, self._thread = run, None, None
+        try:
+            self.job = read(resolved, overrides=run.overrides)
+        except WorkbenchError:  # a combination of values the problem refuses: a failed row, on a worker
+            return
         args = (resolved, spec.metrics, [(run.index, run.id, run.overrides)])
         self._thread = threading.Thread(target=self._go, args=args, name=FIRST_RUN, daemon=True)
         self._thread.start()
 
     def _go(self, *args) -> None:
-        with contextlib.suppress(Exception):  # run_batch makes a failure a row; anything else: the workers run it
+        with contextlib.suppress(BaseException):  # a failure is a row; anything else (a Ctrl-C): a worker runs it
             self._rows = run_batch(*args)
 
     def rows(self) -> list[dict] | None:
         """Its row (waiting for it), or None when it did not end with one."""
-        self._thread.join()
+        if self._thread is not None:
+            self._thread.join()
         return self._rows
+
+
+def send_shared(engine: Engine, resolved: ResolvedProblem, shared: Shared) -> None:
+    """``shared`` (:func:`shared_stages`) to every worker of ``engine`` now (:func:`take_shared`;
+    not scattered: a broadcast to a worker dying meanwhile never returns); a worker that starts
+    later, or that it does not reach, makes those stages in its first run."""
+    with contextlib.suppress(Exception):
+        engine.client.run(take_shared, resolved, shared, on_error="return")
 
 
 def _prepare(out: Path, force: bool, marker: dict) -> None:
@@ -1024,14 +1033,16 @@ def sweep(
                     tally.last_shown = now
                     shown(tally.line(engine.threads()))
 
-            shared = None
             if first is not None and engine.client is not None:
                 rows0 = first.rows()
                 if rows0 is not None:
                     record(rows0)
                     todo, tally.here = todo[1:], 1
                     shared = shared_stages(first.job, checked, _STAGES["results"], first.run.overrides)
-            execute_runs(engine, resolved, spec, todo, record, shared)
+                    if shared is not None:
+                        send_shared(engine, resolved, shared)
+                tally.started = time.perf_counter()  # the runs start now: what came before is the start-up's
+            execute_runs(engine, resolved, spec, todo, record)
             tally.ended = time.perf_counter()
         except BaseException as exc:  # the rows so far are kept and written all the same
             outcome = "interrupted" if isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)) else "stopped"
