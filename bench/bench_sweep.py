@@ -37,7 +37,7 @@ dozen). Compiled code goes to a fresh cache folder, as for a sweep of new values
 
 Run from the repository root::
 
-    python bench/bench_sweep.py               # ~2.5 min on 2 idle cores; --epsilons 6 --workers 1 2
+    python bench/bench_sweep.py               # ~3 min on 2 idle cores (4-5 at load 4); --epsilons 6 --workers 1 2
 """
 
 from __future__ import annotations
@@ -68,10 +68,14 @@ def sweep_times(out: Path, sets: list[str], cluster: str | None, workers: int | 
     if before:
         sweep_module._FirstRun, sweep_module.QUIET = (lambda *args: None), {}
     marks = {}
+    # CPU times from the runs' start (on a cluster as now: the main process's first run
+    # recorded, its row left out as it is of the wall time) to the last row recorded
+    start = " runs on " if before or cluster == "none" else "sweep "
 
-    def progress(message: str) -> None:  # CPU times as the runs start and as the last row is recorded
-        if " runs on " in message or message.startswith("sweep "):
+    def progress(message: str) -> None:
+        if start in message:
             marks.setdefault("start", cpu_times())
+        if "start" in marks:
             marks["end"] = cpu_times()
 
     try:
