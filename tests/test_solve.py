@@ -22,9 +22,11 @@ MEASURED = ("timings_s", "step_us", "solve_s")  # wall-clock times: never equal 
 FRESH = ["ct-joint", "clik-inverse", "identify-csv"]
 WORKER = """
 import pickle, sys
-from workbench.solve import execute
+from workbench.solve import execute, write
 jobs = pickle.load(sys.stdin.buffer)  # every job unpickled before any runs: none leans on another's state
-sys.stdout.buffer.write(pickle.dumps([execute(job) for job in jobs]))
+results = [execute(job) for job in jobs]
+write(results[0], jobs[0], sys.argv[1], plots=False)  # --no-plots: matplotlib is not even imported
+sys.stdout.buffer.write(pickle.dumps((results, "matplotlib" in sys.modules)))
 """
 
 
@@ -35,8 +37,14 @@ def fresh_results(tmp_path_factory) -> dict:
 
     def make(folder):
         jobs = [read(PROBLEMS / f"{name}.toml") for name in FRESH]
-        run = subprocess.run([sys.executable, "-c", WORKER], input=pickle.dumps(jobs), capture_output=True, check=True)
-        return dict(zip(FRESH, pickle.loads(run.stdout), strict=True))
+        run = subprocess.run(
+            [sys.executable, "-c", WORKER, str(folder / "out")],
+            input=pickle.dumps(jobs),
+            capture_output=True,
+            check=True,
+        )
+        results, matplotlib = pickle.loads(run.stdout)
+        return {**dict(zip(FRESH, results, strict=True)), "matplotlib imported": matplotlib}
 
     return once_per_session(tmp_path_factory, "fresh-process-jobs", make)
 
@@ -60,6 +68,7 @@ def test_a_pickled_job_runs_in_a_fresh_process_and_gives_the_same_summary(name, 
     a, b = (json.dumps(_unmeasured(r.summary), sort_keys=True) for r in (here, there))  # floats as repr: every bit
     assert a == b
     assert all(json.loads(a)[stage] for stage in job.specs)  # every stage's metrics are there to compare
+    assert fresh_results["matplotlib imported"] is False  # the worker's write without plots did not load it
     for stage in here.stages:
         for file, series in here.stages[stage].series.items():
             assert (series.data == there.stages[stage].series[file].data).all(), file

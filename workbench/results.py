@@ -325,10 +325,11 @@ def draw_all(drawings: list, folder: Path, progress, files: list = ()) -> None:
         return
     import multiprocessing
 
-    import matplotlib
+    if total:
+        import matplotlib
 
-    matplotlib.use("Agg")  # files only; imported before the fork, so the child does not pay it again
-    import matplotlib.pyplot  # noqa: F401
+        matplotlib.use("Agg")  # files only; imported before the fork, so the child does not pay it again
+        import matplotlib.pyplot  # noqa: F401
 
     counter = multiprocessing.get_context("fork").Value("i", 0)
 
