@@ -5,6 +5,7 @@ an NLP without a solution), with no traceback."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -324,10 +325,12 @@ def test_the_closest_shipped_names_are_offered_and_none_when_nothing_is_close():
 
 
 @pytest.mark.e2e
-def test_several_problems_in_one_run_plan_once_and_write_what_each_alone_writes(shipped, tmp_path, capsys):
-    """Two problems whose plan is impedance-plane.toml's: the second takes the first's plan
-    (its progress says so) and copies its plots, and each folder holds the bytes solving it
-    alone writes (impedance-plane's plan figures drawn afresh by the shared solve)."""
+def test_several_problems_in_one_run_plan_once_and_write_what_each_alone_writes(shipped, tmp_path, capsys, monkeypatch):
+    """Two problems whose plan is impedance-plane.toml's, in one process (one core): the
+    second takes the first's plan (its progress says so) and copies its plots, and each
+    folder holds the bytes solving it alone writes (impedance-plane's plan figures drawn
+    afresh by the shared solve)."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
     alone, summary = shipped("impedance-plane", plots=True)
     rc, _, err = run(["solve", "force-inner-velocity", "impedance-plane", "--out", tmp_path / "r"], capsys)
     assert rc == 0, err
@@ -364,3 +367,33 @@ def test_several_problems_are_all_read_before_any_runs(second, expected, tmp_pat
     lines = err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and expected in lines[0] and "Traceback" not in err
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.e2e
+def test_several_problems_share_the_cores_and_a_failure_in_either_process_is_one_line(shipped, tmp_path, capsys):
+    """On two cores the problems are shared with a forked process: every folder holds what
+    solving its problem alone writes; a problem that fails as it runs (a CLIK past its joint
+    rates) ends the command with its one line, whichever process ran it."""
+    assert (os.cpu_count() or 1) >= 2 or pytest.skip("one core: no second process")
+    names = ["force-inner-velocity", "impedance-plane", "manipulability"]
+    rc, _, err = run(["solve", *names, "--out", tmp_path / "r", "--no-plots"], capsys)
+    assert rc == 0, err
+    for name in names:
+        alone, _ = shipped(name)
+        csv = sorted(p.name for p in alone.glob("*.csv"))
+        assert csv and all((tmp_path / "r" / name / c).read_bytes() == (alone / c).read_bytes() for c in csv)
+        assert f"{name}: wrote {tmp_path / 'r' / name} in " in err
+    bad = tmp_path / "bad.toml"
+    text = (
+        (PROBLEMS / "clik-inverse.toml")
+        .read_text()
+        .replace('from = "stairway.toml"', f'from = "{PROBLEMS / "stairway.toml"}"')
+    )
+    bad.write_text(text.split("[[ik.compare]]")[0].replace("K = 50.0", "K = 1990.0"))
+    good = tmp_path / "good.toml"
+    good.write_text(GOOD)
+    for order in ([good, bad], [bad, good]):
+        rc, _, err = run(["solve", *order, "--out", tmp_path / "s", "--no-plots", "--force"], capsys)
+        lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
+        assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
+        assert str(bad) in lines[0] and "joint theta" in lines[0] and not (tmp_path / "s" / "bad").exists()

@@ -13,7 +13,6 @@ import json
 import os
 import platform
 import shutil
-import signal
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -25,10 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from . import interrupt
-from .errors import WorkbenchError, one_line
+from .errors import WorkbenchError
 from .stages.base import Series, StageResult
 
-FAILED = b"\0failed\t"  # a line of the plot child's that is no plot name: its OSError (errno, strerror)
 LOCK_ATTEMPTS = 20  # tries at a destination's lock whose folder another run removes as it ends
 PACKAGES = ("casadi", "numpy", "scipy", "pin", "proxsuite", "qpsolvers", "toppra", "ruckig", "matplotlib")
 
@@ -300,15 +298,15 @@ def csv_header(text: str) -> list[str]:
 
 def draw_all(drawings: list, folder: Path, progress, files: list = ()) -> None:
     """Draw the plots into ``folder``, shared with a forked child where the machine has two
-    cores or more (a figure is one core's work: matplotlib draws single-threaded). Each
-    process claims the next plot from a shared counter when it is free, so a few slow
-    figures do not leave one process idle. The parent reports each finished plot, its own
-    and the child's (sent through a pipe), as ``plot k/N: name`` in the order they finish.
-    ``files``: (name, writer) of other files, written first and shared the same way, not
-    reported (a 30,000-row CSV is about as much formatting work as a figure's drawing)."""
+    cores or more (:func:`workbench.shared.share`; a figure is one core's work: matplotlib
+    draws single-threaded). The parent reports each finished plot, its own and the child's,
+    as ``plot k/N: name`` in the order they finish. ``files``: (name, writer) of other files,
+    written first and shared the same way, not reported (a 30,000-row CSV is about as much
+    formatting work as a figure's drawing)."""
+    from .shared import share
+
     total = len(drawings)
     quiet = {name for name, _ in files}
-    drawings = [*files, *drawings]
     done = 0
 
     def finished(name: str) -> None:
@@ -318,87 +316,19 @@ def draw_all(drawings: list, folder: Path, progress, files: list = ()) -> None:
         done += 1
         progress(f"plot {done}/{total}: {name}")
 
-    if len(drawings) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
-        for name, fn in drawings:
+    def job(name: str, fn: Callable[[Path], None]) -> Callable:
+        def run(say) -> str:
             fn(folder / name)
-            finished(name)
-        return
-    import multiprocessing
+            return name
+
+        return run
 
     if total:
         import matplotlib
 
-        matplotlib.use("Agg")  # files only; imported before the fork, so the child does not pay it again
+        matplotlib.use("Agg")  # files only; imported before a fork, so the child does not pay it again
         import matplotlib.pyplot  # noqa: F401
-
-    counter = multiprocessing.get_context("fork").Value("i", 0)
-
-    def claimed() -> Iterator[tuple[str, Callable]]:
-        while True:
-            with counter.get_lock():
-                i = counter.value
-                counter.value += 1
-            if i >= len(drawings):
-                return
-            yield drawings[i]
-
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child draws its share and leaves without running the parent's cleanup
-        os.close(read_end)
-        code = 0
-        try:
-            for name, fn in claimed():
-                fn(folder / name)
-                os.write(write_end, name.encode() + b"\n")
-        except OSError as exc:  # a full disk: the parent raises it, as where it draws itself
-            failure = f"{exc.errno or 0}\t{one_line(exc.strerror or str(exc))}"
-            with contextlib.suppress(OSError):
-                os.write(write_end, FAILED + failure.encode(errors="replace") + b"\n")
-            code = 1
-        except BaseException as exc:
-            if not isinstance(exc, (KeyboardInterrupt, interrupt.Terminated)):  # the parent says those
-                import traceback
-
-                traceback.print_exc()  # a bug in a plot: its traceback
-            code = 1
-        finally:
-            os._exit(code)
-    os.close(write_end)
-    pending = b""
-
-    def from_child(block: bool) -> None:
-        nonlocal pending
-        os.set_blocking(read_end, block)
-        while True:
-            try:
-                chunk = os.read(read_end, 4096)
-            except BlockingIOError:
-                return
-            if not chunk:
-                return
-            pending += chunk
-            *names, pending = pending.split(b"\n")
-            for name in names:
-                if name.startswith(FAILED):  # the child's OSError, raised here
-                    code, _, why = name[len(FAILED) :].decode(errors="replace").partition("\t")
-                    raise OSError(int(code) if code.isdigit() else 0, why)
-                finished(name.decode())
-
-    try:
-        for name, fn in claimed():
-            fn(folder / name)
-            finished(name)
-            from_child(block=False)
-        from_child(block=True)  # until the child closes its end
-    except BaseException:
-        os.kill(pid, signal.SIGTERM)  # the parent stops (an error, Ctrl-C, SIGTERM): so does the child
-        raise
-    finally:
-        os.close(read_end)
-        _, status = os.waitpid(pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError("drawing a plot in the forked process failed (see above)")
+    share([job(name, fn) for name, fn in [*files, *drawings]], finished)
 
 
 @dataclass(frozen=True)

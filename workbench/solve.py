@@ -7,13 +7,14 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 from . import interrupt
 from .errors import ProblemError, WorkbenchError
 from .problem import ProblemFile, ResolvedProblem, Table, problem_file, read_problem_file, resolve_problem
 from .progress import Progress
-from .results import check_destination, destination_lock, versions, write_results
+from .results import check_destination, destination_lock, read_summary, versions, write_results
 from .robots import EXAMPLE_ROBOT_DATA, Robot, describe, example_robot_data, load
 from .stages import registry
 from .stages.base import Context, Reading, StageResult
@@ -390,16 +391,16 @@ def solve_many(
     jobs = [read(path, include, compare, needs) for path in paths]
     reuse = StageResults() if len(jobs) > 1 else None
     written: dict[int, tuple[StageResult, Path]] = {}  # a kept stage result by id: the folder of its plots
-    summaries = []
-    for job, out in zip(jobs, outs, strict=True):
-        start = time.perf_counter()
+    summaries: dict[int, dict] = {}
+
+    def run(k: int, say: Callable[[str], None]) -> str:
+        nonlocal written
+        job, out, start = jobs[k], outs[k], time.perf_counter()
         prefix = f"{job.name}: " if len(jobs) > 1 else ""
 
-        def progress(
-            message: str, prefix: str = prefix
-        ) -> None:  # every step is a point where an interrupt ends the run
+        def progress(message: str) -> None:  # every step is a point where an interrupt ends the run
             interrupt.check()
-            shown(prefix + message)
+            say(prefix + message)
 
         for note in job.notes:
             progress(f"warning: {note}")
@@ -417,11 +418,20 @@ def solve_many(
                 if (written[id(r)][1] / name).is_file()
             }
             progress("writing results")
-            summary = write(result, job, out, force, plots, progress, start, drawn)
+            summaries[k] = write(result, job, out, force, plots, progress, start, drawn)
         if reuse is not None:  # only what can be taken again is held: the series of the others are freed
             kept = {id(r) for r in reuse.results.values()}
             written = {i: w for i, w in written.items() if i in kept}
             written.update({id(r): (r, out) for r in result.stages.values() if id(r) in kept and id(r) not in written})
-        progress(f"wrote {out} in {summary['timings_s']['total']:.2f} s")
-        summaries.append(summary)
-    return summaries
+        progress(f"wrote {out} in {summaries[k]['timings_s']['total']:.2f} s")
+        return str(k)
+
+    if len(jobs) == 1:
+        run(0, shown)
+        return [summaries[0]]
+    from .shared import share
+
+    # the problems shared with a forked child (a problem is one core's work but for its plots):
+    # each process keeps the plans it made; the child's summaries are read from its folders
+    share([partial(run, k) for k in range(len(jobs))], lambda k: None, shown)
+    return [summaries.get(k) or read_summary(outs[k]) for k in range(len(jobs))]
