@@ -167,3 +167,33 @@ def test_plots_drawn_by_two_processes_are_all_there_and_a_failure_is_not_hidden(
         draw_all([("a.txt", writer("a")), ("b.txt", broken)], tmp_path, lambda m: None)  # b: the child's share
     with pytest.raises((RuntimeError, ValueError)):  # whichever process claimed c
         draw_all([("c.txt", broken), ("d.txt", writer("d"))], tmp_path, lambda m: None)
+
+
+def test_work_is_shared_with_one_child_only_where_there_is_a_core_and_more_than_one_job(tmp_path, monkeypatch):
+    """share(): one job, one core or no fork run here (os.fork is not called); two jobs on
+    two cores fork once, and a job that shares work of its own runs it in its process
+    (no fork in a fork: the parent's os.fork is called once)."""
+    from workbench import shared
+
+    forks = []
+    real_fork = os.fork
+
+    def counted():
+        forks.append(os.getpid())
+        return real_fork()
+
+    monkeypatch.setattr(os, "fork", counted)
+    said = []
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    shared.share([lambda say: "a", lambda say: "b"], said.append)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    shared.share([lambda say: "c"], said.append)
+    assert forks == [] and said == ["a", "b", "c"]
+
+    def nested(say):
+        shared.share([lambda s: (tmp_path / "x").write_text("x") and "x", lambda s: "y"], lambda name: None)
+        return "nested"
+
+    done = []
+    shared.share([nested, nested], done.append)
+    assert forks == [os.getpid()] and sorted(done) == ["nested", "nested"]
