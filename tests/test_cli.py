@@ -397,3 +397,5 @@ def test_several_problems_share_the_cores_and_a_failure_in_either_process_is_one
         lines = [line for line in err.splitlines() if line.startswith("workbench: error:")]
         assert rc == 2 and len(lines) == 1 and "Traceback" not in err, err
         assert str(bad) in lines[0] and "joint theta" in lines[0] and not (tmp_path / "s" / "bad").exists()
+        left = sorted(p.name for p in (tmp_path / "s").iterdir()) if (tmp_path / "s").exists() else []
+        assert left in ([], ["good"])  # the folder the command made is gone again unless a result is in it

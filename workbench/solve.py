@@ -4,6 +4,7 @@ it), :func:`write` (the result folder, whole or not at all)."""
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -431,7 +432,14 @@ def solve_many(
         return [summaries[0]]
     from .shared import share
 
+    made = {p for out in outs for p in (out, *out.parents) if not p.exists()}  # removed again if left empty
     # the problems shared with a forked child (a problem is one core's work but for its plots):
     # each process keeps the plans it made; the child's summaries are read from its folders
-    share([partial(run, k) for k in range(len(jobs))], lambda k: None, shown)
+    try:
+        share([partial(run, k) for k in range(len(jobs))], lambda k: interrupt.wrote(outs[int(k)]), shown)
+    except BaseException:  # each process cleans up its own problem; the folders they shared, here
+        for folder in sorted(made, key=lambda p: len(p.parts), reverse=True):
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only an empty one: a whole result written before stays
+        raise
     return [summaries.get(k) or read_summary(outs[k]) for k in range(len(jobs))]
