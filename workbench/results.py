@@ -265,10 +265,6 @@ def replace_folder(new: Path, out: Path) -> None:
         interrupt.wrote(out)
 
 
-def _copy(source: Path, path: Path) -> None:
-    shutil.copyfile(source, path)
-
-
 def write_series(path: Path, series: Series) -> None:
     """A CSV file: a header of column names, then one row per sample with 9 significant
     digits (what a double's sensor-level data need; 17 would double the size for noise).
@@ -462,7 +458,9 @@ def write_results(
         tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out), dir=out.parent))
         files, tables = [], []  # tables: the CSV files, written beside the plots (draw_all)
         drawings = [(name, draw) for r in results.values() for name, draw in r.plots.items()] if plots else []
-        drawings = [(name, partial(_copy, drawn[name]) if name in (drawn or {}) else draw) for name, draw in drawings]
+        drawings = [
+            (name, partial(shutil.copyfile, drawn[name]) if name in (drawn or {}) else draw) for name, draw in drawings
+        ]
         robot = summary.get("robot") or {}
         for result in results.values():
             for name, series in result.series.items():

@@ -175,14 +175,7 @@ class ElasticJoints:
         w = self.frequencies(robot, q)
         k = int(np.argmax(w))
         name, omega = self.joint_names[self.joints[k]], float(w[k])
-        hz = omega / (2 * np.pi)
-        if dt > np.pi / omega:
-            raise WorkbenchError(
-                f"the control period {dt * 1e3:.4g} ms cannot resolve joint {name}'s elastic mode "
-                f"({hz:.4g} Hz, omega = {omega:.4g} rad/s): it needs a period below pi/omega = "
-                f"{np.pi / omega * 1e3:.4g} ms (a rate above {2 * hz:.4g} Hz), or a softer stiffness",
-                "control.plant.joint_stiffness",
-            )
+        check_sampling(dt, omega, f"joint {name}'s elastic mode", "a softer stiffness", "control.plant.joint_stiffness")
         i = self.joints
         M = 1.0 / (1.0 / self.link_diagonal(robot, q) + 1.0 / self.motor_inertia[i])
         rates = np.maximum(w, self.damping[i] / M)  # an overdamped joint's fast pole: D / M
@@ -221,3 +214,16 @@ class ElasticJoints:
             "motor_inertia": self.motor_inertia[i].tolist(),
             "encoders": self.encoders,
         }
+
+
+def check_sampling(dt: float, omega: float, mode: str, remedy: str, key: str) -> None:
+    """Refuse a control period ``dt`` [s] that cannot resolve ``mode`` of ``omega`` [rad/s]
+    (Nyquist: dt below pi / omega, two samples per period of the mode), naming ``remedy``."""
+    hz = omega / (2 * np.pi)
+    if dt > np.pi / omega:
+        raise WorkbenchError(
+            f"the control period {dt * 1e3:.4g} ms cannot resolve {mode} "
+            f"({hz:.4g} Hz, omega = {omega:.4g} rad/s): it needs a period below pi/omega = "
+            f"{np.pi / omega * 1e3:.4g} ms (a rate above {2 * hz:.4g} Hz), or {remedy}",
+            key,
+        )

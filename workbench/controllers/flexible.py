@@ -64,6 +64,7 @@ from ..errors import WorkbenchError
 from ..robots import Robot
 from ..robots.beam import Beam, ModalBeam
 from ..robots.chain import REVOLUTE, Chain, _axis_motion, ancestors
+from .elastic import check_sampling
 
 PLANES = ("motion", "axis")
 SAMPLES = 4  # points of a flexible link's drawn shape per element
@@ -486,14 +487,9 @@ class FlexibleArm(FieldsOnly):
         Q = np.atleast_2d(np.asarray(q, dtype=float))
         Q = Q[np.linspace(0, len(Q) - 1, min(len(Q), 5)).round().astype(int)]
         omega = max(float(self.free_frequencies(x).max()) for x in Q)
-        hz = omega / (2 * np.pi)
-        if dt > np.pi / omega:
-            raise WorkbenchError(
-                f"the control period {dt * 1e3:.4g} ms cannot resolve the flexible links' highest kept mode "
-                f"({hz:.4g} Hz, omega = {omega:.4g} rad/s): it needs a period below pi/omega = "
-                f"{np.pi / omega * 1e3:.4g} ms (a rate above {2 * hz:.4g} Hz), or fewer modes",
-                "control.plant.flexible_links",
-            )
+        check_sampling(
+            dt, omega, "the flexible links' highest kept mode", "fewer modes", "control.plant.flexible_links"
+        )
         need = int(np.ceil(dt * omega))
         if substeps < need:
             raise WorkbenchError(
