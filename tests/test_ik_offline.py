@@ -42,6 +42,10 @@ def test_offline_smoothness_removes_self_motion_noise_of_a_redundant_arm(planar3
     roughness = lambda q: float(np.sum(np.diff(q, 2, axis=0) ** 2))  # noqa: E731
     assert np.abs(smooth.errors[:, :2]).max() < 1e-4 and np.abs(rough.errors[:, :2]).max() < 1e-8
     assert roughness(smooth.joints.q) < 0.1 * roughness(rough.joints.q)
+    kept, noise = (rough.joints.q - exact.joints.q[::20]).ravel(), (init - exact.joints.q[::20]).ravel()
+    # started from the guess, the run without smoothness keeps part of its noise (the null-space
+    # part): its deviation from the exact path follows the noise (0.39; from q0 alone: 0.06)
+    assert kept @ noise / (np.linalg.norm(kept) * np.linalg.norm(noise)) > 0.25
 
 
 def test_a_stride_that_leaves_three_samples_is_enough(scara, stairway_task):
